@@ -1,0 +1,21 @@
+"""granular-fluidity: the nonlocal granular fluidity model of Henann & Kamrin (PNAS 2013).
+
+Quick start::
+
+    from granular_fluidity import solve_split_bottom
+    sol = solve_split_bottom(H=20e-3, d=1.2e-3)     # SI units: m
+    print(sol.summary())
+"""
+
+from .api import ShallowLayerWarning, solve_cell, solve_split_bottom
+from .discretize import Guards
+from .geometry import AnnularCell, split_bottom_cell
+from .materials import GLASS_BEADS, GRAVITY, Material
+from .solution import ErfFit, Solution
+from .solver import NonConvergenceWarning, SolverError, SolverOptions
+
+__version__ = "0.1.0"
+
+__all__ = ["solve_split_bottom", "solve_cell", "Solution", "ErfFit", "Material", "GLASS_BEADS",
+           "GRAVITY", "AnnularCell", "split_bottom_cell", "Guards", "SolverOptions", "SolverError",
+           "NonConvergenceWarning", "ShallowLayerWarning", "__version__"]

@@ -1,0 +1,60 @@
+"""The single place where user input is checked.
+
+Each helper raises ``ValueError`` (or ``TypeError`` for a non-number) whose message names
+the parameter, the value received and the allowed range.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+__all__ = ["check_real", "check_positive", "check_range", "check_choice", "check_int"]
+
+
+def check_real(name: str, value: object) -> float:
+    """Return ``value`` as a finite float, or raise naming ``name``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
+        raise TypeError(f"{name} must be a real number, got {value!r} of type {type(value).__name__}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    return v
+
+
+def check_range(name: str, value: object, lo: float | None = None, hi: float | None = None, *,
+                lo_open: bool = False, hi_open: bool = False, unit: str = "") -> float:
+    """Return ``value`` as a float after checking ``lo <= value <= hi`` (open ends if asked)."""
+    v = check_real(name, value)
+    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
+          (hi is not None and (v > hi or (hi_open and v == hi)))
+    if bad:
+        left = "-inf" if lo is None else f"{lo:g}"
+        right = "inf" if hi is None else f"{hi:g}"
+        lb = "(" if (lo_open or lo is None) else "["
+        rb = ")" if (hi_open or hi is None) else "]"
+        u = f" {unit}" if unit else ""
+        raise ValueError(f"{name} must be in {lb}{left}, {right}{rb}{u}, got {v!r}")
+    return v
+
+
+def check_positive(name: str, value: object, unit: str = "") -> float:
+    """Return ``value`` as a float after checking it is finite and > 0."""
+    return check_range(name, value, 0.0, None, lo_open=True, unit=unit)
+
+
+def check_int(name: str, value: object, lo: int = 1, hi: int | None = None) -> int:
+    """Return ``value`` as an int after checking ``lo <= value <= hi``."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise TypeError(f"{name} must be an integer, got {value!r} of type {type(value).__name__}")
+    v = int(value)
+    if v < lo or (hi is not None and v > hi):
+        raise ValueError(f"{name} must be in [{lo}, {'inf' if hi is None else hi}], got {v!r}")
+    return v
+
+
+def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
+    """Return ``value`` after checking it is one of ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+    return value

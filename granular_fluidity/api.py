@@ -1,0 +1,121 @@
+"""The public solve functions."""
+
+from __future__ import annotations
+
+import warnings
+
+from ._validate import check_choice, check_positive, check_real
+from .discretize import Guards, discretize_annular
+from .geometry import AnnularCell, split_bottom_cell
+from .materials import GLASS_BEADS, GRAVITY, Material
+from .rheology import FORMS
+from .solution import Solution
+from .solver import SolverOptions, solve_coupled
+
+__all__ = ["solve_cell", "solve_split_bottom", "ShallowLayerWarning"]
+
+
+class ShallowLayerWarning(UserWarning):
+    """The layer is thinner than five grain diameters, outside the paper's range."""
+
+
+def _resolve_h(h: float | None, d: float) -> float:
+    if h is None:
+        return 0.25 * d
+    return check_positive("h", h, unit="m")
+
+
+def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
+               form: str = "pnas2013", h: float | None = None, guards: Guards | None = None,
+               options: SolverOptions | None = None, G: float = GRAVITY) -> Solution:
+    """Steady flow in an arbitrary :class:`~granular_fluidity.geometry.AnnularCell`.
+
+    Parameters
+    ----------
+    cell : AnnularCell
+        Geometry (m) and boundary motion.
+    d : float
+        Grain diameter in m, > 0.
+    material : Material
+        Material parameters (default :data:`GLASS_BEADS`).
+    form : {"pnas2013", "dynamic2014"}
+        Fluidity equation (see :mod:`granular_fluidity.rheology`).
+    h : float, optional
+        Element size in m (default ``0.25 * d``, the paper's resolution).
+    guards : Guards, optional
+        Regularizations (top surcharge, fluidity floor, gradient rounding); see :class:`Guards`.
+    options : SolverOptions, optional
+        Tolerances and iteration limits of the nonlinear solver.
+    G : float
+        Gravitational acceleration in m/s^2 (default 9.81), >= 0.
+    """
+    if not isinstance(cell, AnnularCell):
+        raise TypeError(f"cell must be an AnnularCell, got {type(cell).__name__}")
+    d = check_positive("d", d, unit="m")
+    if not isinstance(material, Material):
+        raise TypeError(f"material must be a Material, got {type(material).__name__}")
+    check_choice("form", form, FORMS)
+    h = _resolve_h(h, d)
+    G = check_real("G", G)
+    if G < 0:
+        raise ValueError(f"G must be in [0, inf) m/s^2, got {G!r}")
+    guards = Guards() if guards is None else guards
+    options = SolverOptions() if options is None else options
+    if cell.H / d < 5:
+        warnings.warn(f"H/d = {cell.H / d:.3g} < 5: the layer is only a few grains deep, outside "
+                      "the range the paper considers", ShallowLayerWarning, stacklevel=3)
+    disc = discretize_annular(cell, material, d, h=h, form=form, guards=guards, G=G)
+    result = solve_coupled(disc, options)
+    params = {"d_m": d, "h_m": h, "form": form, "H_m": cell.H, "Ri_m": cell.Ri, "Ro_m": cell.Ro,
+              "Omega_rad_s": cell.Omega, "surcharge": guards.surcharge,
+              "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps}
+    return Solution(disc, result, cell=cell, params=params)
+
+
+def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e-3,
+                       Ro: float = 105e-3, Omega: float = 0.16, material: Material = GLASS_BEADS,
+                       form: str = "pnas2013", h: float | None = None,
+                       surcharge: float = Guards.surcharge,
+                       fluidity_floor: float = Guards.fluidity_floor,
+                       grad_eps: float = Guards.grad_eps,
+                       options: SolverOptions | None = None) -> Solution:
+    """Steady flow in a split-bottom cell (Henann & Kamrin 2013, Figs. 1-3).
+
+    The inner wall (``r = Ri``) and the floor ``r < Rs`` are fixed; the outer wall and the floor
+    ``r > Rs`` rotate at ``Omega``. The top at ``z = H`` is free. Defaults are the paper's
+    shallow cell.
+
+    Parameters
+    ----------
+    H : float
+        Fill height in m, > 0 (a warning is issued below 5 d).
+    d : float
+        Grain diameter in m, > 0.
+    Ri, Rs, Ro : float
+        Inner wall, split and outer wall radii in m, ``0 <= Ri < Rs < Ro``; ``Ri = 0`` means no
+        inner wall (the deep cells of Fig. 3).
+    Omega : float
+        Rotation rate of the outer part in rad/s, > 0.
+    material : Material
+        Default :data:`GLASS_BEADS`.
+    form : {"pnas2013", "dynamic2014"}
+        Fluidity equation; the paper's is "pnas2013".
+    h : float, optional
+        Element size in m (default 0.25 d).
+    surcharge, fluidity_floor, grad_eps : float
+        The guards, see :class:`~granular_fluidity.discretize.Guards`.
+    options : SolverOptions, optional
+        Solver tolerances; by default a failed solve raises ``SolverError``.
+
+    Returns
+    -------
+    Solution
+        Fields, ``surface_profile()``, ``fit_erf()``, ``torque()``, ``summary()``, ``save()``.
+    """
+    H = check_positive("H", H, unit="m")
+    d = check_positive("d", d, unit="m")
+    cell = split_bottom_cell(H, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega)
+    guards = Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
+    sol = solve_cell(cell, d, material=material, form=form, h=h, guards=guards, options=options)
+    sol.params["Rs_m"] = Rs
+    return sol

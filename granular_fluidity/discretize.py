@@ -1,0 +1,115 @@
+"""From a cell description to a :class:`forms.Discretization` (mesh, basis, pressure, BCs)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from skfem import Basis, ElementLineP1, ElementQuad1
+
+from ._validate import check_range
+from .forms import Discretization
+from .geometry import AnnularCell
+from .materials import GRAVITY, Material
+from .mesh import column_mesh, rz_mesh
+
+__all__ = ["Guards", "discretize_annular", "discretize_column"]
+
+
+@dataclass(frozen=True)
+class Guards:
+    """The regularizations of the model, each a named parameter with its effect.
+
+    Parameters
+    ----------
+    surcharge : float
+        Top pressure in units of ``phi rho_s G d``: ``p_top = surcharge * phi * rho_s * G * d``
+        (Pa). Keeps P, g_loc and the viscosity nonzero at the free surface, as in the
+        authors' code. It is equivalent to adding ``surcharge`` grain diameters of material on
+        top. Default 0.1. Planar problems with their own plate load do not use it.
+    fluidity_floor : float
+        The viscosity and stress ratio use ``g + g_floor`` with
+        ``g_floor = fluidity_floor * sqrt(P_max / (rho_s d^2))`` (1/s), P_max the largest
+        pressure in the cell. Rigid zones then creep at a rate of order g_floor instead of one
+        buried in round-off, so their stress ratio (and the fluidity decay it drives) is
+        resolved. Default 1e-9.
+    grad_eps : float
+        ``|grad u|`` is evaluated as ``sqrt(|grad u|^2 + (grad_eps/d)^2)``: rounds the cone
+        point of the shear rate at zero gradient. Default 0 (off); the floor above already keeps
+        the gradient resolved in rigid zones.
+    """
+
+    surcharge: float = 0.1
+    fluidity_floor: float = 1e-9
+    grad_eps: float = 0.0
+
+    def __post_init__(self) -> None:
+        check_range("surcharge", self.surcharge, 0.0, None)
+        check_range("fluidity_floor", self.fluidity_floor, 0.0, 1e-2)
+        check_range("grad_eps", self.grad_eps, 0.0, 1e-2)
+
+
+def _dirichlet(points: np.ndarray, conds: list) -> tuple[np.ndarray, np.ndarray]:
+    """Collect (node, value) from ``conds`` = [(mask, value)], averaging where they overlap."""
+    N = points.shape[1]
+    acc = np.zeros(N)
+    cnt = np.zeros(N)
+    for mask, val in conds:
+        acc[mask] += val
+        cnt[mask] += 1
+    nodes = np.flatnonzero(cnt > 0)
+    return nodes, acc[nodes] / cnt[nodes]
+
+
+def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: float,
+                       form: str = "pnas2013", guards: Guards = Guards(), G: float = GRAVITY,
+                       intorder: int = 3) -> Discretization:
+    """Discretize ``cell`` with bilinear quadrilaterals of size <= ``h`` (m)."""
+    mesh = rz_mesh(cell.breakpoints, cell.H, h)
+    basis = Basis(mesh, ElementQuad1(), intorder=intorder)
+    r, z = basis.global_coordinates().value
+    gamma = material.bulk_weight(G)
+    p_top = guards.surcharge * gamma * d
+    P = gamma * (cell.H - z) + p_top
+    Om = cell.Omega
+    X = basis.doflocs
+    tol = 1e-9 * cell.Ro
+    conds = []
+    if cell.Ri > 0 and cell.inner is not None:
+        conds.append((np.abs(X[0] - cell.Ri) < tol, float(cell.inner)))
+    if cell.outer is not None:
+        conds.append((np.abs(X[0] - cell.Ro) < tol, float(cell.outer)))
+    on_floor = np.abs(X[1]) < 1e-9 * max(cell.H, cell.Ro)
+    for r0, r1, om in cell.floor:
+        if om is not None:
+            conds.append((on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol), float(om)))
+    nodes, vals = _dirichlet(X, conds)
+    if nodes.size == 0:
+        raise ValueError("the cell has no rough boundary: at least one wall or floor segment "
+                         "must prescribe omega")
+    P_max = gamma * cell.H + p_top
+    g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
+    return Discretization(basis=basis, P=P, speed=Om * r, w_m=Om * r ** 3, w_f=r,
+                          dirichlet=nodes, u_D=vals, material=material, d=d, form=form,
+                          g_floor=float(g_floor), grad_eps=guards.grad_eps / d)
+
+
+def discretize_column(depth: float, material: Material, d: float, *, h: float, V: float,
+                      p_top: float, G: float = GRAVITY, form: str = "pnas2013",
+                      guards: Guards = Guards(), intorder: int = 3) -> Discretization:
+    """A planar column ``0 <= z <= depth`` (m): bottom fixed (u = 0), top plate (u = 1) moving at
+    ``V`` (m/s) and pressing with ``p_top`` (Pa); ``P = p_top + phi rho_s G (depth - z)``."""
+    mesh = column_mesh(depth, h)
+    basis = Basis(mesh, ElementLineP1(), intorder=intorder)
+    z = basis.global_coordinates().value[0]
+    gamma = material.bulk_weight(G)
+    P = p_top + gamma * (depth - z)
+    X = basis.doflocs[0]
+    nodes = np.array([int(np.argmin(X)), int(np.argmax(X))])
+    vals = np.array([0.0, 1.0])
+    P_max = p_top + gamma * depth
+    g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
+    ones = np.ones_like(z)
+    return Discretization(basis=basis, P=P, speed=V * ones, w_m=V * ones, w_f=ones,
+                          dirichlet=nodes, u_D=vals, material=material, d=d, form=form,
+                          g_floor=float(g_floor), grad_eps=guards.grad_eps / d)

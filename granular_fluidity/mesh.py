@@ -1,0 +1,33 @@
+"""Structured r-z (and 1-D z) meshes, and meshio export."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from skfem import MeshLine, MeshQuad
+
+__all__ = ["axis_nodes", "rz_mesh", "column_mesh"]
+
+
+def axis_nodes(breakpoints: list[float], h: float) -> np.ndarray:
+    """Nodes along one axis with spacing at most ``h`` (m) and a node at every breakpoint."""
+    pieces = []
+    for a, b in zip(breakpoints[:-1], breakpoints[1:]):
+        n = max(1, math.ceil((b - a) / h - 1e-9))
+        pieces.append(np.linspace(a, b, n + 1)[:-1])
+    pieces.append(np.array([breakpoints[-1]]))
+    return np.concatenate(pieces)
+
+
+def rz_mesh(r_breaks: list[float], H: float, h: float) -> MeshQuad:
+    """Tensor-product quadrilateral mesh of ``[r_breaks[0], r_breaks[-1]] x [0, H]`` with
+    element size at most ``h`` (m); x is r, y is z."""
+    r = axis_nodes(r_breaks, h)
+    z = axis_nodes([0.0, H], h)
+    return MeshQuad.init_tensor(r, z)
+
+
+def column_mesh(depth: float, h: float) -> MeshLine:
+    """1-D mesh of ``[0, depth]`` (z measured up from the fixed bottom) with spacing <= h."""
+    return MeshLine(axis_nodes([0.0, depth], h))

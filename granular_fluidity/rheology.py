@@ -1,0 +1,118 @@
+"""Pointwise physics of the nonlocal granular fluidity model (all arrays, SI units).
+
+Notation (Henann & Kamrin 2013):
+
+* ``mu``  stress ratio tau/P (dimensionless)
+* ``P``   pressure, Pa
+* ``g``   granular fluidity gamma_dot/mu, 1/s
+* ``d``   grain diameter, m
+
+The fluidity equation is written as ``A^2 d^2 lap(g) = F(g, mu, P)`` with two choices of F:
+
+``"pnas2013"`` (the paper's Eq. 3 times xi^2, the default)
+    ``F = |mu - mu_s| (g - g_loc(mu, P))``
+``"dynamic2014"`` (steady state of Henann & Kamrin's 2014 dynamic equation)
+    ``F = (mu_s - mu) g + b sqrt(rho_s d^2 / P) mu g^2``
+
+Both have ``g = g_loc`` as the homogeneous solution for mu > mu_s and ``g = 0`` for
+mu <= mu_s. The solver works with ``s = ln g`` and the divided source ``f = F / g``; the
+functions here return it together with its exact derivatives ``df/ds`` (= g df/dg at fixed mu)
+and ``df/dmu`` (at fixed g). Every function is vectorized over numpy arrays.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .materials import Material
+
+__all__ = ["FORMS", "g_loc", "dg_loc_dmu", "xi", "inertial_number", "source", "source_over_g"]
+
+#: The fluidity forms the package implements.
+FORMS: tuple[str, ...] = ("pnas2013", "dynamic2014")
+
+
+def _rate(P, mat: Material, d: float):
+    """sqrt(P / (rho_s d^2)) in 1/s (P clipped at 0)."""
+    return np.sqrt(np.maximum(P, 0.0) / (mat.rho_s * d * d))
+
+
+def g_loc(mu, P, mat: Material, d: float):
+    """Local fluidity of Eq. 1 divided by mu, in 1/s.
+
+    ``g_loc = sqrt(P / (rho_s d^2)) (mu - mu_s) / (b mu)`` for ``mu > mu_s``, else 0.
+    """
+    mu = np.asarray(mu, dtype=float)
+    excess = np.maximum(mu - mat.mu_s, 0.0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(excess > 0.0, _rate(P, mat, d) * excess / (mat.b * mu), 0.0)
+    return out
+
+
+def dg_loc_dmu(mu, P, mat: Material, d: float):
+    """Derivative of :func:`g_loc` with respect to mu at fixed P, in 1/s."""
+    mu = np.asarray(mu, dtype=float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = np.where(mu > mat.mu_s, _rate(P, mat, d) * mat.mu_s / (mat.b * mu * mu), 0.0)
+    return out
+
+
+def xi(mu, mat: Material, d: float):
+    """Cooperativity length of Eq. 4, ``A d / sqrt|mu - mu_s|``, in m (inf at mu = mu_s)."""
+    with np.errstate(divide="ignore"):
+        return mat.A * d / np.sqrt(np.abs(np.asarray(mu, dtype=float) - mat.mu_s))
+
+
+def inertial_number(gamma_dot, P, mat: Material, d: float):
+    """Inertial number ``I = gamma_dot sqrt(rho_s d^2 / P)`` (dimensionless; inf where P = 0)."""
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.asarray(gamma_dot, dtype=float) * d * np.sqrt(mat.rho_s / np.asarray(P, dtype=float))
+
+
+def source(form: str, g, mu, P, mat: Material, d: float):
+    """Right-hand side F of ``A^2 d^2 lap(g) = F`` and its derivatives.
+
+    Returns ``(F, dF/dg, dF/dmu)`` in units of 1/s, 1 and 1/s (derivatives at fixed P).
+    """
+    g = np.asarray(g, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    x = mu - mat.mu_s
+    if form == "pnas2013":
+        gl = g_loc(mu, P, mat, d)
+        F = np.abs(x) * (g - gl)
+        dF_dg = np.abs(x)
+        dF_dmu = np.sign(x) * (g - gl) - np.abs(x) * dg_loc_dmu(mu, P, mat, d)
+    elif form == "dynamic2014":
+        k = mat.b / _rate(P, mat, d)
+        F = -x * g + k * mu * g * g
+        dF_dg = -x + 2.0 * k * mu * g
+        dF_dmu = -g + k * g * g
+    else:
+        raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+    return F, dF_dg, dF_dmu
+
+
+def source_over_g(form: str, g, mu, P, mat: Material, d: float):
+    """Divided source ``f = F/g`` used with the unknown ``s = ln g``, and its derivatives.
+
+    Returns ``(f, df/ds, df/dmu)`` where ``df/ds = g * d(F/g)/dg`` at fixed mu and P.
+    Computed without forming F, so it stays finite for g down to the smallest positive float.
+    Units: 1, 1, 1.
+    """
+    g = np.asarray(g, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    x = mu - mat.mu_s
+    if form == "pnas2013":
+        gl = g_loc(mu, P, mat, d)
+        ratio = gl / g
+        f = np.abs(x) * (1.0 - ratio)
+        df_ds = np.abs(x) * ratio
+        df_dmu = np.sign(x) * (1.0 - ratio) - np.abs(x) * dg_loc_dmu(mu, P, mat, d) / g
+    elif form == "dynamic2014":
+        k = mat.b / _rate(P, mat, d)
+        f = -x + k * mu * g
+        df_ds = k * mu * g
+        df_dmu = -1.0 + k * g
+    else:
+        raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+    return f, df_ds, df_dmu

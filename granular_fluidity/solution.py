@@ -1,0 +1,248 @@
+"""The result of a solve: fields, surface flow, erf fit, torque, omega_p, export."""
+
+from __future__ import annotations
+
+import json
+import math
+import warnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import curve_fit
+from scipy.special import erf
+from skfem import LinearForm, asm
+
+from . import forms
+from .forms import Discretization
+from .geometry import AnnularCell
+from .rheology import inertial_number
+from .solver import NewtonResult
+
+__all__ = ["ErfFit", "Solution"]
+
+
+@dataclass(frozen=True)
+class ErfFit:
+    """Fit of the surface flow to Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c) / W)``.
+
+    ``R_c`` and ``W`` in m; ``max_misfit`` is the largest absolute difference between the nodal
+    surface flow and the fitted curve (dimensionless, the paper's criterion is 0.01)."""
+
+    R_c: float
+    W: float
+    max_misfit: float
+
+
+@LinearForm
+def _weighted_load(v, w):
+    return w["wf"] * w["val"] * v
+
+
+def _erf_model(r, Rc, W):
+    return 0.5 + 0.5 * erf((r - Rc) / W)
+
+
+class Solution:
+    """Steady flow in an annular cell (``cell`` set) or a planar column.
+
+    Nodal fields (numpy arrays over the mesh nodes ``r``, ``z``, SI units):
+    ``omega`` (normalized revolution rate, or v/V in a column), ``v_theta`` (m/s), ``g``
+    (fluidity, 1/s), ``mu`` (stress ratio), ``gamma_dot`` (1/s), ``I`` (inertial number) and
+    ``P`` (Pa). ``mu``, ``gamma_dot`` and ``I`` are element quantities projected to nodes.
+
+    Solver outcome, in the style of ``scipy.optimize.OptimizeResult``: ``converged`` (alias
+    ``success``), ``message``, ``iterations``, ``history`` (one dict per Newton iteration),
+    ``residual_history`` and ``wall_time`` (s).
+    """
+
+    def __init__(self, disc: Discretization, result: NewtonResult, *, cell: AnnularCell | None = None,
+                 params: dict | None = None):
+        self.disc = disc
+        self.cell = cell
+        self.params = dict(params or {})
+        self.result = result
+        self.u = result.u
+        self.s = result.s
+        self.converged = bool(result.converged)
+        self.message = result.message
+        self.iterations = int(result.iterations)
+        self.history = result.history
+        self.wall_time = float(result.wall_time)
+        X = disc.basis.doflocs
+        self.mesh = disc.basis.mesh
+        if X.shape[0] == 2:
+            self.r, self.z = X[0].copy(), X[1].copy()
+        else:
+            self.r, self.z = None, X[0].copy()
+        self._project()
+
+    # ---------------------------------------------------------------- fields
+    @property
+    def success(self) -> bool:
+        """Same as ``converged``."""
+        return self.converged
+
+    @property
+    def residual_history(self) -> list[float]:
+        """Largest block relative residual at each Newton iteration."""
+        return [max(h["rel_residual"]) for h in self.history]
+
+    @property
+    def omega(self) -> np.ndarray:
+        """Normalized revolution rate ``v_theta / (Omega r)`` (annular) or ``v / V`` (column)."""
+        return self.u
+
+    @property
+    def g(self) -> np.ndarray:
+        """Granular fluidity, 1/s."""
+        return np.exp(self.s)
+
+    @property
+    def v_theta(self) -> np.ndarray:
+        """Azimuthal velocity in m/s (annular cells only)."""
+        if self.cell is None:
+            raise AttributeError("v_theta is defined for annular cells; use omega * V in a column")
+        return self.cell.Omega * self.r * self.u
+
+    def _project(self) -> None:
+        disc = self.disc
+        q = forms.quad_state(disc, self.u, self.s)
+        b = disc.basis
+        mass = asm(_weighted_load, b, wf=disc.w_f, val=np.ones_like(disc.w_f))
+
+        def proj(val):
+            return asm(_weighted_load, b, wf=disc.w_f, val=val) / mass
+
+        self.mu = proj(q.mu)
+        self.gamma_dot = proj(q.gamma_dot)
+        self.P = proj(disc.P)
+        self.I = inertial_number(self.gamma_dot, self.P, disc.material, disc.d)
+        self._quad = q
+
+    # ---------------------------------------------------------------- surface flow
+    def surface_profile(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(r, omega)`` along the free surface ``z = H``, sorted by r (m, dimensionless)."""
+        self._need_cell("surface_profile")
+        top = np.abs(self.z - self.cell.H) <= 1e-9 * self.cell.H
+        r, om = self.r[top], self.u[top]
+        k = np.argsort(r)
+        return r[k], om[k]
+
+    def fit_erf(self) -> ErfFit:
+        """Least-squares fit of the surface flow to Eq. 5; see :class:`ErfFit`."""
+        r, om = self.surface_profile()
+        # start: the centre where omega crosses 1/2, the width from the 0.16..0.84 spread
+        Rc0 = float(np.interp(0.5, om, r)) if np.all(np.diff(om) >= -1e-12) else float(np.mean(r))
+        spread = np.interp([0.16, 0.84], om, r) if np.all(np.diff(om) >= -1e-12) else [r[0], r[-1]]
+        W0 = max(float(spread[1] - spread[0]) / 1.4, 1e-3 * (r[-1] - r[0]))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            p, _ = curve_fit(_erf_model, r, om, p0=[Rc0, W0], maxfev=10000)
+        Rc, W = float(p[0]), abs(float(p[1]))
+        misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
+        return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
+
+    @property
+    def omega_p(self) -> float:
+        """``omega(r = 0, z = H)``: rotation of the top centre point (cells with ``Ri = 0``)."""
+        self._need_cell("omega_p")
+        if self.cell.Ri != 0.0:
+            raise ValueError(f"omega_p needs a cell without inner wall (Ri = 0), this one has Ri={self.cell.Ri!r}")
+        r, om = self.surface_profile()
+        return float(om[0])
+
+    # ---------------------------------------------------------------- torque
+    def reactions(self) -> np.ndarray:
+        """Nodal reactions of the momentum equation, ``int eta w_m grad u . grad phi_i``
+        (N m per radian at the Dirichlet nodes of an annular cell; ~0 elsewhere)."""
+        return forms.residual(self.disc, self.u, self.s)[0]
+
+    def torque(self, which: str = "rotating") -> float:
+        """Torque (N m) the boundaries exert on the material, from the reactions (MODEL.md §2).
+
+        ``which="rotating"`` weights each Dirichlet node's reaction by its prescribed rate
+        omega_D (so the split node counts half), ``"fixed"`` by ``1 - omega_D``; ``"total"`` is
+        their sum, which is zero up to the solver tolerance (torque balance)."""
+        self._need_cell("torque")
+        R = self.reactions()[self.disc.dirichlet]
+        w = self.disc.u_D
+        if which == "rotating":
+            val = np.sum(w * R)
+        elif which == "fixed":
+            val = np.sum((1.0 - w) * R)
+        elif which == "total":
+            val = np.sum(R)
+        else:
+            raise ValueError(f"which must be 'rotating', 'fixed' or 'total', got {which!r}")
+        return float(2.0 * math.pi * val)
+
+    # ---------------------------------------------------------------- output
+    def to_dict(self) -> dict:
+        """Scalar results and inputs as a JSON-ready dict (SI units, stated per key)."""
+        out = {"converged": self.converged, "message": self.message, "iterations": self.iterations,
+               "wall_time_s": self.wall_time, "nodes": int(self.disc.N),
+               "residual_history": self.residual_history}
+        out.update({k: v for k, v in self.params.items()})
+        if self.cell is not None:
+            fit = self.fit_erf()
+            out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
+                        "torque_rotating_Nm": self.torque("rotating"),
+                        "torque_fixed_Nm": self.torque("fixed")})
+            if self.cell.Ri == 0.0:
+                out["omega_p"] = self.omega_p
+        return out
+
+    def save_json(self, path: str | Path) -> Path:
+        """Write :meth:`to_dict` to ``path`` as JSON."""
+        path = Path(path)
+        path.write_text(json.dumps(self.to_dict(), indent=2))
+        return path
+
+    def save(self, path: str | Path) -> Path:
+        """Write the nodal fields to a .vtu file (meshio), laid out in the r-z plane
+        (x = r, y = z, in m)."""
+        import meshio
+
+        path = Path(path)
+        m = self.mesh
+        if self.r is None:
+            pts = np.column_stack([np.zeros_like(self.z), self.z, np.zeros_like(self.z)])
+            cells = [("line", m.t.T.copy())]
+        else:
+            pts = np.column_stack([self.r, self.z, np.zeros_like(self.r)])
+            cells = [("quad", m.t.T.copy())]
+        data = {"omega": self.u, "g": self.g, "mu": self.mu, "I": self.I, "P": self.P,
+                "gamma_dot": self.gamma_dot}
+        if self.cell is not None:
+            data["v_theta"] = self.v_theta
+        meshio.write(str(path), meshio.Mesh(pts, cells, point_data=data))
+        return path
+
+    def summary(self) -> str:
+        """A short human-readable report with units."""
+        lines = []
+        p = self.params
+        if self.cell is not None:
+            c = self.cell
+            lines.append(f"annular cell Ri={c.Ri*1e3:g} mm, Ro={c.Ro*1e3:g} mm, H={c.H*1e3:g} mm, "
+                         f"Omega={c.Omega:g} rad/s, d={self.disc.d*1e3:g} mm, form={self.disc.form}")
+        lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan'))*1e3:.4g} mm")
+        status = "converged" if self.converged else "NOT CONVERGED"
+        lines.append(f"solver: {status} ({self.message}), {self.iterations} Newton iterations, "
+                     f"{self.wall_time:.2f} s")
+        if self.cell is not None:
+            fit = self.fit_erf()
+            lines.append(f"R_c = {fit.R_c*1e3:.3f} mm   W = {fit.W*1e3:.3f} mm   "
+                         f"erf misfit = {fit.max_misfit:.4f}")
+            lines.append(f"torque on rotating part = {self.torque('rotating'):.5g} N m")
+            if self.cell.Ri == 0.0:
+                lines.append(f"omega_p = {self.omega_p:.4f}")
+        return "\n".join(lines)
+
+    def _need_cell(self, what: str) -> None:
+        if self.cell is None:
+            raise AttributeError(f"{what} is defined for annular cells only")
+
+    def __repr__(self) -> str:
+        return f"<Solution {self.disc.form} N={self.disc.N} converged={self.converged}>"

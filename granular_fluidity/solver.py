@@ -1,0 +1,339 @@
+"""Nonlinear solution of the coupled (u, s = ln g) problem.
+
+The algorithm:
+
+1. **Picard start** (``picard_sweeps`` sweeps): solve the momentum equation for u at fixed g
+   (linear, symmetric positive definite), then the fluidity equation for s at fixed u (a
+   damped Newton iteration on that block alone).
+2. **Newton** on the coupled system with the exact Jacobian (:func:`forms.jacobian`), damped by
+   Deuflhard's *natural monotonicity test*: a step ``x + lam dx`` is accepted when the
+   simplified Newton correction ``dx_bar = -J(x)^-1 R(x + lam dx)``, computed with the same
+   factorization, is shorter than ``dx`` (``|dx_bar| < (1 - lam/4) |dx|``). The test is affine
+   invariant, so the ~1e10 difference in scale between the momentum and fluidity residuals does
+   not matter. The damping factor is predicted from the previous step and corrected from the
+   trial (Deuflhard, *Newton Methods for Nonlinear Problems*, 2004, NLEQ-ERR).
+
+Convergence test (both must hold):
+
+* **step**: ``max |dx| <= step_tol`` over all free unknowns. u is dimensionless and s is
+  ``ln g``, so this is an absolute tolerance on omega and a relative one on g;
+* **residual**: for each block b in (u, s), ``||R_b||_2 <= rtol * ||A_b||_2`` where ``A_b`` is
+  the same residual assembled from the absolute values of its integrands (the size of the
+  terms the residual balances); Dirichlet rows excluded.
+
+Positivity of g is built in (g = exp(s)). Every iterate's residual is checked for NaN/inf.
+"""
+
+from __future__ import annotations
+
+import time
+import warnings
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from . import forms
+from ._validate import check_choice, check_int, check_positive
+from .forms import Discretization
+
+__all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled"]
+
+
+class SolverError(RuntimeError):
+    """A nonlinear solve failed. ``history`` holds the iteration records and ``x`` the last
+    iterate ``(u, s)``."""
+
+    def __init__(self, message: str, history: list, x: tuple | None = None):
+        super().__init__(message)
+        self.history = history
+        self.x = x
+
+
+class NonConvergenceWarning(RuntimeWarning):
+    """Warning issued when a solve returns with ``converged=False``."""
+
+
+@dataclass(frozen=True)
+class SolverOptions:
+    """Options of the nonlinear solver.
+
+    Parameters
+    ----------
+    step_tol : float
+        Newton converges when the largest correction of omega (absolute) and of ln g is below
+        this, together with ``rtol`` (default 1e-7).
+    rtol : float
+        Relative residual tolerance per block (default 1e-6), see the module docstring.
+    max_iter : int
+        Maximum number of coupled Newton iterations (default 100).
+    picard_sweeps : int
+        Number of Picard sweeps before Newton (default 3).
+    lambda_min : float
+        Smallest damping factor before the solve is declared failed (default 1e-6).
+    max_step : float
+        Largest change of any unknown (omega, or ln g) in one damped step (default 2); caps
+        the damping factor before the monotonicity test. Changes the path, not the answer.
+    linear_solver : str
+        ``"direct"`` (sparse LU, SuperLU).
+    raise_on_failure : bool
+        If True (default) a failed solve raises :class:`SolverError`; otherwise the result is
+        returned with ``converged=False`` and a :class:`NonConvergenceWarning`.
+    verbose : bool
+        Print one line per Newton iteration.
+    """
+
+    step_tol: float = 1e-7
+    rtol: float = 1e-6
+    max_iter: int = 100
+    picard_sweeps: int = 3
+    lambda_min: float = 1e-6
+    max_step: float = 2.0
+    linear_solver: str = "direct"
+    raise_on_failure: bool = True
+    verbose: bool = False
+
+    def __post_init__(self) -> None:
+        check_positive("step_tol", self.step_tol)
+        check_positive("rtol", self.rtol)
+        check_int("max_iter", self.max_iter, 1)
+        check_int("picard_sweeps", self.picard_sweeps, 0)
+        check_positive("lambda_min", self.lambda_min)
+        check_positive("max_step", self.max_step)
+        check_choice("linear_solver", self.linear_solver, ("direct",))
+
+
+@dataclass
+class NewtonResult:
+    """Outcome of :func:`solve_coupled`."""
+
+    u: np.ndarray
+    s: np.ndarray
+    converged: bool
+    message: str
+    iterations: int
+    history: list = field(default_factory=list)
+    picard_history: list = field(default_factory=list)
+    wall_time: float = 0.0
+
+
+def _factor(A: sp.spmatrix):
+    return spla.splu(A.tocsc())
+
+
+def _rms(x: np.ndarray) -> float:
+    return float(np.sqrt(np.mean(x * x))) if x.size else 0.0
+
+
+class _System:
+    """Bookkeeping of free unknowns: x = [u_free, s] (u Dirichlet values are fixed)."""
+
+    def __init__(self, disc: Discretization):
+        self.disc = disc
+        N = disc.N
+        self.N = N
+        mask = np.ones(N, dtype=bool)
+        mask[disc.dirichlet] = False
+        self.ufree = np.flatnonzero(mask)
+        self.nu = self.ufree.size
+        self.idx = np.concatenate([self.ufree, N + np.arange(N)])
+
+    def split(self, u_base: np.ndarray, x: np.ndarray):
+        u = u_base.copy()
+        u[self.ufree] = x[: self.nu]
+        return u, x[self.nu:]
+
+    def join(self, u: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return np.concatenate([u[self.ufree], s])
+
+    def residual(self, u, s, q=None):
+        Ru, Rs = forms.residual(self.disc, u, s, q)
+        return np.concatenate([Ru[self.ufree], Rs])
+
+    def jacobian(self, u, s, q=None):
+        Juu, Jus, Jsu, Jss = forms.jacobian(self.disc, u, s, q)
+        J = sp.bmat([[Juu, Jus], [Jsu, Jss]], format="csr")
+        return J[self.idx][:, self.idx]
+
+    def rel_residuals(self, u, s, R, q=None):
+        Au, As = forms.residual_scale(self.disc, u, s, q)
+        Ru, Rs = R[: self.nu], R[self.nu:]
+        ru = np.linalg.norm(Ru) / max(np.linalg.norm(Au[self.ufree]), np.finfo(float).tiny)
+        rs = np.linalg.norm(Rs) / max(np.linalg.norm(As), np.finfo(float).tiny)
+        return float(ru), float(rs)
+
+
+def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """Momentum at fixed g: one linear solve (the equation is linear in u)."""
+    disc = sysm.disc
+    q = forms.quad_state(disc, u, s)
+    Juu = forms.jacobian(disc, u, s, q, blocks="uu")[0]
+    Ru = forms.residual(disc, u, s, q)[0]
+    f = sysm.ufree
+    K = Juu[f][:, f]
+    du = _factor(K).solve(-Ru[f])
+    out = u.copy()
+    out[f] += du
+    return out
+
+
+def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_residual, verbose,
+                label, max_step):
+    """Damped Newton with Deuflhard's natural monotonicity test.
+
+    ``evaluate(x, jac)`` returns ``R`` or ``(R, J)``; ``check_residual(x, R)`` returns a tuple
+    of relative residuals (all must be <= rtol). Returns (x, converged, message, history).
+    """
+    x = x0.copy()
+    history: list = []
+    lam = 1.0
+    prev = None  # (norm dx, dxbar, lam) of the previous accepted step
+    for k in range(max_iter + 1):
+        t0 = time.perf_counter()
+        R, J = evaluate(x, True)
+        if not np.all(np.isfinite(R)):
+            raise SolverError(f"{label}: residual is not finite at iteration {k}", history, x)
+        lu = _factor(J)
+        dx = -lu.solve(R)
+        if not np.all(np.isfinite(dx)):
+            raise SolverError(f"{label}: Newton correction is not finite at iteration {k}"
+                              " (singular Jacobian?)", history, x)
+        ndx = _rms(dx)
+        step = float(np.max(np.abs(dx))) if dx.size else 0.0
+        rel = check_residual(x, R)
+        rec = {"iteration": k, "step_max": step, "step_rms": ndx,
+               "rel_residual": list(rel), "lambda": None}
+        if step <= step_tol and max(rel) <= rtol:
+            x = x + dx
+            rec["lambda"] = 1.0
+            rec["time"] = time.perf_counter() - t0
+            history.append(rec)
+            if verbose:
+                print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
+            return x, True, f"converged in {k} iterations", history
+        if k == max_iter:
+            history.append(rec)
+            break
+        if prev is not None:
+            ndx_p, dxbar_p, lam_p = prev
+            denom = _rms(dxbar_p - dx) * ndx
+            mu = (ndx_p * _rms(dxbar_p)) / denom * lam_p if denom > 0 else 1.0
+            lam = min(1.0, mu)
+        lam = max(min(lam, max_step / step) if step > 0 else lam, lambda_min)
+        reductions = 0
+        grew = False
+        while True:
+            xt = x + lam * dx
+            Rt = evaluate(xt, False)
+            if not np.all(np.isfinite(Rt)):
+                lam *= 0.25
+                reductions += 1
+                if lam < lambda_min:
+                    raise SolverError(f"{label}: damping factor below lambda_min={lambda_min:g} at "
+                                      f"iteration {k} (non-finite trial residual)", history, x)
+                continue
+            dxbar = -lu.solve(Rt)
+            theta = _rms(dxbar) / ndx if ndx > 0 else 0.0
+            w = _rms(dxbar - (1.0 - lam) * dx)
+            mu_t = 0.5 * ndx * lam * lam / w if w > 0 else 1.0
+            if theta >= 1.0 - lam / 4.0:
+                lam = max(min(mu_t, 0.5 * lam), 0.1 * lam)
+                reductions += 1
+                if lam < lambda_min:
+                    rec.update({"lambda": lam, "theta": theta})
+                    history.append(rec)
+                    return x, False, (f"{label}: natural monotonicity test failed with "
+                                      f"lambda < {lambda_min:g} at iteration {k}"), history
+                continue
+            lam_new = min(1.0, mu_t)
+            if not grew and lam < 1.0 and lam_new >= 4.0 * lam:
+                grew = True
+                lam = lam_new
+                continue
+            break
+        x = xt
+        rec.update({"lambda": lam, "theta": theta, "reductions": reductions,
+                    "time": time.perf_counter() - t0})
+        history.append(rec)
+        if verbose:
+            print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  lambda {lam:6.3f}"
+                  f"  theta {theta:6.3f}")
+        prev = (ndx, dxbar, lam)
+    return x, False, f"{label}: no convergence in {max_iter} iterations", history
+
+
+def initial_guess(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:
+    """Start: u solved with a uniform fluidity, then ln g from a constant typical value
+    ``g0 = max(speed) / (mu_s L)``, L the domain extent."""
+    N = disc.N
+    u = np.zeros(N)
+    u[disc.dirichlet] = disc.u_D
+    X = disc.basis.doflocs
+    L = float(np.max(X.max(axis=1) - X.min(axis=1)))
+    g0 = float(np.max(disc.speed)) / (disc.material.mu_s * L)
+    s = np.full(N, np.log(g0))
+    return u, s
+
+
+def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
+                  x0: tuple[np.ndarray, np.ndarray] | None = None) -> NewtonResult:
+    """Solve the coupled problem; see the module docstring for the algorithm and the test."""
+    opt = options or SolverOptions()
+    t_start = time.perf_counter()
+    sysm = _System(disc)
+    u, s = initial_guess(disc) if x0 is None else (x0[0].copy(), x0[1].copy())
+    u[disc.dirichlet] = disc.u_D
+    picard_hist: list = []
+
+    def eval_s(uf):
+        def evaluate(sv, jac):
+            q = forms.quad_state(disc, uf, sv)
+            Rs = forms.residual(disc, uf, sv, q)[1]
+            if not jac:
+                return Rs
+            return Rs, forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
+        return evaluate
+
+    for sweep in range(opt.picard_sweeps):
+        u = _solve_u(sysm, u, s)
+        s_new, ok, msg, h = _nmt_newton(
+            eval_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30, lambda_min=opt.lambda_min,
+            check_residual=lambda x, R: (0.0,), verbose=False, label=f"picard {sweep}",
+            max_step=opt.max_step)
+        picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg})
+        s = s_new
+    if opt.picard_sweeps:
+        u = _solve_u(sysm, u, s)
+
+    u_base = u.copy()
+
+    def evaluate(x, jac):
+        uu, ss = sysm.split(u_base, x)
+        q = forms.quad_state(disc, uu, ss)
+        R = sysm.residual(uu, ss, q)
+        if not jac:
+            return R
+        return R, sysm.jacobian(uu, ss, q)
+
+    def check(x, R):
+        uu, ss = sysm.split(u_base, x)
+        return sysm.rel_residuals(uu, ss, R)
+
+    try:
+        x, ok, msg, hist = _nmt_newton(
+            evaluate, sysm.join(u, s), step_tol=opt.step_tol, rtol=opt.rtol,
+            max_iter=opt.max_iter, lambda_min=opt.lambda_min, check_residual=check,
+            verbose=opt.verbose, label="newton", max_step=opt.max_step)
+    except SolverError as err:
+        if opt.raise_on_failure:
+            raise
+        x, ok, msg, hist = err.x, False, str(err), err.history
+    u, s = sysm.split(u_base, x)
+    wall = time.perf_counter() - t_start
+    if not ok:
+        if opt.raise_on_failure:
+            raise SolverError(msg, hist, (u, s))
+        warnings.warn(msg, NonConvergenceWarning, stacklevel=2)
+    return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=len(hist) - 1 if ok else len(hist),
+                        history=hist, picard_history=picard_hist, wall_time=wall)
