@@ -10,7 +10,7 @@ from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
 from .rheology import FORMS
 from .solution import Solution
-from .solver import SolverOptions, solve_coupled
+from .solver import SolverOptions, solve_sequenced
 
 __all__ = ["solve_cell", "solve_split_bottom", "ShallowLayerWarning"]
 
@@ -64,8 +64,10 @@ def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
     if cell.H / d < 5:
         warnings.warn(f"H/d = {cell.H / d:.3g} < 5: the layer is only a few grains deep, outside "
                       "the range the paper considers", ShallowLayerWarning, stacklevel=3)
-    disc = discretize_annular(cell, material, d, h=h, form=form, guards=guards, G=G)
-    result = solve_coupled(disc, options)
+    def build(hk: float):
+        return discretize_annular(cell, material, d, h=hk, form=form, guards=guards, G=G)
+
+    disc, result = solve_sequenced(build, h, min(cell.H, cell.Ro - cell.Ri), options)
     params = {"d_m": d, "h_m": h, "form": form, "H_m": cell.H, "Ri_m": cell.Ri, "Ro_m": cell.Ro,
               "Omega_rad_s": cell.Omega, "surcharge": guards.surcharge,
               "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps}

@@ -31,3 +31,23 @@ def rz_mesh(r_breaks: list[float], H: float, h: float) -> MeshQuad:
 def column_mesh(depth: float, h: float) -> MeshLine:
     """1-D mesh of ``[0, depth]`` (z measured up from the fixed bottom) with spacing <= h."""
     return MeshLine(axis_nodes([0.0, depth], h))
+
+
+def transfer(mesh_from, values: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Interpolate nodal values of a piecewise-(bi)linear field on a tensor-product mesh
+    ``mesh_from`` (a :func:`rz_mesh` or :func:`column_mesh`) to ``points`` (shape (dim, n)).
+    Exact for the Q1/P1 interpolant; used to start a fine solve from a coarse one."""
+    from scipy.interpolate import RegularGridInterpolator
+
+    p = mesh_from.p
+    if p.shape[0] == 1:
+        k = np.argsort(p[0])
+        return np.interp(points[0], p[0][k], values[k])
+    xs, ix = np.unique(p[0], return_inverse=True)
+    ys, iy = np.unique(p[1], return_inverse=True)
+    if xs.size * ys.size != p.shape[1]:
+        raise ValueError("transfer needs a tensor-product mesh")
+    grid = np.empty((xs.size, ys.size))
+    grid[ix, iy] = values
+    f = RegularGridInterpolator((xs, ys), grid, method="linear", bounds_error=False, fill_value=None)
+    return f(np.column_stack([np.clip(points[0], xs[0], xs[-1]), np.clip(points[1], ys[0], ys[-1])]))

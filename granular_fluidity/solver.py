@@ -38,7 +38,8 @@ from . import forms
 from ._validate import check_choice, check_int, check_positive
 from .forms import Discretization
 
-__all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled"]
+__all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
+           "solve_sequenced"]
 
 
 class SolverError(RuntimeError):
@@ -69,7 +70,12 @@ class SolverOptions:
     max_iter : int
         Maximum number of coupled Newton iterations (default 100).
     picard_sweeps : int
-        Number of Picard sweeps before Newton (default 3).
+        Number of Picard sweeps before Newton (default 3), on the coarsest mesh only.
+    coarse_levels : int
+        Nested iteration (used by :func:`solve_sequenced`): first solve on meshes 2^k times
+        coarser, k = coarse_levels..1, each start interpolated from the previous (default 1).
+        A coarse level whose mesh would have fewer than 4 elements across the smallest
+        dimension is skipped; one that fails is ignored. Changes the start, not the answer.
     lambda_min : float
         Smallest damping factor before the solve is declared failed (default 1e-6).
     max_step : float
@@ -88,6 +94,7 @@ class SolverOptions:
     rtol: float = 1e-6
     max_iter: int = 100
     picard_sweeps: int = 3
+    coarse_levels: int = 1
     lambda_min: float = 1e-6
     max_step: float = 2.0
     linear_solver: str = "direct"
@@ -99,6 +106,7 @@ class SolverOptions:
         check_positive("rtol", self.rtol)
         check_int("max_iter", self.max_iter, 1)
         check_int("picard_sweeps", self.picard_sweeps, 0)
+        check_int("coarse_levels", self.coarse_levels, 0, 6)
         check_positive("lambda_min", self.lambda_min)
         check_positive("max_step", self.max_step)
         check_choice("linear_solver", self.linear_solver, ("direct",))
@@ -116,6 +124,7 @@ class NewtonResult:
     history: list = field(default_factory=list)
     picard_history: list = field(default_factory=list)
     wall_time: float = 0.0
+    levels: list = field(default_factory=list)
 
 
 def _factor(A: sp.spmatrix):
@@ -337,3 +346,53 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
         warnings.warn(msg, NonConvergenceWarning, stacklevel=2)
     return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=len(hist) - 1 if ok else len(hist),
                         history=hist, picard_history=picard_hist, wall_time=wall)
+
+
+def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None):
+    """Nested iteration: solve on coarser meshes first and start each finer solve from the
+    interpolated coarser solution (Picard sweeps only where there is no such start).
+
+    ``build(h)`` returns the :class:`Discretization` for element size ``h`` (m);
+    ``min_extent`` (m) is the smallest dimension of the domain. Returns ``(disc, result)`` for
+    the finest mesh; ``result.levels`` records each coarse solve and ``result.wall_time``
+    includes them.
+    """
+    from dataclasses import replace
+
+    from .mesh import transfer
+
+    opt = options or SolverOptions()
+    t0 = time.perf_counter()
+    x0 = None
+    prev = None
+    levels = []
+    for k in range(opt.coarse_levels, 0, -1):
+        hk = h * 2 ** k
+        if min_extent / hk < 4:
+            continue
+        disc_k = build(hk)
+        if prev is not None:
+            x0 = (transfer(prev[0].basis.mesh, prev[1].u, disc_k.basis.doflocs),
+                  transfer(prev[0].basis.mesh, prev[1].s, disc_k.basis.doflocs))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", NonConvergenceWarning)
+            try:
+                res_k = solve_coupled(disc_k, replace(opt, raise_on_failure=False, verbose=False),
+                                      x0=x0)
+            except SolverError as err:  # a failed coarse level is only a worse start
+                res_k = NewtonResult(u=np.zeros(disc_k.N), s=np.zeros(disc_k.N), converged=False,
+                                     message=str(err), iterations=len(err.history))
+        levels.append({"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
+                       "iterations": res_k.iterations, "wall_time": res_k.wall_time})
+        prev = (disc_k, res_k) if res_k.converged else None
+    disc = build(h)
+    if prev is not None:
+        x0 = (transfer(prev[0].basis.mesh, prev[1].u, disc.basis.doflocs),
+              transfer(prev[0].basis.mesh, prev[1].s, disc.basis.doflocs))
+        fine_opt = replace(opt, picard_sweeps=0)
+    else:
+        x0, fine_opt = None, opt
+    res = solve_coupled(disc, fine_opt, x0=x0)
+    res.levels = levels
+    res.wall_time = time.perf_counter() - t0
+    return disc, res

@@ -1,0 +1,90 @@
+"""The assembled Jacobian of the coupled (u, s) problem against central finite differences.
+
+Small split-bottom mesh (7 x 5 nodes), random states with part of the quadrature points above
+and part below mu_s, both forms; the guards at their defaults and at large values (so the
+fluidity-floor and gradient-rounding terms of the derivatives are exercised too).
+"""
+
+import numpy as np
+import pytest
+
+from granular_fluidity import GLASS_BEADS, Guards, discretize, forms, geometry
+
+EPS = 1e-7
+TOL = 1e-5
+
+
+def _disc(form, guards):
+    cell = geometry.split_bottom_cell(10e-3, Ri=65e-3, Rs=75e-3, Ro=80e-3)
+    return discretize.discretize_annular(cell, GLASS_BEADS, 2.2e-3, h=2.5e-3, form=form,
+                                         guards=guards)
+
+
+def _state(disc, g_mean, seed):
+    rng = np.random.default_rng(seed)
+    r = disc.basis.doflocs[0]
+    u = (r - 65e-3) / 15e-3 + 0.1 * rng.standard_normal(disc.N)
+    u[disc.dirichlet] = disc.u_D
+    s = np.log(g_mean) + 0.3 * rng.standard_normal(disc.N)
+    return u, s
+
+
+def _fd_jacobian(disc, u, s):
+    N = disc.N
+    blocks = {k: np.zeros((N, N)) for k in ("uu", "us", "su", "ss")}
+    for j in range(N):
+        for var in ("u", "s"):
+            up, um = u.copy(), u.copy()
+            sp_, sm = s.copy(), s.copy()
+            if var == "u":
+                up[j] += EPS
+                um[j] -= EPS
+            else:
+                sp_[j] += EPS
+                sm[j] -= EPS
+            Rup, Rsp = forms.residual(disc, up, sp_)
+            Rum, Rsm = forms.residual(disc, um, sm)
+            blocks["u" + var][:, j] = (Rup - Rum) / (2 * EPS)
+            blocks["s" + var][:, j] = (Rsp - Rsm) / (2 * EPS)
+    return blocks
+
+
+GUARDS = {"default": Guards(), "large": Guards(fluidity_floor=1e-2, grad_eps=1e-2)}
+
+
+@pytest.mark.parametrize("guards", list(GUARDS), ids=list(GUARDS))
+@pytest.mark.parametrize("g_mean, seed", [(5.0, 0), (0.5, 1)])
+@pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
+def test_jacobian_matches_finite_differences(form, g_mean, seed, guards):
+    disc = _disc(form, GUARDS[guards])
+    assert disc.N == 35
+    u, s = _state(disc, g_mean, seed)
+    q = forms.quad_state(disc, u, s)
+    mu = np.asarray(q.mu)
+    # the state straddles the yield point, but stays away from the kink of |mu - mu_s|
+    assert np.any(mu > GLASS_BEADS.mu_s) and np.any(mu < GLASS_BEADS.mu_s)
+    assert np.min(np.abs(mu - GLASS_BEADS.mu_s)) > 1e-3
+    if guards == "large":
+        assert disc.g_floor > 0.1 * np.min(q.g)  # the floor matters in this state
+
+    Juu, Jus, Jsu, Jss = forms.jacobian(disc, u, s)
+    fd = _fd_jacobian(disc, u, s)
+    for name, J in (("uu", Juu), ("us", Jus), ("su", Jsu), ("ss", Jss)):
+        Jd = J.toarray()
+        ref = fd[name]
+        scale = np.max(np.abs(ref))
+        assert scale > 0, name
+        err = np.max(np.abs(Jd - ref)) / scale
+        assert err < TOL, f"block {name}: relative max error {err:.2e}"
+
+
+def test_jacobian_blocks_option():
+    disc = _disc("pnas2013", Guards())
+    u, s = _state(disc, 5.0, 0)
+    full = forms.jacobian(disc, u, s)
+    uu = forms.jacobian(disc, u, s, blocks="uu")
+    ss = forms.jacobian(disc, u, s, blocks="ss")
+    assert uu[1] is None and uu[2] is None and uu[3] is None
+    assert ss[0] is None and ss[1] is None and ss[2] is None
+    assert abs(uu[0] - full[0]).max() == 0
+    assert abs(ss[3] - full[3]).max() == 0

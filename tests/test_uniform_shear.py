@@ -1,0 +1,145 @@
+"""Uniform planar simple shear without gravity: the homogeneous solution of both forms.
+
+With G = 0 the pressure is uniform, momentum makes tau (hence mu) uniform, the velocity is
+linear and the fluidity equation reduces to F(g, mu, P) = 0, i.e. g = g_loc(mu). mu then
+follows from the imposed shear rate gamma_dot = V / depth alone:
+    gamma_dot = mu * (g_loc(mu, P) + g_floor),
+solved here with brentq (g_floor = fluidity_floor * sqrt(P / (rho_s d^2)), the documented
+guard; it shifts mu by ~1e-9 relative).
+
+Two package defects show up here (see the xfail tests at the end):
+
+* the fluidity block of the convergence test (forms.residual_scale) measures the source term
+  by |f| itself, which is zero at a homogeneous solution, so ||R_s|| / ||A_s|| = 1 there and
+  the solver cannot report convergence on uniform flow;
+* solver.initial_guess starts from g0 = V / (mu_s depth), i.e. exactly mu = mu_s in a uniform
+  column, a degenerate root of the xi^2-multiplied pnas2013 equation
+  (|mu - mu_s| (g - g_loc) = 0 for every g when mu = mu_s).
+
+The field tests therefore start from g = gamma_dot / (2 mu_s) (mu = 2 mu_s, off that root) and
+check the fields the solver returns, without relying on its convergence flag.
+"""
+
+import warnings
+
+import numpy as np
+import pytest
+from scipy.optimize import brentq
+
+from granular_fluidity import GLASS_BEADS, Guards, NonConvergenceWarning, SolverOptions
+from granular_fluidity import discretize, forms, rheology, solver
+
+MAT = GLASS_BEADS
+D = 1e-3            # grain diameter, m
+DEPTH = 20 * D      # column depth, m
+P_TOP = 120.0       # plate pressure, Pa (uniform without gravity)
+
+
+def _case(mu_target):
+    gamma_dot = mu_target * rheology.g_loc(mu_target, P_TOP, MAT, D)
+    return float(gamma_dot), float(gamma_dot) * DEPTH
+
+
+FORM_LIST = ["pnas2013", "dynamic2014"]
+
+
+def _disc(form, V):
+    return discretize.discretize_column(DEPTH, MAT, D, h=0.5 * D, V=V, p_top=P_TOP, G=0.0,
+                                        form=form)
+
+
+def _solve_from_off_yield_start(disc, gamma_dot):
+    u0, s0 = solver.initial_guess(disc)
+    s0 = np.full_like(s0, np.log(gamma_dot / (2.0 * MAT.mu_s)))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NonConvergenceWarning)
+        return solver.solve_coupled(disc, SolverOptions(raise_on_failure=False), x0=(u0, s0))
+
+
+def _mu_exact(gamma_dot):
+    g_floor = Guards().fluidity_floor * np.sqrt(P_TOP / (MAT.rho_s * D * D))
+
+    def eq(m):
+        return m * (float(rheology.g_loc(m, P_TOP, MAT, D)) + g_floor) - gamma_dot
+
+    return brentq(eq, MAT.mu_s + 1e-12, 5.0, xtol=1e-15, rtol=1e-15)
+
+
+def _check_homogeneous(disc, u, s, gamma_dot, mu_target):
+    z = disc.basis.doflocs[0]
+    # linear velocity profile
+    np.testing.assert_allclose(u, z / DEPTH, rtol=0, atol=1e-8)
+
+    q = forms.quad_state(disc, u, s)
+    mu = np.asarray(q.mu)
+    # uniform stress ratio, clearly above yield
+    assert np.ptp(mu) <= 1e-8 * np.mean(mu)
+    assert np.all(mu > MAT.mu_s + 0.02)
+
+    # g = g_loc(mu) at every quadrature point ...
+    g_q = np.exp(np.asarray(q.S.value))
+    np.testing.assert_allclose(g_q, rheology.g_loc(mu, disc.P, MAT, D), rtol=1e-8)
+    # ... and at every node
+    np.testing.assert_allclose(np.exp(s), rheology.g_loc(float(np.mean(mu)), P_TOP, MAT, D),
+                               rtol=1e-8)
+
+    # mu from the imposed shear rate, independently of the solver
+    mu_exact = _mu_exact(gamma_dot)
+    np.testing.assert_allclose(mu, mu_exact, rtol=1e-8)
+    # closed form without the floor: mu g_loc = sqrt(P/(rho_s d^2)) (mu - mu_s) / b
+    mu_closed = MAT.mu_s + MAT.b * gamma_dot / np.sqrt(P_TOP / (MAT.rho_s * D * D))
+    assert mu_exact == pytest.approx(mu_closed, rel=1e-8)
+    assert mu_exact == pytest.approx(mu_target, rel=1e-8)
+
+
+@pytest.mark.parametrize("form", FORM_LIST)
+@pytest.mark.parametrize("mu_target", [0.42, 0.6])
+def test_uniform_shear_is_homogeneous_local_flow(form, mu_target):
+    gamma_dot, V = _case(mu_target)
+    disc = _disc(form, V)
+    res = _solve_from_off_yield_start(disc, gamma_dot)
+    # the solver's last iterate is the homogeneous solution (steps at round-off) ...
+    assert res.history[-1]["step_max"] < 1e-10
+    _check_homogeneous(disc, res.u, res.s, gamma_dot, mu_target)
+
+
+def test_uniform_shear_stress_is_eta_times_rate():
+    # the shear stress tau = eta gamma_dot = mu P: check the momentum flux from the reactions
+    gamma_dot, V = _case(0.5)
+    disc = _disc("pnas2013", V)
+    res = _solve_from_off_yield_start(disc, gamma_dot)
+    Ru, _ = forms.residual(disc, res.u, res.s)
+    # R_u[phi] = int eta V du/dz dphi/dz: at the top node the reaction is tau (force per
+    # area, Pa) and at the bottom node -tau
+    z = disc.basis.doflocs[0]
+    top, bot = int(np.argmax(z)), int(np.argmin(z))
+    assert Ru[top] == pytest.approx(0.5 * P_TOP, rel=1e-7)
+    assert Ru[bot] == pytest.approx(-0.5 * P_TOP, rel=1e-7)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "package bug: forms.residual_scale assembles the fluidity scale from |f|, which vanishes at "
+    "a homogeneous solution, so ||R_s||/||A_s|| = 1 and solve_coupled never reports "
+    "convergence on uniform shear (it raises SolverError after the monotonicity test fails "
+    "on round-off steps); pnas2013 additionally starts on the mu = mu_s root"))
+@pytest.mark.parametrize("form", FORM_LIST)
+def test_uniform_shear_default_solve_converges(form):
+    gamma_dot, V = _case(0.5)
+    disc = _disc(form, V)
+    res = solver.solve_coupled(disc)
+    assert res.converged
+    _check_homogeneous(disc, res.u, res.s, gamma_dot, 0.5)
+
+
+@pytest.mark.xfail(strict=True, reason=(
+    "package bug: solver.initial_guess sets g0 = max(speed)/(mu_s L), which in a uniform "
+    "column is exactly mu = mu_s, a degenerate root of the pnas2013 form "
+    "(|mu - mu_s| (g - g_loc) = 0 for any g); the solve stays at mu = mu_s"))
+def test_uniform_shear_default_start_finds_the_local_branch_pnas2013():
+    gamma_dot, V = _case(0.5)
+    disc = _disc("pnas2013", V)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NonConvergenceWarning)
+        res = solver.solve_coupled(disc, SolverOptions(raise_on_failure=False))
+    mu = np.asarray(forms.quad_state(disc, res.u, res.s).mu)
+    np.testing.assert_allclose(mu, _mu_exact(gamma_dot), rtol=1e-6)
