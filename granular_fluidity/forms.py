@@ -32,8 +32,10 @@ Guards (named parameters of :class:`Guards`, documented there):
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
+import scipy.sparse as sp
 from skfem import Basis, BilinearForm, LinearForm, asm
 from skfem.helpers import dot, grad
 
@@ -71,13 +73,39 @@ class Discretization:
         """Number of nodes (each carries one u and one s unknown)."""
         return self.basis.N
 
+    @cached_property
+    def interpolation(self) -> tuple:
+        """Sparse operators (values, then one per gradient component) mapping nodal values to
+        quadrature points, shape ``(nelems * nqp, N)``; built once per discretization."""
+        b = self.basis
+        nel, nq = b.nelems, b.X.shape[-1]
+        rows = np.arange(nel * nq)
+        nloc = b.element_dofs.shape[0]
+
+        def op(get):
+            data = np.concatenate([get(b.basis[i][0]).ravel() for i in range(nloc)])
+            cols = np.concatenate([np.repeat(b.element_dofs[i], nq) for i in range(nloc)])
+            return sp.csr_matrix((data, (np.tile(rows, nloc), cols)), shape=(nel * nq, b.N))
+
+        dim = b.mesh.p.shape[0]
+        return (op(lambda f: f.value),) + tuple(op(lambda f, k=k: f.grad[k]) for k in range(dim))
+
+    def to_quadrature(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(value, grad)`` of the nodal field ``x`` at the quadrature points."""
+        ops = self.interpolation
+        shape = self.P.shape
+        val = (ops[0] @ x).reshape(shape)
+        grad_ = np.stack([(B @ x).reshape(shape) for B in ops[1:]])
+        return val, grad_
+
 
 @dataclass
 class QuadState:
     """Quadrature-point quantities of one iterate."""
 
-    U: object
-    S: object
+    gu: np.ndarray
+    s: np.ndarray
+    gs: np.ndarray
     gnorm: np.ndarray
     g: np.ndarray
     ge: np.ndarray
@@ -91,40 +119,38 @@ class QuadState:
 
 def quad_state(disc: Discretization, u: np.ndarray, s: np.ndarray) -> QuadState:
     """Interpolate the iterate to quadrature points and evaluate the rheology there."""
-    b = disc.basis
-    U = b.interpolate(u)
-    S = b.interpolate(s)
-    gu = np.asarray(U.grad)
+    gu = disc.to_quadrature(u)[1]
+    sv, gs = disc.to_quadrature(s)
     gnorm = np.sqrt(np.sum(gu * gu, axis=0) + disc.grad_eps ** 2)
     with np.errstate(over="ignore", under="ignore"):
-        g = np.exp(np.asarray(S.value))
+        g = np.exp(sv)
     ge = g + disc.g_floor
     eta = disc.P / ge
     gamma_dot = disc.speed * gnorm
     mu = gamma_dot / ge
     f, df_ds, df_dmu = source_over_g(disc.form, g, mu, disc.P, disc.material, disc.d)
-    return QuadState(U, S, gnorm, g, ge, eta, gamma_dot, mu, f, df_ds, df_dmu)
+    return QuadState(gu, sv, gs, gnorm, g, ge, eta, gamma_dot, mu, f, df_ds, df_dmu)
 
 
 @LinearForm
 def _momentum_residual(v, w):
-    return w["c"] * dot(grad(w["u"]), grad(v))
+    return w["c"] * dot(w["gu"], grad(v))
 
 
 @LinearForm
 def _momentum_abs(v, w):
-    return np.abs(w["c"] * dot(grad(w["u"]), grad(v)))
+    return np.abs(w["c"] * dot(w["gu"], grad(v)))
 
 
 @LinearForm
 def _fluidity_residual(v, w):
-    gs = grad(w["s"])
+    gs = w["gs"]
     return w["wf"] * (w["a2"] * (dot(gs, grad(v)) - dot(gs, gs) * v) + w["f"] * v)
 
 
 @LinearForm
 def _fluidity_abs(v, w):
-    gs = grad(w["s"])
+    gs = w["gs"]
     return w["wf"] * (w["a2"] * (np.abs(dot(gs, grad(v))) + dot(gs, gs) * np.abs(v))
                       + np.abs(w["f"] * v))
 
@@ -148,7 +174,7 @@ def _value_test_times_grad(u, v, w):
 
 @BilinearForm
 def _fluidity_ss(u, v, w):
-    gs = grad(w["s"])
+    gs = w["gs"]
     return w["wf"] * (w["a2"] * (dot(grad(u), grad(v)) - 2.0 * dot(gs, grad(u)) * v)
                       + w["c"] * u * v)
 
@@ -161,8 +187,8 @@ def residual(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | 
     """Assemble the residual vectors ``(R_u, R_s)`` (all nodes, Dirichlet rows included)."""
     q = quad_state(disc, u, s) if q is None else q
     b = disc.basis
-    Ru = asm(_momentum_residual, b, u=q.U, c=q.eta * disc.w_m)
-    Rs = asm(_fluidity_residual, b, s=q.S, wf=disc.w_f, a2=_a2(disc), f=q.f)
+    Ru = asm(_momentum_residual, b, gu=q.gu, c=q.eta * disc.w_m)
+    Rs = asm(_fluidity_residual, b, gs=q.gs, wf=disc.w_f, a2=_a2(disc), f=q.f)
     return Ru, Rs
 
 
@@ -171,8 +197,8 @@ def residual_scale(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadSt
     the absolute values of the integrands. Used for the relative-residual test."""
     q = quad_state(disc, u, s) if q is None else q
     b = disc.basis
-    Au = asm(_momentum_abs, b, u=q.U, c=q.eta * disc.w_m)
-    As = asm(_fluidity_abs, b, s=q.S, wf=disc.w_f, a2=_a2(disc), f=q.f)
+    Au = asm(_momentum_abs, b, gu=q.gu, c=q.eta * disc.w_m)
+    As = asm(_fluidity_abs, b, gs=q.gs, wf=disc.w_f, a2=_a2(disc), f=q.f)
     return Au, As
 
 
@@ -190,10 +216,10 @@ def jacobian(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | 
         Juu = asm(_diffusion, b, c=q.eta * disc.w_m)
     if blocks in ("all", "ss"):
         dmu_ds = -q.mu * q.g / q.ge
-        Jss = asm(_fluidity_ss, b, s=q.S, wf=disc.w_f, a2=_a2(disc),
+        Jss = asm(_fluidity_ss, b, gs=q.gs, wf=disc.w_f, a2=_a2(disc),
                   c=q.df_ds + q.df_dmu * dmu_ds)
     if blocks == "all":
-        gu = np.asarray(q.U.grad)
+        gu = q.gu
         deta_ds = -disc.P * q.g / (q.ge * q.ge)
         Jus = asm(_grad_test_times_value, b, vec=(deta_ds * disc.w_m) * gu)
         # d mu / d grad u = speed * grad u / (|grad u| g_e)
