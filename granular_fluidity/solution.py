@@ -182,7 +182,8 @@ class Solution:
         """Scalar results and inputs as a JSON-ready dict (SI units, stated per key)."""
         out = {"converged": self.converged, "message": self.message, "iterations": self.iterations,
                "wall_time_s": self.wall_time, "nodes": int(self.disc.N),
-               "residual_history": self.residual_history}
+               "residual_history": self.residual_history,
+               "coarse_levels": list(getattr(self.result, "levels", []))}
         out.update({k: v for k, v in self.params.items()})
         if self.cell is not None:
             fit = self.fit_erf()

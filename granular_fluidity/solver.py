@@ -306,14 +306,22 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
 
     for sweep in range(opt.picard_sweeps):
         u = _solve_u(sysm, u, s)
-        s_new, ok, msg, h = _nmt_newton(
-            eval_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30, lambda_min=opt.lambda_min,
-            check_residual=lambda x, R: (0.0,), verbose=False, label=f"picard {sweep}",
-            max_step=opt.max_step)
+        try:
+            s_new, ok, msg, h = _nmt_newton(
+                eval_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
+                lambda_min=opt.lambda_min, check_residual=lambda x, R: (0.0,), verbose=False,
+                label=f"picard {sweep}", max_step=opt.max_step)
+        except SolverError as err:  # keep the last finite iterate of the sweep
+            s_new, msg, h = err.x, str(err), err.history
         picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg})
         s = s_new
     if opt.picard_sweeps:
         u = _solve_u(sysm, u, s)
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
+        msg = "the Picard start produced non-finite values"
+        if opt.raise_on_failure:
+            raise SolverError(msg, [], (u, s))
+        raise SolverError(msg + " (no finite iterate to return)", [], None)
 
     u_base = u.copy()
 
