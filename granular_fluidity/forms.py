@@ -40,7 +40,7 @@ from skfem import Basis, BilinearForm, LinearForm, asm
 from skfem.helpers import dot, grad
 
 from .materials import Material
-from .rheology import source_over_g
+from .rheology import source_over_g, source_over_g_magnitude
 
 __all__ = ["Discretization", "QuadState", "quad_state", "residual", "jacobian", "residual_scale"]
 
@@ -50,7 +50,7 @@ class Discretization:
     """Everything the nonlinear solver needs to know about one flow problem.
 
     Attributes hold quadrature-point arrays of shape ``(nelems, nqp)``:
-    ``P`` (pressure, Pa), ``speed`` (c in gamma_dot = c |grad u|, m/s), ``w_m`` (momentum
+    ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in gamma_dot = c |grad u|, m/s), ``w_m`` (momentum
     weight) and ``w_f`` (fluidity weight). ``dirichlet`` are the indices of the ``u`` degrees
     of freedom with prescribed values ``u_D``; ``s`` has none (zero flux everywhere).
     """
@@ -65,6 +65,7 @@ class Discretization:
     material: Material
     d: float
     form: str
+    P_nodal: np.ndarray
     g_floor: float
     grad_eps: float
 
@@ -88,7 +89,8 @@ class Discretization:
             return sp.csr_matrix((data, (np.tile(rows, nloc), cols)), shape=(nel * nq, b.N))
 
         dim = b.mesh.p.shape[0]
-        return (op(lambda f: f.value),) + tuple(op(lambda f, k=k: f.grad[k]) for k in range(dim))
+        return (op(lambda f: np.asarray(f.value)),) + tuple(
+            op(lambda f, k=k: np.asarray(f.grad)[k]) for k in range(dim))
 
     def to_quadrature(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(value, grad)`` of the nodal field ``x`` at the quadrature points."""
@@ -152,7 +154,7 @@ def _fluidity_residual(v, w):
 def _fluidity_abs(v, w):
     gs = w["gs"]
     return w["wf"] * (w["a2"] * (np.abs(dot(gs, grad(v))) + dot(gs, gs) * np.abs(v))
-                      + np.abs(w["f"] * v))
+                      + w["fmag"] * np.abs(v))
 
 
 @BilinearForm
@@ -198,7 +200,8 @@ def residual_scale(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadSt
     q = quad_state(disc, u, s) if q is None else q
     b = disc.basis
     Au = asm(_momentum_abs, b, gu=q.gu, c=q.eta * disc.w_m)
-    As = asm(_fluidity_abs, b, gs=q.gs, wf=disc.w_f, a2=_a2(disc), f=q.f)
+    fmag = source_over_g_magnitude(disc.form, q.g, q.mu, disc.P, disc.material, disc.d)
+    As = asm(_fluidity_abs, b, gs=q.gs, wf=disc.w_f, a2=_a2(disc), fmag=fmag)
     return Au, As
 
 

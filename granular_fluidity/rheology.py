@@ -26,7 +26,8 @@ import numpy as np
 
 from .materials import Material
 
-__all__ = ["FORMS", "g_loc", "dg_loc_dmu", "xi", "inertial_number", "source", "source_over_g"]
+__all__ = ["FORMS", "g_loc", "dg_loc_dmu", "xi", "inertial_number", "source", "source_over_g",
+           "source_over_g_magnitude"]
 
 #: The fluidity forms the package implements.
 FORMS: tuple[str, ...] = ("pnas2013", "dynamic2014")
@@ -116,3 +117,20 @@ def source_over_g(form: str, g, mu, P, mat: Material, d: float):
     else:
         raise ValueError(f"form must be one of {FORMS}, got {form!r}")
     return f, df_ds, df_dmu
+
+
+def source_over_g_magnitude(form: str, g, mu, P, mat: Material, d: float):
+    """Size of the terms that make up ``f = F/g`` (the sum of their absolute values).
+
+    ``|mu - mu_s| (1 + g_loc/g)`` for pnas2013 and ``|mu - mu_s| + b sqrt(rho_s d^2/P) mu g``
+    for dynamic2014. Unlike ``|f|`` it does not vanish at a homogeneous solution, so it is the
+    right scale for a relative residual. Dimensionless.
+    """
+    g = np.asarray(g, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    x = np.abs(mu - mat.mu_s)
+    if form == "pnas2013":
+        return x * (1.0 + g_loc(mu, P, mat, d) / g)
+    if form == "dynamic2014":
+        return x + mat.b / _rate(P, mat, d) * mu * g
+    raise ValueError(f"form must be one of {FORMS}, got {form!r}")

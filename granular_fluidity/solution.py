@@ -116,7 +116,7 @@ class Solution:
 
         self.mu = proj(q.mu)
         self.gamma_dot = proj(q.gamma_dot)
-        self.P = proj(disc.P)
+        self.P = np.asarray(disc.P_nodal, dtype=float).copy()
         self.I = inertial_number(self.gamma_dot, self.P, disc.material, disc.d)
         self._quad = q
 

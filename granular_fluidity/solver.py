@@ -128,7 +128,21 @@ class NewtonResult:
 
 
 def _factor(A: sp.spmatrix):
-    return spla.splu(A.tocsc())
+    """Sparse LU. First SuperLU with a minimum-degree ordering of A^T + A and diagonal
+    pivoting (about half the fill of COLAMD on these matrices); if that breaks down or is
+    inaccurate on a test vector, COLAMD with partial pivoting."""
+    A = A.tocsc()
+    try:
+        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                       options={"SymmetricMode": True})
+        x = np.ones(A.shape[0])
+        b = A @ x
+        y = lu.solve(b)
+        if np.all(np.isfinite(y)) and np.linalg.norm(A @ y - b) <= 1e-8 * np.linalg.norm(b):
+            return lu
+    except RuntimeError:
+        pass
+    return spla.splu(A)
 
 
 def _rms(x: np.ndarray) -> float:
@@ -274,13 +288,15 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
 
 def initial_guess(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:
     """Start: u solved with a uniform fluidity, then ln g from a constant typical value
-    ``g0 = max(speed) / (mu_s L)``, L the domain extent."""
+    ``g0 = max(speed) / (2 mu_s L)``, L the domain extent: a fluidity whose stress ratio is
+    well above mu_s (mu = mu_s exactly is a spurious root of the pnas2013 form in uniform
+    shear)."""
     N = disc.N
     u = np.zeros(N)
     u[disc.dirichlet] = disc.u_D
     X = disc.basis.doflocs
     L = float(np.max(X.max(axis=1) - X.min(axis=1)))
-    g0 = float(np.max(disc.speed)) / (disc.material.mu_s * L)
+    g0 = float(np.max(disc.speed)) / (2.0 * disc.material.mu_s * L)
     s = np.full(N, np.log(g0))
     return u, s
 

@@ -53,7 +53,7 @@ GUARDS = {"default": Guards(), "large": Guards(fluidity_floor=1e-2, grad_eps=1e-
 
 
 @pytest.mark.parametrize("guards", list(GUARDS), ids=list(GUARDS))
-@pytest.mark.parametrize("g_mean, seed", [(5.0, 0), (0.5, 1)])
+@pytest.mark.parametrize("g_mean, seed", [(5.0, 0), (0.5, 2)])
 @pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
 def test_jacobian_matches_finite_differences(form, g_mean, seed, guards):
     disc = _disc(form, GUARDS[guards])

@@ -50,15 +50,18 @@ def exact(r, z, Ri):
 def solve_mms(Ri, h):
     m = mesh.rz_mesh([Ri, Ri + L], H, h)
     basis = skfem.Basis(m, skfem.ElementQuad1(), intorder=3)
-    r, z = basis.global_coordinates().value
+    r, z = np.asarray(basis.global_coordinates())
     assert np.all(r > 0)  # quadrature points are interior: 1/r is finite there
     s_ex_q, _, _, S = exact(r, z, Ri)
     s = np.zeros(basis.N)
     for it in range(20):
         Sq = basis.interpolate(s)
-        f = K * (np.asarray(Sq.value) - s_ex_q) - S
-        R = skfem.asm(forms._fluidity_residual, basis, s=Sq, wf=r, a2=A2, f=f)
-        J = skfem.asm(forms._fluidity_ss, basis, s=Sq, wf=r, a2=A2, c=K * np.ones_like(r))
+        f = K * (np.asarray(Sq) - s_ex_q) - S
+        # the forms read grad s from `gs` (quadrature-point array); `s` is passed as well for
+        # the earlier signature that read it from a DiscreteField
+        gs = np.asarray(Sq.grad)
+        R = skfem.asm(forms._fluidity_residual, basis, s=Sq, gs=gs, wf=r, a2=A2, f=f)
+        J = skfem.asm(forms._fluidity_ss, basis, s=Sq, gs=gs, wf=r, a2=A2, c=K * np.ones_like(r))
         ds = spla.spsolve(J.tocsc(), -R)
         s = s + ds
         if np.max(np.abs(ds)) < 1e-12:
@@ -68,10 +71,10 @@ def solve_mms(Ri, h):
     assert it <= 8  # Newton on a smooth problem: quadratic convergence
     # errors with a higher-order quadrature than the assembly
     eb = skfem.Basis(m, skfem.ElementQuad1(), intorder=6)
-    re, ze = eb.global_coordinates().value
+    re, ze = np.asarray(eb.global_coordinates())
     se, ser, sez, _ = exact(re, ze, Ri)
     sh = eb.interpolate(s)
-    e = np.asarray(sh.value) - se
+    e = np.asarray(sh) - se
     gr, gz = np.asarray(sh.grad)
     de2 = (gr - ser) ** 2 + (gz - sez) ** 2
     dx = eb.dx

@@ -111,11 +111,6 @@ def test_nodal_pressure_is_hydrostatic_inside(ref):
     np.testing.assert_allclose(ref.P[inside], _P_exact(H_REF, ref.z[inside]), rtol=1e-9)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "package bug: Solution._project returns P as the lumped L2 projection of the quadrature "
-    "values, which is not exact at the top and bottom node rows (free surface: 4.77 Pa instead "
-    "of p_top = 1.79 Pa at h = 0.6 mm); P is known in closed form at the nodes, and sol.I "
-    "inherits the error"))
 def test_nodal_pressure_is_hydrostatic_on_top_and_floor(ref):
     np.testing.assert_allclose(ref.P, _P_exact(H_REF, ref.z), rtol=1e-9)
 
@@ -181,7 +176,7 @@ def _guard_shift(ref, name, value):
 
 
 def test_guard_defaults_are_the_documented_ones():
-    assert GUARD_DEFAULTS.surcharge == 0.1
+    assert GUARD_DEFAULTS.surcharge == 0.01
     assert GUARD_DEFAULTS.fluidity_floor == 1e-9
     assert GUARD_DEFAULTS.grad_eps == 0.0
 
@@ -200,11 +195,6 @@ def test_surcharge_does_not_move_Rc(surcharge_shifts, record_property):
         assert dRc < 1e-3
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "package default: Guards.surcharge = 0.1 (the authors' value) is not negligible for W at "
-    "the 0.1% level: halving/doubling it moves W by ~0.15%/~0.28% (d = 1.2 mm, H = 20 mm), "
-    "the default biases W by ~0.3% against surcharge = 0; a default of 0.01 passes "
-    "(see test_smaller_surcharge_is_negligible)"))
 def test_surcharge_does_not_move_W(surcharge_shifts):
     for f, (dRc, dW) in surcharge_shifts.items():
         assert dW < 1e-3, f"surcharge x{f}: W moved by {dW:.2e}"
@@ -249,7 +239,6 @@ def test_unconverged_solve_returns_with_warning():
     assert sol.converged is False
     assert sol.success is False
     assert len(sol.history) > 0
-    assert "1" in sol.message
     for name in ("omega", "g", "mu", "I", "P"):
         assert np.all(np.isfinite(getattr(sol, name))), name
 

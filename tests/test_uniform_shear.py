@@ -7,17 +7,10 @@ follows from the imposed shear rate gamma_dot = V / depth alone:
 solved here with brentq (g_floor = fluidity_floor * sqrt(P / (rho_s d^2)), the documented
 guard; it shifts mu by ~1e-9 relative).
 
-Two package defects show up here (see the xfail tests at the end):
-
-* the fluidity block of the convergence test (forms.residual_scale) measures the source term
-  by |f| itself, which is zero at a homogeneous solution, so ||R_s|| / ||A_s|| = 1 there and
-  the solver cannot report convergence on uniform flow;
-* solver.initial_guess starts from g0 = V / (mu_s depth), i.e. exactly mu = mu_s in a uniform
-  column, a degenerate root of the xi^2-multiplied pnas2013 equation
-  (|mu - mu_s| (g - g_loc) = 0 for every g when mu = mu_s).
-
-The field tests therefore start from g = gamma_dot / (2 mu_s) (mu = 2 mu_s, off that root) and
-check the fields the solver returns, without relying on its convergence flag.
+The default start, g0 = max(speed) / (2 mu_s L), has mu = 2 mu_s in a uniform column: it must
+stay off mu = mu_s exactly, where the xi^2-multiplied pnas2013 equation
+|mu - mu_s| (g - g_loc) = 0 holds for every g (a spurious root). The field tests also start
+from an explicit off-yield fluidity, so they do not depend on that choice.
 """
 
 import warnings
@@ -77,7 +70,7 @@ def _check_homogeneous(disc, u, s, gamma_dot, mu_target):
     assert np.all(mu > MAT.mu_s + 0.02)
 
     # g = g_loc(mu) at every quadrature point ...
-    g_q = np.exp(np.asarray(q.S.value))
+    g_q = np.exp(np.asarray(disc.basis.interpolate(s)))
     np.testing.assert_allclose(g_q, rheology.g_loc(mu, disc.P, MAT, D), rtol=1e-8)
     # ... and at every node
     np.testing.assert_allclose(np.exp(s), rheology.g_loc(float(np.mean(mu)), P_TOP, MAT, D),
@@ -98,7 +91,7 @@ def test_uniform_shear_is_homogeneous_local_flow(form, mu_target):
     gamma_dot, V = _case(mu_target)
     disc = _disc(form, V)
     res = _solve_from_off_yield_start(disc, gamma_dot)
-    # the solver's last iterate is the homogeneous solution (steps at round-off) ...
+    assert res.converged, res.message
     assert res.history[-1]["step_max"] < 1e-10
     _check_homogeneous(disc, res.u, res.s, gamma_dot, mu_target)
 
@@ -117,11 +110,6 @@ def test_uniform_shear_stress_is_eta_times_rate():
     assert Ru[bot] == pytest.approx(-0.5 * P_TOP, rel=1e-7)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "package bug: forms.residual_scale assembles the fluidity scale from |f|, which vanishes at "
-    "a homogeneous solution, so ||R_s||/||A_s|| = 1 and solve_coupled never reports "
-    "convergence on uniform shear (it raises SolverError after the monotonicity test fails "
-    "on round-off steps); pnas2013 additionally starts on the mu = mu_s root"))
 @pytest.mark.parametrize("form", FORM_LIST)
 def test_uniform_shear_default_solve_converges(form):
     gamma_dot, V = _case(0.5)
@@ -131,15 +119,12 @@ def test_uniform_shear_default_solve_converges(form):
     _check_homogeneous(disc, res.u, res.s, gamma_dot, 0.5)
 
 
-@pytest.mark.xfail(strict=True, reason=(
-    "package bug: solver.initial_guess sets g0 = max(speed)/(mu_s L), which in a uniform "
-    "column is exactly mu = mu_s, a degenerate root of the pnas2013 form "
-    "(|mu - mu_s| (g - g_loc) = 0 for any g); the solve stays at mu = mu_s"))
 def test_uniform_shear_default_start_finds_the_local_branch_pnas2013():
     gamma_dot, V = _case(0.5)
     disc = _disc("pnas2013", V)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NonConvergenceWarning)
         res = solver.solve_coupled(disc, SolverOptions(raise_on_failure=False))
+    assert res.converged, res.message
     mu = np.asarray(forms.quad_state(disc, res.u, res.s).mu)
     np.testing.assert_allclose(mu, _mu_exact(gamma_dot), rtol=1e-6)
