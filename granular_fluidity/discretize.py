@@ -69,7 +69,7 @@ def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: fl
     """Discretize ``cell`` with bilinear quadrilaterals of size <= ``h`` (m)."""
     mesh = rz_mesh(cell.breakpoints, cell.H, h)
     basis = Basis(mesh, ElementQuad1(), intorder=intorder)
-    r, z = np.asarray(basis.global_coordinates().value)
+    r, z = np.asarray(basis.global_coordinates())
     gamma = material.bulk_weight(G)
     p_top = guards.surcharge * gamma * d
     P = gamma * (cell.H - z) + p_top
@@ -104,7 +104,7 @@ def discretize_column(depth: float, material: Material, d: float, *, h: float, V
     ``V`` (m/s) and pressing with ``p_top`` (Pa); ``P = p_top + phi rho_s G (depth - z)``."""
     mesh = column_mesh(depth, h)
     basis = Basis(mesh, ElementLineP1(), intorder=intorder)
-    z = np.asarray(basis.global_coordinates().value)[0]
+    z = np.asarray(basis.global_coordinates())[0]
     gamma = material.bulk_weight(G)
     P = p_top + gamma * (depth - z)
     X = basis.doflocs[0]

@@ -89,7 +89,7 @@ class Discretization:
             return sp.csr_matrix((data, (np.tile(rows, nloc), cols)), shape=(nel * nq, b.N))
 
         dim = b.mesh.p.shape[0]
-        return (op(lambda f: np.asarray(f.value)),) + tuple(
+        return (op(lambda f: np.asarray(f)),) + tuple(
             op(lambda f, k=k: np.asarray(f.grad)[k]) for k in range(dim))
 
     def to_quadrature(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
