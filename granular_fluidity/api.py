@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import math
 import warnings
 
-from ._validate import check_choice, check_positive, check_real
+from ._validate import check_choice, check_positive
 from .discretize import Guards, discretize_annular
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
@@ -12,17 +13,51 @@ from .rheology import FORMS
 from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
 
-__all__ = ["solve_cell", "solve_split_bottom", "ShallowLayerWarning"]
+__all__ = ["solve_cell", "solve_split_bottom", "split_bottom_args", "check_cell_args",
+           "ShallowLayerWarning", "MAX_NODES"]
 
 
 class ShallowLayerWarning(UserWarning):
     """The layer is thinner than five grain diameters, outside the paper's range."""
 
 
+#: Largest mesh the solve functions accept (nodes); a larger one is refused as a likely mistake.
+MAX_NODES = 1_000_000
+
+
 def _resolve_h(h: float | None, d: float) -> float:
     if h is None:
         return 0.25 * d
     return check_positive("h", h, unit="m")
+
+
+def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
+                    h: float | None, guards: Guards | None, options: SolverOptions | None,
+                    G: float) -> tuple:
+    """The single validation of :func:`solve_cell`'s arguments (also used by sweeps before
+    anything is solved). Returns ``(d, h, guards, options, G)`` with defaults resolved."""
+    if not isinstance(cell, AnnularCell):
+        raise TypeError(f"cell must be an AnnularCell, got {type(cell).__name__}")
+    d = check_positive("d", d, unit="m")
+    if not isinstance(material, Material):
+        raise TypeError(f"material must be a Material, got {type(material).__name__}")
+    check_choice("form", form, FORMS)
+    h = _resolve_h(h, d)
+    G = check_positive("G", G, unit="m/s^2")
+    if guards is not None and not isinstance(guards, Guards):
+        raise TypeError(f"guards must be a Guards, got {type(guards).__name__}")
+    if options is not None and not isinstance(options, SolverOptions):
+        raise TypeError(f"options must be a SolverOptions, got {type(options).__name__}")
+    bp = cell.breakpoints
+    n_r = 1 + sum(math.ceil((b - a) / h - 1e-9) for a, b in zip(bp[:-1], bp[1:]))
+    nodes = n_r * (1 + math.ceil(cell.H / h - 1e-9))
+    if nodes > MAX_NODES:
+        raise ValueError(f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
+                         f"h = {h!r} m is too small for H = {cell.H!r} m, Ro - Ri = "
+                         f"{cell.Ro - cell.Ri!r} m (d = {d!r} m); use a larger h")
+    guards = Guards() if guards is None else guards
+    options = SolverOptions() if options is None else options
+    return d, h, guards, options, G
 
 
 def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
@@ -41,29 +76,27 @@ def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
     form : {"pnas2013", "dynamic2014"}
         Fluidity equation (see :mod:`granular_fluidity.rheology`).
     h : float, optional
-        Element size in m (default ``0.25 * d``, the paper's resolution).
+        Element size in m (default ``0.25 * d``, the paper's resolution); the mesh may have
+        at most :data:`MAX_NODES` nodes.
     guards : Guards, optional
         Regularizations (top surcharge, fluidity floor, gradient rounding); see :class:`Guards`.
     options : SolverOptions, optional
         Tolerances and iteration limits of the nonlinear solver.
     G : float
-        Gravitational acceleration in m/s^2 (default 9.81), >= 0.
+        Gravitational acceleration in m/s^2 (default 9.81), > 0 (the pressure is hydrostatic).
+
+    Raises
+    ------
+    ValueError, TypeError
+        Bad input, naming the parameter and its allowed range.
+    SolverError
+        The solve failed and ``options.raise_on_failure`` is True (the default).
     """
-    if not isinstance(cell, AnnularCell):
-        raise TypeError(f"cell must be an AnnularCell, got {type(cell).__name__}")
-    d = check_positive("d", d, unit="m")
-    if not isinstance(material, Material):
-        raise TypeError(f"material must be a Material, got {type(material).__name__}")
-    check_choice("form", form, FORMS)
-    h = _resolve_h(h, d)
-    G = check_real("G", G)
-    if G < 0:
-        raise ValueError(f"G must be in [0, inf) m/s^2, got {G!r}")
-    guards = Guards() if guards is None else guards
-    options = SolverOptions() if options is None else options
-    if cell.H / d < 5:
+    d, h, guards, options, G = check_cell_args(cell, d, material, form, h, guards, options, G)
+    if cell.H < 5 * d * (1 - 1e-9):
         warnings.warn(f"H/d = {cell.H / d:.3g} < 5: the layer is only a few grains deep, outside "
                       "the range the paper considers", ShallowLayerWarning, stacklevel=3)
+
     def build(hk: float):
         return discretize_annular(cell, material, d, h=hk, form=form, guards=guards, G=G)
 
@@ -114,10 +147,20 @@ def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e
     Solution
         Fields, ``surface_profile()``, ``fit_erf()``, ``torque()``, ``summary()``, ``save()``.
     """
-    H = check_positive("H", H, unit="m")
-    d = check_positive("d", d, unit="m")
-    cell = split_bottom_cell(H, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega)
-    guards = Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
+    cell, guards = split_bottom_args(H, d, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega, surcharge=surcharge,
+                                     fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     sol = solve_cell(cell, d, material=material, form=form, h=h, guards=guards, options=options)
     sol.params["Rs_m"] = Rs
     return sol
+
+
+def split_bottom_args(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e-3,
+                      Ro: float = 105e-3, Omega: float = 0.16,
+                      surcharge: float = Guards.surcharge,
+                      fluidity_floor: float = Guards.fluidity_floor,
+                      grad_eps: float = Guards.grad_eps) -> tuple[AnnularCell, Guards]:
+    """Validate the split-bottom arguments and build ``(cell, guards)`` (SI units)."""
+    H = check_positive("H", H, unit="m")
+    check_positive("d", d, unit="m")
+    cell = split_bottom_cell(H, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega)
+    return cell, Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)

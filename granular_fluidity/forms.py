@@ -182,7 +182,7 @@ def _fluidity_ss(u, v, w):
 
 
 def _a2(disc: Discretization) -> float:
-    return (disc.material.A * disc.d) ** 2
+    return float(np.square(disc.material.A * disc.d))
 
 
 def residual(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None):

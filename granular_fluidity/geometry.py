@@ -55,7 +55,11 @@ class AnnularCell:
             val = getattr(self, name)
             if val is not None:
                 check_real(name, val)
-        segs = tuple(tuple(s) for s in self.floor) or ((Ri, Ro, None),)
+        try:
+            segs = tuple(tuple(s) for s in self.floor) or ((Ri, Ro, None),)
+        except TypeError:
+            raise TypeError("floor must be a sequence of (r_start, r_end, omega or None), got "
+                            f"{self.floor!r}") from None
         prev = Ri
         for k, seg in enumerate(segs):
             if len(seg) != 3:

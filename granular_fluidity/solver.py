@@ -35,7 +35,7 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from . import forms
-from ._validate import check_choice, check_int, check_positive
+from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
 
 __all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
@@ -107,7 +107,9 @@ class SolverOptions:
         check_int("max_iter", self.max_iter, 1)
         check_int("picard_sweeps", self.picard_sweeps, 0)
         check_int("coarse_levels", self.coarse_levels, 0, 6)
-        check_positive("lambda_min", self.lambda_min)
+        check_range("lambda_min", self.lambda_min, 0.0, 1.0, lo_open=True)
+        check_bool("raise_on_failure", self.raise_on_failure)
+        check_bool("verbose", self.verbose)
         check_positive("max_step", self.max_step)
         check_choice("linear_solver", self.linear_solver, ("direct",))
 
@@ -142,7 +144,10 @@ def _factor(A: sp.spmatrix):
             return lu
     except RuntimeError:
         pass
-    return spla.splu(A)
+    try:
+        return spla.splu(A)
+    except RuntimeError as err:  # exactly singular: reported as a solver failure
+        raise SolverError(f"sparse LU failed: {err}", []) from err
 
 
 def _rms(x: np.ndarray) -> float:
@@ -217,7 +222,10 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
         R, J = evaluate(x, True)
         if not np.all(np.isfinite(R)):
             raise SolverError(f"{label}: residual is not finite at iteration {k}", history, x)
-        lu = _factor(J)
+        try:
+            lu = _factor(J)
+        except SolverError as err:
+            raise SolverError(f"{label}: {err} at iteration {k}", history, x) from err
         dx = -lu.solve(R)
         if not np.all(np.isfinite(dx)):
             raise SolverError(f"{label}: Newton correction is not finite at iteration {k}"
