@@ -150,7 +150,7 @@ def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e
     cell, guards = split_bottom_args(H, d, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega, surcharge=surcharge,
                                      fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     sol = solve_cell(cell, d, material=material, form=form, h=h, guards=guards, options=options)
-    sol.params["Rs_m"] = Rs
+    sol.params["Rs_m"] = Rs  # marks a split-bottom cell: its surface flow is fitted by Eq. 5
     return sol
 
 

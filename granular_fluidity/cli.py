@@ -1,83 +1,508 @@
 """The ``granular-fluidity`` command line.
 
+Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its unit):
+
+* ``split-bottom``  one shallow (or deep, ``--Ri 0``) split-bottom cell (Figs. 1-3)
+* ``deep``          deep split-bottom cells without inner wall, omega_p against H/R_s (Fig. 3)
+* ``annular-shear`` annular shear, the velocity decay from the rotating wall (Fig. 4A)
+* ``linear-shear``  linear shear with gravity under a moving plate (Fig. 4B)
+* ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2)
+
 Lengths on the command line are in millimetres (the help says so); everything inside the
-package is SI.
+package is SI. Each subcommand writes to ``--out DIR`` a JSON summary (units in the key
+names), a PNG and the fields as .vtu (``sweep``: the records JSON, the W-H PNG and one JSON
+per case under ``DIR/cases``).
+
+Exit status: 0 on success, 1 when a solve does not converge, 2 for a user error (a bad flag
+value), with a one-line message on stderr.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
+import time
+import warnings
 from pathlib import Path
 
-__all__ = ["main"]
+__all__ = ["main", "build_parser"]
+
+_PROG = "granular-fluidity"
 
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit status 2, no traceback
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
 
 
-def _common(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--d", type=float, default=1.2, help="grain diameter in mm (default 1.2)")
+class _UserError(Exception):
+    """A bad combination of flag values found after parsing (exit status 2)."""
+
+
+# ------------------------------------------------------------------------------ flag types
+def _number(unit: str, lo: float | None = 0.0, lo_open: bool = True):
+    """An argparse type: a finite float ``> lo`` (``>= lo`` unless ``lo_open``)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number{unit and ' in ' + unit}, "
+                                             f"got {text!r}") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+        if lo is not None and (v < lo or (lo_open and v == lo)):
+            op = ">" if lo_open else ">="
+            raise argparse.ArgumentTypeError(f"must be {op} {lo:g}{unit and ' ' + unit}, "
+                                             f"got {text!r}")
+        return v
+    parse.__name__ = "number"
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+_POS_MM = _number("mm")
+_NONNEG_MM = _number("mm", lo_open=False)
+
+
+def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
+            h_over_d: float | None = 0.25,
+            h_help: str = "element size in grain diameters (default 0.25, the paper's)") -> None:
+    p.add_argument("--d", type=_POS_MM, default=d, metavar="MM",
+                   help=f"grain diameter in mm (default {d:g})")
     p.add_argument("--form", choices=["pnas2013", "dynamic2014"], default="pnas2013",
                    help="fluidity equation (default pnas2013, the paper's)")
-    p.add_argument("--h-over-d", type=float, default=0.25,
-                   help="element size in grain diameters (default 0.25, the paper's)")
-    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--h-over-d", type=_number(""), default=h_over_d, metavar="X", help=h_help)
+    p.add_argument("--max-iter", type=_count, default=max_iter, metavar="N",
+                   help=f"maximum number of Newton iterations per solve (default {max_iter})")
+    p.add_argument("--out", default="out", metavar="DIR",
+                   help="output directory (default ./out)")
     p.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    ap = _Parser(prog="granular-fluidity",
-                 description="Nonlocal granular fluidity model (Henann & Kamrin, PNAS 2013).")
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    sb = sub.add_parser("split-bottom", help="shallow or deep split-bottom cell (Figs. 1-3)")
-    sb.add_argument("--H", type=float, default=20.0, help="fill height in mm (default 20)")
-    sb.add_argument("--Ri", type=float, default=65.0, help="inner wall radius in mm, 0 = none (default 65)")
-    sb.add_argument("--Rs", type=float, default=85.0, help="split radius in mm (default 85)")
-    sb.add_argument("--Ro", type=float, default=105.0, help="outer wall radius in mm (default 105)")
-    sb.add_argument("--Omega", type=float, default=0.16, help="rotation rate in rad/s (default 0.16)")
+    """The argument parser of ``granular-fluidity``."""
+    ap = _Parser(prog=_PROG,
+                 description="Nonlocal granular fluidity model (Henann & Kamrin, PNAS 2013). "
+                             "Lengths in mm, rates in rad/s.")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser,
+                            metavar="SUBCOMMAND")
+
+    sb = sub.add_parser("split-bottom", help="shallow or deep split-bottom cell (Figs. 1-3)",
+                        description="One split-bottom cell: inner wall and floor r < Rs fixed, "
+                                    "outer wall and floor r > Rs rotating at Omega, free top.")
+    sb.add_argument("--H", type=_POS_MM, default=20.0, metavar="MM",
+                    help="fill height in mm (default 20)")
+    sb.add_argument("--Ri", type=_NONNEG_MM, default=65.0, metavar="MM",
+                    help="inner wall radius in mm, 0 = none (default 65)")
+    sb.add_argument("--Rs", type=_POS_MM, default=85.0, metavar="MM",
+                    help="split radius in mm (default 85)")
+    sb.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
+                    help="outer wall radius in mm (default 105)")
+    sb.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
+                    help="rotation rate in rad/s (default 0.16)")
     _common(sb)
+
+    dp = sub.add_parser("deep", help="deep split-bottom cells without inner wall: omega_p vs "
+                                     "H/Rs (Fig. 3)",
+                        description="Split-bottom cells with no inner wall (Ri = 0), one per "
+                                    "fill height; reports omega_p = omega(r=0, z=H).")
+    dp.add_argument("--H", type=_POS_MM, nargs="+", default=[68.0], metavar="MM",
+                    help="fill height(s) in mm (default 68; the paper: 48-78 for Rs = 95, "
+                         "40-52 for Rs = 65)")
+    dp.add_argument("--Rs", type=_POS_MM, default=95.0, metavar="MM",
+                    help="split radius in mm (default 95)")
+    dp.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
+                    help="outer wall radius in mm (default 105)")
+    dp.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
+                    help="rotation rate in rad/s (default 0.16)")
+    _common(dp, max_iter=400)
+
+    an = sub.add_parser("annular-shear", help="annular shear: velocity decay from the rotating "
+                                              "inner wall (Fig. 4A)",
+                        description="Rough inner wall rotating at Omega, rough fixed outer "
+                                    "wall, smooth floor, free top (Losert et al.'s cell).")
+    an.add_argument("--Ri", type=_POS_MM, default=51.0, metavar="MM",
+                    help="inner (rotating) wall radius in mm (default 51)")
+    an.add_argument("--Ro", type=_POS_MM, default=63.0, metavar="MM",
+                    help="outer (fixed) wall radius in mm (default 63)")
+    an.add_argument("--H", type=_POS_MM, default=10.0, metavar="MM",
+                    help="fill height in mm (default 10)")
+    an.add_argument("--Omega", type=_number("rad/s"), default=1e-4, metavar="RAD_S",
+                    help="inner-wall rotation rate in rad/s (default 1e-4, the slow, "
+                         "rate-independent regime)")
+    an.add_argument("--G", type=_number("m/s^2", lo_open=False), default=9.81,
+                    metavar="M_S2", help="gravitational acceleration in m/s^2 (default 9.81)")
+    _common(an, d=0.75)
+
+    ls = sub.add_parser("linear-shear", help="linear shear with gravity under a moving plate "
+                                             "(Fig. 4B)",
+                        description="A planar layer on a fixed rough bottom, sheared by a "
+                                    "rough plate moving at V and pressing with p_top.")
+    ls.add_argument("--depth", type=_POS_MM, default=10.0, metavar="MM",
+                    help="layer depth in mm (default 10, the paper's)")
+    ls.add_argument("--p-top", type=_number("Pa"), default=None, metavar="PA",
+                    help="plate pressure in Pa (default 6.67 phi rho_s G d)")
+    ls.add_argument("--V", type=_number("mm/s"), default=None, metavar="MM_S",
+                    help="plate speed in mm/s (default 1e-3 sqrt(G d), slow flow)")
+    ls.add_argument("--G", type=_number("m/s^2", lo_open=False), default=9.81,
+                    metavar="M_S2", help="gravitational acceleration in m/s^2 (default 9.81; "
+                                         "0 = plane Couette, then --p-top and --V are needed)")
+    _common(ls, d=1.0, h_over_d=None,
+            h_help="element size in grain diameters (default: min(depth/100, 0.25 d), the "
+                   "paper's 100 elements)")
+
+    sw = sub.add_parser("sweep", help="table of shallow split-bottom cells: R_c and W vs H and "
+                                      "d (Fig. 2)",
+                        description="Every (d, H) with H/d >= 5 in a shallow split-bottom "
+                                    "cell; one JSON per case under DIR/cases (a rerun resumes).")
+    sw.add_argument("--d", type=_POS_MM, nargs="+", default=[0.35, 0.8, 1.2, 2.2],
+                    metavar="MM", help="grain diameters in mm (default 0.35 0.8 1.2 2.2)")
+    sw.add_argument("--H", type=_POS_MM, nargs="+", default=[5, 10, 15, 20, 25, 30, 35],
+                    metavar="MM", help="fill heights in mm (default 5 10 ... 35)")
+    sw.add_argument("--Ri", type=_NONNEG_MM, default=65.0, metavar="MM",
+                    help="inner wall radius in mm (default 65)")
+    sw.add_argument("--Rs", type=_POS_MM, default=85.0, metavar="MM",
+                    help="split radius in mm (default 85)")
+    sw.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
+                    help="outer wall radius in mm (default 105)")
+    sw.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
+                    help="rotation rate in rad/s (default 0.16)")
+    sw.add_argument("--form", choices=["pnas2013", "dynamic2014"], default="pnas2013",
+                    help="fluidity equation (default pnas2013, the paper's)")
+    sw.add_argument("--h-over-d", type=_number(""), default=0.25, metavar="X",
+                    help="element size in grain diameters (default 0.25, the paper's)")
+    sw.add_argument("--max-iter", type=_count, default=100, metavar="N",
+                    help="maximum number of Newton iterations per solve (default 100)")
+    sw.add_argument("--workers", type=_count, default=None, metavar="N",
+                    help="worker processes (default: all cores; 1 = in this process)")
+    sw.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     return ap
 
 
+# ------------------------------------------------------------------------------ helpers
+def _check_out(args) -> None:
+    """Refuse an unusable --out before any solve (the directory is made after it)."""
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise _UserError(f"--out {str(out)!r} exists and is not a directory")
+
+
+def _outdir(args) -> Path:
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise _UserError(f"cannot create the output directory {str(out)!r}: {err.strerror}")
+    return out
+
+
+def _options(args, **kw):
+    from . import SolverOptions
+
+    return SolverOptions(verbose=not getattr(args, "quiet", True), max_iter=args.max_iter, **kw)
+
+
+def _write_json(path: Path, obj) -> None:
+    path.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=False))
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, np.generic):
+        return o.item()
+    raise TypeError(f"not JSON serializable: {type(o).__name__}")
+
+
+def _finite(obj):
+    """Replace non-finite floats by None (strict JSON)."""
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
+
+
+def _save_fig(fig, path: Path) -> None:
+    fig.savefig(path, dpi=130, bbox_inches="tight")
+
+
+def _summary_without_fit(sol) -> dict:
+    """Solution.to_dict() without the erf fit (meaningless outside the split-bottom cell)."""
+    out = {"converged": sol.converged, "message": sol.message, "iterations": sol.iterations,
+           "wall_time_s": sol.wall_time, "nodes": int(sol.disc.N),
+           "residual_history": sol.residual_history}
+    out.update(sol.params)
+    return out
+
+
+def _wrote(out: Path, names: list[str]) -> None:
+    print("wrote " + ", ".join(str(out / n) for n in names))
+
+
+# ------------------------------------------------------------------------------ subcommands
 def _split_bottom(args) -> int:
-    from . import SolverOptions, solve_split_bottom
+    from . import solve_split_bottom
     from .plotting import plot_omega_rz
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    _check_out(args)
     d = args.d * 1e-3
     sol = solve_split_bottom(H=args.H * 1e-3, d=d, Ri=args.Ri * 1e-3, Rs=args.Rs * 1e-3,
                              Ro=args.Ro * 1e-3, Omega=args.Omega, form=args.form,
-                             h=args.h_over_d * d, options=SolverOptions(verbose=not args.quiet))
+                             h=args.h_over_d * d, options=_options(args))
     print(sol.summary())
+    out = _outdir(args)
     stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
-    (out / f"{stem}.json").write_text(json.dumps(sol.to_dict(), indent=2))
-    fig = plot_omega_rz(sol)
-    fig.savefig(out / f"{stem}.png", dpi=130, bbox_inches="tight")
+    _write_json(out / f"{stem}.json", _finite(sol.to_dict()))
+    _save_fig(plot_omega_rz(sol), out / f"{stem}.png")
     sol.save(out / f"{stem}.vtu")
     print(f"wrote {out / stem}.json, .png, .vtu")
     return 0
 
 
+def _deep(args) -> int:
+    from .flows import deep_split_bottom_sweep
+    from .plotting import figure_grid, plot_omega_p, plot_omega_rz
+
+    if not args.Rs < args.Ro:
+        raise _UserError(f"--Rs must be below --Ro = {args.Ro:g} mm, got {args.Rs:g}")
+    out = _outdir(args)
+    d = args.d * 1e-3
+    Rs = args.Rs * 1e-3
+    opt = _options(args)
+    points, sols, names = [], [], []
+    stem = f"deep_Rs{args.Rs:g}_d{args.d:g}_{args.form}"
+    n = len(args.H)
+    for k, H in enumerate(args.H, 1):
+        print(f"[{k}/{n}] deep split-bottom cell Rs = {args.Rs:g} mm, H = {H:g} mm "
+              f"(H/Rs = {H / args.Rs:.3f})", flush=True)
+        p, = deep_split_bottom_sweep(Rs, [H * 1e-3], d, Ro=args.Ro * 1e-3, Omega=args.Omega,
+                                     h=args.h_over_d * d, form=args.form, options=opt,
+                                     keep_solutions=True)
+        sol = p.solution
+        print(f"  {sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.1f} s, "
+              f"{sol.disc.N} nodes: omega_p = {p.omega_p:.4f}, torque on the rotating part "
+              f"{p.torque_rotating:.4g} N m", flush=True)
+        vtu = f"{stem}_H{H:g}.vtu"
+        sol.save(out / vtu)
+        names.append(vtu)
+        sols.append(sol)
+        points.append({"Rs_m": p.Rs, "H_m": p.H, "H_over_Rs": p.H_over_Rs,
+                       "omega_p": p.omega_p, "converged": p.converged,
+                       "iterations": p.iterations, "wall_time_s": p.wall_time,
+                       "torque_rotating_Nm": p.torque_rotating, "message": p.message,
+                       "h_m": p.h})
+    print("   H (mm)   H/Rs    omega_p")
+    for q in points:
+        print(f"  {q['H_m'] * 1e3:7.2f}  {q['H_over_Rs']:6.3f}  {q['omega_p']:8.4f}")
+    summary = {"case": "deep_split_bottom", "Ri_m": 0.0, "Rs_m": Rs, "Ro_m": args.Ro * 1e-3,
+               "Omega_rad_s": args.Omega, "d_m": d, "h_m": args.h_over_d * d,
+               "form": args.form, "points": points,
+               "solutions": [_finite(s.to_dict()) for s in sols]}
+    _write_json(out / f"{stem}.json", _finite(summary))
+    ncol = n + (1 if n > 1 else 0)
+    fig, axes = figure_grid(1, ncol, figsize=(5.5 * ncol, 4.6))
+    for ax, sol in zip(axes[0], sols):
+        plot_omega_rz(sol, ax=ax)
+    if n > 1:
+        plot_omega_p(points, ax=axes[0, -1])
+    _save_fig(fig, out / f"{stem}.png")
+    _wrote(out, [f"{stem}.json", f"{stem}.png", *names])
+    return 0
+
+
+def _annular_shear(args) -> int:
+    from .flows import solve_annular_shear
+    from .plotting import plot_annular_shear
+
+    if not args.Ri < args.Ro:
+        raise _UserError(f"--Ro must be above --Ri = {args.Ri:g} mm, got {args.Ro:g}")
+    _check_out(args)
+    d = args.d * 1e-3
+    res = solve_annular_shear(Ri=args.Ri * 1e-3, Ro=args.Ro * 1e-3, H=args.H * 1e-3, d=d,
+                              Omega=args.Omega, form=args.form, h=args.h_over_d * d,
+                              G=args.G, options=_options(args))
+    sol = res.solution
+    print(f"annular shear Ri = {args.Ri:g} mm, Ro = {args.Ro:g} mm, H = {args.H:g} mm, "
+          f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s: {sol.message}, "
+          f"{sol.iterations} Newton iterations, {sol.wall_time:.2f} s")
+    print(f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
+          f"{res.decay_length_surface:.3f} d at the surface")
+    summary = _summary_without_fit(sol)
+    summary.update({"G_m_s2": args.G, "torque_inner_wall_Nm": sol.torque("rotating"),
+                    "decay_length_mid_d": res.decay_length,
+                    "decay_length_surface_d": res.decay_length_surface,
+                    "fit_window_v_over_wall_speed": list(res.fit_window),
+                    "distance_from_inner_wall_mid_d": res.x_mid,
+                    "v_over_wall_speed_mid": res.v_mid,
+                    "distance_from_inner_wall_surface_d": res.x_surface,
+                    "v_over_wall_speed_surface": res.v_surface})
+    out = _outdir(args)
+    stem = f"annular_shear_d{args.d:g}_{args.form}"
+    _write_json(out / f"{stem}.json", _finite(_listify(summary)))
+    _save_fig(plot_annular_shear(res), out / f"{stem}.png")
+    sol.save(out / f"{stem}.vtu")
+    _wrote(out, [f"{stem}.json", f"{stem}.png", f"{stem}.vtu"])
+    return 0
+
+
+def _linear_shear(args) -> int:
+    from .flows import solve_linear_shear
+    from .plotting import plot_linear_shear
+
+    _check_out(args)
+    d = args.d * 1e-3
+    depth = args.depth * 1e-3
+    h = None if args.h_over_d is None else args.h_over_d * d
+    V = None if args.V is None else args.V * 1e-3
+    res = solve_linear_shear(depth, d, p_top=args.p_top, V=V, G=args.G, form=args.form, h=h,
+                             options=_options(args))
+    sol = res.solution
+    print(f"linear shear depth = {args.depth:g} mm, d = {args.d:g} mm, p_top = "
+          f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2: "
+          f"{sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.2f} s")
+    print(f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
+          f"of v/V {res.decay_length:.3f} d")
+    summary = _summary_without_fit(sol)
+    summary.update({"tau_Pa": res.tau, "mu_plate": res.mu_plate,
+                    "decay_length_d": res.decay_length,
+                    "fit_window_v_over_V": list(res.fit_window),
+                    "depth_below_plate_d": res.y, "v_over_V": res.v,
+                    "g_per_s": res.g, "mu": res.mu, "P_Pa": res.P})
+    out = _outdir(args)
+    stem = f"linear_shear_d{args.d:g}_depth{args.depth:g}_{args.form}"
+    _write_json(out / f"{stem}.json", _finite(_listify(summary)))
+    _save_fig(plot_linear_shear(res), out / f"{stem}.png")
+    sol.save(out / f"{stem}.vtu")
+    _wrote(out, [f"{stem}.json", f"{stem}.png", f"{stem}.vtu"])
+    return 0
+
+
+def _listify(d: dict) -> dict:
+    import numpy as np
+
+    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
+
+
+def _progress_bar(done: int, total: int, width: int = 24) -> str:
+    k = round(width * done / max(total, 1))
+    return "[" + "#" * k + "-" * (width - k) + f"] {done}/{total}"
+
+
+def _sweep(args) -> int:
+    from .analysis import scaling_fit, sweep
+    from .plotting import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
+
+    _check_out(args)
+    out = Path(args.out)
+    cases = [{"H": H * 1e-3, "d": d * 1e-3, "h": args.h_over_d * d * 1e-3, "form": args.form,
+              "Ri": args.Ri * 1e-3, "Rs": args.Rs * 1e-3, "Ro": args.Ro * 1e-3,
+              "Omega": args.Omega}
+             for d in args.d for H in args.H if H >= 5.0 * d * (1.0 - 1e-12)]
+    if not cases:
+        raise _UserError("no (d, H) pair with H >= 5 d: give larger --H or smaller --d")
+    if args.max_iter != 100:
+        for c in cases:
+            c["options"] = {"max_iter": args.max_iter}
+    n = len(cases)
+    print(f"sweep: {n} cases (H/d >= 5), h = {args.h_over_d:g} d, form {args.form}; "
+          f"results in {out / 'cases'}", flush=True)
+    t0 = time.perf_counter()
+
+    def progress(done, total, rec):
+        d_mm, H_mm = (rec.get("d_m") or float("nan")) * 1e3, (rec.get("H_m") or float("nan")) * 1e3
+        if rec.get("R_c_m") is not None and rec.get("W_m") is not None:
+            res = (f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
+                   f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}")
+        else:
+            res = "FAILED: " + " ".join(str(rec.get("message", "")).split())[:120]
+        status = "" if rec.get("converged") else " (not converged)"
+        print(f"{_progress_bar(done, total)} d = {d_mm:g} mm, H = {H_mm:g} mm: {res}{status}, "
+              f"{rec.get('wall_time_s') or 0:.1f} s  [{time.perf_counter() - t0:.0f} s elapsed]",
+              flush=True)
+
+    records = sweep(cases, out / "cases", workers=args.workers, progress=progress)
+    out = _outdir(args)
+    Ri = args.Ri * 1e-3
+    for r in records:  # the paper leaves out the cases whose band reaches the inner wall
+        if r.get("R_c_m") is not None and r.get("W_m") is not None:
+            r["band_reaches_inner_wall"] = bool(r["R_c_m"] - 2.0 * r["W_m"] < Ri)
+    fit = scaling_fit([r for r in records if not r.get("band_reaches_inner_wall")])
+    fits = [{"d_m": d, **f} for d, f in fit["per_d"].items()]
+    ok = sum(1 for r in records if r.get("converged"))
+    print(f"{ok}/{len(records)} converged")
+    print("   d (mm)  H (mm)   R_c (mm)   W (mm)    W/d    H/d")
+    for r in records:
+        if r.get("W_m") is None:
+            continue
+        note = "  band reaches the inner wall: not plotted" if r["band_reaches_inner_wall"] else ""
+        print(f"  {r['d_m'] * 1e3:7.3g} {r['H_m'] * 1e3:7.3g}  {r['R_c_m'] * 1e3:9.3f} "
+              f"{r['W_m'] * 1e3:8.3f} {r['W_m'] / r['d_m']:6.2f} {r['H_m'] / r['d_m']:6.2f}{note}")
+    if fit["all"]["alpha"] is not None:
+        print(f"W/d = {fit['all']['prefactor']:.3f} (H/d)^{fit['all']['alpha']:.3f} "
+              f"over the {fit['all']['n']} plotted cases (the paper: roughly 2/3)")
+    stem = f"sweep_{args.form}_h{args.h_over_d:g}d"
+    _write_json(out / f"{stem}.json", _finite({"records": records,
+                                               "power_law_W_over_d_vs_H_over_d":
+                                                   {"all": fit["all"], "per_d": fits}}))
+    fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
+    plot_W_vs_H(records, ax=axes[0, 0])
+    plot_W_over_d_loglog(records, ax=axes[0, 1])
+    _save_fig(fig, out / f"{stem}_W_vs_H.png")
+    _wrote(out, [f"{stem}.json", f"{stem}_W_vs_H.png", "cases/"])
+    return 0 if ok == len(records) else 1
+
+
+_COMMANDS = {"split-bottom": _split_bottom, "deep": _deep, "annular-shear": _annular_shear,
+             "linear-shear": _linear_shear, "sweep": _sweep}
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    print(f"{_PROG}: warning: {_one_line(message) if isinstance(message, Warning) else message}",
+          file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``granular-fluidity`` console script."""
+    """Entry point of the ``granular-fluidity`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
     from .solver import SolverError
 
-    try:
-        if args.command == "split-bottom":
-            return _split_bottom(args)
-    except (ValueError, TypeError) as err:
-        print(f"granular-fluidity: error: {err}", file=sys.stderr)
-        return 2
-    except SolverError as err:
-        print(f"granular-fluidity: the solve did not converge: {err}", file=sys.stderr)
-        return 1
-    return 2
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return _COMMANDS[args.command](args)
+        except _UserError as err:
+            print(f"{_PROG}: error: {_one_line(err)}", file=sys.stderr)
+            return 2
+        except (ValueError, TypeError) as err:  # from the package, whose values are SI
+            print(f"{_PROG}: error: {_one_line(err)} (values in SI units: lengths in m)",
+                  file=sys.stderr)
+            return 2
+        except SolverError as err:
+            print(f"{_PROG}: the solve did not converge: {_one_line(err)}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print(f"{_PROG}: interrupted", file=sys.stderr)
+            return 130
 
 
 if __name__ == "__main__":

@@ -1,63 +1,461 @@
-"""Figures in the style of the paper. Each function takes precomputed solutions and returns a
-matplotlib Figure (nothing is solved here)."""
+"""Figures in the style of the paper (Henann & Kamrin, PNAS 2013, Figs. 1-4).
+
+Each function draws one panel from precomputed results (nothing is solved here) and returns
+the matplotlib :class:`~matplotlib.figure.Figure`. Pass ``ax=`` to draw into an existing axes
+(several panels in one figure, see :func:`figure_grid`); otherwise a new figure is made.
+
+Figures are built with :class:`matplotlib.figure.Figure` directly, not through ``pyplot``: no
+GUI backend is touched, no global figure list grows, and the functions work the same in a
+script, a test, a notebook (``display(fig)``) or a headless server. Save with
+``fig.savefig(path)``.
+
+Inputs
+------
+* r-z contours take annular-cell :class:`~granular_fluidity.Solution` objects; surface flows
+  and the erf collapse take Solutions or light surface-flow dicts (``r_m``, ``omega``, optional
+  ``R_c_m``, ``W_m``, ``H_m``; see :func:`surface_flow_item`).
+* The scaling panels (R_c and W against H) take *records*: dicts such as
+  :meth:`Solution.to_dict` gives (``d_m``, ``H_m``, ``R_c_m``, ``W_m``, optional ``Rs_m`` and
+  ``converged``) or the benchmark JSON rows (``d_mm``, ``H_mm``, ``R_c_mm``, ``W_mm``).
+  Solutions are accepted too. Records that did not converge, lack R_c/W or are flagged
+  ``band_reaches_inner_wall`` are skipped (see :func:`records_by_d`).
+* omega_p takes deep split-bottom points (:class:`~granular_fluidity.flows.DeepSplitBottomPoint`,
+  anything with ``Rs``, ``H``, ``omega_p`` in m), records with ``Rs_m``, ``H_m``, ``omega_p``,
+  deep-cell Solutions, or a dict ``{Rs: [points]}`` as
+  :func:`~granular_fluidity.flows.paper_deep_sweeps` returns.
+* The shear panels take :class:`~granular_fluidity.flows.AnnularShearResult` and
+  :class:`~granular_fluidity.flows.LinearShearResult` (or anything with the same attributes).
+"""
 
 from __future__ import annotations
 
-from typing import Sequence
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from typing import Any
 
-import matplotlib
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure
+from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
+from matplotlib.tri import Triangulation
+from scipy.special import erf
+
+from .solution import Solution
+
+__all__ = ["figure_grid", "surface_flow_item", "records_by_d", "plot_omega_rz",
+           "plot_surface_flows", "plot_erf_collapse", "plot_Rc_vs_H", "plot_W_vs_H",
+           "plot_W_over_d_loglog", "plot_shallow_scaling", "plot_omega_p", "plot_annular_shear",
+           "plot_linear_shear", "plot_shear_profiles"]
+
+_MM = 1e3
 
 
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from matplotlib.tri import Triangulation  # noqa: E402
-from scipy.special import erf  # noqa: E402
+# ------------------------------------------------------------------------------ helpers
+def figure_grid(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None,
+                **kwargs) -> tuple[Figure, np.ndarray]:
+    """A new figure (not registered with pyplot) with an ``nrows x ncols`` array of axes,
+    always a 2-D array, in constrained layout."""
+    fig = Figure(figsize=figsize or (5.0 * ncols, 4.0 * nrows), layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False, **kwargs)
+    return fig, axes
 
-from .solution import Solution  # noqa: E402
 
-__all__ = ["plot_omega_rz", "plot_surface_flows"]
+def _fig_ax(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
+    if ax is None:
+        fig = Figure(figsize=figsize, layout="constrained")
+        return fig, fig.subplots()
+    return ax.figure, ax
 
 
 def _triangulation(sol: Solution) -> Triangulation:
     t = sol.mesh.t
     tris = np.vstack([t[[0, 1, 2]].T, t[[0, 2, 3]].T])
-    return Triangulation(sol.r * 1e3, sol.z * 1e3, tris)
+    return Triangulation(sol.r * _MM, sol.z * _MM, tris)
 
 
-def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(0.05, 0.95, 10)),
-                  ax=None, title: str | None = None) -> Figure:
-    """Contours of omega in the r-z plane (Figs. 1B/C, 3A-C), axes in mm, equal aspect."""
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(7, 7 * max(sol.cell.H / (sol.cell.Ro - sol.cell.Ri), 0.2) + 1.2))
-    else:
-        fig = ax.figure
+def _need_annular(sol: Any, what: str) -> None:
+    if not isinstance(sol, Solution) or sol.cell is None:
+        raise TypeError(f"{what} needs annular-cell Solutions, got {type(sol).__name__}")
+
+
+def _get(rec: Mapping, base: str) -> float | None:
+    """``rec[base_m]`` in m, else ``rec[base_mm]`` converted to m, else None."""
+    for key, scale in ((f"{base}_m", 1.0), (f"{base}_mm", 1e-3)):
+        v = rec.get(key)
+        if v is not None:
+            try:
+                v = float(v)
+            except (TypeError, ValueError):
+                return None
+            return v * scale if math.isfinite(v) else None
+    return None
+
+
+def _as_record(item: Any) -> dict:
+    if isinstance(item, Solution):
+        fit = item.fit_erf()
+        rec = {"d_m": item.disc.d, "H_m": item.cell.H, "R_c_m": fit.R_c, "W_m": fit.W,
+               "converged": item.converged}
+        if "Rs_m" in item.params:
+            rec["Rs_m"] = item.params["Rs_m"]
+        return rec
+    if isinstance(item, Mapping):
+        return dict(item)
+    raise TypeError(f"a record must be a dict (or a Solution), got {type(item).__name__}")
+
+
+def records_by_d(records: Iterable[Any], *, drop_flagged: bool = True
+                 ) -> dict[float, list[dict]]:
+    """Group usable shallow records by grain size: ``{d (m): [record, ...]}`` sorted by d, each
+    list sorted by H. Each record gets SI values under ``d_m``, ``H_m``, ``R_c_m``, ``W_m``.
+    Records with ``converged`` False or without R_c/W are left out, and so, with
+    ``drop_flagged``, are those flagged ``band_reaches_inner_wall`` (as the benchmark table
+    marks them; the paper leaves such cases out)."""
+    groups: dict[float, list[dict]] = {}
+    for item in records:
+        rec = _as_record(item)
+        if rec.get("converged") is False:
+            continue
+        if drop_flagged and rec.get("band_reaches_inner_wall") is True:
+            continue
+        vals = {k: _get(rec, k) for k in ("d", "H", "R_c", "W")}
+        if any(v is None for v in vals.values()):
+            continue
+        rs = _get(rec, "Rs")
+        out = {f"{k}_m": v for k, v in vals.items()}
+        if rs is not None:
+            out["Rs_m"] = rs
+        key = round(vals["d"], 12)
+        groups.setdefault(key, []).append(out)
+    return {d: sorted(groups[d], key=lambda r: r["H_m"]) for d in sorted(groups)}
+
+
+def _d_label(d: float) -> str:
+    return f"d = {d * _MM:g} mm"
+
+
+# ------------------------------------------------------------------------------ Figs. 1B/C, 3A-C
+def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(0.1, 0.9, 9)),
+                  ax: Axes | None = None, title: str | None = None, cmap: str = "viridis",
+                  colorbar: bool = True) -> Figure:
+    """Contours of omega in the r-z plane (Figs. 1B/C, 3A-C), axes in mm, equal aspect.
+
+    Filled contours (21 levels from 0 to 1) show the flow; black lines at ``levels`` (default
+    0.1, 0.2, ..., 0.9) mark the shear band; the red line on the floor is the rotating part
+    of the bottom and the triangle its split at ``R_s``. Two contour sets are drawn.
+    """
+    _need_annular(sol, "plot_omega_rz")
+    c = sol.cell
+    width = 7.0
+    height = width * max(c.H / max(c.Ro - c.Ri, 1e-12), 0.2) + 1.4
+    fig, ax = _fig_ax(ax, (width, height))
     tri = _triangulation(sol)
-    cf = ax.tricontourf(tri, sol.omega, levels=np.linspace(0, 1, 21), cmap="viridis")
-    ax.tricontour(tri, sol.omega, levels=list(levels), colors="k", linewidths=0.6)
+    om = np.clip(sol.omega, 0.0, 1.0)
+    fill_levels = np.linspace(0, 1, 21)
+    fill_levels[0], fill_levels[-1] = -1e-9, 1 + 1e-9  # cells at exactly 0 or 1 are filled too
+    cf = ax.tricontourf(tri, om, levels=fill_levels, cmap=cmap)
+    ax.tricontour(tri, om, levels=list(levels), colors="k", linewidths=0.6)
     ax.set_aspect("equal")
+    ax.set_xlim(c.Ri * _MM, c.Ro * _MM)
+    ax.set_ylim(0.0, c.H * _MM)
     ax.set_xlabel("r (mm)")
     ax.set_ylabel("z (mm)")
-    fig.colorbar(cf, ax=ax, label=r"$\omega$", shrink=0.8)
-    c = sol.cell
-    ax.set_title(title or f"d = {sol.disc.d*1e3:g} mm, H = {c.H*1e3:g} mm ({sol.disc.form})")
+    Rs = sol.params.get("Rs_m")
+    if Rs is not None:
+        ax.plot([Rs * _MM, c.Ro * _MM], [0, 0], color="tab:red", lw=3, clip_on=False,
+                solid_capstyle="butt")
+        ax.plot([Rs * _MM], [0], marker="^", color="tab:red", ms=8, clip_on=False)
+    if colorbar:
+        fig.colorbar(cf, ax=ax, label=r"$\omega = v_\theta/(r\Omega)$", shrink=0.8,
+                     ticks=np.linspace(0, 1, 6))
+    rs = f", R_s = {Rs * _MM:g} mm" if Rs is not None else ""
+    ax.set_title(title or f"d = {sol.disc.d * _MM:g} mm, H = {c.H * _MM:g} mm{rs}")
     return fig
 
 
-def plot_surface_flows(sols: Sequence[Solution], *, ax=None, fit: bool = True) -> Figure:
-    """Surface flow omega(r, H) of each solution (Fig. 1D), with its erf fit dashed."""
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(6, 4))
-    else:
-        fig = ax.figure
-    for sol in sols:
-        r, om = sol.surface_profile()
-        line, = ax.plot(r * 1e3, om, "o", ms=3, label=f"H = {sol.cell.H*1e3:g} mm")
+# ------------------------------------------------------------------------------ Fig. 1D
+def surface_flow_item(item: Any) -> dict:
+    """The surface flow of ``item`` as ``{"r_m", "omega", "R_c_m", "W_m", "erf_max_misfit",
+    "H_m"}``. ``item`` is an annular-cell :class:`Solution`, or a dict with ``r_m`` and
+    ``omega`` arrays (optionally ``R_c_m``, ``W_m``, ``H_m``; the erf fit is made when R_c or
+    W is missing) -- a light stand-in to keep instead of a whole solution."""
+    if isinstance(item, Solution):
+        _need_annular(item, "a surface flow")
+        r, om = item.surface_profile()
+        f = item.fit_erf()
+        return {"r_m": r, "omega": om, "R_c_m": f.R_c, "W_m": f.W,
+                "erf_max_misfit": f.max_misfit, "H_m": item.cell.H}
+    if isinstance(item, Mapping) and "r_m" in item and "omega" in item:
+        r = np.asarray(item["r_m"], dtype=float)
+        om = np.asarray(item["omega"], dtype=float)
+        k = np.argsort(r)
+        r, om = r[k], om[k]
+        Rc, W = item.get("R_c_m"), item.get("W_m")
+        if Rc is None or W is None:
+            from scipy.optimize import curve_fit
+
+            Rc0 = float(np.interp(0.5, np.maximum.accumulate(om), r))
+            p, _ = curve_fit(lambda x, a, b: 0.5 + 0.5 * erf((x - a) / b), r, om,
+                             p0=[Rc0, 0.1 * (r[-1] - r[0])], maxfev=10000)
+            Rc, W = float(p[0]), abs(float(p[1]))
+        misfit = float(np.max(np.abs(0.5 + 0.5 * erf((r - Rc) / W) - om)))
+        return {"r_m": r, "omega": om, "R_c_m": float(Rc), "W_m": float(W),
+                "erf_max_misfit": misfit, "H_m": item.get("H_m")}
+    raise TypeError("a surface flow must be an annular-cell Solution or a dict with 'r_m' and "
+                    f"'omega', got {type(item).__name__}")
+
+
+def plot_surface_flows(sols: Sequence[Any], *, ax: Axes | None = None,
+                       fit: bool = True) -> Figure:
+    """Surface flow omega(r, z = H) of each solution (Fig. 1D), nodal values as markers and
+    the erf fit (Eq. 5) dashed: ``len(sols)`` lines, twice that with ``fit``. Items are
+    Solutions or surface-flow dicts (see :func:`surface_flow_item`)."""
+    fig, ax = _fig_ax(ax, (6.0, 4.0))
+    for item in sols:
+        sf = surface_flow_item(item)
+        r, om = sf["r_m"], sf["omega"]
+        label = f"H = {sf['H_m'] * _MM:g} mm" if sf.get("H_m") is not None else None
+        line, = ax.plot(r * _MM, om, "o", ms=3, label=label)
         if fit:
-            f = sol.fit_erf()
             rr = np.linspace(r[0], r[-1], 400)
-            ax.plot(rr * 1e3, 0.5 + 0.5 * erf((rr - f.R_c) / f.W), "--", color=line.get_color(), lw=1)
+            ax.plot(rr * _MM, 0.5 + 0.5 * erf((rr - sf["R_c_m"]) / sf["W_m"]), "--",
+                    color=line.get_color(), lw=1)
     ax.set_xlabel("r (mm)")
     ax.set_ylabel(r"$\omega(r, z=H)$")
-    ax.legend()
+    ax.set_ylim(-0.05, 1.05)
+    if any(line.get_label() and not line.get_label().startswith("_") for line in ax.lines):
+        ax.legend(fontsize="small")
+    ax.set_title("surface flows" + (" (dashed: erf fit, Eq. 5)" if fit else ""),
+                 fontsize="medium")
+    return fig
+
+
+# ------------------------------------------------------------------------------ Fig. 2A
+def plot_erf_collapse(sols: Sequence[Any], *, ax: Axes | None = None,
+                      lam_range: tuple[float, float] = (-3.0, 3.0)) -> Figure:
+    """All surface flows against ``lambda = (r - R_c)/W`` (each with its own erf fit) and
+    Eq. 5, ``omega = 1/2 + 1/2 erf(lambda)``, in green (Fig. 2A). Draws ``len(sols) + 1`` lines
+    (markers for the simulations, the curve last). The largest misfit is in the legend.
+    Items are Solutions or surface-flow dicts (see :func:`surface_flow_item`)."""
+    fig, ax = _fig_ax(ax, (6.0, 4.5))
+    worst = 0.0
+    for item in sols:
+        sf = surface_flow_item(item)
+        worst = max(worst, sf["erf_max_misfit"])
+        lam = (sf["r_m"] - sf["R_c_m"]) / sf["W_m"]
+        ax.plot(lam, sf["omega"], ".", ms=3, alpha=0.8, zorder=3)
+    lam = np.linspace(*lam_range, 400)
+    ax.plot(lam, 0.5 + 0.5 * erf(lam), "-", color="tab:green", lw=1.5, zorder=2,
+            label=r"Eq. 5: $\frac{1}{2} + \frac{1}{2}\,\mathrm{erf}(\lambda)$")
+    ax.set_xlim(*lam_range)
+    ax.set_ylim(-0.05, 1.05)
+    ax.set_xlabel(r"$\lambda = (r - R_c)/W$")
+    ax.set_ylabel(r"$\omega(r, z=H)$")
+    ax.legend(loc="upper left", fontsize="small",
+              title=f"{len(sols)} flows, largest misfit {worst:.3g}", title_fontsize="small")
+    return fig
+
+
+def plot_Rc_vs_H(records: Iterable[Any], *, Rs: float | None = None, ax: Axes | None = None,
+                 drop_flagged: bool = True) -> Figure:
+    """Shear-zone centre R_c against fill height H, one marker set per grain size, with the
+    experimental law ``(R_s - R_c)/R_s = (H/R_s)^(5/2)`` (Fig. 2A inset). ``Rs`` (m) defaults
+    to the records' ``Rs_m`` or else 85 mm. Draws ``n_d + 1`` lines. ``drop_flagged``: see
+    :func:`records_by_d`."""
+    groups = records_by_d(records, drop_flagged=drop_flagged)
+    if Rs is None:
+        found = [r["Rs_m"] for g in groups.values() for r in g if "Rs_m" in r]
+        Rs = found[0] if found else 85e-3
+    fig, ax = _fig_ax(ax, (5.0, 4.0))
+    Hmax = 0.0
+    for d, recs in groups.items():
+        H = np.array([r["H_m"] for r in recs])
+        Rc = np.array([r["R_c_m"] for r in recs])
+        Hmax = max(Hmax, float(H.max()))
+        ax.plot(H * _MM, Rc * _MM, "o", ms=4, label=_d_label(d))
+    HH = np.linspace(0.0, max(Hmax * 1.1, 0.4 * Rs), 200)
+    ax.plot(HH * _MM, Rs * (1.0 - (HH / Rs) ** 2.5) * _MM, "k-", lw=1,
+            label=r"$(R_s - R_c)/R_s = (H/R_s)^{5/2}$")
+    ax.set_xlabel("H (mm)")
+    ax.set_ylabel(r"$R_c$ (mm)")
+    ax.legend(fontsize="small")
+    return fig
+
+
+# ------------------------------------------------------------------------------ Fig. 2B
+def plot_W_vs_H(records: Iterable[Any], *, ax: Axes | None = None,
+                drop_flagged: bool = True) -> Figure:
+    """Shear-zone width W against H, one line per grain size (Fig. 2B): ``n_d`` lines.
+    ``drop_flagged``: see :func:`records_by_d`."""
+    fig, ax = _fig_ax(ax, (5.0, 4.0))
+    for d, recs in records_by_d(records, drop_flagged=drop_flagged).items():
+        H = np.array([r["H_m"] for r in recs])
+        W = np.array([r["W_m"] for r in recs])
+        ax.plot(H * _MM, W * _MM, "o-", ms=4, label=_d_label(d))
+    ax.set_xlabel("H (mm)")
+    ax.set_ylabel("W (mm)")
+    ax.set_xlim(left=0)
+    ax.set_ylim(bottom=0)
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_W_over_d_loglog(records: Iterable[Any], *, slope: float = 2.0 / 3.0,
+                         ax: Axes | None = None, drop_flagged: bool = True) -> Figure:
+    """``W/d`` against ``H/d`` on log-log axes, one marker set per grain size, with a reference
+    power law of exponent ``slope`` (default 2/3) through the data's geometric centre (Fig. 2B
+    inset). Draws ``n_d + 1`` lines. ``drop_flagged``: see :func:`records_by_d`."""
+    fig, ax = _fig_ax(ax, (5.0, 4.0))
+    xs, ys = [], []
+    for d, recs in records_by_d(records, drop_flagged=drop_flagged).items():
+        x = np.array([r["H_m"] / d for r in recs])
+        y = np.array([r["W_m"] / d for r in recs])
+        xs.append(x)
+        ys.append(y)
+        ax.plot(x, y, "o", ms=4, label=_d_label(d))
+    if xs:
+        x, y = np.concatenate(xs), np.concatenate(ys)
+        lx, ly = np.log(x), np.log(y)
+        xx = np.geomspace(x.min() / 1.3, x.max() * 1.3, 50)
+        ax.plot(xx, np.exp(ly.mean() + slope * (np.log(xx) - lx.mean())), "k--", lw=1,
+                label=f"slope {slope:.3g}")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    for axis in (ax.xaxis, ax.yaxis):
+        axis.set_major_locator(LogLocator(subs=(1.0, 2.0, 5.0)))
+        axis.set_major_formatter(ScalarFormatter())
+        axis.set_minor_formatter(NullFormatter())
+    ax.set_xlabel("H/d")
+    ax.set_ylabel("W/d")
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_shallow_scaling(sols: Sequence[Solution], records: Iterable[Any] | None = None, *,
+                         Rs: float | None = None) -> Figure:
+    """Fig. 2 as four panels: (a) erf collapse of ``sols``, (b) R_c vs H, (c) W vs H,
+    (d) W/d vs H/d log-log. ``records`` default to the records of ``sols``."""
+    records = list(sols) if records is None else list(records)
+    fig, axes = figure_grid(2, 2, figsize=(11, 8.5))
+    plot_erf_collapse(sols, ax=axes[0, 0])
+    plot_Rc_vs_H(records, Rs=Rs, ax=axes[0, 1])
+    plot_W_vs_H(records, ax=axes[1, 0])
+    plot_W_over_d_loglog(records, ax=axes[1, 1])
+    for a, t in zip(axes.flat, "abcd"):
+        a.set_title(f"({t})", loc="left")
+    return fig
+
+
+# ------------------------------------------------------------------------------ Fig. 3D
+def _deep_items(points: Any) -> list[tuple[float, float, float]]:
+    """(Rs, H, omega_p) in m for each usable item."""
+    if isinstance(points, Mapping) and all(isinstance(v, (list, tuple)) for v in points.values()):
+        items = [p for v in points.values() for p in v]
+    else:
+        items = list(points)
+    out = []
+    for p in items:
+        if isinstance(p, Solution):
+            Rs, H, om, ok = p.params.get("Rs_m"), p.cell.H, p.omega_p, p.converged
+        elif isinstance(p, Mapping):
+            Rs, H, om, ok = _get(p, "Rs"), _get(p, "H"), p.get("omega_p"), p.get("converged", True)
+        else:
+            Rs, H, om = p.Rs, p.H, p.omega_p
+            ok = getattr(p, "converged", True)
+        if not ok or Rs is None or H is None or om is None or not math.isfinite(float(om)):
+            continue
+        out.append((float(Rs), float(H), float(om)))
+    return out
+
+
+def plot_omega_p(points: Any, *, ax: Axes | None = None) -> Figure:
+    """Rotation of the top centre point ``omega_p = omega(0, H)`` against ``H/R_s``, one line
+    per split radius (Fig. 3D): ``n_Rs`` lines. Failed points are skipped."""
+    fig, ax = _fig_ax(ax, (5.0, 4.0))
+    groups: dict[float, list[tuple[float, float]]] = {}
+    for Rs, H, om in _deep_items(points):
+        groups.setdefault(round(Rs, 12), []).append((H / Rs, om))
+    for Rs in sorted(groups):
+        x, y = np.array(sorted(groups[Rs])).T
+        ax.plot(x, y, "o-", ms=4, label=f"R_s = {Rs * _MM:g} mm")
+    ax.set_xlabel(r"$H/R_s$")
+    ax.set_ylabel(r"$\omega_p = \omega(r=0, z=H)$")
+    ax.set_ylim(-0.05, 1.05)
+    ax.legend(fontsize="small")
+    return fig
+
+
+# ------------------------------------------------------------------------------ Fig. 4
+def _exp_fit_line(x: np.ndarray, v: np.ndarray, lam: float, window: Sequence[float]):
+    """The fitted ``v = exp(a - x/lam)`` over the window's x range, or None."""
+    if lam is None or not math.isfinite(lam) or lam <= 0:
+        return None
+    m = (v >= window[0]) & (v <= window[1])
+    if np.count_nonzero(m) < 2:
+        return None
+    a = float(np.mean(np.log(v[m]) + x[m] / lam))
+    xx = np.linspace(x[m].min(), x[m].max(), 50)
+    return xx, np.exp(a - xx / lam)
+
+
+def _semilog(ax: Axes, vmin: float) -> None:
+    ax.set_yscale("log")
+    ax.set_ylim(vmin, 1.5)
+    ax.set_xlim(left=0)
+
+
+def plot_annular_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
+                       vmin: float = 1e-5, title: str | None = None) -> Figure:
+    """Annular shear (Fig. 4A): ``v_theta/(Omega R_i)`` against ``(r - R_i)/d`` on semi-log
+    axes, at the free surface and at mid-height; with ``fit`` the exponential fitted to the
+    mid-height profile dashed, its decay length in the legend. Draws 2 lines (+1 with fit)."""
+    fig, ax = _fig_ax(ax, (5.0, 4.0))
+    window = getattr(res, "fit_window", (1e-3, 0.5))
+    for x, v, lab, style in ((res.x_surface, res.v_surface, "surface z = H",
+                              {"ls": "none", "marker": "o", "ms": 6, "mfc": "none"}),
+                             (res.x_mid, res.v_mid, "mid-height z = H/2",
+                              {"ls": "-", "marker": ".", "ms": 4, "lw": 1})):
+        x, v = np.asarray(x), np.asarray(v)
+        ax.plot(x, np.where(v > 0, v, np.nan), label=lab, **style)
+    if fit:
+        line = _exp_fit_line(np.asarray(res.x_mid), np.asarray(res.v_mid), res.decay_length,
+                             window)
+        if line is not None:
+            ax.plot(*line, "k--", lw=1, label=f"exp. fit, decay length {res.decay_length:.2f} d")
+    _semilog(ax, vmin)
+    ax.set_xlabel(r"$(r - R_i)/d$")
+    ax.set_ylabel(r"$v_\theta / (\Omega R_i)$")
+    ax.set_title(title or f"annular shear, d = {res.d * _MM:g} mm", fontsize="medium")
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_linear_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
+                      vmin: float = 1e-5, title: str | None = None) -> Figure:
+    """Linear shear with gravity (Fig. 4B): ``v/V`` against depth below the plate in grain
+    diameters on semi-log axes; with ``fit`` the fitted exponential dashed. Draws 1 line
+    (+1 with fit)."""
+    fig, ax = _fig_ax(ax, (5.0, 4.0))
+    y, v = np.asarray(res.y), np.asarray(res.v)
+    ax.plot(y, np.where(v > 0, v, np.nan), "o-", ms=3, lw=1, label="model")
+    if fit:
+        line = _exp_fit_line(y, v, res.decay_length, getattr(res, "fit_window", (1e-3, 0.5)))
+        if line is not None:
+            ax.plot(*line, "k--", lw=1, label=f"exp. fit, decay length {res.decay_length:.2f} d")
+    _semilog(ax, vmin)
+    ax.set_xlabel("depth below the plate / d")
+    ax.set_ylabel(r"$v / V$")
+    ax.set_title(title or f"linear shear with gravity, d = {res.d * _MM:g} mm",
+                 fontsize="medium")
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_shear_profiles(annular: Any, linear: Any, *, vmin: float = 1e-5) -> Figure:
+    """Fig. 4 as two panels: annular shear and linear shear, semi-log."""
+    fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
+    plot_annular_shear(annular, ax=axes[0, 0], vmin=vmin,
+                       title=f"(A) annular shear, d = {annular.d * _MM:g} mm")
+    plot_linear_shear(linear, ax=axes[0, 1], vmin=vmin,
+                      title=f"(B) linear shear with gravity, d = {linear.d * _MM:g} mm")
     return fig

@@ -186,10 +186,12 @@ class Solution:
                "coarse_levels": list(getattr(self.result, "levels", []))}
         out.update({k: v for k, v in self.params.items()})
         if self.cell is not None:
-            fit = self.fit_erf()
-            out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
-                        "torque_rotating_Nm": self.torque("rotating"),
+            out.update({"torque_rotating_Nm": self.torque("rotating"),
                         "torque_fixed_Nm": self.torque("fixed")})
+        if self._is_split_bottom:
+            fit = self.fit_erf()
+            out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit})
+        if self.cell is not None:
             if self.cell.Ri == 0.0:
                 out["omega_p"] = self.omega_p
         return out
@@ -232,14 +234,20 @@ class Solution:
         status = "converged" if self.converged else "NOT CONVERGED"
         lines.append(f"solver: {status} ({self.message}), {self.iterations} Newton iterations, "
                      f"{self.wall_time:.2f} s")
-        if self.cell is not None:
+        if self._is_split_bottom:
             fit = self.fit_erf()
             lines.append(f"R_c = {fit.R_c*1e3:.3f} mm   W = {fit.W*1e3:.3f} mm   "
                          f"erf misfit = {fit.max_misfit:.4f}")
+        if self.cell is not None:
             lines.append(f"torque on rotating part = {self.torque('rotating'):.5g} N m")
             if self.cell.Ri == 0.0:
                 lines.append(f"omega_p = {self.omega_p:.4f}")
         return "\n".join(lines)
+
+    @property
+    def _is_split_bottom(self) -> bool:
+        # the erf fit (Eq. 5) describes split-bottom surface flows; elsewhere it means nothing
+        return self.cell is not None and "Rs_m" in self.params
 
     def _need_cell(self, what: str) -> None:
         if self.cell is None:

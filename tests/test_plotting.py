@@ -1,0 +1,257 @@
+"""Every plotting function draws from precomputed results and returns a Figure with the
+expected number of lines / contour sets; savefig writes non-empty PNG files.
+
+Small solutions on coarse meshes (a few seconds in all); the shear results are real solves
+at coarse resolution, and stand-ins with the same attributes check the duck typing.
+"""
+
+import json
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+from matplotlib.contour import ContourSet
+from matplotlib.figure import Figure
+
+from granular_fluidity import SolverOptions, plotting, solve_split_bottom
+from granular_fluidity.flows import solve_annular_shear, solve_linear_shear
+
+OPT = SolverOptions(coarse_levels=0)
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
+
+
+@pytest.fixture(scope="module")
+def shallow():
+    """Three shallow cells: two grain sizes, two heights for one of them."""
+    return [solve_split_bottom(H=H, d=d, h=d / 2 if d > 2e-3 else d, options=OPT)
+            for d, H in ((2.2e-3, 15e-3), (2.2e-3, 25e-3), (1.2e-3, 10e-3))]
+
+
+@pytest.fixture(scope="module")
+def deep():
+    """A small cell without inner wall (a deep-cell stand-in that solves in a second)."""
+    opt = SolverOptions(coarse_levels=0, max_iter=400)
+    return [solve_split_bottom(H=H, d=2.2e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=2.2e-3, options=opt)
+            for H in (20e-3, 30e-3)]
+
+
+@pytest.fixture(scope="module")
+def annular():
+    return solve_annular_shear(d=1e-3, h=1e-3, options=OPT)
+
+
+@pytest.fixture(scope="module")
+def linear():
+    return solve_linear_shear()
+
+
+def _save(fig, tmp_path, name):
+    path = tmp_path / name
+    fig.savefig(path, dpi=60)
+    data = path.read_bytes()
+    assert len(data) > 1000 and data.startswith(PNG_MAGIC)
+    return path
+
+
+def _contour_sets(ax):
+    return [c for c in ax.collections if isinstance(c, ContourSet)]
+
+
+def _data_lines(ax):
+    return [ln for ln in ax.lines if len(np.asarray(ln.get_xdata())) > 0]
+
+
+def test_omega_rz(shallow, deep, tmp_path):
+    for k, sol in enumerate([shallow[1], deep[1]]):
+        fig = plotting.plot_omega_rz(sol)
+        assert isinstance(fig, Figure)
+        ax = fig.axes[0]
+        assert len(_contour_sets(ax)) == 2  # filled field + band contour lines
+        assert ax.get_aspect() == 1.0
+        assert ax.get_xlabel() == "r (mm)" and ax.get_ylabel() == "z (mm)"
+        c = sol.cell
+        np.testing.assert_allclose(ax.get_xlim(), (c.Ri * 1e3, c.Ro * 1e3))
+        np.testing.assert_allclose(ax.get_ylim(), (0.0, c.H * 1e3))
+        assert len(fig.axes) == 2  # and the colorbar
+        _save(fig, tmp_path, f"rz{k}.png")
+
+
+def test_omega_rz_into_given_axes(shallow):
+    fig, axes = plotting.figure_grid(1, 2)
+    for ax, sol in zip(axes[0], shallow[:2]):
+        out = plotting.plot_omega_rz(sol, ax=ax, colorbar=False)
+        assert out is fig
+    assert [len(_contour_sets(a)) for a in axes[0]] == [2, 2]
+
+
+def test_surface_flows(shallow, tmp_path):
+    fig = plotting.plot_surface_flows(shallow)
+    ax = fig.axes[0]
+    assert len(_data_lines(ax)) == 2 * len(shallow)  # data + erf fit each
+    assert len(ax.get_legend().get_texts()) == len(shallow)
+    _save(fig, tmp_path, "surface.png")
+    fig = plotting.plot_surface_flows(shallow, fit=False)
+    assert len(_data_lines(fig.axes[0])) == len(shallow)
+
+
+def test_erf_collapse_takes_solutions_or_profiles(shallow, tmp_path):
+    fig = plotting.plot_erf_collapse(shallow)
+    lines = _data_lines(fig.axes[0])
+    assert len(lines) == len(shallow) + 1
+    # the last line is Eq. 5
+    lam, om = lines[-1].get_xdata(), lines[-1].get_ydata()
+    assert om[np.argmin(np.abs(lam))] == pytest.approx(0.5, abs=0.01)
+    # the collapsed data lie on it (coarse meshes: within a few percent)
+    for ln in lines[:-1]:
+        x, y = np.asarray(ln.get_xdata()), np.asarray(ln.get_ydata())
+        assert np.max(np.abs(y - np.interp(x, lam, om))) < 0.03
+    _save(fig, tmp_path, "collapse.png")
+    # light stand-ins: dicts of surface profiles, with and without a fit
+    items = []
+    for s in shallow:
+        r, om = s.surface_profile()
+        items.append({"r_m": r, "omega": om, "H_m": s.cell.H})
+    f = shallow[0].fit_erf()
+    items[0].update(R_c_m=f.R_c, W_m=f.W)
+    fig = plotting.plot_erf_collapse(items)
+    assert len(_data_lines(fig.axes[0])) == len(items) + 1
+    sf = plotting.surface_flow_item(items[1])
+    ref = shallow[1].fit_erf()
+    assert sf["R_c_m"] == pytest.approx(ref.R_c, rel=1e-6)
+    assert sf["W_m"] == pytest.approx(ref.W, rel=1e-4)
+    assert len(_data_lines(plotting.plot_surface_flows(items).axes[0])) == 2 * len(items)
+
+
+def _records(shallow):
+    recs = [s.to_dict() for s in shallow]
+    recs.append({"d_m": 1e-3, "H_m": 1e-2, "R_c_m": None, "W_m": None, "converged": False})
+    return recs
+
+
+def test_Rc_vs_H(shallow, tmp_path):
+    fig = plotting.plot_Rc_vs_H(_records(shallow))
+    ax = fig.axes[0]
+    lines = _data_lines(ax)
+    assert len(lines) == 2 + 1  # two grain sizes (failed record skipped) + the 5/2 law
+    H, Rc = lines[-1].get_xdata(), lines[-1].get_ydata()
+    Rs = 85.0
+    np.testing.assert_allclose(Rc, Rs * (1 - (H / Rs) ** 2.5))
+    _save(fig, tmp_path, "rc.png")
+
+
+def test_W_vs_H_and_loglog(shallow, tmp_path):
+    recs = _records(shallow)
+    fig = plotting.plot_W_vs_H(recs)
+    lines = _data_lines(fig.axes[0])
+    assert len(lines) == 2
+    assert sorted(len(ln.get_xdata()) for ln in lines) == [1, 2]
+    _save(fig, tmp_path, "w.png")
+    fig = plotting.plot_W_over_d_loglog(recs)
+    ax = fig.axes[0]
+    assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
+    lines = _data_lines(ax)
+    assert len(lines) == 3
+    x, y = np.log(lines[-1].get_xdata()), np.log(lines[-1].get_ydata())
+    assert np.polyfit(x, y, 1)[0] == pytest.approx(2 / 3)
+    _save(fig, tmp_path, "wloglog.png")
+
+
+def test_scaling_panels_take_benchmark_json_records(tmp_path):
+    """Benchmark rows are in mm (d_mm, H_mm, R_c_mm, W_mm): plotted the same way."""
+    rows = [{"d_mm": 0.35, "H_mm": 5, "R_c_mm": 84.8, "W_mm": 1.69, "converged": True},
+            {"d_mm": 0.35, "H_mm": 10, "R_c_mm": 84.4, "W_mm": 2.46, "converged": True},
+            {"d_mm": 1.2, "H_mm": 10, "R_c_mm": 84.3, "W_mm": 4.3, "converged": True},
+            {"d_mm": 1.2, "H_mm": 20, "converged": False, "message": "failed"},
+            {"d_mm": 1.2, "H_mm": 35, "R_c_mm": 76.6, "W_mm": 8.9, "converged": True,
+             "band_reaches_inner_wall": True}]
+    files = sorted(BENCH.glob("table_*.json"))
+    if files:  # the committed benchmark output, whatever it holds today
+        rows += json.loads(files[0].read_text())
+    groups = plotting.records_by_d(rows[:5])
+    assert groups[0.35e-3][0]["W_m"] == pytest.approx(1.69e-3)
+    assert [r["H_m"] for r in groups[1.2e-3]] == [pytest.approx(10e-3)]  # failed, flagged out
+    kept = plotting.records_by_d(rows[:5], drop_flagged=False)
+    assert [r["H_m"] for r in kept[1.2e-3]] == pytest.approx([10e-3, 35e-3])
+    lines = _data_lines(plotting.plot_W_vs_H(rows[:5], drop_flagged=False).axes[0])
+    assert sorted(len(ln.get_xdata()) for ln in lines) == [2, 2]
+    groups = plotting.records_by_d(rows)
+    fig = plotting.plot_W_vs_H(rows)
+    assert len(_data_lines(fig.axes[0])) == len(groups)
+    fig = plotting.plot_shallow_scaling([], rows)
+    assert len(fig.axes) == 4
+    _save(fig, tmp_path, "fig2.png")
+
+
+def test_shallow_scaling_composite(shallow, tmp_path):
+    fig = plotting.plot_shallow_scaling(shallow)
+    a = fig.axes
+    assert len(a) == 4
+    assert [len(_data_lines(x)) for x in a] == [len(shallow) + 1, 3, 2, 3]
+    _save(fig, tmp_path, "fig2_composite.png")
+
+
+def test_omega_p(deep, tmp_path):
+    # Solutions, records and point objects; two split radii
+    pts = [SimpleNamespace(Rs=65e-3, H=H, omega_p=om, converged=True)
+           for H, om in ((40e-3, 0.02), (46e-3, 0.27), (52e-3, 0.75))]
+    pts.append(SimpleNamespace(Rs=65e-3, H=49e-3, omega_p=float("nan"), converged=False))
+    recs = [{"Rs_m": 95e-3, "H_m": H, "omega_p": om} for H, om in ((68e-3, 0.3), (78e-3, 0.88))]
+    fig = plotting.plot_omega_p(pts + recs + list(deep))
+    lines = _data_lines(fig.axes[0])
+    assert len(lines) == 3  # Rs = 40 (solutions), 65 (points), 95 mm (records)
+    n = sorted(len(ln.get_xdata()) for ln in lines)
+    assert n == [2, 2, 3]  # the failed point is skipped
+    x65 = next(ln for ln in lines if len(ln.get_xdata()) == 3).get_xdata()
+    np.testing.assert_allclose(x65, [40 / 65, 46 / 65, 52 / 65])
+    _save(fig, tmp_path, "omega_p.png")
+    fig = plotting.plot_omega_p({65e-3: pts[:3], 95e-3: recs})
+    assert len(_data_lines(fig.axes[0])) == 2
+
+
+def test_annular_shear(annular, tmp_path):
+    fig = plotting.plot_annular_shear(annular)
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log"
+    assert len(_data_lines(ax)) == 3  # surface, mid-height, exponential fit
+    assert len(_data_lines(plotting.plot_annular_shear(annular, fit=False).axes[0])) == 2
+    _save(fig, tmp_path, "annular.png")
+    # a stand-in with an exact exponential: the fitted line reproduces it
+    x = np.linspace(0, 16, 17)
+    v = np.exp(-x / 1.7)
+    fake = SimpleNamespace(x_surface=x, v_surface=v, x_mid=x, v_mid=v, decay_length=1.7,
+                           decay_length_surface=1.7, d=0.75e-3, fit_window=(1e-3, 0.5))
+    fit = _data_lines(plotting.plot_annular_shear(fake).axes[0])[-1]
+    np.testing.assert_allclose(fit.get_ydata(), np.exp(-np.asarray(fit.get_xdata()) / 1.7),
+                               rtol=1e-10)
+
+
+def test_linear_shear_and_fig4(linear, annular, tmp_path):
+    fig = plotting.plot_linear_shear(linear)
+    ax = fig.axes[0]
+    assert ax.get_yscale() == "log"
+    assert len(_data_lines(ax)) == 2
+    _save(fig, tmp_path, "linear.png")
+    fig = plotting.plot_shear_profiles(annular, linear)
+    assert len(fig.axes) == 2
+    assert [len(_data_lines(a)) for a in fig.axes] == [3, 2]
+    _save(fig, tmp_path, "fig4.png")
+
+
+def test_no_pyplot_figures_accumulate(shallow):
+    """The functions do not register figures with pyplot (no leak in long sessions)."""
+    import matplotlib.pyplot as plt
+
+    before = len(plt.get_fignums())
+    for _ in range(3):
+        plotting.plot_omega_rz(shallow[0])
+        plotting.plot_surface_flows(shallow)
+    assert len(plt.get_fignums()) == before
+
+
+def test_bad_inputs_raise_type_error():
+    with pytest.raises(TypeError):
+        plotting.plot_surface_flows([object()])
+    with pytest.raises(TypeError):
+        plotting.plot_W_vs_H([1.0])
