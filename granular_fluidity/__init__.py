@@ -9,6 +9,8 @@ Quick start::
 
 from .api import ShallowLayerWarning, solve_cell, solve_split_bottom
 from .discretize import Guards
+from .flows import (deep_split_bottom_sweep, paper_deep_sweeps, solve_annular_shear,
+                    solve_linear_shear, torque_vs_H)
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
 from .solution import ErfFit, Solution
@@ -16,6 +18,7 @@ from .solver import NonConvergenceWarning, SolverError, SolverOptions
 
 __version__ = "0.1.0"
 
-__all__ = ["solve_split_bottom", "solve_cell", "Solution", "ErfFit", "Material", "GLASS_BEADS",
+__all__ = ["solve_split_bottom", "solve_cell", "solve_annular_shear", "solve_linear_shear",
+           "deep_split_bottom_sweep", "paper_deep_sweeps", "torque_vs_H", "Solution", "ErfFit", "Material", "GLASS_BEADS",
            "GRAVITY", "AnnularCell", "split_bottom_cell", "Guards", "SolverOptions", "SolverError",
            "NonConvergenceWarning", "ShallowLayerWarning", "__version__"]

@@ -1,8 +1,9 @@
 """The paper's other flows: annular shear (Fig. 4), linear shear with gravity (Methods),
 deep split-bottom sweeps (Fig. 3D) and the torque of the shallow split-bottom cell.
 
-All inputs and outputs are SI (m, s, Pa, N m) unless a name says otherwise (``..._d`` means
-"in grain diameters"). Each function builds its problem from the package's public pieces
+All inputs and outputs are SI (m, s, Pa, N m), except the velocity profiles and decay lengths,
+which are given against distance in grain diameters, as the paper plots them. Each function
+builds its problem from the package's public pieces
 (:class:`~granular_fluidity.geometry.AnnularCell` with :func:`~granular_fluidity.api.solve_cell`,
 :func:`~granular_fluidity.api.solve_split_bottom`, or
 :func:`~granular_fluidity.discretize.discretize_column` with
@@ -28,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import check_choice, check_positive, check_range, check_real
+from ._validate import check_choice, check_positive, check_range
 from .api import solve_cell, solve_split_bottom
 from .discretize import Guards, discretize_column
 from .geometry import AnnularCell
@@ -48,12 +49,15 @@ __all__ = [
 ]
 
 #: Default rotation rate of the inner wall in annular shear, rad/s. The paper does not give
-#: one; its Fig. 4 shows the slow, rate-independent regime of Losert et al. At 1e-4 rad/s the
-#: wall speed is 5 um/s and the inertial number at the wall ~1e-6, deep in that regime: the
-#: normalized profile changes by < 0.2% of the wall speed from 1e-4 to 1e-5 rad/s, while
-#: 0.16 rad/s (the split-bottom rate) would move it by ~4%. Much below 1e-5 rad/s the
-#: fluidity floor (``Guards.fluidity_floor``, a fixed rate ~1e-9 sqrt(P/(rho_s d^2))) is no
-#: longer negligible against the flow's fluidity and starts to lift the tail.
+#: one; its Fig. 4 is the slow, rate-independent regime of Losert et al. At 1e-4 rad/s the wall
+#: speed is 5 um/s, deep in that regime. Measured at h = 0.5 d (d = 0.75 mm), the largest
+#: change of v/(Omega Ri) against 1e-4 rad/s is 10% at 0.16 rad/s (the split-bottom rate), 3%
+#: at 1.6e-2, 0.7% at 1e-3 and 0.1% at 1e-5 rad/s. The approach to the rate-independent limit
+#: is slow (a power of Omega) because mu - mu_s next to the wall vanishes only as a power of the
+#: rate. Lower rates meet the fluidity floor (``Guards.fluidity_floor``, a fixed rate
+#: ~1e-9 sqrt(P/(rho_s d^2)) ~ 3e-7 1/s here): at 1e-5 rad/s the smallest fluidity is already
+#: below it and the fitted decay length grows by 5%; at 1e-4 rad/s lowering the floor to 1e-12
+#: moves the decay length by 0.2%.
 ANNULAR_SHEAR_OMEGA: float = 1e-4
 
 #: Default plate pressure of linear shear, in units of ``phi rho_s G d`` (the authors' public
@@ -414,9 +418,11 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
     form, material, surcharge, fluidity_floor, grad_eps
         As in :func:`~granular_fluidity.api.solve_split_bottom`.
     options : SolverOptions, optional
-        Solver options. The default :class:`SolverOptions` (``max_iter=100``) is too few for
-        the pnas2013 form at the shallow end of the Rs = 95 mm sweep (see the report in the
-        test module); pass e.g. ``SolverOptions(max_iter=400)``.
+        Solver options. The defaults converge at the default mesh (0.25 d; H = 48 and 78 mm
+        checked, ~5 min each). On coarse meshes the pnas2013 form at the shallow end of the
+        Rs = 95 mm sweep needs more than the default 100 Newton steps (H = 48 mm: ~140 at
+        h = d, ~320 at h = 2 d); pass e.g. ``SolverOptions(max_iter=400)``, and at h = d also
+        ``coarse_levels=0`` (the interpolated 2 d start makes that solve fail).
     on_failure : {"raise", "record"}
         What to do when a solve raises :class:`SolverError`: re-raise it, or record a point
         with ``converged=False``, ``omega_p=nan``, the message and the iteration history.
@@ -471,7 +477,8 @@ PAPER_DEEP_SWEEPS: dict[float, tuple[float, float]] = {95e-3: (48e-3, 78e-3),
 
 def paper_deep_sweeps(d: float = 1.2e-3, *, n_H: int | dict = 7, h: float | None = None,
                       form: str = "pnas2013", options: SolverOptions | None = None,
-                      on_failure: str = "raise", **kwargs) -> dict[float, list[DeepSplitBottomPoint]]:
+                      on_failure: str = "raise",
+                      **kwargs) -> dict[float, list[DeepSplitBottomPoint]]:
     """Run the paper's two deep sweeps (Fig. 3D): ``Rs = 95 mm`` with H from 48 to 78 mm and
     ``Rs = 65 mm`` with H from 40 to 52 mm (``Ri = 0``, ``Ro = 105 mm``, ``d = 1.2 mm``).
 

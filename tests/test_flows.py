@@ -1,0 +1,356 @@
+"""Tests of granular_fluidity.flows: linear shear, plane Couette, annular shear, deep
+split-bottom sweeps and torque balance.
+
+The references are computed here, independently of the package: the 1-D problems are solved
+with ``scipy.integrate.solve_bvp`` on ODEs written from the paper (Eqs. 1-4) and MODEL.md §1,
+with the glass-bead parameters typed in from the paper (not imported from the package's
+rheology). Meshes are coarse to keep the module near a minute; each choice is justified where
+it is made.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_bvp
+
+from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
+from granular_fluidity.flows import (ANNULAR_SHEAR_OMEGA, deep_split_bottom_sweep,
+                                     fit_decay_length, paper_deep_sweeps, solve_annular_shear,
+                                     solve_linear_shear, torque_vs_H)
+
+# Glass beads, from the paper's text (and MODEL.md §1); G in m/s^2.
+MU_S, B, A, RHO_S, PHI, G = 0.3819, 0.9377, 0.48, 2450.0, 0.62, 9.81
+
+
+def test_material_is_the_papers():
+    """The references below use the paper's numbers; the package must use the same."""
+    m = GLASS_BEADS
+    assert (m.mu_s, m.b, m.A, m.rho_s, m.phi) == (MU_S, B, A, RHO_S, PHI)
+
+
+# ----------------------------------------------------------------------------- references
+def _source_over_g(form: str, s, mu, P, d):
+    """F/g of the fluidity equation A^2 d^2 lap g = F (MODEL.md §1), with g = exp(s)."""
+    g = np.exp(s)
+    if form == "pnas2013":
+        # Eq. 1 solved for the local fluidity g_loc = gamma_dot_loc / mu, zero for mu <= mu_s
+        g_loc = np.sqrt(P / (RHO_S * d * d)) * np.maximum(mu - MU_S, 0.0) / (B * mu)
+        return np.abs(mu - MU_S) * (1.0 - g_loc / g)
+    if form == "dynamic2014":
+        return (MU_S - mu) + B * np.sqrt(RHO_S * d * d / P) * mu * g
+    raise AssertionError(form)
+
+
+def linear_shear_reference(depth, d, p_top, V, G_, form):
+    """1-D linear shear by solve_bvp. z is the height above the fixed bottom, the plate is at
+    z = depth. Unknowns s = ln g, q = s', u = v/V; unknown parameter tau (Pa), constant in z
+    (x-momentum). mu = tau / P(z), P = p_top + phi rho_s G (depth - z);
+    A^2 d^2 g'' = F  <=>  q' = (F/g)/(A^2 d^2) - q^2;  v' = gamma_dot = mu g.
+    g' = 0 at both ends; u(0) = 0, u(depth) = 1."""
+    gam = PHI * RHO_S * G_
+    a2 = (A * d) ** 2
+
+    def P(z):
+        return p_top + gam * (depth - z)
+
+    def rhs(z, y, p):
+        s, q, _u = y
+        mu = p[0] / P(z)
+        return np.vstack([q, _source_over_g(form, s, mu, P(z), d) / a2 - q * q,
+                          mu * np.exp(s) / V])
+
+    def bc(ya, yb, p):
+        return np.array([ya[1], yb[1], ya[2], yb[2] - 1.0])
+
+    z = np.linspace(0.0, depth, 401)
+    ell = 1.5 * d                       # generic guess: exponential decay from the plate
+    prof = np.exp(-(depth - z) / ell)
+    y0 = np.vstack([np.log(V / ell / MU_S * prof), np.full_like(z, 1.0 / ell), prof])
+    sol = solve_bvp(rhs, bc, z, y0, p=[MU_S * p_top], tol=1e-6, max_nodes=20000)
+    assert sol.status == 0, sol.message
+    return sol
+
+
+def annular_reference(Ri, Ro, d, Omega, P_eff, form="pnas2013"):
+    """1-D radial annular shear by solve_bvp (see test_annular_shear_is_radial_and_matches_1d).
+    Unknowns s = ln g, q = s', omega; unknown parameter C = mu r^2 (theta-momentum).
+    A^2 d^2 (1/r)(r g')' = F  <=>  q' = (F/g)/(A^2 d^2) - q^2 - q/r;
+    Omega r |omega'| = gamma_dot = mu g with omega decreasing outward.
+    g' = 0 at both walls; omega(Ri) = 1, omega(Ro) = 0."""
+    a2 = (A * d) ** 2
+
+    def rhs(r, y, p):
+        s, q, _w = y
+        mu = p[0] / r ** 2
+        return np.vstack([q, _source_over_g(form, s, mu, P_eff, d) / a2 - q * q - q / r,
+                          -mu * np.exp(s) / (Omega * r)])
+
+    def bc(ya, yb, p):
+        return np.array([ya[1], yb[1], ya[2] - 1.0, yb[2]])
+
+    r = np.linspace(Ri, Ro, 401)
+    ell = 2.0 * d
+    prof = np.exp(-(r - Ri) / ell)
+    y0 = np.vstack([np.log(Omega * Ri / ell / MU_S * prof), np.full_like(r, -1.0 / ell), prof])
+    sol = solve_bvp(rhs, bc, r, y0, p=[MU_S * Ri ** 2], tol=1e-6, max_nodes=50000)
+    assert sol.status == 0, sol.message
+    return sol
+
+
+# ----------------------------------------------------------------------------- linear shear
+@pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
+def test_linear_shear_matches_bvp_reference(form):
+    """Defaults: d = 1 mm, depth 10 mm, p_top = 6.67 phi rho_s G d, V = 1e-3 sqrt(G d),
+    h = depth/100 = 0.1 d (the paper's 100 elements). v/V within 1% of V at every node of the
+    flowing region (v/V >= 1e-3), and the shear stress within 1%."""
+    res = solve_linear_shear(form=form)
+    d, depth = 1e-3, 10e-3
+    assert res.d == d and res.depth == depth
+    assert res.p_top == pytest.approx(6.67 * PHI * RHO_S * G * d, rel=1e-12)
+    assert res.V == pytest.approx(1e-3 * math.sqrt(G * d), rel=1e-12)
+    assert res.solution.converged
+    ref = linear_shear_reference(depth, d, res.p_top, res.V, G, form)
+    z = depth - res.y * d
+    v_ref = ref.sol(z)[2]
+    flowing = res.v >= 1e-3
+    assert np.count_nonzero(flowing) >= 40        # the band spans several d at 0.1 d spacing
+    assert np.max(np.abs(res.v - v_ref)[flowing]) <= 0.01
+    assert res.tau == pytest.approx(ref.p[0], rel=0.01)
+    assert res.mu_plate == pytest.approx(ref.p[0] / res.p_top, rel=0.01)
+    # the decay length, fitted the same way on the reference's nodal values
+    lam_ref = fit_decay_length(res.y, v_ref, res.fit_window)
+    assert res.decay_length == pytest.approx(lam_ref, rel=0.01)
+
+
+def test_linear_shear_depth_independent():
+    """'Larger depths produce identical results': 10 mm and 20 mm columns, same element size
+    (0.1 mm, so the nodes sit at the same depths below the plate), agree within 1% of V over
+    the 8 d below the plate."""
+    h = 0.1e-3
+    a = solve_linear_shear(depth=10e-3, h=h)
+    b = solve_linear_shear(depth=20e-3, h=h)
+    n = round(8e-3 / h) + 1
+    np.testing.assert_allclose(a.y[:n], b.y[:n], atol=1e-9)
+    assert np.max(np.abs(a.v[:n] - b.v[:n])) <= 0.01
+    assert a.tau == pytest.approx(b.tau, rel=0.01)
+
+
+def test_plane_couette_without_gravity():
+    """G = 0, p_top > 0: P uniform, so mu is uniform, the shear rate is uniform (v linear in
+    z) and g equals the local fluidity: mu = mu_s + b I with I = gamma_dot d sqrt(rho_s / P)
+    (Eq. 1) and g = gamma_dot / mu. The fluidity floor (1e-9 sqrt(P/(rho_s d^2))) shifts g by
+    about 1e-9 mu / I ~ 4e-8 relative, so 1e-6 is tight and still safe."""
+    depth, d, P = 10e-3, 1e-3, 50.0
+    inertial = 1e-2                               # the inertial number I
+    gdot = inertial / (d * math.sqrt(RHO_S / P))
+    V = gdot * depth
+    res = solve_linear_shear(depth=depth, d=d, p_top=P, V=V, G=0.0, h=0.5 * d)
+    assert res.solution.converged
+    z = depth - res.y * d
+    np.testing.assert_allclose(res.v, z / depth, rtol=0, atol=1e-8)
+    mu = MU_S + B * inertial
+    np.testing.assert_allclose(res.solution.gamma_dot, gdot, rtol=1e-6)
+    np.testing.assert_allclose(res.g, gdot / mu, rtol=1e-6)
+    np.testing.assert_allclose(res.mu, mu, rtol=1e-6)
+    assert res.tau == pytest.approx(mu * P, rel=1e-6)
+
+
+def test_linear_shear_input_checks():
+    with pytest.raises(ValueError, match="V must be given"):
+        solve_linear_shear(G=0.0, p_top=10.0)
+    with pytest.raises(ValueError, match="p_top must be given"):
+        solve_linear_shear(G=0.0, V=1e-3)
+    with pytest.raises(ValueError, match=r"depth must be in \(0, inf\)"):
+        solve_linear_shear(depth=-1e-3)
+    with pytest.raises(ValueError, match=r"G must be in \[0, inf\)"):
+        solve_linear_shear(G=-9.81)
+    with pytest.raises(ValueError, match=r"p_top must be in \(0, inf\)"):
+        solve_linear_shear(p_top=0.0)
+
+
+# ----------------------------------------------------------------------------- annular shear
+@pytest.fixture(scope="module")
+def annular_fine():
+    """The paper's cell (Ri 51, Ro 63, H 10, d 0.75 mm) at the paper's mesh, 0.25 d."""
+    return solve_annular_shear(h=0.25 * 0.75e-3)
+
+
+def test_annular_shear_is_radial_and_matches_1d(annular_fine):
+    """Why the slow flow depends on r only, and the 1-D reference that follows.
+
+    Take v = Omega r omega(r). Then sigma_ztheta = eta Omega r d_z omega = 0, so the smooth
+    floor and the free top (zero theta-traction) hold by themselves, and theta-momentum
+    d_r(r^2 sigma_rtheta) + d_z(r^2 sigma_ztheta) = 0 reduces to r^2 sigma_rtheta = -T(z)
+    independent of r at each z. The stress ratio mu = T(z) / (r^2 P(z)) is independent of z
+    when the torque density is proportional to the pressure, T(z) = C P(z): mu = C / r^2.
+    Then gamma_dot = Omega r |omega'| = mu g makes g = g(r) too, and g's zero-flux conditions
+    on the top and the floor (d_z g = 0) hold. What is left is the fluidity equation
+    A^2 d^2 (1/r)(r g')' = F(g, mu, P). In the creeping zone (mu < mu_s) g_loc = 0 and
+    F = (mu_s - mu) g has no P in it; next to the moving wall mu > mu_s only by an amount
+    that vanishes with Omega (rate-independent, quasi-static flow), so the P-dependent
+    g_loc term is small and the r-only field is the slow-flow solution. Integrating the
+    fluidity equation over the depth (zero flux on top and floor) shows which pressure the
+    r-only g sees through that small term: g_loc ~ sqrt(P) enters as its depth average, so
+    the 1-D reference uses P_eff = <sqrt(P)>^2 over 0 <= z <= H (for the pnas2013 form). In
+    mu = tau / P the *local* pressure is right, and it cancels: mu = C / r^2.
+
+    Checks: (1) the package's 2-D profile at the surface, mid-height and the floor agree within
+    1% of the wall speed; (2) it agrees with the 1-D solve_bvp reference within 1% of the wall
+    speed over the flowing region (v >= 1e-3 Omega Ri); (3) the torque on the inner wall from
+    the reactions equals the reference's 2 pi C int_0^H P dz within 1%.
+
+    Mesh: the paper's 0.25 d. The 2-D/1-D difference in (2) is discretization error of the 2-D
+    solve, second order in h: 3.0% of the wall speed at 0.5 d, 0.84% at 0.25 d, 0.22% at
+    0.125 d (measured when this test was written), so 0.25 d is the coarsest mesh at which
+    the 1% comparison is meaningful. The torque is mesh-converged already at 0.5 d and differs
+    from the reference by 0.3%.
+    """
+    res = annular_fine
+    sol = res.solution
+    assert sol.converged
+    Ri, Ro, H, d, Om = 51e-3, 63e-3, 10e-3, 0.75e-3, res.Omega
+    # (1) z-independence
+    xs, vs = res.profile_at(H)
+    xm, vm = res.profile_at(0.5 * H)
+    xf, vf = res.profile_at(0.0)
+    np.testing.assert_allclose(xs, xm)
+    np.testing.assert_allclose(xs, xf)
+    assert np.max(np.abs(vs - vm)) <= 0.01
+    assert np.max(np.abs(vs - vf)) <= 0.01
+    assert np.max(np.abs(vm - vf)) <= 0.01
+    # (2) the 1-D reference with the depth-averaged pressure
+    gam = PHI * RHO_S * G
+    p_top = sol.params["surcharge"] * gam * d   # the top guard (an input, Guards.surcharge)
+    mean_sqrt_P = (2.0 / 3.0) * ((gam * H + p_top) ** 1.5 - p_top ** 1.5) / (gam * H)
+    ref = annular_reference(Ri, Ro, d, Om, mean_sqrt_P ** 2)
+    for x, v in ((xs, vs), (xm, vm), (xf, vf)):
+        r = Ri + x * d
+        v_ref = ref.sol(r)[2] * r / Ri        # v_theta / (Omega Ri)
+        flowing = v >= 1e-3
+        assert np.count_nonzero(flowing) >= 20
+        assert np.max(np.abs(v - v_ref)[flowing]) <= 0.01
+    # (3) torque: r^2 sigma_rtheta = C P(z) integrated over the inner wall
+    T_ref = 2.0 * math.pi * ref.p[0] * (0.5 * gam * H ** 2 + p_top * H)
+    assert sol.torque("rotating") == pytest.approx(T_ref, rel=0.01)
+
+
+def test_annular_shear_rate_independent():
+    """The default Omega is in the rate-independent regime: Omega and Omega/10 give the same
+    normalized profile within 1% of the wall speed. h = 0.5 d: both solves share the mesh, so
+    the comparison isolates the rate (the mesh error, ~3% of the wall speed at 0.5 d against
+    the 1-D reference, is common to both). Both use a fluidity floor of 1e-12 instead of the
+    default 1e-9: at Omega/10 the slowest fluidity in the cell is of the order of the default
+    floor, which would mix the guard into a test of the rate."""
+    d = 0.75e-3
+    a = solve_annular_shear(Omega=ANNULAR_SHEAR_OMEGA, h=0.5 * d, fluidity_floor=1e-12)
+    b = solve_annular_shear(Omega=ANNULAR_SHEAR_OMEGA / 10, h=0.5 * d, fluidity_floor=1e-12)
+    assert a.solution.converged and b.solution.converged
+    for za, zb in ((a.x_surface, b.x_surface), (a.x_mid, b.x_mid)):
+        np.testing.assert_allclose(za, zb)
+    assert np.max(np.abs(a.v_surface - b.v_surface)) <= 0.01
+    assert np.max(np.abs(a.v_mid - b.v_mid)) <= 0.01
+
+
+def test_annular_shear_height_independent():
+    """'H has no effect': H = 10 mm and 20 mm give the same profile (mid-height and surface)
+    within 1% of the wall speed; same element size (~0.5 d), hence the same radial nodes."""
+    h = 10e-3 / 28                  # 0.48 d; 28 and 56 layers: z = H/2 a mesh line in both
+    a = solve_annular_shear(H=10e-3, h=h)
+    b = solve_annular_shear(H=20e-3, h=h)
+    np.testing.assert_allclose(a.x_mid, b.x_mid)
+    assert np.max(np.abs(a.v_mid - b.v_mid)) <= 0.01
+    assert np.max(np.abs(a.v_surface - b.v_surface)) <= 0.01
+
+
+def test_annular_torque_balance(annular_fine):
+    sol = annular_fine.solution
+    Tr, Tf = sol.torque("rotating"), sol.torque("fixed")
+    assert Tr > 0
+    assert abs(Tr + Tf) <= 0.01 * abs(Tr)
+
+
+def test_annular_shear_input_checks():
+    with pytest.raises(ValueError, match=r"Ro must be in"):
+        solve_annular_shear(Ri=63e-3, Ro=51e-3)
+    with pytest.raises(ValueError, match=r"Omega must be in \(0, inf\)"):
+        solve_annular_shear(Omega=0.0)
+    with pytest.raises(ValueError, match=r"Ri must be in \(0, inf\)"):
+        solve_annular_shear(Ri=0.0)
+
+
+def test_fit_decay_length_on_an_exponential():
+    x = np.linspace(0.0, 20.0, 81)
+    v = 0.8 * np.exp(-x / 1.7)
+    assert fit_decay_length(x, v) == pytest.approx(1.7, rel=1e-12)
+    assert math.isnan(fit_decay_length(x[:2], v[:2]))
+
+
+# ----------------------------------------------------------------------------- split bottom
+def test_split_bottom_torque_balance():
+    """Shallow split-bottom cell (d = 1.2 mm, H = 20 mm) at 0.5 d: the rotating and the fixed
+    parts exert equal and opposite torques within 1%; the torque grows with the fill height
+    (more weight, hence more friction at the same stress ratio)."""
+    d = 1.2e-3
+    pts = torque_vs_H([10e-3, 20e-3], d, h=0.5 * d)
+    for p in pts:
+        assert p.torque_rotating > 0
+        assert abs(p.torque_rotating + p.torque_fixed) <= 0.01 * abs(p.torque_rotating)
+    assert pts[1].torque_rotating > pts[0].torque_rotating
+
+
+def _check_deep_sweep(form, options):
+    d = 1.2e-3
+    Hs = [48e-3, 68e-3, 78e-3]
+    pts = deep_split_bottom_sweep(95e-3, Hs, d, h=2 * d, form=form, options=options)
+    assert all(p.converged for p in pts)
+    om = [p.omega_p for p in pts]
+    assert all(b >= a for a, b in zip(om, om[1:])), om
+    assert om[0] < 0.1, om
+    assert om[-1] > 0.5, om
+    for p in pts:
+        assert p.H_over_Rs == pytest.approx(p.H / 95e-3)
+        assert p.torque_rotating > 0
+
+
+def test_deep_split_bottom_sweep_rs95():
+    """Deep layers, Ri = 0, Rs = 95 mm, d = 1.2 mm (Fig. 3D), the paper's pnas2013 form:
+    omega_p = omega(0, H) is non-decreasing in H, below 0.1 at H = 48 mm (the shear band
+    reaches the surface away from the axis, the centre is at rest) and above 0.5 at 78 mm
+    (quasi-stationary central dome carried along).
+
+    Mesh h = 2 d: omega_p at 2 d / 1 d / 0.5 d is 0 / 0 / 0 (48 mm), 0.31 / 0.33 / 0.33
+    (68 mm), 0.88 / 0.94 / 0.95 (78 mm), so the thresholds are far from the mesh error. The
+    pnas2013 solve at H = 48 mm needs ~320 damped Newton steps at this mesh, more than the
+    default 100, hence max_iter. The slowest test of the module: ~21 s on an idle core.
+    """
+    _check_deep_sweep("pnas2013", SolverOptions(max_iter=400))
+
+
+def test_deep_split_bottom_sweep_rs95_dynamic2014():
+    """The same claims with the dynamic2014 form, which converges in ~20 steps per point at
+    h = 2 d (a few seconds in all): the transition is a property of the nonlocal model, not of
+    one form."""
+    _check_deep_sweep("dynamic2014", None)
+
+
+def test_deep_sweep_input_checks():
+    with pytest.raises(ValueError, match=r"Rs must be in"):
+        deep_split_bottom_sweep(0.2, [50e-3])
+    with pytest.raises(ValueError, match=r"H_values\[1\] must be in \(0, inf\)"):
+        deep_split_bottom_sweep(95e-3, [50e-3, -1.0])
+    with pytest.raises(ValueError, match=r"n_H must be an integer"):
+        paper_deep_sweeps(n_H=1)
+    with pytest.raises(ValueError, match=r"on_failure must be one of"):
+        deep_split_bottom_sweep(95e-3, [50e-3], on_failure="ignore")
+
+
+def test_axis_without_inner_wall_converges():
+    """Ri = 0: the axis carries no condition (the weights r^3 and r vanish there); a moderate
+    deep cell converges with the default solver options and the axis point is at rest."""
+    d = 1.2e-3
+    sol = solve_split_bottom(H=30e-3, d=d, Ri=0.0, Rs=95e-3, h=2 * d)
+    assert sol.converged
+    assert abs(sol.omega_p) < 1e-3
