@@ -385,9 +385,10 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     interpolated coarser solution (Picard sweeps only where there is no such start).
 
     ``build(h)`` returns the :class:`Discretization` for element size ``h`` (m);
-    ``min_extent`` (m) is the smallest dimension of the domain. Returns ``(disc, result)`` for
-    the finest mesh; ``result.levels`` records each coarse solve and ``result.wall_time``
-    includes them.
+    ``min_extent`` (m) is the smallest dimension of the domain. If the finest solve fails from
+    the interpolated start, it is repeated from the Picard start. Returns ``(disc, result)``
+    for the finest mesh; ``result.levels`` records each coarse solve (and a failed first fine
+    attempt) and ``result.wall_time`` includes them.
     """
     from dataclasses import replace
 
@@ -424,7 +425,23 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         fine_opt = replace(opt, picard_sweeps=0)
     else:
         x0, fine_opt = None, opt
-    res = solve_coupled(disc, fine_opt, x0=x0)
+    if x0 is None:
+        res = solve_coupled(disc, fine_opt, x0=None)
+    else:
+        # a start from the coarse solution can be worse than none (seen in deep cells): if the
+        # fine solve fails from it, solve again from the Picard start
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", NonConvergenceWarning)
+                res = solve_coupled(disc, replace(fine_opt, raise_on_failure=False), x0=x0)
+        except SolverError as err:
+            res = NewtonResult(u=np.zeros(disc.N), s=np.zeros(disc.N), converged=False,
+                               message=str(err), iterations=len(err.history))
+        if not res.converged:
+            levels.append({"h": h, "nodes": int(disc.N), "converged": False,
+                           "iterations": res.iterations, "wall_time": res.wall_time,
+                           "start": "coarse solution", "message": res.message})
+            res = solve_coupled(disc, opt, x0=None)
     res.levels = levels
     res.wall_time = time.perf_counter() - t0
     return disc, res
