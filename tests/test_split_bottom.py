@@ -148,7 +148,7 @@ def test_mesh_convergence(ref, record_property):
 
 
 # ---------------------------------------------------------------- the two forms
-def test_form_difference(ref, record_property):
+def test_form_difference(ref, record_property, capsys):
     dyn = _solve(H_REF, form="dynamic2014")
     assert ref.converged and dyn.converged
     a, b = ref.fit_erf(), dyn.fit_erf()
@@ -156,9 +156,10 @@ def test_form_difference(ref, record_property):
         assert math.isfinite(v)
     assert a.W > 0 and b.W > 0
     dRc, dW = (b.R_c - a.R_c) / a.R_c, (b.W - a.W) / a.W
-    print(f"\npnas2013:    R_c = {a.R_c * 1e3:.4f} mm, W = {a.W * 1e3:.4f} mm"
-          f"\ndynamic2014: R_c = {b.R_c * 1e3:.4f} mm, W = {b.W * 1e3:.4f} mm"
-          f"\n(dynamic - pnas)/pnas: R_c {dRc:+.3e}, W {dW:+.3e}")
+    with capsys.disabled():  # shown in the CI log even when the test passes
+        print(f"\npnas2013:    R_c = {a.R_c * 1e3:.4f} mm, W = {a.W * 1e3:.4f} mm"
+              f"\ndynamic2014: R_c = {b.R_c * 1e3:.4f} mm, W = {b.W * 1e3:.4f} mm"
+              f"\n(dynamic - pnas)/pnas: R_c {dRc:+.3e}, W {dW:+.3e}")
     record_property("form_dRc_rel", dRc)
     record_property("form_dW_rel", dW)
 
