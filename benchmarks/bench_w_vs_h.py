@@ -3,7 +3,7 @@
 Runs every (d, H) with H/d >= 5 for d in {0.35, 0.8, 1.2, 2.2} mm and H in {5, ..., 35} mm
 (25 cases) at h = 0.25 d (the paper's mesh), or with ``--quick`` a subset on a coarse mesh for
 CI. Records per case R_c, W, the erf misfit, Newton iterations (fine and coarse levels), wall
-time, and the peak memory of the worker processes; fits alpha per d and over all cases.
+time; fits alpha per d and over all cases.
 Cases are solved with :func:`granular_fluidity.analysis.sweep` (one JSON file per case, so
 a rerun resumes).
 
@@ -75,8 +75,8 @@ def main(argv=None) -> int:
                "sum_of_solve_times_s": sum(r.get("wall_time_s") or 0.0 for r in records),
                "alpha_all": fit["all"]["alpha"],
                "alpha_per_d_mm": {f"{d*1e3:g}": v["alpha"] for d, v in fit["per_d"].items()},
-               # peak resident memory of the largest worker process and of this driver, MiB
-               "workers_peak_rss_MiB": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024,
+               # peak resident memory of this driver process, MiB (the solves run in worker
+               # processes, whose memory is not measured yet)
                "driver_peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
                "records": rows}
     (out / f"{tag}.json").write_text(json.dumps(summary, indent=1))

@@ -24,7 +24,8 @@ class Guards:
     ----------
     surcharge : float
         Top pressure in units of ``phi rho_s G d``: ``p_top = surcharge * phi * rho_s * G * d``
-        (Pa). Keeps P, g_loc and the viscosity nonzero at the free surface. It is equivalent
+        (Pa), > 0. Keeps P, g_loc, the viscosity and the inertial number finite at the free
+        surface. It is equivalent
         to adding ``surcharge`` grain diameters of material on top. Default 0.01: halving or
         doubling it moves R_c and W by less than 0.1% (tested). The authors' code uses 0.1,
         which widens W by about 0.3% (d = 1.2 mm, H = 20 mm). Planar problems with their own
@@ -46,21 +47,31 @@ class Guards:
     grad_eps: float = 0.0
 
     def __post_init__(self) -> None:
-        check_range("surcharge", self.surcharge, 0.0, None)
+        check_range("surcharge", self.surcharge, 0.0, None, lo_open=True)
         check_range("fluidity_floor", self.fluidity_floor, 0.0, 1e-2)
         check_range("grad_eps", self.grad_eps, 0.0, 1e-2)
 
 
-def _dirichlet(points: np.ndarray, conds: list) -> tuple[np.ndarray, np.ndarray]:
-    """Collect (node, value) from ``conds`` = [(mask, value)], averaging where they overlap."""
+def _dirichlet(points: np.ndarray, conds: list) -> tuple[np.ndarray, np.ndarray, dict]:
+    """Collect the prescribed nodes from ``conds`` = [(name, mask, value)].
+
+    Where conditions overlap (a corner, the split node) the value is their average. Returns
+    ``(nodes, values, boundaries)`` with ``boundaries[name] = (nodes, weights, value)``: each
+    overlapping node is shared equally between its boundaries, so boundary reactions add up to
+    the total.
+    """
     N = points.shape[1]
     acc = np.zeros(N)
     cnt = np.zeros(N)
-    for mask, val in conds:
+    for _, mask, val in conds:
         acc[mask] += val
         cnt[mask] += 1
     nodes = np.flatnonzero(cnt > 0)
-    return nodes, acc[nodes] / cnt[nodes]
+    boundaries = {}
+    for name, mask, val in conds:
+        idx = np.flatnonzero(mask)
+        boundaries[name] = (idx, 1.0 / cnt[idx], float(val))
+    return nodes, acc[nodes] / cnt[nodes], boundaries
 
 
 def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: float,
@@ -78,14 +89,15 @@ def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: fl
     tol = 1e-9 * cell.Ro
     conds = []
     if cell.Ri > 0 and cell.inner is not None:
-        conds.append((np.abs(X[0] - cell.Ri) < tol, float(cell.inner)))
+        conds.append(("inner", np.abs(X[0] - cell.Ri) < tol, float(cell.inner)))
     if cell.outer is not None:
-        conds.append((np.abs(X[0] - cell.Ro) < tol, float(cell.outer)))
+        conds.append(("outer", np.abs(X[0] - cell.Ro) < tol, float(cell.outer)))
     on_floor = np.abs(X[1]) < 1e-9 * max(cell.H, cell.Ro)
-    for r0, r1, om in cell.floor:
+    for k, (r0, r1, om) in enumerate(cell.floor):
         if om is not None:
-            conds.append((on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol), float(om)))
-    nodes, vals = _dirichlet(X, conds)
+            conds.append((f"floor[{k}]", on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol),
+                          float(om)))
+    nodes, vals, boundaries = _dirichlet(X, conds)
     if nodes.size == 0:
         raise ValueError("the cell has no rough boundary: at least one wall or floor segment "
                          "must prescribe omega")
@@ -93,7 +105,7 @@ def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: fl
     g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
     return Discretization(basis=basis, P=P, speed=Om * r, w_m=Om * r ** 3, w_f=r,
                           dirichlet=nodes, u_D=vals, material=material, d=d, form=form,
-                          P_nodal=gamma * (cell.H - X[1]) + p_top,
+                          P_nodal=gamma * (cell.H - X[1]) + p_top, boundaries=boundaries,
                           g_floor=float(g_floor), grad_eps=guards.grad_eps / d)
 
 
@@ -110,10 +122,11 @@ def discretize_column(depth: float, material: Material, d: float, *, h: float, V
     X = basis.doflocs[0]
     nodes = np.array([int(np.argmin(X)), int(np.argmax(X))])
     vals = np.array([0.0, 1.0])
+    boundaries = {"bottom": (nodes[:1], np.ones(1), 0.0), "top": (nodes[1:], np.ones(1), 1.0)}
     P_max = p_top + gamma * depth
     g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
     ones = np.ones_like(z)
     return Discretization(basis=basis, P=P, speed=V * ones, w_m=V * ones, w_f=ones,
                           dirichlet=nodes, u_D=vals, material=material, d=d, form=form,
-                          P_nodal=p_top + gamma * (depth - X),
+                          P_nodal=p_top + gamma * (depth - X), boundaries=boundaries,
                           g_floor=float(g_floor), grad_eps=guards.grad_eps / d)

@@ -69,6 +69,18 @@ LINEAR_SHEAR_V: float = 1e-3
 
 
 # ---------------------------------------------------------------------------------------------
+def _check_window(window, name: str = "fit_window") -> tuple[float, float]:
+    """A velocity window ``(lo, hi)`` with ``0 < lo < hi``, checked under ``name``."""
+    try:
+        lo, hi = window
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be a pair (lo, hi) of normalized velocities, got "
+                        f"{window!r}") from None
+    lo = check_range(f"{name}[0]", lo, 0.0, None, lo_open=True)
+    hi = check_range(f"{name}[1]", hi, lo, None, lo_open=True)
+    return lo, hi
+
+
 def fit_decay_length(x: np.ndarray, v: np.ndarray, window: tuple[float, float] = (1e-3, 0.5)
                      ) -> float:
     """Least-squares fit of ``ln v = a - x / lambda`` over the points with ``window[0] <= v <=
@@ -76,9 +88,7 @@ def fit_decay_length(x: np.ndarray, v: np.ndarray, window: tuple[float, float] =
 
     Returns ``nan`` when fewer than 3 points fall in the window.
     """
-    lo, hi = window
-    check_range("window[0]", lo, 0.0, None, lo_open=True)
-    check_range("window[1]", hi, lo, None, lo_open=True)
+    lo, hi = _check_window(window, "window")
     x = np.asarray(x, dtype=float)
     v = np.asarray(v, dtype=float)
     m = (v >= lo) & (v <= hi)
@@ -201,27 +211,22 @@ def solve_annular_shear(Ri: float = 51e-3, Ro: float = 63e-3, H: float = 10e-3,
     -------
     AnnularShearResult
     """
-    Ri = check_positive("Ri", Ri, unit="m")
-    Ro = check_positive("Ro", Ro, unit="m")
-    if not Ri < Ro:
-        raise ValueError(f"Ro must be in ({Ri!r}, inf) m (greater than Ri), got {Ro!r}")
-    H = check_positive("H", H, unit="m")
-    d = check_positive("d", d, unit="m")
-    Omega = check_positive("Omega", Omega, unit="rad/s")
-    _check_material(material)
-    check_choice("form", form, FORMS)
-    h = 0.25 * d if h is None else check_positive("h", h, unit="m")
-    nz = 2 * math.ceil(H / (2.0 * h) - 1e-9)
-    h_eff = H / nz
+    _check_window(fit_window)
+    check_positive("Ri", Ri, unit="m")  # the rotating inner wall needs Ri > 0
+    # the cell checks Ro, H and Omega; solve_cell checks d, material, form and h
     cell = AnnularCell(Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=1.0, outer=0.0,
                        floor=((Ri, Ro, None),))
+    d = check_positive("d", d, unit="m")
+    h = 0.25 * d if h is None else check_positive("h", h, unit="m")
+    nz = 2 * math.ceil(cell.H / (2.0 * h) - 1e-9)  # an even number of layers: z = H/2 is a mesh line
+    h_eff = cell.H / nz
     guards = Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     sol = solve_cell(cell, d, material=material, form=form, h=h_eff, guards=guards,
                      options=_check_options(options), G=G)
     sol.params["case"] = "annular_shear"
     xs, vs = _annular_profile(sol, H, d)
     xm, vm = _annular_profile(sol, 0.5 * H, d)
-    return AnnularShearResult(solution=sol, Omega=Omega, d=d, x_surface=xs, v_surface=vs,
+    return AnnularShearResult(solution=sol, Omega=cell.Omega, d=d, x_surface=xs, v_surface=vs,
                               x_mid=xm, v_mid=vm,
                               decay_length=fit_decay_length(xm, vm, fit_window),
                               decay_length_surface=fit_decay_length(xs, vs, fit_window),
@@ -319,6 +324,7 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     fit_window : (float, float)
         Velocity window of the decay-length fit.
     """
+    _check_window(fit_window)
     depth = check_positive("depth", depth, unit="m")
     d = check_positive("d", d, unit="m")
     G = check_range("G", G, 0.0, None, unit="m/s^2")

@@ -53,6 +53,8 @@ class Discretization:
     ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in gamma_dot = c |grad u|, m/s), ``w_m`` (momentum
     weight) and ``w_f`` (fluidity weight). ``dirichlet`` are the indices of the ``u`` degrees
     of freedom with prescribed values ``u_D``; ``s`` has none (zero flux everywhere).
+    ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node
+    shared by two boundaries having weight 1/2 in each.
     """
 
     basis: Basis
@@ -68,6 +70,7 @@ class Discretization:
     P_nodal: np.ndarray
     g_floor: float
     grad_eps: float
+    boundaries: dict = None  # name -> (nodes, weights, prescribed u) of each moving boundary
 
     @property
     def N(self) -> int:

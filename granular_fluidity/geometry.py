@@ -48,7 +48,7 @@ class AnnularCell:
         Ri = check_range("Ri", self.Ri, 0.0, None, unit="m")
         Ro = check_positive("Ro", self.Ro, unit="m")
         if not Ri < Ro:
-            raise ValueError(f"Ri must be < Ro, got Ri={Ri!r}, Ro={Ro!r}")
+            raise ValueError(f"Ro must be in ({Ri!r}, inf) m (greater than Ri), got {Ro!r}")
         check_positive("H", self.H, unit="m")
         check_positive("Omega", self.Omega, unit="rad/s")
         for name in ("inner", "outer"):
@@ -79,17 +79,6 @@ class AnnularCell:
     def breakpoints(self) -> list[float]:
         """Radii where the floor condition changes (mesh nodes are placed there)."""
         return [self.Ri] + [seg[1] for seg in self.floor]
-
-    @property
-    def rotating_boundaries(self) -> list[str]:
-        """Names of the rough boundaries with nonzero rate."""
-        out = []
-        if self.Ri > 0 and self.inner not in (None, 0.0):
-            out.append("inner")
-        if self.outer not in (None, 0.0):
-            out.append("outer")
-        out += [f"floor[{k}]" for k, s in enumerate(self.floor) if s[2] not in (None, 0.0)]
-        return out
 
 
 def split_bottom_cell(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 105e-3,

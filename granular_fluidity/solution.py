@@ -17,7 +17,7 @@ from . import forms
 from .forms import Discretization
 from .geometry import AnnularCell
 from .rheology import inertial_number
-from .solver import NewtonResult
+from .solver import NewtonResult, SolverError
 
 __all__ = ["ErfFit", "Solution"]
 
@@ -119,6 +119,10 @@ class Solution:
         self.P = np.asarray(disc.P_nodal, dtype=float).copy()
         self.I = inertial_number(self.gamma_dot, self.P, disc.material, disc.d)
         self._quad = q
+        for name in ("u", "s", "mu", "gamma_dot", "P", "I"):
+            if not np.all(np.isfinite(getattr(self, name))):
+                raise SolverError(f"the solution has non-finite values in {name}",
+                                  self.result.history, (self.u, self.s))
 
     # ---------------------------------------------------------------- surface flow
     def surface_profile(self) -> tuple[np.ndarray, np.ndarray]:
@@ -158,24 +162,33 @@ class Solution:
         (N m per radian at the Dirichlet nodes of an annular cell; ~0 elsewhere)."""
         return forms.residual(self.disc, self.u, self.s)[0]
 
-    def torque(self, which: str = "rotating") -> float:
-        """Torque (N m) the boundaries exert on the material, from the reactions (MODEL.md §2).
+    def boundary_torques(self) -> dict[str, float]:
+        """Torque (N m) that each rough boundary (``"inner"``, ``"outer"``, ``"floor[k]"``)
+        exerts on the material, from the nodal reactions (MODEL.md §2). A node shared by two
+        boundaries (a corner, the split node) counts half in each."""
+        self._need_cell("boundary_torques")
+        R = self.reactions()
+        return {name: float(2.0 * math.pi * np.sum(w * R[nodes]))
+                for name, (nodes, w, _) in self.disc.boundaries.items()}
 
-        ``which="rotating"`` weights each Dirichlet node's reaction by its prescribed rate
-        omega_D (so the split node counts half), ``"fixed"`` by ``1 - omega_D``; ``"total"`` is
-        their sum, which is zero up to the solver tolerance (torque balance)."""
-        self._need_cell("torque")
-        R = self.reactions()[self.disc.dirichlet]
-        w = self.disc.u_D
+    def torque(self, which: str = "rotating") -> float:
+        """Torque (N m) exerted on the material by the rough boundaries.
+
+        ``which="rotating"``: the boundaries with a nonzero prescribed rate; ``"fixed"``: those
+        at rest; ``"total"``: all of them, zero up to the solver tolerance (torque balance); or
+        the name of one boundary (see :meth:`boundary_torques`)."""
+        T = self.boundary_torques()
+        rates = {name: val for name, (_, _, val) in self.disc.boundaries.items()}
         if which == "rotating":
-            val = np.sum(w * R)
-        elif which == "fixed":
-            val = np.sum((1.0 - w) * R)
-        elif which == "total":
-            val = np.sum(R)
-        else:
-            raise ValueError(f"which must be 'rotating', 'fixed' or 'total', got {which!r}")
-        return float(2.0 * math.pi * val)
+            return float(sum(v for k, v in T.items() if rates[k] != 0.0))
+        if which == "fixed":
+            return float(sum(v for k, v in T.items() if rates[k] == 0.0))
+        if which == "total":
+            return float(sum(T.values()))
+        if which in T:
+            return T[which]
+        raise ValueError(f"which must be 'rotating', 'fixed', 'total' or one of {sorted(T)}, "
+                         f"got {which!r}")
 
     # ---------------------------------------------------------------- output
     def to_dict(self) -> dict:
