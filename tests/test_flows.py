@@ -336,6 +336,20 @@ def test_deep_split_bottom_sweep_rs95_dynamic2014():
     _check_deep_sweep("dynamic2014", None)
 
 
+def test_deep_split_bottom_sweep_rs65_monotone():
+    """The paper's second deep sweep, Rs = 65 mm, H from 40 to 52 mm (Fig. 3D): omega_p is
+    non-decreasing in H over the sweep's ends and middle (h = 2 d, pnas2013), and lies between
+    0 and 1. At h = 0.5 d these points give 0.019, 0.29 and 0.85 (see the flows notes)."""
+    d = 1.2e-3
+    Hs = [40e-3, 46e-3, 52e-3]
+    pts = deep_split_bottom_sweep(65e-3, Hs, d, h=2 * d, options=SolverOptions(max_iter=400))
+    assert all(p.converged for p in pts)
+    om = [p.omega_p for p in pts]
+    assert all(b >= a for a, b in zip(om, om[1:])), om
+    assert all(-1e-6 <= v <= 1 + 1e-6 for v in om), om
+    assert om[-1] > om[0] + 0.3, om  # the dome forms over this range of H/Rs
+
+
 def test_deep_sweep_input_checks():
     with pytest.raises(ValueError, match=r"Rs must be in"):
         deep_split_bottom_sweep(0.2, [50e-3])
