@@ -203,7 +203,9 @@ class Solution:
                         "torque_fixed_Nm": self.torque("fixed")})
         if self._is_split_bottom:
             fit = self.fit_erf()
-            out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit})
+            r, om = self.surface_profile()
+            out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
+                        "surface_r_m": r.tolist(), "surface_omega": om.tolist()})
         if self.cell is not None:
             if self.cell.Ri == 0.0:
                 out["omega_p"] = self.omega_p
