@@ -9,7 +9,8 @@ from __future__ import annotations
 import math
 import numbers
 
-__all__ = ["check_real", "check_positive", "check_range", "check_choice", "check_int", "check_bool"]
+__all__ = ["check_real", "check_positive", "check_range", "check_choice", "check_int", "check_bool",
+           "check_instance"]
 
 
 def check_real(name: str, value: object) -> float:
@@ -67,3 +68,10 @@ def check_bool(name: str, value: object) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise TypeError(f"{name} must be True or False, got {value!r} of type {type(value).__name__}")
     return bool(value)
+
+
+def check_instance(name: str, value: object, cls: type):
+    """Return ``value`` after checking it is an instance of ``cls``."""
+    if not isinstance(value, cls):
+        raise TypeError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+    return value

@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 import warnings
 
-from ._validate import check_choice, check_positive
+from ._validate import check_choice, check_instance, check_positive
 from .discretize import Guards, discretize_annular
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
@@ -25,10 +25,16 @@ class ShallowLayerWarning(UserWarning):
 MAX_NODES = 1_000_000
 
 
-def _resolve_h(h: float | None, d: float) -> float:
+def resolve_h(h: float | None, d: float) -> float:
+    """Element size in m: ``h`` checked > 0, or the paper's ``0.25 d`` when None."""
     if h is None:
         return 0.25 * d
     return check_positive("h", h, unit="m")
+
+
+def resolve_options(options: SolverOptions | None) -> SolverOptions:
+    """``options`` checked to be :class:`SolverOptions`, or the defaults when None."""
+    return SolverOptions() if options is None else check_instance("options", options, SolverOptions)
 
 
 def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
@@ -36,18 +42,14 @@ def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
                     G: float) -> tuple:
     """The single validation of :func:`solve_cell`'s arguments (also used by sweeps before
     anything is solved). Returns ``(d, h, guards, options, G)`` with defaults resolved."""
-    if not isinstance(cell, AnnularCell):
-        raise TypeError(f"cell must be an AnnularCell, got {type(cell).__name__}")
+    check_instance("cell", cell, AnnularCell)
     d = check_positive("d", d, unit="m")
-    if not isinstance(material, Material):
-        raise TypeError(f"material must be a Material, got {type(material).__name__}")
+    check_instance("material", material, Material)
     check_choice("form", form, FORMS)
-    h = _resolve_h(h, d)
+    h = resolve_h(h, d)
     G = check_positive("G", G, unit="m/s^2")
-    if guards is not None and not isinstance(guards, Guards):
-        raise TypeError(f"guards must be a Guards, got {type(guards).__name__}")
-    if options is not None and not isinstance(options, SolverOptions):
-        raise TypeError(f"options must be a SolverOptions, got {type(options).__name__}")
+    guards = Guards() if guards is None else check_instance("guards", guards, Guards)
+    options = resolve_options(options)
     bp = cell.breakpoints
     n_r = 1 + sum(math.ceil((b - a) / h - 1e-9) for a, b in zip(bp[:-1], bp[1:]))
     nodes = n_r * (1 + math.ceil(cell.H / h - 1e-9))
@@ -55,8 +57,6 @@ def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
         raise ValueError(f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
                          f"h = {h!r} m is too small for H = {cell.H!r} m, Ro - Ri = "
                          f"{cell.Ro - cell.Ri!r} m (d = {d!r} m); use a larger h")
-    guards = Guards() if guards is None else guards
-    options = SolverOptions() if options is None else options
     return d, h, guards, options, G
 
 

@@ -29,8 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import check_choice, check_positive, check_range
-from .api import solve_cell, solve_split_bottom
+from ._validate import check_choice, check_instance, check_positive, check_range
+from .api import resolve_h, resolve_options, solve_cell, solve_split_bottom
 from .discretize import Guards, discretize_column
 from .geometry import AnnularCell
 from .materials import GLASS_BEADS, GRAVITY, Material
@@ -96,19 +96,6 @@ def fit_decay_length(x: np.ndarray, v: np.ndarray, window: tuple[float, float] =
         return float("nan")
     slope = np.polyfit(x[m], np.log(v[m]), 1)[0]
     return float(-1.0 / slope) if slope < 0 else float("inf")
-
-
-def _check_material(material: Material) -> None:
-    if not isinstance(material, Material):
-        raise TypeError(f"material must be a Material, got {type(material).__name__}")
-
-
-def _check_options(options: SolverOptions | None) -> SolverOptions:
-    if options is None:
-        return SolverOptions()
-    if not isinstance(options, SolverOptions):
-        raise TypeError(f"options must be a SolverOptions, got {type(options).__name__}")
-    return options
 
 
 # ---------------------------------------------------------------------------------------------
@@ -217,12 +204,12 @@ def solve_annular_shear(Ri: float = 51e-3, Ro: float = 63e-3, H: float = 10e-3,
     cell = AnnularCell(Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=1.0, outer=0.0,
                        floor=((Ri, Ro, None),))
     d = check_positive("d", d, unit="m")
-    h = 0.25 * d if h is None else check_positive("h", h, unit="m")
+    h = resolve_h(h, d)
     nz = 2 * math.ceil(cell.H / (2.0 * h) - 1e-9)  # an even number of layers: z = H/2 is a mesh line
     h_eff = cell.H / nz
     guards = Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     sol = solve_cell(cell, d, material=material, form=form, h=h_eff, guards=guards,
-                     options=_check_options(options), G=G)
+                     options=resolve_options(options), G=G)
     sol.params["case"] = "annular_shear"
     xs, vs = _annular_profile(sol, H, d)
     xm, vm = _annular_profile(sol, 0.5 * H, d)
@@ -328,7 +315,7 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     depth = check_positive("depth", depth, unit="m")
     d = check_positive("d", d, unit="m")
     G = check_range("G", G, 0.0, None, unit="m/s^2")
-    _check_material(material)
+    check_instance("material", material, Material)
     check_choice("form", form, FORMS)
     if p_top is None:
         if G == 0.0:
@@ -345,7 +332,7 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     h = min(depth / 100.0, 0.25 * d) if h is None else check_positive("h", h, unit="m")
     if h > depth:
         raise ValueError(f"h must be in (0, {depth!r}] m (at most the depth), got {h!r}")
-    opt = _check_options(options)
+    opt = resolve_options(options)
     guards = Guards(fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     disc = discretize_column(depth, material, d, h=h, V=V, p_top=p_top, G=G, form=form,
                              guards=guards)
@@ -448,8 +435,8 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
     Hs = [check_positive(f"H_values[{k}]", H, unit="m") for k, H in enumerate(_as_list(H_values))]
     if not Hs:
         raise ValueError("H_values must hold at least one height (m), got an empty sequence")
-    h = 0.25 * d if h is None else check_positive("h", h, unit="m")
-    opt = _check_options(options)
+    h = resolve_h(h, d)
+    opt = resolve_options(options)
     out = []
     for H in Hs:
         t0 = time.perf_counter()
@@ -546,7 +533,7 @@ def torque_vs_H(H_values, d: float = 1.2e-3, *, Ri: float = 65e-3, Rs: float = 8
     Hs = [check_positive(f"H_values[{k}]", H, unit="m") for k, H in enumerate(_as_list(H_values))]
     if not Hs:
         raise ValueError("H_values must hold at least one height (m), got an empty sequence")
-    opt = _check_options(options)
+    opt = resolve_options(options)
     out = []
     for H in Hs:
         sol = solve_split_bottom(H, d, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega, material=material,

@@ -69,6 +69,8 @@ class Solution:
         self.iterations = int(result.iterations)
         self.history = result.history
         self.wall_time = float(result.wall_time)
+        self._reactions = None
+        self._fit = None
         X = disc.basis.doflocs
         self.mesh = disc.basis.mesh
         if X.shape[0] == 2:
@@ -134,7 +136,12 @@ class Solution:
         return r[k], om[k]
 
     def fit_erf(self) -> ErfFit:
-        """Least-squares fit of the surface flow to Eq. 5; see :class:`ErfFit`."""
+        """Least-squares fit of the surface flow to Eq. 5; see :class:`ErfFit` (computed once)."""
+        if self._fit is None:
+            self._fit = self._fit_erf()
+        return self._fit
+
+    def _fit_erf(self) -> ErfFit:
         r, om = self.surface_profile()
         # start: the centre where omega crosses 1/2, the width from the 0.16..0.84 spread
         Rc0 = float(np.interp(0.5, om, r)) if np.all(np.diff(om) >= -1e-12) else float(np.mean(r))
@@ -160,7 +167,9 @@ class Solution:
     def reactions(self) -> np.ndarray:
         """Nodal reactions of the momentum equation, ``int eta w_m grad u . grad phi_i``
         (N m per radian at the Dirichlet nodes of an annular cell; ~0 elsewhere)."""
-        return forms.residual(self.disc, self.u, self.s)[0]
+        if self._reactions is None:  # assembled once: every torque is a sum of these
+            self._reactions = forms.residual(self.disc, self.u, self.s)[0]
+        return self._reactions.copy()
 
     def boundary_torques(self) -> dict[str, float]:
         """Torque (N m) that each rough boundary (``"inner"``, ``"outer"``, ``"floor[k]"``)

@@ -342,10 +342,8 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
     if opt.picard_sweeps:
         u = _solve_u(sysm, u, s)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
-        msg = "the Picard start produced non-finite values"
-        if opt.raise_on_failure:
-            raise SolverError(msg, [], (u, s))
-        raise SolverError(msg + " (no finite iterate to return)", [], None)
+        # there is no finite iterate to return, whatever raise_on_failure says
+        raise SolverError("the Picard start produced non-finite values", picard_hist, None)
 
     u_base = u.copy()
 
@@ -380,23 +378,48 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
                         history=hist, picard_history=picard_hist, wall_time=wall)
 
 
+def _start_from(prev, disc: Discretization):
+    """The converged coarser solution ``prev = (disc, result)`` interpolated onto ``disc``, or
+    None without one."""
+    if prev is None:
+        return None
+    from .mesh import transfer
+
+    mesh = prev[0].basis.mesh
+    return (transfer(mesh, prev[1].u, disc.basis.doflocs),
+            transfer(mesh, prev[1].s, disc.basis.doflocs))
+
+
+def _attempt(disc: Discretization, opt: SolverOptions, x0, quiet: bool) -> NewtonResult:
+    """One solve whose failure is only recorded (never raised or warned); ``quiet`` turns off
+    the per-iteration printing."""
+    from dataclasses import replace
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", NonConvergenceWarning)
+        try:
+            return solve_coupled(disc, replace(opt, raise_on_failure=False,
+                                               verbose=opt.verbose and not quiet), x0=x0)
+        except SolverError as err:
+            return NewtonResult(u=np.zeros(disc.N), s=np.zeros(disc.N), converged=False,
+                                message=str(err), iterations=len(err.history))
+
+
 def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None):
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (Picard sweeps only where there is no such start).
 
     ``build(h)`` returns the :class:`Discretization` for element size ``h`` (m);
-    ``min_extent`` (m) is the smallest dimension of the domain. If the finest solve fails from
-    the interpolated start, it is repeated from the Picard start. Returns ``(disc, result)``
-    for the finest mesh; ``result.levels`` records each coarse solve (and a failed first fine
+    ``min_extent`` (m) is the smallest dimension of the domain. A coarse level that fails is
+    only a worse start: the next level starts from Picard. If the finest solve fails from the
+    interpolated start, it is repeated from the Picard start. Returns ``(disc, result)`` for
+    the finest mesh; ``result.levels`` records each coarse solve (and a failed first fine
     attempt) and ``result.wall_time`` includes them.
     """
     from dataclasses import replace
 
-    from .mesh import transfer
-
     opt = options or SolverOptions()
     t0 = time.perf_counter()
-    x0 = None
     prev = None
     levels = []
     for k in range(opt.coarse_levels, 0, -1):
@@ -404,44 +427,23 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         if min_extent / hk < 4:
             continue
         disc_k = build(hk)
-        if prev is not None:
-            x0 = (transfer(prev[0].basis.mesh, prev[1].u, disc_k.basis.doflocs),
-                  transfer(prev[0].basis.mesh, prev[1].s, disc_k.basis.doflocs))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", NonConvergenceWarning)
-            try:
-                res_k = solve_coupled(disc_k, replace(opt, raise_on_failure=False, verbose=False),
-                                      x0=x0)
-            except SolverError as err:  # a failed coarse level is only a worse start
-                res_k = NewtonResult(u=np.zeros(disc_k.N), s=np.zeros(disc_k.N), converged=False,
-                                     message=str(err), iterations=len(err.history))
+        res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
         levels.append({"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
                        "iterations": res_k.iterations, "wall_time": res_k.wall_time})
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
-    if prev is not None:
-        x0 = (transfer(prev[0].basis.mesh, prev[1].u, disc.basis.doflocs),
-              transfer(prev[0].basis.mesh, prev[1].s, disc.basis.doflocs))
-        fine_opt = replace(opt, picard_sweeps=0)
-    else:
-        x0, fine_opt = None, opt
-    if x0 is None:
-        res = solve_coupled(disc, fine_opt, x0=None)
-    else:
-        # a start from the coarse solution can be worse than none (seen in deep cells): if the
-        # fine solve fails from it, solve again from the Picard start
-        try:
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", NonConvergenceWarning)
-                res = solve_coupled(disc, replace(fine_opt, raise_on_failure=False), x0=x0)
-        except SolverError as err:
-            res = NewtonResult(u=np.zeros(disc.N), s=np.zeros(disc.N), converged=False,
-                               message=str(err), iterations=len(err.history))
+    x0 = _start_from(prev, disc)
+    res = None
+    if x0 is not None:
+        # a start from the coarse solution can be worse than none (seen in deep cells)
+        res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
         if not res.converged:
             levels.append({"h": h, "nodes": int(disc.N), "converged": False,
                            "iterations": res.iterations, "wall_time": res.wall_time,
                            "start": "coarse solution", "message": res.message})
-            res = solve_coupled(disc, opt, x0=None)
+            res = None
+    if res is None:
+        res = solve_coupled(disc, opt, x0=None)
     res.levels = levels
     res.wall_time = time.perf_counter() - t0
     return disc, res
