@@ -180,9 +180,8 @@ class _System:
         return np.concatenate([Ru[self.ufree], Rs])
 
     def jacobian(self, u, s, q=None):
-        Juu, Jus, Jsu, Jss = forms.jacobian(self.disc, u, s, q)
-        J = sp.bmat([[Juu, Jus], [Jsu, Jss]], format="csr")
-        return J[self.idx][:, self.idx]
+        q = forms.quad_state(self.disc, u, s) if q is None else q
+        return forms.coupled_jacobian(self.disc, q, self.ufree)
 
     def rel_residuals(self, u, s, R, q=None):
         Au, As = forms.residual_scale(self.disc, u, s, q)
