@@ -32,11 +32,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from . import forms
 from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
+from .linear import LINEAR_SOLVERS, LinearSolverError, make_solver
 
 __all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
            "solve_sequenced"]
@@ -81,8 +81,22 @@ class SolverOptions:
     max_step : float
         Largest change of any unknown (omega, or ln g) in one damped step (default 2); caps
         the damping factor before the monotonicity test. Changes the path, not the answer.
-    linear_solver : str
-        ``"direct"`` (sparse LU, SuperLU).
+    linear_solver : {"auto", "direct", "amg"}
+        How each Newton step's linear system is solved (see :mod:`granular_fluidity.linear`):
+        ``"direct"`` sparse LU; ``"amg"`` GMRES preconditioned by block-triangular algebraic
+        multigrid, falling back to LU if GMRES fails; ``"auto"`` (default) LU up to
+        ``amg_threshold`` unknowns, AMG above. Changes the cost, not the answer (the Newton
+        test is the same).
+    amg_threshold : int
+        Size (unknowns) above which ``"auto"`` uses AMG (default 100 000).
+    krylov_tol : float
+        Largest relative tolerance of the Krylov solves (default 1e-3), on the preconditioned
+        residual. The tolerance of step k is the Eisenstat-Walker-type forcing term
+        ``0.9 theta_{k-1}^2`` clipped to [1e-10, krylov_tol], ``theta`` the contraction
+        ``|dx_bar|/|dx|`` of the previous step: loose far from the solution, tight near it.
+        Unused by ``"direct"``.
+    krylov_maxiter : int
+        Most Krylov iterations per linear solve before falling back to LU (default 200).
     raise_on_failure : bool
         If True (default) a failed solve raises :class:`SolverError`; otherwise the result is
         returned with ``converged=False`` and a :class:`NonConvergenceWarning`.
@@ -97,7 +111,10 @@ class SolverOptions:
     coarse_levels: int = 1
     lambda_min: float = 1e-6
     max_step: float = 2.0
-    linear_solver: str = "direct"
+    linear_solver: str = "auto"
+    amg_threshold: int = 100_000
+    krylov_tol: float = 1e-3
+    krylov_maxiter: int = 200
     raise_on_failure: bool = True
     verbose: bool = False
 
@@ -111,7 +128,19 @@ class SolverOptions:
         check_bool("raise_on_failure", self.raise_on_failure)
         check_bool("verbose", self.verbose)
         check_positive("max_step", self.max_step)
-        check_choice("linear_solver", self.linear_solver, ("direct",))
+        check_choice("linear_solver", self.linear_solver, LINEAR_SOLVERS)
+        check_int("amg_threshold", self.amg_threshold, 0)
+        check_range("krylov_tol", self.krylov_tol, 0.0, 0.5, lo_open=True)
+        check_int("krylov_maxiter", self.krylov_maxiter, 1)
+
+    def linear(self, A: sp.spmatrix, nu: int | None = None, spd: bool = False):
+        """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
+        block), as chosen by ``linear_solver``."""
+        try:
+            return make_solver(self.linear_solver, A, nu, amg_threshold=self.amg_threshold,
+                               maxiter=self.krylov_maxiter, spd=spd)
+        except LinearSolverError as err:
+            raise SolverError(str(err), []) from err
 
 
 @dataclass
@@ -127,27 +156,6 @@ class NewtonResult:
     picard_history: list = field(default_factory=list)
     wall_time: float = 0.0
     levels: list = field(default_factory=list)
-
-
-def _factor(A: sp.spmatrix):
-    """Sparse LU. First SuperLU with a minimum-degree ordering of A^T + A and diagonal
-    pivoting (about half the fill of COLAMD on these matrices); if that breaks down or is
-    inaccurate on a test vector, COLAMD with partial pivoting."""
-    A = A.tocsc()
-    try:
-        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
-        x = np.ones(A.shape[0])
-        b = A @ x
-        y = lu.solve(b)
-        if np.all(np.isfinite(y)) and np.linalg.norm(A @ y - b) <= 1e-8 * np.linalg.norm(b):
-            return lu
-    except RuntimeError:
-        pass
-    try:
-        return spla.splu(A)
-    except RuntimeError as err:  # exactly singular: reported as a solver failure
-        raise SolverError(f"sparse LU failed: {err}", []) from err
 
 
 def _rms(x: np.ndarray) -> float:
@@ -191,7 +199,7 @@ class _System:
         return float(ru), float(rs)
 
 
-def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray) -> np.ndarray:
+def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions) -> np.ndarray:
     """Momentum at fixed g: one linear solve (the equation is linear in u)."""
     disc = sysm.disc
     q = forms.quad_state(disc, u, s)
@@ -199,33 +207,55 @@ def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray) -> np.ndarray:
     Ru = forms.residual(disc, u, s, q)[0]
     f = sysm.ufree
     K = Juu[f][:, f]
-    du = _factor(K).solve(-Ru[f])
+    du = opt.linear(K, spd=True).solve(-Ru[f], tol=1e-10)
     out = u.copy()
     out[f] += du
     return out
 
 
+#: Smallest Krylov tolerance the forcing term asks for.
+_ETA_MIN = 1e-10
+
+
+def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) -> float:
+    """Relative tolerance of the linear solve of Newton step ``k``: Eisenstat and Walker's
+    choice 2 (gamma = 0.9, exponent 2, with their safeguard), with the contraction
+    ``theta = |dx_bar|/|dx|`` of the previous step in place of the residual-norm ratio
+    (the error-oriented analogue: the simplified correction predicts the next correction)."""
+    if k == 0 or theta_prev is None:
+        return eta_max
+    eta = 0.9 * theta_prev ** 2
+    if 0.9 * eta_prev ** 2 > 0.1:
+        eta = max(eta, 0.9 * eta_prev ** 2)
+    return float(min(max(eta, _ETA_MIN), eta_max))
+
+
 def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_residual, verbose,
-                label, max_step):
+                label, max_step, prepare, eta_max):
     """Damped Newton with Deuflhard's natural monotonicity test.
 
     ``evaluate(x, jac)`` returns ``R`` or ``(R, J)``; ``check_residual(x, R)`` returns a tuple
-    of relative residuals (all must be <= rtol). Returns (x, converged, message, history).
+    of relative residuals (all must be <= rtol); ``prepare(J)`` returns a linear solver of J
+    (see :mod:`granular_fluidity.linear`) used for the correction and the damping trials, with
+    the relative tolerance from :func:`_forcing` capped by ``eta_max``.
+    Returns (x, converged, message, history).
     """
     x = x0.copy()
     history: list = []
     lam = 1.0
     prev = None  # (norm dx, dxbar, lam) of the previous accepted step
+    theta_prev, eta = None, eta_max
     for k in range(max_iter + 1):
         t0 = time.perf_counter()
         R, J = evaluate(x, True)
         if not np.all(np.isfinite(R)):
             raise SolverError(f"{label}: residual is not finite at iteration {k}", history, x)
         try:
-            lu = _factor(J)
+            lin = prepare(J)
         except SolverError as err:
             raise SolverError(f"{label}: {err} at iteration {k}", history, x) from err
-        dx = -lu.solve(R)
+        eta = _forcing(k, theta_prev, eta, eta_max)
+        dx = -lin.solve(R, tol=eta)
         if not np.all(np.isfinite(dx)):
             raise SolverError(f"{label}: Newton correction is not finite at iteration {k}"
                               " (singular Jacobian?)", history, x)
@@ -233,16 +263,19 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
         rel = check_residual(x, R)
         rec = {"iteration": k, "step_max": step, "step_rms": ndx,
-               "rel_residual": list(rel), "lambda": None}
+               "rel_residual": list(rel), "lambda": None, "linear_solver": lin.name,
+               "krylov_tol": eta if lin.name != "direct" else None}
         if step <= step_tol and max(rel) <= rtol:
             x = x + dx
             rec["lambda"] = 1.0
             rec["time"] = time.perf_counter() - t0
+            rec.update(lin.record())
             history.append(rec)
             if verbose:
                 print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
             return x, True, f"converged in {k} iterations", history
         if k == max_iter:
+            rec.update(lin.record())
             history.append(rec)
             break
         if prev is not None:
@@ -263,7 +296,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
                     raise SolverError(f"{label}: damping factor below lambda_min={lambda_min:g} at "
                                       f"iteration {k} (non-finite trial residual)", history, x)
                 continue
-            dxbar = -lu.solve(Rt)
+            dxbar = -lin.solve(Rt, tol=eta, x0=-(1.0 - lam) * dx)
             theta = _rms(dxbar) / ndx if ndx > 0 else 0.0
             w = _rms(dxbar - (1.0 - lam) * dx)
             mu_t = 0.5 * ndx * lam * lam / w if w > 0 else 1.0
@@ -271,7 +304,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
                 lam = max(min(mu_t, 0.5 * lam), 0.1 * lam)
                 reductions += 1
                 if lam < lambda_min:
-                    rec.update({"lambda": lam, "theta": theta})
+                    rec.update({"lambda": lam, "theta": theta, **lin.record()})
                     history.append(rec)
                     return x, False, (f"{label}: natural monotonicity test failed with "
                                       f"lambda < {lambda_min:g} at iteration {k}"), history
@@ -284,12 +317,14 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
             break
         x = xt
         rec.update({"lambda": lam, "theta": theta, "reductions": reductions,
-                    "time": time.perf_counter() - t0})
+                    "time": time.perf_counter() - t0, **lin.record()})
         history.append(rec)
         if verbose:
+            kry = f"  krylov {sum(rec['krylov_iterations'])}" if lin.name != "direct" else ""
             print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  lambda {lam:6.3f}"
-                  f"  theta {theta:6.3f}")
+                  f"  theta {theta:6.3f}{kry}")
         prev = (ndx, dxbar, lam)
+        theta_prev = theta
     return x, False, f"{label}: no convergence in {max_iter} iterations", history
 
 
@@ -328,18 +363,19 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
         return evaluate
 
     for sweep in range(opt.picard_sweeps):
-        u = _solve_u(sysm, u, s)
+        u = _solve_u(sysm, u, s, opt)
         try:
             s_new, ok, msg, h = _nmt_newton(
                 eval_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
                 lambda_min=opt.lambda_min, check_residual=lambda x, R: (0.0,), verbose=False,
-                label=f"picard {sweep}", max_step=opt.max_step)
+                label=f"picard {sweep}", max_step=opt.max_step, prepare=opt.linear,
+                eta_max=opt.krylov_tol)
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, msg, h = err.x, str(err), err.history
         picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg})
         s = s_new
     if opt.picard_sweeps:
-        u = _solve_u(sysm, u, s)
+        u = _solve_u(sysm, u, s, opt)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
         # there is no finite iterate to return, whatever raise_on_failure says
         raise SolverError("the Picard start produced non-finite values", picard_hist, None)
@@ -362,7 +398,8 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
         x, ok, msg, hist = _nmt_newton(
             evaluate, sysm.join(u, s), step_tol=opt.step_tol, rtol=opt.rtol,
             max_iter=opt.max_iter, lambda_min=opt.lambda_min, check_residual=check,
-            verbose=opt.verbose, label="newton", max_step=opt.max_step)
+            verbose=opt.verbose, label="newton", max_step=opt.max_step,
+            prepare=lambda J: opt.linear(J, sysm.nu), eta_max=opt.krylov_tol)
     except SolverError as err:
         if opt.raise_on_failure:
             raise
