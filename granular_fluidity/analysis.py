@@ -37,6 +37,7 @@ import multiprocessing
 import numbers
 import os
 import signal
+import sys
 import tempfile
 import threading
 import time
@@ -155,10 +156,41 @@ def _clean(obj):
     return obj
 
 
+def _reset_peak_memory() -> bool:
+    """Reset this process's peak resident memory (Linux: ``/proc/self/clear_refs``, "5"), so
+    the next reading is the peak of one case. False where that is not possible."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def _peak_memory_mib() -> float:
+    """Peak resident memory of this process in MiB (``VmHWM`` on Linux, else ``ru_maxrss``)."""
+    try:
+        with open("/proc/self/status") as fh:
+            for line in fh:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak / 2.0 ** 20 if sys.platform == "darwin" else peak / 1024.0
+
+
 def _solve_case(case: dict, cid: str) -> dict:
-    """Solve one normalized case; a SolverError becomes a record with converged False."""
+    """Solve one normalized case; a SolverError becomes a record with converged False.
+
+    The record's ``peak_rss_MiB`` is the solving process's peak resident memory during the
+    case where the OS lets the peak be reset (Linux); elsewhere it is the process's peak so
+    far, an upper bound (``peak_rss_is_per_case`` says which)."""
     import granular_fluidity
 
+    per_case = _reset_peak_memory()
     t0 = time.perf_counter()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -183,6 +215,7 @@ def _solve_case(case: dict, cid: str) -> dict:
         text = f"{w.category.__name__}: {w.message}"
         if text not in seen:
             seen.append(text)
+    rec.update({"peak_rss_MiB": _peak_memory_mib(), "peak_rss_is_per_case": per_case})
     out = {"case_id": cid, **rec, "case": case, "warnings": seen[:20],
            "granular_fluidity_version": granular_fluidity.__version__}
     return json.loads(json.dumps(_clean(out), allow_nan=False))

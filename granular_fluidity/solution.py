@@ -205,6 +205,8 @@ class Solution:
         out = {"converged": self.converged, "message": self.message, "iterations": self.iterations,
                "wall_time_s": self.wall_time, "nodes": int(self.disc.N),
                "residual_history": self.residual_history,
+               "linear_solvers": self.result.linear_solvers,
+               "krylov_iterations": self.result.krylov_iterations,
                "coarse_levels": list(getattr(self.result, "levels", []))}
         out.update({k: v for k, v in self.params.items()})
         if self.cell is not None:

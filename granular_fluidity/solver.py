@@ -157,6 +157,17 @@ class NewtonResult:
     wall_time: float = 0.0
     levels: list = field(default_factory=list)
 
+    @property
+    def krylov_iterations(self) -> int:
+        """Krylov iterations of all the coupled Newton steps (0 with the direct solver)."""
+        return int(sum(sum(r.get("krylov_iterations", ())) for r in self.history))
+
+    @property
+    def linear_solvers(self) -> list[str]:
+        """The linear solvers the coupled Newton steps used, in order of first use."""
+        return list(dict.fromkeys(r["linear_solver"] for r in self.history
+                                  if "linear_solver" in r))
+
 
 def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else 0.0
@@ -465,7 +476,9 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         disc_k = build(hk)
         res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
         levels.append({"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
-                       "iterations": res_k.iterations, "wall_time": res_k.wall_time})
+                       "iterations": res_k.iterations, "wall_time": res_k.wall_time,
+                       "linear_solvers": res_k.linear_solvers,
+                       "krylov_iterations": res_k.krylov_iterations})
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
     x0 = _start_from(prev, disc)

@@ -248,8 +248,12 @@ OPTIONS_BAD = {
     "max_iter": _int_bad(1),
     "picard_sweeps": _int_bad(0),
     "coarse_levels": _int_bad(0, 6),
-    "linear_solver": st.one_of(st.text(max_size=8).filter(lambda s: s != "direct"), st.none(),
-                               st.integers(), st.just(["direct"])),
+    "linear_solver": st.one_of(st.text(max_size=8).filter(lambda s: s not in ("auto", "direct",
+                                                                              "amg")),
+                               st.none(), st.integers(), st.just(["direct"])),
+    "amg_threshold": _int_bad(0),
+    "krylov_tol": st.one_of(not_positive_real(), st.floats(min_value=0.5, exclude_min=True)),
+    "krylov_maxiter": _int_bad(1),
 }
 
 

@@ -35,7 +35,8 @@ def scalars(records):
 
 def _strip_times(obj):
     if isinstance(obj, dict):
-        return {k: _strip_times(v) for k, v in obj.items() if not k.startswith("wall_time")}
+        return {k: _strip_times(v) for k, v in obj.items()
+                if not k.startswith(("wall_time", "peak_rss"))}
     if isinstance(obj, list):
         return [_strip_times(v) for v in obj]
     return obj
@@ -61,6 +62,11 @@ def test_serial_records(serial):
         assert rec["H_m"] == case["H"] and rec["d_m"] == D
         assert rec["case"]["H"] == case["H"] and rec["case"]["options"] == {"coarse_levels": 0}
         assert 0.065 < rec["R_c_m"] < 0.105 and 0 < rec["W_m"] < 0.02
+        # the process's peak memory, reset per case on Linux (a Python process with numpy and
+        # scipy loaded is tens of MiB; these small cases need far less than a GiB)
+        assert 20 < rec["peak_rss_MiB"] < 1024
+        assert rec["peak_rss_is_per_case"] is sys.platform.startswith("linux")
+        assert rec["linear_solvers"] == ["direct"] and rec["krylov_iterations"] == 0
 
 
 def test_process_pool_equals_serial(serial, tmp_path):

@@ -104,7 +104,9 @@ def test_bad_guards(name, value):
 @pytest.mark.parametrize("name, value, exc", [
     ("max_iter", 0, ValueError), ("max_iter", 2.5, TypeError), ("rtol", 0.0, ValueError),
     ("step_tol", -1.0, ValueError), ("picard_sweeps", -1, ValueError),
-    ("linear_solver", "amg?", ValueError),
+    ("linear_solver", "amg?", ValueError), ("amg_threshold", -1, ValueError),
+    ("krylov_tol", 0.0, ValueError), ("krylov_tol", 0.9, ValueError),
+    ("krylov_maxiter", 0, ValueError),
 ])
 def test_bad_solver_options(name, value, exc):
     with pytest.raises(exc, match=rf"^{name} must"):

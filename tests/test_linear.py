@@ -1,0 +1,129 @@
+"""The linear-solver layer: AMG-preconditioned GMRES against sparse LU.
+
+Checks that could fail: the Krylov correction of a real Newton system equals the LU one; a
+whole solve with ``linear_solver="amg"`` gives the direct solver's R_c, W and torque within the
+Newton tolerance; a Krylov solve that cannot converge falls back to LU and says so; the
+forcing term and the ``"auto"`` switch behave as documented.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity import forms
+from granular_fluidity.discretize import discretize_annular
+from granular_fluidity.flows import solve_linear_shear
+from granular_fluidity.geometry import split_bottom_cell
+from granular_fluidity.linear import AMGSolver, DirectSolver, make_solver
+from granular_fluidity.materials import GLASS_BEADS
+from granular_fluidity.solver import NonConvergenceWarning, _System, _forcing, solve_coupled
+
+D = 1.2e-3
+
+
+@pytest.fixture(scope="module")
+def newton_system():
+    """The coupled Jacobian and residual of a split-bottom cell at a state of the Newton
+    path (two coupled iterations after the Picard start)."""
+    disc = discretize_annular(split_bottom_cell(10e-3), GLASS_BEADS, D, h=0.5 * D)
+    with pytest.warns(NonConvergenceWarning):  # stopped on purpose after two steps
+        res = solve_coupled(disc, SolverOptions(max_iter=2, raise_on_failure=False,
+                                                linear_solver="direct"))
+    sysm = _System(disc)
+    q = forms.quad_state(disc, res.u, res.s)
+    return sysm.jacobian(res.u, res.s, q).tocsr(), sysm.residual(res.u, res.s, q), sysm.nu
+
+
+def test_amg_correction_equals_lu(newton_system):
+    J, R, nu = newton_system
+    exact = DirectSolver(J).solve(-R)
+    amg = AMGSolver(J, nu)
+    x = amg.solve(-R, tol=1e-10)
+    assert amg.fallbacks == 0
+    # the block preconditioner keeps GMRES short (about 25 iterations at 1e-10)
+    assert 0 < amg.krylov_iterations[0] < 60
+    # the unknowns are omega (O(1)) and ln g: compare in absolute terms
+    assert np.max(np.abs(x - exact)) <= 1e-7 * np.max(np.abs(exact))
+
+
+def test_amg_tolerance_is_met_on_the_error(newton_system):
+    # the stopping test is on the preconditioned residual, a proxy for the relative error of
+    # the correction: a loose tolerance gives a correspondingly loose correction
+    J, R, nu = newton_system
+    exact = DirectSolver(J).solve(-R)
+    errs = []
+    for tol in (1e-2, 1e-6):
+        x = AMGSolver(J, nu).solve(-R, tol=tol)
+        errs.append(np.linalg.norm(x - exact) / np.linalg.norm(exact))
+    assert errs[1] < 1e-3 * errs[0]
+    assert errs[1] < 1e-4
+
+
+def test_krylov_failure_falls_back_to_lu(newton_system):
+    J, R, nu = newton_system
+    amg = AMGSolver(J, nu, maxiter=1)
+    x = amg.solve(-R, tol=1e-14)
+    assert amg.fallbacks == 1
+    assert np.allclose(x, DirectSolver(J).solve(-R), rtol=0, atol=1e-12 * np.max(np.abs(x)))
+
+
+def test_cg_on_the_momentum_block(newton_system):
+    J, R, nu = newton_system
+    K = J[:nu, :nu]
+    b = -R[:nu]
+    solver = make_solver("amg", K, spd=True, amg_threshold=0)
+    x = solver.solve(b, tol=1e-12)
+    assert solver.fallbacks == 0
+    assert np.linalg.norm(K @ x - b) <= 1e-9 * np.linalg.norm(b)
+
+
+def test_auto_switches_at_the_threshold():
+    A = sp.identity(50, format="csr") * 2.0
+    assert isinstance(make_solver("auto", A, amg_threshold=50), DirectSolver)
+    assert isinstance(make_solver("auto", A, amg_threshold=49), AMGSolver)
+    assert isinstance(make_solver("direct", A, amg_threshold=0), DirectSolver)
+    assert isinstance(make_solver("amg", A, amg_threshold=10**9), AMGSolver)
+
+
+def test_forcing_term():
+    assert _forcing(0, None, 1e-3, 1e-3) == 1e-3
+    # tighter as the contraction falls, never above the cap or below 1e-10
+    assert _forcing(3, 0.5, 1e-3, 1e-3) == 1e-3
+    assert _forcing(3, 1e-2, 1e-3, 1e-3) == pytest.approx(0.9e-4)
+    assert _forcing(3, 1e-9, 1e-4, 1e-3) == 1e-10
+    # Eisenstat-Walker safeguard: no sudden drop after a loose step
+    assert _forcing(3, 1e-3, 0.4, 0.5) == pytest.approx(0.9 * 0.4 ** 2)
+
+
+@pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
+def test_amg_solve_equals_direct_solve(form):
+    sols = {ls: solve_split_bottom(15e-3, D, h=0.5 * D, form=form,
+                                   options=SolverOptions(linear_solver=ls))
+            for ls in ("direct", "amg")}
+    assert all(s.converged for s in sols.values())
+    amg = sols["amg"].history
+    assert all(r["linear_solver"] == "amg" and r["fallbacks"] == 0 for r in amg)
+    assert all(sum(r["krylov_iterations"]) > 0 for r in amg)
+    fd, fa = sols["direct"].fit_erf(), sols["amg"].fit_erf()
+    # the issue's target: R_c and W to 1e-4 relative; the Newton tolerance gives far better
+    assert abs(fa.R_c - fd.R_c) <= 1e-6 * fd.R_c
+    assert abs(fa.W - fd.W) <= 1e-5 * fd.W
+    td, ta = sols["direct"].torque(), sols["amg"].torque()
+    assert abs(ta - td) <= 1e-5 * abs(td)
+    assert np.max(np.abs(sols["amg"].omega - sols["direct"].omega)) < 1e-5
+
+
+def test_amg_planar_column_equals_direct():
+    a = solve_linear_shear(options=SolverOptions(linear_solver="direct"))
+    b = solve_linear_shear(options=SolverOptions(linear_solver="amg"))
+    assert np.max(np.abs(a.v - b.v)) <= 1e-6 * np.max(np.abs(a.v))
+    assert b.tau == pytest.approx(a.tau, rel=1e-6)
+
+
+def test_default_is_auto_and_small_cells_use_lu():
+    assert SolverOptions().linear_solver == "auto"
+    sol = solve_split_bottom(10e-3, D, h=0.5 * D)
+    assert all(r["linear_solver"] == "direct" for r in sol.history)
