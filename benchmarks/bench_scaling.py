@@ -1,73 +1,153 @@
-"""Cost of one cell against mesh size: d = 1.2 mm, H = 20 mm, shallow split-bottom, pnas2013.
+"""Cost of one cell against mesh size, direct against AMG: d = 1.2 mm, H = 20 mm, pnas2013.
 
-For each mesh (h = 0.5 d / 2^k) it records the unknowns (2 per node), Newton iterations, the
-mean time per fine Newton step (assembly + factorization + damping trials), the total wall time
-(coarse start included), and the process's peak memory, then fits time per step ~ N^p.
-Writes JSON and a PNG to benchmarks/results/. Only the direct solver exists so far.
+For each mesh (h = 0.5 d / 2^k) and each linear solver (``SolverOptions.linear_solver`` =
+"direct" or "amg", used on every level of the nested iteration) it records the unknowns (2 per
+node), Newton iterations (fine, and on the coarse start), the mean time per fine Newton step
+(assembly, linear solver setup, the correction and the damping trials), the Krylov iterations
+per step, the whole solve's wall time, the peak resident memory of the process that ran it
+(each run is a fresh subprocess), R_c and W. With AMG it also times one AMG-preconditioned
+solve of the omega block alone at the converged fluidity (the momentum equation at fixed g,
+conjugate gradients to 1e-8), so the ratio "whole nonlinear solve / one linear solve" can be
+read off. Fits time per step ~ N^p for N >= 1e4 per solver. Writes ``scaling.json`` and
+``scaling.png`` to benchmarks/results/.
 
 Usage::
 
-    python benchmarks/bench_scaling.py --max-unknowns 3e5
+    python benchmarks/bench_scaling.py                       # up to 1.2e6 unknowns
+    python benchmarks/bench_scaling.py --max-unknowns 1e5    # a quick look
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import resource
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
 
+D, H, WIDTH = 1.2e-3, 20e-3, 40e-3
+
+
+def _peak_rss_mib() -> float:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1]) / 1024.0
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def run_one(h: float, solver: str) -> dict:
+    """One solve (in this process); returns its row."""
+    from granular_fluidity import SolverOptions, forms, solve_split_bottom
+    from granular_fluidity.linear import AMGSolver
+
+    sol = solve_split_bottom(H, D, h=h, options=SolverOptions(linear_solver=solver))
+    fine = [r for r in sol.history if "time" in r]
+    fit = sol.fit_erf()
+    row = {"h_over_d": h / D, "solver": solver, "nodes": int(sol.disc.N),
+           "unknowns": int(2 * sol.disc.N), "converged": sol.converged,
+           "newton_iterations": sol.iterations,
+           "coarse_iterations": [lv["iterations"] for lv in sol.result.levels],
+           "time_per_newton_step_s": float(np.mean([r["time"] for r in fine])),
+           "krylov_iterations_per_step": float(np.mean([sum(r["krylov_iterations"])
+                                                        for r in fine])),
+           "wall_time_s": sol.wall_time, "R_c_m": fit.R_c, "W_m": fit.W}
+    if solver == "amg":
+        disc = sol.disc
+        Juu = forms.jacobian(disc, sol.u, sol.s, blocks="uu")[0].tocsr()
+        free = np.setdiff1d(np.arange(disc.N), disc.dirichlet)
+        K = Juu[free][:, free]
+        b = -(Juu[free][:, disc.dirichlet] @ disc.u_D)
+        t0 = time.perf_counter()
+        lin = AMGSolver(K, spd=True)
+        t1 = time.perf_counter()
+        x = lin.solve(b, tol=1e-8)
+        t2 = time.perf_counter()
+        row.update({"omega_block_amg_setup_s": t1 - t0, "omega_block_cg_solve_s": t2 - t1,
+                    "omega_block_cg_iterations": lin.krylov_iterations[0],
+                    "omega_block_fallbacks": lin.fallbacks,
+                    "omega_block_max_diff_from_newton": float(np.max(np.abs(x - sol.u[free])))})
+    row["peak_rss_MiB"] = _peak_rss_mib()
+    return row
+
 
 def main(argv=None) -> int:
-    from granular_fluidity import solve_split_bottom
-    from granular_fluidity.plotting import figure_grid
-
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--max-unknowns", type=float, default=1.2e6,
                     help="largest mesh to run, in unknowns (default 1.2e6)")
+    ap.add_argument("--direct-max-unknowns", type=float, default=3.5e5,
+                    help="largest mesh for the direct solver (default 3.5e5; its memory grows "
+                         "fastest)")
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
+    ap.add_argument("--one", nargs=2, metavar=("H_OVER_D", "SOLVER"), help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    d, H = 1.2e-3, 20e-3
+    if args.one:  # child process: one run, its row as JSON on the last line
+        print(json.dumps(run_one(float(args.one[0]) * D, args.one[1])))
+        return 0
+
+    from granular_fluidity.analysis import fit_power_law
+    from granular_fluidity.plotting import figure_grid
+
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)
     rows = []
     k = 0
     while True:
-        h = 0.5 * d / 2 ** k
-        n_nodes = (round(40e-3 / h) + 1) * (round(H / h) + 1)
-        if 2 * n_nodes > args.max_unknowns:
+        hd = 0.5 / 2 ** k
+        n_unknowns = 2 * (round(WIDTH / (hd * D)) + 1) * (round(H / (hd * D)) + 1)
+        if n_unknowns > args.max_unknowns:
             break
-        sol = solve_split_bottom(H, d, h=h)
-        steps = [r["time"] for r in sol.history if "time" in r]
-        fit = sol.fit_erf()
-        row = {"h_over_d": h / d, "nodes": int(sol.disc.N), "unknowns": int(2 * sol.disc.N),
-               "newton_iterations": sol.iterations,
-               "coarse_iterations": [lv["iterations"] for lv in sol.result.levels],
-               "time_per_newton_step_s": float(np.mean(steps)) if steps else None,
-               "wall_time_s": sol.wall_time, "R_c_m": fit.R_c, "W_m": fit.W,
-               "peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}
-        rows.append(row)
-        print(json.dumps(row), flush=True)
+        for solver in ("direct", "amg"):
+            if solver == "direct" and n_unknowns > args.direct_max_unknowns:
+                continue
+            proc = subprocess.run([sys.executable, __file__, "--one", repr(hd), solver],
+                                  capture_output=True, text=True, check=True)
+            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            rows.append(row)
+            print(json.dumps(row), flush=True)
         k += 1
-    N = np.array([r["unknowns"] for r in rows], dtype=float)
-    t = np.array([r["time_per_newton_step_s"] for r in rows], dtype=float)
-    big = N >= 1e4
-    p = float(np.polyfit(np.log(N[big]), np.log(t[big]), 1)[0]) if big.sum() >= 2 else None
-    res = {"benchmark": "scaling", "linear_solver": "direct (SuperLU)", "d_m": d, "H_m": H,
-           "growth_exponent_time_per_step": p, "rows": rows}
-    (out / "scaling_direct.json").write_text(json.dumps(res, indent=1))
-    fig, ax = figure_grid(1, 1, figsize=(5, 4))
-    ax = ax[0, 0]
-    ax.loglog(N, t, "o-", label=f"direct, per Newton step (p = {p:.2f})" if p else "direct")
-    ax.loglog(N, [r["wall_time_s"] for r in rows], "s--", label="whole solve")
-    ax.set_xlabel("unknowns")
-    ax.set_ylabel("time (s)")
-    ax.legend(fontsize="small")
-    fig.savefig(out / "scaling_direct.png", dpi=120, bbox_inches="tight")
-    print(f"growth exponent of time per Newton step (N >= 1e4): {p}")
+    fits = {}
+    for solver in ("direct", "amg"):
+        sel = [r for r in rows if r["solver"] == solver and r["unknowns"] >= 1e4]
+        if len({r["unknowns"] for r in sel}) >= 2:
+            fits[solver] = fit_power_law([r["unknowns"] for r in sel],
+                                         [r["time_per_newton_step_s"] for r in sel])[0]
+        else:
+            fits[solver] = None
+    res = {"benchmark": "scaling", "d_m": D, "H_m": H, "form": "pnas2013",
+           "growth_exponent_time_per_step": fits,
+           "growth_exponent_fit_range": "unknowns >= 1e4", "rows": rows}
+    (out / "scaling.json").write_text(json.dumps(res, indent=1))
+    fig, axes = figure_grid(1, 2, figsize=(10, 4))
+    for solver, mk in (("direct", "o"), ("amg", "s")):
+        sel = [r for r in rows if r["solver"] == solver]
+        if not sel:
+            continue
+        N = [r["unknowns"] for r in sel]
+        p = fits[solver]
+        axes[0, 0].loglog(N, [r["time_per_newton_step_s"] for r in sel], mk + "-",
+                          label=f"{solver}, per Newton step" + (f" (p = {p:.2f})" if p else ""))
+        axes[0, 0].loglog(N, [r["wall_time_s"] for r in sel], mk + "--",
+                          label=f"{solver}, whole solve")
+        axes[0, 1].loglog(N, [r["peak_rss_MiB"] for r in sel], mk + "-", label=solver)
+    amg = [r for r in rows if r["solver"] == "amg"]
+    if amg:
+        axes[0, 0].loglog([r["unknowns"] for r in amg],
+                          [r["omega_block_amg_setup_s"] + r["omega_block_cg_solve_s"]
+                           for r in amg], "^:", label="one AMG-CG solve of the omega block")
+    axes[0, 0].set_xlabel("unknowns")
+    axes[0, 0].set_ylabel("time (s)")
+    axes[0, 0].legend(fontsize="small")
+    axes[0, 1].set_xlabel("unknowns")
+    axes[0, 1].set_ylabel("peak resident memory (MiB)")
+    axes[0, 1].legend(fontsize="small")
+    fig.savefig(out / "scaling.png", dpi=120, bbox_inches="tight")
+    print(f"growth exponents of time per Newton step (unknowns >= 1e4): {fits}")
     return 0
 
 

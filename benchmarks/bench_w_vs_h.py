@@ -2,8 +2,9 @@
 
 Runs every (d, H) with H/d >= 5 for d in {0.35, 0.8, 1.2, 2.2} mm and H in {5, ..., 35} mm
 (25 cases) at h = 0.25 d (the paper's mesh), or with ``--quick`` a subset on a coarse mesh for
-CI. Records per case R_c, W, the erf misfit, Newton iterations (fine and coarse levels), wall
-time; fits alpha per d and over all cases.
+CI. Records per case R_c, W, the erf misfit, Newton iterations (fine and coarse levels), the
+linear solvers used and their Krylov iterations, wall time and the solving process's peak
+memory; fits alpha per d and over all cases.
 Cases are solved with :func:`granular_fluidity.analysis.sweep` (one JSON file per case, so
 a rerun resumes).
 
@@ -59,15 +60,19 @@ def main(argv=None) -> int:
         st = "ok " if rec.get("converged") else "FAIL"
         W = rec.get("W_m")
         print(f"[{done:2d}/{total}] {st} d = {rec['d_m']*1e3:g} mm, H = {rec['H_m']*1e3:g} mm"
-              + (f": W = {W*1e3:.3f} mm" if W else ""), flush=True)
+              + (f": W = {W*1e3:.3f} mm" if W else "")
+              + f"  ({rec.get('wall_time_s', 0):.1f} s, {rec.get('peak_rss_MiB', 0):.0f} MiB)",
+              flush=True)
 
     records = sweep(cases, out / (tag + "_cases"), workers=args.workers, progress=progress)
     wall = time.perf_counter() - t0
     fit = scaling_fit(records)
     rows = []
     for rec in records:
-        rows.append({k: rec.get(k) for k in ("d_m", "H_m", "h_m", "form", "converged", "iterations",
+        rows.append({k: rec.get(k) for k in ("d_m", "H_m", "h_m", "form", "nodes", "converged",
+                                              "iterations", "linear_solvers", "krylov_iterations",
                                               "R_c_m", "W_m", "erf_max_misfit", "wall_time_s",
+                                              "peak_rss_MiB", "peak_rss_is_per_case",
                                               "coarse_levels", "message")})
     summary = {"benchmark": "w_vs_h", "form": args.form, "h_over_d": hd, "quick": args.quick,
                "cases": len(records), "converged": sum(bool(r.get("converged")) for r in records),
@@ -75,9 +80,11 @@ def main(argv=None) -> int:
                "sum_of_solve_times_s": sum(r.get("wall_time_s") or 0.0 for r in records),
                "alpha_all": fit["all"]["alpha"],
                "alpha_per_d_mm": {f"{d*1e3:g}": v["alpha"] for d, v in fit["per_d"].items()},
-               # peak resident memory of this driver process, MiB (the solves run in worker
-               # processes, whose memory is not measured yet)
+               # peak resident memory, MiB: of this driver process, and the largest of the
+               # per-case peaks (each measured in the process that solved the case)
                "driver_peak_rss_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+               "max_case_peak_rss_MiB": max((r.get("peak_rss_MiB") or 0.0 for r in records),
+                                            default=None),
                "records": rows}
     (out / f"{tag}.json").write_text(json.dumps(summary, indent=1))
     ok_recs = [r for r in records if r.get("converged")]
