@@ -85,9 +85,16 @@ def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
     p.add_argument("--h-over-d", type=_number(""), default=h_over_d, metavar="X", help=h_help)
     p.add_argument("--max-iter", type=_count, default=max_iter, metavar="N",
                    help=f"maximum number of Newton iterations per solve (default {max_iter})")
+    _linear_solver_flag(p)
     p.add_argument("--out", default="out", metavar="DIR",
                    help="output directory (default ./out)")
     p.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
+
+
+def _linear_solver_flag(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--linear-solver", choices=["auto", "direct", "amg"], default="auto",
+                   help="linear solver of the Newton steps: sparse LU, AMG-preconditioned "
+                        "GMRES, or auto (LU for small meshes, AMG above 1e5 unknowns; default)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -184,6 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="element size in grain diameters (default 0.25, the paper's)")
     sw.add_argument("--max-iter", type=_count, default=100, metavar="N",
                     help="maximum number of Newton iterations per solve (default 100)")
+    _linear_solver_flag(sw)
     sw.add_argument("--workers", type=_count, default=None, metavar="N",
                     help="worker processes (default: all cores; 1 = in this process)")
     sw.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
@@ -210,7 +218,8 @@ def _outdir(args) -> Path:
 def _options(args, **kw):
     from . import SolverOptions
 
-    return SolverOptions(verbose=not getattr(args, "quiet", True), max_iter=args.max_iter, **kw)
+    return SolverOptions(verbose=not getattr(args, "quiet", True), max_iter=args.max_iter,
+                         linear_solver=args.linear_solver, **kw)
 
 
 def _write_json(path: Path, obj) -> None:
@@ -416,9 +425,14 @@ def _sweep(args) -> int:
              for d in args.d for H in args.H if H >= 5.0 * d * (1.0 - 1e-12)]
     if not cases:
         raise _UserError("no (d, H) pair with H >= 5 d: give larger --H or smaller --d")
+    opts = {}
     if args.max_iter != 100:
+        opts["max_iter"] = args.max_iter
+    if args.linear_solver != "auto":
+        opts["linear_solver"] = args.linear_solver
+    if opts:
         for c in cases:
-            c["options"] = {"max_iter": args.max_iter}
+            c["options"] = dict(opts)
     n = len(cases)
     print(f"sweep: {n} cases (H/d >= 5), h = {args.h_over_d:g} d, form {args.form}; "
           f"results in {out / 'cases'}", flush=True)

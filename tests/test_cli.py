@@ -214,3 +214,19 @@ def test_help_gives_units():
             if action.dest == "Omega":
                 assert "rad/s" in action.help, name
         assert "--out" in text
+
+
+def test_linear_solver_flag(tmp_path, capsys):
+    assert build_parser().parse_args(["split-bottom"]).linear_solver == "auto"
+    assert build_parser().parse_args(["sweep", "--H", "10"]).linear_solver == "auto"
+    res = {}
+    for ls in ("direct", "amg"):
+        out = tmp_path / ls
+        rc = main(["linear-shear", "--quiet", "--linear-solver", ls, "--out", str(out)])
+        assert rc == 0, capsys.readouterr().err
+        res[ls] = json.loads(_one(out, "*.json").read_text())
+    assert res["amg"]["decay_length_d"] == pytest.approx(res["direct"]["decay_length_d"],
+                                                         rel=1e-6)
+    with pytest.raises(SystemExit) as exc:
+        main(["linear-shear", "--linear-solver", "lu"])
+    assert exc.value.code == 2 and "--linear-solver" in capsys.readouterr().err
