@@ -16,7 +16,11 @@ The algorithm:
 Convergence test (both must hold):
 
 * **step**: ``max |dx| <= step_tol`` over all free unknowns. u is dimensionless and s is
-  ``ln g``, so this is an absolute tolerance on omega and a relative one on g;
+  ``ln g``, so this is an absolute tolerance on omega and a relative one on g. After a full
+  step (``lam = 1``, contraction ``theta < 1/2``) the simplified correction ``dx_bar`` that the
+  monotonicity test has just computed stands in for ``dx`` (it differs from the next Newton
+  correction by ``O(theta |dx_bar|)``), which saves the last Jacobian and factorization; the
+  result is then ``x + dx_bar`` (such a record has ``simplified_correction: True``);
 * **residual**: for each block b in (u, s), ``||R_b||_2 <= rtol * ||A_b||_2`` where ``A_b`` is
   the same residual assembled from the absolute values of its integrands (the size of the
   terms the residual balances); Dirichlet rows excluded.
@@ -336,6 +340,25 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
                   f"  theta {theta:6.3f}{kry}")
         prev = (ndx, dxbar, lam)
         theta_prev = theta
+        if lam == 1.0 and theta < 0.5:
+            # after a full step the trial's simplified correction dx_bar = -J(x_old)^-1 R(x) is
+            # the next Newton correction up to O(theta |dx_bar|): if it already passes the
+            # test, stop without a new Jacobian and factorization (as NLEQ-ERR does)
+            t1 = time.perf_counter()
+            sbar = float(np.max(np.abs(dxbar))) if dxbar.size else 0.0
+            if sbar <= step_tol:
+                rel_t = check_residual(x, Rt)
+                if max(rel_t) <= rtol:
+                    history.append({"iteration": k + 1, "step_max": sbar, "step_rms": _rms(dxbar),
+                                    "rel_residual": list(rel_t), "lambda": 1.0,
+                                    "linear_solver": lin.name, "krylov_tol": None,
+                                    "simplified_correction": True,
+                                    "time": time.perf_counter() - t1,
+                                    "krylov_iterations": [], "fallbacks": 0})
+                    if verbose:
+                        print(f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"
+                              "  converged (simplified correction)")
+                    return x + dxbar, True, f"converged in {k + 1} iterations", history
     return x, False, f"{label}: no convergence in {max_iter} iterations", history
 
 
@@ -356,7 +379,20 @@ def initial_guess(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:
 
 def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
                   x0: tuple[np.ndarray, np.ndarray] | None = None) -> NewtonResult:
-    """Solve the coupled problem; see the module docstring for the algorithm and the test."""
+    """Solve the coupled problem; see the module docstring for the algorithm and the test.
+
+    Runs with one BLAS thread: the solve makes many BLAS calls on vectors and thin matrices
+    (norms, Krylov updates), for which a multithreaded BLAS spends more time waking its threads
+    than computing (2x slower on 2 cores, measured); the sparse LU and AMG do not use it.
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _solve_coupled(disc, options, x0)
+
+
+def _solve_coupled(disc: Discretization, options: SolverOptions | None,
+                   x0: tuple[np.ndarray, np.ndarray] | None) -> NewtonResult:
     opt = options or SolverOptions()
     t_start = time.perf_counter()
     sysm = _System(disc)
@@ -393,17 +429,20 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
 
     u_base = u.copy()
 
+    last: dict = {}  # quadrature state of the last Jacobian evaluation, reused by check()
+
     def evaluate(x, jac):
         uu, ss = sysm.split(u_base, x)
         q = forms.quad_state(disc, uu, ss)
         R = sysm.residual(uu, ss, q)
         if not jac:
             return R
+        last.update(x=x, q=q)
         return R, sysm.jacobian(uu, ss, q)
 
     def check(x, R):
         uu, ss = sysm.split(u_base, x)
-        return sysm.rel_residuals(uu, ss, R)
+        return sysm.rel_residuals(uu, ss, R, last["q"] if last.get("x") is x else None)
 
     try:
         x, ok, msg, hist = _nmt_newton(
@@ -420,7 +459,7 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
     if not ok:
         if opt.raise_on_failure:
             raise SolverError(msg, hist, (u, s))
-        warnings.warn(msg, NonConvergenceWarning, stacklevel=2)
+        warnings.warn(msg, NonConvergenceWarning, stacklevel=3)
     return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=len(hist) - 1 if ok else len(hist),
                         history=hist, picard_history=picard_hist, wall_time=wall)
 

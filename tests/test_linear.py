@@ -106,7 +106,8 @@ def test_amg_solve_equals_direct_solve(form):
     assert all(s.converged for s in sols.values())
     amg = sols["amg"].history
     assert all(r["linear_solver"] == "amg" and r["fallbacks"] == 0 for r in amg)
-    assert all(sum(r["krylov_iterations"]) > 0 for r in amg)
+    assert all(sum(r["krylov_iterations"]) > 0 for r in amg
+               if not r.get("simplified_correction"))
     fd, fa = sols["direct"].fit_erf(), sols["amg"].fit_erf()
     # the target: R_c and W to 1e-4 relative; the Newton tolerance gives far better
     assert abs(fa.R_c - fd.R_c) <= 1e-6 * fd.R_c
