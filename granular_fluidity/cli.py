@@ -94,7 +94,7 @@ def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
 def _linear_solver_flag(p: argparse.ArgumentParser) -> None:
     p.add_argument("--linear-solver", choices=["auto", "direct", "amg"], default="auto",
                    help="linear solver of the Newton steps: sparse LU, AMG-preconditioned "
-                        "GMRES, or auto (LU for small meshes, AMG above 1e5 unknowns; default)")
+                        "GMRES, or auto (LU for small meshes, AMG above 40 000 unknowns; default)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -92,7 +92,8 @@ class SolverOptions:
         ``amg_threshold`` unknowns, AMG above. Changes the cost, not the answer (the Newton
         test is the same).
     amg_threshold : int
-        Size (unknowns) above which ``"auto"`` uses AMG (default 100 000).
+        Size (unknowns) above which ``"auto"`` uses AMG (default 40 000: on the split-bottom
+        cell AMG takes 0.6 times the LU time per Newton step there, and LU wins below).
     krylov_tol : float
         Largest relative tolerance of the Krylov solves (default 1e-3), on the preconditioned
         residual. The tolerance of step k is the Eisenstat-Walker-type forcing term
@@ -116,7 +117,7 @@ class SolverOptions:
     lambda_min: float = 1e-6
     max_step: float = 2.0
     linear_solver: str = "auto"
-    amg_threshold: int = 100_000
+    amg_threshold: int = 40_000
     krylov_tol: float = 1e-3
     krylov_maxiter: int = 200
     raise_on_failure: bool = True
