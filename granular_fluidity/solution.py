@@ -258,8 +258,11 @@ class Solution:
                          f"Omega={c.Omega:g} rad/s, d={self.disc.d*1e3:g} mm, form={self.disc.form}")
         lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan'))*1e3:.4g} mm")
         status = "converged" if self.converged else "NOT CONVERGED"
-        lines.append(f"solver: {status} ({self.message}), {self.iterations} Newton iterations, "
-                     f"{self.wall_time:.2f} s")
+        solvers = self.result.linear_solvers
+        lin = (f" ({self.result.krylov_iterations} Krylov iterations, {'/'.join(solvers)})"
+               if solvers and solvers != ["direct"] else "")
+        lines.append(f"solver: {status} ({self.message}), {self.iterations} Newton iterations"
+                     f"{lin}, {self.wall_time:.2f} s")
         if self._is_split_bottom:
             fit = self.fit_erf()
             lines.append(f"R_c = {fit.R_c*1e3:.3f} mm   W = {fit.W*1e3:.3f} mm   "
