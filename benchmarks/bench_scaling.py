@@ -47,7 +47,9 @@ def run_one(h: float, solver: str) -> dict:
     from granular_fluidity.linear import AMGSolver
 
     sol = solve_split_bottom(H, D, h=h, options=SolverOptions(linear_solver=solver))
-    fine = [r for r in sol.history if "time" in r]
+    # the Newton steps proper (a closing check on the simplified correction costs no
+    # Jacobian or linear solve and is not counted as a step)
+    fine = [r for r in sol.history if "time" in r and not r.get("simplified_correction")]
     fit = sol.fit_erf()
     row = {"h_over_d": h / D, "solver": solver, "nodes": int(sol.disc.N),
            "unknowns": int(2 * sol.disc.N), "converged": sol.converged,
