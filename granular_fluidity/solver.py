@@ -263,6 +263,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
     theta_prev, eta = None, eta_max
     for k in range(max_iter + 1):
         t0 = time.perf_counter()
+        lin = J = None  # free the previous step's matrix and solver before building the next
         R, J = evaluate(x, True)
         if not np.all(np.isfinite(R)):
             raise SolverError(f"{label}: residual is not finite at iteration {k}", history, x)
@@ -443,7 +444,8 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
 
     def check(x, R):
         uu, ss = sysm.split(u_base, x)
-        return sysm.rel_residuals(uu, ss, R, last["q"] if last.get("x") is x else None)
+        q = last.pop("q") if last.get("x") is x and "q" in last else None
+        return sysm.rel_residuals(uu, ss, R, q)  # (dropped after use: it is large)
 
     try:
         x, ok, msg, hist = _nmt_newton(
@@ -522,6 +524,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
     x0 = _start_from(prev, disc)
+    prev = disc_k = res_k = None  # the coarse operators are not needed any more: free them
     res = None
     if x0 is not None:
         # a start from the coarse solution can be worse than none (seen in deep cells)
