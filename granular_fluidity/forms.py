@@ -110,7 +110,11 @@ class Discretization:
         return _Assembly(self.basis)
 
     def to_quadrature(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(value, grad)`` of the nodal field ``x`` at the quadrature points."""
+        """``(value, grad)`` of the nodal field ``x`` at the quadrature points: from the
+        reference tables on affine meshes (all meshes of this package), else with the sparse
+        :attr:`interpolation` operators."""
+        if self.assembly.affine:
+            return self.assembly.interpolate(x)
         ops = self.interpolation
         shape = self.P.shape
         val = (ops[0] @ x).reshape(shape)
@@ -486,6 +490,40 @@ class _Assembly:
                 np.add.at(out, self.dofs[i, part], loc[i])
         return out
 
+    def interpolate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(value, grad)`` of the nodal field ``x`` at the quadrature points, shapes
+        ``(nelems, nqp)`` and ``(dim, nelems, nqp)``; affine meshes only (reference tables and
+        ``jinv``: no stored interpolation matrices)."""
+        xe = x[self.dofs].T  # (nelems, nloc)
+        val = _matmul_rows(xe, self.ref[0])
+        gref = [_matmul_rows(xe, self.ref[1 + l]) for l in range(self.dim)]
+        grad_ = np.zeros((self.dim, self.nel, self.nq))
+        for k in range(self.dim):
+            for l in range(self.dim):
+                if self.jinv_nz[l, k]:
+                    grad_[k] += self.jinv[l, k][:, None] * gref[l]
+        return val, grad_
+
+    def load(self, cv: np.ndarray | None, cg: np.ndarray | None) -> np.ndarray:
+        """``sum_e sum_q (cv phi_i + cg . grad phi_i)`` for every node i, the quadrature
+        weights ``dx`` already in ``cv`` (nelems, nqp) and ``cg`` (dim, nelems, nqp); either may
+        be None. Affine meshes only (the transpose of :meth:`interpolate`)."""
+        def local(part):
+            loc = np.zeros((self.dx[part].shape[0], self.nloc))
+            if cv is not None:
+                loc += _matmul_rows(cv[part], self.ref[0].T)
+            if cg is not None:
+                for l in range(self.dim):
+                    c = None
+                    for k in range(self.dim):
+                        if self.jinv_nz[l, k]:
+                            term = self.jinv[l, k][part][:, None] * cg[k][part]
+                            c = term if c is None else c + term
+                    if c is not None:
+                        loc += _matmul_rows(c, self.ref[1 + l].T)
+            return loc.T
+        return self._load(local)
+
     def value_load(self, coef: np.ndarray, absolute: bool = False) -> np.ndarray:
         """``int coef phi_i`` (``int coef |phi_i|`` if ``absolute``) for every node i."""
         def local(part):
@@ -606,13 +644,17 @@ def _a2(disc: Discretization) -> float:
 def residual(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None):
     """Assemble the residual vectors ``(R_u, R_s)`` (all nodes, Dirichlet rows included)."""
     q = quad_state(disc, u, s) if q is None else q
-    ops = disc.interpolation  # transposes: quadrature-point loads -> nodal residuals
     dx = disc.basis.dx
     a2 = _a2(disc)
     cdx = q.eta * disc.w_m * dx
-    Ru = sum(B.T @ (cdx * gk).ravel() for B, gk in zip(ops[1:], q.gu))
     wdx = disc.w_f * dx
-    Rs = ops[0].T @ (wdx * (q.f - a2 * np.sum(q.gs * q.gs, axis=0))).ravel()
+    cv_s = wdx * (q.f - a2 * np.sum(q.gs * q.gs, axis=0))
+    if disc.assembly.affine:
+        asmb = disc.assembly
+        return asmb.load(None, cdx * q.gu), asmb.load(cv_s, (a2 * wdx) * q.gs)
+    ops = disc.interpolation  # transposes: quadrature-point loads -> nodal residuals
+    Ru = sum(B.T @ (cdx * gk).ravel() for B, gk in zip(ops[1:], q.gu))
+    Rs = ops[0].T @ cv_s.ravel()
     Rs += sum(B.T @ (a2 * wdx * gk).ravel() for B, gk in zip(ops[1:], q.gs))
     return Ru, Rs
 

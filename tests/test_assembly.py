@@ -202,3 +202,19 @@ def test_chunked_assembly(case):
     finally:
         del asmb.CHUNK
     assert asmb.CHUNK == type(asmb).CHUNK
+
+
+def test_interpolation_to_quadrature_points(case):
+    # the quadrature-point values and gradients the states are built from: the reference-table
+    # path (affine meshes) and the sparse operators against skfem's own interpolation
+    _, disc, affine, u, s, _, _ = case
+    for x in (u, s):
+        ref = disc.basis.interpolate(x)
+        val, grad_ = disc.to_quadrature(x)
+        assert _rel(val, np.asarray(ref)) <= TOL
+        assert _rel(grad_, np.asarray(ref.grad)) <= TOL
+        ops = disc.interpolation
+        assert _rel((ops[0] @ x).reshape(val.shape), val) <= TOL
+        if affine:
+            v2, g2 = disc.assembly.interpolate(x)
+            assert np.array_equal(v2, val) and np.array_equal(g2, grad_)
