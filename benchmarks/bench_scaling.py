@@ -58,6 +58,7 @@ def run_one(h: float, solver: str) -> dict:
            "time_per_newton_step_s": float(np.mean([r["time"] for r in fine])),
            "krylov_iterations_per_step": float(np.mean([sum(r["krylov_iterations"])
                                                         for r in fine])),
+           "linear_fallbacks": sol.result.linear_fallbacks,
            "wall_time_s": sol.wall_time, "R_c_m": fit.R_c, "W_m": fit.W}
     if solver == "amg":
         disc = sol.disc

@@ -71,6 +71,7 @@ def main(argv=None) -> int:
     for rec in records:
         rows.append({k: rec.get(k) for k in ("d_m", "H_m", "h_m", "form", "nodes", "converged",
                                               "iterations", "linear_solvers", "krylov_iterations",
+                                              "linear_fallbacks",
                                               "R_c_m", "W_m", "erf_max_misfit", "wall_time_s",
                                               "peak_rss_MiB", "peak_rss_is_per_case",
                                               "coarse_levels", "message")})

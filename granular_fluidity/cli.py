@@ -92,9 +92,13 @@ def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
 
 
 def _linear_solver_flag(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--linear-solver", choices=["auto", "direct", "amg"], default="auto",
-                   help="linear solver of the Newton steps: sparse LU, AMG-preconditioned "
-                        "GMRES, or auto (LU for small meshes, AMG above 40 000 unknowns; default)")
+    from .linear import LINEAR_SOLVERS
+    from .solver import SolverOptions
+
+    p.add_argument("--linear-solver", choices=list(LINEAR_SOLVERS), default="auto",
+                   help="linear solver of the Newton steps: sparse LU (direct), AMG-"
+                        "preconditioned GMRES (amg), or auto (LU up to "
+                        f"{SolverOptions.amg_threshold:,} unknowns, AMG above; default)")
 
 
 def build_parser() -> argparse.ArgumentParser:

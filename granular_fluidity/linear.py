@@ -21,17 +21,23 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
     independent of the mesh (measured from 1.8e4 to 7e4 unknowns). The stopping test is on the
     *preconditioned* residual, ``|M r| <= tol |M b|``, which measures the error of the correction
     rather than a residual whose rows differ in scale by ten orders of magnitude. When GMRES does
-    not reach its tolerance in ``maxiter`` iterations the step falls back to the direct solver
-    (recorded in the statistics).
+    not reach its tolerance in ``maxiter`` iterations (or the AMG setup fails) the matrix falls
+    back to the direct solver for this and all its later solves, and the fallback is counted
+    (``fallbacks`` in every Newton record, :attr:`NewtonResult.linear_fallbacks`). An LU of a
+    large system needs much more memory than AMG (1.3 GiB at 2.9e5 unknowns).
 ``"auto"``
     ``"direct"`` for systems up to ``amg_threshold`` unknowns, ``"amg"`` above.
 """
 
 from __future__ import annotations
 
+from typing import Protocol
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+
+from ._validate import check_choice, check_int
 
 __all__ = ["LINEAR_SOLVERS", "LinearSolverError", "factor", "DirectSolver", "AMGSolver",
            "make_solver"]
@@ -44,7 +50,20 @@ class LinearSolverError(RuntimeError):
     """A linear solve failed (singular matrix)."""
 
 
-def factor(A: sp.spmatrix):
+class LinearSolver(Protocol):
+    """What the Newton loop needs of a prepared linear solver."""
+
+    name: str
+    krylov_iterations: list[int]
+    fallbacks: int
+
+    def solve(self, b: np.ndarray, tol: float = ..., x0: np.ndarray | None = ...
+              ) -> np.ndarray: ...
+
+    def record(self) -> dict: ...
+
+
+def factor(A: sp.spmatrix) -> spla.SuperLU:
     """Sparse LU of ``A``. First SuperLU with a minimum-degree ordering of A^T + A and diagonal
     pivoting (about half the fill of COLAMD on these matrices); if that breaks down or is
     inaccurate on a test vector, COLAMD with partial pivoting. Raises
@@ -86,7 +105,7 @@ class DirectSolver(_Stats):
         super().__init__()
         self._lu = factor(A)
 
-    def solve(self, b: np.ndarray, tol: float | None = None,
+    def solve(self, b: np.ndarray, tol: float = 1e-8,
               x0: np.ndarray | None = None) -> np.ndarray:
         return self._lu.solve(b)
 
@@ -104,8 +123,9 @@ class AMGSolver(_Stats):
 
     ``A`` is the coupled matrix with ``nu`` leading momentum unknowns; with ``nu = None`` it is
     a single block (a Picard sub-problem) preconditioned by one V-cycle, and ``spd=True``
-    switches the Krylov method to conjugate gradients. ``restart`` and ``maxiter`` bound GMRES
-    (``maxiter`` counts all inner iterations).
+    switches the Krylov method to conjugate gradients. ``restart`` (>= 1) and ``maxiter``
+    (>= 1, all inner iterations counted) bound the Krylov method. If the AMG setup itself
+    fails, the solver starts in its LU fallback (counted once).
     """
 
     name = "amg"
@@ -113,11 +133,26 @@ class AMGSolver(_Stats):
     def __init__(self, A: sp.spmatrix, nu: int | None = None, *, restart: int = 40,
                  maxiter: int = 200, spd: bool = False):
         super().__init__()
+        check_int("restart", restart, 1)
+        check_int("maxiter", maxiter, 1)
         self.A = sp.csr_matrix(A)
         self.restart = restart
         self.maxiter = maxiter
         self.spd = spd
         self._direct = None
+        self.M = None
+        try:
+            self.M = self._preconditioner(nu)
+        except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+            self._fall_back()
+
+    def _fall_back(self) -> None:
+        """From now on solve with the LU of A (raises :class:`LinearSolverError` if singular)."""
+        self.fallbacks += 1
+        if self._direct is None:
+            self._direct = factor(self.A)
+
+    def _preconditioner(self, nu):
         n = self.A.shape[0]
         if nu is None:
             M = _amg(self.A)
@@ -132,13 +167,17 @@ class AMGSolver(_Stats):
                 return np.concatenate([xu, Ps @ (r[nu:] - Jsu @ xu)])
 
             M = spla.LinearOperator((n, n), matvec=apply, dtype=float)
-        self.M = M
+        return M
 
     def solve(self, b: np.ndarray, tol: float = 1e-8,
               x0: np.ndarray | None = None) -> np.ndarray:
-        """Solve ``A x = b`` to ``|M (b - A x)| <= tol |M b|``; falls back to LU otherwise."""
+        """Solve ``A x = b`` to ``|M (b - A x)| <= tol |M b|`` (GMRES and CG alike: the
+        preconditioned residual); if that fails, and for every later solve of this matrix,
+        with its LU."""
         from threadpoolctl import threadpool_limits
 
+        if self._direct is not None:
+            return self._direct.solve(b)
         res: list = []
         # The Krylov loop makes many BLAS level-1 calls on vectors of 1e4-1e6 entries; a
         # multithreaded BLAS spends more time waking its threads than computing (measured: the
@@ -148,17 +187,15 @@ class AMGSolver(_Stats):
         self.krylov_iterations.append(max(len(res) - 1, 0))
         if info == 0 and np.all(np.isfinite(x)):
             return x
-        self.fallbacks += 1
-        if self._direct is None:
-            self._direct = factor(self.A)
+        self._fall_back()
         return self._direct.solve(b)
 
     def _krylov(self, b, tol, x0, res):
         from pyamg.krylov import cg, gmres
 
         if self.spd:
-            x, info = cg(self.A, b, x0=x0, tol=tol, maxiter=self.maxiter, M=self.M,
-                         residuals=res)
+            x, info = cg(self.A, b, x0=x0, tol=tol, criteria="MrMr", maxiter=self.maxiter,
+                         M=self.M, residuals=res)
         else:
             restart = min(self.restart, self.maxiter)
             x, info = gmres(self.A, b, x0=x0, tol=tol, restart=restart,
@@ -168,8 +205,10 @@ class AMGSolver(_Stats):
 
 
 def make_solver(choice: str, A: sp.spmatrix, nu: int | None = None, *, amg_threshold: int,
-                restart: int = 40, maxiter: int = 200, spd: bool = False):
-    """The prepared solver for matrix ``A`` under ``SolverOptions.linear_solver = choice``."""
+                restart: int = 40, maxiter: int = 200, spd: bool = False) -> LinearSolver:
+    """The prepared solver for matrix ``A`` under ``SolverOptions.linear_solver = choice``
+    (one of :data:`LINEAR_SOLVERS`)."""
+    check_choice("linear_solver", choice, LINEAR_SOLVERS)
     if choice == "auto":
         choice = "amg" if A.shape[0] > amg_threshold else "direct"
     if choice == "direct":

@@ -207,6 +207,7 @@ class Solution:
                "residual_history": self.residual_history,
                "linear_solvers": self.result.linear_solvers,
                "krylov_iterations": self.result.krylov_iterations,
+               "linear_fallbacks": self.result.linear_fallbacks,
                "coarse_levels": list(getattr(self.result, "levels", []))}
         out.update({k: v for k, v in self.params.items()})
         if self.cell is not None:
@@ -259,7 +260,9 @@ class Solution:
         lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan'))*1e3:.4g} mm")
         status = "converged" if self.converged else "NOT CONVERGED"
         solvers = self.result.linear_solvers
-        lin = (f" ({self.result.krylov_iterations} Krylov iterations, {'/'.join(solvers)})"
+        fb = self.result.linear_fallbacks
+        lin = (f" ({self.result.krylov_iterations} Krylov iterations, {'/'.join(solvers)}"
+               + (f", {fb} fallbacks to LU" if fb else "") + ")"
                if solvers and solvers != ["direct"] else "")
         lines.append(f"solver: {status} ({self.message}), {self.iterations} Newton iterations"
                      f"{lin}, {self.wall_time:.2f} s")

@@ -92,8 +92,10 @@ class SolverOptions:
         ``amg_threshold`` unknowns, AMG above. Changes the cost, not the answer (the Newton
         test is the same).
     amg_threshold : int
-        Size (unknowns) above which ``"auto"`` uses AMG (default 40 000: on the split-bottom
-        cell AMG takes 0.6 times the LU time per Newton step there, and LU wins below).
+        Size (unknowns) above which ``"auto"`` uses AMG (default 40 000). On the split-bottom
+        cell (benchmarks/results/scaling.json) a Newton step costs the same with both at 1.8e4
+        unknowns and half as much with AMG at 7.3e4; LU is kept below the switch because it is
+        the more robust far from the solution and on small coarse levels.
     krylov_tol : float
         Largest relative tolerance of the Krylov solves (default 1e-3), on the preconditioned
         residual. The tolerance of step k is the Eisenstat-Walker-type forcing term
@@ -168,6 +170,12 @@ class NewtonResult:
         return int(sum(sum(r.get("krylov_iterations", ())) for r in self.history))
 
     @property
+    def linear_fallbacks(self) -> int:
+        """Coupled Newton steps' matrices on which a Krylov solve (or the AMG setup) failed and
+        the LU was used instead (0 with the direct solver)."""
+        return int(sum(r.get("fallbacks", 0) for r in self.history))
+
+    @property
     def linear_solvers(self) -> list[str]:
         """The linear solvers the coupled Newton steps used, in order of first use."""
         return list(dict.fromkeys(r["linear_solver"] for r in self.history
@@ -223,10 +231,19 @@ def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions) ->
     Ru = forms.residual(disc, u, s, q)[0]
     f = sysm.ufree
     K = Juu[f][:, f]
-    du = opt.linear(K, spd=True).solve(-Ru[f], tol=1e-10)
+    du = _solve(opt.linear(K, spd=True), -Ru[f], 1e-10, None, "momentum solve at fixed g", [],
+                None)
     out = u.copy()
     out[f] += du
     return out
+
+
+def _solve(lin, b, tol, x0, where: str, history: list, x) -> np.ndarray:
+    """``lin.solve`` with a failed LU (singular matrix) reported as :class:`SolverError`."""
+    try:
+        return lin.solve(b, tol=tol, x0=x0)
+    except LinearSolverError as err:
+        raise SolverError(f"{where}: {err}", history, x) from err
 
 
 #: Smallest Krylov tolerance the forcing term asks for.
@@ -272,7 +289,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
         except SolverError as err:
             raise SolverError(f"{label}: {err} at iteration {k}", history, x) from err
         eta = _forcing(k, theta_prev, eta, eta_max)
-        dx = -lin.solve(R, tol=eta)
+        dx = -_solve(lin, R, eta, None, f"{label} at iteration {k}", history, x)
         if not np.all(np.isfinite(dx)):
             raise SolverError(f"{label}: Newton correction is not finite at iteration {k}"
                               " (singular Jacobian?)", history, x)
@@ -313,7 +330,11 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
                     raise SolverError(f"{label}: damping factor below lambda_min={lambda_min:g} at "
                                       f"iteration {k} (non-finite trial residual)", history, x)
                 continue
-            dxbar = -lin.solve(Rt, tol=eta, x0=-(1.0 - lam) * dx)
+            dxbar = -_solve(lin, Rt, eta, -(1.0 - lam) * dx, f"{label} at iteration {k}",
+                            history, x)
+            if not np.all(np.isfinite(dxbar)):
+                raise SolverError(f"{label}: simplified correction is not finite at iteration "
+                                  f"{k}", history, x)
             theta = _rms(dxbar) / ndx if ndx > 0 else 0.0
             w = _rms(dxbar - (1.0 - lam) * dx)
             mu_t = 0.5 * ndx * lam * lam / w if w > 0 else 1.0
@@ -384,8 +405,10 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
     """Solve the coupled problem; see the module docstring for the algorithm and the test.
 
     Runs with one BLAS thread: the solve makes many BLAS calls on vectors and thin matrices
-    (norms, Krylov updates), for which a multithreaded BLAS spends more time waking its threads
-    than computing (2x slower on 2 cores, measured); the sparse LU and AMG do not use it.
+    (norms, Krylov updates, SuperLU's level-2 kernels), for which a multithreaded BLAS spends
+    more time waking its threads than computing (the AMG path was 2x slower on 2 cores). The
+    limit is process-wide while the solve runs (threadpoolctl): other threads of the program
+    get one BLAS thread meanwhile.
     """
     from threadpoolctl import threadpool_limits
 
@@ -494,6 +517,11 @@ def _attempt(disc: Discretization, opt: SolverOptions, x0, quiet: bool) -> Newto
                                 message=str(err), iterations=len(err.history))
 
 
+def _linear_stats(res: NewtonResult) -> dict:
+    return {"linear_solvers": res.linear_solvers, "krylov_iterations": res.krylov_iterations,
+            "linear_fallbacks": res.linear_fallbacks}
+
+
 def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None):
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (Picard sweeps only where there is no such start).
@@ -519,8 +547,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
         levels.append({"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
                        "iterations": res_k.iterations, "wall_time": res_k.wall_time,
-                       "linear_solvers": res_k.linear_solvers,
-                       "krylov_iterations": res_k.krylov_iterations})
+                       **_linear_stats(res_k)})
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
     x0 = _start_from(prev, disc)
@@ -532,6 +559,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         if not res.converged:
             levels.append({"h": h, "nodes": int(disc.N), "converged": False,
                            "iterations": res.iterations, "wall_time": res.wall_time,
+                           **_linear_stats(res),
                            "start": "coarse solution", "message": res.message})
             res = None
     if res is None:

@@ -72,7 +72,7 @@ def test_vtu_roundtrip_column(tmp_path):
 DIMENSIONLESS = {"converged", "message", "iterations", "nodes", "residual_history", "form",
                  "surcharge", "fluidity_floor", "grad_eps", "erf_max_misfit", "omega_p",
                  "case", "levels", "picard_history", "coarse_levels", "krylov_iterations",
-                 "linear_solvers"}
+                 "linear_solvers", "linear_fallbacks"}
 UNIT = re.compile(r"_(m|s|Nm|rad_s|Pa|m_s|m_s2|per_s)$")
 
 

@@ -128,3 +128,80 @@ def test_default_is_auto_and_small_cells_use_lu():
     assert SolverOptions().linear_solver == "auto"
     sol = solve_split_bottom(10e-3, D, h=0.5 * D)
     assert all(r["linear_solver"] == "direct" for r in sol.history)
+
+
+def test_make_solver_refuses_unknown_choices():
+    A = sp.identity(5, format="csr")
+    with pytest.raises(ValueError, match="^linear_solver must"):
+        make_solver("lu", A, amg_threshold=0)
+    for name in ("restart", "maxiter"):
+        with pytest.raises(ValueError, match=rf"^{name} must"):
+            AMGSolver(A, **{name: 0})
+
+
+def test_fallback_is_reused_for_later_solves(newton_system):
+    J, R, nu = newton_system
+    amg = AMGSolver(J, nu, maxiter=1)
+    amg.solve(-R, tol=1e-14)
+    amg.solve(-0.5 * R, tol=1e-14)
+    # one fallback for the matrix; the second solve went straight to its LU
+    assert amg.fallbacks == 1 and len(amg.krylov_iterations) == 1
+
+
+def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
+    # GMRES allowed a single iteration fails on every Newton matrix: each step falls back to
+    # LU, the result is the direct one, and the count says so
+    opt = dict(coarse_levels=0)
+    a = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", **opt))
+    b = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="amg",
+                                                                      krylov_maxiter=1, **opt))
+    assert b.converged and b.result.linear_fallbacks >= b.iterations
+    assert b.to_dict()["linear_fallbacks"] == b.result.linear_fallbacks
+    assert "fallbacks to LU" in b.summary()
+    assert np.max(np.abs(a.omega - b.omega)) < 1e-8
+    assert a.fit_erf().W == pytest.approx(b.fit_erf().W, rel=1e-8)
+
+
+def test_singular_lu_in_a_fallback_is_a_solver_error(monkeypatch):
+    import granular_fluidity.linear as linear
+    from granular_fluidity.solver import SolverError
+
+    def broken(A):
+        raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
+
+    monkeypatch.setattr(linear, "factor", broken)
+    opt = SolverOptions(linear_solver="amg", krylov_maxiter=1, coarse_levels=0,
+                        raise_on_failure=False)
+    with pytest.raises(SolverError, match="singular"):
+        solve_split_bottom(15e-3, D, h=0.5 * D, options=opt)
+
+
+def test_simplified_correction_closes_the_solve():
+    # the last record is the check on the trial's simplified correction: no Jacobian, the
+    # result is x + dx_bar, and a full Newton step from the returned state is below the
+    # tolerance
+    sol = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct",
+                                                                        coarse_levels=0))
+    last = sol.history[-1]
+    assert last.get("simplified_correction") is True
+    assert last["iteration"] == sol.iterations == len(sol.history) - 1
+    assert last["step_max"] <= SolverOptions().step_tol
+    sysm = _System(sol.disc)
+    R = sysm.residual(sol.u, sol.s)
+    dx = DirectSolver(sysm.jacobian(sol.u, sol.s)).solve(-R)
+    # converging fast, the returned x + dx_bar is much closer than x (whose Newton step would be
+    # about |dx_bar| itself)
+    assert np.max(np.abs(dx)) <= 0.1 * last["step_max"]
+
+
+@pytest.mark.filterwarnings("ignore::granular_fluidity.api.ShallowLayerWarning")
+def test_amg_on_a_deep_cell_equals_direct():
+    # Ri = 0: the momentum weight Omega r^3 vanishes on the axis; whatever AMG does there
+    # (fallbacks are allowed and counted), the answer is the direct solver's
+    from granular_fluidity.flows import deep_split_bottom_sweep
+
+    pts = {ls: deep_split_bottom_sweep(40e-3, [20e-3], 2.2e-3, h=2.2e-3, Ro=60e-3,
+                                       options=SolverOptions(linear_solver=ls, max_iter=400))[0]
+           for ls in ("direct", "amg")}
+    assert pts["direct"].converged and pts["amg"].converged
+    assert pts["amg"].omega_p == pytest.approx(pts["direct"].omega_p, abs=1e-6)

@@ -65,8 +65,11 @@ def test_serial_records(serial):
         # the process's peak memory, reset per case on Linux (a Python process with numpy and
         # scipy loaded is tens of MiB; these small cases need far less than a GiB)
         assert 20 < rec["peak_rss_MiB"] < 1024
-        assert rec["peak_rss_is_per_case"] is sys.platform.startswith("linux")
+        # reset per case where /proc/self/clear_refs can be written (Linux)
+        assert isinstance(rec["peak_rss_is_per_case"], bool)
+        assert not rec["peak_rss_is_per_case"] or sys.platform.startswith("linux")
         assert rec["linear_solvers"] == ["direct"] and rec["krylov_iterations"] == 0
+        assert rec["linear_fallbacks"] == 0
 
 
 def test_process_pool_equals_serial(serial, tmp_path):
