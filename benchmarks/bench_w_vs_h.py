@@ -5,8 +5,9 @@ Runs every (d, H) with H/d >= 5 for d in {0.35, 0.8, 1.2, 2.2} mm and H in {5, .
 CI. Records per case R_c, W, the erf misfit, Newton iterations (fine and coarse levels), the
 linear solvers used and their Krylov iterations, wall time and the solving process's peak
 memory; fits alpha per d and over all cases.
-Cases are solved with :func:`granular_fluidity.analysis.sweep` (one JSON file per case, so
-a rerun resumes).
+Cases are solved with :func:`granular_fluidity.analysis.sweep`, one JSON file per case in
+``<tag>_cases/``. A run starts from an empty folder, so that it measures the code as it is;
+``--resume`` keeps the records already there (e.g. after an interruption).
 
 ``--check`` makes the exit status nonzero when a case did not converge or when the pooled
 alpha falls outside [0.5, 0.8] (a sanity check of the benchmark, not a timing test).
@@ -22,6 +23,7 @@ from __future__ import annotations
 import argparse
 import json
 import resource
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -42,6 +44,8 @@ def main(argv=None) -> int:
     ap.add_argument("--form", default="pnas2013", choices=["pnas2013", "dynamic2014"])
     ap.add_argument("--workers", type=int, default=None, help="parallel processes (default: cores)")
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
+    ap.add_argument("--resume", action="store_true",
+                    help="reuse the per-case records of an earlier (interrupted) run")
     ap.add_argument("--check", action="store_true",
                     help="exit 1 if a case fails to converge or alpha is outside [0.5, 0.8]")
     args = ap.parse_args(argv)
@@ -64,7 +68,10 @@ def main(argv=None) -> int:
               + f"  ({rec.get('wall_time_s', 0):.1f} s, {rec.get('peak_rss_MiB', 0):.0f} MiB)",
               flush=True)
 
-    records = sweep(cases, out / (tag + "_cases"), workers=args.workers, progress=progress)
+    case_dir = out / (tag + "_cases")
+    if case_dir.exists() and not args.resume:
+        shutil.rmtree(case_dir)
+    records = sweep(cases, case_dir, workers=args.workers, progress=progress)
     wall = time.perf_counter() - t0
     fit = scaling_fit(records)
     rows = []
