@@ -28,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 
+WIDTH = 40e-3  # radial extent of the shallow cell (Ro - Ri), m: for the cost estimate only
 QUICK_D_MM = (0.8, 1.2, 2.2)
 QUICK_H_MM = (15, 25, 35)
 
@@ -68,10 +69,14 @@ def main(argv=None) -> int:
               + f"  ({rec.get('wall_time_s', 0):.1f} s, {rec.get('peak_rss_MiB', 0):.0f} MiB)",
               flush=True)
 
+    # largest meshes first, so that the last case to finish is a small one (2 workers: the
+    # d = 0.35 mm cases take minutes, the others seconds)
+    cases.sort(key=lambda c: -(c["H"] / c["h"]) * (WIDTH / c["h"]))
     case_dir = out / (tag + "_cases")
     if case_dir.exists() and not args.resume:
         shutil.rmtree(case_dir)
     records = sweep(cases, case_dir, workers=args.workers, progress=progress)
+    records.sort(key=lambda r: (r["case"]["d"], r["case"]["H"]))  # back to table order
     wall = time.perf_counter() - t0
     fit = scaling_fit(records)
     rows = []

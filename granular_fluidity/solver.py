@@ -97,7 +97,7 @@ class SolverOptions:
         unknowns and half as much with AMG at 7.3e4; LU is kept below the switch because it is
         the more robust far from the solution and on small coarse levels.
     krylov_tol : float
-        Largest relative tolerance of the Krylov solves (default 1e-3), on the preconditioned
+        Largest relative tolerance of the Krylov solves (default 1e-2), on the preconditioned
         residual. The tolerance of step k is the Eisenstat-Walker-type forcing term
         ``0.9 theta_{k-1}^2`` clipped to [1e-10, krylov_tol], ``theta`` the contraction
         ``|dx_bar|/|dx|`` of the previous step: loose far from the solution, tight near it.
@@ -120,7 +120,7 @@ class SolverOptions:
     max_step: float = 2.0
     linear_solver: str = "auto"
     amg_threshold: int = 40_000
-    krylov_tol: float = 1e-3
+    krylov_tol: float = 1e-2
     krylov_maxiter: int = 200
     raise_on_failure: bool = True
     verbose: bool = False
