@@ -17,7 +17,7 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
     diffusion operator whose coefficient, the viscosity ``P/g``, varies over many decades), then
     one on the fluidity block ``J_ss`` (diffusion-convection-reaction) for the right-hand side
     corrected by ``J_su``. The coupling ``J_us`` is left to the Krylov method. On the split-bottom
-    cell this needs about 15 iterations for a relative tolerance of 1e-4 and 23 for 1e-8,
+    cell this needs 7-16 iterations for a relative tolerance of 1e-4 and 18-23 for 1e-8,
     independent of the mesh (measured from 1.8e4 to 7e4 unknowns). The stopping test is on the
     *preconditioned* residual, ``|M r| <= tol |M b|``, which measures the error of the correction
     rather than a residual whose rows differ in scale by ten orders of magnitude. When GMRES does
