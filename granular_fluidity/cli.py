@@ -78,27 +78,47 @@ _NONNEG_MM = _number("mm", lo_open=False)
 def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
             h_over_d: float | None = 0.25,
             h_help: str = "element size in grain diameters (default 0.25, the paper's)") -> None:
+    """The flags of a single-solve subcommand: grain size, solver flags, output."""
     p.add_argument("--d", type=_POS_MM, default=d, metavar="MM",
                    help=f"grain diameter in mm (default {d:g})")
-    p.add_argument("--form", choices=["pnas2013", "dynamic2014"], default="pnas2013",
-                   help="fluidity equation (default pnas2013, the paper's)")
-    p.add_argument("--h-over-d", type=_number(""), default=h_over_d, metavar="X", help=h_help)
-    p.add_argument("--max-iter", type=_count, default=max_iter, metavar="N",
-                   help=f"maximum number of Newton iterations per solve (default {max_iter})")
-    _linear_solver_flag(p)
+    _solve_flags(p, max_iter=max_iter, h_over_d=h_over_d, h_help=h_help)
     p.add_argument("--out", default="out", metavar="DIR",
                    help="output directory (default ./out)")
     p.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
 
 
-def _linear_solver_flag(p: argparse.ArgumentParser) -> None:
+def _solve_flags(p: argparse.ArgumentParser, *, max_iter: int = 100,
+                 h_over_d: float | None = 0.25,
+                 h_help: str = "element size in grain diameters (default 0.25, the paper's)"
+                 ) -> None:
+    """Fluidity form, mesh size and nonlinear/linear solver flags."""
     from .linear import LINEAR_SOLVERS
+    from .rheology import FORMS
     from .solver import SolverOptions
 
+    p.add_argument("--form", choices=list(FORMS), default="pnas2013",
+                   help="fluidity equation (default pnas2013, the paper's)")
+    p.add_argument("--h-over-d", type=_number(""), default=h_over_d, metavar="X", help=h_help)
+    p.add_argument("--max-iter", type=_count, default=max_iter, metavar="N",
+                   help=f"maximum number of Newton iterations per solve (default {max_iter})")
     p.add_argument("--linear-solver", choices=list(LINEAR_SOLVERS), default="auto",
                    help="linear solver of the Newton steps: sparse LU (direct), AMG-"
                         "preconditioned GMRES (amg), or auto (LU up to "
                         f"{SolverOptions.amg_threshold:,} unknowns, AMG above; default)")
+
+
+def _split_cell_flags(p: argparse.ArgumentParser, *, inner_wall: bool = True,
+                      Rs: float = 85.0) -> None:
+    """Geometry and rotation of a split-bottom cell, in mm and rad/s."""
+    if inner_wall:
+        p.add_argument("--Ri", type=_NONNEG_MM, default=65.0, metavar="MM",
+                       help="inner wall radius in mm, 0 = none (default 65)")
+    p.add_argument("--Rs", type=_POS_MM, default=Rs, metavar="MM",
+                   help=f"split radius in mm (default {Rs:g})")
+    p.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
+                   help="outer wall radius in mm (default 105)")
+    p.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
+                   help="rotation rate in rad/s (default 0.16)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -114,14 +134,7 @@ def build_parser() -> argparse.ArgumentParser:
                                     "outer wall and floor r > Rs rotating at Omega, free top.")
     sb.add_argument("--H", type=_POS_MM, default=20.0, metavar="MM",
                     help="fill height in mm (default 20)")
-    sb.add_argument("--Ri", type=_NONNEG_MM, default=65.0, metavar="MM",
-                    help="inner wall radius in mm, 0 = none (default 65)")
-    sb.add_argument("--Rs", type=_POS_MM, default=85.0, metavar="MM",
-                    help="split radius in mm (default 85)")
-    sb.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
-                    help="outer wall radius in mm (default 105)")
-    sb.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
-                    help="rotation rate in rad/s (default 0.16)")
+    _split_cell_flags(sb)
     _common(sb)
 
     dp = sub.add_parser("deep", help="deep split-bottom cells without inner wall: omega_p vs "
@@ -131,12 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     dp.add_argument("--H", type=_POS_MM, nargs="+", default=[68.0], metavar="MM",
                     help="fill height(s) in mm (default 68; the paper: 48-78 for Rs = 95, "
                          "40-52 for Rs = 65)")
-    dp.add_argument("--Rs", type=_POS_MM, default=95.0, metavar="MM",
-                    help="split radius in mm (default 95)")
-    dp.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
-                    help="outer wall radius in mm (default 105)")
-    dp.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
-                    help="rotation rate in rad/s (default 0.16)")
+    _split_cell_flags(dp, inner_wall=False, Rs=95.0)
     _common(dp, max_iter=400)
 
     an = sub.add_parser("annular-shear", help="annular shear: velocity decay from the rotating "
@@ -181,21 +189,8 @@ def build_parser() -> argparse.ArgumentParser:
                     metavar="MM", help="grain diameters in mm (default 0.35 0.8 1.2 2.2)")
     sw.add_argument("--H", type=_POS_MM, nargs="+", default=[5, 10, 15, 20, 25, 30, 35],
                     metavar="MM", help="fill heights in mm (default 5 10 ... 35)")
-    sw.add_argument("--Ri", type=_NONNEG_MM, default=65.0, metavar="MM",
-                    help="inner wall radius in mm (default 65)")
-    sw.add_argument("--Rs", type=_POS_MM, default=85.0, metavar="MM",
-                    help="split radius in mm (default 85)")
-    sw.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
-                    help="outer wall radius in mm (default 105)")
-    sw.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
-                    help="rotation rate in rad/s (default 0.16)")
-    sw.add_argument("--form", choices=["pnas2013", "dynamic2014"], default="pnas2013",
-                    help="fluidity equation (default pnas2013, the paper's)")
-    sw.add_argument("--h-over-d", type=_number(""), default=0.25, metavar="X",
-                    help="element size in grain diameters (default 0.25, the paper's)")
-    sw.add_argument("--max-iter", type=_count, default=100, metavar="N",
-                    help="maximum number of Newton iterations per solve (default 100)")
-    _linear_solver_flag(sw)
+    _split_cell_flags(sw)
+    _solve_flags(sw)
     sw.add_argument("--workers", type=_count, default=None, metavar="N",
                     help="worker processes (default: all cores; 1 = in this process)")
     sw.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
