@@ -53,6 +53,7 @@ from ._validate import check_choice, check_int, check_positive, check_real
 from .api import check_cell_args, solve_split_bottom, split_bottom_args
 from .materials import GRAVITY, Material
 from .rheology import FORMS
+from .solution import to_jsonable
 from .solver import SolverError, SolverOptions
 
 __all__ = ["sweep", "case_id", "table_cases", "fit_power_law", "scaling_fit"]
@@ -143,19 +144,6 @@ def case_id(case: Mapping, solve_kwargs: Mapping | None = None) -> str:
 
 
 # ------------------------------------------------------------------------- one case
-def _clean(obj):
-    """JSON-ready copy: numpy scalars to Python, non-finite floats to None, tuples to lists."""
-    if isinstance(obj, Mapping):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def _reset_peak_memory() -> bool:
     """Reset this process's peak resident memory (Linux: ``/proc/self/clear_refs``, "5"), so
     the next reading is the peak of one case. False where that is not possible."""
@@ -218,7 +206,7 @@ def _solve_case(case: dict, cid: str) -> dict:
     rec.update({"peak_rss_MiB": _peak_memory_mib(), "peak_rss_is_per_case": per_case})
     out = {"case_id": cid, **rec, "case": case, "warnings": seen[:20],
            "granular_fluidity_version": granular_fluidity.__version__}
-    return json.loads(json.dumps(_clean(out), allow_nan=False))
+    return json.loads(json.dumps(to_jsonable(out), allow_nan=False))
 
 
 # ------------------------------------------------------------------------- files

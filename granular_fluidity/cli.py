@@ -222,41 +222,14 @@ def _options(args, **kw):
 
 
 def _write_json(path: Path, obj) -> None:
-    path.write_text(json.dumps(obj, indent=2, default=_json_default, allow_nan=False))
+    """Strict JSON (numpy values converted, non-finite values as null)."""
+    from .solution import to_jsonable
 
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(f"not JSON serializable: {type(o).__name__}")
-
-
-def _finite(obj):
-    """Replace non-finite floats by None (strict JSON)."""
-    if isinstance(obj, dict):
-        return {k: _finite(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_finite(v) for v in obj]
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
+    path.write_text(json.dumps(to_jsonable(obj), indent=2, allow_nan=False))
 
 
 def _save_fig(fig, path: Path) -> None:
     fig.savefig(path, dpi=130, bbox_inches="tight")
-
-
-def _summary_without_fit(sol) -> dict:
-    """Solution.to_dict() without the erf fit (meaningless outside the split-bottom cell)."""
-    out = {"converged": sol.converged, "message": sol.message, "iterations": sol.iterations,
-           "wall_time_s": sol.wall_time, "nodes": int(sol.disc.N),
-           "residual_history": sol.residual_history}
-    out.update(sol.params)
-    return out
 
 
 def _wrote(out: Path, names: list[str]) -> None:
@@ -276,7 +249,7 @@ def _split_bottom(args) -> int:
     print(sol.summary())
     out = _outdir(args)
     stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
-    _write_json(out / f"{stem}.json", _finite(sol.to_dict()))
+    _write_json(out / f"{stem}.json", sol.to_dict())
     _save_fig(plot_omega_rz(sol), out / f"{stem}.png")
     sol.save(out / f"{stem}.vtu")
     print(f"wrote {out / stem}.json, .png, .vtu")
@@ -321,8 +294,8 @@ def _deep(args) -> int:
     summary = {"case": "deep_split_bottom", "Ri_m": 0.0, "Rs_m": Rs, "Ro_m": args.Ro * 1e-3,
                "Omega_rad_s": args.Omega, "d_m": d, "h_m": args.h_over_d * d,
                "form": args.form, "points": points,
-               "solutions": [_finite(s.to_dict()) for s in sols]}
-    _write_json(out / f"{stem}.json", _finite(summary))
+               "solutions": [s.to_dict() for s in sols]}
+    _write_json(out / f"{stem}.json", summary)
     ncol = n + (1 if n > 1 else 0)
     fig, axes = figure_grid(1, ncol, figsize=(5.5 * ncol, 4.6))
     for ax, sol in zip(axes[0], sols):
@@ -351,7 +324,7 @@ def _annular_shear(args) -> int:
           f"{sol.iterations} Newton iterations, {sol.wall_time:.2f} s")
     print(f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
           f"{res.decay_length_surface:.3f} d at the surface")
-    summary = _summary_without_fit(sol)
+    summary = sol.to_dict()
     summary.update({"G_m_s2": args.G, "torque_inner_wall_Nm": sol.torque("rotating"),
                     "decay_length_mid_d": res.decay_length,
                     "decay_length_surface_d": res.decay_length_surface,
@@ -362,7 +335,7 @@ def _annular_shear(args) -> int:
                     "v_over_wall_speed_surface": res.v_surface})
     out = _outdir(args)
     stem = f"annular_shear_d{args.d:g}_{args.form}"
-    _write_json(out / f"{stem}.json", _finite(_listify(summary)))
+    _write_json(out / f"{stem}.json", summary)
     _save_fig(plot_annular_shear(res), out / f"{stem}.png")
     sol.save(out / f"{stem}.vtu")
     _wrote(out, [f"{stem}.json", f"{stem}.png", f"{stem}.vtu"])
@@ -386,7 +359,7 @@ def _linear_shear(args) -> int:
           f"{sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.2f} s")
     print(f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
           f"of v/V {res.decay_length:.3f} d")
-    summary = _summary_without_fit(sol)
+    summary = sol.to_dict()
     summary.update({"tau_Pa": res.tau, "mu_plate": res.mu_plate,
                     "decay_length_d": res.decay_length,
                     "fit_window_v_over_V": list(res.fit_window),
@@ -394,17 +367,11 @@ def _linear_shear(args) -> int:
                     "g_per_s": res.g, "mu": res.mu, "P_Pa": res.P})
     out = _outdir(args)
     stem = f"linear_shear_d{args.d:g}_depth{args.depth:g}_{args.form}"
-    _write_json(out / f"{stem}.json", _finite(_listify(summary)))
+    _write_json(out / f"{stem}.json", summary)
     _save_fig(plot_linear_shear(res), out / f"{stem}.png")
     sol.save(out / f"{stem}.vtu")
     _wrote(out, [f"{stem}.json", f"{stem}.png", f"{stem}.vtu"])
     return 0
-
-
-def _listify(d: dict) -> dict:
-    import numpy as np
-
-    return {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in d.items()}
 
 
 def _progress_bar(done: int, total: int, width: int = 24) -> str:
@@ -470,9 +437,9 @@ def _sweep(args) -> int:
         print(f"W/d = {fit['all']['prefactor']:.3f} (H/d)^{fit['all']['alpha']:.3f} "
               f"over the {fit['all']['n']} plotted cases (the paper: roughly 2/3)")
     stem = f"sweep_{args.form}_h{args.h_over_d:g}d"
-    _write_json(out / f"{stem}.json", _finite({"records": records,
-                                               "power_law_W_over_d_vs_H_over_d":
-                                                   {"all": fit["all"], "per_d": fits}}))
+    _write_json(out / f"{stem}.json", {"records": records,
+                                       "power_law_W_over_d_vs_H_over_d":
+                                           {"all": fit["all"], "per_d": fits}})
     fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
     plot_W_vs_H(records, ax=axes[0, 0])
     plot_W_over_d_loglog(records, ax=axes[0, 1])

@@ -5,13 +5,13 @@ from __future__ import annotations
 import json
 import math
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import curve_fit
 from scipy.special import erf
-from skfem import LinearForm, asm
 
 from . import forms
 from .forms import Discretization
@@ -19,7 +19,7 @@ from .geometry import AnnularCell
 from .rheology import inertial_number
 from .solver import NewtonResult, SolverError
 
-__all__ = ["ErfFit", "Solution"]
+__all__ = ["ErfFit", "Solution", "to_jsonable"]
 
 
 @dataclass(frozen=True)
@@ -34,9 +34,18 @@ class ErfFit:
     max_misfit: float
 
 
-@LinearForm
-def _weighted_load(v, w):
-    return w["wf"] * w["val"] * v
+def to_jsonable(obj):
+    """A strict-JSON-ready copy of ``obj``: numpy scalars and arrays to Python numbers and
+    lists, tuples to lists, non-finite floats to None, mapping keys to str."""
+    if isinstance(obj, Mapping):
+        return {str(k): to_jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, np.ndarray)):
+        return [to_jsonable(v) for v in obj]
+    if isinstance(obj, np.generic):
+        obj = obj.item()
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    return obj
 
 
 def _erf_model(r, Rc, W):
@@ -110,11 +119,11 @@ class Solution:
     def _project(self) -> None:
         disc = self.disc
         q = forms.quad_state(disc, self.u, self.s)
-        b = disc.basis
-        mass = asm(_weighted_load, b, wf=disc.w_f, val=np.ones_like(disc.w_f))
+        asmb = disc.assembly  # weighted L2 projection with a lumped mass, int w_f val phi_i
+        mass = asmb.value_load(disc.w_f)
 
         def proj(val):
-            return asm(_weighted_load, b, wf=disc.w_f, val=val) / mass
+            return asmb.value_load(disc.w_f * val) / mass
 
         self.mu = proj(q.mu)
         self.gamma_dot = proj(q.gamma_dot)
@@ -168,7 +177,7 @@ class Solution:
         """Nodal reactions of the momentum equation, ``int eta w_m grad u . grad phi_i``
         (N m per radian at the Dirichlet nodes of an annular cell; ~0 elsewhere)."""
         if self._reactions is None:  # assembled once: every torque is a sum of these
-            self._reactions = forms.residual(self.disc, self.u, self.s)[0]
+            self._reactions = forms.residual(self.disc, self.u, self.s, self._quad)[0]
         return self._reactions.copy()
 
     def boundary_torques(self) -> dict[str, float]:
@@ -224,9 +233,9 @@ class Solution:
         return out
 
     def save_json(self, path: str | Path) -> Path:
-        """Write :meth:`to_dict` to ``path`` as JSON."""
+        """Write :meth:`to_dict` to ``path`` as strict JSON (non-finite values as null)."""
         path = Path(path)
-        path.write_text(json.dumps(self.to_dict(), indent=2))
+        path.write_text(json.dumps(to_jsonable(self.to_dict()), indent=2, allow_nan=False))
         return path
 
     def save(self, path: str | Path) -> Path:

@@ -477,8 +477,10 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
             verbose=opt.verbose, label="newton", max_step=opt.max_step,
             prepare=lambda J: opt.linear(J, sysm.nu), eta_max=opt.krylov_tol)
     except SolverError as err:
-        if opt.raise_on_failure:
+        if err.x is None:
             raise
+        if opt.raise_on_failure:  # the documented (u, s), not the flat [u_free, s]
+            raise SolverError(str(err), err.history, sysm.split(u_base, err.x)) from err
         x, ok, msg, hist = err.x, False, str(err), err.history
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start

@@ -205,3 +205,21 @@ def test_amg_on_a_deep_cell_equals_direct():
            for ls in ("direct", "amg")}
     assert pts["direct"].converged and pts["amg"].converged
     assert pts["amg"].omega_p == pytest.approx(pts["direct"].omega_p, abs=1e-6)
+
+
+def test_a_raised_failure_carries_the_nodal_iterate(monkeypatch):
+    # a failure inside the Newton loop (here a singular LU in the fallback) reaches the caller
+    # with the documented (u, s) at the nodes, not the solver's internal [u_free, s] vector
+    import granular_fluidity.linear as linear
+    from granular_fluidity.solver import SolverError
+
+    def broken(A):
+        raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
+
+    disc = discretize_annular(split_bottom_cell(15e-3), GLASS_BEADS, D, h=0.5 * D)
+    monkeypatch.setattr(linear, "factor", broken)
+    opt = SolverOptions(linear_solver="amg", krylov_maxiter=1, picard_sweeps=0)
+    with pytest.raises(SolverError) as info:
+        solve_coupled(disc, opt)
+    u, s = info.value.x
+    assert u.shape == s.shape == (disc.N,)

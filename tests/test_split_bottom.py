@@ -249,7 +249,8 @@ def test_unconverged_solve_raises_by_default():
         solve_split_bottom(H=10e-3, d=D, h=0.5 * D, options=SolverOptions(max_iter=1))
     err = info.value
     assert len(err.history) > 0
-    assert err.x is not None
+    u, s = err.x  # the last iterate as nodal (omega, ln g)
+    assert u.shape == s.shape and np.all(np.isfinite(u)) and np.all(np.isfinite(s))
 
 
 # ---------------------------------------------------------------- output
