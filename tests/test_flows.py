@@ -269,7 +269,7 @@ def test_annular_torque_balance(annular_fine):
     sol = annular_fine.solution
     Tr, Tf = sol.torque("rotating"), sol.torque("fixed")
     assert Tr > 0
-    assert abs(Tr + Tf) <= 0.01 * abs(Tr)
+    assert abs(Tr + Tf) <= 1e-6 * abs(Tr)  # the reactions balance to the Newton residual
 
 
 def test_annular_shear_input_checks():
@@ -291,13 +291,13 @@ def test_fit_decay_length_on_an_exponential():
 # ----------------------------------------------------------------------------- split bottom
 def test_split_bottom_torque_balance():
     """Shallow split-bottom cell (d = 1.2 mm, H = 20 mm) at 0.5 d: the rotating and the fixed
-    parts exert equal and opposite torques within 1%; the torque grows with the fill height
+    parts exert equal and opposite torques (to 1e-6); the torque grows with the fill height
     (more weight, hence more friction at the same stress ratio)."""
     d = 1.2e-3
     pts = torque_vs_H([10e-3, 20e-3], d, h=0.5 * d)
     for p in pts:
         assert p.torque_rotating > 0
-        assert abs(p.torque_rotating + p.torque_fixed) <= 0.01 * abs(p.torque_rotating)
+        assert abs(p.torque_rotating + p.torque_fixed) <= 1e-6 * abs(p.torque_rotating)
     assert pts[1].torque_rotating > pts[0].torque_rotating
 
 

@@ -74,6 +74,9 @@ def test_shear_zone_centre_follows_the_experimental_law(heights, H):
     Rc_law = RS * (1.0 - (H / RS) ** 2.5)
     Rc = sol.fit_erf().R_c
     assert abs(Rc - Rc_law) < 1e-3, (Rc, Rc_law)
+    # at H = 10 mm the law's inward shift is only 0.4 mm, inside the 1 mm above: the band must
+    # also have moved inward from the split by at least half of it
+    assert RS - Rc > 0.5 * (RS - Rc_law), (Rc, Rc_law)
 
 
 def test_width_grows_with_height(heights):
@@ -106,9 +109,12 @@ def _P_exact(H, z):
     return gam * (H - z) + Guards().surcharge * gam * D
 
 
-def test_nodal_pressure_is_hydrostatic_inside(ref):
-    inside = (ref.z > 1e-9) & (ref.z < H_REF - 1e-9)
-    np.testing.assert_allclose(ref.P[inside], _P_exact(H_REF, ref.z[inside]), rtol=1e-9)
+def test_nodal_pressure_matches_the_quadrature_point_pressure(ref):
+    # the nodal P (used for the output fields) and the quadrature-point P (used by the
+    # equations) come from different code paths; P is linear in z, so the nodal field
+    # interpolated to the quadrature points must reproduce the latter exactly
+    val, _ = ref.disc.to_quadrature(ref.P)
+    np.testing.assert_allclose(val, ref.disc.P, rtol=1e-12)
 
 
 def test_nodal_pressure_is_hydrostatic_on_top_and_floor(ref):
@@ -140,7 +146,7 @@ def test_mesh_convergence(ref, record_property):
           f"W {a.W * 1e3:.4f} -> {b.W * 1e3:.4f} mm ({dW:.2e})")
     record_property("mesh_dRc_rel", dRc)
     record_property("mesh_dW_rel", dW)
-    assert dRc < 0.01
+    assert dRc < 1e-3  # 0.08 mm, about 1% of W
     assert dW < 0.01
     assert b.max_misfit < 0.01
     # torque (a quantity away from the split singularity) converges too
@@ -155,6 +161,10 @@ def test_form_difference(ref, record_property, capsys):
     for v in (a.R_c, a.W, b.R_c, b.W):
         assert math.isfinite(v)
     assert a.W > 0 and b.W > 0
+    # the forms share the local limit (g = g_loc above mu_s, 0 below) and differ only in how
+    # the fluidity decays: the bands must coincide to a small fraction of their width
+    assert abs(b.R_c - a.R_c) < 0.1 * a.W
+    assert abs(b.W - a.W) < 0.1 * a.W
     dRc, dW = (b.R_c - a.R_c) / a.R_c, (b.W - a.W) / a.W
     with capsys.disabled():  # shown in the CI log even when the test passes
         print(f"\npnas2013:    R_c = {a.R_c * 1e3:.4f} mm, W = {a.W * 1e3:.4f} mm"
@@ -224,12 +234,17 @@ def test_fluidity_floor_does_not_move_the_answer(ref, factor, record_property):
 def test_grad_eps_off_by_default_hides_no_dependence(ref, record_property):
     assert GUARD_DEFAULTS.grad_eps == 0.0
     assert ref.params["grad_eps"] == 0.0
-    dRc, dW = _guard_shift(ref, "grad_eps", 1e-7)
-    print(f"\ngrad_eps 1e-7: R_c {dRc:.2e}, W {dW:.2e}")
+    # the rounding has a visible effect at 1e-4 and it vanishes as grad_eps -> 0, so leaving
+    # it off hides no dependence on it
+    shifts = {eps: _guard_shift(ref, "grad_eps", eps) for eps in (1e-4, 1e-5)}
+    print("\n" + ", ".join(f"grad_eps {e:g}: R_c {a:.2e}, W {b:.2e}"
+                           for e, (a, b) in shifts.items()))
+    dRc, dW = shifts[1e-5]
     record_property("dRc_rel", dRc)
     record_property("dW_rel", dW)
     assert dRc < 1e-3
     assert dW < 1e-3
+    assert dW < 0.3 * shifts[1e-4][1]
 
 
 # ---------------------------------------------------------------- solver failure path
