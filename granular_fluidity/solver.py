@@ -263,12 +263,15 @@ def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) 
     return float(min(max(eta, _ETA_MIN), eta_max))
 
 
-def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_residual, verbose,
-                label, max_step, prepare, eta_max):
+def _nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
+                check_residual, verbose, label, max_step, prepare, eta_max):
     """Damped Newton with Deuflhard's natural monotonicity test.
 
-    ``evaluate(x, jac)`` returns ``R`` or ``(R, J)``; ``check_residual(x, R)`` returns a tuple
-    of relative residuals (all must be <= rtol); ``prepare(J)`` returns a linear solver of J
+    ``evaluate(x)`` returns ``(R, aux)``, the residual and whatever the state at x (e.g. the
+    quadrature-point quantities) ``jacobian(x, aux)`` and ``check_residual(x, R, aux)`` reuse;
+    the accepted damping trial's evaluation serves the next step, so no point is evaluated
+    twice. ``check_residual`` returns a tuple of relative residuals (all must be <= rtol);
+    ``prepare(J)`` returns a linear solver of J
     (see :mod:`granular_fluidity.linear`) used for the correction and the damping trials, with
     the relative tolerance from :func:`_forcing` capped by ``eta_max``.
     Returns (x, converged, message, history).
@@ -278,12 +281,15 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
     lam = 1.0
     prev = None  # (norm dx, dxbar, lam) of the previous accepted step
     theta_prev, eta = None, eta_max
+    state = None  # (R, aux) at x when the accepted trial already evaluated it
     for k in range(max_iter + 1):
         t0 = time.perf_counter()
         lin = J = None  # free the previous step's matrix and solver before building the next
-        R, J = evaluate(x, True)
+        R, aux = evaluate(x) if state is None else state
+        state = None
         if not np.all(np.isfinite(R)):
             raise SolverError(f"{label}: residual is not finite at iteration {k}", history, x)
+        J = jacobian(x, aux)
         try:
             lin = prepare(J)
         except SolverError as err:
@@ -295,7 +301,8 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
                               " (singular Jacobian?)", history, x)
         ndx = _rms(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
-        rel = check_residual(x, R)
+        rel = check_residual(x, R, aux)
+        aux = None  # large (a quadrature state): not kept through the damping trials
         rec = {"iteration": k, "step_max": step, "step_rms": ndx,
                "rel_residual": list(rel), "lambda": None, "linear_solver": lin.name,
                "krylov_tol": eta if lin.name != "direct" else None}
@@ -322,7 +329,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
         grew = False
         while True:
             xt = x + lam * dx
-            Rt = evaluate(xt, False)
+            Rt, aux_t = evaluate(xt)
             if not np.all(np.isfinite(Rt)):
                 lam *= 0.25
                 reductions += 1
@@ -354,6 +361,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
                 continue
             break
         x = xt
+        state = (Rt, aux_t)
         rec.update({"lambda": lam, "theta": theta, "reductions": reductions,
                     "time": time.perf_counter() - t0, **lin.record()})
         history.append(rec)
@@ -370,7 +378,7 @@ def _nmt_newton(evaluate, x0, *, step_tol, rtol, max_iter, lambda_min, check_res
             t1 = time.perf_counter()
             sbar = float(np.max(np.abs(dxbar))) if dxbar.size else 0.0
             if sbar <= step_tol:
-                rel_t = check_residual(x, Rt)
+                rel_t = check_residual(x, Rt, aux_t)
                 if max(rel_t) <= rtol:
                     history.append({"iteration": k + 1, "step_max": sbar, "step_rms": _rms(dxbar),
                                     "rel_residual": list(rel_t), "lambda": 1.0,
@@ -426,20 +434,20 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     picard_hist: list = []
 
     def eval_s(uf):
-        def evaluate(sv, jac):
+        def evaluate(sv):
             q = forms.quad_state(disc, uf, sv)
-            Rs = forms.residual(disc, uf, sv, q)[1]
-            if not jac:
-                return Rs
-            return Rs, forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
+            return forms.residual(disc, uf, sv, q)[1], q
         return evaluate
+
+    def jac_s(uf):
+        return lambda sv, q: forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
 
     for sweep in range(opt.picard_sweeps):
         u = _solve_u(sysm, u, s, opt)
         try:
             s_new, ok, msg, h = _nmt_newton(
-                eval_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
-                lambda_min=opt.lambda_min, check_residual=lambda x, R: (0.0,), verbose=False,
+                eval_s(u), jac_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
+                lambda_min=opt.lambda_min, check_residual=lambda x, R, q: (0.0,), verbose=False,
                 label=f"picard {sweep}", max_step=opt.max_step, prepare=opt.linear,
                 eta_max=opt.krylov_tol)
         except SolverError as err:  # keep the last finite iterate of the sweep
@@ -454,25 +462,20 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
 
     u_base = u.copy()
 
-    last: dict = {}  # quadrature state of the last Jacobian evaluation, reused by check()
-
-    def evaluate(x, jac):
+    def evaluate(x):
         uu, ss = sysm.split(u_base, x)
         q = forms.quad_state(disc, uu, ss)
-        R = sysm.residual(uu, ss, q)
-        if not jac:
-            return R
-        last.update(x=x, q=q)
-        return R, sysm.jacobian(uu, ss, q)
+        return sysm.residual(uu, ss, q), q
 
-    def check(x, R):
-        uu, ss = sysm.split(u_base, x)
-        q = last.pop("q") if last.get("x") is x and "q" in last else None
-        return sysm.rel_residuals(uu, ss, R, q)  # (dropped after use: it is large)
+    def jacobian(x, q):
+        return sysm.jacobian(*sysm.split(u_base, x), q)
+
+    def check(x, R, q):
+        return sysm.rel_residuals(*sysm.split(u_base, x), R, q)
 
     try:
         x, ok, msg, hist = _nmt_newton(
-            evaluate, sysm.join(u, s), step_tol=opt.step_tol, rtol=opt.rtol,
+            evaluate, jacobian, sysm.join(u, s), step_tol=opt.step_tol, rtol=opt.rtol,
             max_iter=opt.max_iter, lambda_min=opt.lambda_min, check_residual=check,
             verbose=opt.verbose, label="newton", max_step=opt.max_step,
             prepare=lambda J: opt.linear(J, sysm.nu), eta_max=opt.krylov_tol)
