@@ -40,7 +40,7 @@ from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 from matplotlib.tri import Triangulation
 from scipy.special import erf
 
-from .solution import Solution
+from .solution import Solution, fit_erf
 
 __all__ = ["figure_grid", "surface_flow_item", "records_by_d", "plot_omega_rz",
            "plot_surface_flows", "plot_erf_collapse", "plot_Rc_vs_H", "plot_W_vs_H",
@@ -192,12 +192,8 @@ def surface_flow_item(item: Any) -> dict:
         r, om = r[k], om[k]
         Rc, W = item.get("R_c_m"), item.get("W_m")
         if Rc is None or W is None:
-            from scipy.optimize import curve_fit
-
-            Rc0 = float(np.interp(0.5, np.maximum.accumulate(om), r))
-            p, _ = curve_fit(lambda x, a, b: 0.5 + 0.5 * erf((x - a) / b), r, om,
-                             p0=[Rc0, 0.1 * (r[-1] - r[0])], maxfev=10000)
-            Rc, W = float(p[0]), abs(float(p[1]))
+            f = fit_erf(r, om)
+            Rc, W = f.R_c, f.W
         misfit = float(np.max(np.abs(0.5 + 0.5 * erf((r - Rc) / W) - om)))
         return {"r_m": r, "omega": om, "R_c_m": float(Rc), "W_m": float(W),
                 "erf_max_misfit": misfit, "H_m": item.get("H_m")}

@@ -19,7 +19,7 @@ from .geometry import AnnularCell
 from .rheology import inertial_number
 from .solver import NewtonResult, SolverError
 
-__all__ = ["ErfFit", "Solution", "to_jsonable"]
+__all__ = ["ErfFit", "Solution", "fit_erf", "to_jsonable"]
 
 
 @dataclass(frozen=True)
@@ -50,6 +50,23 @@ def to_jsonable(obj):
 
 def _erf_model(r, Rc, W):
     return 0.5 + 0.5 * erf((r - Rc) / W)
+
+
+def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
+    """Least-squares fit of a surface flow ``omega(r)`` (``r`` in m, increasing) to the paper's
+    Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c)/W)``."""
+    r = np.asarray(r, dtype=float)
+    om = np.asarray(omega, dtype=float)
+    # start: the centre where omega crosses 1/2, the width from the 0.16..0.84 spread
+    Rc0 = float(np.interp(0.5, om, r)) if np.all(np.diff(om) >= -1e-12) else float(np.mean(r))
+    spread = np.interp([0.16, 0.84], om, r) if np.all(np.diff(om) >= -1e-12) else [r[0], r[-1]]
+    W0 = max(float(spread[1] - spread[0]) / 1.4, 1e-3 * (r[-1] - r[0]))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        p, _ = curve_fit(_erf_model, r, om, p0=[Rc0, W0], maxfev=10000)
+    Rc, W = float(p[0]), abs(float(p[1]))
+    misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
+    return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
 
 
 class Solution:
@@ -151,17 +168,7 @@ class Solution:
         return self._fit
 
     def _fit_erf(self) -> ErfFit:
-        r, om = self.surface_profile()
-        # start: the centre where omega crosses 1/2, the width from the 0.16..0.84 spread
-        Rc0 = float(np.interp(0.5, om, r)) if np.all(np.diff(om) >= -1e-12) else float(np.mean(r))
-        spread = np.interp([0.16, 0.84], om, r) if np.all(np.diff(om) >= -1e-12) else [r[0], r[-1]]
-        W0 = max(float(spread[1] - spread[0]) / 1.4, 1e-3 * (r[-1] - r[0]))
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            p, _ = curve_fit(_erf_model, r, om, p0=[Rc0, W0], maxfev=10000)
-        Rc, W = float(p[0]), abs(float(p[1]))
-        misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
-        return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
+        return fit_erf(*self.surface_profile())
 
     @property
     def omega_p(self) -> float:
