@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import math
 import warnings
 
 from ._validate import check_choice, check_instance, check_positive
 from .discretize import Guards, discretize_annular
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
+from .mesh import axis_count
 from .rheology import FORMS
 from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
@@ -50,9 +50,7 @@ def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
     G = check_positive("G", G, unit="m/s^2")
     guards = Guards() if guards is None else check_instance("guards", guards, Guards)
     options = resolve_options(options)
-    bp = cell.breakpoints
-    n_r = 1 + sum(math.ceil((b - a) / h - 1e-9) for a, b in zip(bp[:-1], bp[1:]))
-    nodes = n_r * (1 + math.ceil(cell.H / h - 1e-9))
+    nodes = axis_count(cell.breakpoints, h) * axis_count([0.0, cell.H], h)
     if nodes > MAX_NODES:
         raise ValueError(f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
                          f"h = {h!r} m is too small for H = {cell.H!r} m, Ro - Ri = "

@@ -7,14 +7,24 @@ import math
 import numpy as np
 from skfem import MeshLine, MeshQuad
 
-__all__ = ["axis_nodes", "rz_mesh", "column_mesh"]
+__all__ = ["axis_nodes", "axis_count", "rz_mesh", "column_mesh"]
+
+
+def _segments(a: float, b: float, h: float) -> int:
+    """Number of elements of size at most ``h`` on ``[a, b]`` (at least one)."""
+    return max(1, math.ceil((b - a) / h - 1e-9))
+
+
+def axis_count(breakpoints: list[float], h: float) -> int:
+    """Number of :func:`axis_nodes` (without building them)."""
+    return 1 + sum(_segments(a, b, h) for a, b in zip(breakpoints[:-1], breakpoints[1:]))
 
 
 def axis_nodes(breakpoints: list[float], h: float) -> np.ndarray:
     """Nodes along one axis with spacing at most ``h`` (m) and a node at every breakpoint."""
     pieces = []
     for a, b in zip(breakpoints[:-1], breakpoints[1:]):
-        n = max(1, math.ceil((b - a) / h - 1e-9))
+        n = _segments(a, b, h)
         pieces.append(np.linspace(a, b, n + 1)[:-1])
     pieces.append(np.array([breakpoints[-1]]))
     return np.concatenate(pieces)

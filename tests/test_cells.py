@@ -57,3 +57,12 @@ def test_torque_is_2pi_times_the_reactions():
     nodes = sol.disc.dirichlet
     # every prescribed node's reaction is counted once in the total
     assert sol.torque("total") == pytest.approx(2 * math.pi * R[nodes].sum(), abs=1e-12)
+
+
+@pytest.mark.parametrize("bp, h", [([0.065, 0.085, 0.105], 3e-4), ([0.0, 0.02], 7e-4),
+                                   ([0.0, 1e-4, 0.02], 1e-3)])
+def test_axis_count_is_the_number_of_axis_nodes(bp, h):
+    # the mesh-size cap of the solve functions counts nodes without building the mesh
+    from granular_fluidity.mesh import axis_count, axis_nodes
+
+    assert axis_count(bp, h) == axis_nodes(bp, h).size
