@@ -327,7 +327,9 @@ def _nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
         lam = max(min(lam, max_step / step) if step > 0 else lam, lambda_min)
         reductions = 0
         grew = False
+        aux_t = None
         while True:
+            aux_t = None  # free the previous trial's state before evaluating the next one
             xt = x + lam * dx
             Rt, aux_t = evaluate(xt)
             if not np.all(np.isfinite(Rt)):
