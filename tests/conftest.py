@@ -1,0 +1,27 @@
+"""Shared test configuration.
+
+Resolution of the slow tests: by default (and in CI) tests tagged ``@pytest.mark.slow`` run at
+a reduced resolution chosen so the whole suite takes a few minutes on a 2-core machine; set
+``GF_TEST_FULL=1`` to run them at the resolution their docstrings quote as "full". Every slow
+test runs in both settings (none is skipped); only its mesh sizes differ.
+"""
+
+from __future__ import annotations
+
+import os
+
+import pytest
+
+#: True when the slow tests should run at full resolution (``GF_TEST_FULL=1``).
+FULL = os.environ.get("GF_TEST_FULL", "") == "1"
+
+
+def pytest_configure(config):
+    config.addinivalue_line(
+        "markers", "slow: a long test; runs at reduced resolution unless GF_TEST_FULL=1")
+
+
+@pytest.fixture(scope="session")
+def full_resolution() -> bool:
+    """Whether slow tests run at full resolution (``GF_TEST_FULL=1``)."""
+    return FULL
