@@ -405,7 +405,9 @@ def _sweep(args) -> int:
     t0 = time.perf_counter()
 
     def progress(done, total, rec):
-        d_mm, H_mm = (rec.get("d_m") or float("nan")) * 1e3, (rec.get("H_m") or float("nan")) * 1e3
+        case = rec.get("case") or {}  # a failed solve's record has no d_m, H_m: its inputs do
+        d_mm = (rec.get("d_m") or case.get("d") or float("nan")) * 1e3
+        H_mm = (rec.get("H_m") or case.get("H") or float("nan")) * 1e3
         if rec.get("R_c_m") is not None and rec.get("W_m") is not None:
             res = (f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
                    f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}")

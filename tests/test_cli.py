@@ -6,7 +6,9 @@ Most runs call ``main()`` in this process (fast); a few go through ``python -m
 granular_fluidity.cli`` in a subprocess to check the real exit status and stderr.
 """
 
+import functools
 import json
+import math
 import os
 import subprocess
 import sys
@@ -16,6 +18,7 @@ import meshio
 import numpy as np
 import pytest
 
+import _bvp_reference as bvp
 from granular_fluidity.cli import build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -91,31 +94,105 @@ def test_deep(tmp_path, capsys):
 
 
 def test_annular_shear(tmp_path, capsys):
+    """The paper's annular cell (Ri 51, Ro 63, H 10 mm; d = 1 mm here, h = 0.5 d) through the
+    CLI, against the independent 1-D radial reference of tests/_bvp_reference.py (solve_bvp;
+    the slow flow is r-only, see tests/test_flows.py::test_annular_shear_is_radial_and_matches_1d).
+
+    Measured differences CLI - reference at this mesh (h = 0.5 d; at h = 0.25 d / 0.125 d in
+    brackets) and the tolerances (about 1.35x the measured value):
+    * v/(Omega Ri) at mid-height, largest difference over the flowing nodes (v >= 1e-3):
+      0.029 (0.0074 / 0.0016, second order in h) -> 0.04;
+    * decay length: -1.19% (-0.15% / -0.09%) -> 1.6%;
+    * torque on the inner wall, from the reactions, against 2 pi C int P dz: -0.29%
+      (-0.31% / -0.25%: the 1-D reduction's own error, the pressure enters g_loc through its
+      depth average) -> 0.4%. The torque is proportional to the pressure, so a pressure off by
+      2% fails here.
+    """
     out = tmp_path / "ann"
-    rc = main(["annular-shear", "--d", "1", "--h-over-d", "1", "--out", str(out)])
+    rc = main(["annular-shear", "--d", "1", "--h-over-d", "0.5", "--out", str(out)])
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     assert "newton" in cap.out and "decay length" in cap.out
     s = json.loads(_one(out, "*.json").read_text())
-    assert s["converged"] and 0.5 < s["decay_length_mid_d"] < 5
-    assert s["Ri_m"] == pytest.approx(51e-3) and s["Omega_rad_s"] == pytest.approx(1e-4)
+    assert s["converged"]
+    Ri, Ro, H, d, Om = 51e-3, 63e-3, 10e-3, 1e-3, 1e-4
+    assert s["Ri_m"] == pytest.approx(Ri) and s["Ro_m"] == pytest.approx(Ro)
+    assert s["H_m"] == pytest.approx(H) and s["d_m"] == pytest.approx(d)
+    assert s["Omega_rad_s"] == pytest.approx(Om) and s["h_m"] == pytest.approx(0.5 * d)
+    x = np.array(s["distance_from_inner_wall_mid_d"])
     v = np.array(s["v_over_wall_speed_mid"])
-    assert v[0] == pytest.approx(1.0) and np.all(np.diff(v) <= 1e-12)
+    assert x[0] == 0.0 and v[0] == pytest.approx(1.0) and v[-1] == pytest.approx(0.0, abs=1e-15)
+    assert np.all(v >= -1e-12) and np.all(v <= 1.0 + 1e-12)
     assert "R_c_m" not in s  # no erf fit outside the split-bottom cell
+
+    P_eff = bvp.annular_effective_pressure(H, d, s["surcharge"])
+    ref = bvp.annular_shear(Ri, Ro, d, Om, P_eff)
+    r = Ri + x * d
+    v_ref = ref.sol(r)[2] * r / Ri                          # v_theta / (Omega Ri)
+    flowing = v >= 1e-3
+    assert np.count_nonzero(flowing) >= 10                  # the band spans several d
+    assert np.max(np.abs(v - v_ref)[flowing]) <= 0.04
+    lam_ref = bvp.decay_length(x, v_ref, s["fit_window_v_over_wall_speed"])
+    assert s["decay_length_mid_d"] == pytest.approx(lam_ref, rel=0.016)
+    T_ref = bvp.annular_torque(ref.p[0], H, d, s["surcharge"])
+    assert s["torque_inner_wall_Nm"] == pytest.approx(T_ref, rel=0.004)
+    assert s["torque_inner_wall_Nm"] == s["torque_rotating_Nm"] > 0
     _check_png(_one(out, "*.png"))
     _check_vtu(_one(out, "*.vtu"), ("omega", "v_theta", "g"))
 
 
-def test_linear_shear(tmp_path, capsys):
+# measured CLI - reference differences of the default linear-shear run (100 elements, 0.1 d)
+# per form: (mu_plate relative, largest |v/V| difference over v/V >= 1e-3, decay length
+# relative), and the tolerances, about 1.5x (see test_linear_shear)
+LINEAR_SHEAR_ERRORS = {"pnas2013": ((-1.04e-3, 7.4e-4, -4.7e-4), (1.6e-3, 1.1e-3, 7e-4)),
+                       "dynamic2014": ((2.6e-4, 8.6e-5, 3.3e-4), (4e-4, 1.3e-4, 5e-4))}
+
+
+@pytest.mark.parametrize("form", sorted(LINEAR_SHEAR_ERRORS))
+def test_linear_shear(tmp_path, capsys, form):
+    """The default linear-shear run (d = 1 mm, depth 10 mm, 100 elements, p_top = 6.67 phi
+    rho_s G d, V = 1e-3 sqrt(G d)) against the same flow solved by the 1-D solve_bvp reference
+    of tests/_bvp_reference.py.
+
+    The differences are the package's discretization error: at 25/50/100/200/400 elements the
+    largest v/V difference is 1.2e-2/2.9e-3/7.4e-4/2.0e-4/5.1e-5 (pnas2013; second order),
+    and the stress ratio at the plate -1.7e-3/-1.0e-3/-3.3e-4/-8.9e-5 from 50 elements on.
+    Tolerances: LINEAR_SHEAR_ERRORS (about 1.5x the value measured at 100 elements).
+
+    mu_plate > mu_s is a theorem, not a tolerance: mu = tau/P is largest at the plate (P
+    smallest there), and if mu <= mu_s everywhere then g_loc = 0 and the zero-flux fluidity
+    equation integrated over the column gives int |mu - mu_s| g = 0 (pnas2013) or
+    int (mu - mu_s) g = int b sqrt(rho_s d^2/P) mu g^2 >= 0 (dynamic2014), so g = 0: no flow.
+    """
     out = tmp_path / "lin"
-    rc = main(["linear-shear", "--quiet", "--out", str(out)])
+    rc = main(["linear-shear", "--quiet", "--form", form, "--out", str(out)])
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     assert "newton" not in cap.out and "decay length" in cap.out
     s = json.loads(_one(out, "*.json").read_text())
-    assert s["converged"] and s["depth_m"] == pytest.approx(10e-3)
-    assert 0.3 < s["mu_plate"] < 0.5 and 0.5 < s["decay_length_d"] < 3
-    assert len(s["depth_below_plate_d"]) == len(s["v_over_V"]) == 101  # 100 elements
+    d, depth = 1e-3, 10e-3
+    gam = bvp.PHI * bvp.RHO_S * bvp.G
+    assert s["converged"] and s["depth_m"] == pytest.approx(depth) and s["form"] == form
+    assert s["p_top_Pa"] == pytest.approx(6.67 * gam * d, rel=1e-12)
+    assert s["V_m_s"] == pytest.approx(1e-3 * math.sqrt(bvp.G * d), rel=1e-12)
+    y = np.array(s["depth_below_plate_d"])
+    v = np.array(s["v_over_V"])
+    assert len(y) == len(v) == 101  # 100 elements: depth / min(depth/100, 0.25 d)
+    # the hydrostatic pressure below the plate, P = p_top + phi rho_s G (depth below the plate)
+    np.testing.assert_allclose(s["P_Pa"], s["p_top_Pa"] + gam * y * d, rtol=1e-12)
+    assert s["mu_plate"] > bvp.MU_S
+
+    ref = bvp.linear_shear(depth, d, s["p_top_Pa"], s["V_m_s"], bvp.G, form)
+    v_ref = ref.sol(depth - y * d)[2]
+    mu_ref = ref.p[0] / s["p_top_Pa"]
+    _, (tol_mu, tol_v, tol_lam) = LINEAR_SHEAR_ERRORS[form]
+    flowing = v >= 1e-3
+    assert np.count_nonzero(flowing) >= 40                  # the band spans several d
+    assert np.max(np.abs(v - v_ref)[flowing]) <= tol_v
+    assert s["mu_plate"] == pytest.approx(mu_ref, rel=tol_mu)
+    assert s["tau_Pa"] == pytest.approx(ref.p[0], rel=tol_mu)
+    lam_ref = bvp.decay_length(y, v_ref, s["fit_window_v_over_V"])
+    assert s["decay_length_d"] == pytest.approx(lam_ref, rel=tol_lam)
     _check_png(_one(out, "*.png"))
     _check_vtu(_one(out, "*.vtu"))
 
@@ -148,6 +225,193 @@ def test_sweep(tmp_path, capsys):
     # a rerun resumes from the per-case files
     assert main(args) == 0
     assert "2/2" in capsys.readouterr().out
+
+
+def test_split_bottom_without_inner_wall(tmp_path, capsys):
+    """``split-bottom --Ri 0``: a deep cell with no inner wall (Rs 40, Ro 60, H 20 mm, d 2.2 mm,
+    h = d). The mesh reaches the axis, where no condition is imposed; omega stays in [0, 1]
+    (maximum principle of the momentum equation with Dirichlet data 0 and 1); the torques on
+    the rotating and the fixed parts balance to the Newton residual (steady flow); and it is the
+    same problem as the ``deep`` subcommand's point at this H (omega_p and the torque equal to
+    the Newton tolerance)."""
+    flags = ["--Rs", "40", "--Ro", "60", "--H", "20", "--d", "2.2", "--h-over-d", "1", "--quiet"]
+    out = tmp_path / "sb0"
+    rc = main(["split-bottom", "--Ri", "0", *flags, "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "omega_p =" in cap.out
+    s = json.loads(_one(out, "*.json").read_text())
+    assert s["converged"] and s["Ri_m"] == 0.0 and s["Rs_m"] == pytest.approx(40e-3)
+    assert 0.0 <= s["omega_p"] <= 1.0
+    assert s["torque_rotating_Nm"] > 0
+    assert s["torque_fixed_Nm"] == pytest.approx(-s["torque_rotating_Nm"], rel=1e-6)
+    assert 0.0 < s["R_c_m"] < 60e-3 and s["W_m"] > 0
+    m = _check_vtu(_one(out, "*.vtu"))
+    assert m.points[:, 0].min() == 0.0 and m.points[:, 0].max() == pytest.approx(60e-3)
+    om = m.point_data["omega"]
+    assert om.min() >= -1e-12 and om.max() <= 1.0 + 1e-12
+    _check_png(_one(out, "*.png"))
+
+    deep = tmp_path / "deep"
+    assert main(["deep", *flags, "--out", str(deep)]) == 0, capsys.readouterr().err
+    pt, = json.loads(_one(deep, "*.json").read_text())["points"]
+    assert pt["omega_p"] == pytest.approx(s["omega_p"], abs=1e-7)
+    assert pt["torque_rotating_Nm"] == pytest.approx(s["torque_rotating_Nm"], rel=1e-6)
+
+
+# ------------------------------------------------------------- exit status 1 (no convergence)
+COARSE = ["--d", "2.2", "--h-over-d", "1"]
+
+
+@pytest.mark.parametrize("argv", [["split-bottom", "--H", "11"],
+                                  ["deep", "--Rs", "40", "--Ro", "60", "--H", "20"]],
+                         ids=["split-bottom", "deep"])
+def test_non_converged_solve_exits_1(argv, tmp_path, capsys):
+    """One Newton step cannot meet the tolerance from the Picard start (the first correction
+    of ln g is O(1)): ``--max-iter 1`` fails, exit status 1, one line on stderr; split-bottom
+    writes nothing (the output directory is made after the solve)."""
+    out = tmp_path / "o"
+    rc = main([*argv, *COARSE, "--max-iter", "1", "--quiet", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 1
+    err = cap.err.splitlines()
+    assert len(err) == 1 and err[0].startswith("granular-fluidity: the solve did not converge")
+    assert "1 iterations" in err[0] and "Traceback" not in cap.err
+    if argv[0] == "split-bottom":
+        assert not out.exists()
+    else:
+        assert not list(out.glob("*"))          # made before the loop, nothing written in it
+
+
+def test_non_converged_subprocess_exits_1(tmp_path):
+    p = _run(["split-bottom", "--H", "11", *COARSE, "--max-iter", "1", "--quiet", "--out",
+              str(tmp_path / "o")])
+    assert p.returncode == 1
+    assert len(p.stderr.splitlines()) == 1 and "did not converge" in p.stderr, p.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
+    """A sweep whose cases do not all converge still writes every record, the summary and the
+    plot, names the failed case in its progress line (with its d and H), and exits 1. The
+    H = 13 mm case gets one Newton step (a genuine non-converged solve), the H = 11 mm case
+    the defaults."""
+    import granular_fluidity.analysis as analysis
+
+    real = analysis.solve_split_bottom
+
+    @functools.wraps(real)                   # the sweep checks cases against the signature
+    def one_step_at_13mm(**kw):
+        if abs(kw["H"] - 13e-3) < 1e-12:
+            kw["options"] = analysis.SolverOptions(max_iter=1, coarse_levels=0)
+        return real(**kw)
+
+    monkeypatch.setattr(analysis, "solve_split_bottom", one_step_at_13mm)
+    out = tmp_path / "sw"
+    rc = main(["sweep", "--H", "11", "13", *COARSE, "--workers", "1", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 1, cap.err
+    lines = [ln for ln in cap.out.splitlines() if "/2 d = " in ln]
+    assert len(lines) == 2
+    bad, = [ln for ln in lines if "FAILED" in ln]
+    assert "d = 2.2 mm, H = 13 mm: FAILED: newton: no convergence in 1 iterations" in bad
+    assert "(not converged)" in bad and "nan" not in bad
+    good, = [ln for ln in lines if "FAILED" not in ln]
+    assert "d = 2.2 mm, H = 11 mm: R_c = " in good
+    assert "1/2 converged" in cap.out
+    recs = json.loads(_one(out, "sweep_*h1d.json").read_text())["records"]
+    assert [r["converged"] for r in recs] == [True, False]
+    assert recs[1]["R_c_m"] is None and recs[1]["error"] == "SolverError"
+    assert len(list((out / "cases").glob("*.json"))) == 2
+    _check_png(_one(out, "sweep_*_W_vs_H.png"))
+
+
+def test_sweep_all_failed_subprocess_exits_1(tmp_path):
+    p = _run(["sweep", "--H", "11", *COARSE, "--max-iter", "1", "--workers", "1", "--out",
+              str(tmp_path / "o")])
+    assert p.returncode == 1, p.stderr
+    assert "0/1 converged" in p.stdout and "FAILED" in p.stdout
+    assert "Traceback" not in p.stderr
+
+
+# ------------------------------------------------------------- exit status 130 (Ctrl-C)
+def _interrupt_on_call(monkeypatch, module, name, n):
+    """Replace ``module.name`` by a wrapper that runs the real function and raises
+    KeyboardInterrupt on its n-th call (1-based); returns the list of calls."""
+    real = getattr(module, name)
+    calls = []
+
+    @functools.wraps(real)                   # the sweep checks cases against the signature
+    def wrapper(*a, **kw):
+        calls.append(kw.get("H", a[0] if a else None))
+        if len(calls) == n:
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(module, name, wrapper)
+    return calls
+
+
+def _interrupted(cap) -> None:
+    err = cap.err.splitlines()
+    assert err == ["granular-fluidity: interrupted"], cap.err
+
+
+def test_interrupt_split_bottom_exits_130(tmp_path, capsys, monkeypatch):
+    import granular_fluidity
+
+    calls = _interrupt_on_call(monkeypatch, granular_fluidity, "solve_split_bottom", 1)
+    out = tmp_path / "o"
+    assert main(["split-bottom", "--H", "11", *COARSE, "--quiet", "--out", str(out)]) == 130
+    _interrupted(capsys.readouterr())
+    assert calls == [pytest.approx(11e-3)] and not out.exists()
+
+
+def test_interrupt_deep_keeps_the_finished_heights(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during the second height: exit 130; the first height's .vtu is complete, no
+    summary JSON/PNG (they need every height)."""
+    import granular_fluidity.flows as flows
+
+    _interrupt_on_call(monkeypatch, flows, "solve_split_bottom", 2)
+    out = tmp_path / "o"
+    rc = main(["deep", "--Rs", "40", "--Ro", "60", "--H", "20", "30", *COARSE, "--quiet",
+               "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 130
+    _interrupted(cap)
+    assert "[1/2]" in cap.out and "[2/2]" in cap.out
+    vtu = _one(out, "*.vtu")
+    assert vtu.name.endswith("_H20.vtu")
+    _check_vtu(vtu)
+    assert not list(out.glob("*.json")) and not list(out.glob("*.png"))
+
+
+def test_interrupt_sweep_keeps_finished_cases_and_resumes(tmp_path, capsys, monkeypatch):
+    """Ctrl-C during the second of three cases (in this process, --workers 1): exit 130, the
+    first case's file is complete and converged, no temporary files, no summary; a rerun
+    takes the first case from its file (not rewritten) and solves the other two."""
+    import granular_fluidity.analysis as analysis
+
+    calls = _interrupt_on_call(monkeypatch, analysis, "solve_split_bottom", 2)
+    out = tmp_path / "sw"
+    args = ["sweep", "--H", "11", "13", "15", *COARSE, "--workers", "1", "--out", str(out)]
+    assert main(args) == 130
+    cap = capsys.readouterr()
+    _interrupted(cap)
+    assert len(calls) == 2 and "1/3" in cap.out and "2/3" not in cap.out
+    files = list((out / "cases").iterdir())
+    assert len(files) == 1 and files[0].suffix == ".json"          # no .tmp left
+    rec = json.loads(files[0].read_text())
+    assert rec["converged"] is True and rec["H_m"] == pytest.approx(11e-3)
+    assert rec["case_id"] == files[0].stem
+    assert not list(out.glob("sweep_*"))
+    mtime = files[0].stat().st_mtime_ns
+
+    monkeypatch.undo()
+    assert main(args) == 0
+    assert "3/3" in capsys.readouterr().out
+    assert files[0].stat().st_mtime_ns == mtime
+    assert len(list((out / "cases").glob("*.json"))) == 3
 
 
 BAD = [
