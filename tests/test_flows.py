@@ -1,11 +1,13 @@
 """Tests of granular_fluidity.flows: linear shear, plane Couette, annular shear, deep
-split-bottom sweeps and torque balance.
+split-bottom sweeps and torques.
 
 The references are computed here, independently of the package: the 1-D problems are solved
 with ``scipy.integrate.solve_bvp`` on ODEs written from the paper (Eqs. 1-4) and MODEL.md §1,
 with the glass-bead parameters typed in from the paper (not imported from the package's
-rheology). Meshes are coarse to keep the module near a minute; each choice is justified where
-it is made.
+rheology). Torques are checked against torques computed from the fields, with the test's own
+pressure and weights (tests/wall_stress.py): the wall shear stress, the torque carried across
+cylinders, and the dissipated power. Meshes are coarse to keep the module near a minute; each
+choice is justified where it is made.
 """
 
 from __future__ import annotations
@@ -17,6 +19,8 @@ import pytest
 from scipy.integrate import solve_bvp
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
+from wall_stress import cylinder_torques, dissipation_torque, wall_torque
+
 from granular_fluidity.flows import (ANNULAR_SHEAR_OMEGA, deep_split_bottom_sweep,
                                      fit_decay_length, paper_deep_sweeps, solve_annular_shear,
                                      solve_linear_shear, torque_vs_H)
@@ -105,7 +109,8 @@ def annular_reference(Ri, Ro, d, Omega, P_eff, form="pnas2013"):
 def test_linear_shear_matches_bvp_reference(form):
     """Defaults: d = 1 mm, depth 10 mm, p_top = 6.67 phi rho_s G d, V = 1e-3 sqrt(G d),
     h = depth/100 = 0.1 d (the paper's 100 elements). v/V within 1% of V at every node of the
-    flowing region (v/V >= 1e-3), and the shear stress within 1%."""
+    flowing region (v/V >= 1e-3 in the package's solution or in the reference), and the shear
+    stress within 1%."""
     res = solve_linear_shear(form=form)
     d, depth = 1e-3, 10e-3
     assert res.d == d and res.depth == depth
@@ -115,8 +120,9 @@ def test_linear_shear_matches_bvp_reference(form):
     ref = linear_shear_reference(depth, d, res.p_top, res.V, G, form)
     z = depth - res.y * d
     v_ref = ref.sol(z)[2]
-    flowing = res.v >= 1e-3
-    assert np.count_nonzero(flowing) >= 40        # the band spans several d at 0.1 d spacing
+    # the flowing region of either solution: a package profile that stopped short of the
+    # reference's band (or ran past it) is compared there too, so no node count is needed
+    flowing = (res.v >= 1e-3) | (v_ref >= 1e-3)
     assert np.max(np.abs(res.v - v_ref)[flowing]) <= 0.01
     assert res.tau == pytest.approx(ref.p[0], rel=0.01)
     assert res.mu_plate == pytest.approx(ref.p[0] / res.p_top, rel=0.01)
@@ -199,8 +205,9 @@ def test_annular_shear_is_radial_and_matches_1d(annular_fine):
 
     Checks: (1) the package's 2-D profile at the surface, mid-height and the floor agree within
     1% of the wall speed; (2) it agrees with the 1-D solve_bvp reference within 1% of the wall
-    speed over the flowing region (v >= 1e-3 Omega Ri); (3) the torque on the inner wall from
-    the reactions equals the reference's 2 pi C int_0^H P dz within 1%.
+    speed over the flowing region (v >= 1e-3 Omega Ri in either solution); (3) the torque on
+    the inner wall from the reactions equals the reference's 2 pi C int_0^H P dz within 1%
+    (this also checks the pressure: the reference integrates its own hydrostatic P).
 
     Mesh: the paper's 0.25 d. The 2-D/1-D difference in (2) is discretization error of the 2-D
     solve, second order in h: 3.0% of the wall speed at 0.5 d, 0.84% at 0.25 d, 0.22% at
@@ -229,8 +236,7 @@ def test_annular_shear_is_radial_and_matches_1d(annular_fine):
     for x, v in ((xs, vs), (xm, vm), (xf, vf)):
         r = Ri + x * d
         v_ref = ref.sol(r)[2] * r / Ri        # v_theta / (Omega Ri)
-        flowing = v >= 1e-3
-        assert np.count_nonzero(flowing) >= 20
+        flowing = (v >= 1e-3) | (v_ref >= 1e-3)  # either solution's flowing region
         assert np.max(np.abs(v - v_ref)[flowing]) <= 0.01
     # (3) torque: r^2 sigma_rtheta = C P(z) integrated over the inner wall
     T_ref = 2.0 * math.pi * ref.p[0] * (0.5 * gam * H ** 2 + p_top * H)
@@ -254,22 +260,77 @@ def test_annular_shear_rate_independent():
     assert np.max(np.abs(a.v_mid - b.v_mid)) <= 0.01
 
 
-def test_annular_shear_height_independent():
+@pytest.fixture(scope="module")
+def annular_half():
+    """The paper's cell at h = 10 mm / 28 = 0.357 mm (0.48 d; 28 layers, z = H/2 a mesh line),
+    the mesh that ``h = 0.5 d`` resolves to."""
+    return solve_annular_shear(h=10e-3 / 28)
+
+
+def test_annular_shear_height_independent(annular_half):
     """'H has no effect': H = 10 mm and 20 mm give the same profile (mid-height and surface)
     within 1% of the wall speed; same element size (~0.5 d), hence the same radial nodes."""
     h = 10e-3 / 28                  # 0.48 d; 28 and 56 layers: z = H/2 a mesh line in both
-    a = solve_annular_shear(H=10e-3, h=h)
+    a = annular_half
     b = solve_annular_shear(H=20e-3, h=h)
     np.testing.assert_allclose(a.x_mid, b.x_mid)
     assert np.max(np.abs(a.v_mid - b.v_mid)) <= 0.01
     assert np.max(np.abs(a.v_surface - b.v_surface)) <= 0.01
 
 
-def test_annular_torque_balance(annular_fine):
+def test_annular_torque_is_the_same_across_every_cylinder(annular_fine):
+    """theta-momentum, d_r(r^2 sigma_rtheta) + d_z(r^2 sigma_ztheta) = 0, integrated over
+    Ri < r < r', 0 < z < H, with sigma_ztheta = 0 on the smooth floor and on the free top: the
+    torque carried across the cylinder of radius r, T(r) = -2 pi int_0^H r^2 sigma_rtheta dz
+    = -2 pi Omega r^3 int_0^H eta d_r omega dz, is the same for every r and equals the
+    inner wall's torque. T(r) is computed here from the fields (tests/wall_stress.py: the
+    test's own hydrostatic P, eta = P/g_e and r^3, on the centre line of each of the 65 element
+    columns), and compared with the package's reaction torque of the inner wall. A wrong
+    r-weight of the momentum equation (e.g. r^2) makes T(r) vary by the factor Ro/Ri = 1.24, a
+    pressure off by 2% shifts it by 2%.
+
+    Also the power balance: the inner wall (omega = 1) puts in Omega T_inner, which the flow
+    dissipates, int sigma:D dV = 2 pi int eta gamma_dot^2 r dr dz (again from the fields).
+
+    Tolerance 1e-5 of the torque for both. Measured largest deviation of T(r): 4.0e-5 at
+    h = d, 2.4e-6 at 0.5 d, 3.9e-7 at 0.25 d (this fixture; second order or better); of the
+    dissipation: 4.2e-6, 3.6e-7, 2.9e-8 (it differs only by quadrature order, 4 here against
+    the solver's 3). The margin at 0.25 d is 25 for T(r)."""
     sol = annular_fine.solution
-    Tr, Tf = sol.torque("rotating"), sol.torque("fixed")
-    assert Tr > 0
-    assert abs(Tr + Tf) <= 1e-6 * abs(Tr)  # the reactions balance to the Newton residual
+    T_in = sol.torque("inner")
+    assert T_in > 0  # the rotating wall drives the material
+    assert sol.torque("rotating") == T_in
+    r, T = cylinder_torques(sol)
+    assert r.size == 65 and np.all((r > 51e-3) & (r < 63e-3))
+    dev = np.abs(T / T_in - 1.0)
+    print(f"\ncylinder torques: largest |T(r)/T_inner - 1| = {dev.max():.2e}")
+    assert dev.max() <= 1e-5
+    assert dissipation_torque(sol) == pytest.approx(T_in, rel=1e-5)
+
+
+def test_annular_wall_torques_converge_to_the_reactions(annular_fine, annular_half):
+    """The torque from the wall shear stress, T = 2 pi Omega int_wall eta r^3 d_n omega ds
+    (tests/wall_stress.py: one-sided gradient of the bilinear omega in the wall elements, the
+    test's own P and eta), converges to the reaction torque of each wall. The one-sided
+    gradient is first-order accurate, so the relative difference must fall at least at order
+    0.8 in h (first order, less a margin of 0.2) and be below 2% at 0.25 d.
+
+    Measured (h = 0.714, 0.357, 0.185 mm, i.e. d, 0.5 d, 0.25 d): inner wall -2.95%, -1.53%,
+    -0.81% (order 0.95, 0.97); outer wall -11.2%, -3.36%, -1.14% (order 1.7, 1.6). The reaction
+    torque itself is converged to 6 digits at 0.5 d."""
+    d = 0.75e-3
+    sols = [solve_annular_shear(h=d).solution, annular_half.solution, annular_fine.solution]
+    hs = np.array([s.params["h_m"] for s in sols])
+    for name in ("inner", "outer"):
+        T_R = np.array([s.torque(name) for s in sols])
+        T_W = np.array([wall_torque(s, name) for s in sols])
+        e = np.abs(T_W / T_R - 1.0)
+        order = np.log(e[:-1] / e[1:]) / np.log(hs[:-1] / hs[1:])
+        print(f"\n{name} wall: reaction {T_R}, wall stress {T_W}, rel. difference {e}, "
+              f"order {order}")
+        assert np.all(np.sign(T_W) == np.sign(T_R))
+        assert np.all(order >= 0.8), (name, e, order)
+        assert e[-1] < 0.02, (name, e)
 
 
 def test_annular_shear_input_checks():
@@ -289,65 +350,89 @@ def test_fit_decay_length_on_an_exponential():
 
 
 # ----------------------------------------------------------------------------- split bottom
-def test_split_bottom_torque_balance():
-    """Shallow split-bottom cell (d = 1.2 mm, H = 20 mm) at 0.5 d: the rotating and the fixed
-    parts exert equal and opposite torques (to 1e-6); the torque grows with the fill height
-    (more weight, hence more friction at the same stress ratio)."""
+def test_split_bottom_torque_is_the_dissipated_power():
+    """Shallow split-bottom cell (d = 1.2 mm, H = 10 and 20 mm) at 0.5 d, through
+    ``torque_vs_H``: the torque of the rotating part is positive and is the power the flow
+    dissipates divided by Omega (the rotating boundaries move at Omega, the fixed ones do no
+    work): 2 pi int eta gamma_dot^2 r dr dz / Omega, computed from the fields with the test's
+    own hydrostatic P and r-weight (tests/wall_stress.py). Tolerance 5e-4 relative: the two
+    differ only by quadrature order (4 here, 3 in the solver); measured 2.0e-5 (10 mm) and
+    1.2e-5 (20 mm) at 0.5 d, 8e-5 at h = d. A pressure off by 2% or a wrong momentum weight
+    misses it by 2% or more. The torque grows with the fill height (more weight, hence more
+    friction at the same stress ratio). ``torque_fixed`` is -torque_rotating by the partition
+    of unity of the basis (not a check of the physics); the fixed wall's torque is checked
+    against its wall stress in test_split_bottom.py."""
     d = 1.2e-3
-    pts = torque_vs_H([10e-3, 20e-3], d, h=0.5 * d)
+    pts = torque_vs_H([10e-3, 20e-3], d, h=0.5 * d, keep_solutions=True)
     for p in pts:
         assert p.torque_rotating > 0
-        assert abs(p.torque_rotating + p.torque_fixed) <= 1e-6 * abs(p.torque_rotating)
+        T_diss = dissipation_torque(p.solution)
+        print(f"\nH = {p.H * 1e3:g} mm: T_rot = {p.torque_rotating:.6g} N m, "
+              f"dissipation / Omega = {T_diss:.6g} N m")
+        assert p.torque_rotating == pytest.approx(T_diss, rel=5e-4)
     assert pts[1].torque_rotating > pts[0].torque_rotating
 
 
-def _check_deep_sweep(form, options):
-    d = 1.2e-3
-    Hs = [48e-3, 68e-3, 78e-3]
-    pts = deep_split_bottom_sweep(95e-3, Hs, d, h=2 * d, form=form, options=options)
+def _check_deep_sweep(form, options, Hs):
+    """omega_p = omega(0, H) over a deep sweep (Rs = 95 mm, Ri = 0, h = 2 d). Checks that
+    follow from the physics, not from the code's output:
+
+    * 0 <= omega_p <= 1: the maximum principle of theta-momentum (boundary rates 0 and 1);
+    * omega_p strictly increasing in H/Rs: the paper's gradual transition from a band that
+      reaches the surface to a closed central dome (Fig. 3A-C, "as H increases ...");
+    * omega_p < 1/2 at 58 mm: the paper says the 58 mm layer "display[s] the previous shallow
+      flow phenomena, i.e., a shear band terminating at the top surface" (Fig. 3A), so the
+      band centre (omega = 1/2) meets the surface away from the axis; likewise at 48 mm;
+    * omega_p > 1/2 at 78 mm: the flow there is "characterized by a quasi-stationary central
+      dome" (Fig. 3C): the omega = 1/2 surface closes below the free surface, so the top centre
+      moves with the outer part more than with the inner disc.
+
+    Mesh 2 d: omega_p at 2 d / 1 d / 0.5 d is 0 / 0 / 0 (48 mm), 0.31 / 0.33 / 0.33 (68 mm),
+    0.88 / 0.94 / 0.95 (78 mm), and 0.009 (58 mm, 2 d), far from 1/2 on either side."""
+    pts = deep_split_bottom_sweep(95e-3, Hs, 1.2e-3, h=2 * 1.2e-3, form=form, options=options)
     assert all(p.converged for p in pts)
-    om = [p.omega_p for p in pts]
-    assert all(b >= a for a, b in zip(om, om[1:])), om
-    assert om[0] < 0.1, om
-    assert om[-1] > 0.5, om
+    om = np.array([p.omega_p for p in pts])
+    print(f"\n{form}: omega_p = {om} at H = {np.array(Hs) * 1e3} mm")
+    assert np.all((om >= -1e-9) & (om <= 1 + 1e-9)), om
+    assert np.all(np.diff(om) > 0), om
+    for H, v in zip(Hs, om):
+        if H <= 58e-3:
+            assert v < 0.5, (H, v)
+        if H >= 78e-3:
+            assert v > 0.5, (H, v)
     for p in pts:
         assert p.H_over_Rs == pytest.approx(p.H / 95e-3)
-        assert p.torque_rotating > 0
+        assert p.torque_rotating > 0  # the rotating floor and wall drive the material
 
 
 def test_deep_split_bottom_sweep_rs95():
-    """Deep layers, Ri = 0, Rs = 95 mm, d = 1.2 mm (Fig. 3D), the paper's pnas2013 form:
-    omega_p = omega(0, H) is non-decreasing in H, below 0.1 at H = 48 mm (the shear band
-    reaches the surface away from the axis, the centre is at rest) and above 0.5 at 78 mm
-    (quasi-stationary central dome carried along).
-
-    Mesh h = 2 d: omega_p at 2 d / 1 d / 0.5 d is 0 / 0 / 0 (48 mm), 0.31 / 0.33 / 0.33
-    (68 mm), 0.88 / 0.94 / 0.95 (78 mm), so the thresholds are far from the mesh error. The
-    pnas2013 solve at H = 48 mm needs ~320 damped Newton steps at this mesh, more than the
-    default 100, hence max_iter. The slowest test of the module: ~21 s on an idle core.
-    """
-    _check_deep_sweep("pnas2013", SolverOptions(max_iter=400))
+    """Deep layers, Ri = 0, Rs = 95 mm, d = 1.2 mm (Fig. 3D), the paper's pnas2013 form, at
+    the paper's named heights 58, 68 and 78 mm (Fig. 3A-C); the claims are listed in
+    ``_check_deep_sweep``. The pnas2013 solve at H = 78 mm needs ~280 damped Newton steps at
+    this mesh, more than the default 100, hence max_iter (it is an option, not a check)."""
+    _check_deep_sweep("pnas2013", SolverOptions(max_iter=400), [58e-3, 68e-3, 78e-3])
 
 
 def test_deep_split_bottom_sweep_rs95_dynamic2014():
-    """The same claims with the dynamic2014 form, which converges in ~20 steps per point at
-    h = 2 d (a few seconds in all): the transition is a property of the nonlocal model, not of
-    one form."""
-    _check_deep_sweep("dynamic2014", None)
+    """The same claims with the dynamic2014 form, which converges in ~10 steps per point at
+    h = 2 d (a second in all), over the paper's whole range, 48 to 78 mm: the transition is a
+    property of the nonlocal model, not of one form."""
+    _check_deep_sweep("dynamic2014", None, [48e-3, 58e-3, 68e-3, 78e-3])
 
 
 def test_deep_split_bottom_sweep_rs65_monotone():
-    """The paper's second deep sweep, Rs = 65 mm, H from 40 to 52 mm (Fig. 3D): omega_p is
-    non-decreasing in H over the sweep's ends and middle (h = 2 d, pnas2013), and lies between
-    0 and 1. At h = 0.5 d these points give 0.019, 0.29 and 0.85 (see the flows notes)."""
+    """The paper's second deep sweep, Rs = 65 mm, H from 40 to 52 mm (Fig. 3D): omega_p
+    strictly increases with H over the sweep's ends and middle (h = 2 d, pnas2013), and lies
+    between 0 and 1 (maximum principle). The paper shows no flow field for this sweep, so no
+    claim is made on the size of omega_p (at h = 0.5 d these points give 0.019, 0.29 and 0.85,
+    see the flows notes)."""
     d = 1.2e-3
     Hs = [40e-3, 46e-3, 52e-3]
     pts = deep_split_bottom_sweep(65e-3, Hs, d, h=2 * d, options=SolverOptions(max_iter=400))
     assert all(p.converged for p in pts)
-    om = [p.omega_p for p in pts]
-    assert all(b >= a for a, b in zip(om, om[1:])), om
-    assert all(-1e-6 <= v <= 1 + 1e-6 for v in om), om
-    assert om[-1] > om[0] + 0.3, om  # the dome forms over this range of H/Rs
+    om = np.array([p.omega_p for p in pts])
+    assert np.all(np.diff(om) > 0), om
+    assert np.all((om >= -1e-9) & (om <= 1 + 1e-9)), om
 
 
 def test_deep_sweep_input_checks():
@@ -363,7 +448,11 @@ def test_deep_sweep_input_checks():
 
 def test_axis_without_inner_wall_converges():
     """Ri = 0: the axis carries no condition (the weights r^3 and r vanish there); a moderate
-    deep cell converges with the default solver options and the axis point is at rest."""
+    deep cell converges with the default solver options and the axis point is at rest
+    (omega_p -> 0 for shallow layers): at H/Rs = 0.32 the experimental law puts the band's
+    surface trace at R_c = Rs (1 - (H/Rs)^(5/2)) = 89.5 mm, 75 d from the axis, and the creeping
+    flow away from a band decays exponentially over a few d, so omega_p is exponentially small;
+    1e-3 is a bound of that argument, not a measured value."""
     d = 1.2e-3
     sol = solve_split_bottom(H=30e-3, d=d, Ri=0.0, Rs=95e-3, h=2 * d)
     assert sol.converged
