@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from granular_fluidity import SolverOptions
+from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.analysis import (case_id, fit_power_law, scaling_fit, sweep,
                                         table_cases)
 
@@ -54,22 +54,70 @@ def serial(tmp_path_factory):
 
 
 # ------------------------------------------------------------------ (a) serial vs process pool
+# Mesh-converged R_c and W (mm) of CASES (d = 2.2 mm, H = 11, 13, 15, 17 mm), solved with
+# this package at h = d/16 (23 733 - 36 625 nodes; the change from d/8 is <= 0.0016 mm in R_c
+# and <= 0.04% in W, so these carry an error of that order). At the sweep's h = d/2 the
+# measured discretization errors are R_c - R_c_inf = -0.0105, -0.0126, -0.0136, -0.0142 mm
+# and W / W_inf - 1 = +1.23%, +1.06%, +0.96%, +0.92% (d/4: -0.0052 ... -0.0069 mm, +0.26%
+# ... +0.20%). The tolerances are 1.25x the largest of these.
+MESH_CONVERGED = {11: (84.09899, 5.60388), 13: (83.76880, 6.20352),  # H in mm: (R_c, W)
+                  15: (83.38711, 6.76300), 17: (82.95219, 7.29420)}
+TOL_RC_MM = 1.25 * 0.0142
+TOL_W_REL = 1.25 * 0.0123
+# The torque on the rotating part (N m) has no mesh-converged value: the stress grows like
+# 1/distance at the split (omega jumps there), so the reaction grows like ln(1/h): at
+# H = 11 mm +4.4%, +4.5%, +4.7% per halving of h from d/2 to d/16. It is pinned at the
+# sweep's h = d/2 as measured, to TOL_TORQUE_REL = 0.5%, a fifth of the smallest change on
+# halving h (+2.7% at H = 17 mm); the torque is proportional to the pressure, which R_c, W and
+# alpha hardly see (a pressure 2% high moves the torque by +1.9%, R_c by 3e-4 mm, W by 0.03%).
+TORQUE_H_D2 = {11: 0.01800284, 13: 0.02452164, 15: 0.03202309, 17: 0.04049056}
+TOL_TORQUE_REL = 5e-3
+
+
 def test_serial_records(serial):
+    """Each record is the solve of its case: R_c, W and the torques equal an API solve of the
+    same case (``solve_split_bottom``) to the Newton tolerance (Newton converges
+    quadratically: tightening step_tol from 1e-7 to 1e-10 moves none of them in 9 digits);
+    R_c and W are the mesh-converged values within their measured discretization error at
+    h = d/2 (MESH_CONVERGED, 25% margin); the torques are positive on the rotating part,
+    balance (steady flow; to the Newton residual) and are the values measured at this mesh
+    (TORQUE_H_D2, see there). R_c moves inward as H grows (the
+    experimental law (R_s - R_c)/R_s = (H/R_s)^(5/2) says so; the paper quotes no scatter for
+    it, so it is not used as a tolerance here: the model's R_c is 0.40-0.54 mm inside it).
+
+    Bounds that are not tolerances: the peak memory is above 20 MiB (a Python process with
+    numpy and scipy loaded) and below 1 GiB (these cases have < 700 nodes); the linear solver
+    is "direct" with no Krylov iterations because ``"auto"`` uses LU below
+    ``SolverOptions.amg_threshold`` = 40 000 unknowns.
+    """
     assert len(serial) == len(CASES)
     for case, rec in zip(CASES, serial):
         assert rec["converged"] is True
         assert rec["case_id"] == case_id(case, FAST)
-        assert rec["H_m"] == case["H"] and rec["d_m"] == D
+        assert rec["H_m"] == case["H"] and rec["d_m"] == D and rec["h_m"] == case["h"]
         assert rec["case"]["H"] == case["H"] and rec["case"]["options"] == {"coarse_levels": 0}
-        assert 0.065 < rec["R_c_m"] < 0.105 and 0 < rec["W_m"] < 0.02
-        # the process's peak memory, reset per case on Linux (a Python process with numpy and
-        # scipy loaded is tens of MiB; these small cases need far less than a GiB)
+        api = solve_split_bottom(case["H"], D, h=case["h"],
+                                 options=SolverOptions(coarse_levels=0))
+        fit = api.fit_erf()
+        assert rec["R_c_m"] == pytest.approx(fit.R_c, rel=1e-9, abs=0)
+        assert rec["W_m"] == pytest.approx(fit.W, rel=1e-9, abs=0)
+        assert rec["torque_rotating_Nm"] == pytest.approx(api.torque("rotating"), rel=1e-9)
+        assert rec["nodes"] == api.disc.N
+        Rc_inf, W_inf = MESH_CONVERGED[round(case["H"] * 1e3)]
+        assert abs(rec["R_c_m"] * 1e3 - Rc_inf) <= TOL_RC_MM, (case["H"], rec["R_c_m"])
+        assert abs(rec["W_m"] * 1e3 / W_inf - 1.0) <= TOL_W_REL, (case["H"], rec["W_m"])
+        assert rec["torque_rotating_Nm"] > 0
+        assert rec["torque_rotating_Nm"] == pytest.approx(TORQUE_H_D2[round(case["H"] * 1e3)],
+                                                          rel=TOL_TORQUE_REL)
+        assert rec["torque_fixed_Nm"] == pytest.approx(-rec["torque_rotating_Nm"], rel=1e-6)
         assert 20 < rec["peak_rss_MiB"] < 1024
         # reset per case where /proc/self/clear_refs can be written (Linux)
         assert isinstance(rec["peak_rss_is_per_case"], bool)
         assert not rec["peak_rss_is_per_case"] or sys.platform.startswith("linux")
         assert rec["linear_solvers"] == ["direct"] and rec["krylov_iterations"] == 0
         assert rec["linear_fallbacks"] == 0
+    Rc = [rec["R_c_m"] for rec in serial]
+    assert all(a > b for a, b in zip(Rc, Rc[1:]))             # inward as H grows
 
 
 def test_process_pool_equals_serial(serial, tmp_path):
@@ -204,13 +252,21 @@ def test_sigkill_of_a_pool_sweep_leaves_no_workers(tmp_path):
 
 # ------------------------------------------------------------------ (c) dask.distributed
 def test_dask_local_cluster_equals_serial(serial, tmp_path):
+    """A LocalCluster of worker *processes* (so the task, its case dict and the returned record
+    are pickled across processes): the records equal the serial ones (wall times aside) and the
+    files are written by this process."""
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=False,
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
+        pids = set(client.run(os.getpid).values())
         recs = sweep(CASES, tmp_path, client=client, solve_kwargs=FAST)
+    assert os.getpid() not in pids and len(pids) == 2     # solved in other processes
     assert scalars(recs) == scalars(serial)
+    assert without_times(recs) == without_times(serial)
     assert sorted(f.stem for f in tmp_path.glob("*.json")) == sorted(r["case_id"] for r in serial)
+    for rec in recs:
+        assert json.loads((tmp_path / f"{rec['case_id']}.json").read_text()) == rec
 
 
 # ------------------------------------------------------------------ (d) a failing case
@@ -297,7 +353,8 @@ def test_unparsable_file_is_recomputed(serial, tmp_path):
 # ------------------------------------------------------------------ table and fits
 def test_table_cases():
     cases = table_cases()
-    assert len(cases) == 25                          # as benchmarks/run_table.py
+    # pairs with H >= 5 d: d = 0.35 and 0.8 mm all 7 H, 1.2 mm H >= 6 (6), 2.2 mm H >= 11 (5)
+    assert len(cases) == 7 + 7 + 6 + 5 == 25          # as benchmarks/run_table.py
     assert all(c["H"] / c["d"] >= 5 - 1e-9 and c["form"] == "pnas2013" for c in cases)
     assert all(abs(c["h"] - 0.5 * c["d"]) < 1e-15 for c in cases)
     assert {"H": 0.015, "d": 0.0022, "h": 0.0011, "form": "pnas2013"} in cases
@@ -337,7 +394,26 @@ def test_scaling_fit():
     assert fit["all"]["n"] == 6
 
 
+# W/d = c (H/d)^alpha over CASES (d = 2.2 mm, H/d = 5 ... 7.7): alpha measured with this
+# package at h = d/2, d/4, d/8, d/16: 0.59823, 0.60401, 0.60536, 0.60544 (so alpha_inf =
+# 0.6054; the paper: "roughly 2/3" over the whole table). At the sweep's d/2 the
+# discretization error is -7.2e-3 and halving h moves alpha by 5.8e-3; the Newton tolerance
+# moves it by < 1e-10. ALPHA_TOL = 1e-3, a sixth of what a mesh halving does: a change of
+# the discretized problem that large is seen (e.g. A 2% larger: +1.4e-3), round-off is not.
+ALPHA_H_D2, ALPHA_INF, ALPHA_TOL = 0.59823, 0.6054, 1e-3
+
+
 def test_scaling_fit_on_a_sweep(serial):
+    """scaling_fit on real records: its alpha and prefactor are the least-squares line through
+    (ln H/d, ln W/d) of the records (computed here with numpy), and alpha is the value measured
+    at this mesh (ALPHA_H_D2 +- ALPHA_TOL), 7.2e-3 below the mesh-converged ALPHA_INF."""
     fit = scaling_fit(serial)
     assert fit["all"]["n"] == len(CASES) and list(fit["per_d"]) == [D]
-    assert 0.2 < fit["per_d"][D]["alpha"] < 1.5
+    x = np.log([r["H_m"] / r["d_m"] for r in serial])
+    y = np.log([r["W_m"] / r["d_m"] for r in serial])
+    slope, icpt = np.polyfit(x, y, 1)
+    for f in (fit["all"], fit["per_d"][D]):
+        assert f["alpha"] == pytest.approx(slope, rel=1e-12)
+        assert f["prefactor"] == pytest.approx(math.exp(icpt), rel=1e-12)
+    assert abs(fit["per_d"][D]["alpha"] - ALPHA_H_D2) <= ALPHA_TOL
+    assert abs(ALPHA_H_D2 - ALPHA_INF) > 5 * ALPHA_TOL    # the mesh error is resolved
