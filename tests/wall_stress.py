@@ -40,9 +40,12 @@ def _fields(sol):
     return c.H, c.Omega, d, p_top, g_floor, gam
 
 
-def _eta(sol, z, s):
+def _eta(sol, z, s, P=None):
+    """``P / g_e`` with the test's hydrostatic P, or with the given values ``P``."""
     H, _, _, p_top, g_floor, gam = _fields(sol)
-    return (gam * (H - z) + p_top) / (np.exp(s) + g_floor)
+    if P is None:
+        P = gam * (H - z) + p_top
+    return P / (np.exp(s) + g_floor)
 
 
 def boundary_facets(sol, name: str) -> np.ndarray:
@@ -99,24 +102,28 @@ def cylinder_torques(sol, n_gauss: int = 4) -> tuple[np.ndarray, np.ndarray]:
     Om = sol.cell.Omega
     dens = -_eta(sol, z, np.asarray(s)) * Om * r ** 3 * np.asarray(u.grad)[0] * dz
     rc = r[:, 0]
-    cols, inv = np.unique(np.round(rc / (1e-9 * sol.cell.Ro)), return_inverse=True)
+    _, inv = np.unique(np.round(rc / (1e-9 * sol.cell.Ro)), return_inverse=True)
     T = 2.0 * math.pi * np.bincount(inv, weights=dens.sum(axis=1))
     rcol = np.bincount(inv, weights=rc) / np.bincount(inv)
     return rcol, T
 
 
-def dissipation_torque(sol, intorder: int = 4) -> float:
+def dissipation_torque(sol, intorder: int = 4, P: np.ndarray | None = None) -> float:
     """Power balance: the rotating boundaries (rate Omega, omega = 1) put in the power
     ``Omega T_rot`` that the flow dissipates, ``int sigma : D dV = 2 pi int eta gamma_dot^2 r
     dr dz`` with ``gamma_dot = Omega r |grad omega|``. Returns the dissipation divided by Omega
-    (N m), which equals the torque on the rotating boundaries."""
+    (N m), which equals the torque on the rotating boundaries. ``P``: nodal pressure to use
+    (interpolated bilinearly) instead of the test's hydrostatic formula."""
     basis = Basis(sol.mesh, ElementQuad1(), intorder=intorder)
     Om = sol.cell.Omega
+    fields = {"u": basis.interpolate(sol.omega), "s": basis.interpolate(sol.s)}
+    if P is not None:
+        fields["pres"] = basis.interpolate(np.asarray(P, dtype=float))
 
     @Functional
     def power(w):
         r, z = w.x
-        return _eta(sol, z, w.s) * (Om * r * np.sqrt(dot(w.u.grad, w.u.grad))) ** 2 * r
+        eta = _eta(sol, z, w.s, None if P is None else w.pres)
+        return eta * (Om * r * np.sqrt(dot(w.u.grad, w.u.grad))) ** 2 * r
 
-    return 2.0 * math.pi * float(power.assemble(basis, u=basis.interpolate(sol.omega),
-                                                s=basis.interpolate(sol.s))) / Om
+    return 2.0 * math.pi * float(power.assemble(basis, **fields)) / Om
