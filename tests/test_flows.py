@@ -17,10 +17,9 @@ import math
 import numpy as np
 import pytest
 from scipy.integrate import solve_bvp
-
-from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
 from wall_stress import cylinder_torques, dissipation_torque, wall_torque
 
+from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
 from granular_fluidity.flows import (ANNULAR_SHEAR_OMEGA, deep_split_bottom_sweep,
                                      fit_decay_length, paper_deep_sweeps, solve_annular_shear,
                                      solve_linear_shear, torque_vs_H)
