@@ -138,10 +138,17 @@ class QuadState:
     f: np.ndarray
     df_ds: np.ndarray
     df_dmu: np.ndarray
+    ratio_cap: float | None = None
 
 
-def quad_state(disc: Discretization, u: np.ndarray, s: np.ndarray) -> QuadState:
-    """Interpolate the iterate to quadrature points and evaluate the rheology there."""
+def quad_state(disc: Discretization, u: np.ndarray, s: np.ndarray,
+               ratio_cap: float | None = None) -> QuadState:
+    """Interpolate the iterate to quadrature points and evaluate the rheology there.
+
+    ``ratio_cap`` evaluates the pnas2013 source with the saturated ratio g_loc/g of
+    :func:`granular_fluidity.rheology.source_over_g` (the solver's continuation; None, the
+    default, is the exact source). The residual, its scale and the Jacobian assembled from
+    the state all follow it."""
     gu = disc.to_quadrature(u)[1]
     sv, gs = disc.to_quadrature(s)
     gnorm = np.sqrt(np.sum(gu * gu, axis=0) + disc.grad_eps ** 2)
@@ -151,8 +158,9 @@ def quad_state(disc: Discretization, u: np.ndarray, s: np.ndarray) -> QuadState:
     eta = disc.P / ge
     gamma_dot = disc.speed * gnorm
     mu = gamma_dot / ge
-    f, df_ds, df_dmu = source_over_g(disc.form, g, mu, disc.P, disc.material, disc.d)
-    return QuadState(gu, sv, gs, gnorm, g, ge, eta, gamma_dot, mu, f, df_ds, df_dmu)
+    f, df_ds, df_dmu = source_over_g(disc.form, g, mu, disc.P, disc.material, disc.d,
+                                     ratio_cap=ratio_cap)
+    return QuadState(gu, sv, gs, gnorm, g, ge, eta, gamma_dot, mu, f, df_ds, df_dmu, ratio_cap)
 
 
 # The weak forms as skfem forms: the reference definitions of the integrands. The solver
@@ -236,7 +244,8 @@ def residual_scale(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadSt
     asmb = disc.assembly
     a2 = _a2(disc)
     Au = asmb.abs_grad_load((q.eta * disc.w_m) * q.gu)
-    fmag = source_over_g_magnitude(disc.form, q.g, q.mu, disc.P, disc.material, disc.d)
+    fmag = source_over_g_magnitude(disc.form, q.g, q.mu, disc.P, disc.material, disc.d,
+                                   ratio_cap=q.ratio_cap)
     As = asmb.abs_grad_load(q.gs, outer=disc.w_f * a2)
     As += asmb.value_load(disc.w_f * (a2 * np.sum(q.gs * q.gs, axis=0) + fmag), absolute=True)
     return Au, As

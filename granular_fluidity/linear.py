@@ -31,6 +31,8 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 from typing import Protocol
 
 import numpy as np
@@ -85,12 +87,38 @@ def factor(A: sp.spmatrix) -> spla.SuperLU:
         raise LinearSolverError(f"sparse LU failed: {err}") from err
 
 
-class _Stats:
-    """Counters shared by the solvers: Krylov iterations per solve and direct fallbacks."""
+@dataclass
+class LinearCounts:
+    """What the linear solves of one nonlinear solve cost, counted as they happen.
 
-    def __init__(self) -> None:
+    ``factorizations`` sparse LU factorizations (direct solves, LU fallbacks); ``amg_setups``
+    AMG hierarchies built (one per AMG-solved matrix, two blocks each for the coupled
+    matrix); ``krylov_solves`` Krylov (GMRES/CG) solves and ``krylov_iterations`` their
+    iterations; ``direct_solves`` triangular solves with an LU."""
+
+    factorizations: int = 0
+    amg_setups: int = 0
+    krylov_solves: int = 0
+    krylov_iterations: int = 0
+    direct_solves: int = 0
+
+    def add(self, other: "LinearCounts") -> None:
+        """Add ``other``'s counts to these."""
+        for name in self.__dataclass_fields__:
+            setattr(self, name, getattr(self, name) + getattr(other, name))
+
+    def as_dict(self) -> dict:
+        return {name: getattr(self, name) for name in self.__dataclass_fields__}
+
+
+class _Stats:
+    """Counters shared by the solvers: Krylov iterations per solve and direct fallbacks (per
+    solver), and the running :class:`LinearCounts` of the whole nonlinear solve."""
+
+    def __init__(self, counts: LinearCounts | None = None) -> None:
         self.krylov_iterations: list[int] = []
         self.fallbacks = 0
+        self.counts = LinearCounts() if counts is None else counts
 
     def record(self) -> dict:
         return {"krylov_iterations": list(self.krylov_iterations), "fallbacks": self.fallbacks}
@@ -101,12 +129,14 @@ class DirectSolver(_Stats):
 
     name = "direct"
 
-    def __init__(self, A: sp.spmatrix):
-        super().__init__()
+    def __init__(self, A: sp.spmatrix, counts: LinearCounts | None = None):
+        super().__init__(counts)
         self._lu = factor(A)
+        self.counts.factorizations += 1
 
     def solve(self, b: np.ndarray, tol: float = 1e-8,
               x0: np.ndarray | None = None) -> np.ndarray:
+        self.counts.direct_solves += 1
         return self._lu.solve(b)
 
 
@@ -131,8 +161,8 @@ class AMGSolver(_Stats):
     name = "amg"
 
     def __init__(self, A: sp.spmatrix, nu: int | None = None, *, restart: int = 40,
-                 maxiter: int = 200, spd: bool = False):
-        super().__init__()
+                 maxiter: int = 200, spd: bool = False, counts: LinearCounts | None = None):
+        super().__init__(counts)
         check_int("restart", restart, 1)
         check_int("maxiter", maxiter, 1)
         self.A = sp.csr_matrix(A)
@@ -142,6 +172,7 @@ class AMGSolver(_Stats):
         self._direct = None
         self.M = None
         try:
+            self.counts.amg_setups += 1
             self.M = self._preconditioner(nu)
         except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
             self._fall_back()
@@ -151,6 +182,7 @@ class AMGSolver(_Stats):
         self.fallbacks += 1
         if self._direct is None:
             self._direct = factor(self.A)
+            self.counts.factorizations += 1
 
     def _preconditioner(self, nu):
         n = self.A.shape[0]
@@ -177,6 +209,7 @@ class AMGSolver(_Stats):
         from threadpoolctl import threadpool_limits
 
         if self._direct is not None:
+            self.counts.direct_solves += 1
             return self._direct.solve(b)
         res: list = []
         # The Krylov loop makes many BLAS level-1 calls on vectors of 1e4-1e6 entries; a
@@ -185,9 +218,12 @@ class AMGSolver(_Stats):
         with threadpool_limits(limits=1, user_api="blas"):
             x, info = self._krylov(b, tol, x0, res)
         self.krylov_iterations.append(max(len(res) - 1, 0))
+        self.counts.krylov_solves += 1
+        self.counts.krylov_iterations += self.krylov_iterations[-1]
         if info == 0 and np.all(np.isfinite(x)):
             return x
         self._fall_back()
+        self.counts.direct_solves += 1
         return self._direct.solve(b)
 
     def _krylov(self, b, tol, x0, res):
@@ -205,12 +241,13 @@ class AMGSolver(_Stats):
 
 
 def make_solver(choice: str, A: sp.spmatrix, nu: int | None = None, *, amg_threshold: int,
-                restart: int = 40, maxiter: int = 200, spd: bool = False) -> LinearSolver:
+                restart: int = 40, maxiter: int = 200, spd: bool = False,
+                counts: LinearCounts | None = None) -> LinearSolver:
     """The prepared solver for matrix ``A`` under ``SolverOptions.linear_solver = choice``
-    (one of :data:`LINEAR_SOLVERS`)."""
+    (one of :data:`LINEAR_SOLVERS`); its work is added to ``counts`` if given."""
     check_choice("linear_solver", choice, LINEAR_SOLVERS)
     if choice == "auto":
         choice = "amg" if A.shape[0] > amg_threshold else "direct"
     if choice == "direct":
-        return DirectSolver(A)
-    return AMGSolver(A, nu, restart=restart, maxiter=maxiter, spd=spd)
+        return DirectSolver(A, counts)
+    return AMGSolver(A, nu, restart=restart, maxiter=maxiter, spd=spd, counts=counts)

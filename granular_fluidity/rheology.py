@@ -18,6 +18,18 @@ Both have ``g = g_loc`` as the homogeneous solution for mu > mu_s and ``g = 0`` 
 mu <= mu_s. The solver works with ``s = ln g`` and the divided source ``f = F / g``; the
 functions here return it together with its exact derivatives ``df/ds`` (= g df/dg at fixed mu)
 and ``df/dmu`` (at fixed g). Every function is vectorized over numpy arrays.
+
+The ratio cap (a continuation device of the solver, never part of the answer)
+------------------------------------------------------------------------------
+Divided by g, the pnas2013 source is ``|mu - mu_s| (1 - rho)`` with ``rho = g_loc / g``. Far
+from the solution, where a point of a nearly rigid region (g many decades below g_loc)
+strays above mu_s, rho reaches 1e10 and more: one such point dominates a Newton step's
+residual, and the damped Newton iteration crawls (trap 9 of the model notes). With
+``ratio_cap = K`` the ratio is replaced by the saturating ``rho_K = rho / (1 + rho / K)``,
+which equals rho to O(rho / K) where rho << K and stays below K. The solver solves a few
+problems of growing K and then the exact one (``ratio_cap=None``, the default everywhere):
+the cap changes the path to the solution, not the solution. It has no effect on the
+dynamic2014 form, whose source has no 1/g term.
 """
 
 from __future__ import annotations
@@ -93,22 +105,32 @@ def source(form: str, g, mu, P, mat: Material, d: float):
     return F, dF_dg, dF_dmu
 
 
-def source_over_g(form: str, g, mu, P, mat: Material, d: float):
+def _capped(rho, ratio_cap: float | None):
+    """``(rho_K, d rho_K / d rho)`` of the saturating ratio (module docstring); the identity
+    for ``ratio_cap=None``."""
+    if ratio_cap is None:
+        return rho, 1.0
+    den = 1.0 + rho / ratio_cap
+    return rho / den, 1.0 / (den * den)
+
+
+def source_over_g(form: str, g, mu, P, mat: Material, d: float, ratio_cap: float | None = None):
     """Divided source ``f = F/g`` used with the unknown ``s = ln g``, and its derivatives.
 
     Returns ``(f, df/ds, df/dmu)`` where ``df/ds = g * d(F/g)/dg`` at fixed mu and P.
     Computed without forming F, so it stays finite for g down to the smallest positive float.
-    Units: 1, 1, 1.
+    ``ratio_cap`` (pnas2013 only, > 0, or None for the exact source) replaces
+    ``g_loc / g`` by its saturating version (module docstring). Units: 1, 1, 1.
     """
     g = np.asarray(g, dtype=float)
     mu = np.asarray(mu, dtype=float)
     x = mu - mat.mu_s
     if form == "pnas2013":
         gl = g_loc(mu, P, mat, d)
-        ratio = gl / g
+        ratio, dcap = _capped(gl / g, ratio_cap)
         f = np.abs(x) * (1.0 - ratio)
-        df_ds = np.abs(x) * ratio
-        df_dmu = np.sign(x) * (1.0 - ratio) - np.abs(x) * dg_loc_dmu(mu, P, mat, d) / g
+        df_ds = np.abs(x) * (gl / g) * dcap
+        df_dmu = np.sign(x) * (1.0 - ratio) - np.abs(x) * dcap * dg_loc_dmu(mu, P, mat, d) / g
     elif form == "dynamic2014":
         k = mat.b / _rate(P, mat, d)
         f = -x + k * mu * g
@@ -119,18 +141,20 @@ def source_over_g(form: str, g, mu, P, mat: Material, d: float):
     return f, df_ds, df_dmu
 
 
-def source_over_g_magnitude(form: str, g, mu, P, mat: Material, d: float):
+def source_over_g_magnitude(form: str, g, mu, P, mat: Material, d: float,
+                            ratio_cap: float | None = None):
     """Size of the terms that make up ``f = F/g`` (the sum of their absolute values).
 
-    ``|mu - mu_s| (1 + g_loc/g)`` for pnas2013 and ``|mu - mu_s| + b sqrt(rho_s d^2/P) mu g``
-    for dynamic2014. Unlike ``|f|`` it does not vanish at a homogeneous solution, so it is the
+    ``|mu - mu_s| (1 + g_loc/g)`` for pnas2013 (with the capped ratio for a ``ratio_cap``,
+    see :func:`source_over_g`) and ``|mu - mu_s| + b sqrt(rho_s d^2/P) mu g`` for
+    dynamic2014. Unlike ``|f|`` it does not vanish at a homogeneous solution, so it is the
     right scale for a relative residual. Dimensionless.
     """
     g = np.asarray(g, dtype=float)
     mu = np.asarray(mu, dtype=float)
     x = np.abs(mu - mat.mu_s)
     if form == "pnas2013":
-        return x * (1.0 + g_loc(mu, P, mat, d) / g)
+        return x * (1.0 + _capped(g_loc(mu, P, mat, d) / g, ratio_cap)[0])
     if form == "dynamic2014":
         return x + mat.b / _rate(P, mat, d) * mu * g
     raise ValueError(f"form must be one of {FORMS}, got {form!r}")

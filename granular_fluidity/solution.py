@@ -224,6 +224,9 @@ class Solution:
                "linear_solvers": self.result.linear_solvers,
                "krylov_iterations": self.result.krylov_iterations,
                "linear_fallbacks": self.result.linear_fallbacks,
+               "linear_counts": self.result.linear_counts.as_dict(),
+               "damped_steps": self.result.damped_steps,
+               "continuation": [dict(st) for st in self.result.continuation],
                "coarse_levels": list(getattr(self.result, "levels", []))}
         out.update({k: v for k, v in self.params.items()})
         if self.cell is not None:

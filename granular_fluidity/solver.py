@@ -40,20 +40,22 @@ import scipy.sparse as sp
 from . import forms
 from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
-from .linear import LINEAR_SOLVERS, LinearSolverError, make_solver
+from .linear import LINEAR_SOLVERS, LinearCounts, LinearSolverError, make_solver
 
 __all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
            "solve_sequenced"]
 
 
 class SolverError(RuntimeError):
-    """A nonlinear solve failed. ``history`` holds the iteration records and ``x`` the last
-    iterate ``(u, s)``."""
+    """A nonlinear solve failed. ``history`` holds the iteration records, ``x`` the last
+    iterate ``(u, s)`` and ``linear_counts`` (a :class:`~granular_fluidity.linear.
+    LinearCounts`) the linear solves it made."""
 
     def __init__(self, message: str, history: list, x: tuple | None = None):
         super().__init__(message)
         self.history = history
         self.x = x
+        self.linear_counts = LinearCounts()
 
 
 class NonConvergenceWarning(RuntimeWarning):
@@ -104,6 +106,20 @@ class SolverOptions:
         Unused by ``"direct"``.
     krylov_maxiter : int
         Most Krylov iterations per linear solve before falling back to LU (default 200).
+    ratio_caps : tuple of float
+        Continuation of the pnas2013 form from the Picard start (default ``(100.0,)``): Newton
+        first solves the problems whose ratio g_loc/g is saturated at each of these caps, in
+        order, each from the previous one's answer, then the exact problem (see
+        :mod:`granular_fluidity.rheology`, "The ratio cap"). Far from the solution a point of
+        a rigid region that strays above mu_s has g_loc/g of 1e10 or more, and the exact
+        problem's damped Newton crawls there (the deep cell R_s = 95 mm, H = 48 mm took 136
+        steps at h = d, and 159 more on h = d/2 from that start; 34 and 19 with the cap
+        100). Changes the path, not the answer: the last stage is the exact problem with the
+        same test. Applied from the Picard start and from an interpolated coarser solution
+        alike; no effect on dynamic2014. ``()`` turns it off.
+    stage_tol : float
+        Step and relative-residual tolerance of the capped stages (default 1e-2): they only
+        give the exact stage its start, so they stop early. Changes the path, not the answer.
     raise_on_failure : bool
         If True (default) a failed solve raises :class:`SolverError`; otherwise the result is
         returned with ``converged=False`` and a :class:`NonConvergenceWarning`.
@@ -122,6 +138,8 @@ class SolverOptions:
     amg_threshold: int = 40_000
     krylov_tol: float = 1e-2
     krylov_maxiter: int = 200
+    ratio_caps: tuple = (100.0,)
+    stage_tol: float = 1e-2
     raise_on_failure: bool = True
     verbose: bool = False
 
@@ -139,13 +157,23 @@ class SolverOptions:
         check_int("amg_threshold", self.amg_threshold, 0)
         check_range("krylov_tol", self.krylov_tol, 0.0, 0.5, lo_open=True)
         check_int("krylov_maxiter", self.krylov_maxiter, 1)
+        try:
+            caps = tuple(self.ratio_caps)
+        except TypeError:
+            raise TypeError(f"ratio_caps must be a tuple of numbers > 0, got "
+                            f"{self.ratio_caps!r}") from None
+        for k, cap in enumerate(caps):
+            check_positive(f"ratio_caps[{k}]", cap)
+        check_range("stage_tol", self.stage_tol, 0.0, 1.0, lo_open=True)
+        object.__setattr__(self, "ratio_caps", tuple(float(c) for c in caps))
 
-    def linear(self, A: sp.spmatrix, nu: int | None = None, spd: bool = False):
+    def linear(self, A: sp.spmatrix, nu: int | None = None, spd: bool = False,
+               counts: LinearCounts | None = None):
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
-        block), as chosen by ``linear_solver``."""
+        block), as chosen by ``linear_solver``; its work is added to ``counts`` if given."""
         try:
             return make_solver(self.linear_solver, A, nu, amg_threshold=self.amg_threshold,
-                               maxiter=self.krylov_maxiter, spd=spd)
+                               maxiter=self.krylov_maxiter, spd=spd, counts=counts)
         except LinearSolverError as err:
             raise SolverError(str(err), []) from err
 
@@ -163,6 +191,26 @@ class NewtonResult:
     picard_history: list = field(default_factory=list)
     wall_time: float = 0.0
     levels: list = field(default_factory=list)
+    continuation: list = field(default_factory=list)
+    linear_counts: LinearCounts = field(default_factory=LinearCounts)
+
+    @property
+    def damped_steps(self) -> int:
+        """Newton steps of this level (continuation stages included) whose damping factor
+        was below 1."""
+        return int(sum(1 for r in self.history
+                       if r.get("lambda") is not None and r["lambda"] < 1.0))
+
+    @property
+    def factorizations(self) -> int:
+        """Sparse LU factorizations of the whole solve: Picard start, continuation stages,
+        Newton steps and, after :func:`solve_sequenced`, its coarse levels and any retry."""
+        return self.linear_counts.factorizations
+
+    @property
+    def krylov_solves(self) -> int:
+        """Krylov solves of the whole solve (as :attr:`factorizations`)."""
+        return self.linear_counts.krylov_solves
 
     @property
     def krylov_iterations(self) -> int:
@@ -223,7 +271,8 @@ class _System:
         return float(ru), float(rs)
 
 
-def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions) -> np.ndarray:
+def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions,
+             counts: LinearCounts | None = None) -> np.ndarray:
     """Momentum at fixed g: one linear solve (the equation is linear in u)."""
     disc = sysm.disc
     q = forms.quad_state(disc, u, s)
@@ -231,8 +280,8 @@ def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions) ->
     Ru = forms.residual(disc, u, s, q)[0]
     f = sysm.ufree
     K = Juu[f][:, f]
-    du = _solve(opt.linear(K, spd=True), -Ru[f], 1e-10, None, "momentum solve at fixed g", [],
-                None)
+    du = _solve(opt.linear(K, spd=True, counts=counts), -Ru[f], 1e-10, None,
+                "momentum solve at fixed g", [], None)
     out = u.copy()
     out[f] += du
     return out
@@ -422,22 +471,31 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
     """
     from threadpoolctl import threadpool_limits
 
+    counts = LinearCounts()
     with threadpool_limits(limits=1, user_api="blas"):
-        return _solve_coupled(disc, options, x0)
+        try:
+            return _solve_coupled(disc, options, x0, counts)
+        except SolverError as err:  # what the failed solve cost, for the caller's totals
+            err.linear_counts = counts
+            raise
 
 
 def _solve_coupled(disc: Discretization, options: SolverOptions | None,
-                   x0: tuple[np.ndarray, np.ndarray] | None) -> NewtonResult:
+                   x0: tuple[np.ndarray, np.ndarray] | None, counts: LinearCounts) -> NewtonResult:
     opt = options or SolverOptions()
     t_start = time.perf_counter()
     sysm = _System(disc)
     u, s = initial_guess(disc) if x0 is None else (x0[0].copy(), x0[1].copy())
     u[disc.dirichlet] = disc.u_D
     picard_hist: list = []
+    # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
+    # solution has the same strays above mu_s in rigid regions as a Picard start
+    caps = tuple(opt.ratio_caps) if disc.form == "pnas2013" else ()
+    cap0 = caps[0] if caps else None
 
     def eval_s(uf):
         def evaluate(sv):
-            q = forms.quad_state(disc, uf, sv)
+            q = forms.quad_state(disc, uf, sv, ratio_cap=cap0)
             return forms.residual(disc, uf, sv, q)[1], q
         return evaluate
 
@@ -445,56 +503,88 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         return lambda sv, q: forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
 
     for sweep in range(opt.picard_sweeps):
-        u = _solve_u(sysm, u, s, opt)
+        u = _solve_u(sysm, u, s, opt, counts)
         try:
             s_new, ok, msg, h = _nmt_newton(
                 eval_s(u), jac_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
                 lambda_min=opt.lambda_min, check_residual=lambda x, R, q: (0.0,), verbose=False,
-                label=f"picard {sweep}", max_step=opt.max_step, prepare=opt.linear,
-                eta_max=opt.krylov_tol)
+                label=f"picard {sweep}", max_step=opt.max_step,
+                prepare=lambda J: opt.linear(J, counts=counts), eta_max=opt.krylov_tol)
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, msg, h = err.x, str(err), err.history
         picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg})
         s = s_new
     if opt.picard_sweeps:
-        u = _solve_u(sysm, u, s, opt)
+        u = _solve_u(sysm, u, s, opt, counts)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
         # there is no finite iterate to return, whatever raise_on_failure says
         raise SolverError("the Picard start produced non-finite values", picard_hist, None)
 
     u_base = u.copy()
 
-    def evaluate(x):
-        uu, ss = sysm.split(u_base, x)
-        q = forms.quad_state(disc, uu, ss)
-        return sysm.residual(uu, ss, q), q
+    def newton(x, cap, label):
+        def evaluate(x):
+            uu, ss = sysm.split(u_base, x)
+            q = forms.quad_state(disc, uu, ss, ratio_cap=cap)
+            return sysm.residual(uu, ss, q), q
 
-    def jacobian(x, q):
-        return sysm.jacobian(*sysm.split(u_base, x), q)
+        def jacobian(x, q):
+            return sysm.jacobian(*sysm.split(u_base, x), q)
 
-    def check(x, R, q):
-        return sysm.rel_residuals(*sysm.split(u_base, x), R, q)
+        def check(x, R, q):
+            return sysm.rel_residuals(*sysm.split(u_base, x), R, q)
 
-    try:
+        tol = opt.stage_tol if cap is not None else 0.0
         x, ok, msg, hist = _nmt_newton(
-            evaluate, jacobian, sysm.join(u, s), step_tol=opt.step_tol, rtol=opt.rtol,
+            evaluate, jacobian, x, step_tol=max(opt.step_tol, tol), rtol=max(opt.rtol, tol),
             max_iter=opt.max_iter, lambda_min=opt.lambda_min, check_residual=check,
-            verbose=opt.verbose, label="newton", max_step=opt.max_step,
-            prepare=lambda J: opt.linear(J, sysm.nu), eta_max=opt.krylov_tol)
+            verbose=opt.verbose, label=label, max_step=opt.max_step,
+            prepare=lambda J: opt.linear(J, sysm.nu, counts=counts), eta_max=opt.krylov_tol)
+        for rec in hist:
+            rec["ratio_cap"] = cap
+        return x, ok, msg, hist
+
+    x = sysm.join(u, s)
+    done: list = []  # the records of the capped stages
+    stages: list = []
+    for cap in caps:
+        try:
+            x_k, ok_k, msg_k, hist_k = newton(x, cap, f"newton cap {cap:g}")
+        except SolverError as err:  # a failed stage is only a worse start
+            x_k, ok_k, msg_k, hist_k = err.x, False, str(err), err.history
+            for rec in hist_k:
+                rec["ratio_cap"] = cap
+        if x_k is not None and np.all(np.isfinite(x_k)):
+            x = x_k
+        done += hist_k
+        stages.append({"ratio_cap": cap, "converged": ok_k, "iterations": _steps(hist_k, ok_k),
+                       "message": msg_k})
+    try:
+        x, ok, msg, hist = newton(x, None, "newton")
     except SolverError as err:
         if err.x is None:
             raise
         if opt.raise_on_failure:  # the documented (u, s), not the flat [u_free, s]
-            raise SolverError(str(err), err.history, sysm.split(u_base, err.x)) from err
+            raise SolverError(str(err), done + err.history,
+                              sysm.split(u_base, err.x)) from err
         x, ok, msg, hist = err.x, False, str(err), err.history
+    steps = sum(st["iterations"] for st in stages) + _steps(hist, ok)
+    hist = done + hist
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start
     if not ok:
         if opt.raise_on_failure:
             raise SolverError(msg, hist, (u, s))
         warnings.warn(msg, NonConvergenceWarning, stacklevel=3)
-    return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=len(hist) - 1 if ok else len(hist),
-                        history=hist, picard_history=picard_hist, wall_time=wall)
+    return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=steps,
+                        history=hist, picard_history=picard_hist, wall_time=wall,
+                        continuation=stages, linear_counts=counts)
+
+
+def _steps(hist: list, ok: bool) -> int:
+    """Newton steps of one :func:`_nmt_newton` run: its records less the final convergence
+    check of a converged run (which closes the solve without a damped step)."""
+    return len(hist) - 1 if ok else len(hist)
 
 
 def _start_from(prev, disc: Discretization):
@@ -521,12 +611,16 @@ def _attempt(disc: Discretization, opt: SolverOptions, x0, quiet: bool) -> Newto
                                                verbose=opt.verbose and not quiet), x0=x0)
         except SolverError as err:
             return NewtonResult(u=np.zeros(disc.N), s=np.zeros(disc.N), converged=False,
-                                message=str(err), iterations=len(err.history))
+                                message=str(err), iterations=len(err.history),
+                                linear_counts=err.linear_counts)
 
 
 def _linear_stats(res: NewtonResult) -> dict:
     return {"linear_solvers": res.linear_solvers, "krylov_iterations": res.krylov_iterations,
-            "linear_fallbacks": res.linear_fallbacks}
+            "linear_fallbacks": res.linear_fallbacks, "damped_steps": res.damped_steps,
+            "factorizations": res.linear_counts.factorizations,
+            "krylov_solves": res.linear_counts.krylov_solves,
+            "continuation": [dict(st) for st in res.continuation]}
 
 
 def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None):
@@ -538,7 +632,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     only a worse start: the next level starts from Picard. If the finest solve fails from the
     interpolated start, it is repeated from the Picard start. Returns ``(disc, result)`` for
     the finest mesh; ``result.levels`` records each coarse solve (and a failed first fine
-    attempt) and ``result.wall_time`` includes them.
+    attempt); ``result.wall_time`` and ``result.linear_counts`` include them.
     """
     from dataclasses import replace
 
@@ -546,6 +640,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     t0 = time.perf_counter()
     prev = None
     levels = []
+    total = LinearCounts()
     for k in range(opt.coarse_levels, 0, -1):
         hk = h * 2 ** k
         if min_extent / hk < 4:
@@ -555,6 +650,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         levels.append({"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
                        "iterations": res_k.iterations, "wall_time": res_k.wall_time,
                        **_linear_stats(res_k)})
+        total.add(res_k.linear_counts)
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
     x0 = _start_from(prev, disc)
@@ -563,6 +659,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     if x0 is not None:
         # a start from the coarse solution can be worse than none (seen in deep cells)
         res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
+        total.add(res.linear_counts)
         if not res.converged:
             levels.append({"h": h, "nodes": int(disc.N), "converged": False,
                            "iterations": res.iterations, "wall_time": res.wall_time,
@@ -570,7 +667,14 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
                            "start": "coarse solution", "message": res.message})
             res = None
     if res is None:
-        res = solve_coupled(disc, opt, x0=None)
+        try:
+            res = solve_coupled(disc, opt, x0=None)
+        except SolverError as err:
+            total.add(err.linear_counts)
+            err.linear_counts = total
+            raise
+        total.add(res.linear_counts)
+    res.linear_counts = total
     res.levels = levels
     res.wall_time = time.perf_counter() - t0
     return disc, res
