@@ -440,9 +440,12 @@ def test_auto_switches_to_amg_above_a_lowered_threshold(direct_15):
     """``"auto"`` with amg_threshold = n - 1 (n the fine Newton system's size, 3.5e3): the fine
     steps use AMG, the 490-node coarse level (< n - 1 unknowns) LU; with amg_threshold = n
     (the switch is '> threshold') the fine steps use LU. R_c and W equal the direct solve's:
-    both stop on Newton corrections below step_tol = 1e-7 in omega with quadratic
-    contraction, and R_c, W are a least-squares fit of the surface omega, which moves them by
-    O(step_tol * W) -- 1e-6 relative leaves a margin of ten."""
+    both stop after a last Newton correction below step_tol = 1e-7 in omega, computed by AMG
+    to a relative accuracy eta <= krylov_tol = 1e-2 (LU: exact), so each returned omega is
+    within ~1e-9 of the discrete solution (the quadratic term is ~1e-14). Shifting the surface
+    omega by 1e-9 moves the erf fit's R_c and W by ~1e-9 W ~ 1e-11 m, i.e. ~1e-9 of W: 1e-8
+    relative leaves a margin of ten. (Measured: 1e-14 for R_c, 1e-11 for W. Stopping the AMG
+    path at 1e5 times the tolerances moves W by 5e-7, which this bound catches.)"""
     n = _unknowns(direct_15.disc)
     fd = direct_15.fit_erf()
     amg = solve_split_bottom(H, D, h=0.5 * D, options=SolverOptions(amg_threshold=n - 1))
@@ -451,8 +454,8 @@ def test_auto_switches_to_amg_above_a_lowered_threshold(direct_15):
     assert amg.result.levels[0]["linear_solvers"] == ["direct"]
     assert amg.result.krylov_iterations > 0 and amg.result.linear_fallbacks == 0
     fa = amg.fit_erf()
-    assert fa.R_c == pytest.approx(fd.R_c, rel=1e-6)
-    assert fa.W == pytest.approx(fd.W, rel=1e-6)
+    assert fa.R_c == pytest.approx(fd.R_c, rel=1e-8)
+    assert fa.W == pytest.approx(fd.W, rel=1e-8)
     at = solve_split_bottom(H, D, h=0.5 * D, options=SolverOptions(amg_threshold=n))
     assert at.result.linear_solvers == ["direct"]
 
@@ -462,7 +465,7 @@ def test_auto_uses_amg_above_40000_unknowns_naturally():
     """The default switch, reached by a real mesh: H = 10 mm, d = 1.2 mm, h = 0.14 mm gives
     287 x 73 = 20 951 nodes and about 41 500 unknowns (> 40 000), so "auto" runs the fine
     Newton steps with AMG and the coarse level (0.28 mm, ~1.1e4 unknowns) with LU. R_c and W
-    equal the direct solve's to 1e-6 relative (argument in the previous test). This test has
+    equal the direct solve's to 1e-8 relative (argument in the previous test). This test has
     no reduced resolution: its point is the natural size. About 10 s."""
     h = 0.14e-3
     a = solve_split_bottom(10e-3, D, h=h)
@@ -473,8 +476,8 @@ def test_auto_uses_amg_above_40000_unknowns_naturally():
     assert a.result.levels[0]["linear_solvers"] == ["direct"]
     b = solve_split_bottom(10e-3, D, h=h, options=SolverOptions(linear_solver="direct"))
     fa, fb = a.fit_erf(), b.fit_erf()
-    assert fa.R_c == pytest.approx(fb.R_c, rel=1e-6)
-    assert fa.W == pytest.approx(fb.W, rel=1e-6)
+    assert fa.R_c == pytest.approx(fb.R_c, rel=1e-8)
+    assert fa.W == pytest.approx(fb.W, rel=1e-8)
 
 
 # ============================================================== AMG setup failure
