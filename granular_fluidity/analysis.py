@@ -140,7 +140,8 @@ def _id_of(norm: dict) -> str:
 
 def case_id(case: Mapping, solve_kwargs: Mapping | None = None) -> str:
     """The stable id of ``case`` (merged over ``solve_kwargs``), as used for its file name."""
-    return _id_of(_normalize({**(solve_kwargs or {}), **case}))
+    merged = {**(solve_kwargs or {}), **case} if isinstance(case, Mapping) else case
+    return _id_of(_normalize(merged))  # a case that is not a dict: _normalize's TypeError
 
 
 # ------------------------------------------------------------------------- one case
