@@ -1,12 +1,17 @@
-"""Property tests (hypothesis) of the public entry points.
+"""Property tests (hypothesis) of the public entry points: the API (solve_split_bottom,
+solve_cell, Material, AnnularCell, SolverOptions, Guards, sweep, helpers), the flows
+(annular shear, linear shear, deep split-bottom sweeps) and the command line.
 
 * Bad inputs -- wrong types, NaN, +-inf, zero/negative or out-of-range values, inconsistent
   radii, malformed floor segments -- must raise ValueError or TypeError whose message names the
-  parameter, *before any solve*: ``solve_sequenced`` (and the sweep's per-case solve) is
-  replaced by a stub that raises ``ReachedSolve``, so an input that is wrongly accepted fails
-  at once instead of starting a solve.
-* Valid inputs at a coarse mesh either converge or raise SolverError, and never give
-  non-finite fields.
+  parameter, *before any solve*: ``solve_sequenced`` (and the sweep's per-case solve, the
+  linear-shear discretization and solve) is replaced by a stub that raises ``ReachedSolve``,
+  so an input that is wrongly accepted fails at once instead of starting a solve. On the
+  command line a bad flag value gives exit status 2 and one line on stderr naming the flag.
+* Valid inputs in ranges where convergence was measured (each test says which) must converge
+  and satisfy physical invariants: 0 <= omega <= 1 (maximum principle), R_i < R_c < R_o,
+  W > 0, a positive torque on the rotating part balanced by the fixed part, mu at a moving
+  plate above mu_s.
 
 Inputs the package once accepted but should not (package bugs, now fixed) are the regression
 tests at the end.
@@ -20,7 +25,9 @@ import os
 import re
 import tempfile
 import warnings
-from contextlib import contextmanager
+import io
+import json
+from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from pathlib import Path
 from unittest import mock
 
@@ -38,6 +45,10 @@ from hypothesis import strategies as st  # noqa: E402
 
 import granular_fluidity.analysis as analysis  # noqa: E402
 import granular_fluidity.api as api  # noqa: E402
+import granular_fluidity.flows as flows  # noqa: E402
+from granular_fluidity.cli import main as cli_main  # noqa: E402
+from granular_fluidity.flows import (deep_split_bottom_sweep, solve_annular_shear,  # noqa: E402
+                                     solve_linear_shear)
 from granular_fluidity import (GLASS_BEADS, AnnularCell, Guards, Material,  # noqa: E402
                                ShallowLayerWarning, SolverError, SolverOptions, solve_cell,
                                solve_split_bottom, split_bottom_cell)
@@ -52,7 +63,8 @@ BASE = dict(H=10e-3, d=1.2e-3, h=5e-3, options=FAST)
 
 COUNTS: dict[str, int] = {}
 BAD_TESTS = ("split_bottom", "radii", "material", "cell", "floor", "options", "guards",
-             "solve_cell", "sweep", "helpers")
+             "solve_cell", "sweep", "helpers", "annular_shear", "linear_shear", "deep_sweep",
+             "cli")
 
 
 class ReachedSolve(Exception):
@@ -66,7 +78,9 @@ def _stub(*args, **kwargs):
 @contextmanager
 def no_solve():
     with mock.patch.object(api, "solve_sequenced", _stub), \
-            mock.patch.object(analysis, "_solve_case", _stub), warnings.catch_warnings():
+            mock.patch.object(analysis, "_solve_case", _stub), \
+            mock.patch.object(flows, "discretize_column", _stub), \
+            mock.patch.object(flows, "solve_coupled", _stub), warnings.catch_warnings():
         warnings.simplefilter("ignore")
         yield
 
@@ -338,6 +352,210 @@ def test_helpers_refuse_bad_inputs(data):
         refused("helpers", which, analysis.fit_power_law, **kw)
 
 
+# ---------------------------------------------------------------------------- flows
+def bad_window():
+    """Velocity windows of the decay-length fits that are not 0 < lo < hi."""
+    return st.one_of(
+        NOT_NUMBER.filter(lambda v: not (isinstance(v, (tuple, list, np.ndarray))
+                                          and np.size(v) == 2)),
+        st.tuples(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER), st.floats(0.1, 1.0)),
+        st.tuples(st.floats(0.01, 0.5), st.one_of(NONFINITE, NOT_NUMBER)),
+        st.floats(0.01, 0.5).flatmap(lambda lo: st.tuples(st.just(lo), st.floats(0.0, lo))),
+    )
+
+
+NOT_OPTIONS = st.one_of(st.text(max_size=3), st.integers(), st.floats(), st.just({}),
+                        st.just({"max_iter": 5}), st.just(GLASS_BEADS), st.just(Guards()))
+GUARD_BAD = {k: SPLIT_BOTTOM_BAD[k] for k in ("surcharge", "fluidity_floor", "grad_eps")}
+
+# solve_annular_shear defaults: Ri 51 mm, Ro 63 mm, H 10 mm, d 0.75 mm
+ANNULAR_SHEAR_BAD = {
+    "Ri": st.one_of(not_positive_real(), st.floats(0.063, 1.0)),      # >= Ro
+    "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.051)),      # <= Ri
+    "H": not_positive_real(),
+    "d": not_positive_real(),
+    "Omega": not_positive_real(),
+    "material": SPLIT_BOTTOM_BAD["material"],
+    "form": BAD_FORM,
+    "h": not_positive_real(allow_none=True),
+    "G": st.one_of(not_real(), NEGATIVE),
+    "options": NOT_OPTIONS,
+    "fit_window": bad_window(),
+    **GUARD_BAD,
+}
+
+
+@settings(max_examples=60, **BAD)
+@given(st.data())
+def test_annular_shear_refuses_bad_inputs(data):
+    name = data.draw(st.sampled_from(sorted(ANNULAR_SHEAR_BAD)), label="parameter")
+    value = data.draw(ANNULAR_SHEAR_BAD[name], label="value")
+    refused("annular_shear", name, solve_annular_shear, **{"h": 2e-3, name: value})
+
+
+# solve_linear_shear defaults: depth 10 mm, d 1 mm, G 9.81 (p_top and V then default)
+LINEAR_SHEAR_BAD = {
+    "depth": not_positive_real(),
+    "d": not_positive_real(),
+    "p_top": not_positive_real(allow_none=True),
+    "V": not_positive_real(allow_none=True),
+    "G": st.one_of(not_real(), NEGATIVE),
+    "material": SPLIT_BOTTOM_BAD["material"],
+    "form": BAD_FORM,
+    "h": st.one_of(not_positive_real(allow_none=True),
+                   st.floats(0.0101, 1.0)),                         # deeper than the layer
+    "options": NOT_OPTIONS,
+    "fit_window": bad_window(),
+    "fluidity_floor": SPLIT_BOTTOM_BAD["fluidity_floor"],
+    "grad_eps": SPLIT_BOTTOM_BAD["grad_eps"],
+}
+
+
+@settings(max_examples=60, **BAD)
+@given(st.data())
+def test_linear_shear_refuses_bad_inputs(data):
+    name = data.draw(st.sampled_from(sorted(LINEAR_SHEAR_BAD)), label="parameter")
+    value = data.draw(LINEAR_SHEAR_BAD[name], label="value")
+    refused("linear_shear", name, solve_linear_shear, **{name: value})
+
+
+@settings(max_examples=10, **BAD)
+@given(which=st.sampled_from(["p_top", "V"]), value=st.floats(1e-6, 1e3))
+def test_linear_shear_without_gravity_needs_p_top_and_V(which, value):
+    # G = 0: the defaults 6.67 phi rho_s G d and 1e-3 sqrt(G d) vanish, so both are required
+    other = "V" if which == "p_top" else "p_top"
+    refused("linear_shear", which, solve_linear_shear, G=0.0, **{other: value})
+
+
+def _bad_heights():
+    good = st.floats(0.01, 0.1)
+    bad = st.one_of(NONPOSITIVE, NONFINITE, st.text(max_size=3), st.none())  # (nested lists
+    # of heights are flattened, by design)
+    return st.tuples(st.lists(good, max_size=2), bad, st.lists(good, max_size=2)).map(
+        lambda t: [*t[0], t[1], *t[2]])
+
+
+DEEP_SWEEP_BAD = {
+    "Rs": st.one_of(not_positive_real(), st.floats(0.105, 1.0)),      # >= Ro
+    "H_values": st.one_of(_bad_heights(), st.just([]), st.text(max_size=3)),
+    "d": not_positive_real(),
+    "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.095)),      # <= Rs
+    "Omega": not_positive_real(),
+    "h": not_positive_real(allow_none=True),
+    "form": BAD_FORM,
+    "material": SPLIT_BOTTOM_BAD["material"],
+    "options": NOT_OPTIONS,
+    "on_failure": st.one_of(st.text(max_size=7).filter(lambda t: t not in ("raise", "record")),
+                            st.none(), st.integers(), st.just(["raise"])),
+    **GUARD_BAD,
+}
+
+
+@settings(max_examples=60, **BAD)
+@given(st.data())
+def test_deep_sweep_refuses_bad_inputs(data):
+    name = data.draw(st.sampled_from(sorted(DEEP_SWEEP_BAD)), label="parameter")
+    value = data.draw(DEEP_SWEEP_BAD[name], label="value")
+    kw = {"Rs": 0.095, "H_values": [0.05, 0.06], "h": 5e-3, name: value}
+    Rs, H = kw.pop("Rs"), kw.pop("H_values")
+    refused("deep_sweep", name, deep_split_bottom_sweep, Rs, H, **kw)
+
+
+# ---------------------------------------------------------------------------- command line
+def _parses_as(text: str, kind: str) -> bool:
+    """Whether the CLI accepts ``text`` for a flag of this kind (then it is not a bad value)."""
+    try:
+        v = int(text) if kind == "count" else float(text)
+    except ValueError:
+        return False
+    if kind == "count":
+        return v >= 1
+    return math.isfinite(v) and (v > 0 if kind == "pos" else v >= 0)
+
+
+def bad_flag_value(kind: str):
+    junk = st.text(alphabet=st.characters(codec="ascii"), max_size=6)
+    numbers = st.one_of(st.floats(max_value=0.0, allow_nan=False).map(repr),
+                        st.integers(-10**6, 0).map(str),
+                        st.sampled_from(["nan", "inf", "-inf", "NaN", "1e400", "-0", "0x10"]))
+    if kind == "count":
+        numbers = st.one_of(numbers, st.sampled_from(["1.5", "2.0", "1e3"]))
+    return st.one_of(junk, numbers).filter(lambda t: not _parses_as(t, kind))
+
+
+# subcommand -> flags with their kind ("pos": > 0, "nonneg": >= 0, "count": integer >= 1)
+CLI_FLAGS = {
+    "split-bottom": {"--H": "pos", "--d": "pos", "--Ri": "nonneg", "--Rs": "pos", "--Ro": "pos",
+                     "--Omega": "pos", "--h-over-d": "pos", "--max-iter": "count"},
+    "deep": {"--H": "pos", "--d": "pos", "--Rs": "pos", "--Ro": "pos", "--Omega": "pos",
+             "--h-over-d": "pos", "--max-iter": "count"},
+    "annular-shear": {"--Ri": "pos", "--Ro": "pos", "--H": "pos", "--d": "pos",
+                      "--Omega": "pos", "--G": "nonneg", "--h-over-d": "pos",
+                      "--max-iter": "count"},
+    "linear-shear": {"--depth": "pos", "--p-top": "pos", "--V": "pos", "--G": "nonneg",
+                     "--d": "pos", "--h-over-d": "pos", "--max-iter": "count"},
+    "sweep": {"--d": "pos", "--H": "pos", "--Ri": "nonneg", "--Rs": "pos", "--Ro": "pos",
+              "--Omega": "pos", "--h-over-d": "pos", "--max-iter": "count",
+              "--workers": "count"},
+}
+NARGS_PLUS = {("deep", "--H"), ("sweep", "--H"), ("sweep", "--d")}    # flags taking 1+ values
+CHOICE_FLAGS = {"--form": ("pnas2013", "dynamic2014"),
+                "--linear-solver": ("auto", "direct", "amg")}
+_CLI_TMP = tempfile.TemporaryDirectory(prefix="gf_cli_props_")
+
+
+def cli_refused(argv: list[str], needle: str) -> None:
+    """``granular-fluidity argv`` exits with status 2, one line on stderr that names
+    ``needle``, without reaching a solve and without creating the output directory."""
+    COUNTS["cli"] = COUNTS.get("cli", 0) + 1
+    out = Path(_CLI_TMP.name) / "never_created"
+    err = io.StringIO()
+    with no_solve(), redirect_stderr(err), redirect_stdout(io.StringIO()):
+        try:
+            rc = cli_main([*argv, "--out", str(out)])
+        except SystemExit as e:          # argparse
+            rc = e.code
+        except ReachedSolve:
+            pytest.fail(f"accepted: granular-fluidity {' '.join(argv)} reached the solve")
+    lines = err.getvalue().splitlines()
+    assert rc == 2, (argv, rc, err.getvalue())
+    assert len(lines) == 1 and lines[0].startswith("granular-fluidity"), lines
+    assert "error" in lines[0] and "Traceback" not in err.getvalue()
+    assert names(lines[0], needle), f"{lines[0]!r} does not name {needle!r}"
+    assert not out.exists()
+
+
+@settings(max_examples=80, **BAD)
+@given(st.data())
+def test_cli_refuses_bad_flag_values(data):
+    cmd = data.draw(st.sampled_from(sorted(CLI_FLAGS)), label="subcommand")
+    flag = data.draw(st.sampled_from(sorted(CLI_FLAGS[cmd]) + sorted(CHOICE_FLAGS)),
+                     label="flag")
+    if flag in CHOICE_FLAGS:
+        value = data.draw(st.text(max_size=12).filter(lambda t: t not in CHOICE_FLAGS[flag]),
+                          label="value")
+    else:
+        value = data.draw(bad_flag_value(CLI_FLAGS[cmd][flag]), label="value")
+    # the bad value after a good one for the nargs="+" flags; "--flag=value" when it starts
+    # with "-" (else argparse takes it for an option)
+    many = (cmd, flag) in NARGS_PLUS and data.draw(st.booleans())
+    if many and not value.startswith("-"):
+        argv = [cmd, flag, "20", value]
+    else:
+        argv = [cmd, f"{flag}={value}"]
+    cli_refused(argv, flag)
+
+
+@settings(max_examples=30, **BAD)
+@given(st.tuples(*[st.sampled_from([0.0, 40.0, 65.0, 85.0, 105.0, 120.0])] * 3))
+def test_cli_refuses_inconsistent_radii(radii):
+    Ri, Rs, Ro = radii
+    assume(not (Ri < Rs < Ro))
+    assume(Rs > 0 and Ro > 0)            # zero is refused by the flag type (tested above)
+    argv = ["split-bottom", "--Ri", f"{Ri:g}", "--Rs", f"{Rs:g}", "--Ro", f"{Ro:g}"]
+    cli_refused(argv, "Rs")              # "radii must satisfy Ri < Rs < Ro ..."
+
+
 def test_count_of_refused_bad_inputs(capsys):
     ran = [k for k in BAD_TESTS if COUNTS.get(k)]
     total = sum(COUNTS[k] for k in ran)
@@ -351,29 +569,146 @@ def test_count_of_refused_bad_inputs(capsys):
 
 
 # ---------------------------------------------------------------------------- valid inputs
+MU_S = 0.3819                           # the paper's glass beads
+VALID = dict(deadline=None, database=None,
+             suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+
+
 def _nodes(H, d, h):
+    """Nodes of the default split-bottom mesh: Ri..Rs and Rs..Ro are 20 mm each, H tall."""
     return (math.ceil(20e-3 / h) + math.ceil(20e-3 / h) + 1) * (math.ceil(H / h) + 1)
 
 
-@settings(max_examples=10, deadline=None, database=None,
-          suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
-@given(H=st.floats(5e-3, 30e-3), d=st.floats(1e-3, 2.5e-3), per_d=st.floats(1.0, 2.0),
-       form=st.sampled_from(["pnas2013", "dynamic2014"]))
-def test_valid_inputs_converge_or_raise_solver_error(H, d, per_d, form):
-    h = d / per_d
-    assume(_nodes(H, d, h) <= 2600)                   # keep each solve near a second
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ShallowLayerWarning)
-        try:
-            sol = solve_split_bottom(H, d, h=h, form=form)
-        except SolverError as err:
-            assert err.history is not None
-            return
+def _check_annular_solution(sol, Ri, Ro):
+    """Invariants of any converged annular solution: finite fields, g > 0, 0 <= omega <= 1
+    up to round-off (maximum principle of div(eta r^3 grad omega) = 0 with Dirichlet data in
+    {0, 1}; measured: exactly in [0, 1] in all the solves below), a positive torque on the
+    rotating part, balanced by the fixed part (steady flow; measured to 3e-8 relative, the
+    Newton residual is 1e-6 of the balanced terms)."""
     assert sol.converged
     for name in ("omega", "g", "mu", "P", "I"):
         assert np.all(np.isfinite(getattr(sol, name))), name
+    assert np.all(sol.g > 0)
+    assert sol.omega.min() >= -1e-12 and sol.omega.max() <= 1.0 + 1e-12
+    assert sol.r.min() == pytest.approx(Ri, abs=1e-12) and sol.r.max() == pytest.approx(Ro)
+    Tr, Tf = sol.torque("rotating"), sol.torque("fixed")
+    assert Tr > 0
+    assert abs(Tr + Tf) <= 1e-6 * Tr
+
+
+@settings(max_examples=10, **VALID)
+@given(H_over_d=st.floats(5.0, 20.0), d=st.floats(0.8e-3, 2.2e-3), per_d=st.floats(1.0, 2.0),
+       form=st.sampled_from(["pnas2013", "dynamic2014"]))
+def test_valid_split_bottom_converges_with_physical_invariants(H_over_d, d, per_d, form):
+    """Shallow cells of the paper's geometry with H/d in [5, 20], d in [0.8, 2.2] mm and
+    h in [d/2, d] (at most 2600 nodes, to keep each solve under ~0.5 s) must converge with the
+    default options. Measured: 452 of 452 random and corner cases of this range converged in
+    3-17 Newton steps (both forms), and so did H/d up to 40 and h = 2 d; d = 0.35 mm is left
+    out only for the mesh size. Invariants: those of _check_annular_solution, and
+    R_i < R_c < R_o, W > 0 (the erf fit of the surface flow)."""
+    H, h = H_over_d * d, d / per_d
+    assume(_nodes(H, d, h) <= 2600)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ShallowLayerWarning)   # H/d = 5 exactly may round down
+        sol = solve_split_bottom(H, d, h=h, form=form)
+    _check_annular_solution(sol, 0.065, 0.105)
+    fit = sol.fit_erf()
+    assert 0.065 < fit.R_c < 0.105 and fit.W > 0
     rec = sol.to_dict()
-    assert math.isfinite(rec["R_c_m"]) and math.isfinite(rec["W_m"]) and rec["W_m"] > 0
+    assert rec["converged"] and rec["R_c_m"] == fit.R_c and rec["W_m"] == fit.W
+
+
+@settings(max_examples=5, **VALID)
+@given(d=st.floats(0.8e-3, 2.2e-3), Ri=st.floats(20e-3, 80e-3), gap_d=st.floats(8.0, 20.0),
+       H_d=st.floats(4.0, 15.0), log_Omega=st.floats(-5.0, -2.0), per_d=st.floats(1.0, 1.5),
+       form=st.sampled_from(["pnas2013", "dynamic2014"]))
+def test_valid_annular_shear_converges_with_physical_invariants(d, Ri, gap_d, H_d, log_Omega,
+                                                                per_d, form):
+    """Annular shear with d in [0.8, 2.2] mm, Ri in [20, 80] mm, a gap of 8-20 d, H of 4-15 d,
+    Omega in [1e-5, 1e-2] rad/s, h in [d/1.5, d]: 60 of 60 random cases of this range (h up to
+    d/2) converged in 3-36 steps. Invariants: _check_annular_solution; the normalized
+    velocity is 1 at the rotating inner wall and 0 at the fixed outer wall; its decay length is
+    positive and finite."""
+    Ro, H = Ri + gap_d * d, H_d * d
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ShallowLayerWarning)   # H < 5 d: no effect here
+        res = solve_annular_shear(Ri, Ro, H, d, 10.0 ** log_Omega, form=form, h=d / per_d)
+    _check_annular_solution(res.solution, Ri, Ro)
+    for v in (res.v_mid, res.v_surface):
+        assert v[0] == pytest.approx(1.0, abs=1e-12) and v[-1] == pytest.approx(0.0, abs=1e-12)
+    assert 0 < res.decay_length < math.inf
+
+
+@settings(max_examples=10, **VALID)
+@given(d=st.floats(0.5e-3, 2.5e-3), depth_d=st.floats(5.0, 30.0), p_top=st.floats(1.0, 30.0),
+       log_V=st.floats(-4.0, -2.0), elements=st.integers(20, 80),
+       gravity=st.booleans(), form=st.sampled_from(["pnas2013", "dynamic2014"]))
+def test_valid_linear_shear_converges_with_physical_invariants(d, depth_d, p_top, log_V,
+                                                               elements, gravity, form):
+    """Linear shear (G = 9.81, or G = 0: plane Couette) with d in [0.5, 2.5] mm, a depth of
+    5-30 d, p_top of 1-30 phi rho_s G d, V of 1e-4 - 1e-2 sqrt(G d), 20-80 elements: 150 of
+    150 random cases converged. Invariants, each a theorem of the 1-D problem:
+    * v/V is 1 at the plate, 0 at the bottom and strictly decreasing with depth: the shear
+      stress eta dv/dz is the same constant tau > 0 on every element (the discrete
+      x-momentum), and eta > 0;
+    * mu at the plate is above mu_s: mu = tau/P is largest at the plate, and if mu <= mu_s
+      everywhere the zero-flux fluidity equation integrated over the column forces g = 0
+      (int |mu - mu_s| g = 0, or int (mu - mu_s) g = int b sqrt(rho_s d^2/P) mu g^2);
+    * P = p_top + phi rho_s G (depth below the plate)."""
+    gam = 0.62 * 2450.0 * 9.81
+    G = 9.81 if gravity else 0.0
+    depth = depth_d * d
+    res = solve_linear_shear(depth, d, p_top=p_top * gam * d,
+                             V=10.0 ** log_V * math.sqrt(9.81 * d), G=G, form=form,
+                             h=depth / elements)
+    assert res.solution.converged
+    v = res.v
+    assert v[0] == pytest.approx(1.0, abs=1e-12) and v[-1] == pytest.approx(0.0, abs=1e-12)
+    assert np.all(np.diff(v) < 0)
+    assert res.tau > 0 and res.mu_plate > MU_S
+    np.testing.assert_allclose(res.P, res.p_top + 0.62 * 2450.0 * G * res.y * d, rtol=1e-12)
+    assert np.all(res.g > 0) and 0 < res.decay_length < math.inf
+
+
+@settings(max_examples=3, **VALID)
+@given(Rs=st.floats(30e-3, 50e-3), extra=st.floats(10e-3, 20e-3), H_Rs=st.floats(0.3, 0.8),
+       form=st.sampled_from(["pnas2013", "dynamic2014"]))
+def test_valid_deep_sweep_converges_with_physical_invariants(Rs, extra, H_Rs, form):
+    """Deep cells without inner wall, d = 2.2 mm, h = d, Rs in [30, 50] mm, Ro = Rs + 10-20 mm,
+    H/Rs in [0.3, 0.8]: 30 of 30 random cases of a wider range (Rs up to 60 mm, h down to
+    d/1.5) converged in 4-14 steps with the default options. Invariants:
+    _check_annular_solution (with Ri = 0: the mesh reaches the axis) and 0 <= omega_p <= 1."""
+    d = 2.2e-3
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ShallowLayerWarning)   # H/d < 5 only at small Rs
+        p, = deep_split_bottom_sweep(Rs, [H_Rs * Rs], d, Ro=Rs + extra, h=d, form=form,
+                                     keep_solutions=True)
+    assert p.converged and 0.0 <= p.omega_p <= 1.0
+    _check_annular_solution(p.solution, 0.0, Rs + extra)
+    assert p.torque_rotating == p.solution.torque("rotating")
+
+
+@settings(max_examples=3, **VALID)
+@given(depth=st.floats(5.0, 20.0), d=st.floats(0.8, 2.2), p_top=st.floats(2.0, 20.0),
+       V=st.floats(0.01, 1.0), form=st.sampled_from(["pnas2013", "dynamic2014"]))
+def test_valid_cli_linear_shear(depth, d, p_top, V, form):
+    """``granular-fluidity linear-shear`` with flags in mm, Pa and mm/s (depth 5-20 mm, d
+    0.8-2.2 mm, p_top 2-20 Pa (about 0.2-2.6 phi rho_s G d), V 0.01-1 mm/s, coarse h = d/2):
+    exit status 0 and the invariants of test_valid_linear_shear_converges_with_physical_\
+    invariants in the JSON it writes."""
+    assume(depth >= 2 * d)
+    out = Path(_CLI_TMP.name) / f"lin_{depth:.6g}_{d:.6g}_{p_top:.6g}_{V:.6g}_{form}"
+    with redirect_stdout(io.StringIO()), redirect_stderr(io.StringIO()) as err:
+        rc = cli_main(["linear-shear", "--quiet", "--depth", repr(depth), "--d", repr(d),
+                       "--p-top", repr(p_top), "--V", repr(V), "--form", form,
+                       "--h-over-d", "0.5", "--out", str(out)])
+    assert rc == 0, err.getvalue()
+    rec = json.loads(next(out.glob("*.json")).read_text())
+    assert rec["converged"] and rec["form"] == form
+    assert rec["p_top_Pa"] == pytest.approx(p_top) and rec["V_m_s"] == pytest.approx(V * 1e-3)
+    v = np.array(rec["v_over_V"])
+    assert v[0] == pytest.approx(1.0, abs=1e-12) and v[-1] == pytest.approx(0.0, abs=1e-12)
+    assert np.all(np.diff(v) < 0) and rec["tau_Pa"] > 0 and rec["mu_plate"] > MU_S
 
 
 # ------------------------------------------------- regressions: gaps found and fixed
@@ -436,3 +771,11 @@ def test_gap_shallow_layer_warning_at_exactly_five_grains():
         with pytest.raises(ReachedSolve):
             solve_split_bottom(11e-3, 2.2e-3, h=5e-3)
     assert not [w for w in rec if issubclass(w.category, ShallowLayerWarning)]
+
+
+@pytest.mark.xfail(strict=True, reason="package gap (flows.solve_linear_shear): the column "
+                   "mesh size is not capped as solve_cell caps the r-z mesh; h = 1e-12 m asks "
+                   "for 1e10 nodes (a 74.5 GiB allocation) instead of a ValueError naming h")
+def test_gap_linear_shear_mesh_size_is_unbounded():
+    # safe to run: the discretization is stubbed (no_solve), so an accepted input stops there
+    refused("gaps", "h", solve_linear_shear, h=1e-12)
