@@ -23,7 +23,6 @@ import multiprocessing
 import os
 import signal
 import threading
-import time
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -407,18 +406,18 @@ def test_sweep_pool_passes_on_an_error_of_the_caller(tmp_path):
 
 def test_sweep_pool_interrupted_terminates_the_workers(tmp_path):
     """An interruption (KeyboardInterrupt, here from the progress callback) does not wait for
-    the cases in flight: the workers are terminated and joined before it propagates."""
-    cases = [_small(), _small(H=11e-3), _small(H=13e-3)]
+    the cases in flight: the workers are terminated and joined before it propagates, so no
+    worker is alive when the caller sees it (checked at once: without the termination the
+    idle or busy workers outlive the call)."""
+    cases = [_small(), _small(H=11e-3), _small(H=13e-3), _small(H=12e-3)]
+    before = set(multiprocessing.active_children())   # e.g. a previous test's pool winding down
 
     def progress(done, total, rec):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         analysis.sweep(cases, tmp_path, workers=2, progress=progress)
-    deadline = time.monotonic() + 10
-    while multiprocessing.active_children() and time.monotonic() < deadline:
-        time.sleep(0.1)
-    assert multiprocessing.active_children() == []
+    assert set(multiprocessing.active_children()) - before == set()
 
 
 def test_sigterm_handler_is_installed_only_when_free():
