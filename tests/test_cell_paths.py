@@ -50,6 +50,7 @@ def _rel(a, b):
 
 
 # ============================================================== dynamic2014: annular shear
+@pytest.mark.slow
 def test_annular_shear_dynamic2014():
     """The paper's annular shear cell (Ri 51, Ro 63, H 10, d 0.75 mm, smooth floor, inner wall
     rotating) with the dynamic2014 form, at h = d and 0.5 d (0.5 d and 0.25 d full).
@@ -127,6 +128,7 @@ def deep_sweeps():
     return paper_deep_sweeps(n_H={95e-3: 2, 65e-3: 3}, h=h, form="dynamic2014")
 
 
+@pytest.mark.slow
 def test_paper_deep_sweeps_heights_and_transition(deep_sweeps):
     """The two sweeps of Fig. 3D: R_s -> heights from the paper's ranges, endpoints included
     (95 mm: 48 and 78 mm; 65 mm: 40, 46, 52 mm). In each, omega_p = omega(0, H) rises with H
@@ -148,6 +150,7 @@ def test_paper_deep_sweeps_heights_and_transition(deep_sweeps):
         assert all(p.solution is None for p in pts)        # keep_solutions defaults to False
 
 
+@pytest.mark.slow
 def test_deep_sweep_records_a_failed_point(deep_sweeps, monkeypatch):
     """on_failure="record": the R_s = 65 mm sweep with the H = 46 mm solve forced to raise a
     SolverError (monkeypatch of the sweep's solve_split_bottom). That point is recorded with
@@ -390,6 +393,64 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
     assert again[1]["case_id"] == ids[1] and again[1]["W_m"] == pytest.approx(good["W_m"])
 
 
+def test_sweep_keeps_the_solve_when_the_fit_fails_and_lists_warnings(tmp_path, monkeypatch):
+    """A case whose solve converges but whose erf fit raises (forced: the fit monkeypatched to
+    warn twice and then fail, as curve_fit does after maxfev evaluations) keeps the solve's
+    outcome: converged True, its iterations, nodes and residual history, R_c_m = W_m = None
+    and the fit's error. The layer is 10 mm of 2.2 mm grains (H/d = 4.5 < 5), so the solve
+    also warns ShallowLayerWarning. The record lists each distinct warning once."""
+    import warnings
+
+    import granular_fluidity.solution as solution
+
+    def no_fit(r, omega):
+        for _ in range(2):
+            warnings.warn("forced fit warning", UserWarning)
+        raise RuntimeError("forced: optimal parameters not found")
+
+    monkeypatch.setattr(solution, "fit_erf", no_fit)
+    rec, = analysis.sweep([_small(H=10e-3)], tmp_path, workers=1)
+    assert rec["converged"] is True and rec["iterations"] > 0
+    assert rec["R_c_m"] is None and rec["W_m"] is None
+    assert rec["fit_error"] == "RuntimeError: forced: optimal parameters not found"
+    assert rec["nodes"] > 0 and len(rec["residual_history"]) == rec["iterations"] + 1
+    ws = rec["warnings"]
+    assert ws.count("UserWarning: forced fit warning") == 1
+    assert len([w for w in ws if w.startswith("ShallowLayerWarning: H/d = 4.55 < 5")]) == 1
+
+
+def test_sweep_on_dask_cancels_the_rest_on_an_error(tmp_path):
+    """With a dask client, an exception while records come in (the progress callback) cancels
+    every submitted case and reaches the caller. An in-process cluster; the client is wrapped
+    to see the cancel call."""
+    import distributed
+    cases = [_small(), _small(H=11e-3)]
+
+    class Watched:
+        def __init__(self, client):
+            self.client, self.submitted, self.cancelled = client, [], []
+
+        def submit(self, *a, **kw):
+            fut = self.client.submit(*a, **kw)
+            self.submitted.append(fut.key)
+            return fut
+
+        def cancel(self, futs):
+            self.cancelled.extend(f.key for f in futs)
+            return self.client.cancel(futs)
+
+    def progress(done, total, rec):
+        raise RuntimeError("stop the dask sweep")
+
+    with distributed.Client(processes=False, n_workers=1, threads_per_worker=1,
+                            dashboard_address=None) as client:
+        w = Watched(client)
+        with pytest.raises(RuntimeError, match="stop the dask sweep"):
+            analysis.sweep(cases, tmp_path, client=w, progress=progress)
+    assert len(w.submitted) == 2 and sorted(w.cancelled) == sorted(w.submitted)
+    assert len(list(tmp_path.glob("*.json"))) == 1
+
+
 def test_sweep_pool_passes_on_an_error_of_the_caller(tmp_path):
     """With a process pool (2 workers) an exception raised in this process while records come
     in (here by the progress callback) stops the sweep and reaches the caller; the record
@@ -459,7 +520,8 @@ def test_sigterm_handler_is_installed_only_when_free():
 
 def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, monkeypatch):
     """The result file is written to a temporary file and renamed. If the rename fails the
-    error propagates, no temporary file is left and no result file appears. Making the
+    error propagates, no temporary file is left (also when it has vanished already) and no
+    result file appears. Making the
     rename durable (fsync of the directory) is best effort: a directory that cannot be opened
     or synced does not lose the file."""
     path = tmp_path / "abc.json"
@@ -470,6 +532,15 @@ def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, m
 
     monkeypatch.setattr(os, "replace", bad_replace)
     with pytest.raises(OSError, match="forced rename failure"):
+        analysis._atomic_write_json(path, {"a": 1})
+    assert list(tmp_path.iterdir()) == []
+
+    def vanish_then_fail(src, dst):      # the temporary file already gone: still the rename error
+        os.unlink(src)
+        raise OSError("forced rename failure after the file vanished")
+
+    monkeypatch.setattr(os, "replace", vanish_then_fail)
+    with pytest.raises(OSError, match="after the file vanished"):
         analysis._atomic_write_json(path, {"a": 1})
     assert list(tmp_path.iterdir()) == []
     monkeypatch.setattr(os, "replace", real_replace)
