@@ -61,62 +61,68 @@ STATUS = {"killed": "killed", "survived": "survived", "timeout": "timeout",
           "caught by type check": "type_check", "skipped": "skipped",
           "check was interrupted by user": "interrupted", "not checked": "not_checked"}
 
-_WARN = ("warning only: np.errstate only decides whether numpy reports a floating-point event "
-         "(a RuntimeWarning), never a value; ")
-_DTYPE = ("equivalent here: without dtype=float an integer or bool input stays integer until "
-          "its first operation with a float parameter, which gives the same float64; only a "
-          "float32 input would be evaluated in single precision, and the package only passes "
-          "float64 quadrature-point arrays")
-_RECOMPUTE = ("equivalent: the state is recomputed from the same (u, s) instead of reusing the "
-              "one passed in, which the callers build from that (u, s); only slower")
+_WARN = ("np.errstate only decides whether numpy reports a floating-point event (a "
+         "RuntimeWarning), never a value; ")
+_DTYPE = ("without dtype=float an integer or bool input stays integer until its first "
+          "operation with a float parameter, which gives the same float64; only a float32 "
+          "input would be evaluated in single precision, and the package only passes float64 "
+          "quadrature-point arrays")
+_RECOMPUTE = ("the state is recomputed from the same (u, s) instead of reusing the one passed "
+              "in, which the callers build from that (u, s); only slower")
 
 #: Why a survivor is harmless, as rules ``(function, old, new, class, why)``: a survivor of
 #: ``function`` whose removed line contains ``old`` and whose added line contains ``new``
-#: (regular expressions) gets ``class`` and ``why``.
+#: (regular expressions) gets ``class`` and ``why``. The classes: "equivalent" (no input
+#: gives another result), "equivalent here" (results differ only for inputs the package never
+#: produces, named in ``why``), "warning only" (same values; only whether numpy warns).
 CLASSIFICATION = [
-    ("g_loc", r"errstate\(divide=", r"errstate\((divide=None|invalid=)",
-     "equivalent",
-     "no division by zero can happen in g_loc: the one division is excess / (b mu), and "
-     "where mu = 0 the excess max(mu - mu_s, 0) is 0 too (0/0 is 'invalid', not 'divide'); "
-     "_rate divides by rho_s d^2 > 0"),
+    ("g_loc", r"errstate\(divide=", r"errstate\((divide=None|invalid=)", "equivalent",
+     ("no division by zero can happen in g_loc: the one division is excess / (b mu), and "
+      "where mu = 0 the excess max(mu - mu_s, 0) is 0 too (0/0 is 'invalid', not 'divide'); "
+      "_rate divides by rho_s d^2 > 0")),
     ("(g_loc|dg_loc_dmu|source|source_over_g|source_over_g_magnitude|xi|inertial_number)",
-     r"asarray\(.*dtype=float", r"asarray\([^()]*, \)|dtype=None", "equivalent here",
-     _DTYPE),
+     r"asarray\(.*dtype=float", r"asarray\([^()]*, \)|dtype=None", "equivalent here", _DTYPE),
     ("dg_loc_dmu", r"mu > mat\.mu_s", r"mu >= mat\.mu_s", "equivalent here",
-     "differs only at mu = mu_s exactly, where g_loc has a kink (left derivative 0, right "
-     "derivative sqrt(P/(rho_s d^2))/(b mu_s)): either one-sided value is a valid "
-     "(sub)derivative, and every use (source, source_over_g) multiplies it by "
-     "|mu - mu_s| = 0 there"),
+     ("differs only at mu = mu_s exactly, where g_loc has a kink (left derivative 0, right "
+      "derivative sqrt(P/(rho_s d^2))/(b mu_s)): either one-sided value is a valid "
+      "(sub)derivative, and every use (source, source_over_g) multiplies it by "
+      "|mu - mu_s| = 0 there")),
     ("inertial_number", r"errstate\(.*invalid=", r"invalid=None|errstate\(divide=\"ignore\", \)",
      "warning only",
-     _WARN + "'invalid' arises only for P < 0 (never: the pressure is hydrostatic plus a "
-     "positive surcharge) or for 0 * inf at gamma_dot = 0, P = 0, where the value is nan "
-     "either way"),
+     _WARN + ("'invalid' arises only for P < 0 (not produced: the pressure is hydrostatic plus "
+              "a surcharge) or for 0 * inf at gamma_dot = 0 and P = 0, where the value is nan "
+              "either way")),
     ("quad_state", r"errstate\(over=", r"under=None|errstate\(over=\"ignore\", \)",
      "equivalent here",
-     "with under=None numpy's own setting applies, whose default is to ignore underflow: "
-     "exp(s) underflows to 0 silently either way"),
-    ("quad_state", r"errstate\(over=", r"over=None|errstate\(under=",
-     "warning only",
-     _WARN + "exp(s) overflows only for s > 709 (g > 1e308), reached at most by a rejected "
-     "damping trial; the value (inf) is the same"),
-    ("(residual|residual_scale|jacobian)", r"if q is None else q", r"\(q is None\) or True", "equivalent",
-     _RECOMPUTE),
-    ("residual_scale", r"absolute=True", r"absolute=(None|False)|fmag\), \)",
-     "equivalent here",
-     "the shape functions of the package's elements (Q1 quadrilaterals, P1 lines) are "
-     "non-negative on their element, so int c |phi_i| = int c phi_i for every test function"),
+     ("with under=None numpy's own setting applies, whose default is to ignore underflow: "
+      "exp(s) underflows to 0 silently either way (it would differ only for a caller that "
+      "made underflow an error with np.seterr)")),
+    ("quad_state", r"errstate\(over=", r"over=None|errstate\(under=", "warning only",
+     _WARN + ("exp(s) overflows only for s > 709 (g > 1e308), reached at most by a rejected "
+              "damping trial; the value (inf) is the same")),
+    ("(residual|residual_scale|jacobian)", r"if q is None else q", r"\(q is None\) or True",
+     "equivalent", _RECOMPUTE),
+    ("residual_scale", r"absolute=True", r"absolute=(None|False)|fmag\), \)", "equivalent here",
+     ("the shape functions of the package's elements (Q1 quadrilaterals, P1 lines) are "
+      "non-negative on their element, so int c |phi_i| = int c phi_i for every test "
+      "function")),
+    ("_jacobian_terms", r"out=np\.zeros_like\(den\)", r"out=None|den, where=", "equivalent here",
+     ("without out=zeros the factor speed / den is left uninitialised where den = 0. den = "
+      "|grad u| g_e is 0 only where grad u = 0 exactly (g_e >= g_floor > 0), and there the "
+      "factor multiplies grad u = 0: the term is 0 unless the uninitialised memory holds inf "
+      "or nan (then the Jacobian would be nan, and "
+      "test_jacobian_where_the_shear_rate_vanishes fails)")),
     ("interpolation", r"b\.X\.shape\[-1\]", r"b\.X\.shape\[\+1\]", "equivalent",
      "b.X (the quadrature points on the reference element) is 2-D, so shape[+1] is shape[-1]"),
     ("interpolation", r"shape=\(nel \* nq, b\.N\)", r"shape=None|cols\)\), \)",
      "equivalent here",
-     "without the shape scipy infers it from the largest row and column index: every "
-     "quadrature point is a row, and every node belongs to an element (so is a column) "
-     "on the package's meshes, which gives the same (nel * nq, N)"),
+     ("without the shape scipy infers it from the largest row and column index: every "
+      "quadrature point is a row, and every node belongs to an element (so is a column) on "
+      "the package's meshes, which gives the same (nel * nq, N)")),
     ("coupled_jacobian", r"np\.empty\(pat\.nnz \+ 1\)", r"np\.empty\(pat\.nnz \+ 2\)",
      "equivalent",
-     "one more scratch slot at the end of the buffer: the dropped (Dirichlet) entries go to "
-     "slot nnz and only buf[:nnz] is used"),
+     ("one more scratch slot at the end of the buffer: the dropped (Dirichlet) entries go to "
+      "slot nnz and only buf[:nnz] is used")),
 ]
 
 
@@ -182,7 +188,7 @@ def _env() -> dict:
 
 def _mutmut(work: Path, *args: str, log=None) -> subprocess.CompletedProcess:
     exe = shutil.which("mutmut", path=str(Path(sys.executable).parent)) or "mutmut"
-    return subprocess.run([exe, *args], cwd=work, env=_env(), text=True,
+    return subprocess.run([exe, *args], cwd=work, env=_env(), text=True, check=False,
                           stdout=log if log else subprocess.PIPE,
                           stderr=subprocess.STDOUT if log else subprocess.PIPE)
 
@@ -232,7 +238,7 @@ def _diffs(work: Path, mutants: dict[str, str]) -> dict[str, str]:
     if not mutants:
         return {}
     proc = subprocess.run([sys.executable, "-c", _DIFFS], cwd=work, env=_env(), text=True,
-                          input=json.dumps(mutants), capture_output=True)
+                          input=json.dumps(mutants), capture_output=True, check=False)
     if proc.returncode == 0:
         return json.loads(proc.stdout)
     return {k: _mutmut(work, "show", k).stdout for k in mutants}  # slower, same answer

@@ -88,3 +88,54 @@ def test_jacobian_blocks_option():
     assert ss[0] is None and ss[1] is None and ss[2] is None
     assert abs(uu[0] - full[0]).max() == 0
     assert abs(ss[3] - full[3]).max() == 0
+
+
+def _check_against_fd(disc, u, s):
+    q = forms.quad_state(disc, u, s)
+    # away from the kink of |mu - mu_s|, where the finite differences are meaningless
+    assert np.min(np.abs(q.mu - GLASS_BEADS.mu_s)) > 1e-3
+    fd = _fd_jacobian(disc, u, s)
+    for name, J in zip(("uu", "us", "su", "ss"), forms.jacobian(disc, u, s)):
+        Jd = J.toarray()
+        assert np.all(np.isfinite(Jd)), name
+        scale = np.max(np.abs(fd[name]))
+        assert scale > 0, name
+        err = np.max(np.abs(Jd - fd[name])) / scale
+        assert err < TOL, f"block {name}: relative max error {err:.2e}"
+    return q
+
+
+@pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
+def test_jacobian_where_the_shear_rate_vanishes(form):
+    """A rigid block (u = 0 on the elements with r <= 70 mm, so grad u = 0 exactly there and,
+    with the default grad_eps = 0, gamma_dot = mu = 0) next to a shearing region. (u = 0
+    rather than another constant: a nonzero constant gives a gradient of round-off size,
+    ~1e-15, whose direction is noise, trap 5 of MODEL.md.) The
+    shear rate c |grad u| has a cone point at grad u = 0: a perturbation of u by +e or -e gives
+    the same |grad u| there, so the central difference of the residual sees slope 0, which is
+    the subgradient the Jacobian uses. Every entry must be finite and match."""
+    disc = _disc(form, Guards())
+    rng = np.random.default_rng(4)
+    r = disc.basis.doflocs[0]
+    ramp = r > 70e-3 + 1e-9
+    u = np.where(ramp, (r - 70e-3) / 10e-3, 0.0)
+    u[ramp] += 0.05 * rng.standard_normal(int(ramp.sum()))
+    s = np.log(2.0) + 0.3 * rng.standard_normal(disc.N)
+    q = _check_against_fd(disc, u, s)
+    assert np.any(q.gnorm == 0.0) and np.any(q.mu == 0.0)  # the cone point is exercised
+    assert np.any(q.mu > GLASS_BEADS.mu_s)
+
+
+@pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
+def test_jacobian_in_slow_creep(form):
+    """Slow creep: small velocity gradients (a few 1/m) and fluidities below 0.1 1/s with
+    the stress ratio on both sides of mu_s, the regime between the band and the rigid
+    zones. The derivative of mu = c |grad u| / g_e must hold there too."""
+    disc = _disc(form, Guards())
+    rng = np.random.default_rng(3)
+    r = disc.basis.doflocs[0]
+    u = 0.5 + 0.02 * (r - 65e-3) / 15e-3 + 0.005 * rng.standard_normal(disc.N)
+    s = np.log(0.05) + 0.3 * rng.standard_normal(disc.N)
+    q = _check_against_fd(disc, u, s)
+    assert np.max(q.g) < 0.1 and np.max(q.gnorm) < 10.0
+    assert np.any(q.mu > GLASS_BEADS.mu_s) and np.any(q.mu < GLASS_BEADS.mu_s)

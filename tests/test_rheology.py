@@ -5,6 +5,7 @@ in the comments), and derivatives are checked against central finite differences
 """
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -188,3 +189,96 @@ def test_source_sign_drives_g_towards_local(form):
     assert rheology.source(form, 0.5 * gl, mu, P, MAT, d)[0] < 0
     # below yield the only homogeneous solution is g = 0: F > 0 for every g > 0
     assert rheology.source(form, 3.0, 0.2, P, MAT, d)[0] > 0
+
+
+def test_g_loc_vanishes_as_sqrt_P_at_the_free_surface():
+    # g_loc = sqrt(P / (rho_s d^2)) (mu - mu_s) / (b mu) is proportional to sqrt(P) all the way
+    # down to P = 0. The free surface is where P is smallest: the default surcharge puts
+    # p_top = 0.01 phi rho_s G d = 0.01 * 0.62 * 2450 * 9.81 * 0.35e-3 = 0.052 Pa on top of
+    # the finest grains, so pressures well below 1 Pa are evaluated.
+    mu, d = 0.5, 0.35e-3
+    P = np.array([1e-6, 1e-3, 0.052, 0.5, 1.0, 30.0, 1e4])
+    by_hand = np.sqrt(P / (2450.0 * d * d)) * (mu - 0.3819) / (0.9377 * mu)
+    np.testing.assert_allclose(rheology.g_loc(mu, P, MAT, d), by_hand, rtol=1e-13)
+    # and so is its mu-derivative, sqrt(P / (rho_s d^2)) mu_s / (b mu^2)
+    np.testing.assert_allclose(rheology.dg_loc_dmu(mu, P, MAT, d),
+                               np.sqrt(P / (2450.0 * d * d)) * 0.3819 / (0.9377 * mu * mu),
+                               rtol=1e-13)
+    # the limit P -> 0 itself: no rate, no local flow
+    assert rheology.g_loc(mu, 0.0, MAT, d) == 0.0
+    assert rheology.dg_loc_dmu(mu, 0.0, MAT, d) == 0.0
+
+
+def test_limits_are_exact_and_quiet():
+    """The limiting values at the edges of the physical range, computed without a
+    floating-point warning (made errors here):
+
+    * no shear at all (mu = 0, a rigid zone with grad_eps = 0): g_loc = 0 and dg_loc/dmu = 0,
+      also at the free surface with P = 0 (the ratios inside are 0/0 and mu_s/0 there);
+    * at yield (mu = mu_s) the cooperativity length xi = A d / sqrt|mu - mu_s| is infinite;
+    * at P = 0 the inertial number I = gamma_dot d sqrt(rho_s / P) is infinite for any flow;
+    * the divided source at mu = 0, where g_loc = 0: f = |0 - mu_s| (1 - 0) = mu_s for
+      pnas2013, and f = -(0 - mu_s) + k * 0 * g = mu_s for dynamic2014; df/ds = g df/dg = 0
+      for pnas2013 (f does not depend on g when g_loc = 0) and k mu g = 0 for dynamic2014;
+      df/dmu = sign(-mu_s) (1 - 0) - mu_s * 0 = -1 for pnas2013 and -1 + k g for
+      dynamic2014, with k = b sqrt(rho_s d^2 / P).
+    """
+    d = 1e-3
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for P in (0.0, 100.0):
+            assert rheology.g_loc(0.0, P, MAT, d) == 0.0
+            assert rheology.g_loc(np.zeros(3), P, MAT, d).tolist() == [0.0, 0.0, 0.0]
+            assert rheology.dg_loc_dmu(0.0, P, MAT, d) == 0.0
+        assert np.isinf(rheology.xi(MAT.mu_s, MAT, d))
+        assert np.isinf(rheology.xi(np.array([MAT.mu_s]), MAT, d)[0])
+        assert np.isinf(rheology.inertial_number(2.0, 0.0, MAT, d))
+        P, g = 100.0, 3.0
+        k = 0.9377 * math.sqrt(2450.0 * d * d / P)
+        f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, 0.0, P, MAT, d)
+        assert (f, df_ds, df_dmu) == pytest.approx((0.3819, 0.0, -1.0), rel=1e-15, abs=1e-300)
+        f, df_ds, df_dmu = rheology.source_over_g("dynamic2014", g, 0.0, P, MAT, d)
+        assert (f, df_ds, df_dmu) == pytest.approx((0.3819, 0.0, -1.0 + k * g), rel=1e-13,
+                                                   abs=1e-300)
+
+
+def _term_sizes_by_hand(form, g, mu, P, d):
+    """|terms| of f = F/g from the model's formulas (not from the package):
+    pnas2013 f = |mu - mu_s| - |mu - mu_s| g_loc / g with
+    g_loc = sqrt(P/(rho_s d^2)) (mu - mu_s)/(b mu) above yield (0 below);
+    dynamic2014 f = -(mu - mu_s) + b sqrt(rho_s d^2 / P) mu g."""
+    x = mu - 0.3819
+    if form == "pnas2013":
+        gl = np.where(x > 0, np.sqrt(P / (2450.0 * d * d)) * x / (0.9377 * mu), 0.0)
+        return np.abs(x) + np.abs(x) * gl / g
+    return np.abs(x) + 0.9377 * np.sqrt(2450.0 * d * d / P) * mu * g
+
+
+@pytest.mark.parametrize("form", FORMS)
+def test_source_magnitude_is_the_size_of_the_terms(form):
+    # the scale of the relative residual test: the sum of the absolute values of the terms
+    # f is made of, so it bounds |f| (triangle inequality) and is attained when the terms
+    # have one sign
+    rng = np.random.default_rng(5)
+    g, mu, P, d = _random_points(rng)
+    mag = rheology.source_over_g_magnitude(form, g, mu, P, MAT, d)
+    np.testing.assert_allclose(mag, _term_sizes_by_hand(form, g, mu, P, d), rtol=1e-13)
+    f = rheology.source_over_g(form, g, mu, P, MAT, d)[0]
+    assert np.all(np.abs(f) <= mag * (1 + 1e-14))
+    # at the homogeneous solution g = g_loc the two terms cancel (f = 0) but each has size
+    # |mu - mu_s| (pnas2013: |x| and |x| g_loc/g_loc; dynamic2014: |x| and
+    # b sqrt(rho_s d^2/P) mu g_loc = x): the scale is 2 |mu - mu_s|, not 0
+    above = mu > MAT.mu_s
+    gl = rheology.g_loc(mu[above], P[above], MAT, d)
+    np.testing.assert_allclose(rheology.source_over_g_magnitude(form, gl, mu[above], P[above],
+                                                                MAT, d),
+                               2.0 * (mu[above] - MAT.mu_s), rtol=1e-12)
+    # below yield pnas2013 has g_loc = 0: only |mu - mu_s| remains, whatever g
+    if form == "pnas2013":
+        below = ~above
+        np.testing.assert_allclose(mag[below], np.abs(mu[below] - MAT.mu_s), rtol=1e-15)
+
+
+def test_source_magnitude_unknown_form_raises():
+    with pytest.raises(ValueError, match="form"):
+        rheology.source_over_g_magnitude("nope", 1.0, 0.5, 100.0, MAT, 1e-3)

@@ -128,3 +128,48 @@ def test_uniform_shear_default_start_finds_the_local_branch_pnas2013():
     assert res.converged, res.message
     mu = np.asarray(forms.quad_state(disc, res.u, res.s).mu)
     np.testing.assert_allclose(mu, _mu_exact(gamma_dot), rtol=1e-6)
+
+
+@pytest.mark.parametrize("form", FORM_LIST)
+def test_residual_and_scale_at_the_homogeneous_solution_by_hand(form):
+    """The homogeneous solution written down directly (no solve): u = z / depth and
+    g = g_loc(mu) everywhere, with the plate speed chosen so that the stress ratio is mu:
+    gamma_dot = V / depth = mu (g_loc(mu) + g_floor). Then, with P1 elements of lengths h_e:
+
+    * momentum: the shear stress tau = eta gamma_dot = mu P is uniform, so R_u = 0 at interior
+      nodes and -tau, +tau at the bottom and top; its scale int |tau phi_i'| dz is tau per
+      element touching node i (|phi_i'| = 1/h_e on an element of length h_e): 2 tau inside,
+      tau at the ends;
+    * fluidity: grad s = 0 and f = F/g = 0, so R_s = 0; the scale is int |terms of f| phi_i
+      dz, each of the two terms of f having size |mu - mu_s| at g = g_loc (pnas2013:
+      |x| and |x| g_loc/g; dynamic2014: |x| and b sqrt(rho_s d^2/P) mu g_loc = x), so
+      2 |mu - mu_s| (h_left + h_right) / 2 at node i.
+    """
+    mu = 0.5
+    disc0 = _disc(form, 1.0)
+    gamma_dot = mu * (float(rheology.g_loc(mu, P_TOP, MAT, D)) + disc0.g_floor)
+    disc = _disc(form, gamma_dot * DEPTH)
+    z = disc.basis.doflocs[0]
+    u = z / DEPTH
+    s = np.full(disc.N, np.log(float(rheology.g_loc(mu, P_TOP, MAT, D))))
+    q = forms.quad_state(disc, u, s)
+    np.testing.assert_allclose(q.mu, mu, rtol=1e-12)
+    Ru, Rs = forms.residual(disc, u, s)
+    Au, As = forms.residual_scale(disc, u, s)
+    tau = mu * P_TOP
+    order = np.argsort(z)
+    zs = z[order]
+    h = np.diff(zs)
+    touching = np.zeros(disc.N)
+    touching[1:] += 1
+    touching[:-1] += 1
+    half_lengths = np.zeros(disc.N)
+    half_lengths[1:] += h / 2
+    half_lengths[:-1] += h / 2
+    ru_expected = np.zeros(disc.N)
+    ru_expected[0], ru_expected[-1] = -tau, tau
+    np.testing.assert_allclose(Ru[order], ru_expected, rtol=1e-10, atol=1e-10 * tau)
+    np.testing.assert_allclose(Au[order], tau * touching, rtol=1e-10)
+    x = abs(mu - MAT.mu_s)
+    np.testing.assert_allclose(As[order], 2.0 * x * half_lengths, rtol=1e-10)
+    assert np.max(np.abs(Rs)) <= 1e-12 * np.max(As)
