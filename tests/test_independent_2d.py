@@ -14,9 +14,9 @@ Meshes are given as ``n``, the number of elements per 20 mm: every piece of the 
 meshes with a node at the split. ``n = 16, 32, 64, 128`` is h = 1.04 d, 0.52 d, 0.26 d,
 0.13 d. Q2 on ``n`` has the nodes of Q1 on ``2 n`` (same node count, the same surface nodes).
 
-Resolution: by default (CI) Q1 on n = 16, 32, 64 and Q2 on n = 8, 16, 32 (whole file about
-30-40 s on 2 cores); with ``GF_TEST_FULL=1`` Q1 on 32, 64, 128 and Q2 on 16, 32, 64 (about
-2 min).
+Resolution: by default (CI) Q1 on n = 16, 32, 64 and Q2 on n = 8, 16, 32 (whole file 46 s
+on the 2-core machine while other jobs shared it, load 5); with ``GF_TEST_FULL=1`` Q1 on 32,
+64, 128 and Q2 on 16, 32, 64 (206 s, load 6; the Q2 solve on n = 64 is most of it).
 
 Measured (this machine, the package at the commit of this file; W, R_c in mm, T in N m):
 
@@ -36,13 +36,14 @@ n      W          R_c        T           W          R_c        T
 Q2 (the reference), pnas2013: n = 8: W 6.170868, R_c 82.38651, T 0.054044; 16: 6.159347,
 82.33915, 0.054281; 32: 6.158055, 82.34647, 0.054568; 64: 6.156928, 82.35395, 0.055200;
 128: 6.156686, 82.35422, 0.056006 (762 s, outside the suite). dynamic2014: 8: 6.382821,
-82.35470, 0.057581; 16: 6.353571, 82.34464, 0.059191; 32: 6.349476, 82.34092, 0.061012.
+82.35470, 0.057581; 16: 6.353571, 82.34464, 0.059191; 32: 6.349476, 82.34092, 0.061012;
+64: 6.348970, 82.33975, 0.062956.
 
 Observed orders of W (Q1): pnas2013 2.64 (16-32-64), 2.81 (32-64-128), 2.24 (64-128-256),
 2.25 (128-256-512); dynamic2014 1.90, 1.98, 2.03. Extrapolated W from the three finest
 levels: pnas2013 6.156736 mm (Q1 to 512) and 6.156620 mm (Q2 to 128, order 2.22), i.e. the
-two discretizations agree to 2e-5; dynamic2014 6.34892 mm (Q1 to 256), Q2 on n = 32 is
-0.0006 mm from it. The torque is not mesh-converged (it grows by a constant per halving, a
+two discretizations agree to 2e-5; dynamic2014 6.348865 mm (Q1 32-64-128) and 6.348899 mm
+(Q2 16-32-64, order 3.0), 5e-6 apart. The torque is not mesh-converged (it grows by a constant per halving, a
 logarithmic divergence at the split; see the torque test).
 """
 
@@ -80,10 +81,10 @@ def richardson(x1: float, x2: float, x3: float):
 
     ``p = log2(d1/d2)`` is the observed order (``d1 = x2 - x1``, ``d2 = x3 - x2``; nan when
     the differences alternate in sign). The error of the finest level is estimated by the
-    geometric tail ``err = |d2| / (2^q - 1)`` with ``q = max(p, 1)`` (q = 1 when p is nan or
-    <= 0), and ``x_ext = x3 + sign(d2) err`` (``x3`` when the differences alternate). With ``p >= 1`` this is Richardson
-    extrapolation; for a sequence that alternates, or has not started to contract, ``err =
-    |d2|``, the last change: the assumption is that the finest level converges at least at
+    geometric tail ``err = |d2| / (2^q - 1)`` with ``q = max(p, 1)`` (q = 1 when p is nan),
+    and ``x_ext = x3 + sign(d2) err`` (``x3`` when the differences alternate). With ``p >= 1``
+    this is Richardson extrapolation; for a sequence that alternates, or contracts slower than
+    first order, or not at all, ``err = |d2|``, the last change: the assumption is that the finest level converges at least at
     first order from there on (for an alternating sequence it is the alternating-series
     bound). That was checked where it matters: the Q2 pnas2013 R_c changes by +7.3 and +7.5 um
     from n = 16 to 64, then by +0.27 um to n = 128 (762 s, outside the suite)."""
@@ -313,7 +314,7 @@ def test_q2_reference_agrees_with_q1(q1, q2, form, what):
     Measured (mm), |Q2 - Q1| of the finest levels against the bound ``2 (e_Q1 + e_Q2)``:
     CI: pnas2013 W 0.0102 / 0.0245, R_c 0.0062 / 0.0155; dynamic2014 W 0.0056 / 0.0147, R_c
     0.0068 / 0.0169. Full: pnas2013 W 0.0022 / 0.0053, R_c 0.0003 / 0.0168; dynamic2014 W
-    0.0016 / 0.0048, R_c 0.0026 / 0.0057. Beyond the suite, the limits agree far better:
+    0.0015 / 0.0033, R_c 0.0016 / 0.0038. Beyond the suite, the limits agree far better:
     W extrapolated from Q1 on 128-256-512 is 6.156736 mm, from Q2 on 32-64-128 6.156620 mm
     (pnas2013), and R_c of Q1 on 512 and Q2 on 128 differ by 0.03 um.
 
@@ -325,7 +326,7 @@ def test_q2_reference_agrees_with_q1(q1, q2, form, what):
     Breaking the package fails this in proportion: A x 1.02 moves W by 0.8% and fails the W
     comparison for both forms (|Q2 - Q1| 0.059 mm against bounds 0.023 and 0.015 in CI); a
     g_loc with mu_s in place of mu in its denominator moves W (pnas2013) by 0.2%, which the
-    CI bound (0.4%) does not see but the full one (0.09%) does.
+    CI bound (0.4%) does not see but the full one does (|Q2 - Q1| 0.011 mm against 0.005).
     """
     x1 = _q1_values(q1, form, what)
     x2 = _q2_values(q2, form, what)
@@ -352,15 +353,23 @@ def test_torque_q2_against_q1_and_its_log_divergence(q1, q2, form):
     equation). The stress ``(P/g) gamma_dot`` is then ~ 1/rho and the floor torque density
     ``r^2 tau`` integrates to a logarithm: each mesh halving adds about
     ``2 ln2 Omega R_s^3 P_floor / g_split``, at least ``2 ln2 Omega R_s^3 b sqrt(rho_s d^2
-    P_floor)`` = 1.3e-4 N m. Measured increments (Q1): pnas2013 7.9e-4, 7.3e-4, 7.7e-4,
-    8.2e-4 N m (n = 32 .. 512), dynamic2014 1.7e-3, 1.9e-3, 2.0e-3: constant, as a log
-    divergence has, where a converging quantity's would halve or better.
+    P_floor)`` = 1.3e-4 N m (both forms vanish at g = g_loc and have the sign of g - g_loc,
+    which gives the maximum principle). Measured increments (Q1): pnas2013 7.9e-4, 7.3e-4,
+    7.7e-4, 8.2e-4 N m (n = 32 .. 512), dynamic2014 1.7e-3, 1.9e-3, 2.0e-3 (n = 32 .. 256):
+    constant, as a log divergence has, where a converging quantity's would halve or better.
+    Q2 shows the same (increments 2.4e-4, 2.9e-4, 6.3e-4, 8.1e-4 N m from n = 8 to 128,
+    pnas2013, approaching Q1's).
 
     Checks: (1) the increments do not contract (ratio >= 0.8) and exceed the lower bound;
     (2) the Q2 torque at the same node count is within one Q1 halving's increment of the Q1
-    torque (measured 0.36 and 0.28 of it in CI) -- Q1 and Q2 resolve the singular corner
-    differently, so that is the scale of their disagreement; (3) the Q2 reference's torques on
-    the fixed and rotating parts balance (the reactions sum to the free rows' residual)."""
+    torque (measured 0.36 and 0.28 of it in CI, 0.26 and 0.29 full) -- Q1 and Q2 resolve
+    the singular corner differently, so that is the scale of their disagreement; (3) the Q2
+    reference's torques on the fixed and rotating parts balance (the reactions sum to the
+    free rows' residual).
+
+    The torque is sensitive to the fluidity near the split: a g_loc with mu_s in place of mu
+    in its denominator (unbounded as mu grows) fails (1) and (2) for pnas2013 in CI and full.
+    """
     T1 = _q1_values(q1, form, "T")
     d1, d2 = T1[1] - T1[0], T1[2] - T1[1]
     prob = Problem(form=form)
