@@ -145,22 +145,29 @@ def _q2_values(q2, form, what):
 @pytest.mark.parametrize("form", FORMS)
 def test_reference_jacobian_matches_finite_differences(form):
     """The reference's Jacobian (its own bilinear forms) against central differences of its
-    own residual, along random directions, at a smooth state that is not a solution (a
-    ramp plus bumps in omega, s varying by ~10 over the cell; n = 4). Central differences
-    have error O(eps^2): measured relative errors 4e-8 .. 1e-7 (fluidity rows) and 4e-11
-    (momentum rows) at eps = 1e-6, 100 times smaller at eps = 1e-7; a wrong term gives O(1e-2)
-    or more. Tolerance 1e-5."""
-    ref = Reference(Problem(form=form), L / 4)
+    own residual, along random directions, at a state that is not a solution but where every
+    term of the fluidity rows counts: omega a ramp plus bumps, g around 50 1/s (g_loc is
+    O(100) 1/s), s varying by +-1 on a 10 mm wavelength, so that the diffusion, the
+    |grad s|^2 term and the source are of similar size (n = 8, 561 nodes).
+
+    Central differences have error O(eps^2): measured relative errors 8e-8 (pnas2013) and 4e-7
+    (dynamic2014) in the fluidity rows, 4e-11 in the momentum rows, at eps = 1e-6. Tolerance
+    1e-5. Each term broken in turn in a copy of the reference gave (pnas2013, dynamic2014):
+    the 2 of ``-2 grad s . grad ds`` as 1: 9e-3, 6e-2; the diffusion x 1.01: 8e-4, 5e-3; the
+    chain term ``f_mu dmu/ds`` dropped: 4e-2, 3e-2; d R_omega / d s with its sign flipped:
+    2e-2 (momentum rows); d R_s / d omega x 0.99: 1e-2, 9e-3."""
+    ref = Reference(Problem(form=form), L / 8)
     r, z = ref.X
     om = np.clip((r - 75e-3) / 20e-3, 0.0, 1.0) + 0.05 * np.sin(40 * r) * np.sin(100 * z)
-    s = 2.0 + np.cos(60 * r) * np.cos(120 * z) - 30.0 * (z / H - 0.5) ** 2
+    k = 2 * np.pi / 10e-3
+    s = np.log(50.0) + np.cos(k * (r - 65e-3)) * np.cos(k * z) - 3.0 * z / H
     om[ref.dir] = ref.om_D
     x = ref.join(om, s)
     J = ref.jacobian(x)
     rng = np.random.default_rng(0)
     nf = ref.nf
     eps = 1e-6
-    for _ in range(3):
+    for _ in range(2):
         v = rng.standard_normal(x.size)
         fd = (ref.residual(x + eps * v) - ref.residual(x - eps * v)) / (2 * eps)
         Jv = J @ v
@@ -174,7 +181,8 @@ def test_reference_pointwise_rheology_limits():
     both forms vanish at ``g = g_loc`` (mu > mu_s) with g_loc from Eq. 1; for mu < mu_s the
     pnas2013 source over g is ``mu_s - mu``, the dynamic2014 one ``mu_s - mu + b mu g /
     rate``; and the derivatives in the dict are those of the returned f (central
-    differences in s at fixed grad omega, i.e. df/ds + df/dmu dmu/ds)."""
+    differences in s at fixed grad omega, i.e. df/ds + df/dmu dmu/ds, at mu = 0.3, 0.5, 0.9).
+    A wrong df/dmu above yield (``mu - mu_s`` for ``mu + mu_s``) fails it."""
     prob = Problem()
     z = np.array([5e-3, 10e-3, 15e-3])
     P = prob.weight * (prob.H - z) + prob.p_top
@@ -197,9 +205,10 @@ def test_reference_pointwise_rheology_limits():
     assert np.allclose(pw["f"], prob.mu_s - 0.2, rtol=1e-12)
     pw = pointwise(Problem(form="dynamic2014"), r, z, grad_om, s)
     assert np.allclose(pw["f"], prob.mu_s - 0.2 + prob.b * 0.2 * np.exp(s) / rate, rtol=1e-12)
-    # derivatives along s at fixed grad omega, both forms, above and below yield
-    grad_om = np.stack([np.array([1.0, 30.0, 300.0]), np.array([2.0, -5.0, 40.0])])
+    # derivatives along s at fixed grad omega, both forms, below and above yield
     s = np.array([1.0, 3.0, 4.5])
+    gd = np.array([0.3, 0.5, 0.9]) * (np.exp(s) + prob.g_floor)  # mu = 0.3, 0.5, 0.9
+    grad_om = np.stack([0.8 * gd / (prob.Omega * r), -0.6 * gd / (prob.Omega * r)])
     for form in FORMS:
         p = Problem(form=form)
         pw = pointwise(p, r, z, grad_om, s)
