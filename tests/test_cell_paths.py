@@ -23,6 +23,7 @@ import multiprocessing
 import os
 import signal
 import threading
+import time
 from dataclasses import fields, replace
 from pathlib import Path
 
@@ -479,6 +480,55 @@ def test_sweep_pool_interrupted_terminates_the_workers(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         analysis.sweep(cases, tmp_path, workers=2, progress=progress)
     assert set(multiprocessing.active_children()) - before == set()
+
+
+def test_pool_worker_watchdog_exits_when_the_sweeper_dies():
+    """The pool workers' initializer (_watch_parent) starts a thread that polls, every 0.5 s,
+    whether the sweeping process is alive, and ends the worker (exit code 70) when it is not.
+    Run in child interpreters with a stand-in 'sweeper' (a sleeping process): while it lives
+    the child runs on and exits normally (after 1.5 s, three polls); once it is killed and
+    reaped, a second child exits with 70 within a few polls."""
+    import subprocess
+    import sys
+
+    def child(pid, then):
+        code = ("import time; from granular_fluidity.analysis import _watch_parent; "
+                f"_watch_parent({pid}); time.sleep({then})")
+        return subprocess.Popen([sys.executable, "-c", code])
+
+    sweeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
+    try:
+        first = child(sweeper.pid, 1.5)
+        assert first.wait(timeout=60) == 0
+        second = child(sweeper.pid, 60)
+        time.sleep(0.5)
+        assert second.poll() is None
+    finally:
+        sweeper.kill()
+        sweeper.wait()
+    try:
+        assert second.wait(timeout=30) == 70
+    finally:
+        if second.poll() is None:
+            second.kill()
+            second.wait()
+
+
+def test_peak_memory_without_proc(monkeypatch):
+    """Where /proc cannot be used (not Linux), the peak cannot be reset (False: the record
+    says the reading is the process's peak so far) and the reading falls back to
+    getrusage's ru_maxrss, in KiB on Linux: the same number in MiB."""
+    import resource
+
+    def no_proc(path, *a, **kw):
+        raise OSError(f"forced: no {path}")
+
+    monkeypatch.setattr(analysis, "open", no_proc, raising=False)
+    assert analysis._reset_peak_memory() is False
+    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak = analysis._peak_memory_mib()
+    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    assert before <= peak <= after
 
 
 def test_sigterm_handler_is_installed_only_when_free():
