@@ -17,6 +17,7 @@ docstring; the measured values quoted there are from the runs that set the bound
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import multiprocessing
@@ -29,16 +30,28 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-import granular_fluidity.analysis as analysis
-import granular_fluidity.flows as flows
 from conftest import FULL
-from granular_fluidity import (GLASS_BEADS, AnnularCell, Material, SolverError, SolverOptions,
-                               solve_cell, solve_split_bottom)
+
+from granular_fluidity import (
+    GLASS_BEADS,
+    AnnularCell,
+    Material,
+    SolverError,
+    analysis,
+    flows,
+    solve_cell,
+    solve_split_bottom,
+)
 from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.flows import (PAPER_DEEP_SWEEPS, deep_split_bottom_sweep,
-                                     fit_decay_length, paper_deep_sweeps, solve_annular_shear,
-                                     solve_linear_shear, torque_vs_H)
+from granular_fluidity.flows import (
+    PAPER_DEEP_SWEEPS,
+    deep_split_bottom_sweep,
+    fit_decay_length,
+    paper_deep_sweeps,
+    solve_annular_shear,
+    solve_linear_shear,
+    torque_vs_H,
+)
 from granular_fluidity.mesh import column_mesh, rz_mesh, transfer
 
 D = 1.2e-3
@@ -145,7 +158,7 @@ def test_paper_deep_sweeps_heights_and_transition(deep_sweeps):
         assert [p.H_over_Rs for p in pts] == pytest.approx([H / Rs for H in expected_H[Rs]])
         om = [p.omega_p for p in pts]
         assert all(-1e-9 <= v <= 1 + 1e-9 for v in om), om
-        assert all(b > a for a, b in zip(om, om[1:])), om
+        assert all(b > a for a, b in itertools.pairwise(om)), om
         assert om[0] < 0.1 and om[-1] > 0.5, om
         assert all(p.torque_rotating > 0 for p in pts)
         assert all(p.solution is None for p in pts)        # keep_solutions defaults to False
@@ -283,9 +296,9 @@ def test_floor_segments_alone_balance_with_smooth_walls(rough_and_smooth):
 
 
 @pytest.mark.parametrize("kw", [
-    dict(Ri=RI, inner=None, outer=None, floor=((RI, RO, None),)),
-    dict(Ri=RI, inner=None, outer=None, floor=((RI, RS, None), (RS, RO, None))),
-    dict(Ri=0.0, inner=1.0, outer=None, floor=((0.0, RO, None),)),   # no inner wall at Ri = 0
+    {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RO, None),)},
+    {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RS, None), (RS, RO, None))},
+    {"Ri": 0.0, "inner": 1.0, "outer": None, "floor": ((0.0, RO, None),)},   # no inner wall at Ri = 0
 ], ids=["smooth-everywhere", "two-smooth-segments", "axis-and-smooth"])
 def test_a_cell_without_rough_boundary_is_refused(kw):
     """Nothing prescribes omega: the momentum problem would be singular (any rigid rotation
@@ -402,7 +415,7 @@ def test_sweep_keeps_the_solve_when_the_fit_fails_and_lists_warnings(tmp_path, m
     also warns ShallowLayerWarning. The record lists each distinct warning once."""
     import warnings
 
-    import granular_fluidity.solution as solution
+    from granular_fluidity import solution
 
     def no_fit(r, omega):
         for _ in range(2):

@@ -19,16 +19,13 @@ code. Meshes are coarse (h = 0.5 d ... 1 d).
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import replace
 
 import numpy as np
 import pytest
 import scipy.sparse as sp
 
-import granular_fluidity.linear as linear
-import granular_fluidity.solver as solver
-from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity import SolverOptions, linear, solve_split_bottom, solver
 from granular_fluidity.discretize import discretize_annular
 from granular_fluidity.geometry import split_bottom_cell
 from granular_fluidity.linear import AMGSolver, DirectSolver, factor
@@ -125,7 +122,7 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
     the check at max_iter), then the fine solve is repeated from Picard with the caller's
     options. That repeat is the very computation of a solve without coarse levels, so the
     result is the same to round-off (1e-12)."""
-    calls, state, orig = record_calls
+    calls, state, _orig = record_calls
     n2, n1 = nodes_of(2 * 0.5 * D), nodes_of(0.5 * D)
 
     def hook(disc, opt, x0, orig):
@@ -134,7 +131,7 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
 
     state["hook"] = hook
     opt = SolverOptions(linear_solver="direct")
-    disc, res = solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
+    _disc, res = solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
     assert calls == [(n2, False, 3), (n1, True, 0), (n1, False, 3)]
     assert res.converged
     assert [lv["h"] for lv in res.levels] == pytest.approx([2 * 0.5 * D, 0.5 * D])
@@ -155,7 +152,7 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
 def test_fine_failure_is_raised_from_the_picard_retry(record_calls):
     """If the repeat from Picard fails too, that failure is the caller's (raised under the
     default raise_on_failure): both fine attempts are forced to stop after one step."""
-    calls, state, orig = record_calls
+    calls, state, _orig = record_calls
     n1 = nodes_of(0.5 * D)
 
     def hook(disc, opt, x0, orig):
@@ -178,7 +175,7 @@ def test_three_coarse_levels_record_each_solve(record_calls):
     levels to the Newton tolerance (1e-6, see the first test)."""
     calls, _, orig = record_calls
     opt = SolverOptions(coarse_levels=3, linear_solver="direct")
-    disc, res = solver.solve_sequenced(build, 0.6e-3, MIN_EXTENT, opt)
+    _disc, res = solver.solve_sequenced(build, 0.6e-3, MIN_EXTENT, opt)
     n4, n2, n1 = nodes_of(2.4e-3), nodes_of(1.2e-3), nodes_of(0.6e-3)
     assert [c[:2] for c in calls] == [(n4, False), (n2, True), (n1, True)]
     assert [lv["h"] for lv in res.levels] == pytest.approx([2.4e-3, 1.2e-3])
@@ -301,7 +298,7 @@ def test_nonfinite_trials_below_lambda_min_raise():
     assert info.value.x[0] == x0 and info.value.history == []
 
 
-def test_nonfinite_trials_count(monkeypatch):
+def test_nonfinite_trials_count():
     """The evaluation count of the previous test, 1 + 5 (see there)."""
     x0 = 0.7
     seen = []
@@ -466,7 +463,8 @@ def test_auto_uses_amg_above_40000_unknowns_naturally():
     287 x 73 = 20 951 nodes and about 41 500 unknowns (> 40 000), so "auto" runs the fine
     Newton steps with AMG and the coarse level (0.28 mm, ~1.1e4 unknowns) with LU. R_c and W
     equal the direct solve's to 1e-8 relative (argument in the previous test). This test has
-    no reduced resolution: its point is the natural size. About 10 s."""
+    no reduced resolution: its point is the natural size. About 6 s on an idle 2-core
+    machine."""
     h = 0.14e-3
     a = solve_split_bottom(10e-3, D, h=h)
     n = _unknowns(a.disc)
@@ -517,7 +515,7 @@ def test_amg_setup_failure_inside_a_whole_solve(monkeypatch):
     def broken(A):
         raise RuntimeError("forced AMG setup failure")
 
-    kw = dict(h=0.5 * D, options=SolverOptions(linear_solver="direct", coarse_levels=0))
+    kw = {"h": 0.5 * D, "options": SolverOptions(linear_solver="direct", coarse_levels=0)}
     a = solve_split_bottom(H, D, **kw)
     monkeypatch.setattr(linear, "_amg", broken)
     kw["options"] = replace(kw["options"], linear_solver="amg")
