@@ -116,7 +116,10 @@ class SolverOptions:
         steps at h = d, and 159 more on h = d/2 from that start; 34 and 19 with the cap
         100). Changes the path, not the answer: the last stage is the exact problem with the
         same test. Applied from the Picard start and from an interpolated coarser solution
-        alike; no effect on dynamic2014. ``()`` turns it off.
+        alike, but not from a start whose exact relative residuals already meet
+        ``stage_tol`` (a restart); no effect on dynamic2014. ``()`` turns it off. The records
+        of the capped stages come first in ``history`` (with their ``ratio_cap``), and
+        ``NewtonResult.continuation`` lists the stages.
     stage_tol : float
         Step and relative-residual tolerance of the capped stages (default 1e-2): they only
         give the exact stage its start, so they stop early. Changes the path, not the answer.
@@ -180,7 +183,13 @@ class SolverOptions:
 
 @dataclass
 class NewtonResult:
-    """Outcome of :func:`solve_coupled`."""
+    """Outcome of :func:`solve_coupled`.
+
+    ``history`` has one record per Newton step, the continuation stages' first (each with its
+    ``ratio_cap``; None for the exact problem); ``iterations`` counts them, less the closing
+    check of a converged solve. ``continuation`` lists the capped stages (cap, converged,
+    steps, message), ``linear_counts`` the linear solves of the whole solve (Picard start
+    and, after :func:`solve_sequenced`, coarse levels included)."""
 
     u: np.ndarray
     s: np.ndarray
@@ -512,7 +521,9 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
                 prepare=lambda J: opt.linear(J, counts=counts), eta_max=opt.krylov_tol)
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, msg, h = err.x, str(err), err.history
-        picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg})
+        picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg,
+                            "factorizations": sum(1 for r in h
+                                                  if not r.get("simplified_correction"))})
         s = s_new
     if opt.picard_sweeps:
         u = _solve_u(sysm, u, s, opt, counts)
@@ -547,6 +558,15 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     x = sysm.join(u, s)
     done: list = []  # the records of the capped stages
     stages: list = []
+    if caps:
+        # a start that already meets the capped stages' tolerance on the exact problem (a
+        # restart, a warm start from a neighbouring cell) goes straight to the exact stage
+        uu, ss = sysm.split(u_base, x)
+        q0 = forms.quad_state(disc, uu, ss)
+        R0 = sysm.residual(uu, ss, q0)
+        if np.all(np.isfinite(R0)) and max(sysm.rel_residuals(uu, ss, R0, q0)) <= opt.stage_tol:
+            caps = ()
+        q0 = R0 = None
     for cap in caps:
         try:
             x_k, ok_k, msg_k, hist_k = newton(x, cap, f"newton cap {cap:g}")
@@ -557,7 +577,8 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         if x_k is not None and np.all(np.isfinite(x_k)):
             x = x_k
         done += hist_k
-        stages.append({"ratio_cap": cap, "converged": ok_k, "iterations": _steps(hist_k, ok_k),
+        # every record of a stage is a step (its closing check applies its last correction)
+        stages.append({"ratio_cap": cap, "converged": ok_k, "iterations": len(hist_k),
                        "message": msg_k})
     try:
         x, ok, msg, hist = newton(x, None, "newton")
@@ -568,8 +589,8 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
             raise SolverError(str(err), done + err.history,
                               sysm.split(u_base, err.x)) from err
         x, ok, msg, hist = err.x, False, str(err), err.history
-    steps = sum(st["iterations"] for st in stages) + _steps(hist, ok)
     hist = done + hist
+    steps = _steps(hist, ok)
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start
     if not ok:

@@ -384,7 +384,9 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
     bad, good, wide = recs
     assert bad["converged"] is False and bad["error"] == "SolverError"
     assert bad["message"] == "newton: no convergence in 1 iterations"
-    assert bad["iterations"] == 2 and bad["R_c_m"] is None and bad["W_m"] is None
+    # max_iter = 1: two records (a step and the failed check) in the capped stage of the
+    # continuation (SolverOptions.ratio_caps) and two in the exact one
+    assert bad["iterations"] == 4 and bad["R_c_m"] is None and bad["W_m"] is None
     assert bad["case"]["options"] == {"max_iter": 1}
     assert good["converged"] and wide["converged"]
     assert wide["W_m"] > good["W_m"] > 0

@@ -69,7 +69,8 @@ def test_vtu_roundtrip_column(tmp_path):
 
 
 # keys of physical quantities must carry their unit; these are dimensionless or not numbers
-DIMENSIONLESS = {"converged", "message", "iterations", "nodes", "residual_history", "form",
+DIMENSIONLESS = {"converged", "message", "iterations", "damped_steps", "linear_counts",
+                 "continuation", "nodes", "residual_history", "form",
                  "surcharge", "fluidity_floor", "grad_eps", "erf_max_misfit", "omega_p",
                  "case", "levels", "picard_history", "coarse_levels", "krylov_iterations",
                  "linear_solvers", "linear_fallbacks"}

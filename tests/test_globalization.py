@@ -135,10 +135,12 @@ def test_continuation_gives_the_same_answer_in_fewer_steps(deep_pair):
 
 
 def _picard_factorizations(res) -> int:
-    """LUs of the Picard start: per sweep one momentum solve and one per fluidity iteration,
-    then the last momentum solve."""
+    """LUs of the Picard start: per sweep one momentum solve and one per fluidity Newton step
+    that built a Jacobian, then the last momentum solve."""
     ph = res.picard_history
-    return sum(p["fluidity_iterations"] for p in ph) + len(ph) + (1 if ph else 0)
+    for p in ph:
+        assert p["factorizations"] <= p["fluidity_iterations"]
+    return sum(p["factorizations"] for p in ph) + len(ph) + (1 if ph else 0)
 
 
 @pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])

@@ -155,7 +155,10 @@ def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
     a = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", **opt))
     b = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="amg",
                                                                       krylov_maxiter=1, **opt))
-    assert b.converged and b.result.linear_fallbacks >= b.iterations
+    # one fallback per Newton matrix (every record but a closing simplified-correction check,
+    # which builds none)
+    matrices = sum(1 for r in b.history if not r.get("simplified_correction"))
+    assert b.converged and b.result.linear_fallbacks == matrices >= b.iterations - 1
     assert b.to_dict()["linear_fallbacks"] == b.result.linear_fallbacks
     assert "fallbacks to LU" in b.summary()
     assert np.max(np.abs(a.omega - b.omega)) < 1e-8
@@ -184,7 +187,8 @@ def test_simplified_correction_closes_the_solve():
                                                                         coarse_levels=0))
     last = sol.history[-1]
     assert last.get("simplified_correction") is True
-    assert last["iteration"] == sol.iterations == len(sol.history) - 1
+    exact = [r for r in sol.history if r["ratio_cap"] is None]  # after the capped stages
+    assert last["iteration"] == len(exact) - 1 and sol.iterations == len(sol.history) - 1
     assert last["step_max"] <= SolverOptions().step_tol
     sysm = _System(sol.disc)
     R = sysm.residual(sol.u, sol.s)

@@ -139,7 +139,9 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
     assert failed["start"] == "coarse solution"
     assert failed["converged"] is False and failed["nodes"] == n1
     assert failed["message"] == "newton: no convergence in 1 iterations"
-    assert failed["iterations"] == 2
+    # two records (the step and the check at max_iter) in the capped stage of the
+    # continuation (SolverOptions.ratio_caps), two in the exact one
+    assert failed["iterations"] == 4 and failed["continuation"][0]["iterations"] == 2
     assert failed["linear_solvers"] == ["direct"] and failed["linear_fallbacks"] == 0
     assert res.wall_time >= sum(lv["wall_time"] for lv in res.levels)
     state["hook"] = None
@@ -326,8 +328,9 @@ def test_monotonicity_failure_in_a_whole_solve(small_disc, monkeypatch):
     uses the block Jacobians, is unaffected): every Newton direction points uphill to first
     order, R(x + lam dx) ~ (1 + lam) R(x), so the test fails for every lam and the solve ends
     below the default lambda_min = 1e-6 at iteration 0. raise_on_failure False: converged
-    False with the message, a NonConvergenceWarning and the one record; True: SolverError
-    with the same message and the nodal (u, s)."""
+    False with the message, a NonConvergenceWarning and one record per stage (the capped
+    stage of the continuation fails the same way, which only hands its start on); True:
+    SolverError with the same message and the nodal (u, s)."""
     orig = solver._System.jacobian
     monkeypatch.setattr(solver._System, "jacobian",
                         lambda self, u, s, q=None: -orig(self, u, s, q))
@@ -336,14 +339,16 @@ def test_monotonicity_failure_in_a_whole_solve(small_disc, monkeypatch):
     with pytest.warns(NonConvergenceWarning, match="natural monotonicity"):
         res = solver.solve_coupled(small_disc, opt)
     assert res.converged is False and res.message == msg
-    assert len(res.history) == 1 and res.iterations == 1
-    assert res.history[0]["lambda"] < 1e-6
+    assert len(res.history) == 2 and res.iterations == 2
+    assert [r["ratio_cap"] for r in res.history] == [100.0, None]
+    assert all(r["lambda"] < 1e-6 for r in res.history)
+    assert res.continuation[0]["converged"] is False
     np.testing.assert_array_equal(res.u[small_disc.dirichlet], small_disc.u_D)
     with pytest.raises(SolverError, match=msg) as info:
         solver.solve_coupled(small_disc, replace(opt, raise_on_failure=True))
     u, s = info.value.x
     assert u.shape == s.shape == (small_disc.N,)
-    assert len(info.value.history) == 1
+    assert len(info.value.history) == 2
 
 
 def test_start_with_vanishing_fluidity_has_nonfinite_residual(small_disc):
@@ -380,7 +385,7 @@ def test_picard_sweeps_that_produce_nan_are_refused(small_disc, monkeypatch):
     Picard sweep's fluidity iteration then stops on a non-finite residual, which the sweep
     records (keeping its last finite iterate) instead of raising, and the start check refuses
     the result: SolverError whose history is the two sweeps' records."""
-    monkeypatch.setattr(solver, "_solve_u", lambda sysm, u, s, opt: np.full_like(u, np.nan))
+    monkeypatch.setattr(solver, "_solve_u", lambda sysm, u, s, opt, counts=None: np.full_like(u, np.nan))
     with pytest.raises(SolverError, match="Picard start produced non-finite") as info:
         solver.solve_coupled(small_disc, SolverOptions(picard_sweeps=2, raise_on_failure=False))
     assert info.value.x is None

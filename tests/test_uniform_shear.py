@@ -20,7 +20,7 @@ import pytest
 from scipy.optimize import brentq
 
 from granular_fluidity import GLASS_BEADS, Guards, NonConvergenceWarning, SolverOptions
-from granular_fluidity import discretize, forms, rheology, solver
+from granular_fluidity import discretize, forms, linear, rheology, solver
 
 MAT = GLASS_BEADS
 D = 1e-3            # grain diameter, m
@@ -92,7 +92,13 @@ def test_uniform_shear_is_homogeneous_local_flow(form, mu_target):
     disc = _disc(form, V)
     res = _solve_from_off_yield_start(disc, gamma_dot)
     assert res.converged, res.message
-    assert res.history[-1]["step_max"] < 1e-10
+    # converged well below the tolerances the checks use: a Newton step from the returned
+    # state (which already includes the last correction, so its error is of the order of that
+    # correction squared) is below 1e-10
+    sysm = solver._System(disc)
+    R = sysm.residual(res.u, res.s)
+    dx = linear.DirectSolver(sysm.jacobian(res.u, res.s)).solve(-R)
+    assert np.max(np.abs(dx)) < 1e-10
     _check_homogeneous(disc, res.u, res.s, gamma_dot, mu_target)
 
 
