@@ -205,10 +205,13 @@ def test_mesh_convergence(ref, coarse, fine, record_property):
     0.125 d, not run here, is 0.13% below its 0.25 d value).
 
     The torque of the rotating part is not among the converging quantities: its floor
-    segment meets the split, where the shear stress grows like 1/distance (the fluidity stays
-    bounded), so it grows like ln(1/h): 0.05261, 0.05356, 0.05433, 0.05506 N m at h = d, 0.5 d,
-    0.25 d, 0.125 d, about 7.3e-4 N m more per halving. The walls' torques, away from the
-    split, converge (test_wall_torques_converge_under_refinement)."""
+    segment meets the split, where omega jumps, |grad omega| ~ 1/(pi distance), while the
+    fluidity stays bounded (g <= max g_loc <= sqrt(P/rho_s)/(b d), maximum principle of the
+    fluidity equation), so eta = P/g is bounded below, the floor shear stress grows like
+    1/distance and each floor torque like ln(1/h). Measured: 0.05261, 0.05356, 0.05433,
+    0.05506 N m at h = d, 0.5 d, 0.25 d, 0.125 d, 9.5e-4, 7.7e-4, 7.3e-4 N m more per halving.
+    The walls' torques, away from the split, converge
+    (test_wall_torques_converge_under_refinement)."""
     assert fine.converged
     fits = [s.fit_erf() for s in (coarse[H_REF], ref, fine)]
     Rc = np.array([f.R_c for f in fits])
