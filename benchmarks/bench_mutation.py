@@ -19,6 +19,11 @@ mutmut 3 leaves decorated functions alone. The skfem weak forms (``@LinearForm``
 numbers unchanged) and the decorator is applied again at the end of the module; mutmut then
 mutates their bodies like any other function.
 
+mutmut runs against each mutant only the tests that reached the mutated function. Tests that
+read a module-scoped fixture computed during an earlier test would be left out, so after
+mutmut's stats run each function is given every test of the test modules that reached it
+(:func:`_widen_stats`), and then every mutant is run.
+
 Writes ``mutation.json`` (or ``<name>.json``, ``--name``) and a bar chart of killed /
 survived / timed out per file (``<name>.png``) to benchmarks/results/.
 
