@@ -35,7 +35,7 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, assume, given, settings  # noqa: E402
+from hypothesis import HealthCheck, Phase, assume, given, settings  # noqa: E402
 from hypothesis.configuration import set_hypothesis_home_dir  # noqa: E402
 
 # hypothesis keeps caches in ./.hypothesis; keep them out of the repository
@@ -393,6 +393,20 @@ def test_annular_shear_refuses_bad_inputs(data):
     refused("annular_shear", name, solve_annular_shear, **{"h": 2e-3, name: value})
 
 
+@pytest.mark.parametrize("fn, kw, name", [
+    (solve_annular_shear, dict(Ri=0.0), "Ri"),        # a cell accepts Ri = 0, a rotating wall not
+    (solve_annular_shear, dict(Ri=0.063), "Ri"),      # = Ro
+    (solve_annular_shear, dict(fit_window=(0.5, 0.5)), "fit_window"),
+    (solve_linear_shear, dict(h=0.0100000001), "h"),  # just deeper than the layer
+    (solve_linear_shear, dict(G=0.0, p_top=10.0), "V"),
+    (deep_split_bottom_sweep, dict(Rs=0.105, H_values=[0.05]), "Rs"),       # = Ro
+    (deep_split_bottom_sweep, dict(Rs=0.095, H_values=[0.05, 0.0]), "H_values"),
+], ids=lambda v: getattr(v, "__name__", None) or str(v))
+def test_flows_refuse_boundary_values(fn, kw, name):
+    """The edges of the valid ranges, which random draws reach only by chance."""
+    refused("gaps", name, fn, **kw)
+
+
 # solve_linear_shear defaults: depth 10 mm, d 1 mm, G 9.81 (p_top and V then default)
 LINEAR_SHEAR_BAD = {
     "depth": not_positive_real(),
@@ -570,7 +584,9 @@ def test_count_of_refused_bad_inputs(capsys):
 
 # ---------------------------------------------------------------------------- valid inputs
 MU_S = 0.3819                           # the paper's glass beads
-VALID = dict(deadline=None, database=None,
+# no shrinking: each example is a solve, and shrinking a failure took 13 min (measured, with
+# a deliberately broken boundary value); the first failing example is reported as drawn
+VALID = dict(deadline=None, database=None, phases=(Phase.explicit, Phase.generate),
              suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
 
 
