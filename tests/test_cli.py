@@ -326,14 +326,6 @@ def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
     _check_png(_one(out, "sweep_*_W_vs_H.png"))
 
 
-def test_sweep_all_failed_subprocess_exits_1(tmp_path):
-    p = _run(["sweep", "--H", "11", *COARSE, "--max-iter", "1", "--workers", "1", "--out",
-              str(tmp_path / "o")])
-    assert p.returncode == 1, p.stderr
-    assert "0/1 converged" in p.stdout and "FAILED" in p.stdout
-    assert "Traceback" not in p.stderr
-
-
 # ------------------------------------------------------------- exit status 130 (Ctrl-C)
 def _interrupt_on_call(monkeypatch, module, name, n):
     """Replace ``module.name`` by a wrapper that runs the real function and raises

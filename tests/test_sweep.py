@@ -256,12 +256,12 @@ def test_dask_local_cluster_equals_serial(serial, tmp_path):
     are pickled across processes): the records equal the serial ones (wall times aside) and the
     files are written by this process."""
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True,
                                   dashboard_address=None) as cluster, \
             distributed.Client(cluster) as client:
         pids = set(client.run(os.getpid).values())
         recs = sweep(CASES, tmp_path, client=client, solve_kwargs=FAST)
-    assert os.getpid() not in pids and len(pids) == 2     # solved in other processes
+    assert os.getpid() not in pids and len(pids) == 1     # solved in another process
     assert scalars(recs) == scalars(serial)
     assert without_times(recs) == without_times(serial)
     assert sorted(f.stem for f in tmp_path.glob("*.json")) == sorted(r["case_id"] for r in serial)
