@@ -17,6 +17,7 @@ docstring; the measured values quoted there are from the runs that set the bound
 
 from __future__ import annotations
 
+import io
 import itertools
 import json
 import math
@@ -530,7 +531,8 @@ def test_pool_worker_watchdog_exits_when_the_sweeper_dies():
 def test_peak_memory_without_proc(monkeypatch):
     """Where /proc cannot be used (not Linux), the peak cannot be reset (False: the record
     says the reading is the process's peak so far) and the reading falls back to
-    getrusage's ru_maxrss, in KiB on Linux: the same number in MiB."""
+    getrusage's ru_maxrss, in KiB on Linux: the same number in MiB. The same fallback when
+    the status file has no VmHWM line."""
     import resource
 
     def no_proc(path, *a, **kw):
@@ -538,10 +540,13 @@ def test_peak_memory_without_proc(monkeypatch):
 
     monkeypatch.setattr(analysis, "open", no_proc, raising=False)
     assert analysis._reset_peak_memory() is False
-    before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    peak = analysis._peak_memory_mib()
-    after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    assert before <= peak <= after
+    status_without_peak = io.StringIO("Name:\tpython\nVmRSS:\t  1000 kB\n")
+    for opener in (no_proc, lambda path, *a, **kw: status_without_peak):
+        monkeypatch.setattr(analysis, "open", opener, raising=False)
+        before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        peak = analysis._peak_memory_mib()
+        after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+        assert before <= peak <= after
 
 
 def test_sigterm_handler_is_installed_only_when_free():
