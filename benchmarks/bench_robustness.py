@@ -134,7 +134,10 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true",
                     help="a few cells of each kind at h = 1 d (paper) and 1 d (random)")
-    ap.add_argument("--only", choices=["paper", "random"], default=None)
+    ap.add_argument("--only", choices=["paper", "shallow", "deep", "random"], default=None,
+                    help="one group: the paper's cells (or only their shallow or deep ones), "
+                         "or the random family")
+    ap.add_argument("--form", choices=FORMS, default=None, help="one form only")
     ap.add_argument("--h-over-d", type=float, default=None,
                     help="paper cells' element size in grain diameters (default 0.25; 1 with --quick)")
     ap.add_argument("--random-h-over-d", type=float, default=None,
@@ -151,16 +154,26 @@ def main(argv=None) -> int:
     hr = args.random_h_over_d if args.random_h_over_d is not None else (1.0 if args.quick else 0.5)
     n_random = args.n_random if args.n_random is not None else (4 if args.quick else 40)
     groups = {}
-    if args.only in (None, "paper"):
+    if args.only in (None, "paper", "shallow", "deep"):
         cells = paper_cells(hp)
-        if args.quick:  # the hardest of each kind: finest grain deep layer, deep cells, both forms
-            cells = [c for c in cells if (c["d"] == 0.35e-3 and c["H"] == 35e-3)
-                     or (c["d"] == 1.2e-3 and c["H"] in (20e-3,))
+        if args.only == "shallow":
+            cells = [c for c in cells if "Ri" not in c]
+        elif args.only == "deep":
+            cells = [c for c in cells if "Ri" in c]
+        if args.quick:
+            # CI: the default cell, a deep fine-grained shallow cell and the deepest-dome cell
+            # of each deep sweep, both forms (d = 0.35 mm is left out: at h = 1 d its coarse
+            # level has 2 d elements, coarser than the band, and takes minutes)
+            cells = [c for c in cells if (c["d"] == 1.2e-3 and c["H"] == 20e-3 and "Ri" not in c)
+                     or (c["d"] == 0.8e-3 and c["H"] == 35e-3)
                      or (c.get("Ri") == 0.0 and c["H"] in (48e-3, 52e-3))]
         groups["paper"] = cells
     if args.only in (None, "random"):
         groups["random"] = random_cells(n_random, args.seed, hr)
-    tag = ("quick" if args.quick else f"h{hp:g}d") + (f"_{args.only}" if args.only else "")
+    if args.form is not None:
+        groups = {k: [c for c in v if c["form"] == args.form] for k, v in groups.items()}
+    tag = (("quick" if args.quick else f"h{hp:g}d") + (f"_{args.only}" if args.only else "")
+           + (f"_{args.form}" if args.form else ""))
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)
     case_dir = out / f"robustness_{tag}_cases"
