@@ -591,6 +591,10 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         x, ok, msg, hist = err.x, False, str(err), err.history
     hist = done + hist
     steps = _steps(hist, ok)
+    if ok and stages:
+        capped = sum(st["iterations"] for st in stages)
+        msg = (f"converged in {steps} iterations ({capped} of them in the continuation, "
+               f"{steps - capped} on the exact problem)")
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start
     if not ok:
