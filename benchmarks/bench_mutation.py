@@ -54,8 +54,9 @@ FILES = ("granular_fluidity/rheology.py", "granular_fluidity/forms.py")
 
 #: The default test selection: the tests of the rheology and of the forms, all fast (about
 #: 5 s together). tests/test_forms_properties.py is used when it exists.
-TESTS = ("tests/test_rheology.py", "tests/test_jacobian.py", "tests/test_assembly.py",
-         "tests/test_mms.py", "tests/test_uniform_shear.py", "tests/test_forms_properties.py")
+TESTS = ("tests/test_rheology.py", "tests/test_rheology_cap.py", "tests/test_jacobian.py",
+         "tests/test_assembly.py", "tests/test_mms.py", "tests/test_uniform_shear.py",
+         "tests/test_forms_properties.py")
 
 #: Decorators mutmut skips; in the scratch copy they are re-applied at the end of the module.
 REDECORATE = ("LinearForm", "BilinearForm", "property", "cached_property")

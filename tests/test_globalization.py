@@ -1,9 +1,7 @@
 """The globalization of the nonlinear solve (issue 10): the ratio-cap continuation and the
 counts of linear solves.
 
-* The cap is pointwise (:func:`granular_fluidity.rheology.source_over_g` with ``ratio_cap``):
-  its derivatives against central differences, its limits (exact for ``ratio_cap=None``,
-  O(rho/K) close for rho << K, bounded by K), and no effect on dynamic2014.
+* The cap is pointwise: tests/test_rheology_cap.py.
 * The continuation changes the path, not the answer: a deep cell (pnas2013, R_i = 0, the
   regime where the plain damped Newton crawls) solved with and without it gives the same
   omega_p, R_c-free fields and torque to the Newton tolerance, in fewer steps.
@@ -17,82 +15,8 @@ import pytest
 
 from conftest import FULL
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity import rheology
-from granular_fluidity.materials import GLASS_BEADS as MAT
 
 warnings_ok = pytest.mark.filterwarnings("ignore::granular_fluidity.api.ShallowLayerWarning")
-
-
-def _points(seed, n=400):
-    rng = np.random.default_rng(seed)
-    mu = MAT.mu_s + rng.uniform(-0.2, 0.3, n)
-    # g from far below to above g_loc, so that the cap is active at some points and not others
-    g = np.exp(rng.uniform(np.log(1e-12), np.log(1e2), n))
-    P = rng.uniform(5.0, 2000.0, n)
-    return g, mu, P, 1.2e-3
-
-
-@pytest.mark.parametrize("cap", [1.0, 100.0, 1e6])
-def test_capped_source_derivatives_match_central_differences(cap):
-    g, mu, P, d = _points(3)
-    s = np.log(g)
-    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, mu, P, MAT, d, ratio_cap=cap)
-
-    def fs(sv):
-        return rheology.source_over_g("pnas2013", np.exp(sv), mu, P, MAT, d, ratio_cap=cap)[0]
-
-    def fm(m):
-        return rheology.source_over_g("pnas2013", g, m, P, MAT, d, ratio_cap=cap)[0]
-
-    # the capped ratio is smooth in s; away from the kink at mu_s (the central difference
-    # straddles it within 1e-6) the source is smooth in mu as well
-    es, em = 1e-6, 1e-7
-    away = np.abs(mu - MAT.mu_s) > 10 * em
-    fd_s = (fs(s + es) - fs(s - es)) / (2 * es)
-    fd_mu = (fm(mu + em) - fm(mu - em)) / (2 * em)
-    np.testing.assert_allclose(df_ds, fd_s, rtol=1e-6, atol=1e-9 * np.max(np.abs(fd_s)))
-    np.testing.assert_allclose(df_dmu[away], fd_mu[away], rtol=1e-5,
-                               atol=1e-8 * np.max(np.abs(fd_mu[away])))
-
-
-def test_cap_limits():
-    g, mu, P, d = _points(4)
-    exact = rheology.source_over_g("pnas2013", g, mu, P, MAT, d)
-    none = rheology.source_over_g("pnas2013", g, mu, P, MAT, d, ratio_cap=None)
-    for a, b in zip(exact, none):
-        np.testing.assert_array_equal(a, b)
-    x = np.abs(mu - MAT.mu_s)
-    rho = rheology.g_loc(mu, P, MAT, d) / g
-    for K in (10.0, 1e3):
-        f = rheology.source_over_g("pnas2013", g, mu, P, MAT, d, ratio_cap=K)[0]
-        # bounded: f = |x| (1 - rho_K) with 0 <= rho_K < K
-        assert np.all(f <= x * (1 + 1e-15)) and np.all(f > x * (1.0 - K))
-        # close to the exact source where rho << K: |f - f_exact| = |x| rho^2 / (K + rho),
-        # i.e. relative to the ratio term |x| rho, a fraction rho / (K + rho)
-        err = np.abs(f - exact[0])
-        np.testing.assert_allclose(err, x * rho * rho / (K + rho), rtol=1e-9,
-                                   atol=1e-14 * np.max(x * rho))
-    # the residual scale follows the capped ratio
-    mag = rheology.source_over_g_magnitude("pnas2013", g, mu, P, MAT, d, ratio_cap=10.0)
-    assert np.all(mag <= x * 11.0 * (1 + 1e-15))
-
-
-def test_cap_has_no_effect_on_dynamic2014():
-    g, mu, P, d = _points(5)
-    a = rheology.source_over_g("dynamic2014", g, mu, P, MAT, d)
-    b = rheology.source_over_g("dynamic2014", g, mu, P, MAT, d, ratio_cap=3.0)
-    for x, y in zip(a, b):
-        np.testing.assert_array_equal(x, y)
-
-
-def test_ratio_caps_are_checked():
-    with pytest.raises(ValueError, match=r"ratio_caps\[1\]"):
-        SolverOptions(ratio_caps=(100.0, -1.0))
-    with pytest.raises(TypeError, match="ratio_caps"):
-        SolverOptions(ratio_caps=5.0)
-    with pytest.raises(ValueError, match="stage_tol"):
-        SolverOptions(stage_tol=0.0)
-    assert SolverOptions(ratio_caps=[10, 1e3]).ratio_caps == (10.0, 1000.0)
 
 
 # ------------------------------------------------------------------ whole solves
