@@ -82,3 +82,43 @@ def test_ratio_caps_are_checked():
     with pytest.raises(ValueError, match="stage_tol"):
         SolverOptions(stage_tol=0.0)
     assert SolverOptions(ratio_caps=[10, 1e3]).ratio_caps == (10.0, 1000.0)
+
+
+def _small_state():
+    """A split-bottom cell on a coarse mesh at a state far from the solution: u linear in r,
+    g = 1e-6 1/s everywhere, so that g_loc / g reaches 1e6 and more where mu > mu_s."""
+    from granular_fluidity.discretize import discretize_annular
+    from granular_fluidity.geometry import split_bottom_cell
+
+    disc = discretize_annular(split_bottom_cell(10e-3), MAT, 1.2e-3, h=2.4e-3)
+    r = disc.basis.doflocs[0]
+    u = (r - r.min()) / (r.max() - r.min())
+    u[disc.dirichlet] = disc.u_D
+    s = np.full(disc.N, np.log(1e-6))
+    return disc, u, s
+
+
+def test_quad_state_and_residual_scale_follow_the_cap():
+    from granular_fluidity import forms
+
+    disc, u, s = _small_state()
+    K = 100.0
+    q = forms.quad_state(disc, u, s, ratio_cap=K)
+    q0 = forms.quad_state(disc, u, s)
+    assert q.ratio_cap == K and q0.ratio_cap is None
+    rho = rheology.g_loc(q0.mu, disc.P, MAT, disc.d) / q0.g
+    assert rho.max() > 1e4 * K  # the cap is active at this state
+    # the state's source is the capped pointwise source at its own (g, mu, P)
+    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", q.g, q.mu, disc.P, MAT, disc.d,
+                                              ratio_cap=K)
+    np.testing.assert_array_equal(q.f, f)
+    np.testing.assert_array_equal(q.df_ds, df_ds)
+    assert np.max(np.abs(q.f - q0.f)) > 1e3 * np.max(np.abs(q.f))
+    # the residual scale bounds the capped residual row by row and is the capped one: far
+    # smaller than the exact problem's where the ratio is capped
+    Ru, Rs = forms.residual(disc, u, s, q)
+    Au, As = forms.residual_scale(disc, u, s, q)
+    Au0, As0 = forms.residual_scale(disc, u, s, q0)
+    assert np.all(np.abs(Rs) <= As * (1 + 1e-12))
+    np.testing.assert_array_equal(Au, Au0)  # the momentum rows do not see the cap
+    assert np.max(As0 / As) > 1e3
