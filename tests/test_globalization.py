@@ -87,6 +87,7 @@ def test_krylov_counts_follow_the_history():
                              options=SolverOptions(coarse_levels=0, linear_solver="amg"))
     res = sol.result
     c = res.linear_counts
+    assert res.krylov_solves == c.krylov_solves
     newton_krylov = sum(len(r.get("krylov_iterations", [])) for r in res.history)
     # the coupled steps' Krylov solves are in the history; the Picard start adds its own
     assert c.krylov_solves >= newton_krylov > 0
