@@ -3,9 +3,8 @@ radial annular shear, solved with ``scipy.integrate.solve_bvp`` on ODEs written 
 (Henann & Kamrin, PNAS 2013, Eqs. 1-4) and /work/shared/MODEL.md §1-2.
 
 Nothing here imports the package: the glass-bead parameters are typed in from the paper, and the
-fluidity sources are written out again. The approach is the one of tests/test_flows.py (which
-has its own copy; this module exists so that tests/test_cli.py and tests/test_properties.py do
-not import from another test module).
+fluidity sources are written out again. Used by tests/test_flows.py, tests/test_cli.py and
+tests/test_properties.py.
 """
 
 from __future__ import annotations

@@ -14,18 +14,24 @@ from __future__ import annotations
 
 import math
 
+import _bvp_reference as _bvp
 import numpy as np
 import pytest
-from scipy.integrate import solve_bvp
 from wall_stress import cylinder_torques, dissipation_torque, wall_torque
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.flows import (ANNULAR_SHEAR_OMEGA, deep_split_bottom_sweep,
-                                     fit_decay_length, paper_deep_sweeps, solve_annular_shear,
-                                     solve_linear_shear, torque_vs_H)
+from granular_fluidity.flows import (
+    ANNULAR_SHEAR_OMEGA,
+    deep_split_bottom_sweep,
+    fit_decay_length,
+    paper_deep_sweeps,
+    solve_annular_shear,
+    solve_linear_shear,
+    torque_vs_H,
+)
 
-# Glass beads, from the paper's text (and MODEL.md §1); G in m/s^2.
-MU_S, B, A, RHO_S, PHI, G = 0.3819, 0.9377, 0.48, 2450.0, 0.62, 9.81
+# Glass beads, from the paper's text (and MODEL.md §1); G in m/s^2 (typed in there).
+MU_S, B, A, RHO_S, PHI, G = _bvp.MU_S, _bvp.B, _bvp.A, _bvp.RHO_S, _bvp.PHI, _bvp.G
 
 
 def test_material_is_the_papers():
@@ -35,72 +41,18 @@ def test_material_is_the_papers():
 
 
 # ----------------------------------------------------------------------------- references
-def _source_over_g(form: str, s, mu, P, d):
-    """F/g of the fluidity equation A^2 d^2 lap g = F (MODEL.md §1), with g = exp(s)."""
-    g = np.exp(s)
-    if form == "pnas2013":
-        # Eq. 1 solved for the local fluidity g_loc = gamma_dot_loc / mu, zero for mu <= mu_s
-        g_loc = np.sqrt(P / (RHO_S * d * d)) * np.maximum(mu - MU_S, 0.0) / (B * mu)
-        return np.abs(mu - MU_S) * (1.0 - g_loc / g)
-    if form == "dynamic2014":
-        return (MU_S - mu) + B * np.sqrt(RHO_S * d * d / P) * mu * g
-    raise AssertionError(form)
+# The 1-D solve_bvp references live in tests/_bvp_reference.py (shared with test_cli and
+# test_properties); nothing there imports the package.
 
 
 def linear_shear_reference(depth, d, p_top, V, G_, form):
-    """1-D linear shear by solve_bvp. z is the height above the fixed bottom, the plate is at
-    z = depth. Unknowns s = ln g, q = s', u = v/V; unknown parameter tau (Pa), constant in z
-    (x-momentum). mu = tau / P(z), P = p_top + phi rho_s G (depth - z);
-    A^2 d^2 g'' = F  <=>  q' = (F/g)/(A^2 d^2) - q^2;  v' = gamma_dot = mu g.
-    g' = 0 at both ends; u(0) = 0, u(depth) = 1."""
-    gam = PHI * RHO_S * G_
-    a2 = (A * d) ** 2
-
-    def P(z):
-        return p_top + gam * (depth - z)
-
-    def rhs(z, y, p):
-        s, q, _u = y
-        mu = p[0] / P(z)
-        return np.vstack([q, _source_over_g(form, s, mu, P(z), d) / a2 - q * q,
-                          mu * np.exp(s) / V])
-
-    def bc(ya, yb, p):
-        return np.array([ya[1], yb[1], ya[2], yb[2] - 1.0])
-
-    z = np.linspace(0.0, depth, 401)
-    ell = 1.5 * d                       # generic guess: exponential decay from the plate
-    prof = np.exp(-(depth - z) / ell)
-    y0 = np.vstack([np.log(V / ell / MU_S * prof), np.full_like(z, 1.0 / ell), prof])
-    sol = solve_bvp(rhs, bc, z, y0, p=[MU_S * p_top], tol=1e-6, max_nodes=20000)
-    assert sol.status == 0, sol.message
-    return sol
+    """1-D linear shear by solve_bvp (tests/_bvp_reference.linear_shear)."""
+    return _bvp.linear_shear(depth, d, p_top, V, G_, form=form)
 
 
 def annular_reference(Ri, Ro, d, Omega, P_eff, form="pnas2013"):
-    """1-D radial annular shear by solve_bvp (see test_annular_shear_is_radial_and_matches_1d).
-    Unknowns s = ln g, q = s', omega; unknown parameter C = mu r^2 (theta-momentum).
-    A^2 d^2 (1/r)(r g')' = F  <=>  q' = (F/g)/(A^2 d^2) - q^2 - q/r;
-    Omega r |omega'| = gamma_dot = mu g with omega decreasing outward.
-    g' = 0 at both walls; omega(Ri) = 1, omega(Ro) = 0."""
-    a2 = (A * d) ** 2
-
-    def rhs(r, y, p):
-        s, q, _w = y
-        mu = p[0] / r ** 2
-        return np.vstack([q, _source_over_g(form, s, mu, P_eff, d) / a2 - q * q - q / r,
-                          -mu * np.exp(s) / (Omega * r)])
-
-    def bc(ya, yb, p):
-        return np.array([ya[1], yb[1], ya[2] - 1.0, yb[2]])
-
-    r = np.linspace(Ri, Ro, 401)
-    ell = 2.0 * d
-    prof = np.exp(-(r - Ri) / ell)
-    y0 = np.vstack([np.log(Omega * Ri / ell / MU_S * prof), np.full_like(r, -1.0 / ell), prof])
-    sol = solve_bvp(rhs, bc, r, y0, p=[MU_S * Ri ** 2], tol=1e-6, max_nodes=50000)
-    assert sol.status == 0, sol.message
-    return sol
+    """1-D radial annular shear by solve_bvp (tests/_bvp_reference.annular_shear)."""
+    return _bvp.annular_shear(Ri, Ro, d, Omega, P_eff, form=form)
 
 
 # ----------------------------------------------------------------------------- linear shear
