@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ._validate import check_choice, check_instance, check_positive, check_range
-from .api import resolve_h, resolve_options, solve_cell, solve_split_bottom
+from .api import MAX_NODES, resolve_h, resolve_options, solve_cell, solve_split_bottom
 from .discretize import Guards, discretize_column
 from .geometry import AnnularCell
 from .materials import GLASS_BEADS, GRAVITY, Material
@@ -302,7 +302,8 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
         Fluidity equation.
     h : float, optional
         Element size in m. Default ``min(depth / 100, 0.25 d)``: the paper's 100 elements, or
-        the paper's 0.25 d resolution for columns deeper than 25 d.
+        the paper's 0.25 d resolution for columns deeper than 25 d. At most
+        :data:`~granular_fluidity.api.MAX_NODES` nodes (as the r-z solves).
     fluidity_floor, grad_eps : float
         Guards, see :class:`~granular_fluidity.discretize.Guards` (the surcharge does not apply:
         the plate carries its own load).
@@ -332,6 +333,10 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     h = min(depth / 100.0, 0.25 * d) if h is None else check_positive("h", h, unit="m")
     if h > depth:
         raise ValueError(f"h must be in (0, {depth!r}] m (at most the depth), got {h!r}")
+    if depth / h + 1 > MAX_NODES:
+        raise ValueError(f"the column would have {depth / h + 1:.3g} nodes, more than "
+                         f"{MAX_NODES}: h = {h!r} m is too small for depth = {depth!r} m; use "
+                         f"h in [{depth / (MAX_NODES - 1):.3g}, {depth!r}] m")
     opt = resolve_options(options)
     guards = Guards(fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     disc = discretize_column(depth, material, d, h=h, V=V, p_top=p_top, G=G, form=form,

@@ -789,9 +789,8 @@ def test_gap_shallow_layer_warning_at_exactly_five_grains():
     assert not [w for w in rec if issubclass(w.category, ShallowLayerWarning)]
 
 
-@pytest.mark.xfail(strict=True, reason="package gap (flows.solve_linear_shear): the column "
-                   "mesh size is not capped as solve_cell caps the r-z mesh; h = 1e-12 m asks "
-                   "for 1e10 nodes (a 74.5 GiB allocation) instead of a ValueError naming h")
-def test_gap_linear_shear_mesh_size_is_unbounded():
-    # safe to run: the discretization is stubbed (no_solve), so an accepted input stops there
+def test_linear_shear_mesh_size_is_capped():
+    # the column mesh is capped as solve_cell caps the r-z mesh: h = 1e-12 m would ask for 1e10
+    # nodes (a 74.5 GiB allocation); safe to run: the discretization is stubbed (no_solve), so
+    # an accepted input stops there
     refused("gaps", "h", solve_linear_shear, h=1e-12)
