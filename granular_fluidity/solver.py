@@ -76,7 +76,10 @@ class SolverOptions:
     max_iter : int
         Maximum number of coupled Newton iterations (default 100).
     picard_sweeps : int
-        Number of Picard sweeps before Newton (default 3), on the coarsest mesh only.
+        Number of Picard sweeps before Newton (default 3). In :func:`solve_sequenced` every
+        coarse level runs them, from the interpolated coarser solution where there is one
+        (measured: dropping them there raises those levels' Newton counts, 4 -> 9 and 3 -> 10);
+        the finest level runs none when it starts from a coarser solution.
     coarse_levels : int
         Nested iteration (used by :func:`solve_sequenced`): first solve on meshes 2^k times
         coarser, k = coarse_levels..1, each start interpolated from the previous (default 1).
@@ -650,7 +653,8 @@ def _linear_stats(res: NewtonResult) -> dict:
 
 def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None):
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
-    interpolated coarser solution (Picard sweeps only where there is no such start).
+    interpolated coarser solution (the finest level without Picard sweeps from that start;
+    coarse levels keep them, see ``SolverOptions.picard_sweeps``).
 
     ``build(h)`` returns the :class:`Discretization` for element size ``h`` (m);
     ``min_extent`` (m) is the smallest dimension of the domain. A coarse level that fails is
