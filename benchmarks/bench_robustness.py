@@ -172,8 +172,8 @@ def main(argv=None) -> int:
         groups["random"] = random_cells(n_random, args.seed, hr)
     if args.form is not None:
         groups = {k: [c for c in v if c["form"] == args.form] for k, v in groups.items()}
-    tag = (("quick" if args.quick else f"h{hp:g}d") + (f"_{args.only}" if args.only else "")
-           + (f"_{args.form}" if args.form else ""))
+    res = "quick" if args.quick else (f"h{hr:g}d" if args.only == "random" else f"h{hp:g}d")
+    tag = res + (f"_{args.only}" if args.only else "") + (f"_{args.form}" if args.form else "")
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)
     case_dir = out / f"robustness_{tag}_cases"

@@ -596,8 +596,8 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     steps = _steps(hist, ok)
     if ok and stages:
         capped = sum(st["iterations"] for st in stages)
-        msg = (f"converged in {steps} iterations ({capped} of them in the continuation, "
-               f"{steps - capped} on the exact problem)")
+        msg = (f"converged in {steps} iterations: {capped} with g_loc/g capped, "
+               f"{steps - capped} exact")
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start
     if not ok:
