@@ -110,13 +110,13 @@ class SolverOptions:
     krylov_maxiter : int
         Most Krylov iterations per linear solve before falling back to LU (default 200).
     ratio_caps : tuple of float
-        Continuation of the pnas2013 form from the Picard start (default ``(100.0,)``): Newton
-        first solves the problems whose ratio g_loc/g is saturated at each of these caps, in
-        order, each from the previous one's answer, then the exact problem (see
+        Continuation of the pnas2013 form (default ``(100.0,)``): on each level Newton first
+        solves the problems whose ratio g_loc/g is saturated at each of these caps, in order,
+        each from the previous one's answer, then the exact problem (see
         :mod:`granular_fluidity.rheology`, "The ratio cap"). Far from the solution a point of
         a rigid region that strays above mu_s has g_loc/g of 1e10 or more, and the exact
         problem's damped Newton crawls there (the deep cell R_s = 95 mm, H = 48 mm took 136
-        steps at h = d, and 159 more on h = d/2 from that start; 34 and 19 with the cap
+        steps at h = d, and 159 more on h = d/2 from that start; 35 and 20 with the cap
         100). Changes the path, not the answer: the last stage is the exact problem with the
         same test. Applied from the Picard start and from an interpolated coarser solution
         alike, but not from a start whose exact relative residuals already meet
