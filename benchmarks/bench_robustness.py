@@ -161,18 +161,28 @@ def main(argv=None) -> int:
         elif args.only == "deep":
             cells = [c for c in cells if "Ri" in c]
         if args.quick:
-            # CI: the default cell, a deep fine-grained shallow cell and the deepest-dome cell
-            # of each deep sweep, both forms (d = 0.35 mm is left out: at h = 1 d its coarse
-            # level has 2 d elements, coarser than the band, and takes minutes)
+            # CI: the default cell, a deep fine-grained shallow cell, the deep cell
+            # (R_s = 95 mm, H = 48 mm) and the deepest R_s = 65 mm cell, both forms
+            # (d = 0.35 mm is left out: at h = 1 d its coarse level has 2 d elements,
+            # coarser than the band, and takes minutes)
             cells = [c for c in cells if (c["d"] == 1.2e-3 and c["H"] == 20e-3 and "Ri" not in c)
                      or (c["d"] == 0.8e-3 and c["H"] == 35e-3)
-                     or (c.get("Ri") == 0.0 and c["H"] in (48e-3, 52e-3))]
+                     or (c.get("Ri") == 0.0
+                         and any(abs(c["Rs"] - Rs) < 1e-9 and abs(c["H"] - H) < 1e-9
+                                 for Rs, H in ((95e-3, 48e-3), (65e-3, 52e-3))))]
         groups["paper"] = cells
     if args.only in (None, "random"):
         groups["random"] = random_cells(n_random, args.seed, hr)
     if args.form is not None:
         groups = {k: [c for c in v if c["form"] == args.form] for k, v in groups.items()}
-    res = "quick" if args.quick else (f"h{hr:g}d" if args.only == "random" else f"h{hp:g}d")
+    if args.quick:
+        res = "quick"
+    elif args.only == "random":
+        res = f"h{hr:g}d"
+    elif args.only is None:
+        res = f"h{hp:g}d_random{hr:g}d"
+    else:
+        res = f"h{hp:g}d"
     tag = res + (f"_{args.only}" if args.only else "") + (f"_{args.form}" if args.form else "")
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)

@@ -92,8 +92,8 @@ class LinearCounts:
     """What the linear solves of one nonlinear solve cost, counted as they happen.
 
     ``factorizations`` sparse LU factorizations (direct solves, LU fallbacks); ``amg_setups``
-    AMG hierarchies built (one per AMG-solved matrix, two blocks each for the coupled
-    matrix); ``krylov_solves`` Krylov (GMRES/CG) solves and ``krylov_iterations`` their
+    AMG preconditioners built (one per AMG-solved matrix; the coupled matrix's holds two
+    block hierarchies); ``krylov_solves`` Krylov (GMRES/CG) solves and ``krylov_iterations`` their
     iterations; ``direct_solves`` triangular solves with an LU."""
 
     factorizations: int = 0

@@ -26,8 +26,9 @@ from the solution, where a point of a nearly rigid region (g many decades below 
 strays above mu_s, rho reaches 1e10 and more: one such point dominates a Newton step's
 residual, and the damped Newton iteration crawls (trap 9 of the model notes). With
 ``ratio_cap = K`` the ratio is replaced by the saturating ``rho_K = rho / (1 + rho / K)``,
-which equals rho to O(rho / K) where rho << K and stays below K. The solver solves a few
-problems of growing K and then the exact one (``ratio_cap=None``, the default everywhere):
+which equals rho to O(rho / K) where rho << K and stays below K (K > 1, so that the capped
+source still has the root rho_K = 1 above mu_s). The solver solves the capped problems, for
+increasing K, and then the exact one (``ratio_cap=None``, the default everywhere):
 the cap changes the path to the solution, not the solution. It has no effect on the
 dynamic2014 form, whose source has no 1/g term.
 """
@@ -106,13 +107,19 @@ def source(form: str, g, mu, P, mat: Material, d: float):
     return F, dF_dg, dF_dmu
 
 
-def _capped(rho, ratio_cap: float | None):
-    """``(rho_K, d rho_K / d rho)`` of the saturating ratio (module docstring); the identity
-    for ``ratio_cap=None``."""
-    if ratio_cap is None:
-        return rho, 1.0
-    den = 1.0 + rho / ratio_cap
-    return rho / den, 1.0 / (den * den)
+def _capped(gl, g, ratio_cap: float):
+    """The saturated ratio ``rho_K = rho / (1 + rho / K)`` of ``rho = gl / g`` (module
+    docstring), written ``K gl / (K g + gl)`` so that it stays finite (= K) where g underflows
+    to 0, and its derivatives: returns ``(rho_K, -d rho_K / ds, d rho_K / d gl)``, with
+    ``-d rho_K/ds = K^2 g gl / (K g + gl)^2`` and ``d rho_K/d gl = K^2 g / (K g + gl)^2``
+    (0 where g = gl = 0, the limit along gl = 0)."""
+    K = float(ratio_cap)
+    den = K * g + gl
+    pos = den > 0.0
+    safe = np.where(pos, den, 1.0)
+    ratio = np.where(pos, K * gl / safe, 0.0)
+    w = np.where(pos, K * K * g / (safe * safe), 0.0)
+    return ratio, w * gl, w
 
 
 def source_over_g(form: str, g, mu, P, mat: Material, d: float, ratio_cap: float | None = None):
@@ -120,18 +127,25 @@ def source_over_g(form: str, g, mu, P, mat: Material, d: float, ratio_cap: float
 
     Returns ``(f, df/ds, df/dmu)`` where ``df/ds = g * d(F/g)/dg`` at fixed mu and P.
     Computed without forming F, so it stays finite for g down to the smallest positive float.
-    ``ratio_cap`` (pnas2013 only, > 0, or None for the exact source) replaces
-    ``g_loc / g`` by its saturating version (module docstring). Units: 1, 1, 1.
+    ``ratio_cap`` (pnas2013 only, > 1, or None for the exact source) replaces
+    ``g_loc / g`` by its saturating version (module docstring), which stays finite where g
+    underflows to 0. Units: 1, 1, 1.
     """
     g = np.asarray(g, dtype=float)
     mu = np.asarray(mu, dtype=float)
     x = mu - mat.mu_s
-    if form == "pnas2013":
+    if form == "pnas2013" and ratio_cap is not None:
         gl = g_loc(mu, P, mat, d)
-        ratio, dcap = _capped(gl / g, ratio_cap)
+        ratio, r_s, r_gl = _capped(gl, g, ratio_cap)
         f = np.abs(x) * (1.0 - ratio)
-        df_ds = np.abs(x) * (gl / g) * dcap
-        df_dmu = np.sign(x) * (1.0 - ratio) - np.abs(x) * dcap * dg_loc_dmu(mu, P, mat, d) / g
+        df_ds = np.abs(x) * r_s
+        df_dmu = np.sign(x) * (1.0 - ratio) - np.abs(x) * r_gl * dg_loc_dmu(mu, P, mat, d)
+    elif form == "pnas2013":
+        gl = g_loc(mu, P, mat, d)
+        ratio = gl / g
+        f = np.abs(x) * (1.0 - ratio)
+        df_ds = np.abs(x) * ratio
+        df_dmu = np.sign(x) * (1.0 - ratio) - np.abs(x) * dg_loc_dmu(mu, P, mat, d) / g
     elif form == "dynamic2014":
         k = mat.b / _rate(P, mat, d)
         f = -x + k * mu * g
@@ -154,8 +168,10 @@ def source_over_g_magnitude(form: str, g, mu, P, mat: Material, d: float,
     g = np.asarray(g, dtype=float)
     mu = np.asarray(mu, dtype=float)
     x = np.abs(mu - mat.mu_s)
+    if form == "pnas2013" and ratio_cap is not None:
+        return x * (1.0 + _capped(g_loc(mu, P, mat, d), g, ratio_cap)[0])
     if form == "pnas2013":
-        return x * (1.0 + _capped(g_loc(mu, P, mat, d) / g, ratio_cap)[0])
+        return x * (1.0 + g_loc(mu, P, mat, d) / g)
     if form == "dynamic2014":
         return x + mat.b / _rate(P, mat, d) * mu * g
     raise ValueError(f"form must be one of {FORMS}, got {form!r}")

@@ -217,7 +217,12 @@ class Solution:
 
     # ---------------------------------------------------------------- output
     def to_dict(self) -> dict:
-        """Scalar results and inputs as a JSON-ready dict (SI units, stated per key)."""
+        """Scalar results and inputs as a JSON-ready dict (SI units, stated per key).
+
+        ``iterations``, ``krylov_iterations``, ``linear_fallbacks``, ``damped_steps`` and
+        ``residual_history`` are those of the finest level's Newton steps (continuation
+        stages included); ``linear_counts`` counts every linear solve of the whole solve
+        (Picard start and coarse levels too), and ``coarse_levels`` has each coarse level's."""
         out = {"converged": self.converged, "message": self.message, "iterations": self.iterations,
                "wall_time_s": self.wall_time, "nodes": int(self.disc.N),
                "residual_history": self.residual_history,

@@ -25,6 +25,11 @@ Convergence test (both must hold):
   the same residual assembled from the absolute values of its integrands (the size of the
   terms the residual balances); Dirichlet rows excluded.
 
+Continuation (pnas2013, ``SolverOptions.ratio_caps``): before the exact problem, each solve
+runs the same damped Newton iteration, to ``stage_tol``, on the problem whose ratio g_loc/g is
+saturated at each cap in turn (:mod:`granular_fluidity.rheology`); the exact problem then has
+the test above, so the continuation changes the path, not the answer.
+
 Positivity of g is built in (g = exp(s)). Every iterate's residual is checked for NaN/inf.
 """
 
@@ -74,7 +79,8 @@ class SolverOptions:
     rtol : float
         Relative residual tolerance per block (default 1e-6), see the module docstring.
     max_iter : int
-        Maximum number of coupled Newton iterations (default 100).
+        Maximum number of coupled Newton iterations (default 100) of each stage: every
+        continuation stage (``ratio_caps``) and the exact problem get this many.
     picard_sweeps : int
         Number of Picard sweeps before Newton (default 3). In :func:`solve_sequenced` every
         coarse level runs them, from the interpolated coarser solution where there is one
@@ -120,7 +126,9 @@ class SolverOptions:
         100). Changes the path, not the answer: the last stage is the exact problem with the
         same test. Applied from the Picard start and from an interpolated coarser solution
         alike, but not from a start whose exact relative residuals already meet
-        ``stage_tol`` (a restart); no effect on dynamic2014. ``()`` turns it off. The records
+        ``stage_tol`` (a restart); no effect on dynamic2014. ``()`` turns it off. The Picard
+        sweeps of a level with caps solve their fluidity problems with the first cap. Each
+        cap must exceed 1 and the previous one. The records
         of the capped stages come first in ``history`` (with their ``ratio_cap``), and
         ``NewtonResult.continuation`` lists the stages.
     stage_tol : float
@@ -169,7 +177,9 @@ class SolverOptions:
             raise TypeError(f"ratio_caps must be a tuple of numbers > 0, got "
                             f"{self.ratio_caps!r}") from None
         for k, cap in enumerate(caps):
-            check_positive(f"ratio_caps[{k}]", cap)
+            # K > 1: below, the capped source has no root above mu_s (rho_K < K <= 1)
+            low = caps[k - 1] if k else 1.0
+            check_range(f"ratio_caps[{k}]", cap, low, None, lo_open=True)
         check_range("stage_tol", self.stage_tol, 0.0, 1.0, lo_open=True)
         object.__setattr__(self, "ratio_caps", tuple(float(c) for c in caps))
 
@@ -190,8 +200,8 @@ class NewtonResult:
 
     ``history`` has one record per Newton step, the continuation stages' first (each with its
     ``ratio_cap``; None for the exact problem); ``iterations`` counts them, less the closing
-    check of a converged solve. ``continuation`` lists the capped stages (cap, converged,
-    steps, message), ``linear_counts`` the linear solves of the whole solve (Picard start
+    check of a converged solve. ``continuation`` lists the capped stages (dicts with
+    ``ratio_cap``, ``converged``, ``iterations``, ``message``), ``linear_counts`` the linear solves of the whole solve (Picard start
     and, after :func:`solve_sequenced`, coarse levels included)."""
 
     u: np.ndarray
@@ -503,6 +513,10 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
     # solution has the same strays above mu_s in rigid regions as a Picard start
     caps = tuple(opt.ratio_caps) if disc.form == "pnas2013" else ()
+    if caps and x0 is not None and _meets(sysm, u, s, opt.stage_tol):
+        # a start that already meets the capped stages' tolerance on the exact problem (a
+        # restart, a warm start from a neighbouring cell) goes straight to the exact problem
+        caps = ()
     cap0 = caps[0] if caps else None
 
     def eval_s(uf):
@@ -561,15 +575,6 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     x = sysm.join(u, s)
     done: list = []  # the records of the capped stages
     stages: list = []
-    if caps:
-        # a start that already meets the capped stages' tolerance on the exact problem (a
-        # restart, a warm start from a neighbouring cell) goes straight to the exact stage
-        uu, ss = sysm.split(u_base, x)
-        q0 = forms.quad_state(disc, uu, ss)
-        R0 = sysm.residual(uu, ss, q0)
-        if np.all(np.isfinite(R0)) and max(sysm.rel_residuals(uu, ss, R0, q0)) <= opt.stage_tol:
-            caps = ()
-        q0 = R0 = None
     for cap in caps:
         try:
             x_k, ok_k, msg_k, hist_k = newton(x, cap, f"newton cap {cap:g}")
@@ -580,7 +585,7 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         if x_k is not None and np.all(np.isfinite(x_k)):
             x = x_k
         done += hist_k
-        # every record of a stage is a step (its closing check applies its last correction)
+        # its records (a converged stage's closing check applies its last correction too)
         stages.append({"ratio_cap": cap, "converged": ok_k, "iterations": len(hist_k),
                        "message": msg_k})
     try:
@@ -607,6 +612,14 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=steps,
                         history=hist, picard_history=picard_hist, wall_time=wall,
                         continuation=stages, linear_counts=counts)
+
+
+def _meets(sysm: _System, u: np.ndarray, s: np.ndarray, tol: float) -> bool:
+    """Whether the exact problem's relative residuals at (u, s) are finite and at most
+    ``tol``."""
+    q = forms.quad_state(sysm.disc, u, s)
+    R = sysm.residual(u, s, q)
+    return bool(np.all(np.isfinite(R)) and max(sysm.rel_residuals(u, s, R, q)) <= tol)
 
 
 def _steps(hist: list, ok: bool) -> int:

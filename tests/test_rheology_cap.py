@@ -1,7 +1,8 @@
 """The ratio cap of the pnas2013 source (the solver's continuation, see
 :mod:`granular_fluidity.rheology`), pointwise: its derivatives against central differences,
 its limits (exact for ``ratio_cap=None``, |f - f_exact| = |x| rho^2 / (K + rho) exactly,
-bounded by K), its residual scale, and no effect on dynamic2014."""
+bounded by K, finite where g underflows to 0), its residual scale, and no effect on
+dynamic2014."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ def _points(seed, n=400):
     return g, mu, P, 1.2e-3
 
 
-@pytest.mark.parametrize("cap", [1.0, 100.0, 1e6])
+@pytest.mark.parametrize("cap", [2.0, 100.0, 1e6])
 def test_capped_source_derivatives_match_central_differences(cap):
     g, mu, P, d = _points(3)
     s = np.log(g)
@@ -81,6 +82,12 @@ def test_ratio_caps_are_checked():
         SolverOptions(ratio_caps=5.0)
     with pytest.raises(ValueError, match="stage_tol"):
         SolverOptions(stage_tol=0.0)
+    # a cap at or below 1 leaves the capped source without a root above mu_s (rho_K < 1);
+    # the caps grow towards the exact problem
+    with pytest.raises(ValueError, match=r"ratio_caps\[0\]"):
+        SolverOptions(ratio_caps=(1.0,))
+    with pytest.raises(ValueError, match=r"ratio_caps\[1\]"):
+        SolverOptions(ratio_caps=(100.0, 10.0))
     assert SolverOptions(ratio_caps=[10, 1e3]).ratio_caps == (10.0, 1000.0)
 
 
@@ -122,3 +129,15 @@ def test_quad_state_and_residual_scale_follow_the_cap():
     assert np.all(np.abs(Rs) <= As * (1 + 1e-12))
     np.testing.assert_array_equal(Au, Au0)  # the momentum rows do not see the cap
     assert np.max(As0 / As) > 1e3
+
+
+def test_capped_source_is_finite_where_g_underflows():
+    mu = np.array([MAT.mu_s + 0.1, MAT.mu_s + 0.1, MAT.mu_s - 0.1])
+    g = np.array([0.0, 1e-300, 0.0])
+    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, mu, 100.0, MAT, 1e-3,
+                                              ratio_cap=50.0)
+    assert np.all(np.isfinite(f)) and np.all(np.isfinite(df_ds)) and np.all(np.isfinite(df_dmu))
+    # above mu_s the ratio saturates at K: f = |x| (1 - K); below, g_loc = 0 and f = |x|
+    np.testing.assert_allclose(f, [0.1 * (1 - 50.0), 0.1 * (1 - 50.0), 0.1], rtol=1e-12)
+    mag = rheology.source_over_g_magnitude("pnas2013", g, mu, 100.0, MAT, 1e-3, ratio_cap=50.0)
+    np.testing.assert_allclose(mag, [0.1 * 51.0, 0.1 * 51.0, 0.1], rtol=1e-12)

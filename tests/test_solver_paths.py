@@ -355,10 +355,11 @@ def test_start_with_vanishing_fluidity_has_nonfinite_residual(small_disc):
     """A natural non-finite residual: the start s = ln g = -800 underflows g = exp(s) to 0, and
     the fluidity rows (tested with psi/g) and the viscosity P/g become inf/NaN. The Newton
     loop stops at iteration 0; with raise_on_failure False the result says so and keeps the
-    start, with True a SolverError carries it at the nodes."""
+    start, with True a SolverError carries it at the nodes. (Without the continuation: the
+    capped source of SolverOptions.ratio_caps stays finite at g = 0 by design.)"""
     u0, _ = solver.initial_guess(small_disc)
     s0 = np.full(small_disc.N, -800.0)
-    opt = SolverOptions(picard_sweeps=0, raise_on_failure=False)
+    opt = SolverOptions(picard_sweeps=0, raise_on_failure=False, ratio_caps=())
     with np.errstate(all="ignore"), pytest.warns(NonConvergenceWarning):
         res = solver.solve_coupled(small_disc, opt, x0=(u0, s0))
     assert res.converged is False
