@@ -563,13 +563,21 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
             return sysm.rel_residuals(*sysm.split(u_base, x), R, q)
 
         tol = opt.stage_tol if cap is not None else 0.0
-        x, ok, msg, hist = _nmt_newton(
-            evaluate, jacobian, x, step_tol=max(opt.step_tol, tol), rtol=max(opt.rtol, tol),
-            max_iter=opt.max_iter, lambda_min=opt.lambda_min, check_residual=check,
-            verbose=opt.verbose, label=label, max_step=opt.max_step,
-            prepare=lambda J: opt.linear(J, sysm.nu, counts=counts), eta_max=opt.krylov_tol)
-        for rec in hist:
-            rec["ratio_cap"] = cap
+        hist: list = []
+        try:
+            x, ok, msg, hist = _nmt_newton(
+                evaluate, jacobian, x, step_tol=max(opt.step_tol, tol),
+                rtol=max(opt.rtol, tol), max_iter=opt.max_iter, lambda_min=opt.lambda_min,
+                check_residual=check, verbose=opt.verbose, label=label,
+                max_step=opt.max_step,
+                prepare=lambda J: opt.linear(J, sysm.nu, counts=counts),
+                eta_max=opt.krylov_tol)
+        except SolverError as err:
+            hist = err.history
+            raise
+        finally:  # every record says which problem it belongs to, failed stages' too
+            for rec in hist:
+                rec["ratio_cap"] = cap
         return x, ok, msg, hist
 
     x = sysm.join(u, s)
@@ -580,8 +588,6 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
             x_k, ok_k, msg_k, hist_k = newton(x, cap, f"newton cap {cap:g}")
         except SolverError as err:  # a failed stage is only a worse start
             x_k, ok_k, msg_k, hist_k = err.x, False, str(err), err.history
-            for rec in hist_k:
-                rec["ratio_cap"] = cap
         if x_k is not None and np.all(np.isfinite(x_k)):
             x = x_k
         done += hist_k

@@ -4,7 +4,7 @@ counts of linear solves.
 * The cap is pointwise: tests/test_rheology_cap.py.
 * The continuation changes the path, not the answer: a deep cell (pnas2013, R_i = 0, the
   regime where the plain damped Newton crawls) solved with and without it gives the same
-  omega_p, R_c-free fields and torque to the Newton tolerance, in fewer steps.
+  omega_p, fields (omega, ln g) and torque to the Newton tolerance, in fewer steps.
 * The counts of factorizations and Krylov solves agree with what the history says happened.
 """
 
