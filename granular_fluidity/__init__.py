@@ -7,6 +7,7 @@ Quick start::
     print(sol.summary())
 """
 
+from ._validate import InputError
 from .api import ShallowLayerWarning, solve_cell, solve_split_bottom
 from .discretize import Guards
 from .flows import (deep_split_bottom_sweep, paper_deep_sweeps, solve_annular_shear,
@@ -21,4 +22,4 @@ __version__ = "0.1.0"
 __all__ = ["solve_split_bottom", "solve_cell", "solve_annular_shear", "solve_linear_shear",
            "deep_split_bottom_sweep", "paper_deep_sweeps", "torque_vs_H", "Solution", "ErfFit", "Material", "GLASS_BEADS",
            "GRAVITY", "AnnularCell", "split_bottom_cell", "Guards", "SolverOptions", "SolverError",
-           "NonConvergenceWarning", "ShallowLayerWarning", "__version__"]
+           "NonConvergenceWarning", "ShallowLayerWarning", "InputError", "__version__"]

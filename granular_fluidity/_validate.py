@@ -1,7 +1,9 @@
 """The single place where user input is checked.
 
-Each helper raises ``ValueError`` (or ``TypeError`` for a non-number) whose message names
-the parameter, the value received and the allowed range.
+Each helper raises :class:`InputError` (a ``ValueError``; ``TypeError`` for a non-number)
+whose message names the parameter, the value received and the allowed range. ``InputError``
+marks the user's mistake, as opposed to a failure of the package: the command line turns it
+into one line and exit status 2, and shows a traceback for anything else.
 """
 
 from __future__ import annotations
@@ -9,8 +11,25 @@ from __future__ import annotations
 import math
 import numbers
 
-__all__ = ["check_real", "check_positive", "check_range", "check_choice", "check_int", "check_bool",
-           "check_instance"]
+__all__ = ["InputError", "range_text", "check_real", "check_positive", "check_range",
+           "check_choice", "check_int", "check_bool", "check_instance"]
+
+
+class InputError(ValueError):
+    """Bad input from the user: a value out of its allowed range, an unknown choice, an
+    impossible combination. A subclass of ``ValueError``, so ``except ValueError`` still
+    catches it; its message names the parameter, the value received and the allowed range."""
+
+
+def range_text(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
+               hi_open: bool = False, unit: str = "") -> str:
+    """The interval ``[lo, hi]`` as text, e.g. ``(0, 10)`` or ``(0, inf) kg/m^3``
+    (None = unbounded, always an open end)."""
+    left = "-inf" if lo is None else f"{lo:g}"
+    right = "inf" if hi is None else f"{hi:g}"
+    lb = "(" if (lo_open or lo is None) else "["
+    rb = ")" if (hi_open or hi is None) else "]"
+    return f"{lb}{left}, {right}{rb}" + (f" {unit}" if unit else "")
 
 
 def check_real(name: str, value: object) -> float:
@@ -19,7 +38,7 @@ def check_real(name: str, value: object) -> float:
         raise TypeError(f"{name} must be a real number, got {value!r} of type {type(value).__name__}")
     v = float(value)
     if not math.isfinite(v):
-        raise ValueError(f"{name} must be finite, got {value!r}")
+        raise InputError(f"{name} must be finite, got {value!r}")
     return v
 
 
@@ -30,12 +49,8 @@ def check_range(name: str, value: object, lo: float | None = None, hi: float | N
     bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
           (hi is not None and (v > hi or (hi_open and v == hi)))
     if bad:
-        left = "-inf" if lo is None else f"{lo:g}"
-        right = "inf" if hi is None else f"{hi:g}"
-        lb = "(" if (lo_open or lo is None) else "["
-        rb = ")" if (hi_open or hi is None) else "]"
-        u = f" {unit}" if unit else ""
-        raise ValueError(f"{name} must be in {lb}{left}, {right}{rb}{u}, got {v!r}")
+        text = range_text(lo, hi, lo_open=lo_open, hi_open=hi_open, unit=unit)
+        raise InputError(f"{name} must be in {text}, got {v!r}")
     return v
 
 
@@ -50,14 +65,14 @@ def check_int(name: str, value: object, lo: int = 1, hi: int | None = None) -> i
         raise TypeError(f"{name} must be an integer, got {value!r} of type {type(value).__name__}")
     v = int(value)
     if v < lo or (hi is not None and v > hi):
-        raise ValueError(f"{name} must be in [{lo}, {'inf' if hi is None else hi}], got {v!r}")
+        raise InputError(f"{name} must be in [{lo}, {'inf' if hi is None else hi}], got {v!r}")
     return v
 
 
 def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     """Return ``value`` after checking it is one of ``choices``."""
     if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+        raise InputError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
     return value
 
 

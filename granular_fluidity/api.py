@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import warnings
 
-from ._validate import check_choice, check_instance, check_positive
+from ._validate import InputError, check_choice, check_instance, check_positive
 from .discretize import Guards, discretize_annular
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
@@ -52,7 +52,7 @@ def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
     options = resolve_options(options)
     nodes = axis_count(cell.breakpoints, h) * axis_count([0.0, cell.H], h)
     if nodes > MAX_NODES:
-        raise ValueError(f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
+        raise InputError(f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
                          f"h = {h!r} m is too small for H = {cell.H!r} m, Ro - Ri = "
                          f"{cell.Ro - cell.Ri!r} m (d = {d!r} m); use a larger h")
     return d, h, guards, options, G

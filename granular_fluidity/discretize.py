@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 from skfem import Basis, ElementLineP1, ElementQuad1
 
-from ._validate import check_range
+from ._validate import InputError, check_range
 from .forms import Discretization
 from .geometry import AnnularCell
 from .materials import GRAVITY, Material
@@ -99,7 +99,7 @@ def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: fl
                           float(om)))
     nodes, vals, boundaries = _dirichlet(X, conds)
     if nodes.size == 0:
-        raise ValueError("the cell has no rough boundary: at least one wall or floor segment "
+        raise InputError("the cell has no rough boundary: at least one wall or floor segment "
                          "must prescribe omega")
     P_max = gamma * cell.H + p_top
     g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))

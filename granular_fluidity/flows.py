@@ -29,7 +29,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import check_choice, check_instance, check_positive, check_range
+from ._validate import (InputError, check_choice, check_instance, check_positive,
+                        check_range)
 from .api import MAX_NODES, resolve_h, resolve_options, solve_cell, solve_split_bottom
 from .discretize import Guards, discretize_column
 from .geometry import AnnularCell
@@ -320,21 +321,21 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     check_choice("form", form, FORMS)
     if p_top is None:
         if G == 0.0:
-            raise ValueError("p_top must be given (in (0, inf) Pa) when G = 0: the default "
+            raise InputError("p_top must be given (in (0, inf) Pa) when G = 0: the default "
                              "6.67 phi rho_s G d would vanish")
         p_top = LINEAR_SHEAR_P_TOP * material.bulk_weight(G) * d
     p_top = check_positive("p_top", p_top, unit="Pa")
     if V is None:
         if G == 0.0:
-            raise ValueError("V must be given (in (0, inf) m/s) when G = 0: the default "
+            raise InputError("V must be given (in (0, inf) m/s) when G = 0: the default "
                              "1e-3 sqrt(G d) would vanish")
         V = LINEAR_SHEAR_V * math.sqrt(G * d)
     V = check_positive("V", V, unit="m/s")
     h = min(depth / 100.0, 0.25 * d) if h is None else check_positive("h", h, unit="m")
     if h > depth:
-        raise ValueError(f"h must be in (0, {depth!r}] m (at most the depth), got {h!r}")
+        raise InputError(f"h must be in (0, {depth!r}] m (at most the depth), got {h!r}")
     if depth / h + 1 > MAX_NODES:
-        raise ValueError(f"the column would have {depth / h + 1:.3g} nodes, more than "
+        raise InputError(f"the column would have {depth / h + 1:.3g} nodes, more than "
                          f"{MAX_NODES}: h = {h!r} m is too small for depth = {depth!r} m; use "
                          f"h in [{depth / (MAX_NODES - 1):.3g}, {depth!r}] m")
     opt = resolve_options(options)
@@ -434,12 +435,12 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
     Rs = check_positive("Rs", Rs, unit="m")
     Ro = check_positive("Ro", Ro, unit="m")
     if not Rs < Ro:
-        raise ValueError(f"Rs must be in (0, {Ro!r}) m (below Ro), got {Rs!r}")
+        raise InputError(f"Rs must be in (0, {Ro!r}) m (below Ro), got {Rs!r}")
     d = check_positive("d", d, unit="m")
     check_choice("on_failure", on_failure, ("raise", "record"))
     Hs = [check_positive(f"H_values[{k}]", H, unit="m") for k, H in enumerate(_as_list(H_values))]
     if not Hs:
-        raise ValueError("H_values must hold at least one height (m), got an empty sequence")
+        raise InputError("H_values must hold at least one height (m), got an empty sequence")
     h = resolve_h(h, d)
     opt = resolve_options(options)
     out = []
@@ -500,7 +501,7 @@ def paper_deep_sweeps(d: float = 1.2e-3, *, n_H: int | dict = 7, h: float | None
     for Rs, (H0, H1) in PAPER_DEEP_SWEEPS.items():
         n = n_H.get(Rs, 7) if isinstance(n_H, dict) else n_H
         if isinstance(n, bool) or not isinstance(n, int) or n < 2:
-            raise ValueError(f"n_H must be an integer in [2, inf), got {n!r}")
+            raise InputError(f"n_H must be an integer in [2, inf), got {n!r}")
         Hs = np.linspace(H0, H1, n)
         out[Rs] = deep_split_bottom_sweep(Rs, [float(H) for H in Hs], d, h=h, form=form,
                                           options=options, on_failure=on_failure, **kwargs)
@@ -537,7 +538,7 @@ def torque_vs_H(H_values, d: float = 1.2e-3, *, Ri: float = 65e-3, Rs: float = 8
     """
     Hs = [check_positive(f"H_values[{k}]", H, unit="m") for k, H in enumerate(_as_list(H_values))]
     if not Hs:
-        raise ValueError("H_values must hold at least one height (m), got an empty sequence")
+        raise InputError("H_values must hold at least one height (m), got an empty sequence")
     opt = resolve_options(options)
     out = []
     for H in Hs:

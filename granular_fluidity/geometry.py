@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from ._validate import check_positive, check_range, check_real
+from ._validate import InputError, check_positive, check_range, check_real
 
 __all__ = ["AnnularCell", "split_bottom_cell"]
 
@@ -48,7 +48,7 @@ class AnnularCell:
         Ri = check_range("Ri", self.Ri, 0.0, None, unit="m")
         Ro = check_positive("Ro", self.Ro, unit="m")
         if not Ri < Ro:
-            raise ValueError(f"Ro must be in ({Ri!r}, inf) m (greater than Ri), got {Ro!r}")
+            raise InputError(f"Ro must be in ({Ri!r}, inf) m (greater than Ri), got {Ro!r}")
         check_positive("H", self.H, unit="m")
         check_positive("Omega", self.Omega, unit="rad/s")
         for name in ("inner", "outer"):
@@ -63,16 +63,16 @@ class AnnularCell:
         prev = Ri
         for k, seg in enumerate(segs):
             if len(seg) != 3:
-                raise ValueError(f"floor[{k}] must be (r_start, r_end, omega or None), got {seg!r}")
+                raise InputError(f"floor[{k}] must be (r_start, r_end, omega or None), got {seg!r}")
             r0, r1, om = check_real(f"floor[{k}].r_start", seg[0]), check_real(f"floor[{k}].r_end", seg[1]), seg[2]
             if abs(r0 - prev) > 1e-12 * Ro or not r1 > r0:
-                raise ValueError(f"floor segments must cover [Ri, Ro] in increasing order; "
+                raise InputError(f"floor segments must cover [Ri, Ro] in increasing order; "
                                  f"floor[{k}] = {seg!r} does not start at {prev!r} or is empty")
             if om is not None:
                 check_real(f"floor[{k}].omega", om)
             prev = r1
         if abs(prev - Ro) > 1e-12 * Ro:
-            raise ValueError(f"floor segments must end at Ro={Ro!r}, last ends at {prev!r}")
+            raise InputError(f"floor segments must end at Ro={Ro!r}, last ends at {prev!r}")
         object.__setattr__(self, "floor", segs)
 
     @property
@@ -89,6 +89,6 @@ def split_bottom_cell(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: flo
     Rs = check_real("Rs", Rs)
     Ro = check_real("Ro", Ro)
     if not (Ri < Rs < Ro):
-        raise ValueError(f"radii must satisfy 0 <= Ri < Rs < Ro, got Ri={Ri!r}, Rs={Rs!r}, Ro={Ro!r}")
+        raise InputError(f"radii must satisfy 0 <= Ri < Rs < Ro, got Ri={Ri!r}, Rs={Rs!r}, Ro={Ro!r}")
     return AnnularCell(Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=0.0, outer=1.0,
                        floor=((Ri, Rs, 0.0), (Rs, Ro, 1.0)))
