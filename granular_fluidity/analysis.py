@@ -49,7 +49,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ._validate import check_choice, check_int, check_positive, check_real
+from ._validate import check_bool, check_choice, check_int, check_positive, check_real
 from .api import check_cell_args, solve_split_bottom, split_bottom_args
 from .materials import GRAVITY, Material
 from .rheology import FORMS
@@ -58,8 +58,11 @@ from .solver import SolverError, SolverOptions
 
 __all__ = ["sweep", "case_id", "table_cases", "fit_power_law", "scaling_fit"]
 
-_PARAMS = inspect.signature(solve_split_bottom).parameters
-#: Keys of a case dict: the keyword arguments of solve_split_bottom.
+# a case is solve_split_bottom's keyword arguments, less the warm start (a Solution, which the
+# sweep itself passes between neighbouring cases: see ``warm_start``)
+_PARAMS = {k: p for k, p in inspect.signature(solve_split_bottom).parameters.items()
+           if k != "start"}
+#: Keys of a case dict: the keyword arguments of solve_split_bottom (but ``start``).
 CASE_KEYS: tuple[str, ...] = tuple(_PARAMS)
 _REQUIRED = tuple(k for k, p in _PARAMS.items() if p.default is inspect.Parameter.empty)
 _OPTION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SolverOptions)}
@@ -177,15 +180,35 @@ def _solve_case(case: dict, cid: str) -> dict:
     The record's ``peak_rss_MiB`` is the solving process's peak resident memory during the
     case where the OS lets the peak be reset (Linux); elsewhere it is the process's peak so
     far, an upper bound (``peak_rss_is_per_case`` says which)."""
+    return _solve_from(case, cid)[0]
+
+
+def _solve_chain(chain: list) -> list:
+    """Solve the ``[(cid, case), ...]`` of one warm-start chain in order, each case from the
+    previous one's converged solution (the first, and any case after a failed one, cold).
+    Returns ``[(cid, record), ...]``; each record's ``start_from`` names its start."""
+    out, prev = [], None
+    for cid, case in chain:
+        rec, sol = _solve_from(case, cid, prev)
+        out.append((cid, rec))
+        prev = (cid, sol) if sol is not None and sol.converged else None
+    return out
+
+
+def _solve_from(case: dict, cid: str, prev: tuple | None = None) -> tuple:
+    """``(record, Solution or None)`` of one case, warm-started from ``prev = (cid, Solution)``
+    if given; the record's ``start_from`` is that cid, or None for a cold start."""
     import granular_fluidity
 
     per_case = _reset_peak_memory()
     t0 = time.perf_counter()
+    sol = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         try:
-            sol = solve_split_bottom(**_as_objects(case))
+            sol = solve_split_bottom(**_as_objects(case),
+                                     start=None if prev is None else prev[1])
         except SolverError as err:
             rec = {"converged": False, "message": str(err), "error": "SolverError",
                    "iterations": len(err.history), "wall_time_s": time.perf_counter() - t0,
@@ -206,8 +229,9 @@ def _solve_case(case: dict, cid: str) -> dict:
             seen.append(text)
     rec.update({"peak_rss_MiB": _peak_memory_mib(), "peak_rss_is_per_case": per_case})
     out = {"case_id": cid, **rec, "case": case, "warnings": seen[:20],
+           "start_from": None if prev is None else prev[0],
            "granular_fluidity_version": granular_fluidity.__version__}
-    return json.loads(json.dumps(to_jsonable(out), allow_nan=False))
+    return json.loads(json.dumps(to_jsonable(out), allow_nan=False)), sol
 
 
 # ------------------------------------------------------------------------- files
@@ -298,18 +322,45 @@ def _mp_context():
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-def _run_serial(todo, finish):
+def _chains(todo: list) -> list:
+    """The warm-start chains of ``todo = [(cid, case), ...]``: the cases that differ only in
+    ``H`` (all other normalized inputs equal), each chain sorted by increasing ``H``; chains in
+    the order of their first case in ``todo``. Depends on the cases only, never on timing."""
+    groups: dict[str, list] = {}
     for cid, case in todo:
-        finish(cid, _solve_case(case, cid))
+        key = json.dumps({k: v for k, v in case.items() if k != "H"}, sort_keys=True)
+        groups.setdefault(key, []).append((cid, case))
+    return [sorted(g, key=lambda item: item[1]["H"]) for g in groups.values()]
 
 
-def _run_pool(todo, finish, workers: int):
+def _jobs(todo: list, warm_start: bool) -> list:
+    """``(function, args, label)`` per unit of work: one case, or one warm-start chain."""
+    if not warm_start:
+        return [(_solve_case, (case, cid), cid) for cid, case in todo]
+    return [(_solve_chain, (chain,), f"chain-{chain[0][0]}") for chain in _chains(todo)]
+
+
+def _deliver(result, finish) -> None:
+    """Pass a job's result (a record, or a chain's ``[(cid, record), ...]``) to ``finish``."""
+    if isinstance(result, list):
+        for cid, rec in result:
+            finish(cid, rec)
+    else:
+        finish(result["case_id"], result)
+
+
+def _run_serial(jobs, finish):
+    for fn, args, _ in jobs:
+        _deliver(fn(*args), finish)
+
+
+def _run_pool(jobs, finish, workers: int):
     ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context(),
                                 initializer=_watch_parent, initargs=(os.getpid(),))
     try:
-        futs = {ex.submit(_solve_case, case, cid): cid for cid, case in todo}
+        futs = [ex.submit(fn, *args) for fn, args, _ in jobs]
         for fut in cf.as_completed(futs):
-            finish(futs[fut], fut.result())
+            _deliver(fut.result(), finish)
     except BaseException as err:
         procs = list((getattr(ex, "_processes", None) or {}).values())
         ex.shutdown(wait=False, cancel_futures=True)
@@ -328,29 +379,27 @@ def _run_pool(todo, finish, workers: int):
     ex.shutdown(wait=True)
 
 
-def _run_dask(client, todo, finish):
+def _run_dask(client, jobs, finish):
     try:
         from distributed import as_completed
     except ImportError as err:  # pragma: no cover - depends on the optional extra
         raise ImportError("sweep(client=...) needs dask.distributed; install the 'dask' extra "
                           "(pip install 'granular-fluidity[dask]')") from err
     tag = uuid.uuid4().hex[:8]
-    futs = {}
-    for cid, case in todo:
-        fut = client.submit(_solve_case, case, cid, key=f"granular-fluidity-{cid}-{tag}")
-        futs[fut.key] = (fut, cid)
+    futs = [client.submit(fn, *args, key=f"granular-fluidity-{label}-{tag}")
+            for fn, args, label in jobs]
     try:
-        for fut in as_completed([f for f, _ in futs.values()]):
-            finish(futs[fut.key][1], fut.result())
+        for fut in as_completed(futs):
+            _deliver(fut.result(), finish)
     except BaseException:
-        client.cancel([f for f, _ in futs.values()])
+        client.cancel(futs)
         raise
 
 
 # ------------------------------------------------------------------------- sweep
 def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int | None = None,
           client=None, progress: Callable[[int, int, dict], object] | None = None,
-          solve_kwargs: Mapping | None = None) -> list[dict]:
+          solve_kwargs: Mapping | None = None, warm_start: bool = False) -> list[dict]:
     """Solve every case with :func:`~granular_fluidity.solve_split_bottom`, one JSON file each.
 
     Parameters
@@ -378,13 +427,25 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
     solve_kwargs : dict, optional
         Keyword arguments common to all cases; a case's own keys take precedence. They are
         part of each case (and of its id).
+    warm_start : bool
+        Start each case from an already solved neighbour (default False: every case cold).
+        The cases to solve that differ only in ``H`` form a chain, solved in order of
+        increasing ``H`` by one worker, each case from the previous one's converged solution
+        (:func:`~granular_fluidity.api.neighbour_start`); the first case of a chain, and a case
+        after a failed one, start cold. Chains depend only on the cases (never on which worker
+        finishes first), so a serial and a parallel sweep give identical records; each
+        record's ``start_from`` is the id of the case it started from (None: cold). The answer
+        is a cold start's to the Newton tolerance. A case found on disk is not solved again,
+        so on a resumed sweep the next case of its chain starts cold. A chain's records are
+        written when the whole chain is done, and a chain is the unit of parallel work.
 
     Returns
     -------
     list of dict
         One record per case, in the order of ``cases``: ``case_id``, ``Solution.to_dict()``
         (``converged``, ``message``, ``iterations``, ``R_c_m``, ``W_m``, ...), ``case`` (the
-        normalized inputs), ``warnings`` and ``granular_fluidity_version``. Non-finite numbers
+        normalized inputs), ``warnings``, ``start_from`` (see ``warm_start``) and
+        ``granular_fluidity_version``. Non-finite numbers
         are stored as None. A solve that raises ``SolverError`` gives ``converged`` False,
         its message, ``"error": "SolverError"`` and ``R_c_m = W_m = None``; other exceptions
         propagate (the cases already finished stay on disk).
@@ -396,6 +457,7 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
         raise TypeError(f"solve_kwargs must be a dict, got {type(solve_kwargs).__name__}")
     if workers is not None:
         workers = check_int("workers", workers, 1)
+    warm_start = check_bool("warm_start", warm_start)
     if progress is not None and not callable(progress):
         raise TypeError(f"progress must be callable, got {type(progress).__name__}")
     if client is not None and not callable(getattr(client, "submit", None)):
@@ -432,14 +494,15 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
             finish(cid, rec, write=False)
 
     if todo:
-        nproc = min(workers or os.cpu_count() or 1, len(todo))
+        jobs = _jobs(todo, warm_start)
+        nproc = min(workers or os.cpu_count() or 1, len(jobs))
         with _sigterm_as_exit():
             if client is not None:
-                _run_dask(client, todo, finish)
+                _run_dask(client, jobs, finish)
             elif nproc == 1:
-                _run_serial(todo, finish)
+                _run_serial(jobs, finish)
             else:
-                _run_pool(todo, finish, nproc)
+                _run_pool(jobs, finish, nproc)
     return [records[cid] for cid in ids]
 
 

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import warnings
 
+import numpy as np
+
 from ._validate import InputError, check_choice, check_instance, check_positive
 from .discretize import Guards, discretize_annular
 from .geometry import AnnularCell, split_bottom_cell
@@ -14,7 +16,8 @@ from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
 
 __all__ = ["solve_cell", "solve_split_bottom", "split_bottom_args", "check_cell_args",
-           "ShallowLayerWarning", "MAX_NODES"]
+           "ShallowLayerWarning", "MAX_NODES",
+           "neighbour_start"]
 
 
 class ShallowLayerWarning(UserWarning):
@@ -58,9 +61,43 @@ def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
     return d, h, guards, options, G
 
 
+def neighbour_start(start: Solution, cell: AnnularCell):
+    """A warm start for ``cell`` from the converged solution ``start`` of a neighbouring cell.
+
+    Returns ``start_at(disc) -> (u, s)``, the start's fields at ``disc``'s nodes: r is mapped
+    piecewise linearly between the two cells' breakpoints (walls and splits), z by the ratio
+    of the fill heights, u (omega normalized by Omega) is kept and ln g shifted by
+    ``ln(Omega / Omega_start)`` (in slow flow g scales with the shear rate). It changes the
+    start of the nonlinear solve, not its answer.
+
+    Raises ``ValueError`` if ``start`` is not a converged solution of an annular cell with the
+    same number of breakpoints (e.g. a split-bottom cell for a split-bottom cell)."""
+    from .mesh import transfer
+
+    check_instance("start", start, Solution)
+    old = start.cell
+    if old is None or len(old.breakpoints) != len(cell.breakpoints):
+        raise ValueError("start must be the Solution of an annular cell with the same walls "
+                         f"and splits ({len(cell.breakpoints)} breakpoints in r)")
+    if not start.converged:
+        raise ValueError("start must be a converged Solution (converged=False)")
+    rb_new, rb_old = np.asarray(cell.breakpoints), np.asarray(old.breakpoints)
+    mesh, u_old, s_old = start.mesh, start.u, start.s
+    shift = float(np.log(cell.Omega / old.Omega))
+    scale = old.H / cell.H
+
+    def start_at(disc):
+        X = disc.basis.doflocs
+        pts = np.vstack([np.interp(X[0], rb_new, rb_old), X[1] * scale])
+        return transfer(mesh, u_old, pts), transfer(mesh, s_old, pts) + shift
+
+    return start_at
+
+
 def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
                form: str = "pnas2013", h: float | None = None, guards: Guards | None = None,
-               options: SolverOptions | None = None, G: float = GRAVITY) -> Solution:
+               options: SolverOptions | None = None, G: float = GRAVITY,
+               start: Solution | None = None) -> Solution:
     """Steady flow in an arbitrary :class:`~granular_fluidity.geometry.AnnularCell`.
 
     Parameters
@@ -82,6 +119,12 @@ def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
         Tolerances and iteration limits of the nonlinear solver.
     G : float
         Gravitational acceleration in m/s^2 (default 9.81), > 0 (the pressure is hydrostatic).
+    start : Solution, optional
+        A warm start: the converged solution of a neighbouring cell (same walls and splits,
+        e.g. another fill height), mapped onto this cell by :func:`neighbour_start`. It
+        replaces the Picard start of the coarsest level (which is solved again from Picard if
+        that fails); the answer is the same as a cold start's to the Newton tolerance.
+        ``params["start_H_m"]`` records the start's fill height (None for a cold start).
 
     Raises
     ------
@@ -98,10 +141,13 @@ def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
     def build(hk: float):
         return discretize_annular(cell, material, d, h=hk, form=form, guards=guards, G=G)
 
-    disc, result = solve_sequenced(build, h, min(cell.H, cell.Ro - cell.Ri), options)
+    start_at = None if start is None else neighbour_start(start, cell)
+    disc, result = solve_sequenced(build, h, min(cell.H, cell.Ro - cell.Ri), options,
+                                   start=start_at)
     params = {"d_m": d, "h_m": h, "form": form, "H_m": cell.H, "Ri_m": cell.Ri, "Ro_m": cell.Ro,
               "Omega_rad_s": cell.Omega, "surcharge": guards.surcharge,
-              "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps}
+              "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps,
+              "start_H_m": None if start is None else start.cell.H}
     return Solution(disc, result, cell=cell, params=params)
 
 
@@ -111,7 +157,8 @@ def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e
                        surcharge: float = Guards.surcharge,
                        fluidity_floor: float = Guards.fluidity_floor,
                        grad_eps: float = Guards.grad_eps,
-                       options: SolverOptions | None = None) -> Solution:
+                       options: SolverOptions | None = None,
+                       start: Solution | None = None) -> Solution:
     """Steady flow in a split-bottom cell (Henann & Kamrin 2013, Figs. 1-3).
 
     The inner wall (``r = Ri``) and the floor ``r < Rs`` are fixed; the outer wall and the floor
@@ -139,6 +186,9 @@ def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e
         The guards, see :class:`~granular_fluidity.discretize.Guards`.
     options : SolverOptions, optional
         Solver tolerances; by default a failed solve raises ``SolverError``.
+    start : Solution, optional
+        Warm start from the converged solution of a neighbouring split-bottom cell (e.g.
+        another ``H``), see :func:`solve_cell`. Same answer, different path.
 
     Returns
     -------
@@ -147,7 +197,8 @@ def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e
     """
     cell, guards = split_bottom_args(H, d, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega, surcharge=surcharge,
                                      fluidity_floor=fluidity_floor, grad_eps=grad_eps)
-    sol = solve_cell(cell, d, material=material, form=form, h=h, guards=guards, options=options)
+    sol = solve_cell(cell, d, material=material, form=form, h=h, guards=guards, options=options,
+                     start=start)
     sol.params["Rs_m"] = Rs  # marks a split-bottom cell: its surface flow is fitted by Eq. 5
     return sol
 
