@@ -45,7 +45,7 @@ import scipy.sparse as sp
 from . import forms
 from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
-from .linear import LINEAR_SOLVERS, LinearCounts, LinearSolverError, make_solver
+from .linear import LINEAR_SOLVERS, AMGReuse, LinearCounts, LinearSolverError, make_solver
 
 __all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
            "solve_sequenced"]
@@ -670,7 +670,8 @@ def _linear_stats(res: NewtonResult) -> dict:
             "continuation": [dict(st) for st in res.continuation]}
 
 
-def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None):
+def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None,
+                    start=None):
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (the finest level without Picard sweeps from that start;
     coarse levels keep them, see ``SolverOptions.picard_sweeps``).
@@ -681,6 +682,11 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     interpolated start, it is repeated from the Picard start. Returns ``(disc, result)`` for
     the finest mesh; ``result.levels`` records each coarse solve (and a failed first fine
     attempt); ``result.wall_time`` and ``result.linear_counts`` include them.
+
+    ``start(disc)``, if given, returns a start ``(u, s)`` at ``disc``'s nodes (a warm start,
+    e.g. a neighbouring cell's solution mapped onto this one). It replaces the Picard start of
+    the first (coarsest) level solved, whose record then has ``"start": "given"``; if that
+    solve fails, the level is solved again from the Picard start (both attempts recorded).
     """
     from dataclasses import replace
 
@@ -689,30 +695,53 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     prev = None
     levels = []
     total = LinearCounts()
+
+    def level_record(disc_k, res_k, hk, **extra):
+        return {"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
+                "iterations": res_k.iterations, "wall_time": res_k.wall_time,
+                **_linear_stats(res_k), **extra}
+
+    def given_start(disc_k, hk):
+        """The first level solved from ``start``; None if there is none or it failed."""
+        nonlocal start
+        if start is None:
+            return None
+        x0, start = start(disc_k), None
+        res_k = _attempt(disc_k, replace(opt, picard_sweeps=0), x0, quiet=True)
+        total.add(res_k.linear_counts)
+        if res_k.converged:
+            return res_k
+        levels.append(level_record(disc_k, res_k, hk, start="given", message=res_k.message))
+        return None
+
     for k in range(opt.coarse_levels, 0, -1):
         hk = h * 2 ** k
         if min_extent / hk < 4:
             continue
         disc_k = build(hk)
-        res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
-        levels.append({"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
-                       "iterations": res_k.iterations, "wall_time": res_k.wall_time,
-                       **_linear_stats(res_k)})
-        total.add(res_k.linear_counts)
+        res_k = given_start(disc_k, hk)
+        extra = {"start": "given"} if res_k is not None else {}
+        if res_k is None:
+            res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
+            total.add(res_k.linear_counts)
+        levels.append(level_record(disc_k, res_k, hk, **extra))
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
+    res = given_start(disc, h)
+    if res is not None:
+        res.linear_counts = total
+        res.levels = levels
+        res.wall_time = time.perf_counter() - t0
+        return disc, res
     x0 = _start_from(prev, disc)
     prev = disc_k = res_k = None  # the coarse operators are not needed any more: free them
-    res = None
     if x0 is not None:
         # a start from the coarse solution can be worse than none (seen in deep cells)
         res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
         total.add(res.linear_counts)
         if not res.converged:
-            levels.append({"h": h, "nodes": int(disc.N), "converged": False,
-                           "iterations": res.iterations, "wall_time": res.wall_time,
-                           **_linear_stats(res),
-                           "start": "coarse solution", "message": res.message})
+            levels.append(level_record(disc, res, h, start="coarse solution",
+                                       message=res.message))
             res = None
     if res is None:
         try:
