@@ -397,7 +397,8 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
                             grad_eps: float = Guards.grad_eps,
                             options: SolverOptions | None = None,
                             on_failure: str = "raise",
-                            keep_solutions: bool = False) -> list[DeepSplitBottomPoint]:
+                            keep_solutions: bool = False,
+                            warm_start: bool = False) -> list[DeepSplitBottomPoint]:
     """Deep split-bottom cells without inner wall (``Ri = 0``): omega_p against ``H / Rs``.
 
     Parameters
@@ -427,6 +428,11 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
         with ``converged=False``, ``omega_p=nan``, the message and the iteration history.
     keep_solutions : bool
         Keep each :class:`Solution` on its point (memory heavy at fine meshes).
+    warm_start : bool
+        Start each height from the previous height's converged solution, in the order of
+        ``H_values`` (default False: each cold); see ``start`` of
+        :func:`~granular_fluidity.api.solve_split_bottom`. Same answers to the Newton
+        tolerance. A height after a failed one starts cold.
 
     Returns
     -------
@@ -443,15 +449,18 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
         raise InputError("H_values must hold at least one height (m), got an empty sequence")
     h = resolve_h(h, d)
     opt = resolve_options(options)
+    warm_start = check_bool("warm_start", warm_start)
     out = []
+    prev = None
     for H in Hs:
         t0 = time.perf_counter()
         try:
             sol = solve_split_bottom(H, d, Ri=0.0, Rs=Rs, Ro=Ro, Omega=Omega, material=material,
                                      form=form, h=h, surcharge=surcharge,
                                      fluidity_floor=fluidity_floor, grad_eps=grad_eps,
-                                     options=opt)
+                                     options=opt, start=prev)
         except SolverError as err:
+            prev = None
             if on_failure == "raise":
                 raise
             out.append(DeepSplitBottomPoint(Rs=Rs, H=H, H_over_Rs=H / Rs, omega_p=float("nan"),
@@ -466,6 +475,7 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
                                         torque_rotating=sol.torque("rotating"),
                                         message=sol.message, h=h, history=sol.history,
                                         solution=sol if keep_solutions else None))
+        prev = sol if warm_start and sol.converged else None
     return out
 
 

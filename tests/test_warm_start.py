@@ -186,3 +186,20 @@ def test_warm_start_must_be_a_bool(tmp_path):
         sweep(CASES[:1], tmp_path, warm_start="yes")
     with pytest.raises(TypeError, match="start"):  # not a case key
         sweep([{**CASES[0], "start": None}], tmp_path)
+
+
+def test_deep_sweep_warm_equals_cold():
+    """The deep sweep (R_i = 0, dynamic2014, coarse h = 2 d): warm and cold give the same
+    omega_p, and the second height of the warm sweep starts from the first."""
+    from granular_fluidity.flows import deep_split_bottom_sweep
+
+    kw = dict(d=1.2e-3, h=2.4e-3, form="dynamic2014", keep_solutions=True)
+    cold = deep_split_bottom_sweep(95e-3, [48e-3, 53e-3], **kw)
+    warm = deep_split_bottom_sweep(95e-3, [48e-3, 53e-3], **kw, warm_start=True)
+    for c, w in zip(cold, warm):
+        assert c.converged and w.converged
+        assert w.omega_p == pytest.approx(c.omega_p, rel=1e-6, abs=1e-9)
+    assert [p.solution.params["start_H_m"] for p in warm] == [None, 48e-3]
+    assert [p.solution.params["start_H_m"] for p in cold] == [None, None]
+    with pytest.raises(TypeError, match="warm_start"):
+        deep_split_bottom_sweep(95e-3, [48e-3], **kw, warm_start=1)
