@@ -16,6 +16,7 @@ Usage::
 
     python benchmarks/bench_w_vs_h.py                 # the paper's 0.25 d, all 25 cases
     python benchmarks/bench_w_vs_h.py --quick --check # CI
+    python benchmarks/bench_w_vs_h.py --warm-start    # each d's cases chained by H
 """
 
 from __future__ import annotations
@@ -49,6 +50,9 @@ def main(argv=None) -> int:
                     help="reuse the per-case records of an earlier (interrupted) run")
     ap.add_argument("--check", action="store_true",
                     help="exit 1 if a case fails to converge or alpha is outside [0.5, 0.8]")
+    ap.add_argument("--warm-start", action="store_true",
+                    help="sweep(warm_start=True): each d's cases in one chain of increasing H, "
+                         "each from the previous one's solution (tag suffix _warm)")
     args = ap.parse_args(argv)
 
     hd = args.h_over_d if args.h_over_d is not None else (1.0 if args.quick else 0.25)
@@ -56,7 +60,8 @@ def main(argv=None) -> int:
         cases = table_cases(QUICK_D_MM, QUICK_H_MM, h_over_d=hd, form=args.form)
     else:
         cases = table_cases(h_over_d=hd, form=args.form)
-    tag = f"w_vs_h_{args.form}_h{hd:g}d" + ("_quick" if args.quick else "")
+    tag = (f"w_vs_h_{args.form}_h{hd:g}d" + ("_quick" if args.quick else "")
+           + ("_warm" if args.warm_start else ""))
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -75,7 +80,8 @@ def main(argv=None) -> int:
     case_dir = out / (tag + "_cases")
     if case_dir.exists() and not args.resume:
         shutil.rmtree(case_dir)
-    records = sweep(cases, case_dir, workers=args.workers, progress=progress)
+    records = sweep(cases, case_dir, workers=args.workers, progress=progress,
+                    warm_start=args.warm_start)
     records.sort(key=lambda r: (r["case"]["d"], r["case"]["H"]))  # back to table order
     wall = time.perf_counter() - t0
     fit = scaling_fit(records)
@@ -86,8 +92,9 @@ def main(argv=None) -> int:
                                               "linear_fallbacks",
                                               "R_c_m", "W_m", "erf_max_misfit", "wall_time_s",
                                               "peak_rss_MiB", "peak_rss_is_per_case",
-                                              "coarse_levels", "message")})
+                                              "coarse_levels", "start_from", "message")})
     summary = {"benchmark": "w_vs_h", "form": args.form, "h_over_d": hd, "quick": args.quick,
+               "warm_start": args.warm_start,
                "cases": len(records), "converged": sum(bool(r.get("converged")) for r in records),
                "sweep_wall_time_s": wall,
                "sum_of_solve_times_s": sum(r.get("wall_time_s") or 0.0 for r in records),
