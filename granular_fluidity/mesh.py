@@ -1,4 +1,4 @@
-"""Structured r-z (and 1-D z) meshes, and meshio export."""
+"""Structured r-z (and 1-D z) meshes, and the transfer of fields between meshes."""
 
 from __future__ import annotations
 
@@ -7,7 +7,7 @@ import math
 import numpy as np
 from skfem import MeshLine, MeshQuad
 
-__all__ = ["axis_nodes", "axis_count", "rz_mesh", "column_mesh"]
+__all__ = ["axis_nodes", "axis_count", "rz_mesh", "column_mesh", "transfer"]
 
 
 def _segments(a: float, b: float, h: float) -> int:
@@ -43,21 +43,65 @@ def column_mesh(depth: float, h: float) -> MeshLine:
     return MeshLine(axis_nodes([0.0, depth], h))
 
 
-def transfer(mesh_from, values: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Interpolate nodal values of a piecewise-(bi)linear field on a tensor-product mesh
-    ``mesh_from`` (a :func:`rz_mesh` or :func:`column_mesh`) to ``points`` (shape (dim, n)).
-    Exact for the Q1/P1 interpolant; used to start a fine solve from a coarse one."""
-    from scipy.interpolate import RegularGridInterpolator
+def _lagrange_element(mesh_from, n: int):
+    """The scalar Lagrange element of ``mesh_from`` with ``n`` degrees of freedom (linear or
+    quadratic), or a ValueError."""
+    from skfem import (ElementLineP1, ElementLineP2, ElementQuad1, ElementQuad2, ElementTriP1,
+                       ElementTriP2, MeshLine1, MeshQuad1, MeshTri1)
 
+    nv, nf, ne = mesh_from.nvertices, mesh_from.nfacets, mesh_from.nelements
+    table = {MeshTri1: ((ElementTriP1, nv), (ElementTriP2, nv + nf)),
+             MeshQuad1: ((ElementQuad1, nv), (ElementQuad2, nv + nf + ne)),
+             MeshLine1: ((ElementLineP1, nv), (ElementLineP2, nv + ne))}
+    for elem, size in table.get(type(mesh_from), ()):
+        if size == n:
+            return elem()
+    raise ValueError(f"transfer: {n} values match no linear or quadratic Lagrange element on "
+                     f"this {type(mesh_from).__name__} ({nv} vertices)")
+
+
+def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) -> np.ndarray:
+    """Interpolate a finite-element field on ``mesh_from`` to ``points`` (shape (dim, n), m).
+
+    ``values`` are the degrees of freedom of ``element`` on ``mesh_from`` (a skfem element;
+    by default the linear or quadratic Lagrange element whose number of degrees of freedom
+    matches ``values``: P1/P2 on triangles and segments, Q1/Q2 on quadrilaterals). Exact for
+    that interpolant, so the transfer of a coarse solution to the nodes of a uniformly refined
+    mesh is the coarse field itself; used to start a fine solve from a coarse one.
+
+    Linear fields on a tensor-product mesh (a :func:`rz_mesh` or :func:`column_mesh`) take a
+    fast path (grid interpolation; points outside the box are clamped to it). Otherwise each
+    point is located in an element (skfem's element finder) and the basis evaluated there;
+    a point outside the mesh is a ValueError.
+    """
+    from skfem import Basis, MeshLine1, MeshQuad1
+
+    values = np.asarray(values, dtype=float)
+    points = np.asarray(points, dtype=float)
     p = mesh_from.p
-    if p.shape[0] == 1:
+    linear = element is None and values.shape[0] == mesh_from.nvertices
+    if linear and p.shape[0] == 1 and isinstance(mesh_from, MeshLine1):
         k = np.argsort(p[0])
         return np.interp(points[0], p[0][k], values[k])
-    xs, ix = np.unique(p[0], return_inverse=True)
-    ys, iy = np.unique(p[1], return_inverse=True)
-    if xs.size * ys.size != p.shape[1]:
-        raise ValueError("transfer needs a tensor-product mesh")
-    grid = np.empty((xs.size, ys.size))
-    grid[ix, iy] = values
-    f = RegularGridInterpolator((xs, ys), grid, method="linear", bounds_error=False, fill_value=None)
-    return f(np.column_stack([np.clip(points[0], xs[0], xs[-1]), np.clip(points[1], ys[0], ys[-1])]))
+    if linear and type(mesh_from) is MeshQuad1:
+        from scipy.interpolate import RegularGridInterpolator
+
+        xs, ix = np.unique(p[0], return_inverse=True)
+        ys, iy = np.unique(p[1], return_inverse=True)
+        if xs.size * ys.size == p.shape[1] and mesh_from.nelements == (xs.size - 1) * (ys.size - 1):
+            grid = np.empty((xs.size, ys.size))
+            grid[ix, iy] = values
+            f = RegularGridInterpolator((xs, ys), grid, method="linear", bounds_error=False,
+                                        fill_value=None)
+            return f(np.column_stack([np.clip(points[0], xs[0], xs[-1]),
+                                      np.clip(points[1], ys[0], ys[-1])]))
+    elem = _lagrange_element(mesh_from, values.shape[0]) if element is None else element
+    basis = Basis(mesh_from, elem)
+    if basis.N != values.shape[0]:
+        raise ValueError(f"transfer: {values.shape[0]} values for an element with {basis.N} "
+                         "degrees of freedom")
+    try:
+        probe = basis.probes(points)
+    except ValueError as err:
+        raise ValueError(f"transfer: a point is outside the mesh ({err})") from err
+    return probe @ values

@@ -70,7 +70,8 @@ def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
 
 
 class Solution:
-    """Steady flow in an annular cell (``cell`` set) or a planar column.
+    """Steady flow in an annular cell (``cell`` set), a mesh cell (``mesh_cell`` set, a
+    :class:`~granular_fluidity.mesh_cell.MeshCell`) or a planar column.
 
     Nodal fields (numpy arrays over the mesh nodes ``r``, ``z``, SI units):
     ``omega`` (normalized revolution rate, or v/V in a column), ``v_theta`` (m/s), ``g``
@@ -83,9 +84,12 @@ class Solution:
     """
 
     def __init__(self, disc: Discretization, result: NewtonResult, *, cell: AnnularCell | None = None,
-                 params: dict | None = None):
+                 params: dict | None = None, mesh_cell=None):
         self.disc = disc
         self.cell = cell
+        # a granular_fluidity.mesh_cell.MeshCell (duck-typed here: that module imports this
+        # one); its kind says how reactions become torques (axisymmetric) or forces (planar)
+        self.mesh_cell = mesh_cell
         self.params = dict(params or {})
         self.result = result
         self.u = result.u
@@ -129,18 +133,30 @@ class Solution:
     @property
     def v_theta(self) -> np.ndarray:
         """Azimuthal velocity in m/s (annular cells only)."""
-        if self.cell is None:
-            raise AttributeError("v_theta is defined for annular cells; use omega * V in a column")
-        return self.cell.Omega * self.r * self.u
+        if self.cell is not None:
+            return self.cell.Omega * self.r * self.u
+        if self.mesh_cell is not None and self.mesh_cell.kind == "axisymmetric":
+            return self.mesh_cell.rate * self.r * self.u
+        raise AttributeError("v_theta is defined for axisymmetric cells; use omega * V in a "
+                             "planar cell or column")
 
     def _project(self) -> None:
         disc = self.disc
         q = forms.quad_state(disc, self.u, self.s)
         asmb = disc.assembly  # weighted L2 projection with a lumped mass, int w_f val phi_i
         mass = asmb.value_load(disc.w_f)
+        if np.all(mass > 0):
+            def proj(val):
+                return asmb.value_load(disc.w_f * val) / mass
+        else:
+            # quadratic triangles: the vertex functions integrate to zero, no lumped mass;
+            # the consistent w_f-weighted L2 projection instead
+            from scipy.sparse.linalg import factorized
 
-        def proj(val):
-            return asmb.value_load(disc.w_f * val) / mass
+            solve = factorized(asmb.matrix([(disc.w_f, 0, 0)]).tocsc())
+
+            def proj(val):
+                return solve(asmb.value_load(disc.w_f * val))
 
         self.mu = proj(q.mu)
         self.gamma_dot = proj(q.gamma_dot)
@@ -154,7 +170,19 @@ class Solution:
 
     # ---------------------------------------------------------------- surface flow
     def surface_profile(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(r, omega)`` along the free surface ``z = H``, sorted by r (m, dimensionless)."""
+        """``(r, omega)`` along the free surface ``z = H``, sorted by r (m, dimensionless); in a
+        mesh cell, the degrees of freedom on its free-surface tags, sorted by x."""
+        if self.mesh_cell is not None:
+            mc = self.mesh_cell
+            tags = mc.tags_of("free_surface")
+            if not tags:
+                raise ValueError("surface_profile: this mesh cell has no 'free_surface' tag")
+            basis = self.disc.basis
+            facets = np.concatenate([basis.mesh.boundaries[t] for t in tags])
+            top = np.unique(basis.get_dofs(facets).all())
+            r, om = self.r[top], self.u[top]
+            k = np.argsort(r, kind="stable")
+            return r[k], om[k]
         self._need_cell("surface_profile")
         top = np.abs(self.z - self.cell.H) <= 1e-9 * self.cell.H
         r, om = self.r[top], self.u[top]
@@ -188,12 +216,16 @@ class Solution:
         return self._reactions.copy()
 
     def boundary_torques(self) -> dict[str, float]:
-        """Torque (N m) that each rough boundary (``"inner"``, ``"outer"``, ``"floor[k]"``)
-        exerts on the material, from the nodal reactions (MODEL.md §2). A node shared by two
-        boundaries (a corner, the split node) counts half in each."""
-        self._need_cell("boundary_torques")
+        """Torque (N m) that each rough boundary (``"inner"``, ``"outer"``, ``"floor[k]"``, or
+        the rough tags of a mesh cell) exerts on the material, from the nodal reactions
+        (MODEL.md §2). A node shared by two boundaries (a corner, the split node) counts half
+        in each. In a planar mesh cell: the force per unit length along the flow (N/m)."""
+        if self.mesh_cell is None:
+            self._need_cell("boundary_torques")
+        planar = self.mesh_cell is not None and self.mesh_cell.kind == "planar"
+        factor = 1.0 if planar else 2.0 * math.pi
         R = self.reactions()
-        return {name: float(2.0 * math.pi * np.sum(w * R[nodes]))
+        return {name: float(factor * np.sum(w * R[nodes]))
                 for name, (nodes, w, _) in self.disc.boundaries.items()}
 
     def torque(self, which: str = "rotating") -> float:
@@ -234,6 +266,9 @@ class Solution:
                "continuation": [dict(st) for st in self.result.continuation],
                "coarse_levels": list(getattr(self.result, "levels", []))}
         out.update({k: v for k, v in self.params.items()})
+        if self.mesh_cell is not None:
+            unit = "N_per_m" if self.mesh_cell.kind == "planar" else "Nm"
+            out.update({f"boundary_{k}_{unit}": v for k, v in self.boundary_torques().items()})
         if self.cell is not None:
             out.update({"torque_rotating_Nm": self.torque("rotating"),
                         "torque_fixed_Nm": self.torque("fixed")})

@@ -700,7 +700,7 @@ def test_transfer_is_exact_for_the_interpolated_space():
     """transfer interpolates the piecewise-(bi)linear field of a tensor mesh: on a column
     (P1) it reproduces any linear function, on an r-z mesh (Q1) any bilinear one, to
     round-off; points outside are clamped to the mesh. A mesh that is not a tensor product
-    is refused."""
+    takes the general path."""
     col = column_mesh(0.01, 0.003)
     z = col.p[0]
     pts = np.array([[0.0, 0.0012, 0.0055, 0.01, 0.02]])
@@ -716,6 +716,10 @@ def test_transfer_is_exact_for_the_interpolated_space():
     np.testing.assert_allclose(transfer(m, f(r, zz), q), f(q[0], q[1]), rtol=1e-13)
     from skfem import MeshTri
 
-    tri = MeshTri.init_symmetric()          # has a centre node: not a tensor product
-    with pytest.raises(ValueError, match="transfer needs a tensor-product mesh"):
-        transfer(tri, np.zeros(tri.p.shape[1]), q)
+    # a mesh that is not a tensor product takes the general path (element finder): exact for
+    # its P1 interpolant; a point outside it is refused
+    tri = MeshTri.init_symmetric().scaled(0.01)
+    np.testing.assert_allclose(transfer(tri, 1.0 + 2.0 * tri.p[0] + 3.0 * tri.p[1], q),
+                               1.0 + 2.0 * q[0] + 3.0 * q[1], rtol=1e-13)
+    with pytest.raises(ValueError, match="outside the mesh"):
+        transfer(tri, np.zeros(tri.p.shape[1]), np.array([[0.02], [0.005]]))
