@@ -15,12 +15,39 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from ._validate import check_positive, check_range
+from ._validate import check_range, range_text
 
-__all__ = ["Material", "GLASS_BEADS", "GRAVITY"]
+__all__ = ["Material", "GLASS_BEADS", "GRAVITY", "FIELD_RANGES", "check_field", "field_range_text"]
 
 #: Gravitational acceleration used by the paper, m/s^2.
 GRAVITY: float = 9.81
+
+#: The allowed range of each :class:`Material` field, ``name: (lo, hi, lo_open, hi_open,
+#: unit)`` (None = unbounded). The single statement of the ranges: the dataclass checks its
+#: fields with it, and the command line its material flags.
+FIELD_RANGES: dict[str, tuple[float | None, float | None, bool, bool, str]] = {
+    "mu_s": (0.0, 10.0, True, True, ""),
+    "b": (0.0, None, True, False, ""),
+    "A": (0.0, None, True, False, ""),
+    "rho_s": (0.0, None, True, False, "kg/m^3"),
+    "phi": (0.0, 1.0, True, False, ""),
+    "d": (0.0, None, True, False, "m"),
+}
+
+
+def check_field(name: str, value: object) -> float:
+    """Return ``value`` as a float after checking it against the range of the
+    :class:`Material` field ``name`` (:data:`FIELD_RANGES`); raises
+    :class:`~granular_fluidity.InputError` (``TypeError`` for a non-number) naming the field
+    and the allowed range."""
+    lo, hi, lo_open, hi_open, unit = FIELD_RANGES[name]
+    return check_range(name, value, lo, hi, lo_open=lo_open, hi_open=hi_open, unit=unit)
+
+
+def field_range_text(name: str) -> str:
+    """The allowed range of the :class:`Material` field ``name`` as text, e.g. ``(0, 10)``."""
+    lo, hi, lo_open, hi_open, unit = FIELD_RANGES[name]
+    return range_text(lo, hi, lo_open=lo_open, hi_open=hi_open, unit=unit)
 
 
 @dataclass(frozen=True)
@@ -51,17 +78,14 @@ class Material:
     d: float | None = None
 
     def __post_init__(self) -> None:
-        check_range("mu_s", self.mu_s, 0.0, 10.0, lo_open=True, hi_open=True)
-        check_positive("b", self.b)
-        check_positive("A", self.A)
-        check_positive("rho_s", self.rho_s)
-        check_range("phi", self.phi, 0.0, 1.0, lo_open=True)
+        for name in ("mu_s", "b", "A", "rho_s", "phi"):
+            check_field(name, getattr(self, name))
         if self.d is not None:
-            check_positive("d", self.d)
+            check_field("d", self.d)
 
     def with_grain_size(self, d: float) -> "Material":
         """Return a copy of this material with grain diameter ``d`` (m)."""
-        return replace(self, d=check_positive("d", d))
+        return replace(self, d=check_field("d", d))
 
     def bulk_weight(self, G: float = GRAVITY) -> float:
         """Weight per unit volume ``phi * rho_s * G`` in Pa/m."""

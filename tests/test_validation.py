@@ -166,3 +166,61 @@ def test_solver_warning_classes():
     assert issubclass(NonConvergenceWarning, Warning)
     assert issubclass(ShallowLayerWarning, Warning)
     assert issubclass(granular_fluidity.SolverError, Exception)
+
+
+# ---------------------------------------------------------------- InputError
+def test_input_error_is_a_value_error_and_exported():
+    assert issubclass(granular_fluidity.InputError, ValueError)
+    assert "InputError" in granular_fluidity.__all__
+    from granular_fluidity._validate import InputError
+    assert InputError is granular_fluidity.InputError
+
+
+@pytest.mark.parametrize("call", [
+    lambda: _call(d=-1.2e-3),                                    # _validate.check_range
+    lambda: _call(H=math.nan),                                   # check_real: not finite
+    lambda: _call(form="pnas"),                                  # check_choice
+    lambda: _call(Rs=110e-3),                                    # geometry: Ri < Rs < Ro
+    lambda: _call(h=1e-7),                                       # api: too many nodes
+    lambda: SolverOptions(max_iter=0),                           # check_int
+    lambda: dataclasses.replace(GLASS_BEADS, phi=1.5),           # Material
+    lambda: GLASS_BEADS.with_grain_size(0.0),
+    lambda: Guards(surcharge=-1.0),
+    lambda: granular_fluidity.AnnularCell(Ri=0.05, Ro=0.04, H=0.01),
+    lambda: granular_fluidity.solve_linear_shear(G=0.0),         # flows: p_top needed
+    lambda: granular_fluidity.solve_linear_shear(h=0.02),        # flows: h > depth
+    lambda: granular_fluidity.deep_split_bottom_sweep(0.11, [0.05], 1.2e-3),  # Rs > Ro
+    lambda: granular_fluidity.deep_split_bottom_sweep(0.065, [], 1.2e-3),
+], ids=["d", "H-nan", "form", "radii", "max-nodes", "max_iter", "phi", "with_grain_size",
+        "guards", "cell", "linear-p_top", "linear-h", "deep-Rs", "deep-empty"])
+def test_bad_input_raises_input_error(call):
+    """Every check of the user's input raises InputError (so pytest.raises(ValueError) and
+    `except ValueError` still catch it)."""
+    with pytest.raises(granular_fluidity.InputError):
+        call()
+
+
+def test_a_non_number_stays_a_type_error():
+    with pytest.raises(TypeError) as info:
+        _call(d="1.2e-3")
+    assert not isinstance(info.value, ValueError)
+
+
+def test_material_ranges_are_stated_once():
+    """The dataclass and the command line read the same table: each field's edge values are
+    accepted or refused as FIELD_RANGES says."""
+    from granular_fluidity.materials import FIELD_RANGES, check_field
+
+    assert set(FIELD_RANGES) == {f.name for f in dataclasses.fields(Material)}
+    for name, (lo, hi, lo_open, hi_open, _) in FIELD_RANGES.items():
+        for edge, is_open in ((lo, lo_open), (hi, hi_open)):
+            if edge is None:
+                continue
+            if is_open:
+                with pytest.raises(granular_fluidity.InputError, match=rf"^{name} must be in"):
+                    check_field(name, edge)
+                with pytest.raises(granular_fluidity.InputError, match=rf"^{name} must be in"):
+                    dataclasses.replace(GLASS_BEADS, **{name: edge})
+            else:
+                assert check_field(name, edge) == edge
+                assert getattr(dataclasses.replace(GLASS_BEADS, **{name: edge}), name) == edge
