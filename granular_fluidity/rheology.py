@@ -175,3 +175,67 @@ def source_over_g_magnitude(form: str, g, mu, P, mat: Material, d: float,
     if form == "dynamic2014":
         return x + mat.b / _rate(P, mat, d) * mu * g
     raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+
+
+# ------------------------------------------------------------------ parameter derivatives
+#: The arguments :func:`source_over_g_parameter_derivatives` differentiates with respect to:
+#: the material parameters that enter the pointwise source (A enters only the diffusion term),
+#: the grain diameter, and the pressure.
+SOURCE_PARAMETERS: tuple[str, ...] = ("mu_s", "b", "rho_s", "d", "P")
+
+
+def g_loc_parameter_derivatives(mu, P, mat: Material, d: float) -> dict:
+    """Partial derivatives of :func:`g_loc` with respect to ``mu_s``, ``b``, ``rho_s``, ``d``
+    and ``P``, each at fixed mu and the other arguments.
+
+    With ``g_loc = sqrt(P/(rho_s d^2)) (mu - mu_s)/(b mu)`` above mu_s (0 below):
+    ``d/d mu_s = -sqrt(P/(rho_s d^2)) / (b mu)``, ``d/db = -g_loc/b``,
+    ``d/d rho_s = -g_loc/(2 rho_s)``, ``d/dd = -g_loc/d``, ``d/dP = g_loc/(2 P)`` (all 0 at
+    or below mu_s; ``d/dP`` is 0 where P <= 0). Units: 1/s, 1/s, m^3/(kg s), 1/(m s),
+    1/(Pa s). Returns a dict keyed by :data:`SOURCE_PARAMETERS`.
+    """
+    mu = np.asarray(mu, dtype=float)
+    P = np.asarray(P, dtype=float)
+    gl = g_loc(mu, P, mat, d)
+    above = mu > mat.mu_s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dmu_s = np.where(above, -_rate(P, mat, d) / (mat.b * mu), 0.0)
+        dP = np.where(above & (P > 0.0), gl / (2.0 * np.where(P > 0.0, P, 1.0)), 0.0)
+    return {"mu_s": dmu_s, "b": -gl / mat.b, "rho_s": -gl / (2.0 * mat.rho_s), "d": -gl / d,
+            "P": dP}
+
+
+def source_over_g_parameter_derivatives(form: str, g, mu, P, mat: Material, d: float) -> dict:
+    """Partial derivatives of the exact divided source ``f = F/g`` (:func:`source_over_g` with
+    ``ratio_cap=None``) with respect to ``mu_s``, ``b``, ``rho_s``, ``d`` and ``P``, each at
+    fixed g, mu and the other arguments (used for the sensitivities of a converged solution,
+    :mod:`granular_fluidity.sensitivity`).
+
+    pnas2013, ``f = |mu - mu_s| (1 - g_loc/g)``:
+    ``df/dmu_s = -sign(mu - mu_s) (1 - g_loc/g) - |mu - mu_s| (dg_loc/dmu_s) / g`` and, for
+    the others, ``-|mu - mu_s| (dg_loc/dp) / g`` (:func:`g_loc_parameter_derivatives`).
+    dynamic2014, ``f = (mu_s - mu) + k mu g`` with ``k = b sqrt(rho_s d^2 / P)``:
+    ``df/dmu_s = 1``, ``df/db = k mu g / b``, ``df/drho_s = k mu g / (2 rho_s)``,
+    ``df/dd = k mu g / d``, ``df/dP = -k mu g / (2 P)``.
+    A does not enter f. Units: 1, 1, m^3/kg, 1/m, 1/Pa. Returns a dict keyed by
+    :data:`SOURCE_PARAMETERS`.
+    """
+    g = np.asarray(g, dtype=float)
+    mu = np.asarray(mu, dtype=float)
+    P = np.asarray(P, dtype=float)
+    x = mu - mat.mu_s
+    if form == "pnas2013":
+        gl = g_loc(mu, P, mat, d)
+        dgl = g_loc_parameter_derivatives(mu, P, mat, d)
+        out = {name: -np.abs(x) * dgl[name] / g for name in SOURCE_PARAMETERS}
+        out["mu_s"] = out["mu_s"] - np.sign(x) * (1.0 - gl / g)
+        return out
+    if form == "dynamic2014":
+        kmg = mat.b / _rate(P, mat, d) * mu * g
+        return {"mu_s": np.ones_like(kmg), "b": kmg / mat.b, "rho_s": kmg / (2.0 * mat.rho_s),
+                "d": kmg / d, "P": -kmg / (2.0 * P)}
+    raise ValueError(f"form must be one of {FORMS}, got {form!r}")
+
+
+__all__ += ["SOURCE_PARAMETERS", "g_loc_parameter_derivatives",
+            "source_over_g_parameter_derivatives"]
