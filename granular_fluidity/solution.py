@@ -346,3 +346,12 @@ class Solution:
 
     def __repr__(self) -> str:
         return f"<Solution {self.disc.form} N={self.disc.N} converged={self.converged}>"
+
+    def sensitivity(self, outputs, params=("A",), *, method: str = "auto"):
+        """Derivatives of ``outputs`` (e.g. ``["R_c", "W"]``) with respect to the material
+        parameters ``params`` (e.g. ``("A", "mu_s")``) by the adjoint method; see
+        :func:`granular_fluidity.sensitivity.sensitivity` (imported on call: that module
+        imports this one)."""
+        from .sensitivity import sensitivity
+
+        return sensitivity(self, outputs, params, method=method)
