@@ -9,27 +9,52 @@ Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its u
 * ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2)
 
 Lengths on the command line are in millimetres (the help says so); everything inside the
-package is SI. Each subcommand writes to ``--out DIR`` a JSON summary (units in the key
-names), a PNG and the fields as .vtu (``sweep``: the records JSON, the W-H PNG and one JSON
-per case under ``DIR/cases``).
+package is SI. Every subcommand takes the material as flags, one per
+:class:`~granular_fluidity.Material` field (``--mu-s``, ``--b``, ``--A``, ``--rho-s``,
+``--phi``; the field ``d`` is the ``--d`` flag), defaulting to
+:data:`~granular_fluidity.GLASS_BEADS` and checked against the ranges the dataclass checks
+(:data:`~granular_fluidity.materials.FIELD_RANGES`). Each subcommand writes to ``--out DIR``
+a JSON summary (units in the key names, the material used under ``"material"``), a PNG and
+the fields as .vtu (``sweep``: the records JSON, the W-H PNG and one JSON per case under
+``DIR/cases``, each case's material in its ``"case"``). ``sweep`` shows a progress bar (tqdm:
+rate and time left) on stderr when stderr is a terminal, and prints one line per case either
+way.
 
-Exit status: 0 on success, 1 when a solve does not converge, 2 for a user error (a bad flag
-value), with a one-line message on stderr.
+Exit status, with a one-line message on stderr unless said otherwise:
+
+* 0 on success;
+* 1 when a solve does not converge;
+* 2 for the user's mistake: a bad flag value (argparse) or an
+  :class:`~granular_fluidity.InputError` from the package's validation;
+* 70 (``EX_SOFTWARE``) for any other exception: a bug in the package, shown with its
+  traceback and a request to report it;
+* 130 when interrupted (Ctrl-C).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
 import time
+import traceback
 import warnings
 from pathlib import Path
 
-__all__ = ["main", "build_parser"]
+from ._validate import InputError
+from .materials import GLASS_BEADS, Material, check_field, field_range_text
+
+__all__ = ["main", "build_parser", "EXIT_BUG", "ISSUES_URL"]
 
 _PROG = "granular-fluidity"
+
+#: Exit status of an unexpected exception, a bug in the package (sysexits.h EX_SOFTWARE).
+EXIT_BUG = 70
+
+#: Where to report a bug (placeholder: the project's issue tracker once it is public).
+ISSUES_URL = "https://github.com/OWNER/granular-fluidity/issues"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -37,8 +62,9 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
 
 
-class _UserError(Exception):
-    """A bad combination of flag values found after parsing (exit status 2)."""
+class _UserError(InputError):
+    """A bad combination of flag values found after parsing (exit status 2); its message is
+    in the command line's units."""
 
 
 # ------------------------------------------------------------------------------ flag types
@@ -74,6 +100,43 @@ def _count(text: str) -> int:
 _POS_MM = _number("mm")
 _NONNEG_MM = _number("mm", lo_open=False)
 
+#: Help text of each material flag (the range and the default come from materials.py).
+_MATERIAL_HELP = {"mu_s": "static friction coefficient mu_s",
+                  "b": "slope b of the local rheology (Eq. 1)",
+                  "A": "nonlocal amplitude A (Eq. 4), the model's fitted parameter",
+                  "rho_s": "grain density rho_s",
+                  "phi": "packing fraction phi (bulk density phi rho_s)"}
+
+#: Material fields that have their own flag: all but ``d``, which is the ``--d`` flag (mm).
+_MATERIAL_FLAGS = tuple(f.name for f in dataclasses.fields(Material) if f.name != "d")
+
+
+def _material_value(name: str):
+    """An argparse type: a number checked as the Material field ``name`` is checked."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
+        try:
+            return check_field(name, v)
+        except InputError as err:
+            raise argparse.ArgumentTypeError(str(err)) from None
+    parse.__name__ = name
+    return parse
+
+
+def _material_flags(p: argparse.ArgumentParser) -> None:
+    """One flag per Material field (``--mu-s``, ``--b``, ``--A``, ``--rho-s``, ``--phi``),
+    defaults from GLASS_BEADS."""
+    g = p.add_argument_group("material (default: glass beads, Henann & Kamrin 2013)")
+    for name in _MATERIAL_FLAGS:
+        default = getattr(GLASS_BEADS, name)
+        g.add_argument("--" + name.replace("_", "-"), dest=name, type=_material_value(name),
+                       default=default, metavar="X",
+                       help=f"{_MATERIAL_HELP.get(name, name)}, in {field_range_text(name)} "
+                            f"(default {default:g})")
+
 
 def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
             h_over_d: float | None = 0.25,
@@ -82,6 +145,7 @@ def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
     p.add_argument("--d", type=_POS_MM, default=d, metavar="MM",
                    help=f"grain diameter in mm (default {d:g})")
     _solve_flags(p, max_iter=max_iter, h_over_d=h_over_d, h_help=h_help)
+    _material_flags(p)
     p.add_argument("--out", default="out", metavar="DIR",
                    help="output directory (default ./out)")
     p.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
@@ -191,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
                     metavar="MM", help="fill heights in mm (default 5 10 ... 35)")
     _split_cell_flags(sw)
     _solve_flags(sw)
+    _material_flags(sw)
     sw.add_argument("--workers", type=_count, default=None, metavar="N",
                     help="worker processes (default: all cores; 1 = in this process)")
     sw.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
@@ -221,6 +286,16 @@ def _options(args, **kw):
                          linear_solver=args.linear_solver, **kw)
 
 
+def _material(args) -> Material:
+    """The Material of the material flags (each flag checked when parsed)."""
+    return Material(**{name: getattr(args, name) for name in _MATERIAL_FLAGS})
+
+
+def _material_json(material: Material, d: float | None = None) -> dict:
+    """Every field of ``material`` for the JSON outputs; ``d`` (m) is the grain size used."""
+    return dataclasses.asdict(material if d is None else material.with_grain_size(d))
+
+
 def _write_json(path: Path, obj) -> None:
     """Strict JSON (numpy values converted, non-finite values as null)."""
     from .solution import to_jsonable
@@ -243,13 +318,14 @@ def _split_bottom(args) -> int:
 
     _check_out(args)
     d = args.d * 1e-3
+    material = _material(args)
     sol = solve_split_bottom(H=args.H * 1e-3, d=d, Ri=args.Ri * 1e-3, Rs=args.Rs * 1e-3,
-                             Ro=args.Ro * 1e-3, Omega=args.Omega, form=args.form,
-                             h=args.h_over_d * d, options=_options(args))
+                             Ro=args.Ro * 1e-3, Omega=args.Omega, material=material,
+                             form=args.form, h=args.h_over_d * d, options=_options(args))
     print(sol.summary())
     out = _outdir(args)
     stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
-    _write_json(out / f"{stem}.json", sol.to_dict())
+    _write_json(out / f"{stem}.json", {**sol.to_dict(), "material": _material_json(material, d)})
     _save_fig(plot_omega_rz(sol), out / f"{stem}.png")
     sol.save(out / f"{stem}.vtu")
     print(f"wrote {out / stem}.json, .png, .vtu")
@@ -262,6 +338,7 @@ def _deep(args) -> int:
 
     if not args.Rs < args.Ro:
         raise _UserError(f"--Rs must be below --Ro = {args.Ro:g} mm, got {args.Rs:g}")
+    material = _material(args)
     out = _outdir(args)
     d = args.d * 1e-3
     Rs = args.Rs * 1e-3
@@ -273,8 +350,8 @@ def _deep(args) -> int:
         print(f"[{k}/{n}] deep split-bottom cell Rs = {args.Rs:g} mm, H = {H:g} mm "
               f"(H/Rs = {H / args.Rs:.3f})", flush=True)
         p, = deep_split_bottom_sweep(Rs, [H * 1e-3], d, Ro=args.Ro * 1e-3, Omega=args.Omega,
-                                     h=args.h_over_d * d, form=args.form, options=opt,
-                                     keep_solutions=True)
+                                     h=args.h_over_d * d, form=args.form, material=material,
+                                     options=opt, keep_solutions=True)
         sol = p.solution
         print(f"  {sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.1f} s, "
               f"{sol.disc.N} nodes: omega_p = {p.omega_p:.4f}, torque on the rotating part "
@@ -293,7 +370,7 @@ def _deep(args) -> int:
         print(f"  {q['H_m'] * 1e3:7.2f}  {q['H_over_Rs']:6.3f}  {q['omega_p']:8.4f}")
     summary = {"case": "deep_split_bottom", "Ri_m": 0.0, "Rs_m": Rs, "Ro_m": args.Ro * 1e-3,
                "Omega_rad_s": args.Omega, "d_m": d, "h_m": args.h_over_d * d,
-               "form": args.form, "points": points,
+               "form": args.form, "material": _material_json(material, d), "points": points,
                "solutions": [s.to_dict() for s in sols]}
     _write_json(out / f"{stem}.json", summary)
     ncol = n + (1 if n > 1 else 0)
@@ -315,9 +392,10 @@ def _annular_shear(args) -> int:
         raise _UserError(f"--Ro must be above --Ri = {args.Ri:g} mm, got {args.Ro:g}")
     _check_out(args)
     d = args.d * 1e-3
+    material = _material(args)
     res = solve_annular_shear(Ri=args.Ri * 1e-3, Ro=args.Ro * 1e-3, H=args.H * 1e-3, d=d,
-                              Omega=args.Omega, form=args.form, h=args.h_over_d * d,
-                              G=args.G, options=_options(args))
+                              Omega=args.Omega, material=material, form=args.form,
+                              h=args.h_over_d * d, G=args.G, options=_options(args))
     sol = res.solution
     print(f"annular shear Ri = {args.Ri:g} mm, Ro = {args.Ro:g} mm, H = {args.H:g} mm, "
           f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s: {sol.message}, "
@@ -325,7 +403,8 @@ def _annular_shear(args) -> int:
     print(f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
           f"{res.decay_length_surface:.3f} d at the surface")
     summary = sol.to_dict()
-    summary.update({"G_m_s2": args.G, "torque_inner_wall_Nm": sol.torque("rotating"),
+    summary.update({"G_m_s2": args.G, "material": _material_json(material, d),
+                    "torque_inner_wall_Nm": sol.torque("rotating"),
                     "decay_length_mid_d": res.decay_length,
                     "decay_length_surface_d": res.decay_length_surface,
                     "fit_window_v_over_wall_speed": list(res.fit_window),
@@ -351,8 +430,9 @@ def _linear_shear(args) -> int:
     depth = args.depth * 1e-3
     h = None if args.h_over_d is None else args.h_over_d * d
     V = None if args.V is None else args.V * 1e-3
-    res = solve_linear_shear(depth, d, p_top=args.p_top, V=V, G=args.G, form=args.form, h=h,
-                             options=_options(args))
+    material = _material(args)
+    res = solve_linear_shear(depth, d, p_top=args.p_top, V=V, G=args.G, material=material,
+                             form=args.form, h=h, options=_options(args))
     sol = res.solution
     print(f"linear shear depth = {args.depth:g} mm, d = {args.d:g} mm, p_top = "
           f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2: "
@@ -360,8 +440,8 @@ def _linear_shear(args) -> int:
     print(f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
           f"of v/V {res.decay_length:.3f} d")
     summary = sol.to_dict()
-    summary.update({"tau_Pa": res.tau, "mu_plate": res.mu_plate,
-                    "decay_length_d": res.decay_length,
+    summary.update({"material": _material_json(material, d), "tau_Pa": res.tau,
+                    "mu_plate": res.mu_plate, "decay_length_d": res.decay_length,
                     "fit_window_v_over_V": list(res.fit_window),
                     "depth_below_plate_d": res.y, "v_over_V": res.v,
                     "g_per_s": res.g, "mu": res.mu, "P_Pa": res.P})
@@ -374,20 +454,20 @@ def _linear_shear(args) -> int:
     return 0
 
 
-def _progress_bar(done: int, total: int, width: int = 24) -> str:
-    k = round(width * done / max(total, 1))
-    return "[" + "#" * k + "-" * (width - k) + f"] {done}/{total}"
-
-
 def _sweep(args) -> int:
+    from tqdm import tqdm
+
     from .analysis import scaling_fit, sweep
     from .plotting import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
 
     _check_out(args)
     out = Path(args.out)
+    material = _material(args)
+    # the material is part of each case, hence of its id: a rerun with another material
+    # solves again instead of resuming from the first material's files
     cases = [{"H": H * 1e-3, "d": d * 1e-3, "h": args.h_over_d * d * 1e-3, "form": args.form,
               "Ri": args.Ri * 1e-3, "Rs": args.Rs * 1e-3, "Ro": args.Ro * 1e-3,
-              "Omega": args.Omega}
+              "Omega": args.Omega, "material": _material_json(material, d * 1e-3)}
              for d in args.d for H in args.H if H >= 5.0 * d * (1.0 - 1e-12)]
     if not cases:
         raise _UserError("no (d, H) pair with H >= 5 d: give larger --H or smaller --d")
@@ -403,6 +483,10 @@ def _sweep(args) -> int:
     print(f"sweep: {n} cases (H/d >= 5), h = {args.h_over_d:g} d, form {args.form}; "
           f"results in {out / 'cases'}", flush=True)
     t0 = time.perf_counter()
+    # the bar (rate, time left) only on a terminal (disable=None: off when stderr is not a
+    # tty, as in CI); the per-case lines go to stdout either way, around the bar
+    bar = tqdm(total=n, desc="sweep", unit="case", file=sys.stderr, disable=None,
+               dynamic_ncols=True)
 
     def progress(done, total, rec):
         case = rec.get("case") or {}  # a failed solve's record has no d_m, H_m: its inputs do
@@ -414,11 +498,15 @@ def _sweep(args) -> int:
         else:
             res = "FAILED: " + " ".join(str(rec.get("message", "")).split())[:120]
         status = "" if rec.get("converged") else " (not converged)"
-        print(f"{_progress_bar(done, total)} d = {d_mm:g} mm, H = {H_mm:g} mm: {res}{status}, "
-              f"{rec.get('wall_time_s') or 0:.1f} s  [{time.perf_counter() - t0:.0f} s elapsed]",
-              flush=True)
+        tqdm.write(f"{done}/{total} d = {d_mm:g} mm, H = {H_mm:g} mm: {res}{status}, "
+                   f"{rec.get('wall_time_s') or 0:.1f} s  [{time.perf_counter() - t0:.0f} s "
+                   "elapsed]", file=sys.stdout)
+        sys.stdout.flush()
+        bar.total = total
+        bar.update(done - bar.n)
 
-    records = sweep(cases, out / "cases", workers=args.workers, progress=progress)
+    with bar:
+        records = sweep(cases, out / "cases", workers=args.workers, progress=progress)
     out = _outdir(args)
     Ri = args.Ri * 1e-3
     for r in records:  # the paper leaves out the cases whose band reaches the inner wall
@@ -439,7 +527,8 @@ def _sweep(args) -> int:
         print(f"W/d = {fit['all']['prefactor']:.3f} (H/d)^{fit['all']['alpha']:.3f} "
               f"over the {fit['all']['n']} plotted cases (the paper: roughly 2/3)")
     stem = f"sweep_{args.form}_h{args.h_over_d:g}d"
-    _write_json(out / f"{stem}.json", {"records": records,
+    _write_json(out / f"{stem}.json", {"material": _material_json(material),
+                                       "records": records,
                                        "power_law_W_over_d_vs_H_over_d":
                                            {"all": fit["all"], "per_d": fits}})
     fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
@@ -475,7 +564,7 @@ def main(argv: list[str] | None = None) -> int:
         except _UserError as err:
             print(f"{_PROG}: error: {_one_line(err)}", file=sys.stderr)
             return 2
-        except (ValueError, TypeError) as err:  # from the package, whose values are SI
+        except InputError as err:  # the package's validation, whose values are SI
             print(f"{_PROG}: error: {_one_line(err)} (values in SI units: lengths in m)",
                   file=sys.stderr)
             return 2
@@ -485,6 +574,14 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt:
             print(f"{_PROG}: interrupted", file=sys.stderr)
             return 130
+        except Exception:  # anything else is the package's fault, not the user's
+            from . import __version__
+
+            traceback.print_exc()
+            print(f"{_PROG}: internal error: this is a bug in granular-fluidity {__version__}, "
+                  f"not a mistake in the input; please report it, with the command line and "
+                  f"the traceback above, at {ISSUES_URL}", file=sys.stderr)
+            return EXIT_BUG
 
 
 if __name__ == "__main__":

@@ -1,6 +1,8 @@
 """The ``granular-fluidity`` command line: every subcommand at a coarse mesh writes its JSON
 summary, PNG and .vtu (sweep: records JSON, W-H PNG and one JSON per case); user errors give
-exit status 2 and exactly one line on stderr.
+exit status 2 and exactly one line on stderr; the material flags reach every solve and every
+JSON; the sweep's progress (tqdm bar on a terminal, one line per case always); a bug (any
+exception but an input error) gives its traceback and exit status EXIT_BUG.
 
 Most runs call ``main()`` in this process (fast); a few go through ``python -m
 granular_fluidity.cli`` in a subprocess to check the real exit status and stderr.
@@ -486,3 +488,306 @@ def test_linear_solver_flag(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["linear-shear", "--linear-solver", "lu"])
     assert exc.value.code == 2 and "--linear-solver" in capsys.readouterr().err
+
+
+# ------------------------------------------------------------- the material flags
+import dataclasses  # noqa: E402
+
+from granular_fluidity import GLASS_BEADS, Material  # noqa: E402
+from granular_fluidity import cli as cli_module  # noqa: E402
+from granular_fluidity.materials import field_range_text  # noqa: E402
+
+SUBCOMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep")
+#: every Material field but d has its own flag; d is the --d flag (mm) every subcommand has
+MATERIAL_FLAGS = {f.name: "--" + f.name.replace("_", "-")
+                  for f in dataclasses.fields(Material) if f.name != "d"}
+
+
+def _subparsers():
+    ap = build_parser()
+    return next(a for a in ap._actions if a.dest == "command").choices
+
+
+def test_every_material_field_is_a_flag_with_its_default_in_help():
+    """All five fields (mu_s, b, A, rho_s, phi) on every subcommand, the default taken from
+    GLASS_BEADS and printed in --help with the allowed range; d is --d."""
+    assert set(MATERIAL_FLAGS) == {"mu_s", "b", "A", "rho_s", "phi"}
+    subs = _subparsers()
+    assert set(subs) == set(SUBCOMMANDS)
+    for name, parser in subs.items():
+        text = " ".join(parser.format_help().split())
+        actions = {a.dest: a for a in parser._actions}
+        assert "d" in actions and "--d" in actions["d"].option_strings, name
+        for field, flag in MATERIAL_FLAGS.items():
+            a = actions[field]
+            default = getattr(GLASS_BEADS, field)
+            assert a.option_strings == [flag] and a.default == default, (name, field)
+            assert f"default {default:g}" in a.help and field_range_text(field) in a.help
+            assert flag in text and f"(default {default:g})" in text, (name, flag)
+
+
+def test_material_flags_make_the_material():
+    argv = ["--mu-s", "0.5", "--b", "1.1", "--A", "0.6", "--rho-s", "2500", "--phi", "0.58"]
+    for name in SUBCOMMANDS:
+        args = build_parser().parse_args([name, *argv])
+        assert cli_module._material(args) == Material(mu_s=0.5, b=1.1, A=0.6, rho_s=2500.0,
+                                                      phi=0.58), name
+        assert cli_module._material(build_parser().parse_args([name])) == GLASS_BEADS
+
+
+BAD_MATERIAL = [("--mu-s", "0"), ("--mu-s", "10"), ("--mu-s", "-0.3"), ("--b", "0"),
+                ("--b", "inf"), ("--A", "-0.48"), ("--A", "nan"), ("--rho-s", "0"),
+                ("--rho-s", "heavy"), ("--phi", "0"), ("--phi", "1.01")]
+
+
+@pytest.mark.parametrize("sub", SUBCOMMANDS)
+@pytest.mark.parametrize("flag,value", BAD_MATERIAL, ids=[f"{f}={v}" for f, v in BAD_MATERIAL])
+def test_bad_material_flag_exits_2(sub, flag, value, tmp_path, capsys):
+    """A value the Material dataclass refuses: exit 2 before any solve, one line naming the
+    flag and (for a number) the allowed range, nothing written."""
+    with pytest.raises(SystemExit) as exc:
+        main([sub, flag, value, "--out", str(tmp_path / "x")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith(f"granular-fluidity {sub}: error: argument {flag}:")
+    field = flag[2:].replace("-", "_")
+    if value != "heavy":
+        assert field_range_text(field) in err[0] or "finite" in err[0], err[0]
+    else:
+        assert "expected a number" in err[0]
+    assert not (tmp_path / "x").exists()
+
+
+def test_material_flag_edges_as_the_dataclass():
+    """The flag accepts what Material accepts at the edges of its ranges (phi = 1 closed,
+    mu_s near 10 open) and nothing it refuses."""
+    ok = build_parser().parse_args(["split-bottom", "--phi", "1", "--mu-s", "9.99"])
+    assert Material(**{f: getattr(ok, f) for f in MATERIAL_FLAGS}).phi == 1.0
+    with pytest.raises(ValueError):
+        dataclasses.replace(GLASS_BEADS, mu_s=10.0)
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["split-bottom", "--mu-s", "10"])
+
+
+# coarse runs of each subcommand, and how to read a stress and a kinematic result from them
+COARSE_RUNS = {
+    "split-bottom": ["--d", "2.2", "--H", "12", "--h-over-d", "1", "--quiet"],
+    "deep": ["--Rs", "40", "--Ro", "60", "--H", "20", "--d", "2.2", "--h-over-d", "1", "--quiet"],
+    "annular-shear": ["--d", "1", "--h-over-d", "1", "--quiet"],
+    "linear-shear": ["--quiet"],
+    "sweep": ["--d", "2.2", "--H", "12", "--h-over-d", "1", "--workers", "1"],
+}
+COARSE_D = {"split-bottom": 2.2e-3, "deep": 2.2e-3, "annular-shear": 1e-3, "linear-shear": 1e-3,
+            "sweep": 2.2e-3}
+
+
+def _stress_and_kinematics(sub: str, s: dict) -> tuple[float, float]:
+    if sub == "deep":
+        return s["points"][0]["torque_rotating_Nm"], s["points"][0]["omega_p"]
+    if sub == "annular-shear":
+        return s["torque_rotating_Nm"], s["decay_length_mid_d"]
+    if sub == "linear-shear":
+        return s["tau_Pa"], s["mu_plate"]
+    if sub == "sweep":
+        return s["records"][0]["torque_rotating_Nm"], s["records"][0]["W_m"]
+    return s["torque_rotating_Nm"], s["W_m"]
+
+
+def _cli_json(sub: str, extra: list, out: Path, capsys) -> dict:
+    rc = main([sub, *COARSE_RUNS[sub], *extra, "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    capsys.readouterr()
+    return json.loads(_one(out, "*.json").read_text())
+
+
+@pytest.mark.parametrize("sub", SUBCOMMANDS)
+def test_rho_s_reaches_every_solve_and_json(sub, tmp_path, capsys):
+    """Every subcommand writes the material it used, and passes it to its solve. The check is
+    exact: the kinematics depend on the grain density only through P / rho_s (in g_loc and the
+    fluidity floor), which doubling rho_s leaves unchanged, while the pressure and every stress
+    double (P = phi rho_s G depth + a load proportional to phi rho_s). So --rho-s 4900 gives the
+    same W / omega_p / decay length / mu at the plate and twice the torque (or tau)."""
+    base = _cli_json(sub, [], tmp_path / "base", capsys)
+    heavy = _cli_json(sub, ["--rho-s", "4900"], tmp_path / "heavy", capsys)
+    d = COARSE_D[sub]
+    want = {**dataclasses.asdict(GLASS_BEADS), "d": d}
+    if sub == "sweep":  # the summary: d per case; each case: its d
+        assert base["material"] == {**want, "d": None}
+        assert base["records"][0]["case"]["material"] == pytest.approx(want)
+        assert heavy["records"][0]["case"]["material"]["rho_s"] == 4900.0
+        assert len(list((tmp_path / "heavy" / "cases").glob("*.json"))) == 1
+    else:
+        assert base["material"] == pytest.approx(want)
+        assert heavy["material"] == pytest.approx({**want, "rho_s": 4900.0})
+    (t0, k0), (t1, k1) = _stress_and_kinematics(sub, base), _stress_and_kinematics(sub, heavy)
+    assert t0 > 0 and t1 == pytest.approx(2.0 * t0, rel=1e-9)
+    assert k1 == pytest.approx(k0, rel=1e-9)
+
+
+def test_sweep_rerun_with_another_material_solves_again(tmp_path, capsys):
+    """The material is part of each case's id: a rerun in the same --out with --A 0.6 does
+    not resume from the A = 0.48 files (it would report the old W), it solves anew."""
+    out = tmp_path / "sw"
+    base = _cli_json("sweep", [], out, capsys)
+    wide = _cli_json("sweep", ["--A", "0.6"], tmp_path / "other", capsys)
+    assert main(["sweep", *COARSE_RUNS["sweep"], "--A", "0.6", "--out", str(out)]) == 0
+    capsys.readouterr()
+    again = json.loads(_one(out, "sweep_*.json").read_text())
+    assert len(list((out / "cases").glob("*.json"))) == 2
+    assert again["material"]["A"] == 0.6
+    assert again["records"][0]["W_m"] == pytest.approx(wide["records"][0]["W_m"], rel=1e-12)
+    assert again["records"][0]["W_m"] > 1.05 * base["records"][0]["W_m"]
+
+
+def test_A_widens_the_shear_band(tmp_path, capsys):
+    """--A 0.6: the JSON says A = 0.6 and the band is wider than with the default 0.48
+    (the cooperativity length is proportional to A). Measured at this coarse mesh (d = 2.2 mm,
+    H = 12 mm, h = d): W = 6.193 mm (A = 0.48) and 6.647 mm (A = 0.6), +7.3%."""
+    base = _cli_json("split-bottom", [], tmp_path / "base", capsys)
+    wide = _cli_json("split-bottom", ["--A", "0.6"], tmp_path / "wide", capsys)
+    assert base["material"]["A"] == 0.48 and wide["material"]["A"] == 0.6
+    assert wide["W_m"] > 1.05 * base["W_m"]
+
+
+def test_mu_s_sets_the_yield_stress_ratio(tmp_path, capsys):
+    """Linear shear: mu at the plate exceeds mu_s (a theorem, see test_linear_shear). With the
+    default mu_s it is about 0.398, so --mu-s 0.45 must raise it above 0.45."""
+    base = _cli_json("linear-shear", [], tmp_path / "base", capsys)
+    high = _cli_json("linear-shear", ["--mu-s", "0.45"], tmp_path / "high", capsys)
+    assert high["material"]["mu_s"] == 0.45
+    assert base["mu_plate"] < 0.45 < high["mu_plate"]
+
+
+def test_b_enters_as_the_rate_sensitivity(tmp_path, capsys):
+    """b scales the local fluidity as 1/b, so (b, V) and (2 b, V/2) give the fluidity times
+    1/2 and the same stress ratio mu = gamma_dot / g. Only the fluidity floor (1e-9 of the
+    inertial rate) does not scale: without it (the API's fluidity_floor=0) mu at the plate
+    agrees to 2e-16; with it, as here, it differs by 1.0e-7 (measured; tolerance 1e-6), while
+    doubling b at the same V raises it by 1.2e-2 (0.3984 -> 0.4031): a larger b needs a
+    larger stress ratio to shear at the same rate."""
+    base = _cli_json("linear-shear", [], tmp_path / "base", capsys)
+    V_mm_s = base["V_m_s"] * 1e3
+    same = _cli_json("linear-shear", ["--b", repr(2 * GLASS_BEADS.b), "--V", repr(V_mm_s / 2)],
+                     tmp_path / "same", capsys)
+    steep = _cli_json("linear-shear", ["--b", repr(2 * GLASS_BEADS.b)], tmp_path / "steep",
+                      capsys)
+    assert same["material"]["b"] == steep["material"]["b"] == 2 * GLASS_BEADS.b
+    assert same["mu_plate"] == pytest.approx(base["mu_plate"], rel=1e-6)
+    assert steep["mu_plate"] > base["mu_plate"] + 0.003
+
+
+def test_phi_sets_the_pressure(tmp_path, capsys):
+    """--phi 0.31: the plate's default load 6.67 phi rho_s G d and the hydrostatic pressure
+    of the solve, P = p_top + phi rho_s G (depth below the plate), both with phi = 0.31."""
+    s = _cli_json("linear-shear", ["--phi", "0.31"], tmp_path / "phi", capsys)
+    assert s["material"]["phi"] == 0.31
+    gam = 0.31 * GLASS_BEADS.rho_s * 9.81
+    d = 1e-3
+    assert s["p_top_Pa"] == pytest.approx(6.67 * gam * d, rel=1e-12)
+    y = np.array(s["depth_below_plate_d"])
+    np.testing.assert_allclose(s["P_Pa"], s["p_top_Pa"] + gam * y * d, rtol=1e-12)
+
+
+# ------------------------------------------------------------- the sweep's progress
+def test_sweep_progress_without_a_terminal(tmp_path, capsys):
+    """Not on a terminal (as in CI): no bar, one line per case on stdout."""
+    main(["sweep", *COARSE_RUNS["sweep"][:2], "--H", "11", "13", "--h-over-d", "1",
+          "--workers", "1", "--out", str(tmp_path / "o")])
+    cap = capsys.readouterr()
+    lines = [ln for ln in cap.out.splitlines() if "/2 d = 2.2 mm" in ln]
+    assert [ln.split()[0] for ln in lines] == ["1/2", "2/2"]
+    assert "\r" not in cap.err and "case/s" not in cap.err and "s/case" not in cap.err
+
+
+class _FakeTerminal:
+    """A text stream that says it is a terminal (to see the bar tqdm would draw)."""
+
+    def __init__(self):
+        self.parts = []
+
+    def write(self, text):
+        self.parts.append(text)
+        return len(text)
+
+    def flush(self):
+        pass
+
+    def isatty(self):
+        return True
+
+    @property
+    def text(self):
+        return "".join(self.parts)
+
+
+def test_sweep_progress_bar_on_a_terminal(tmp_path, capsys, monkeypatch):
+    """On a terminal: tqdm's bar on stderr, with the count, a rate and the time left; the
+    per-case lines still go to stdout, one per case."""
+    term = _FakeTerminal()
+    monkeypatch.setattr(sys, "stderr", term)
+    rc = main(["sweep", "--d", "2.2", "--H", "11", "13", "--h-over-d", "1", "--workers", "1",
+               "--out", str(tmp_path / "o")])
+    out = capsys.readouterr().out
+    monkeypatch.undo()
+    assert rc == 0, term.text
+    bar = term.text
+    assert "sweep" in bar and "2/2" in bar and "\r" in bar
+    assert "case/s" in bar or "s/case" in bar        # the rate
+    assert "<" in bar                                 # elapsed<remaining
+    lines = [ln for ln in out.splitlines() if "/2 d = 2.2 mm" in ln]
+    assert [ln.split()[0] for ln in lines] == ["1/2", "2/2"]
+
+
+# ------------------------------------------------------------- bugs versus input errors
+@pytest.mark.parametrize("exc", [RuntimeError("boom in the solver"),
+                                 ValueError("an internal ValueError"),
+                                 TypeError("an internal TypeError")],
+                         ids=lambda e: type(e).__name__)
+def test_internal_error_is_a_bug_with_traceback(exc, tmp_path, capsys, monkeypatch):
+    """Anything but an input error is the package's fault: the traceback, a line asking to
+    report it, exit status EXIT_BUG (nonzero, not 2). A plain ValueError or TypeError from
+    inside the package counts as a bug too: only InputError means a bad input."""
+    import granular_fluidity
+
+    def broken(*a, **kw):
+        raise exc
+
+    monkeypatch.setattr(granular_fluidity, "solve_split_bottom", broken)
+    rc = main(["split-bottom", *COARSE, "--quiet", "--out", str(tmp_path / "o")])
+    cap = capsys.readouterr()
+    assert rc == cli_module.EXIT_BUG and rc not in (0, 1, 2)
+    assert "Traceback (most recent call last)" in cap.err
+    assert f"{type(exc).__name__}: {exc}" in cap.err
+    last = cap.err.splitlines()[-1]
+    assert last.startswith("granular-fluidity: internal error") and "report" in last
+    assert cli_module.ISSUES_URL in last
+
+
+def test_input_error_from_inside_exits_2(tmp_path, capsys, monkeypatch):
+    """An InputError from the package's validation, wherever raised: exit 2, one line, no
+    traceback (its values are SI, the message says so)."""
+    import granular_fluidity
+
+    def refuse(*a, **kw):
+        raise granular_fluidity.InputError("H must be in (0, inf) m, got -1.0")
+
+    monkeypatch.setattr(granular_fluidity, "solve_split_bottom", refuse)
+    rc = main(["split-bottom", *COARSE, "--quiet", "--out", str(tmp_path / "o")])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 1 and "H must be in" in err[0] and "SI units" in err[0]
+
+
+def test_internal_error_subprocess(tmp_path):
+    """The real exit status of a bug, through a Python process that breaks the solver."""
+    code = ("import sys, granular_fluidity as g\n"
+            "def broken(*a, **kw):\n    raise RuntimeError('boom')\n"
+            "g.solve_split_bottom = broken\n"
+            "from granular_fluidity.cli import main\n"
+            f"sys.exit(main(['split-bottom', '--out', {str(tmp_path / 'o')!r}]))\n")
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
+                       timeout=120, check=False)
+    assert p.returncode not in (0, 2) and p.returncode == cli_module.EXIT_BUG
+    assert "Traceback" in p.stderr and "RuntimeError: boom" in p.stderr
+    assert "please report it" in p.stderr
