@@ -70,17 +70,18 @@ def neighbour_start(start: Solution, cell: AnnularCell):
     ``ln(Omega / Omega_start)`` (in slow flow g scales with the shear rate). It changes the
     start of the nonlinear solve, not its answer.
 
-    Raises ``ValueError`` if ``start`` is not a converged solution of an annular cell with the
-    same number of breakpoints (e.g. a split-bottom cell for a split-bottom cell)."""
+    Raises :class:`~granular_fluidity.InputError` (a ``ValueError``) if ``start`` is not a
+    converged solution of an annular cell with the same number of breakpoints (e.g. a
+    split-bottom cell for a split-bottom cell)."""
     from .mesh import transfer
 
     check_instance("start", start, Solution)
     old = start.cell
     if old is None or len(old.breakpoints) != len(cell.breakpoints):
-        raise ValueError("start must be the Solution of an annular cell with the same walls "
+        raise InputError("start must be the Solution of an annular cell with the same walls "
                          f"and splits ({len(cell.breakpoints)} breakpoints in r)")
     if not start.converged:
-        raise ValueError("start must be a converged Solution (converged=False)")
+        raise InputError("start must be a converged Solution (converged=False)")
     rb_new, rb_old = np.asarray(cell.breakpoints), np.asarray(old.breakpoints)
     mesh, u_old, s_old = start.mesh, start.u, start.s
     shift = float(np.log(cell.Omega / old.Omega))
