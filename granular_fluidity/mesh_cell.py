@@ -140,9 +140,10 @@ def _drop_unused_nodes(mesh):
     """The mesh without vertices no element uses (gmsh files keep their geometry points),
     facet tags carried over by their vertices."""
     used = np.unique(mesh.t)
-    if used.size == mesh.nvertices:
+    n = mesh.p.shape[1]
+    if used.size == n:
         return mesh
-    new = -np.ones(mesh.nvertices, dtype=np.int64)
+    new = -np.ones(n, dtype=np.int64)
     new[used] = np.arange(used.size)
     out = type(mesh)(mesh.p[:, used], new[mesh.t])
     lookup = {tuple(sorted(f)): i for i, f in enumerate(out.facets.T.tolist())}
@@ -164,18 +165,27 @@ class _Surface:
     tol: float
 
     def z_top(self, x: np.ndarray, what: str = "point") -> np.ndarray:
+        """Height of the surface above ``x``; where two facets meet at a step (a wall between
+        them), the higher one."""
         x = np.asarray(x, dtype=float)
         flat = x.ravel()
-        k = np.clip(np.searchsorted(self.x1, flat - self.tol), 0, self.x1.size - 1)
-        inside = (flat >= self.x0[k] - self.tol) & (flat <= self.x1[k] + self.tol)
+        n = self.x1.size
+        first = np.searchsorted(self.x1, flat - self.tol)
+        out = np.full(flat.shape, -np.inf)
+        inside = np.zeros(flat.shape, dtype=bool)
+        for k in (np.minimum(first, n - 1), np.minimum(first + 1, n - 1)):
+            ok = (flat >= self.x0[k] - self.tol) & (flat <= self.x1[k] + self.tol)
+            lam = np.clip((flat - self.x0[k]) / (self.x1[k] - self.x0[k]), 0.0, 1.0)
+            z = self.z0[k] + lam * (self.z1[k] - self.z0[k])
+            out = np.where(ok, np.maximum(out, z), out)
+            inside |= ok
         if not np.all(inside):
             j = int(np.flatnonzero(~inside)[0])
-            raise InputError(f"a {what} at x = {flat[j]!r} m has no free surface above it (the "
-                             f"free surface covers x in [{self.x0[0]!r}, {self.x1[-1]!r}] m"
+            raise InputError(f"a {what} at x = {flat[j]:.6g} m has no free surface above it (the "
+                             f"free surface covers x in [{self.x0[0]:.6g}, {self.x1[-1]:.6g}] m"
                              + (" with gaps" if self.x0.size > 1 and np.any(
                                  self.x0[1:] > self.x1[:-1] + self.tol) else "") + ")")
-        lam = np.clip((flat - self.x0[k]) / (self.x1[k] - self.x0[k]), 0.0, 1.0)
-        return (self.z0[k] + lam * (self.z1[k] - self.z0[k])).reshape(x.shape)
+        return out.reshape(x.shape)
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +196,8 @@ class MeshCell:
     ----------
     mesh : skfem.MeshTri1 or skfem.MeshQuad1
         The cross-section in m (x = r for axisymmetric cells, y = z, up). Every boundary facet
-        must be in exactly one of ``mesh.boundaries`` (tag -> facet indices).
+        must be in exactly one of ``mesh.boundaries`` (tag -> facet indices). Vertices used by
+        no element are dropped (tags carried over).
     conditions : Mapping[str, condition]
         One condition per tag: ``("rough", value)``, ``"smooth"``, ``"free_surface"`` or
         ``("plate", value)`` (see the module docstring); ``value`` the normalized rate of the
@@ -226,6 +237,8 @@ class MeshCell:
                             f"{type(self.conditions).__name__}")
         conds = {str(k): _normalize_condition(str(k), v) for k, v in self.conditions.items()}
         object.__setattr__(self, "conditions", conds)
+        mesh = _drop_unused_nodes(mesh)
+        object.__setattr__(self, "mesh", mesh)
         p = mesh.p
         if not np.all(np.isfinite(p)):
             raise InputError("mesh node coordinates must be finite")
@@ -233,7 +246,7 @@ class MeshCell:
         tol = _TOL * scale
         if self.kind == "axisymmetric" and np.min(p[0]) < -tol:
             j = int(np.argmin(p[0]))
-            raise InputError(f"mesh node {j} is at r = {p[0, j]!r} m < 0: an axisymmetric "
+            raise InputError(f"mesh node {j} is at r = {p[0, j]:.6g} m < 0: an axisymmetric "
                              "cell lies in r >= 0 (x is r)")
         _check_elements(mesh, scale)
         # tags against the boundary facets
@@ -291,12 +304,12 @@ class MeshCell:
         vert = np.flatnonzero(np.abs(tx) <= tol)
         if vert.size:
             j = vert[0]
-            raise InputError(f"the free surface of tag {which[j]!r} is vertical at x = "
-                             f"{a[0, j]!r} m: it is not single-valued in height")
+            raise InputError(f"the free surface of tag {str(which[j])!r} is vertical at x = "
+                             f"{a[0, j]:.6g} m: it is not single-valued in height")
         down = np.flatnonzero(nz <= 0)
         if down.size:
             j = down[0]
-            raise InputError(f"the free surface of tag {which[j]!r} overhangs material near "
+            raise InputError(f"the free surface of tag {str(which[j])!r} overhangs material near "
                              f"(x, z) = ({(a[0, j] + b[0, j]) / 2:.6g}, "
                              f"{(a[1, j] + b[1, j]) / 2:.6g}) m (material above it): it must "
                              "be the top of the material, single-valued in height")
@@ -309,7 +322,7 @@ class MeshCell:
         if over.size:
             j = over[0]
             raise InputError(f"the free surface is not single-valued in height: facets of tags "
-                             f"{which[j]!r} and {which[j + 1]!r} are both above x = "
+                             f"{str(which[j])!r} and {str(which[j + 1])!r} are both above x = "
                              f"{(x0[j + 1] + min(x1[j], x1[j + 1])) / 2:.6g} m")
         surf = _Surface(x0, z0, x1, z1, tol)
         # every node under the surface, and no element spanning a gap of the surface
@@ -354,8 +367,7 @@ class MeshCell:
                     raise InputError(f"mesh element {int(bad[0])} (triangle) is inverted or "
                                      f"degenerate: its Jacobian determinant {det[bad[0]]:.3g} "
                                      "has the wrong sign or vanishes")
-        mesh = _drop_unused_nodes(from_meshio(m))
-        return cls(mesh, conditions, kind=kind, rate=rate)
+        return cls(from_meshio(m), conditions, kind=kind, rate=rate)
 
     @classmethod
     def from_file(cls, path: str | Path, conditions: Mapping, kind: str = "axisymmetric",

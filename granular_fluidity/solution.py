@@ -69,6 +69,42 @@ def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
     return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
 
 
+def _vertex_projection(disc: Discretization):
+    """For quadratic elements: the lumped, w_f-weighted L2 projection of quadrature-point
+    values onto the linear element of the mesh's vertices (positive weights, so a weighted
+    average: no over- or undershoot), interpolated linearly to the element's degrees of
+    freedom (P2 vertex functions integrate to zero, so there is no lumped quadratic mass)."""
+    import skfem
+
+    b = disc.basis
+    mesh = b.mesh
+    lin = skfem.Basis(mesh, mesh.elem(), quadrature=(b.X, b.W))
+    nv = mesh.p.shape[1]
+    t = lin.element_dofs  # (nloc1, nelems): the vertices
+    phi = [np.asarray(lin.basis[i][0]) for i in range(t.shape[0])]  # (nelems, nqp) each
+    # the linear functions at the quadratic element's reference degrees of freedom
+    at = skfem.Basis(mesh, mesh.elem(), quadrature=(np.asarray(b.elem.doflocs).T,
+                                                    np.ones(b.elem.doflocs.shape[0])))
+    phi_dof = [np.asarray(at.basis[i][0]) for i in range(t.shape[0])]  # (nelems, nloc2)
+    dofs2 = b.element_dofs  # (nloc2, nelems)
+    wdx = disc.w_f * b.dx
+    mass = np.zeros(nv)
+    for i in range(t.shape[0]):
+        np.add.at(mass, t[i], np.sum(wdx * phi[i], axis=1))
+
+    def proj(val):
+        load = np.zeros(nv)
+        for i in range(t.shape[0]):
+            np.add.at(load, t[i], np.sum(wdx * val * phi[i], axis=1))
+        vert = load / mass
+        out = np.empty(b.N)
+        for k in range(dofs2.shape[0]):
+            out[dofs2[k]] = sum(phi_dof[i][:, k] * vert[t[i]] for i in range(t.shape[0]))
+        return out
+
+    return proj
+
+
 class Solution:
     """Steady flow in an annular cell (``cell`` set), a mesh cell (``mesh_cell`` set, a
     :class:`~granular_fluidity.mesh_cell.MeshCell`) or a planar column.
@@ -145,19 +181,11 @@ class Solution:
         q = forms.quad_state(disc, self.u, self.s)
         asmb = disc.assembly  # weighted L2 projection with a lumped mass, int w_f val phi_i
         mass = asmb.value_load(disc.w_f)
-        if np.all(mass > 0):
+        if np.all(mass > 0) and disc.basis.N == disc.basis.mesh.p.shape[1]:
             def proj(val):
                 return asmb.value_load(disc.w_f * val) / mass
         else:
-            # quadratic triangles: the vertex functions integrate to zero, no lumped mass;
-            # the consistent w_f-weighted L2 projection instead
-            from scipy.sparse.linalg import factorized
-
-            solve = factorized(asmb.matrix([(disc.w_f, 0, 0)]).tocsc())
-
-            def proj(val):
-                return solve(asmb.value_load(disc.w_f * val))
-
+            proj = _vertex_projection(disc)
         self.mu = proj(q.mu)
         self.gamma_dot = proj(q.gamma_dot)
         self.P = np.asarray(disc.P_nodal, dtype=float).copy()
