@@ -14,6 +14,7 @@ from .flows import (deep_split_bottom_sweep, paper_deep_sweeps, solve_annular_sh
                     solve_linear_shear, torque_vs_H)
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
+from .mesh_cell import MeshCell, solve_mesh_cell
 from .solution import ErfFit, Solution
 from .solver import NonConvergenceWarning, SolverError, SolverOptions
 
@@ -22,4 +23,5 @@ __version__ = "0.1.0"
 __all__ = ["solve_split_bottom", "solve_cell", "solve_annular_shear", "solve_linear_shear",
            "deep_split_bottom_sweep", "paper_deep_sweeps", "torque_vs_H", "Solution", "ErfFit", "Material", "GLASS_BEADS",
            "GRAVITY", "AnnularCell", "split_bottom_cell", "Guards", "SolverOptions", "SolverError",
-           "NonConvergenceWarning", "ShallowLayerWarning", "InputError", "__version__"]
+           "NonConvergenceWarning", "ShallowLayerWarning", "InputError", "MeshCell",
+           "solve_mesh_cell", "__version__"]

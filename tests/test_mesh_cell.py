@@ -14,6 +14,7 @@ from granular_fluidity import GLASS_BEADS, Guards, forms, solve_split_bottom
 from granular_fluidity.flows import LINEAR_SHEAR_P_TOP, solve_linear_shear
 from granular_fluidity.mesh import rz_mesh, transfer
 from granular_fluidity.mesh_cell import MeshCell, discretize_mesh_cell, solve_mesh_cell
+from granular_fluidity.solution import _vertex_projection
 
 from test_assembly import _reference, _rel
 from test_jacobian import TOL as JAC_TOL
@@ -99,7 +100,19 @@ def test_quadratic_elements_on_the_split_bottom_cell():
     assert abs(a.R_c - b.R_c) < 0.05e-3 and abs(a.W / b.W - 1) < 5e-3
     for sol in (q2, p2):
         assert abs(sol.torque("total")) < 1e-6 * sol.torque("rotating")
-        assert np.all(np.isfinite(sol.mu)) and np.all(sol.mu >= 0)
+        # nodal mu: weighted averages of the quadrature values (no under- or overshoot), a
+        # constant projected exactly
+        qmu = sol._quad.mu
+        assert np.all(sol.mu >= qmu.min()) and np.all(sol.mu <= qmu.max())
+        proj = _vertex_projection(sol.disc)
+        np.testing.assert_allclose(proj(np.full_like(qmu, 0.4)), 0.4, rtol=1e-13)
+        # linear between the vertices: an edge's degree of freedom is the mean of its ends
+        m = sol.disc.basis.mesh
+        nv = m.p.shape[1]
+        f = m.facets
+        np.testing.assert_allclose(sol.mu[nv:nv + m.nfacets], 0.5 * (sol.mu[f[0]] + sol.mu[f[1]]),
+                                   rtol=1e-12)
+        assert abs(np.max(sol.gamma_dot) / np.max(sol._quad.gamma_dot) - 1) < 0.5
 
 
 # ============================================================ planar: the linear-shear column
@@ -160,6 +173,27 @@ def test_pressure_under_a_sloped_free_surface():
     floor = np.flatnonzero(np.abs(X[1]) < EPS)
     assert floor.size == 9 and np.array_equal(np.sort(disc.dirichlet), floor)
     assert np.all(disc.u_D == 1.0)
+
+
+def test_pressure_at_a_step_of_the_free_surface():
+    """An L-shaped cell (a column x in [1, 2] cm, z up to 3 cm, and a shelf x in [2, 3] cm up to
+    1 cm) with both tops free: the degrees of freedom on the wall of the step, x = 2 cm, are
+    under the higher surface."""
+    m = skfem.MeshQuad.init_tensor(np.array([1.0, 2.0, 3.0]) * 1e-2,
+                                   np.array([0.0, 1.0, 2.0, 3.0]) * 1e-2)
+    c = m.p[:, m.t].mean(axis=1)
+    m = skfem.MeshQuad(m.p, m.t[:, ~((c[0] > 0.02) & (c[1] > 0.01))])
+    tops = lambda p: (np.abs(p[1] - 0.03) < EPS) | ((np.abs(p[1] - 0.01) < EPS)  # noqa: E731
+                                                     & (p[0] > 0.02))
+    m = m.with_boundaries({"tops": tops, "rest": lambda p: ~tops(p)})
+    cell = MeshCell(m, {"tops": "free_surface", "rest": ("rough", 0.0)}, kind="planar")
+    assert cell.z_top(np.array([0.015, 0.02, 0.025])) == pytest.approx([0.03, 0.03, 0.01])
+    disc = discretize_mesh_cell(cell, GLASS_BEADS, 1e-3, element="Q2", guards=Guards(
+        surcharge=1.0))
+    gamma = GLASS_BEADS.bulk_weight(9.81)
+    X = disc.basis.doflocs
+    z_top = np.where(X[0] > 0.02 + EPS, 0.01, 0.03)
+    np.testing.assert_allclose(disc.P_nodal, gamma * (z_top - X[1]) + gamma * 1e-3, rtol=1e-12)
 
 
 # ============================================================ manufactured solutions
