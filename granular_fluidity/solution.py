@@ -323,16 +323,21 @@ class Solution:
 
         path = Path(path)
         m = self.mesh
+        # the mesh's vertices (with quadratic elements their degrees of freedom come first:
+        # the fields are written at the vertices only)
+        nv = m.p.shape[1]
         if self.r is None:
-            pts = np.column_stack([np.zeros_like(self.z), self.z, np.zeros_like(self.z)])
+            pts = np.column_stack([np.zeros(nv), self.z[:nv], np.zeros(nv)])
             cells = [("line", m.t.T.copy())]
         else:
-            pts = np.column_stack([self.r, self.z, np.zeros_like(self.r)])
-            cells = [("quad", m.t.T.copy())]
+            pts = np.column_stack([self.r[:nv], self.z[:nv], np.zeros(nv)])
+            cells = [("triangle" if m.t.shape[0] == 3 else "quad", m.t.T.copy())]
         data = {"omega": self.u, "g": self.g, "mu": self.mu, "I": self.I, "P": self.P,
                 "gamma_dot": self.gamma_dot}
-        if self.cell is not None:
+        if self.cell is not None or (self.mesh_cell is not None
+                                     and self.mesh_cell.kind == "axisymmetric"):
             data["v_theta"] = self.v_theta
+        data = {k: np.asarray(v)[:nv] for k, v in data.items()}
         meshio.write(str(path), meshio.Mesh(pts, cells, point_data=data))
         return path
 

@@ -616,3 +616,19 @@ def test_solution_outputs_on_a_triangle_cell():
     np.testing.assert_allclose(sol.v_theta, OMEGA * sol.r * sol.u)
     d = sol.to_dict()
     assert d["boundary_outer_Nm"] == T["outer"]
+
+
+@pytest.mark.parametrize("element", ["P1", "P2"])
+def test_save_writes_the_triangles(tmp_path, element):
+    """Solution.save on a triangle cell: triangles, the fields at the vertices."""
+    import meshio
+
+    m = _split_bottom_tags(rz_mesh([65e-3, 75e-3, 85e-3], 10e-3, 2.5e-3).to_meshtri(),
+                           Ri=65e-3, Rs=75e-3, Ro=85e-3, H=10e-3)
+    sol = solve_mesh_cell(MeshCell(m, SPLIT, rate=OMEGA), 2.2e-3, element=element)
+    back = meshio.read(str(sol.save(tmp_path / "cell.vtu")))
+    assert set(back.cells_dict) == {"triangle"}
+    assert back.points.shape[0] == m.nvertices
+    np.testing.assert_allclose(back.point_data["omega"], sol.u[:m.nvertices])
+    np.testing.assert_allclose(back.points[:, 0], sol.r[:m.nvertices])
+    assert "v_theta" in back.point_data
