@@ -36,19 +36,33 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from skfem import (Basis, ElementQuad1, ElementQuad2, ElementTriP1, ElementTriP2, MeshQuad1,
-                   MeshTri1)
+from skfem import (
+    Basis,
+    ElementQuad1,
+    ElementQuad2,
+    ElementTriP1,
+    ElementTriP2,
+    MeshQuad1,
+    MeshTri1,
+)
 
-from ._validate import InputError, check_choice, check_instance, check_int, check_positive, \
-    check_real
+from ._validate import (
+    InputError,
+    check_choice,
+    check_instance,
+    check_int,
+    check_positive,
+    check_real,
+)
 from .discretize import Guards, _dirichlet
 from .forms import Discretization
+from .api import MAX_NODES
 from .materials import GLASS_BEADS, GRAVITY, Material
 from .rheology import FORMS
 from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
 
-__all__ = ["MeshCell", "KINDS", "ELEMENTS", "discretize_mesh_cell", "solve_mesh_cell"]
+__all__ = ["ELEMENTS", "KINDS", "MeshCell", "discretize_mesh_cell", "dof_count", "solve_mesh_cell"]
 
 #: The geometry kinds of a mesh cell.
 KINDS = ("axisymmetric", "planar")
@@ -345,7 +359,7 @@ class MeshCell:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_meshio(cls, m, conditions: Mapping, kind: str = "axisymmetric",
-                    rate: float = 1.0) -> "MeshCell":
+                    rate: float = 1.0) -> MeshCell:
         """A cell from a meshio mesh whose line cells carry the boundary tags (gmsh physical
         groups of curves; both .msh 4 cell sets and .msh 2.2 physical tags). The third
         coordinate must be zero; vertices used by no element are dropped. Triangles are
@@ -371,7 +385,7 @@ class MeshCell:
 
     @classmethod
     def from_file(cls, path: str | Path, conditions: Mapping, kind: str = "axisymmetric",
-                  rate: float = 1.0) -> "MeshCell":
+                  rate: float = 1.0) -> MeshCell:
         """A cell from a mesh file read by meshio (e.g. a gmsh ``.msh``); see
         :meth:`from_meshio`."""
         import meshio
@@ -393,7 +407,7 @@ class MeshCell:
         """Height of the free surface (or plate) above ``x`` (m)."""
         return self.surface.z_top(x)
 
-    def refined(self, times: int = 1) -> "MeshCell":
+    def refined(self, times: int = 1) -> MeshCell:
         """The same cell on the mesh uniformly refined ``times`` times (tags carried over)."""
         times = check_int("refine", times, 0)
         mesh = self.mesh
@@ -426,6 +440,17 @@ def _element(cell: MeshCell, element: str | None) -> str:
         raise InputError(f"element must be one of {', '.join(map(repr, allowed))} on a "
                          f"{type(cell.mesh).__name__} mesh, got {element!r}")
     return element
+
+
+def dof_count(cell: MeshCell, element: str, refine: int = 0) -> int:
+    """Degrees of freedom per unknown of ``element`` on the cell's mesh refined ``refine`` times
+    (counted, nothing built)."""
+    m = cell.mesh
+    nv, nf, ne = m.nvertices, m.nfacets, m.nelements
+    tri = isinstance(m, MeshTri1)
+    for _ in range(refine):  # each facet split in two; new facets inside each element
+        nv, nf, ne = nv + nf + (0 if tri else ne), 2 * nf + (3 if tri else 4) * ne, 4 * ne
+    return {"P1": nv, "Q1": nv, "P2": nv + nf, "Q2": nv + nf + ne}[element]
 
 
 def discretize_mesh_cell(cell: MeshCell, material: Material, d: float, *,
@@ -473,6 +498,11 @@ def discretize_mesh_cell(cell: MeshCell, material: Material, d: float, *,
     refine = check_int("refine", refine, 0, 8)
     quadratic = name.endswith("2")
     intorder = (5 if quadratic else 3) if intorder is None else check_int("intorder", intorder, 1)
+    n = dof_count(cell, name, refine)
+    if n > MAX_NODES:
+        raise InputError(f"the mesh would have {n:.3g} degrees of freedom per unknown, more "
+                         f"than {MAX_NODES}: refine = {refine} is too many refinements of this "
+                         f"{cell.mesh.nelements}-element mesh with {name} elements")
     fine = cell.refined(refine)
     mesh = fine.mesh
     basis = Basis(mesh, _ELEMENT_CLASSES[name](), intorder=intorder)
@@ -546,7 +576,7 @@ def solve_mesh_cell(cell: MeshCell, d: float, *, material: Material = GLASS_BEAD
     h = h0 / 2 ** refine
 
     def build(hk: float) -> Discretization:
-        level = refine - int(round(math.log2(hk / h)))
+        level = refine - round(math.log2(hk / h))
         return discretize_mesh_cell(cell, material, d, element=name, form=form, guards=guards,
                                     G=G, refine=level)
 

@@ -9,16 +9,15 @@ import pytest
 import scipy.sparse.linalg as spla
 import skfem
 from scipy.spatial import Delaunay
+from test_assembly import _reference, _rel
+from test_jacobian import TOL as JAC_TOL
+from test_jacobian import _fd_jacobian
 
 from granular_fluidity import GLASS_BEADS, Guards, forms, solve_split_bottom
 from granular_fluidity.flows import LINEAR_SHEAR_P_TOP, solve_linear_shear
 from granular_fluidity.mesh import rz_mesh, transfer
-from granular_fluidity.mesh_cell import MeshCell, discretize_mesh_cell, solve_mesh_cell
+from granular_fluidity.mesh_cell import MeshCell, discretize_mesh_cell, dof_count, solve_mesh_cell
 from granular_fluidity.solution import _vertex_projection
-
-from test_assembly import _reference, _rel
-from test_jacobian import TOL as JAC_TOL
-from test_jacobian import _fd_jacobian
 
 RI, RS, RO, H, D, OMEGA = 65e-3, 85e-3, 105e-3, 20e-3, 1.2e-3, 0.16
 EPS = 1e-9
@@ -143,7 +142,7 @@ def test_planar_cell_reproduces_the_column():
     assert abs(F["plate"] / width - ls.tau) < 1e-6 * ls.tau
     assert abs(F["plate"] + F["bottom"]) < 1e-6 * F["plate"]
     with pytest.raises(AttributeError):
-        sol.v_theta
+        _ = sol.v_theta
 
 
 # ============================================================ pressure from the free surface
@@ -183,7 +182,7 @@ def test_pressure_at_a_step_of_the_free_surface():
                                    np.array([0.0, 1.0, 2.0, 3.0]) * 1e-2)
     c = m.p[:, m.t].mean(axis=1)
     m = skfem.MeshQuad(m.p, m.t[:, ~((c[0] > 0.02) & (c[1] > 0.01))])
-    tops = lambda p: (np.abs(p[1] - 0.03) < EPS) | ((np.abs(p[1] - 0.01) < EPS)  # noqa: E731
+    tops = lambda p: (np.abs(p[1] - 0.03) < EPS) | ((np.abs(p[1] - 0.01) < EPS)
                                                      & (p[0] > 0.02))
     m = m.with_boundaries({"tops": tops, "rest": lambda p: ~tops(p)})
     cell = MeshCell(m, {"tops": "free_surface", "rest": ("rough", 0.0)}, kind="planar")
@@ -217,7 +216,7 @@ def _exact(x, z):
 
 def _source(x, z, kind, rate, gamma, p_top):
     """f = -div(k grad u_ex), k = w_m P / g: the momentum operator at fixed g."""
-    u, ux, uz, uxx, uzz = _exact(x, z)
+    _, ux, uz, uxx, uzz = _exact(x, z)
     b = (gamma * (ZH - z) + p_top) / G0
     db = -gamma / G0
     if kind == "axisymmetric":
@@ -501,22 +500,22 @@ def _c_shape(tags):
 
 
 def test_free_surface_not_single_valued():
-    top = lambda p: np.abs(p[1] - 0.03) < EPS           # noqa: E731
-    shelf = lambda p: (np.abs(p[1] - 0.01) < EPS) & (p[0] > 0.02)  # noqa: E731
-    rest = lambda p: ~top(p) & ~shelf(p)                 # noqa: E731
+    top = lambda p: np.abs(p[1] - 0.03) < EPS
+    shelf = lambda p: (np.abs(p[1] - 0.01) < EPS) & (p[0] > 0.02)
+    rest = lambda p: ~top(p) & ~shelf(p)
     # two free-surface facets above the same x: the C's top and its inner shelf
     m = _c_shape({"top": top, "shelf": shelf, "rest": rest})
     with pytest.raises(ValueError, match="not single-valued in height: facets of tags"):
         MeshCell(m, {"top": "free_surface", "shelf": "free_surface", "rest": ("rough", 0.0)})
     # the column's top and the shelf as the free surface: the upper arm is material above it
-    col = lambda p: top(p) & (p[0] < 0.02)                # noqa: E731
+    col = lambda p: top(p) & (p[0] < 0.02)
     m = _c_shape({"col": col, "arm": lambda p: top(p) & (p[0] > 0.02), "shelf": shelf,
                   "rest": rest})
     with pytest.raises(ValueError, match="is above the free surface"):
         MeshCell(m, {"col": "free_surface", "arm": ("rough", 1.0), "shelf": "free_surface",
                      "rest": ("rough", 0.0)})
     # the underside of the upper arm as free surface: overhangs material
-    under = lambda p: (np.abs(p[1] - 0.02) < EPS) & (p[0] > 0.02)  # noqa: E731
+    under = lambda p: (np.abs(p[1] - 0.02) < EPS) & (p[0] > 0.02)
     m = _c_shape({"top": top, "under": under, "rest": lambda p: ~top(p) & ~under(p)})
     with pytest.raises(ValueError, match="overhangs material"):
         MeshCell(m, {"top": "free_surface", "under": "free_surface", "rest": ("rough", 0.0)})
@@ -535,6 +534,18 @@ def test_points_outside_the_free_surface_range():
                                 "rest": lambda p: np.abs(p[1] - 0.01) >= EPS})
     with pytest.raises(ValueError, match="no free surface above it"):
         MeshCell(m, {"open": "free_surface", "lid": ("rough", 1.0), "rest": ("rough", 0.0)})
+
+
+@pytest.mark.parametrize("element", ["P1", "P2", "Q1", "Q2"])
+def test_dof_count_and_the_size_limit(element):
+    cell = MeshCell(_tag(_box(tri=element[0] == "P")), BOX)
+    for refine in (0, 1, 2):
+        disc = discretize_mesh_cell(cell, GLASS_BEADS, 1e-3, element=element, refine=refine)
+        assert dof_count(cell, element, refine) == disc.N
+    big = MeshCell(_tag(_box(16, 8, tri=element[0] == "P")), BOX)
+    assert dof_count(big, element, 8) > 1e6
+    with pytest.raises(ValueError, match="refine = 8 is too many refinements"):
+        discretize_mesh_cell(big, GLASS_BEADS, 1e-3, element=element, refine=8)
 
 
 def test_element_must_match_the_mesh():
@@ -576,7 +587,7 @@ def test_from_meshio_and_gmsh_file(tmp_path):
     assert cell.mesh.nvertices == mm.points.shape[0] - 1  # the unused point dropped
     direct = MeshCell(_tag(_box(tri=True)), BOX)
     for tag in BOX:
-        mid = lambda c: np.sort(c.mesh.p[:, c.mesh.facets[:, c.tags[tag]]].mean(axis=1).T,  # noqa: E731
+        mid = lambda c, tag=tag: np.sort(c.mesh.p[:, c.mesh.facets[:, c.tags[tag]]].mean(axis=1).T,
                                 axis=0)
         np.testing.assert_allclose(mid(cell), mid(direct), atol=1e-15)
     # a gmsh 2.2 file with physical groups (meshio needs entity data to write gmsh 4.1)
