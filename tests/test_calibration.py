@@ -1,0 +1,204 @@
+"""calibrate() and the CSV loader (granular_fluidity.calibration).
+
+Synthetic data are the model's own outputs at known parameters on the same coarse mesh
+(d = 2.2 mm, h = d/2, two fill heights), noise-free, so the fit must return the parameters
+to the accuracy of the solves: the Newton tolerances (step 1e-10) make the model values
+exact to ~1e-10, which the fit turns into parameter errors of ~1e-8 (measured 5e-9 and 8e-9
+for A and mu_s from a start 30% off); the test asks 1e-4.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
+from granular_fluidity.calibration import (CSV_COLUMNS, ErfObservation, IdentifiabilityWarning,
+                                           SurfaceFlow, TorqueObservation, calibrate,
+                                           load_surface_flows)
+
+OPT = SolverOptions(coarse_levels=0, step_tol=1e-10, rtol=1e-9)
+CELLS = [dict(H=15e-3, d=2.2e-3, h=1.1e-3), dict(H=25e-3, d=2.2e-3, h=1.1e-3)]
+RADII = np.linspace(0.07, 0.1, 13)
+TRUE = {"A": GLASS_BEADS.A, "mu_s": GLASS_BEADS.mu_s}
+
+
+def _solve(cell, material=GLASS_BEADS):
+    kw = dict(cell)
+    return solve_split_bottom(kw.pop("H"), kw.pop("d"), material=material, options=OPT, **kw)
+
+
+@pytest.fixture(scope="module")
+def truth():
+    """Solutions at the true parameters and their outputs."""
+    out = []
+    for cell in CELLS:
+        sol = _solve(cell)
+        res = sol.sensitivity(["R_c", "W", "torque", ("surface", RADII)], ("A",))
+        out.append((cell, sol, res))
+    return out
+
+
+def test_recovers_A_and_mu_s_from_30_percent_off(truth):
+    obs = [SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:]) for cell, _, res in truth]
+    x0 = {k: 1.3 * v for k, v in TRUE.items()}
+    fit = calibrate(obs, ("A", "mu_s"), x0=x0, options=OPT)
+    assert fit.success, fit.message
+    for k, v in TRUE.items():
+        assert fit.fitted[k] == pytest.approx(v, rel=1e-4)
+    assert fit.params == ("A", "mu_s")
+    assert [r.size for r in fit.residuals] == [RADII.size] * 2
+    assert fit.solves == len(CELLS) * fit.evaluations
+    assert len(fit.solutions) == len(CELLS) and all(s.converged for s in fit.solutions)
+    # noise-free: the residual variance and hence the standard errors are ~0
+    assert np.all(fit.stderr < 1e-6 * fit.x)
+    assert fit.corr.shape == (2, 2) and fit.corr[0, 0] == pytest.approx(1.0)
+    assert fit.identifiable
+
+
+def test_recovers_A_from_erf_and_torque_data_with_sigma(truth):
+    obs = []
+    for cell, _, res in truth:
+        obs.append(ErfObservation(cell=cell, R_c=res.values[0], W=res.values[1],
+                                  sigma_R_c=1e-4, sigma_W=1e-4))
+        obs.append(TorqueObservation(cell=cell, torque=res.values[2], sigma=1e-3))
+    fit = calibrate(obs, "A", x0={"A": 0.7 * TRUE["A"]}, options=OPT)
+    assert fit.success
+    assert fit.fitted["A"] == pytest.approx(TRUE["A"], rel=1e-4)
+    assert fit.sigma2 == 1.0  # sigma given: absolute uncertainties
+    # the Gauss-Newton standard error from the given sigma: (J^T J)^-1/2
+    assert fit.stderr[0] == pytest.approx(1.0 / np.linalg.norm(fit.jac[:, 0]), rel=1e-12)
+    assert [r.size for r in fit.residuals] == [2, 1, 2, 1]
+    # the Jacobian of the weighted residuals against central differences of whole solves
+    from dataclasses import replace
+
+    from granular_fluidity.sensitivity import erf_fit_exact
+
+    def weighted(A):
+        out = []
+        for ob in obs[::2]:
+            sol = _solve(ob.cell, replace(GLASS_BEADS, A=A))
+            ef = erf_fit_exact(*sol.surface_profile())
+            out += [(ef.R_c - ob.R_c) / 1e-4, (ef.W - ob.W) / 1e-4,
+                    (sol.torque() - obs[obs.index(ob) + 1].torque) / 1e-3]
+        return np.array(out)
+
+    A, h = fit.x[0], 1e-4 * fit.x[0]
+    fd = (weighted(A + h) - weighted(A - h)) / (2 * h)
+    np.testing.assert_allclose(fit.jac[:, 0], fd, rtol=1e-5)
+
+
+def test_warm_start_same_answer_fewer_newton_steps(truth):
+    obs = [SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:]) for cell, _, res in truth]
+    warm = calibrate(obs, "A", x0={"A": 0.6}, options=OPT)
+    cold = calibrate(obs, "A", x0={"A": 0.6}, options=OPT, warm_start=False)
+    assert warm.x[0] == pytest.approx(cold.x[0], rel=1e-8)
+    assert warm.newton_iterations < cold.newton_iterations
+
+
+def test_collinear_parameters_warn_naming_the_direction(truth):
+    """b and phi enter the quasi-static surface flow only through sqrt(phi)/b (g_loc and the
+    rate; the fluidity floor's sqrt(phi) is ~1e-9 of it): J^T J is singular to round-off and
+    the weakest direction is db/b = dphi/phi / 2, i.e. (1, 2)/sqrt(5)."""
+    obs = [SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01)
+           for cell, _, res in truth]
+    with pytest.warns(IdentifiabilityWarning) as rec:
+        fit = calibrate(obs, ("b", "phi"), options=OPT)
+    msgs = [str(w.message) for w in rec]
+    assert any("condition number" in m and "db/b" in m and "dphi/phi" in m for m in msgs), msgs
+    # and each parameter alone is undetermined (relative standard errors >> 1)
+    assert any("['b', 'phi'] not determined" in m for m in msgs), msgs
+    assert fit.condition_number > 1e6
+    np.testing.assert_allclose(np.abs(fit.weakest_direction), [1 / 5 ** 0.5, 2 / 5 ** 0.5],
+                               atol=1e-3)
+    assert not fit.identifiable
+
+
+def test_bad_parameter_names_and_inputs(truth):
+    cell, _, res = truth[0]
+    obs = [SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:])]
+    with pytest.raises(ValueError, match="'Q'"):
+        calibrate(obs, ("A", "Q"))
+    with pytest.raises(ValueError, match="'d'"):  # a cell parameter, not a material one
+        calibrate(obs, ("d",))
+    with pytest.raises(ValueError, match="outside its bounds"):
+        calibrate(obs, "A", x0={"A": 20.0})
+    with pytest.raises(ValueError, match="'mu_s'"):
+        calibrate(obs, "A", bounds={"mu_s": (0.1, 1.0)})
+    torque = TorqueObservation(cell=cell, torque=res.values[2])
+    with pytest.raises(ValueError, match="different kinds"):
+        calibrate(obs + [torque], "A")
+    with pytest.raises(ValueError, match="sigma for every observation"):
+        calibrate([SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01), *obs],
+                  "A")
+    with pytest.raises(ValueError, match="'Hmax'"):
+        SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "Hmax": 1}, r=[0.08], omega=[0.5])
+    with pytest.raises(ValueError, match=r"\[0, 1\]"):
+        SurfaceFlow(cell=cell, r=[0.08], omega=[1.2])
+
+
+# ------------------------------------------------------------------ CSV
+GOOD = """# surface flows, SI units
+H,d,r,omega,sigma,h
+0.015,0.0022,0.075,0.1,0.01,0.0011
+0.015,0.0022,0.085,0.6,0.01,0.0011
+0.025,0.0022,0.075,0.2,0.01,0.0011
+
+0.025,0.0022,0.09,0.8,0.02,0.0011
+"""
+
+
+def _write(tmp_path, text, name="data.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_csv_loader_groups_rows_by_cell(tmp_path):
+    obs = load_surface_flows(_write(tmp_path, GOOD))
+    assert len(obs) == 2
+    assert obs[0].cell == {"H": 0.015, "d": 0.0022, "h": 0.0011}
+    np.testing.assert_array_equal(obs[0].r, [0.075, 0.085])
+    np.testing.assert_array_equal(obs[1].omega, [0.2, 0.8])
+    np.testing.assert_array_equal(obs[1].sigma, [0.01, 0.02])
+    assert set(CSV_COLUMNS) >= {"H", "d", "r", "omega", "sigma"}
+
+
+@pytest.mark.parametrize("text, match", [
+    ("H,d,r\n0.02,0.001,0.08\n", r"line 1: missing column\(s\) 'omega'"),
+    ("H,d,r,omega,colour\n0.02,0.001,0.08,0.5,red\n", r"line 1: unknown column\(s\) 'colour'"),
+    ("H,d,r,omega\n0.02,0.001,0.08,0.5\n0.02,0.001,0.09,abc\n",
+     r"line 3, column 'omega': 'abc' is not a number"),
+    ("H,d,r,omega\n0.02,0.001,0.08,1.5\n", r"line 2, column 'omega': omega = 1.5 is outside"),
+    ("H,d,r,omega\n0.02,0.001,0.08,-0.1\n", r"line 2, column 'omega'"),
+    ("# c\nH,d,r,omega\n0.02,0.001,0.08,0.5\n0.02,0.001,0.2,0.5\n",
+     r"line 4, column 'r': r = 0.2 m is outside the cell"),
+    ("H,d,r,omega,Ri\n0.02,0.001,0.06,0.5,0.07\n", r"line 2, column 'r'"),
+    ("H,d,r,omega\n0.02,,0.08,0.5\n", r"line 2, column 'd': missing value"),
+    ("H,d,r,omega,sigma\n0.02,0.001,0.08,0.5,0\n", r"line 2, column 'sigma'"),
+    ("H,d,r,omega,sigma\n0.02,0.001,0.08,0.5,0.01\n0.02,0.001,0.09,0.5,\n",
+     r"line 3, column 'sigma': missing value"),
+    ("H,d,r,omega\n-0.02,0.001,0.08,0.5\n", r"line 2, column 'H'"),
+    ("H,d,r,omega,form\n0.02,0.001,0.08,0.5,pnas\n", r"line 2, column 'form'"),
+    ("H,d,r,omega\n0.02,0.001,0.08\n", r"line 2: 3 values"),
+    ("H,d,r,omega\n", r"no data rows"),
+    ("# only a comment\n", r"no header"),
+])
+def test_csv_bad_files(tmp_path, text, match):
+    with pytest.raises(ValueError, match=match):
+        load_surface_flows(_write(tmp_path, text))
+
+
+def test_csv_round_trip_fit(tmp_path, truth):
+    """A file written from synthetic data fits like the objects do."""
+    lines = ["H,d,h,r,omega"]
+    for cell, _, res in truth:
+        lines += [f"{cell['H']!r},{cell['d']!r},{cell['h']!r},{float(r)!r},{float(om)!r}"
+                  for r, om in zip(RADII, res.values[3:])]
+    obs = load_surface_flows(_write(tmp_path, "\n".join(lines) + "\n"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        fit = calibrate(obs, "A", x0={"A": 0.4}, options=OPT)
+    assert fit.fitted["A"] == pytest.approx(TRUE["A"], rel=1e-4)
