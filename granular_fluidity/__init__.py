@@ -17,6 +17,9 @@ from .materials import GLASS_BEADS, GRAVITY, Material
 from .mesh_cell import MeshCell, solve_mesh_cell
 from .solution import ErfFit, Solution
 from .solver import NonConvergenceWarning, SolverError, SolverOptions
+from .sensitivity import SensitivityResult, sensitivity
+from .calibration import (CalibrationResult, ErfObservation, IdentifiabilityWarning,
+                          SurfaceFlow, TorqueObservation, calibrate, load_surface_flows)
 
 __version__ = "0.1.0"
 
@@ -24,4 +27,7 @@ __all__ = ["solve_split_bottom", "solve_cell", "solve_annular_shear", "solve_lin
            "deep_split_bottom_sweep", "paper_deep_sweeps", "torque_vs_H", "Solution", "ErfFit", "Material", "GLASS_BEADS",
            "GRAVITY", "AnnularCell", "split_bottom_cell", "Guards", "SolverOptions", "SolverError",
            "NonConvergenceWarning", "ShallowLayerWarning", "InputError", "MeshCell",
-           "solve_mesh_cell", "__version__"]
+           "solve_mesh_cell", "__version__",
+           "sensitivity", "SensitivityResult", "calibrate", "CalibrationResult", "SurfaceFlow",
+           "ErfObservation", "TorqueObservation", "IdentifiabilityWarning",
+           "load_surface_flows"]
