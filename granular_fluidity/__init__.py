@@ -17,7 +17,9 @@ from .materials import GLASS_BEADS, GRAVITY, Material
 from .mesh_cell import MeshCell, solve_mesh_cell
 from .solution import ErfFit, Solution
 from .solver import NonConvergenceWarning, SolverError, SolverOptions
-from .sensitivity import SensitivityResult, sensitivity
+# the function sensitivity is not imported here: it would shadow its module
+# granular_fluidity.sensitivity (use Solution.sensitivity or import it from the module)
+from .sensitivity import SensitivityResult
 from .calibration import (CalibrationResult, ErfObservation, IdentifiabilityWarning,
                           SurfaceFlow, TorqueObservation, calibrate, load_surface_flows)
 
@@ -28,6 +30,6 @@ __all__ = ["solve_split_bottom", "solve_cell", "solve_annular_shear", "solve_lin
            "GRAVITY", "AnnularCell", "split_bottom_cell", "Guards", "SolverOptions", "SolverError",
            "NonConvergenceWarning", "ShallowLayerWarning", "InputError", "MeshCell",
            "solve_mesh_cell", "__version__",
-           "sensitivity", "SensitivityResult", "calibrate", "CalibrationResult", "SurfaceFlow",
+           "SensitivityResult", "calibrate", "CalibrationResult", "SurfaceFlow",
            "ErfObservation", "TorqueObservation", "IdentifiabilityWarning",
            "load_surface_flows"]
