@@ -202,3 +202,29 @@ def test_csv_round_trip_fit(tmp_path, truth):
         warnings.simplefilter("error", IdentifiabilityWarning)
         fit = calibrate(obs, "A", x0={"A": 0.4}, options=OPT)
     assert fit.fitted["A"] == pytest.approx(TRUE["A"], rel=1e-4)
+
+
+def test_one_sigma_intervals_cover_the_truth_about_68_percent():
+    """50 seeded draws of 1% noise on a coarse cell (d = 2.2 mm, h = d, 10 radii where
+    0.05 < omega < 0.95, so the noise keeps omega in [0, 1]); fit A alone. The count of
+    |A_fit - A| <= stderr is binomial(50, 0.683) if the Gauss-Newton errors are right
+    (mean 34.1, sd 3.3); accepted: 25..43 (about 2.7 sd). Measured: 36/50 (232 solves, 15 s).
+    (A and mu_s together from this single cell: 36/50 and 35/50, but their correlation is
+    0.99992 and the fits take 1561 solves, so that variant is not run here.)"""
+    opt = SolverOptions(coarse_levels=0, step_tol=1e-9, rtol=1e-8)
+    cell = dict(H=20e-3, d=2.2e-3, h=2.2e-3)
+    kw = dict(cell)
+    sol = solve_split_bottom(kw.pop("H"), kw.pop("d"), options=opt, **kw)
+    r, om = sol.surface_profile()
+    r = r[(om > 0.05) & (om < 0.95)]
+    om = sol.sensitivity([("surface", r)], ("A",)).values
+    rng = np.random.default_rng(2024)
+    hits = 0
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        for _ in range(50):
+            data = om + 0.01 * rng.standard_normal(om.size)
+            fit = calibrate([SurfaceFlow(cell=cell, r=r, omega=data, sigma=0.01)], "A",
+                            options=opt)
+            hits += abs(fit.x[0] - GLASS_BEADS.A) <= fit.stderr[0]
+    assert 25 <= hits <= 43, hits
