@@ -228,3 +228,44 @@ def test_one_sigma_intervals_cover_the_truth_about_68_percent():
                             options=opt)
             hits += abs(fit.x[0] - GLASS_BEADS.A) <= fit.stderr[0]
     assert 25 <= hits <= 43, hits
+
+
+def _at(cell, outputs, opt):
+    kw = dict(cell)
+    sol = solve_split_bottom(kw.pop("H"), kw.pop("d"), options=opt, **kw)
+    return sol.sensitivity(outputs, ("b",)).values
+
+
+def test_b_from_quasi_static_surface_flows_is_reported_unidentifiable():
+    """At Omega = 1.6e-3 rad/s (inertial number below 2e-3 everywhere in this coarse cell,
+    d = 2.2 mm) the surface flow hardly depends on b (elasticity of W ~ 1e-3, against 0.26
+    for A): with 1% uncertainties the fitted b has a relative standard error above 1
+    (measured 4.6)."""
+    opt = SolverOptions(coarse_levels=0, step_tol=1e-9, rtol=1e-8)
+    cell = dict(H=20e-3, d=2.2e-3, h=2.2e-3, Omega=1.6e-3)
+    radii = np.linspace(0.075, 0.095, 10)
+    om = _at(cell, [("surface", radii)], opt)
+    with pytest.warns(IdentifiabilityWarning, match=r"\['b'\] not determined"):
+        fit = calibrate([SurfaceFlow(cell=cell, r=radii, omega=om, sigma=0.01)], "b",
+                        options=opt)
+    assert not fit.identifiable and fit.stderr[0] > fit.x[0]
+
+
+def test_b_from_torques_over_a_rate_sweep_is_identifiable():
+    """Torques at Omega = 1.6e-3, 1.6e-2, 1.6e-1 rad/s (two decades, up to inertial numbers
+    of order 1e-2 in the band and 0.16 at most) with 1% uncertainties determine b (torque
+    elasticity to b 0.006, 0.017, 0.052): relative standard error well below 1 (measured
+    0.18), no
+    warning."""
+    opt = SolverOptions(coarse_levels=0, step_tol=1e-9, rtol=1e-8)
+    obs = []
+    for Om in (1.6e-3, 1.6e-2, 1.6e-1):
+        cell = dict(H=20e-3, d=2.2e-3, h=2.2e-3, Omega=Om)
+        T = _at(cell, ["torque"], opt)[0]
+        obs.append(TorqueObservation(cell=cell, torque=T, sigma=0.01 * T))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IdentifiabilityWarning)
+        fit = calibrate(obs, "b", x0={"b": 0.7 * GLASS_BEADS.b}, options=opt)
+    assert fit.identifiable
+    assert fit.fitted["b"] == pytest.approx(GLASS_BEADS.b, rel=1e-4)
+    assert fit.stderr[0] < 0.5 * fit.x[0]
