@@ -9,8 +9,11 @@ At a converged state the discrete residual of the free unknowns ``x = [u_free, s
 
 with ``K = dR/dx`` the exact coupled Jacobian of the free unknowns at the solution
 (:func:`granular_fluidity.forms.coupled_jacobian`, the matrix of the solver's Newton steps).
-One sparse LU of K serves every right-hand side: one transposed solve per output (adjoint) or
-one solve per parameter (forward), whichever is fewer. ``dR/dp`` is assembled analytically with
+One sparse LU of K (:func:`granular_fluidity.linear.factor`) serves every right-hand side:
+one transposed solve per output (adjoint) or one solve per parameter (forward), whichever is
+fewer. The LU is that of the solver's direct path, whatever linear solver the solve used (on
+the default cell, d = 1.2 mm at 0.25 d, 1.8e4 unknowns: 0.3 s against 2.9 s for the solve; an
+LU needs much more memory than AMG on the finest meshes, see :mod:`granular_fluidity.linear`). ``dR/dp`` is assembled analytically with
 the integrands of :mod:`granular_fluidity.forms` differentiated at the quadrature points (no
 finite differences); the pointwise derivatives of the source are
 :func:`granular_fluidity.rheology.source_over_g_parameter_derivatives`.

@@ -15,9 +15,15 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.calibration import (CSV_COLUMNS, ErfObservation, IdentifiabilityWarning,
-                                           SurfaceFlow, TorqueObservation, calibrate,
-                                           load_surface_flows)
+from granular_fluidity.calibration import (
+    CSV_COLUMNS,
+    ErfObservation,
+    IdentifiabilityWarning,
+    SurfaceFlow,
+    TorqueObservation,
+    calibrate,
+    load_surface_flows,
+)
 
 OPT = SolverOptions(coarse_levels=0, step_tol=1e-10, rtol=1e-9)
 CELLS = [dict(H=15e-3, d=2.2e-3, h=1.1e-3), dict(H=25e-3, d=2.2e-3, h=1.1e-3)]

@@ -25,8 +25,13 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.rheology import (SOURCE_PARAMETERS, g_loc, g_loc_parameter_derivatives,
-                                        source_over_g, source_over_g_parameter_derivatives)
+from granular_fluidity.rheology import (
+    SOURCE_PARAMETERS,
+    g_loc,
+    g_loc_parameter_derivatives,
+    source_over_g,
+    source_over_g_parameter_derivatives,
+)
 from granular_fluidity.sensitivity import PARAMETERS, erf_fit_exact, sensitivity
 
 FORMS = ("pnas2013", "dynamic2014")
