@@ -670,14 +670,6 @@ def _linear_stats(res: NewtonResult) -> dict:
             "continuation": [dict(st) for st in res.continuation]}
 
 
-#: Newton steps of the probe of a warm start on the finest mesh (see :func:`solve_sequenced`).
-WARM_PROBE_STEPS = 3
-#: The probe is continued if one of its damping factors reached this (measured: from a
-#: neighbour's solution, d = 0.35 mm shallow cells start with lambda = 0.33, 0.49, 0.94 and
-#: converge in 12 steps; the deep R_s = 95 mm cells crawl at lambda <= 0.1 for 30 steps).
-WARM_PROBE_LAMBDA = 0.25
-
-
 def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None,
                     start=None):
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
@@ -692,14 +684,9 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     attempt); ``result.wall_time`` and ``result.linear_counts`` include them.
 
     ``start(disc)``, if given, returns a start ``(u, s)`` at ``disc``'s nodes (a warm start,
-    e.g. a neighbouring cell's solution mapped onto this one). It is tried first on the finest
-    mesh, on the exact problem (no Picard sweeps, no ratio cap): a *probe* of
-    :data:`WARM_PROBE_STEPS` Newton steps, continued to convergence if one of its damping
-    factors reached :data:`WARM_PROBE_LAMBDA`. Otherwise (a start from which Newton crawls, as
-    in the deep cells, where it needs the cap) the start replaces the Picard start of the
-    first (coarsest) level of the nested iteration; if that solve fails too, the level is
-    solved again from the Picard start. Every attempt is recorded in ``levels`` (``"start":
-    "given"``; the probe with ``"probe": True``).
+    e.g. a neighbouring cell's solution mapped onto this one). It replaces the Picard start of
+    the first (coarsest) level solved, whose record then has ``"start": "given"``; if that
+    solve fails, the level is solved again from the Picard start (both attempts recorded).
     """
     from dataclasses import replace
 
@@ -713,32 +700,6 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         return {"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
                 "iterations": res_k.iterations, "wall_time": res_k.wall_time,
                 **_linear_stats(res_k), **extra}
-
-    def done(disc_f, res_f):
-        res_f.linear_counts = total
-        res_f.levels = levels
-        res_f.wall_time = time.perf_counter() - t0
-        return disc_f, res_f
-
-    disc = None
-    if start is not None:  # the probe on the finest mesh
-        disc = build(h)
-        exact = replace(opt, picard_sweeps=0, ratio_caps=())
-        probe = _attempt(disc, replace(exact, max_iter=WARM_PROBE_STEPS), start(disc),
-                         quiet=True)
-        total.add(probe.linear_counts)
-        levels.append(level_record(disc, probe, h, start="given", probe=True))
-        if probe.converged:
-            levels.pop()
-            return done(disc, probe)
-        lams = [r.get("lambda") or 0.0 for r in probe.history]
-        if probe.iterations and max(lams) >= WARM_PROBE_LAMBDA:
-            res = _attempt(disc, exact, (probe.u, probe.s), quiet=False)
-            total.add(res.linear_counts)
-            if res.converged:
-                return done(disc, res)
-            levels.append(level_record(disc, res, h, start="probe", message=res.message))
-        probe = None
 
     def given_start(disc_k, hk):
         """The first level solved from ``start``; None if there is none or it failed."""
@@ -765,10 +726,13 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
             total.add(res_k.linear_counts)
         levels.append(level_record(disc_k, res_k, hk, **extra))
         prev = (disc_k, res_k) if res_k.converged else None
-    disc = build(h) if disc is None else disc
+    disc = build(h)
     res = given_start(disc, h)
     if res is not None:
-        return done(disc, res)
+        res.linear_counts = total
+        res.levels = levels
+        res.wall_time = time.perf_counter() - t0
+        return disc, res
     x0 = _start_from(prev, disc)
     prev = disc_k = res_k = None  # the coarse operators are not needed any more: free them
     if x0 is not None:
@@ -787,4 +751,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
             err.linear_counts = total
             raise
         total.add(res.linear_counts)
-    return done(disc, res)
+    res.linear_counts = total
+    res.levels = levels
+    res.wall_time = time.perf_counter() - t0
+    return disc, res

@@ -40,32 +40,13 @@ def test_warm_start_gives_the_cold_answer(pair):
     assert warm.params["start_H_m"] == 13e-3 and cold.params["start_H_m"] is None
 
 
-def test_warm_start_goes_straight_to_the_finest_mesh(pair):
-    """From a neighbour's solution the probe on the finest mesh progresses (a shallow cell):
-    no coarse level, no Picard sweep, no capped stage, fewer factorizations than cold."""
+def test_warm_start_replaces_the_picard_start_of_the_coarsest_level(pair):
     _, cold, warm = pair
     lv_w, lv_c = warm.result.levels, cold.result.levels
-    assert [(lv["start"], lv["probe"], lv["nodes"]) for lv in lv_w] == \
-        [("given", True, warm.disc.N)]
-    assert [lv.get("start") for lv in lv_c] == [None] and lv_c[0]["nodes"] < cold.disc.N
-    assert warm.result.continuation == [] and warm.result.picard_history == []
-    assert warm.result.linear_counts.factorizations < cold.result.linear_counts.factorizations
-
-
-def test_a_crawling_probe_hands_the_start_to_the_coarsest_level(pair, monkeypatch):
-    """A probe that is not continued (forced: the threshold above any damping factor) hands
-    the start to the coarsest level of the nested iteration; same answer."""
-    import granular_fluidity.solver as solver
-
-    a, cold, _ = pair
-    monkeypatch.setattr(solver, "WARM_PROBE_LAMBDA", 2.0)
-    sol = solve_split_bottom(15e-3, **KW, start=a)
-    lv = sol.result.levels
-    assert [(x["start"], x.get("probe", False), x["converged"]) for x in lv] == \
-        [("given", True, False), ("given", False, True)]
-    assert lv[1]["nodes"] < sol.disc.N and lv[1]["factorizations"] < \
-        cold.result.levels[0]["factorizations"]  # no Picard sweeps on the warm level
-    assert np.max(np.abs(sol.u - cold.u)) < 1e-7
+    assert [lv.get("start") for lv in lv_w] == ["given"]
+    assert [lv.get("start") for lv in lv_c] == [None]
+    # no Picard sweeps on the warm level: fewer factorizations than the cold level
+    assert lv_w[0]["factorizations"] < lv_c[0]["factorizations"]
 
 
 def test_the_start_of_a_cell_from_itself_is_its_solution(pair):
@@ -98,9 +79,8 @@ def test_the_mapping_scales_z_and_maps_r_between_breakpoints(pair):
 
 
 def test_a_start_that_fails_is_followed_by_the_picard_start(pair, monkeypatch):
-    """A hopeless start (ln g = +40 everywhere: g ~ 1e17 1/s): the probe on the finest mesh
-    crawls, the coarsest level fails from it too and is solved again from Picard; every
-    attempt is recorded."""
+    """A hopeless start (ln g = +40 everywhere: g ~ 1e17 1/s) makes the coarsest level fail
+    within a few steps; that level is solved again from Picard and both are recorded."""
     a, cold, _ = pair
     import granular_fluidity.api as api
 
@@ -114,9 +94,8 @@ def test_a_start_that_fails_is_followed_by_the_picard_start(pair, monkeypatch):
     sol = solve_split_bottom(15e-3, **KW, start=a, options=SolverOptions(max_iter=8))
     assert sol.converged
     lv = sol.result.levels
-    assert [(x.get("start"), x.get("probe", False), x["converged"]) for x in lv] == \
-        [("given", True, False), ("given", False, False), (None, False, True)]
-    assert "message" in lv[1] and lv[2]["nodes"] == lv[1]["nodes"] < sol.disc.N
+    assert lv[0]["start"] == "given" and lv[0]["converged"] is False and "message" in lv[0]
+    assert lv[1].get("start") is None and lv[1]["converged"]
     assert np.max(np.abs(sol.u - cold.u)) < 1e-7
 
 
