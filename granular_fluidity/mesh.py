@@ -7,7 +7,8 @@ import math
 import numpy as np
 from skfem import MeshLine, MeshQuad
 
-__all__ = ["axis_nodes", "axis_count", "rz_mesh", "column_mesh", "transfer"]
+__all__ = ["axis_nodes", "axis_count", "rz_mesh", "column_mesh", "transfer", "locate",
+           "probe_matrix"]
 
 
 def _segments(a: float, b: float, h: float) -> int:
@@ -72,7 +73,7 @@ def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) ->
     Linear fields on a tensor-product mesh (a :func:`rz_mesh` or :func:`column_mesh`) take a
     fast path (grid interpolation; points outside the box are clamped to it). Otherwise each
     point is located in an element (skfem's element finder) and the basis evaluated there;
-    a point outside the mesh is a ValueError.
+    a point outside the mesh (by more than round-off, see :func:`locate`) is a ValueError.
     """
     from skfem import Basis, MeshLine1, MeshQuad1
 
@@ -100,8 +101,69 @@ def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) ->
     if basis.N != values.shape[0]:
         raise ValueError(f"transfer: {values.shape[0]} values for an element with {basis.N} "
                          "degrees of freedom")
-    try:
-        probe = basis.probes(points)
-    except ValueError as err:
-        raise ValueError(f"transfer: a point is outside the mesh ({err})") from err
-    return probe @ values
+    return probe_matrix(basis, points, what="transfer") @ values
+
+
+def locate(mesh, points: np.ndarray, *, tol: float = 1e-8, what: str = "locate") -> tuple:
+    """The element containing each of ``points`` (shape (2, n), m) in a triangle or
+    quadrilateral mesh, and the reference coordinates there.
+
+    Each point is tested against the triangles (a quadrilateral: its two halves) with the
+    nearest centroids (up to 16); it is inside one when its barycentric coordinates are
+    >= ``-tol``, so a point on a slanted boundary that round-off put just outside is still
+    found. Of several candidates the one it is deepest inside wins. Returns ``(cells, X)``,
+    ``X`` of shape (2, n, 1) as skfem's ``mapping.invF`` gives; a point outside the mesh by
+    more than ``tol`` is a ValueError naming it.
+    """
+    from scipy.spatial import cKDTree
+    from skfem import MeshTri1
+
+    points = np.asarray(points, dtype=float)
+    n = points.shape[1]
+    tri = isinstance(mesh, MeshTri1)
+    tmesh = mesh if tri else mesh.to_meshtri()   # quad k -> triangles k and k + nelements
+    p, t = tmesh.p, tmesh.t
+    k = min(16, tmesh.nelements)
+    _, cand = cKDTree(np.mean(p[:, t], axis=1).T).query(points.T, k)
+    cand = np.asarray(cand).reshape(n, k)
+    a, b, c = (p[:, t[i]] for i in range(3))
+    best = np.full(n, -np.inf)
+    cells = np.zeros(n, dtype=np.int64)
+    for j in range(k):
+        e = cand[:, j]
+        v1, v2, w = b[:, e] - a[:, e], c[:, e] - a[:, e], points - a[:, e]
+        det = v1[0] * v2[1] - v1[1] * v2[0]
+        l1 = (w[0] * v2[1] - w[1] * v2[0]) / det
+        l2 = (v1[0] * w[1] - v1[1] * w[0]) / det
+        depth = np.minimum(np.minimum(l1, l2), 1.0 - l1 - l2)
+        better = depth > best
+        best[better] = depth[better]
+        cells[better] = e[better]
+    out = np.flatnonzero(best < -tol)
+    if out.size:
+        j = int(out[0])
+        raise ValueError(f"{what}: a point is outside the mesh: ({points[0, j]:.6g}, "
+                         f"{points[1, j]:.6g}) m ({out.size} such points)")
+    if not tri:
+        cells = cells % mesh.nelements
+    X = mesh._mapping().invF(points[:, :, None], tind=cells)
+    return cells, X
+
+
+def probe_matrix(basis, points: np.ndarray, *, what: str = "probe"):
+    """The sparse matrix mapping the degrees of freedom of ``basis`` (a scalar skfem Basis on
+    a triangle or quadrilateral mesh) to the field's values at ``points`` (shape (2, n), m),
+    the points located by :func:`locate` (skfem's ``Basis.probes`` with a tolerant element
+    search)."""
+    from scipy.sparse import coo_matrix
+
+    points = np.asarray(points, dtype=float)
+    if points.shape[0] == 1:  # segments: skfem's own search is exact there
+        return basis.probes(points)
+    cells, X = locate(basis.mesh, points, what=what)
+    phis = np.array([basis.elem.gbasis(basis.mapping, X, i, tind=cells)[0]
+                     for i in range(basis.Nbfun)]).reshape(basis.Nbfun, -1)
+    n = points.shape[1]
+    rows = np.tile(np.arange(n), basis.Nbfun)
+    cols = basis.element_dofs[:, cells].ravel()
+    return coo_matrix((phis.ravel(), (rows, cols)), shape=(n, basis.N)).tocsr()
