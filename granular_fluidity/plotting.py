@@ -11,7 +11,9 @@ script, a test, a notebook (``display(fig)``) or a headless server. Save with
 
 Inputs
 ------
-* r-z contours take annular-cell :class:`~granular_fluidity.Solution` objects; surface flows
+* r-z contours (:func:`plot_omega_rz`, :func:`plot_field`) take annular-cell or mesh-cell
+  :class:`~granular_fluidity.Solution` objects (any mesh: triangles or quadrilaterals,
+  linear or quadratic elements, drawn at the vertices); surface flows
   and the erf collapse take Solutions or light surface-flow dicts (``r_m``, ``omega``, optional
   ``R_c_m``, ``W_m``, ``H_m``; see :func:`surface_flow_item`).
 * The scaling panels (R_c and W against H) take *records*: dicts such as
@@ -42,7 +44,7 @@ from scipy.special import erf
 
 from .solution import Solution, fit_erf
 
-__all__ = ["figure_grid", "surface_flow_item", "records_by_d", "plot_omega_rz",
+__all__ = ["figure_grid", "surface_flow_item", "records_by_d", "plot_omega_rz", "plot_field",
            "plot_surface_flows", "plot_erf_collapse", "plot_Rc_vs_H", "plot_W_vs_H",
            "plot_W_over_d_loglog", "plot_shallow_scaling", "plot_omega_p", "plot_annular_shear",
            "plot_linear_shear", "plot_shear_profiles"]
@@ -68,14 +70,51 @@ def _fig_ax(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes
 
 
 def _triangulation(sol: Solution) -> Triangulation:
+    """The mesh's vertices as a matplotlib triangulation in mm (quadrilaterals split in two;
+    with quadratic elements the vertex values are drawn, linearly between them)."""
     t = sol.mesh.t
-    tris = np.vstack([t[[0, 1, 2]].T, t[[0, 2, 3]].T])
-    return Triangulation(sol.r * _MM, sol.z * _MM, tris)
+    nv = sol.mesh.p.shape[1]
+    tris = t.T if t.shape[0] == 3 else np.vstack([t[[0, 1, 2]].T, t[[0, 2, 3]].T])
+    return Triangulation(sol.r[:nv] * _MM, sol.z[:nv] * _MM, tris)
 
 
 def _need_annular(sol: Any, what: str) -> None:
     if not isinstance(sol, Solution) or sol.cell is None:
         raise TypeError(f"{what} needs annular-cell Solutions, got {type(sol).__name__}")
+
+
+def _need_2d(sol: Any, what: str) -> None:
+    if not isinstance(sol, Solution) or (sol.cell is None and sol.mesh_cell is None):
+        raise TypeError(f"{what} needs the Solution of an annular cell or a mesh cell, got "
+                        f"{type(sol).__name__}" + (" of a column" if isinstance(sol, Solution)
+                                                   else ""))
+
+
+def _planar(sol: Solution) -> bool:
+    return sol.mesh_cell is not None and sol.mesh_cell.kind == "planar"
+
+
+def _moving_parts(sol: Solution, ax: Axes) -> None:
+    """A mesh cell's rough and plate boundaries with a nonzero rate drawn in red (the moving
+    parts), the fixed rough ones in black."""
+    mc = sol.mesh_cell
+    m = sol.mesh
+    for tag, (kind, value) in mc.conditions.items():
+        if kind not in ("rough", "plate") or tag not in (m.boundaries or {}):
+            continue
+        f = m.facets[:, m.boundaries[tag]]
+        x, z = m.p[0, f] * _MM, m.p[1, f] * _MM
+        segs = np.stack([np.column_stack([x[0], z[0]]), np.column_stack([x[1], z[1]])], axis=1)
+        from matplotlib.collections import LineCollection
+
+        ax.add_collection(LineCollection(segs, colors="tab:red" if value else "k",
+                                         linewidths=3 if value else 1.5, zorder=4,
+                                         capstyle="butt", clip_on=False))
+
+
+def _extent(sol: Solution) -> tuple[float, float, float, float]:
+    p = sol.mesh.p
+    return (float(p[0].min()), float(p[0].max()), float(p[1].min()), float(p[1].max()))
 
 
 def _get(rec: Mapping, base: str) -> float | None:
@@ -143,33 +182,100 @@ def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(
     Filled contours (21 levels from 0 to 1) show the flow; black lines at ``levels`` (default
     0.1, 0.2, ..., 0.9) mark the shear band; the red line on the floor is the rotating part
     of the bottom and the triangle its split at ``R_s``. Two contour sets are drawn.
+
+    A mesh cell's Solution (triangles or quadrilaterals, any shape) is drawn on its own
+    mesh: the moving rough boundaries in red, the fixed ones in black; a planar cell's
+    ``v/V`` against x and z.
     """
-    _need_annular(sol, "plot_omega_rz")
+    _need_2d(sol, "plot_omega_rz")
     c = sol.cell
+    x0, x1, z0, z1 = (c.Ri, c.Ro, 0.0, c.H) if c is not None else _extent(sol)
     width = 7.0
-    height = width * max(c.H / max(c.Ro - c.Ri, 1e-12), 0.2) + 1.4
+    height = width * max((z1 - z0) / max(x1 - x0, 1e-12), 0.2) + 1.4
     fig, ax = _fig_ax(ax, (width, height))
     tri = _triangulation(sol)
-    om = np.clip(sol.omega, 0.0, 1.0)
+    nv = sol.mesh.p.shape[1]
+    om = np.clip(sol.omega[:nv], 0.0, 1.0)
     fill_levels = np.linspace(0, 1, 21)
     fill_levels[0], fill_levels[-1] = -1e-9, 1 + 1e-9  # cells at exactly 0 or 1 are filled too
     cf = ax.tricontourf(tri, om, levels=fill_levels, cmap=cmap)
     ax.tricontour(tri, om, levels=list(levels), colors="k", linewidths=0.6)
     ax.set_aspect("equal")
-    ax.set_xlim(c.Ri * _MM, c.Ro * _MM)
-    ax.set_ylim(0.0, c.H * _MM)
-    ax.set_xlabel("r (mm)")
+    ax.set_xlim(x0 * _MM, x1 * _MM)
+    ax.set_ylim(z0 * _MM, z1 * _MM)
+    planar = _planar(sol)
+    ax.set_xlabel("x (mm)" if planar else "r (mm)")
     ax.set_ylabel("z (mm)")
-    Rs = sol.params.get("Rs_m")
+    Rs = sol.params.get("Rs_m") if c is not None else None
     if Rs is not None:
         ax.plot([Rs * _MM, c.Ro * _MM], [0, 0], color="tab:red", lw=3, clip_on=False,
                 solid_capstyle="butt")
         ax.plot([Rs * _MM], [0], marker="^", color="tab:red", ms=8, clip_on=False)
+    if sol.mesh_cell is not None:
+        _moving_parts(sol, ax)
     if colorbar:
-        fig.colorbar(cf, ax=ax, label=r"$\omega = v_\theta/(r\Omega)$", shrink=0.8,
-                     ticks=np.linspace(0, 1, 6))
-    rs = f", R_s = {Rs * _MM:g} mm" if Rs is not None else ""
-    ax.set_title(title or f"d = {sol.disc.d * _MM:g} mm, H = {c.H * _MM:g} mm{rs}")
+        label = r"$v/V$" if planar else r"$\omega = v_\theta/(r\Omega)$"
+        fig.colorbar(cf, ax=ax, label=label, shrink=0.8, ticks=np.linspace(0, 1, 6))
+    if c is not None:
+        rs = f", R_s = {Rs * _MM:g} mm" if Rs is not None else ""
+        default = f"d = {sol.disc.d * _MM:g} mm, H = {c.H * _MM:g} mm{rs}"
+    else:
+        default = (f"{sol.mesh_cell.kind} cell, d = {sol.disc.d * _MM:g} mm, "
+                   f"{sol.params.get('element', '')} on {sol.mesh.nelements} elements")
+    ax.set_title(title or default)
+    return fig
+
+
+#: Field name -> (colour-bar label, logarithmic colour scale by default).
+_FIELD_LABELS = {"omega": (r"$\omega$", False), "g": (r"fluidity $g$ (1/s)", True),
+                 "mu": (r"stress ratio $\mu$", False),
+                 "gamma_dot": (r"shear rate $\dot\gamma$ (1/s)", True),
+                 "I": (r"inertial number $I$", True), "P": (r"pressure $P$ (Pa)", False),
+                 "v_theta": (r"$v_\theta$ (m/s)", False)}
+
+
+def plot_field(sol: Solution, field: str = "g", *, log: bool | None = None,
+               ax: Axes | None = None, title: str | None = None, cmap: str = "magma",
+               colorbar: bool = True, vmin: float | None = None,
+               vmax: float | None = None) -> Figure:
+    """Any nodal field of an annular- or mesh-cell Solution in the r-z plane (mm), drawn with
+    Gouraud shading on the mesh's triangles (``tripcolor``): ``"omega"``, ``"g"`` (1/s),
+    ``"mu"``, ``"gamma_dot"`` (1/s), ``"I"``, ``"P"`` (Pa) or ``"v_theta"`` (m/s).
+
+    ``log`` (default: on for g, gamma_dot and I, which span decades) draws ``log10`` of the
+    field, its values floored at ``1e-12`` of the largest; ``vmin``/``vmax`` bound the colour
+    scale (in the field's units)."""
+    from matplotlib.colors import LogNorm, Normalize
+
+    _need_2d(sol, "plot_field")
+    if field not in _FIELD_LABELS:
+        raise ValueError(f"field must be one of {', '.join(map(repr, _FIELD_LABELS))}, got "
+                         f"{field!r}")
+    label, default_log = _FIELD_LABELS[field]
+    log = default_log if log is None else bool(log)
+    nv = sol.mesh.p.shape[1]
+    vals = np.asarray(getattr(sol, field), dtype=float)[:nv]
+    x0, x1, z0, z1 = _extent(sol)
+    width = 7.0
+    fig, ax = _fig_ax(ax, (width, width * max((z1 - z0) / max(x1 - x0, 1e-12), 0.2) + 1.4))
+    if log:
+        top = float(np.max(vals)) if np.max(vals) > 0 else 1.0
+        vals = np.maximum(vals, 1e-12 * top)
+        norm = LogNorm(vmin=vmin if vmin is not None else float(vals.min()),
+                       vmax=vmax if vmax is not None else float(vals.max()))
+    else:
+        norm = Normalize(vmin=vmin, vmax=vmax)
+    pc = ax.tripcolor(_triangulation(sol), vals, shading="gouraud", cmap=cmap, norm=norm)
+    ax.set_aspect("equal")
+    ax.set_xlim(x0 * _MM, x1 * _MM)
+    ax.set_ylim(z0 * _MM, z1 * _MM)
+    ax.set_xlabel("x (mm)" if _planar(sol) else "r (mm)")
+    ax.set_ylabel("z (mm)")
+    if sol.mesh_cell is not None:
+        _moving_parts(sol, ax)
+    if colorbar:
+        fig.colorbar(pc, ax=ax, label=label, shrink=0.8)
+    ax.set_title(title or f"{field}, d = {sol.disc.d * _MM:g} mm")
     return fig
 
 

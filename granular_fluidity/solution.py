@@ -235,6 +235,45 @@ class Solution:
         r, om = self.surface_profile()
         return float(om[0])
 
+    # ---------------------------------------------------------------- values at points
+    #: The fields :meth:`value_at` interpolates (``g`` through ``s = ln g``).
+    FIELDS = ("omega", "g", "s", "mu", "gamma_dot", "I", "P", "v_theta")
+
+    def value_at(self, field: str, r, z):
+        """The finite-element field ``field`` at the points ``(r, z)`` (m; x and z in a planar
+        cell), from the element containing each point (the solve's own interpolant: linear or
+        quadratic). ``field`` is one of :attr:`FIELDS`; ``g`` is ``exp`` of the interpolated
+        ``s = ln g`` (positive everywhere). ``r`` and ``z`` broadcast; a scalar pair gives a
+        float. A point outside the cell is a ValueError naming it."""
+        from .mesh import probe_matrix
+
+        if field not in self.FIELDS:
+            raise ValueError(f"field must be one of {', '.join(map(repr, self.FIELDS))}, got "
+                             f"{field!r}")
+        if self.r is None:
+            raise ValueError("value_at needs a 2-D cell (r, z); a column has z only")
+        r_b, z_b = np.broadcast_arrays(np.asarray(r, dtype=float), np.asarray(z, dtype=float))
+        pts = np.vstack([r_b.ravel(), z_b.ravel()])
+        M = probe_matrix(self.disc.basis, pts, what="value_at")
+        if field == "g":
+            out = np.exp(M @ self.s)
+        elif field == "v_theta":
+            out = self._rate_for_v_theta() * pts[0] * (M @ self.u)
+        else:
+            vals = {"omega": self.u, "s": self.s, "mu": self.mu, "gamma_dot": self.gamma_dot,
+                    "I": self.I, "P": self.P}[field]
+            out = M @ vals
+        out = out.reshape(r_b.shape)
+        return float(out) if out.ndim == 0 else out
+
+    def _rate_for_v_theta(self) -> float:
+        if self.cell is not None:
+            return self.cell.Omega
+        if self.mesh_cell is not None and self.mesh_cell.kind == "axisymmetric":
+            return self.mesh_cell.rate
+        raise ValueError("v_theta is defined for axisymmetric cells; use omega * V in a planar "
+                         "cell")
+
     # ---------------------------------------------------------------- torque
     def reactions(self) -> np.ndarray:
         """Nodal reactions of the momentum equation, ``int eta w_m grad u . grad phi_i``
@@ -318,7 +357,13 @@ class Solution:
 
     def save(self, path: str | Path) -> Path:
         """Write the nodal fields to a .vtu file (meshio), laid out in the r-z plane
-        (x = r, y = z, in m)."""
+        (x = r, y = z, in m).
+
+        A mesh cell's boundary tags are kept: its boundary facets follow the elements as
+        ``line`` cells, with the integer cell data ``boundary`` (0 on the elements, ``k + 1``
+        on the facets of the k-th tag, in the order of the cell's conditions) and, per tag,
+        an indicator ``tag:<name>`` (1 on its facets, 0 elsewhere), so the names survive in
+        the file (VTU keeps no field data)."""
         import meshio
 
         path = Path(path)
@@ -338,7 +383,20 @@ class Solution:
                                      and self.mesh_cell.kind == "axisymmetric"):
             data["v_theta"] = self.v_theta
         data = {k: np.asarray(v)[:nv] for k, v in data.items()}
-        meshio.write(str(path), meshio.Mesh(pts, cells, point_data=data))
+        cell_data = {}
+        if self.mesh_cell is not None and m.boundaries:
+            names = [n for n in self.mesh_cell.conditions if n in m.boundaries]
+            facets = [np.asarray(m.boundaries[n], dtype=np.int64) for n in names]
+            ids = np.concatenate([np.full(f.size, k + 1) for k, f in enumerate(facets)])
+            lines = m.facets[:, np.concatenate(facets)].T.copy()
+            cells.append(("line", lines))
+            ne = m.t.shape[1]
+            cell_data["boundary"] = [np.zeros(ne, dtype=np.int32), ids.astype(np.int32)]
+            for k, n in enumerate(names):
+                cell_data[f"tag:{n}"] = [np.zeros(ne, dtype=np.int8),
+                                         (ids == k + 1).astype(np.int8)]
+        meshio.write(str(path), meshio.Mesh(pts, cells, point_data=data,
+                                            cell_data=cell_data or None))
         return path
 
     def summary(self) -> str:

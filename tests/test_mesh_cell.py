@@ -638,7 +638,7 @@ def test_save_writes_the_triangles(tmp_path, element):
                            Ri=65e-3, Rs=75e-3, Ro=85e-3, H=10e-3)
     sol = solve_mesh_cell(MeshCell(m, SPLIT, rate=OMEGA), 2.2e-3, element=element)
     back = meshio.read(str(sol.save(tmp_path / "cell.vtu")))
-    assert set(back.cells_dict) == {"triangle"}
+    assert set(back.cells_dict) == {"triangle", "line"}  # the tagged boundary facets as lines
     assert back.points.shape[0] == m.nvertices
     np.testing.assert_allclose(back.point_data["omega"], sol.u[:m.nvertices])
     np.testing.assert_allclose(back.points[:, 0], sol.r[:m.nvertices])
