@@ -115,6 +115,14 @@ class SolverOptions:
         Unused by ``"direct"``.
     krylov_maxiter : int
         Most Krylov iterations per linear solve before falling back to LU (default 200).
+    amg_reuse : bool
+        Reuse the AMG coarsening across the Newton matrices of one nonlinear solve (default
+        True; see :mod:`granular_fluidity.linear`, "Reuse of the coarsening"): a matrix of the
+        same pattern as an earlier one gets its hierarchies from the kept prolongations (new
+        Galerkin operators and smoothers only), and a full setup again when the reused one
+        needs too many Krylov iterations or fails. Counted in ``LinearCounts.amg_reuses``.
+        Changes the cost, not the answer (the Krylov and Newton tests are the same). Unused
+        by ``"direct"``.
     ratio_caps : tuple of float
         Continuation of the pnas2013 form (default ``(100.0,)``): on each level Newton first
         solves the problems whose ratio g_loc/g is saturated at each of these caps, in order,
@@ -152,6 +160,7 @@ class SolverOptions:
     amg_threshold: int = 40_000
     krylov_tol: float = 1e-2
     krylov_maxiter: int = 200
+    amg_reuse: bool = True
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
     raise_on_failure: bool = True
@@ -171,6 +180,7 @@ class SolverOptions:
         check_int("amg_threshold", self.amg_threshold, 0)
         check_range("krylov_tol", self.krylov_tol, 0.0, 0.5, lo_open=True)
         check_int("krylov_maxiter", self.krylov_maxiter, 1)
+        check_bool("amg_reuse", self.amg_reuse)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -184,12 +194,15 @@ class SolverOptions:
         object.__setattr__(self, "ratio_caps", tuple(float(c) for c in caps))
 
     def linear(self, A: sp.spmatrix, nu: int | None = None, spd: bool = False,
-               counts: LinearCounts | None = None):
+               counts: LinearCounts | None = None, cache: AMGReuse | None = None):
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
-        block), as chosen by ``linear_solver``; its work is added to ``counts`` if given."""
+        block), as chosen by ``linear_solver``; its work is added to ``counts`` if given. An
+        AMG solver reuses the coarsenings kept in ``cache`` (the nonlinear solve's
+        :class:`~granular_fluidity.linear.AMGReuse`) if given and ``amg_reuse`` is on."""
         try:
             return make_solver(self.linear_solver, A, nu, amg_threshold=self.amg_threshold,
-                               maxiter=self.krylov_maxiter, spd=spd, counts=counts)
+                               maxiter=self.krylov_maxiter, spd=spd, counts=counts,
+                               cache=cache if self.amg_reuse else None)
         except LinearSolverError as err:
             raise SolverError(str(err), []) from err
 
@@ -507,6 +520,7 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
     opt = options or SolverOptions()
     t_start = time.perf_counter()
     sysm = _System(disc)
+    amg_cache = AMGReuse()  # the AMG coarsenings of this solve's matrices (amg_reuse)
     u, s = initial_guess(disc) if x0 is None else (x0[0].copy(), x0[1].copy())
     u[disc.dirichlet] = disc.u_D
     picard_hist: list = []
@@ -535,7 +549,8 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
                 eval_s(u), jac_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
                 lambda_min=opt.lambda_min, check_residual=lambda x, R, q: (0.0,), verbose=False,
                 label=f"picard {sweep}", max_step=opt.max_step,
-                prepare=lambda J: opt.linear(J, counts=counts), eta_max=opt.krylov_tol)
+                prepare=lambda J: opt.linear(J, counts=counts, cache=amg_cache),
+                eta_max=opt.krylov_tol)
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, msg, h = err.x, str(err), err.history
         picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg,
@@ -570,7 +585,7 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
                 rtol=max(opt.rtol, tol), max_iter=opt.max_iter, lambda_min=opt.lambda_min,
                 check_residual=check, verbose=opt.verbose, label=label,
                 max_step=opt.max_step,
-                prepare=lambda J: opt.linear(J, sysm.nu, counts=counts),
+                prepare=lambda J: opt.linear(J, sysm.nu, counts=counts, cache=amg_cache),
                 eta_max=opt.krylov_tol)
         except SolverError as err:
             hist = err.history

@@ -227,3 +227,144 @@ def test_a_raised_failure_carries_the_nodal_iterate(monkeypatch):
         solve_coupled(disc, opt)
     u, s = info.value.x
     assert u.shape == s.shape == (disc.N,)
+
+
+# --- reuse of the AMG coarsening (SolverOptions.amg_reuse, linear.AMGReuse) ---------------
+
+
+def _anisotropic(eps_x: float, eps_y: float, n: int = 40) -> sp.csr_matrix:
+    """5-point diffusion on an n x n grid with couplings eps_x along x and eps_y along y:
+    the same pattern whatever the (nonzero) couplings."""
+    I = sp.identity(n, format="csr")
+    T = sp.diags([-np.ones(n - 1), 2 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1], format="csr")
+    return (eps_x * sp.kron(I, T) + eps_y * sp.kron(T, I)).tocsr()
+
+
+def test_reused_hierarchy_rebuilds_the_galerkin_operators(newton_system):
+    # Ruge-Stuben coarsening and classical interpolation are invariant under A -> c A, so the
+    # hierarchy of 1e3 J on the coarsening kept from J is the fresh one of 1e3 J: its V-cycles
+    # agree to round-off. Keeping J's coarse operators (no Galerkin rebuild) would be off by
+    # the factor 1e3 on every coarse correction.
+    from granular_fluidity.linear import AMGReuse, LinearCounts
+
+    J, R, nu = newton_system
+    cache, counts = AMGReuse(), LinearCounts()
+    first = AMGSolver(J, nu, cache=cache, counts=counts)
+    reused = AMGSolver(1e3 * J, nu, cache=cache, counts=counts)
+    fresh = AMGSolver(1e3 * J, nu)
+    assert not first.reused and reused.reused and not fresh.reused
+    assert counts.amg_setups == 2 and counts.amg_reuses == 1
+    v = np.random.default_rng(1).standard_normal(J.shape[0])
+    a, b = reused.M @ v, fresh.M @ v
+    assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(b))
+    # and the answer is the direct one
+    x = reused.solve(-1e3 * R, tol=1e-10)
+    exact = DirectSolver(J).solve(-R)
+    assert np.max(np.abs(x - exact)) <= 1e-7 * np.max(np.abs(exact))
+
+
+def test_other_pattern_or_kind_gets_a_full_setup(newton_system):
+    from granular_fluidity.linear import AMGReuse
+
+    J, R, nu = newton_system
+    cache = AMGReuse()
+    AMGSolver(J, nu, cache=cache)
+    # one more stored entry: another pattern
+    J2 = (J + sp.csr_matrix(([1e-30], ([0], [J.shape[0] - 1])), shape=J.shape)).tocsr()
+    assert J2.nnz == J.nnz + 1
+    assert not AMGSolver(J2, nu, cache=cache).reused
+    # a single block is another kind of matrix than the coupled one, even on its pattern
+    K = J[:nu, :nu].tocsr()
+    assert not AMGSolver(K, cache=cache).reused
+    assert AMGSolver(K, cache=cache).reused
+    assert not AMGSolver(K, spd=True, cache=cache).reused
+
+
+def test_degraded_reuse_triggers_a_full_setup():
+    # a coarsening made for strong x couplings (semi-coarsening along x) is poor for strong y
+    # couplings on the same pattern: the reused hierarchy needs many more iterations than its
+    # full setup did, so the next matrix of the kind gets a full setup again
+    from granular_fluidity.linear import AMGReuse, LinearCounts
+
+    Ax, Ay = _anisotropic(1.0, 1e-3), _anisotropic(1e-3, 1.0)
+    b = np.ones(Ax.shape[0])
+    cache, counts = AMGReuse(), LinearCounts()
+    s1 = AMGSolver(Ax, cache=cache, counts=counts)
+    s1.solve(b, tol=1e-8)
+    s2 = AMGSolver(Ay, cache=cache, counts=counts)
+    x2 = s2.solve(b, tol=1e-8)
+    assert s2.reused and s2.fallbacks == 0
+    fresh = AMGSolver(Ay)
+    fresh.solve(b, tol=1e-8)
+    its1, its2, its_f = s1.krylov_iterations[0], s2.krylov_iterations[0], fresh.krylov_iterations[0]
+    assert its2 > 1.5 * max(its1, its_f) + 2
+    assert np.linalg.norm(Ay @ x2 - b) <= 1e-6 * np.linalg.norm(b)  # slow, not wrong
+    s3 = AMGSolver(Ay, cache=cache, counts=counts)
+    assert not s3.reused
+    s3.solve(b, tol=1e-8)
+    # the new full setup is the reference now: the same matrix reuses it again
+    assert AMGSolver(Ay, cache=cache, counts=counts).reused
+    assert (counts.amg_setups, counts.amg_reuses, counts.amg_retries) == (4, 2, 0)
+
+
+def test_failed_reused_solve_is_retried_with_a_full_setup():
+    # a Krylov budget that a full setup meets but the degraded reused hierarchy does not:
+    # the matrix gets a full setup and the solve is repeated, without an LU fallback
+    from granular_fluidity.linear import AMGReuse, LinearCounts
+
+    Ax, Ay = _anisotropic(1.0, 1e-3), _anisotropic(1e-3, 1.0)
+    b = np.ones(Ax.shape[0])
+    fresh = AMGSolver(Ay)
+    fresh.solve(b, tol=1e-8)
+    budget = fresh.krylov_iterations[0] + 2
+    cache, counts = AMGReuse(), LinearCounts()
+    AMGSolver(Ax, cache=cache, counts=counts, maxiter=budget).solve(b, tol=1e-8)
+    s2 = AMGSolver(Ay, cache=cache, counts=counts, maxiter=budget)
+    assert s2.reused
+    x = s2.solve(b, tol=1e-8)
+    assert s2.fallbacks == 0 and counts.factorizations == 0 and not s2.reused
+    assert counts.amg_retries == 1 and counts.amg_setups == 3 and counts.amg_reuses == 1
+    assert len(s2.krylov_iterations) == 2 and s2.krylov_iterations[0] >= budget - 1
+    assert np.linalg.norm(Ay @ x - b) <= 1e-6 * np.linalg.norm(b)
+
+
+def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
+    opt = dict(linear_solver="amg", coarse_levels=0)
+    sols = {reuse: solve_split_bottom(15e-3, D, h=0.5 * D,
+                                      options=SolverOptions(amg_reuse=reuse, **opt))
+            for reuse in (False, True)}
+    assert all(s.converged for s in sols.values())
+    off, on = sols[False], sols[True]
+    # the same answer to the Newton tolerance (as for AMG against LU)
+    assert np.max(np.abs(on.omega - off.omega)) < 1e-5
+    fo, fn = off.fit_erf(), on.fit_erf()
+    assert abs(fn.R_c - fo.R_c) <= 1e-6 * fo.R_c and abs(fn.W - fo.W) <= 1e-5 * fo.W
+    for sol in (off, on):
+        res, c = sol.result, sol.result.linear_counts
+        ph = res.picard_history
+        # AMG-solved matrices: the coupled Newton steps, the Picard fluidity steps and the
+        # momentum solves of the Picard start (one per sweep and a last one)
+        newton = sum(1 for r in res.history if not r.get("simplified_correction"))
+        picard = sum(p["factorizations"] for p in ph)
+        momentum = len(ph) + 1
+        assert c.amg_setups - c.amg_retries == newton + picard + momentum
+        assert c.factorizations == 0 and res.linear_fallbacks == 0
+        assert sol.to_dict()["linear_counts"]["amg_reuses"] == c.amg_reuses
+    c_off, c_on = off.result.linear_counts, on.result.linear_counts
+    assert c_off.amg_reuses == 0
+    # with reuse the momentum solves (no cache) and the first matrix of each kind (coupled,
+    # Picard fluidity) have full setups; the rest reuse unless a reuse degraded
+    full = c_on.amg_setups - c_on.amg_reuses
+    momentum = len(on.result.picard_history) + 1
+    assert full >= momentum + 2
+    assert c_on.amg_reuses >= 0.8 * (c_on.amg_setups - momentum - 2) > 0
+
+
+def test_amg_reuse_option_is_validated():
+    from granular_fluidity.linear import AMGReuse
+
+    with pytest.raises(TypeError, match="^amg_reuse must"):
+        SolverOptions(amg_reuse="yes")
+    for kw in ({"max_growth": 0.5}, {"slack": -1.0}):
+        with pytest.raises(ValueError, match=f"^{next(iter(kw))} must"):
+            AMGReuse(**kw)
