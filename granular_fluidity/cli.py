@@ -7,9 +7,12 @@ Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its u
 * ``annular-shear`` annular shear, the velocity decay from the rotating wall (Fig. 4A)
 * ``linear-shear``  linear shear with gravity under a moving plate (Fig. 4B)
 * ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2)
+* ``run``           a cell from a TOML case file: a mesh file or a named shape, conditions by
+  tag, material, solver and outputs (:mod:`granular_fluidity.case_file`; SI units there)
 
 Lengths on the command line are in millimetres (the help says so); everything inside the
-package is SI. Every subcommand takes the material as flags, one per
+package is SI (and in ``run``'s case file, whose ``[material]`` section gives the material).
+Every other subcommand takes the material as flags, one per
 :class:`~granular_fluidity.Material` field (``--mu-s``, ``--b``, ``--A``, ``--rho-s``,
 ``--phi``; the field ``d`` is the ``--d`` flag), defaulting to
 :data:`~granular_fluidity.GLASS_BEADS` and checked against the ranges the dataclass checks
@@ -259,6 +262,17 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--workers", type=_count, default=None, metavar="N",
                     help="worker processes (default: all cores; 1 = in this process)")
     sw.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
+
+    rn = sub.add_parser("run", help="a cell described by a case file (TOML): a mesh file or a "
+                                    "named shape, conditions by tag, material, solver, outputs",
+                        description="Solve the mesh cell of a TOML case file (SI units; see "
+                                    "granular_fluidity.case_file for its sections) and write "
+                                    "the outputs it asks for.")
+    rn.add_argument("case", metavar="CASE.toml", help="the case file")
+    rn.add_argument("--out", default=None, metavar="DIR",
+                    help="output directory (default: [output] directory of the case file, "
+                         "relative to it)")
+    rn.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
     return ap
 
 
@@ -539,8 +553,41 @@ def _sweep(args) -> int:
     return 0 if ok == len(records) else 1
 
 
+def _run(args) -> int:
+    import dataclasses as dc
+
+    from .case_file import load_case, run_case
+
+    case = load_case(args.case)
+    if args.out is not None:
+        out = Path(args.out)
+        if out.exists() and not out.is_dir():
+            raise _UserError(f"--out {str(out)!r} exists and is not a directory")
+        case = dc.replace(case, out_dir=out)
+    cell = case.cell
+    print(f"case {str(case.path)!r}: {cell.kind} cell"
+          + (f" (shape {case.shape})" if case.shape else "")
+          + f", {cell.mesh.nelements} elements, refined {case.refine} times, element "
+            f"{case.element or 'default'}, d = {case.d * 1e3:g} mm, form {case.form}",
+          flush=True)
+    sol, summary, written = run_case(case, verbose=not args.quiet)
+    print(sol.summary())
+    unit = "N/m" if cell.kind == "planar" else "N m"
+    for tag, T in sol.boundary_torques().items():
+        print(f"  {'force' if cell.kind == 'planar' else 'torque'} on {tag}: {T:.5g} {unit}")
+    if case.erf_fit:
+        print(f"surface flow: R_c = {summary['R_c_m'] * 1e3:.3f} mm, W = "
+              f"{summary['W_m'] * 1e3:.3f} mm, erf misfit {summary['erf_max_misfit']:.4f}")
+    for p in summary.get("points", []):
+        print(f"  at (r, z) = ({p['r_m'] * 1e3:g}, {p['z_m'] * 1e3:g}) mm: omega = "
+              f"{p['omega']:.4f}, g = {p['g']:.4g} 1/s")
+    if written:
+        print("wrote " + ", ".join(str(p) for p in written))
+    return 0 if sol.converged else 1
+
+
 _COMMANDS = {"split-bottom": _split_bottom, "deep": _deep, "annular-shear": _annular_shear,
-             "linear-shear": _linear_shear, "sweep": _sweep}
+             "linear-shear": _linear_shear, "sweep": _sweep, "run": _run}
 
 
 def _one_line(err: BaseException) -> str:

@@ -513,8 +513,9 @@ def test_every_material_field_is_a_flag_with_its_default_in_help():
     GLASS_BEADS and printed in --help with the allowed range; d is --d."""
     assert set(MATERIAL_FLAGS) == {"mu_s", "b", "A", "rho_s", "phi"}
     subs = _subparsers()
-    assert set(subs) == set(SUBCOMMANDS)
-    for name, parser in subs.items():
+    # run takes its material from the case file's [material] section (tests/test_case_file.py)
+    assert set(subs) == set(SUBCOMMANDS) | {"run"}
+    for name, parser in ((n, p) for n, p in subs.items() if n != "run"):
         text = " ".join(parser.format_help().split())
         actions = {a.dest: a for a in parser._actions}
         assert "d" in actions and "--d" in actions["d"].option_strings, name

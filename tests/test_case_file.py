@@ -1,0 +1,278 @@
+"""Case files (granular_fluidity.case_file) and ``granular-fluidity run case.toml``: a named
+shape and a mesh file end to end through the command line (JSON with the material, VTU with the
+tags, PNG), the conditions by tag, every section's options reaching the solve, and every bad
+section, key or value an InputError naming them (exit status 2, one line)."""
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+from pathlib import Path
+
+import meshio
+import numpy as np
+import pytest
+
+from granular_fluidity import GLASS_BEADS, InputError
+from granular_fluidity.case_file import load_case, run_case
+from granular_fluidity.cli import main
+
+pytest.importorskip("gmsh")
+from granular_fluidity import shapes  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+CHANNEL = """
+[mesh]
+shape = "channel"
+H = 0.02
+width = 0.04
+V = 0.001
+h = 0.0022
+
+[material]
+d = 0.0022
+A = 0.5
+
+[solve]
+element = "P1"
+refine = 1
+
+[solve.options]
+max_iter = 60
+
+[output]
+directory = "results"
+points = [[0.02, 0.02], [0.03, 0.01]]
+"""
+
+
+def _write(tmp_path, text, name="case.toml"):
+    p = tmp_path / name
+    p.write_text(textwrap.dedent(text))
+    return p
+
+
+def test_run_a_shape_through_the_cli(tmp_path, capsys):
+    case = _write(tmp_path, CHANNEL, "chan.toml")
+    rc = main(["run", str(case), "--quiet"])
+    out = capsys.readouterr().out
+    assert rc == 0, out
+    assert "shape channel" in out and "force on floor_moving" in out and "R_c =" in out
+    res = tmp_path / "results"
+    summary = json.loads((res / "chan.json").read_text())
+    assert summary["converged"] is True
+    assert summary["material"] == {**{k: getattr(GLASS_BEADS, k) for k in
+                                      ("mu_s", "b", "rho_s", "phi")}, "A": 0.5, "d": 0.0022}
+    assert summary["element"] == "P1" and summary["refine"] == 1 and summary["kind"] == "planar"
+    assert summary["mesh"]["shape"] == "channel"
+    assert summary["mesh"]["conditions"]["floor_moving"] == ["rough", 1.0]
+    assert abs(summary["R_c_m"] - 0.02) < 0.05e-3      # the band centred on the split
+    assert summary["case"]["material"]["A"] == 0.5       # the case as read
+    pts = summary["points"]
+    assert len(pts) == 2 and 0.0 < pts[0]["omega"] < 1.0 and pts[0]["g"] > 0
+    assert summary["boundary_floor_moving_N_per_m"] > 0
+    m = meshio.read(res / "chan.vtu")
+    assert "tag:floor_moving" in m.cell_data and "omega" in m.point_data
+    assert (res / "chan.png").read_bytes().startswith(PNG_MAGIC)
+
+
+def test_the_case_reaches_the_solve(tmp_path):
+    """A, the options and the guards given in the file are those the solve used: a case with
+    A = 0.5 differs from glass beads (A = 0.48) and equals solve_mesh_cell with A = 0.5."""
+    from dataclasses import replace
+
+    from granular_fluidity import Guards, solve_mesh_cell
+
+    text = CHANNEL.replace("[output]", "[solve.guards]\nsurcharge = 0.02\n\n[output]")
+    case = load_case(_write(tmp_path, text))
+    assert case.options.max_iter == 60 and case.guards == Guards(surcharge=0.02)
+    assert case.material.A == 0.5 and case.d == 0.0022 and case.refine == 1
+    sol, summary, written = run_case(case)
+    ref = solve_mesh_cell(case.cell, 0.0022, material=replace(GLASS_BEADS, A=0.5), refine=1,
+                          guards=Guards(surcharge=0.02))
+    np.testing.assert_allclose(sol.u, ref.u, atol=1e-10)
+    other = solve_mesh_cell(case.cell, 0.0022, refine=1, guards=Guards(surcharge=0.02))
+    assert np.max(np.abs(other.u - sol.u)) > 1e-3
+    assert summary["surcharge"] == 0.02
+    assert [p.suffix for p in written] == [".json", ".vtu", ".png"]
+
+
+def test_boundaries_replace_the_shape_conditions(tmp_path):
+    case = load_case(_write(tmp_path, """
+        [mesh]
+        shape = "rod"
+        H = 0.02
+        h = 0.004
+        [boundaries]
+        floor = "smooth"
+        outer = {rough = 0.5}
+        [material]
+        d = 0.002
+        [output]
+        files = ["json"]
+        """))
+    assert case.cell.conditions["floor"] == ("smooth", None)
+    assert case.cell.conditions["outer"] == ("rough", 0.5)
+    assert case.cell.conditions["rod"] == ("rough", 1.0)
+    assert case.erf_fit is False and case.files == ("json",)
+
+
+def test_a_mesh_file_case(tmp_path, capsys):
+    """A gmsh 2.2 file with physical groups, its conditions in [boundaries]."""
+    cell = shapes.disk_split_bottom(0.02, Rs=0.04, Ro=0.06, h=0.004)
+    m = cell.mesh
+    names = list(m.boundaries)
+    lines = np.concatenate([m.facets[:, m.boundaries[n]].T for n in names])
+    ids = np.concatenate([np.full(m.boundaries[n].size, k + 1) for k, n in enumerate(names)])
+    tri = m.t.T.copy()
+    a, b, c = (m.p[:, tri[:, k]] for k in range(3))  # meshio triangles counter-clockwise
+    cw = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0
+    tri[cw] = tri[cw][:, ::-1]
+    phys = [np.full(len(tri), 99), ids]
+    field_data = {n: np.array([k + 1, 1]) for k, n in enumerate(names)}
+    field_data["material"] = np.array([99, 2])
+    mm = meshio.Mesh(np.column_stack([m.p.T, np.zeros(m.nvertices)]),
+                     [("triangle", tri), ("line", lines)],
+                     cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
+                     field_data=field_data)
+    (tmp_path / "mesh").mkdir()
+    meshio.write(str(tmp_path / "mesh" / "disk.msh"), mm, file_format="gmsh22", binary=False)
+    case = _write(tmp_path, """
+        [mesh]
+        file = "mesh/disk.msh"
+        kind = "axisymmetric"
+        rate = 0.16
+        [boundaries]
+        disk = {rough = 1.0}
+        floor = ["rough", 0.0]
+        outer = {rough = 0.0}
+        top = "free_surface"
+        axis = "smooth"
+        [material]
+        d = 0.0022
+        [solve]
+        element = "P2"
+        [output]
+        directory = "o"
+        name = "from_file"
+        files = ["json", "vtu"]
+        """)
+    assert main(["run", str(case), "--quiet", "--out", str(tmp_path / "elsewhere")]) == 0
+    summary = json.loads((tmp_path / "elsewhere" / "from_file.json").read_text())
+    assert summary["element"] == "P2" and summary["mesh"]["shape"] is None
+    assert summary["boundary_disk_Nm"] > 0
+    assert not (tmp_path / "elsewhere" / "from_file.png").exists()
+    # the same as the cell built directly
+    from granular_fluidity import solve_mesh_cell
+
+    ref = solve_mesh_cell(cell, 0.0022, element="P2")
+    assert summary["boundary_disk_Nm"] == pytest.approx(ref.boundary_torques()["disk"],
+                                                        rel=1e-9)
+
+
+def test_cli_subprocess_exit_status(tmp_path):
+    """Through the real entry point: a bad value is exit status 2 with one line naming the
+    section and key; a good case is 0."""
+    env = dict(os.environ)
+    env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
+    bad = _write(tmp_path, CHANNEL.replace("H = 0.02", "H = -0.02"), "bad.toml")
+    p = subprocess.run([sys.executable, "-m", "granular_fluidity.cli", "run", str(bad)],
+                       capture_output=True, text=True, env=env, timeout=300, check=False)
+    assert p.returncode == 2
+    assert p.stderr.count("\n") == 1 and "[mesh] H: H must be in (0, inf) m" in p.stderr
+    good = _write(tmp_path, CHANNEL.replace('directory = "results"', 'directory = "r2"\n'
+                                            'files = ["json"]'), "good.toml")
+    p = subprocess.run([sys.executable, "-m", "granular_fluidity.cli", "run", str(good),
+                        "--quiet"], capture_output=True, text=True, env=env, timeout=300,
+                       check=False)
+    assert p.returncode == 0, p.stderr
+    assert (tmp_path / "r2" / "good.json").exists()
+
+
+SHAPE = {"mesh": 'shape = "channel"\nH = 0.02\nh = 0.004', "material": "d = 0.002"}
+
+
+def _case(**sections):
+    """A case file text: SHAPE with sections replaced (None drops one)."""
+    secs = {**SHAPE, **sections}
+    return "\n".join(f"[{k}]\n{v}\n" for k, v in secs.items() if v is not None)
+
+
+BAD = [
+    ("not toml = = 1", "is not valid TOML"),
+    (_case(extra="a = 1"), r"\[extra\]: unknown section"),
+    (_case(mesh=None), r"\[mesh\]: this section is required"),
+    (_case(mesh="H = 0.02"), r"\[mesh\]: give either shape"),
+    (_case(mesh='shape = "channel"\nfile = "x.msh"'), r"\[mesh\]: give either shape"),
+    (_case(mesh='shape = "donut"\nH = 0.02'), r"\[mesh\] shape: must be one of 'split_bottom'"),
+    (_case(mesh='shape = "channel"\nh = 0.004'), r"\[mesh\] H: shape 'channel' needs H"),
+    (_case(mesh='shape = "channel"\nH = 0.02\nradius = 1.0'),
+     r"\[mesh\] radius: unknown key; the keys of \[mesh\] are H, V, h, quads, walls, width, x_s"),
+    (_case(mesh='shape = "channel"\nH = -0.02'), r"\[mesh\] H: H must be in \(0, inf\) m"),
+    (_case(mesh='shape = "channel"\nH = "deep"'), r"\[mesh\] H: H must be a real number"),
+    (_case(mesh='shape = "channel"\nH = 0.02\nwalls = "wavy"'), r"\[mesh\] walls: walls must"),
+    (_case(mesh='shape = "channel"\nH = 0.02\nquads = 1'), r"\[mesh\] quads: quads must be"),
+    (_case(mesh='file = "nothere.msh"'), r"\[mesh\] file: no such file"),
+    (_case(mesh='file = 3'), r"\[mesh\] file: must be a path"),
+    (_case(boundaries='lid = "smooth"'), r"\[boundaries\] lid: shape 'channel' has no tag"),
+    (_case(boundaries='top = "sticky"'), r"\[boundaries\]: conditions\['top'\] must be"),
+    (_case(boundaries='top = {rough = "fast"}'), r"\[boundaries\] top: must be a number"),
+    (_case(boundaries='top = {slip = 1.0}'), r"\[boundaries\] top: a condition is"),
+    (_case(boundaries='top = "smooth"'), r"\[boundaries\]: the cell has no free surface"),
+    (_case(material="A = 0.5"), r"\[material\] d: the grain diameter d \(m\) is required"),
+    (_case(material="d = 0.002\nmu = 0.4"), r"\[material\] mu: unknown key"),
+    (_case(material="d = 0.002\nmu_s = 12.0"), r"\[material\] mu_s: mu_s must be in \(0, 10\)"),
+    (_case(material="d = -0.002"), r"\[material\] d: d must be in \(0, inf\) m"),
+    (_case(material="d = 0.002\nphi = true"), r"\[material\] phi: must be a number"),
+    (_case(solve='form = "pnas"'), r"\[solve\] form: must be one of 'pnas2013'"),
+    (_case(solve='element = "Q1"'), r"\[solve\] element: must be one of 'P1', 'P2' on this "
+                                    "MeshTri1 mesh"),
+    (_case(solve="refine = 9"), r"\[solve\] refine: must be an integer in \[0, 8\]"),
+    (_case(solve="refine = 1.5"), r"\[solve\] refine: must be an integer"),
+    (_case(solve="G = 0"), r"\[solve\] G: must be in \(0, inf\)"),
+    (_case(solve="tolerance = 1"), r"\[solve\] tolerance: unknown key"),
+    (_case(solve="[solve.options]\nmaxiter = 3"), r"\[solve.options\] maxiter: unknown key"),
+    (_case(solve="[solve.options]\nverbose = true"), r"\[solve.options\] verbose: unknown key"),
+    (_case(solve="[solve.options]\nmax_iter = 0"), r"\[solve.options\] max_iter: max_iter must"),
+    (_case(solve='[solve.options]\nlinear_solver = "magic"'),
+     r"\[solve.options\] linear_solver: linear_solver must be one of"),
+    (_case(solve="[solve.guards]\nsurcharge = -1"), r"\[solve.guards\] surcharge: surcharge must"),
+    (_case(output='files = ["pdf"]'), r"\[output\] files: must be a list of 'json', 'vtu', "
+                                      "'png'"),
+    (_case(output="erf_fit = 1"), r"\[output\] erf_fit: must be true or false"),
+    (_case(output="points = [1.0, 2.0]"), r"\[output\] points: must be a list of \[r, z\]"),
+    (_case(output='name = "a/b"'), r"\[output\] name: must be a file stem"),
+    (_case(output="directory = 5"), r"\[output\] directory: must be a path"),
+    (_case(output="where = 1"), r"\[output\] where: unknown key"),
+    (_case(mesh='file = "m.msh"\nkind = "spherical"'), r"\[mesh\] kind: must be one of"),
+]
+
+
+@pytest.mark.parametrize("text, match", BAD, ids=[m[:40] for _, m in BAD])
+def test_bad_case_files(tmp_path, text, match):
+    (tmp_path / "m.msh").write_text("not a mesh")
+    path = _write(tmp_path, text)
+    with pytest.raises(InputError, match=match):
+        load_case(path)
+
+
+def test_bad_case_file_through_main(tmp_path, capsys):
+    path = _write(tmp_path, _case(material="d = 0.002\nmu_s = 12.0"))
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "[material] mu_s: mu_s must be in (0, 10)" in err
+    assert main(["run", str(tmp_path / "missing.toml")]) == 2
+    assert "cannot read the case file" in capsys.readouterr().err
+
+
+def test_unreadable_mesh_file(tmp_path):
+    (tmp_path / "m.msh").write_text("not a mesh")
+    path = _write(tmp_path, _case(mesh='file = "m.msh"', boundaries='top = "free_surface"'))
+    with pytest.raises(InputError, match=r"\[mesh\] file: cannot read"):
+        load_case(path)
+    path = _write(tmp_path, _case(mesh='file = "m.msh"'))
+    with pytest.raises(InputError, match=r"\[boundaries\]: a mesh file needs a condition"):
+        load_case(path)
