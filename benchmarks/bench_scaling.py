@@ -23,6 +23,7 @@ Usage::
     python benchmarks/bench_scaling.py                       # up to 1.2e6 unknowns
     python benchmarks/bench_scaling.py --max-unknowns 1e5    # a quick look
     python benchmarks/bench_scaling.py --reuse-study --sizes 0.125 0.0625 --repeat 2
+    python benchmarks/bench_scaling.py --replot-reuse        # redraw scaling_reuse.png
 """
 
 from __future__ import annotations
@@ -110,8 +111,6 @@ def _child(hd: float, solver: str, reuse: str) -> dict:
 def reuse_study(sizes: list, repeat: int, out: Path) -> int:
     """The AMG path with ``amg_reuse`` off and on, ``repeat`` times each in alternation, on
     the meshes h/d in ``sizes``; writes scaling_reuse.json and scaling_reuse.png."""
-    from granular_fluidity.plotting import figure_grid
-
     rows = []
     for hd in sizes:
         for k in range(repeat):
@@ -132,28 +131,35 @@ def reuse_study(sizes: list, repeat: int, out: Path) -> int:
     res = {"benchmark": "scaling_reuse", "d_m": D, "H_m": H, "form": "pnas2013",
            "solver": "amg", "rows": rows}
     (out / "scaling_reuse.json").write_text(json.dumps(res, indent=1))
+    plot_reuse(rows, out)
+    return 0
+
+
+def plot_reuse(rows: list, out: Path) -> None:
+    """scaling_reuse.png: CPU time of the whole solve (the runs are single-threaded, so CPU
+    time is what other load on the machine changes least) and whole solve / one omega-block
+    solve, both in CPU time, reuse off and on."""
+    from granular_fluidity.plotting import figure_grid
+
     fig, axes = figure_grid(1, 2, figsize=(10, 4))
     for reuse, mk in ((False, "o"), (True, "s")):
         sel = [r for r in rows if r["amg_reuse"] is reuse]
         label = "reuse on" if reuse else "reuse off"
-        axes[0, 0].loglog([r["unknowns"] for r in sel], [r["wall_time_s"] for r in sel], mk,
-                          label=f"{label}, whole solve", mfc="none" if reuse else None)
-        axes[0, 0].loglog([r["unknowns"] for r in sel],
-                          [r["time_per_newton_step_s"] for r in sel], mk,
-                          label=f"{label}, per fine Newton step",
-                          mfc="none" if reuse else None)
-        axes[0, 1].semilogx([r["unknowns"] for r in sel],
-                            [r["whole_over_omega_block_solve"] for r in sel], mk, label=label,
-                            mfc="none" if reuse else None)
+        face = "none" if reuse else None
+        N = [r["unknowns"] for r in sel]
+        axes[0, 0].loglog(N, [r["call_cpu_time_s"] for r in sel], mk, mfc=face,
+                          label=f"{label}, whole solve (CPU)")
+        axes[0, 1].semilogx(N, [r["whole_over_omega_block_solve_cpu"] for r in sel], mk,
+                            mfc=face, label=label)
     axes[0, 0].set_xlabel("unknowns")
-    axes[0, 0].set_ylabel("time (s)")
+    axes[0, 0].set_ylabel("CPU time (s)")
     axes[0, 0].legend(fontsize="small")
     axes[0, 1].axhline(20, color="k", lw=0.8, ls=":", label="issue 10 target (20)")
+    axes[0, 1].set_ylim(0, None)
     axes[0, 1].set_xlabel("unknowns")
-    axes[0, 1].set_ylabel("whole solve / one omega-block AMG solve")
+    axes[0, 1].set_ylabel("whole solve / one omega-block AMG solve (CPU)")
     axes[0, 1].legend(fontsize="small")
     fig.savefig(out / "scaling_reuse.png", dpi=120, bbox_inches="tight")
-    return 0
 
 
 def main(argv=None) -> int:
@@ -173,6 +179,8 @@ def main(argv=None) -> int:
                          "2.9e5 unknowns; 0.03125 is 1.1e6)")
     ap.add_argument("--repeat", type=int, default=2,
                     help="runs per mesh and setting in --reuse-study (default 2)")
+    ap.add_argument("--replot-reuse", action="store_true",
+                    help="redraw scaling_reuse.png from scaling_reuse.json")
     ap.add_argument("--one", nargs=3, metavar=("H_OVER_D", "SOLVER", "REUSE"),
                     help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -185,6 +193,9 @@ def main(argv=None) -> int:
 
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)
+    if args.replot_reuse:
+        plot_reuse(json.loads((out / "scaling_reuse.json").read_text())["rows"], out)
+        return 0
     if args.reuse_study:
         return reuse_study(args.sizes, args.repeat, out)
     rows = []

@@ -266,7 +266,7 @@ def test_reused_hierarchy_rebuilds_the_galerkin_operators(newton_system):
 def test_other_pattern_or_kind_gets_a_full_setup(newton_system):
     from granular_fluidity.linear import AMGReuse
 
-    J, R, nu = newton_system
+    J, _, nu = newton_system
     cache = AMGReuse()
     AMGSolver(J, nu, cache=cache)
     # one more stored entry: another pattern
@@ -329,7 +329,7 @@ def test_failed_reused_solve_is_retried_with_a_full_setup():
 
 
 def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
-    opt = dict(linear_solver="amg", coarse_levels=0)
+    opt = {"linear_solver": "amg", "coarse_levels": 0}
     sols = {reuse: solve_split_bottom(15e-3, D, h=0.5 * D,
                                       options=SolverOptions(amg_reuse=reuse, **opt))
             for reuse in (False, True)}
