@@ -27,6 +27,7 @@ FIGURES = {
     "fig2_shallow_scaling.ipynb": ["fig2A_collapse.png", "fig2B_width.png"],
     "fig3_deep_split_bottom.ipynb": ["fig3ABC_omega_rz.png", "fig3D_omega_p.png"],
     "fig4_annular_and_linear_shear.ipynb": ["fig4_shear_profiles.png"],
+    "custom_cells.ipynb": ["custom_disk.png", "custom_cone.png", "custom_channel.png"],
 }
 
 
