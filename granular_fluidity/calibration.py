@@ -64,6 +64,7 @@ from pathlib import Path
 import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
 
+from ._validate import InputError
 from .api import solve_split_bottom
 from .materials import GLASS_BEADS, Material
 from .rheology import FORMS
@@ -72,7 +73,8 @@ from .solver import SolverOptions
 
 __all__ = ["SurfaceFlow", "ErfObservation", "TorqueObservation", "calibrate",
            "CalibrationResult", "IdentifiabilityWarning", "load_surface_flows",
-           "CALIBRATION_PARAMETERS", "COND_BOUND", "CSV_COLUMNS"]
+           "CALIBRATION_PARAMETERS", "COND_BOUND", "CSV_COLUMNS", "calibration_report",
+           "plot_calibration", "calibrate_csv"]
 
 #: Material parameters :func:`calibrate` can fit.
 CALIBRATION_PARAMETERS: tuple[str, ...] = ("A", "mu_s", "b", "rho_s", "phi")
@@ -100,22 +102,22 @@ def _check_cell(cell: Mapping, where: str) -> dict:
         raise TypeError(f"{where}: cell must be a dict of solve_split_bottom keyword arguments")
     bad = [k for k in cell if k not in _CELL_KEYS]
     if bad:
-        raise ValueError(f"{where}: unknown cell key(s) {', '.join(map(repr, bad))}; allowed: "
+        raise InputError(f"{where}: unknown cell key(s) {', '.join(map(repr, bad))}; allowed: "
                          f"{_CELL_KEYS}")
     for k in ("H", "d"):
         if k not in cell:
-            raise ValueError(f"{where}: the cell needs {k!r} (m)")
+            raise InputError(f"{where}: the cell needs {k!r} (m)")
     out = {}
     for k, v in cell.items():
         if k == "form":
             if v not in FORMS:
-                raise ValueError(f"{where}: form must be one of {FORMS}, got {v!r}")
+                raise InputError(f"{where}: form must be one of {FORMS}, got {v!r}")
             out[k] = v
         elif v is not None:
             v = float(v)
             if not (math.isfinite(v) and (v > 0 or (k == "Ri" and v == 0.0)
                                           or (k == "grad_eps" and v == 0.0))):
-                raise ValueError(f"{where}: cell {k} must be a finite number > 0, got {v!r}")
+                raise InputError(f"{where}: cell {k} must be a finite number > 0, got {v!r}")
             out[k] = v
     return out
 
@@ -129,7 +131,7 @@ def _sigma(sigma, n: int, where: str):
         return None
     s = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
     if not np.all(np.isfinite(s) & (s > 0)):
-        raise ValueError(f"{where}: sigma must be finite and > 0")
+        raise InputError(f"{where}: sigma must be finite and > 0")
     return s
 
 
@@ -160,15 +162,15 @@ class SurfaceFlow:
         r = np.atleast_1d(np.asarray(self.r, dtype=float))
         om = np.atleast_1d(np.asarray(self.omega, dtype=float))
         if r.ndim != 1 or r.shape != om.shape or r.size == 0:
-            raise ValueError("SurfaceFlow: r and omega must be 1-D arrays of the same length")
+            raise InputError("SurfaceFlow: r and omega must be 1-D arrays of the same length")
         if not (np.all(np.isfinite(r)) and np.all(np.isfinite(om))):
-            raise ValueError("SurfaceFlow: r and omega must be finite")
+            raise InputError("SurfaceFlow: r and omega must be finite")
         Ri = cell.get("Ri", _CELL_DEFAULTS["Ri"])
         Ro = cell.get("Ro", _CELL_DEFAULTS["Ro"])
         if np.any((r < Ri) | (r > Ro)):
-            raise ValueError(f"SurfaceFlow: radii must lie in [Ri, Ro] = [{Ri}, {Ro}] m")
+            raise InputError(f"SurfaceFlow: radii must lie in [Ri, Ro] = [{Ri}, {Ro}] m")
         if np.any((om < 0) | (om > 1)):
-            raise ValueError("SurfaceFlow: omega must lie in [0, 1]")
+            raise InputError("SurfaceFlow: omega must lie in [0, 1]")
         object.__setattr__(self, "cell", cell)
         object.__setattr__(self, "r", r)
         object.__setattr__(self, "omega", om)
@@ -203,10 +205,10 @@ class ErfObservation:
         for k in ("R_c", "W"):
             v = float(getattr(self, k))
             if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"ErfObservation: {k} must be > 0 (m), got {v!r}")
+                raise InputError(f"ErfObservation: {k} must be > 0 (m), got {v!r}")
             object.__setattr__(self, k, v)
         if (self.sigma_R_c is None) != (self.sigma_W is None):
-            raise ValueError("ErfObservation: give both sigma_R_c and sigma_W, or neither")
+            raise InputError("ErfObservation: give both sigma_R_c and sigma_W, or neither")
 
     kind = "length"
 
@@ -242,7 +244,7 @@ class TorqueObservation:
         object.__setattr__(self, "cell", _check_cell(self.cell, "TorqueObservation"))
         v = float(self.torque)
         if not math.isfinite(v):
-            raise ValueError(f"TorqueObservation: torque must be finite, got {v!r}")
+            raise InputError(f"TorqueObservation: torque must be finite, got {v!r}")
         object.__setattr__(self, "torque", v)
         if self.sigma is not None:
             object.__setattr__(self, "sigma", _sigma(self.sigma, 1, "TorqueObservation"))
@@ -271,6 +273,9 @@ class CalibrationResult(OptimizeResult):
     ``stderr`` (1-sigma standard errors), ``cov`` (covariance), ``corr`` (correlation
     matrix), ``sigma2`` (the residual variance used: 1 with sigma given, else
     ``sum(r^2)/(m-n)``), ``residuals`` (per observation: weighted residuals, arrays),
+    ``model_values`` (per observation: the model's values at the fit, in the units of the
+    data), ``material`` (the fitted :class:`Material`: the fitted parameters in the given
+    material),
     ``fun`` (all weighted residuals), ``jac`` (their Jacobian), ``cost`` (half the sum of
     squares), ``condition_number`` and ``weakest_direction`` (of the scaled normal matrix,
     see the module docstring), ``identifiable`` (False when a warning was issued),
@@ -295,13 +300,13 @@ def _check_params(params) -> tuple:
         params = (params,)
     params = tuple(params)
     if not params:
-        raise ValueError(f"params must name at least one of {CALIBRATION_PARAMETERS}")
+        raise InputError(f"params must name at least one of {CALIBRATION_PARAMETERS}")
     bad = [p for p in params if p not in CALIBRATION_PARAMETERS]
     if bad:
-        raise ValueError(f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be "
+        raise InputError(f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be "
                          f"among {CALIBRATION_PARAMETERS}")
     if len(set(params)) != len(params):
-        raise ValueError(f"params has duplicates: {params}")
+        raise InputError(f"params has duplicates: {params}")
     return params
 
 
@@ -311,12 +316,12 @@ def _vector(name: str, value, params, default) -> np.ndarray:
     if isinstance(value, Mapping):
         bad = [k for k in value if k not in params]
         if bad:
-            raise ValueError(f"{name}: key(s) {', '.join(map(repr, bad))} are not fitted "
+            raise InputError(f"{name}: key(s) {', '.join(map(repr, bad))} are not fitted "
                              f"parameters {params}")
         return np.array([value[p] if p in value else default(p) for p in params], dtype=float)
     v = np.atleast_1d(np.asarray(value, dtype=float))
     if v.shape != (len(params),):
-        raise ValueError(f"{name} must have one value per parameter {params}, got {value!r}")
+        raise InputError(f"{name} must have one value per parameter {params}, got {value!r}")
     return v
 
 
@@ -359,6 +364,7 @@ class _Model:
         mat = self.material_at(x)
         res = [None] * len(self.obs)
         jac = [None] * len(self.obs)
+        vals = [None] * len(self.obs)
         sols = []
         for cell, members in self.cells:
             kw = dict(cell)
@@ -386,19 +392,21 @@ class _Model:
             offs = np.concatenate([[0], np.cumsum(sizes)])
             for (k, _), a, b in zip(spans, offs[:-1], offs[1:]):
                 w = self.weights[k]
-                res[k] = w * (sens.values[a:b] - self.obs[k].measured)
+                vals[k] = sens.values[a:b].copy()
+                res[k] = w * (vals[k] - self.obs[k].measured)
                 jac[k] = w[:, None] * sens.jacobian[a:b]
         r = np.concatenate(res)
         J = np.vstack(jac)
         self.solutions = sols
         self.per_obs = res
+        self.per_obs_model = vals
         self.cache = (x.copy(), r, J)
         cost = 0.5 * float(r @ r)
         self.history.append({"x": x.tolist(), "cost": cost, "time": time.perf_counter() - t0})
         if self.verbose:
             vals = "  ".join(f"{p}={v:.8g}" for p, v in zip(self.params, x))
             print(f"calibrate: evaluation {len(self.history):3d}  {vals}  cost {cost:.6e}  "
-                  f"({time.perf_counter() - t0:.1f} s)")
+                  f"({time.perf_counter() - t0:.1f} s)", flush=True)
         return r, J
 
 
@@ -413,7 +421,7 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
               warm_start: bool = True, x_scale=None, ftol: float = 1e-10,
               xtol: float = 1e-10, gtol: float = 1e-10, max_nfev: int = 50,
               cond_bound: float = COND_BOUND, rel_error_bound: float = 1.0,
-              verbose: bool = False) -> CalibrationResult:
+              verbose: bool = False, start: Sequence | None = None) -> CalibrationResult:
     """Fit material parameters to measured split-bottom flows (module docstring).
 
     Parameters
@@ -441,6 +449,12 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
         Identifiability tests (module docstring).
     verbose : bool
         Print one line per evaluation.
+    start : sequence of Solution, optional
+        Starting solutions of the first evaluation, one per cell in the order of each cell's
+        first appearance in ``observations`` (as ``CalibrationResult.solutions`` gives them,
+        so a fit can start from another fit's solutions); None for a cell solves it cold
+        (nested levels). They change only the Newton start, not the answer. Default: every
+        first solve is cold. Ignored with ``warm_start=False``.
 
     Returns
     -------
@@ -448,8 +462,8 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
 
     Raises
     ------
-    ValueError
-        Unknown parameter names, bad bounds or start, inconsistent sigma, no observations.
+    InputError
+        (a ``ValueError``) unknown parameter names, bad bounds or start, inconsistent sigma, no observations.
     """
     t0 = time.perf_counter()
     params = _check_params(params)
@@ -460,24 +474,24 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
         raise TypeError(f"options must be SolverOptions, got {type(options).__name__}")
     observations = list(observations)
     if not observations:
-        raise ValueError("observations is empty")
+        raise InputError("observations is empty")
     for k, ob in enumerate(observations):
         if not isinstance(ob, _OBS_TYPES):
             raise TypeError(f"observations[{k}] must be a SurfaceFlow, ErfObservation or "
                             f"TorqueObservation, got {type(ob).__name__}")
     has = [ob.sigma is not None for ob in observations]
     if any(has) and not all(has):
-        raise ValueError("give sigma for every observation or for none (observations "
+        raise InputError("give sigma for every observation or for none (observations "
                          f"{[k for k, h in enumerate(has) if not h]} have none)")
     if not any(has) and len({ob.kind for ob in observations}) > 1:
-        raise ValueError("observations of different kinds (omega, lengths, torques) need sigma "
+        raise InputError("observations of different kinds (omega, lengths, torques) need sigma "
                          "to be weighed against each other")
     x0v = _vector("x0", x0, params, lambda p: getattr(material, p))
     if bounds is None or isinstance(bounds, Mapping):
         bd = {} if bounds is None else dict(bounds)
         bad = [k for k in bd if k not in params]
         if bad:
-            raise ValueError(f"bounds: key(s) {', '.join(map(repr, bad))} are not fitted "
+            raise InputError(f"bounds: key(s) {', '.join(map(repr, bad))} are not fitted "
                              f"parameters {params}")
         lo = np.array([bd.get(p, DEFAULT_BOUNDS[p])[0] for p in params], dtype=float)
         hi = np.array([bd.get(p, DEFAULT_BOUNDS[p])[1] for p in params], dtype=float)
@@ -486,13 +500,21 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
         hi = _vector("bounds[1]", bounds[1], params, None)
     for p, a, b, v in zip(params, lo, hi, x0v):
         if not (a < b):
-            raise ValueError(f"bounds of {p}: need lo < hi, got ({a}, {b})")
+            raise InputError(f"bounds of {p}: need lo < hi, got ({a}, {b})")
         if not (a <= v <= b):
-            raise ValueError(f"x0 of {p} = {v} is outside its bounds [{a}, {b}]")
+            raise InputError(f"x0 of {p} = {v} is outside its bounds [{a}, {b}]")
     material_at_start = replace(material, **{p: float(v) for p, v in zip(params, x0v)})
     del material_at_start  # validates the start against the Material ranges
     scale = np.abs(x0v) if x_scale is None else np.asarray(x_scale, dtype=float)
     model = _Model(observations, params, material, options, warm_start, verbose)
+    if start is not None:
+        start = list(start)
+        if len(start) != len(model.cells):
+            raise InputError(f"start: one Solution (or None) per cell, {len(model.cells)} "
+                             f"cells, got {len(start)}")
+        for (cell, _), sol in zip(model.cells, start):
+            if sol is not None:
+                model.prev[_cell_key(cell)] = sol
 
     out = least_squares(lambda x: model.evaluate(x)[0], x0v,
                         jac=lambda x: model.evaluate(x)[1], bounds=(lo, hi), x_scale=scale,
@@ -539,6 +561,7 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
     return CalibrationResult(
         params=params, x=out.x.copy(), fitted=dict(zip(params, map(float, out.x))),
         stderr=stderr, cov=cov, corr=corr, sigma2=sigma2, residuals=list(model.per_obs),
+        model_values=list(model.per_obs_model), material=model.material_at(out.x),
         fun=r, jac=J, cost=0.5 * float(r @ r), condition_number=cond, weakest_direction=w,
         identifiable=identifiable, solves=model.solves, newton_iterations=model.newton,
         linear_solves=model.linear_solves, evaluations=len(model.history),
@@ -577,37 +600,44 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
 
     Raises
     ------
-    ValueError
-        Naming the line (of the file, 1-based) and the column: a missing or unknown column,
+    InputError
+        (a ``ValueError``) naming the line (of the file, 1-based) and the column: a missing or
+        unknown column,
         a missing or non-numeric value, omega outside [0, 1], sigma <= 0, a radius outside
-        [Ri, Ro], a bad form; or a file without data rows.
+        [Ri, Ro], a bad form; or a file without data rows, or one that cannot be read.
     """
     path = Path(path)
-    with path.open(newline="") as fh:
-        numbered = [(k + 1, line) for k, line in enumerate(fh)
-                    if line.strip() and not line.lstrip().startswith("#")]
+    try:
+        with path.open(newline="", encoding="utf-8") as fh:
+            numbered = [(k + 1, line) for k, line in enumerate(fh)
+                        if line.strip() and not line.lstrip().startswith("#")]
+    except OSError as err:
+        raise InputError(f"{path}: cannot read the file: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise InputError(f"{path}: not a text (UTF-8) CSV file: {err.reason} at byte "
+                         f"{err.start}") from None
     if not numbered:
-        raise ValueError(f"{path}: no header line")
+        raise InputError(f"{path}: no header line")
     reader = csv.reader([line for _, line in numbered])
     rows = list(reader)
     header = [h.strip() for h in rows[0]]
     where = f"{path}, line {numbered[0][0]}"
     unknown = [h for h in header if h not in CSV_COLUMNS]
     if unknown:
-        raise ValueError(f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; the "
+        raise InputError(f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; the "
                          f"columns are {list(CSV_COLUMNS)}")
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup:
-        raise ValueError(f"{where}: duplicate column(s) {dup}")
+        raise InputError(f"{where}: duplicate column(s) {dup}")
     missing = [c for c, (req, _) in CSV_COLUMNS.items() if req and c not in header]
     if missing:
-        raise ValueError(f"{where}: missing column(s) {', '.join(map(repr, missing))}")
+        raise InputError(f"{where}: missing column(s) {', '.join(map(repr, missing))}")
     if len(rows) < 2:
-        raise ValueError(f"{path}: no data rows")
+        raise InputError(f"{path}: no data rows")
     groups: dict = {}
     for (lineno, _), row in zip(numbered[1:], rows[1:]):
         if len(row) != len(header):
-            raise ValueError(f"{path}, line {lineno}: {len(row)} values, the header has "
+            raise InputError(f"{path}, line {lineno}: {len(row)} values, the header has "
                              f"{len(header)} columns")
         vals = {}
         for name, text in zip(header, row):
@@ -615,30 +645,30 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
             at = f"{path}, line {lineno}, column {name!r}"
             if text == "":
                 if CSV_COLUMNS[name][0]:
-                    raise ValueError(f"{at}: missing value")
+                    raise InputError(f"{at}: missing value")
                 continue
             if name == "form":
                 if text not in FORMS:
-                    raise ValueError(f"{at}: form must be one of {FORMS}, got {text!r}")
+                    raise InputError(f"{at}: form must be one of {FORMS}, got {text!r}")
                 vals[name] = text
                 continue
             try:
                 v = float(text)
             except ValueError:
-                raise ValueError(f"{at}: {text!r} is not a number") from None
+                raise InputError(f"{at}: {text!r} is not a number") from None
             if not math.isfinite(v):
-                raise ValueError(f"{at}: {text!r} is not finite")
+                raise InputError(f"{at}: {text!r} is not finite")
             if name == "omega" and not (0.0 <= v <= 1.0):
-                raise ValueError(f"{at}: omega = {v!r} is outside [0, 1]")
+                raise InputError(f"{at}: omega = {v!r} is outside [0, 1]")
             if name in ("H", "d", "sigma", "Rs", "Ro", "Omega", "h") and not v > 0:
-                raise ValueError(f"{at}: {name} = {v!r} must be > 0")
+                raise InputError(f"{at}: {name} = {v!r} must be > 0")
             if name == "Ri" and v < 0:
-                raise ValueError(f"{at}: Ri = {v!r} must be >= 0")
+                raise InputError(f"{at}: Ri = {v!r} must be >= 0")
             vals[name] = v
         Ri = vals.get("Ri", _CELL_DEFAULTS["Ri"])
         Ro = vals.get("Ro", _CELL_DEFAULTS["Ro"])
         if not (Ri <= vals["r"] <= Ro):
-            raise ValueError(f"{path}, line {lineno}, column 'r': r = {vals['r']!r} m is "
+            raise InputError(f"{path}, line {lineno}, column 'r': r = {vals['r']!r} m is "
                              f"outside the cell [Ri, Ro] = [{Ri!r}, {Ro!r}] m")
         cell = {k: v for k, v in vals.items() if k not in ("r", "omega", "sigma")}
         g = groups.setdefault(_cell_key(cell), {"cell": cell, "r": [], "omega": [],
@@ -652,8 +682,217 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
         sig = g["sigma"]
         if any(s is None for s in sig) and not all(s is None for s in sig):
             k = next(i for i, s in enumerate(sig) if s is None)
-            raise ValueError(f"{path}, line {g['lines'][k]}, column 'sigma': missing value "
+            raise InputError(f"{path}, line {g['lines'][k]}, column 'sigma': missing value "
                              "(sigma must be given on all rows of a cell or on none)")
         out.append(SurfaceFlow(cell=g["cell"], r=np.array(g["r"]), omega=np.array(g["omega"]),
                                sigma=None if sig[0] is None else np.array(sig)))
     return out
+
+
+# ------------------------------------------------------------------ report and plot
+def _obs_record(ob, res, model_values) -> dict:
+    rec = {"kind": type(ob).__name__, "cell": dict(ob.cell), "labels": ob.labels(),
+           "measured": ob.measured, "model": model_values,
+           "sigma": None if ob.sigma is None else np.asarray(ob.sigma, dtype=float),
+           "residual": res}
+    if isinstance(ob, SurfaceFlow):
+        rec["r_m"] = ob.r
+    return rec
+
+
+def calibration_report(fit: CalibrationResult, observations: Sequence) -> dict:
+    """A JSON-ready summary of a fit (numpy values; write it with
+    :func:`granular_fluidity.solution.to_jsonable` or the CLI).
+
+    Parameters
+    ----------
+    fit : CalibrationResult
+        The result of :func:`calibrate` on ``observations``.
+    observations : sequence
+        The observations the fit was made with, in the same order.
+
+    Returns
+    -------
+    dict
+        ``params``; ``fitted`` and ``stderr`` ({name: value}, SI units), ``relative_stderr``;
+        ``correlation`` and ``covariance`` (lists of rows, in the order of ``params``);
+        ``condition_number``, ``weakest_direction`` ({name: component}), ``identifiable``;
+        ``cost`` (half the sum of squared weighted residuals), ``sigma2``, ``weighted``;
+        ``solves``, ``newton_iterations``, ``linear_solves``, ``evaluations``,
+        ``wall_time_s``, ``success``, ``message``; ``material`` (every field of the fitted
+        material); ``observations`` (one dict per observation: ``kind``, ``cell`` (SI),
+        ``labels``, ``measured``, ``model`` (the fitted model's values), ``sigma``,
+        ``residual`` (as fitted: ``(model - measured) / sigma``, or ``model - measured``
+        without sigma) and, for surface flows, ``r_m``); ``history`` (x and cost per
+        evaluation).
+    """
+    observations = list(observations)
+    if len(observations) != len(fit.residuals):
+        raise InputError(f"observations: {len(observations)} given, the fit was made with "
+                         f"{len(fit.residuals)}")
+    from dataclasses import asdict
+
+    p = list(fit.params)
+    return {
+        "params": p,
+        "fitted": dict(fit.fitted),
+        "stderr": dict(zip(p, map(float, fit.stderr))),
+        "relative_stderr": dict(zip(p, (float(e / abs(v)) for e, v in zip(fit.stderr, fit.x)))),
+        "correlation": np.asarray(fit.corr).tolist(),
+        "covariance": np.asarray(fit.cov).tolist(),
+        "condition_number": fit.condition_number,
+        "weakest_direction": dict(zip(p, map(float, fit.weakest_direction))),
+        "identifiable": fit.identifiable,
+        "cost": fit.cost, "sigma2": fit.sigma2,
+        "weighted": observations[0].sigma is not None,
+        "solves": fit.solves, "newton_iterations": fit.newton_iterations,
+        "linear_solves": fit.linear_solves, "evaluations": fit.evaluations,
+        "wall_time_s": fit.wall_time, "success": fit.success, "message": fit.message,
+        "material": asdict(fit.material),
+        "observations": [_obs_record(ob, r, m) for ob, r, m in
+                         zip(observations, fit.residuals, fit.model_values)],
+        "history": fit.history,
+    }
+
+
+def _cell_label(cell: Mapping) -> str:
+    text = f"H = {cell['H'] * 1e3:g} mm, d = {cell['d'] * 1e3:g} mm"
+    extra = [f"{k} = {cell[k] * 1e3:g} mm" for k in ("Ri", "Rs", "Ro") if k in cell]
+    return ", ".join([text, *extra])
+
+
+def plot_calibration(fit: CalibrationResult, observations: Sequence, *, title: str | None = None):
+    """The measured surface flows against the fitted model, and the residuals.
+
+    Top: each :class:`SurfaceFlow` (points, with 1-sigma error bars when given) and the
+    fitted model's surface flow omega(r, H) on the final solution of its cell (line); bottom:
+    model - measured at the data radii. Other observation kinds are not drawn.
+
+    Parameters
+    ----------
+    fit : CalibrationResult
+        The result of :func:`calibrate` on ``observations``.
+    observations : sequence
+        The observations of the fit, in the same order (at least one SurfaceFlow).
+    title : str, optional
+        Title of the top panel (default: the fitted values with their standard errors).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    from .plotting import figure_grid
+
+    observations = list(observations)
+    if len(observations) != len(fit.residuals):
+        raise InputError(f"observations: {len(observations)} given, the fit was made with "
+                         f"{len(fit.residuals)}")
+    flows = [(k, ob) for k, ob in enumerate(observations) if isinstance(ob, SurfaceFlow)]
+    if not flows:
+        raise InputError("plot_calibration draws surface flows: the observations have none")
+    # the final solutions are in the order of each cell's first appearance
+    keys = list(dict.fromkeys(_cell_key(ob.cell) for ob in observations))
+    sol_of = dict(zip(keys, fit.solutions))
+    fig, axes = figure_grid(2, 1, figsize=(7.0, 6.5), sharex=True,
+                            gridspec_kw={"height_ratios": [3, 1.3]})
+    top, bottom = axes[0, 0], axes[1, 0]
+    for n, (k, ob) in enumerate(flows):
+        color = f"C{n % 10}"
+        label = _cell_label(ob.cell)
+        sol = sol_of.get(_cell_key(ob.cell))
+        if sol is not None:
+            rs, oms = sol.surface_profile()
+            top.plot(rs * 1e3, oms, "-", color=color, lw=1.4)
+        diff = np.asarray(fit.model_values[k]) - ob.omega
+        if ob.sigma is None:
+            top.plot(ob.r * 1e3, ob.omega, "o", ms=3.5, color=color, label=label)
+            bottom.plot(ob.r * 1e3, diff, "o", ms=3.5, color=color)
+        else:
+            top.errorbar(ob.r * 1e3, ob.omega, yerr=ob.sigma, fmt="o", ms=3.5, color=color,
+                         capsize=2, lw=0.8, label=label)
+            bottom.errorbar(ob.r * 1e3, diff, yerr=ob.sigma, fmt="o", ms=3.5, color=color,
+                            capsize=2, lw=0.8)
+    top.plot([], [], "-", color="0.3", label="fitted model")
+    bottom.axhline(0.0, color="0.3", lw=0.8)
+    if title is None:
+        title = "fit: " + ", ".join(f"{p} = {v:.4g} ± {e:.2g}"
+                                    for p, v, e in zip(fit.params, fit.x, fit.stderr))
+    top.set_title(title, loc="left", fontsize=10)
+    top.set_ylabel(r"surface flow $\omega(r, H)$")
+    top.legend(fontsize=8, loc="upper left")
+    bottom.set_xlabel("r (mm)")
+    bottom.set_ylabel("model − data")
+    return fig
+
+
+def calibrate_csv(path: str | Path, params: Sequence[str] = ("A",), *,
+                  material: Material = GLASS_BEADS, options: SolverOptions | None = None,
+                  h_over_d: float | None = None, form: str | None = None,
+                  max_nfev: int = 50, out_dir: str | Path | None = None,
+                  verbose: bool = True) -> tuple[CalibrationResult, list, list[Path]]:
+    """Load surface flows from a CSV file, fit ``params`` and write the results (the work
+    of ``granular-fluidity calibrate``).
+
+    Parameters
+    ----------
+    path : str or Path
+        CSV file (:func:`load_surface_flows`).
+    params : sequence of str
+        Parameters to fit (:data:`CALIBRATION_PARAMETERS`).
+    material : Material
+        Start values of the fitted parameters and values of the others.
+    options : SolverOptions, optional
+        Solver options of every solve.
+    h_over_d : float, optional
+        Element size in grain diameters for the cells whose rows give no ``h`` (default:
+        the solver's, 0.25 d).
+    form : str, optional
+        Fluidity form for the cells whose rows give no ``form`` (default pnas2013).
+    max_nfev : int
+        Maximum number of evaluations of the residuals (each solves every cell).
+    out_dir : str or Path, optional
+        Write ``calibration_<csv stem>.json`` (:func:`calibration_report`) and
+        ``calibration_<csv stem>.png`` (:func:`plot_calibration`) there.
+    verbose : bool
+        Print one line per evaluation.
+
+    Returns
+    -------
+    (CalibrationResult, list of SurfaceFlow, list of Path)
+        The fit, the observations as fitted (with the defaults applied to their cells) and
+        the files written.
+    """
+    path = Path(path)
+    obs = load_surface_flows(path)
+    if h_over_d is not None and not (math.isfinite(h_over_d) and h_over_d > 0):
+        raise InputError(f"h_over_d must be a finite number > 0, got {h_over_d!r}")
+    if form is not None and form not in FORMS:
+        raise InputError(f"form must be one of {FORMS}, got {form!r}")
+    fixed = []
+    for ob in obs:
+        cell = dict(ob.cell)
+        if h_over_d is not None and "h" not in cell:
+            cell["h"] = h_over_d * cell["d"]
+        if form is not None and "form" not in cell:
+            cell["form"] = form
+        fixed.append(SurfaceFlow(cell=cell, r=ob.r, omega=ob.omega, sigma=ob.sigma))
+    fit = calibrate(fixed, params, material=material, options=options, max_nfev=max_nfev,
+                    verbose=verbose)
+    written: list[Path] = []
+    if out_dir is not None:
+        import json
+
+        from .solution import to_jsonable
+
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        stem = f"calibration_{path.stem}"
+        report = calibration_report(fit, fixed)
+        report["data_file"] = str(path)
+        (out / f"{stem}.json").write_text(json.dumps(to_jsonable(report), indent=2,
+                                                     allow_nan=False))
+        fig = plot_calibration(fit, fixed, title=f"{path.name}: " + ", ".join(
+            f"{p} = {v:.4g} ± {e:.2g}" for p, v, e in zip(fit.params, fit.x, fit.stderr)))
+        fig.savefig(out / f"{stem}.png", dpi=130, bbox_inches="tight")
+        written = [out / f"{stem}.json", out / f"{stem}.png"]
+    return fit, fixed, written

@@ -7,6 +7,7 @@ Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its u
 * ``annular-shear`` annular shear, the velocity decay from the rotating wall (Fig. 4A)
 * ``linear-shear``  linear shear with gravity under a moving plate (Fig. 4B)
 * ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2)
+* ``calibrate``     fit A, mu_s, ... to measured surface flows from a CSV file (issue 12)
 * ``run``           a cell from a TOML case file: a mesh file or a named shape, conditions by
   tag, material, solver and outputs (:mod:`granular_fluidity.case_file`; SI units there)
 
@@ -273,6 +274,27 @@ def build_parser() -> argparse.ArgumentParser:
                     help="output directory (default: [output] directory of the case file, "
                          "relative to it)")
     rn.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
+
+    from .calibration import CALIBRATION_PARAMETERS
+
+    ca = sub.add_parser("calibrate", help="fit material parameters (A, mu_s, ...) to measured "
+                                          "surface flows in a CSV file",
+                        description="Fit material parameters to the surface flows of split-"
+                                    "bottom cells read from a CSV file (SI units; columns: "
+                                    "granular_fluidity.calibration.CSV_COLUMNS). The material "
+                                    "flags give the start values of the fitted parameters and "
+                                    "the values of the others. One line per evaluation (each "
+                                    "solves every cell), then the table of fitted values.")
+    ca.add_argument("data", metavar="DATA.csv", help="the measured surface flows")
+    ca.add_argument("--params", nargs="+", choices=list(CALIBRATION_PARAMETERS), default=["A"],
+                    metavar="NAME", help="parameters to fit, among "
+                                         f"{', '.join(CALIBRATION_PARAMETERS)} (default A)")
+    ca.add_argument("--max-nfev", type=_count, default=50, metavar="N",
+                    help="maximum number of evaluations (default 50)")
+    _solve_flags(ca, h_help="element size in grain diameters for the cells whose rows give "
+                            "no h (default 0.25, the paper's)")
+    _material_flags(ca)
+    ca.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     return ap
 
 
@@ -586,8 +608,27 @@ def _run(args) -> int:
     return 0 if sol.converged else 1
 
 
+def _calibrate(args) -> int:
+    from .calibration import calibrate_csv
+
+    _check_out(args)
+    print(f"calibrate {', '.join(args.params)} to {args.data}", flush=True)
+    fit, _, written = calibrate_csv(args.data, args.params, material=_material(args),
+                                    options=_options(args), h_over_d=args.h_over_d,
+                                    form=args.form, max_nfev=args.max_nfev,
+                                    out_dir=_outdir(args))
+    print(fit.table())
+    if len(fit.params) > 1:
+        print("correlation: " + "; ".join(
+            f"{a}-{b} {fit.corr[i, j]:+.4f}" for i, a in enumerate(fit.params)
+            for j, b in enumerate(fit.params) if j > i))
+    print("wrote " + ", ".join(map(str, written)))
+    return 0 if fit.success else 1
+
+
 _COMMANDS = {"split-bottom": _split_bottom, "deep": _deep, "annular-shear": _annular_shear,
-             "linear-shear": _linear_shear, "sweep": _sweep, "run": _run}
+             "linear-shear": _linear_shear, "sweep": _sweep, "run": _run,
+             "calibrate": _calibrate}
 
 
 def _one_line(err: BaseException) -> str:
