@@ -68,7 +68,7 @@ from .mesh_cell import KINDS, MeshCell
 from .rheology import FORMS
 from .solver import SolverOptions
 
-__all__ = ["Case", "load_case", "run_case", "OUTPUT_FILES", "SECTIONS"]
+__all__ = ["OUTPUT_FILES", "SECTIONS", "Case", "load_case", "run_case"]
 
 #: The sections of a case file and their keys (None: any key, checked by its section).
 SECTIONS = {"mesh": None, "boundaries": None, "material": None, "solve": None, "output": None}
@@ -161,7 +161,9 @@ def _checked(section: str, key: str | None, fn, *args, **kwargs):
 
 
 def _mesh(data: dict, base: Path, boundaries: dict, d: float | None):
-    from . import shapes as shapes_mod  # imports gmsh lazily, only when a shape is built
+    from . import (
+        shapes as shapes_mod,  # imports gmsh lazily, only when a shape is built
+    )
 
     mesh = _table(data, "mesh", required=True)
     has_shape, has_file = "shape" in mesh, "file" in mesh

@@ -40,8 +40,16 @@ from ._validate import InputError, check_bool, check_choice, check_positive, che
 from .api import MAX_NODES
 from .mesh_cell import MeshCell
 
-__all__ = ["SHAPES", "split_bottom", "conical_floor", "disk_split_bottom", "rod_cell",
-           "sphere_cell", "channel", "element_size"]
+__all__ = [
+    "SHAPES",
+    "channel",
+    "conical_floor",
+    "disk_split_bottom",
+    "element_size",
+    "rod_cell",
+    "sphere_cell",
+    "split_bottom",
+]
 
 _INSTALL = ('the cell shapes need the optional gmsh Python package: pip install '
             '"granular-fluidity[gmsh]" (or pip install gmsh)')

@@ -19,7 +19,7 @@ from granular_fluidity.case_file import load_case, run_case
 from granular_fluidity.cli import main
 
 pytest.importorskip("gmsh")
-from granular_fluidity import shapes  # noqa: E402
+from granular_fluidity import shapes
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

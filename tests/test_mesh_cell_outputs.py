@@ -4,7 +4,6 @@ export with the boundary tags."""
 
 import numpy as np
 import pytest
-import skfem
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 

@@ -16,7 +16,7 @@ from granular_fluidity import InputError, MeshCell, solve_mesh_cell, solve_split
 from granular_fluidity.solution import fit_erf
 
 gmsh = pytest.importorskip("gmsh")
-from granular_fluidity import shapes  # noqa: E402
+from granular_fluidity import shapes
 
 D = 2.2e-3
 
