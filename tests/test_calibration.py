@@ -275,3 +275,85 @@ def test_b_from_torques_over_a_rate_sweep_is_identifiable():
     assert fit.identifiable
     assert fit.fitted["b"] == pytest.approx(GLASS_BEADS.b, rel=1e-4)
     assert fit.stderr[0] < 0.5 * fit.x[0]
+
+
+# ------------------------------------------------------------------ CLI
+def _cli_csv(tmp_path, truth):
+    """Noise-free surface flows of the first coarse cell, written as the CLI reads them."""
+    cell, _, res = truth[0]
+    lines = ["# synthetic, SI units", "H,d,h,r,omega"]
+    lines += [f"{cell['H']!r},{cell['d']!r},{cell['h']!r},{float(r)!r},{float(om)!r}"
+              for r, om in zip(RADII, res.values[3:])]
+    return _write(tmp_path, "\n".join(lines) + "\n", "flows.csv")
+
+
+def test_cli_calibrate_end_to_end(tmp_path, truth, capsys):
+    import json
+
+    from granular_fluidity.cli import main
+
+    path = _cli_csv(tmp_path, truth)
+    out = tmp_path / "out"
+    rc = main(["calibrate", str(path), "--params", "A", "--A", "0.35", "--out", str(out)])
+    text = capsys.readouterr().out
+    assert rc == 0, text
+    assert text.count("calibrate: evaluation") >= 3  # one line per evaluation
+    assert "std err" in text and "wrote" in text
+    rep = json.loads((out / "calibration_flows.json").read_text())
+    assert rep["fitted"]["A"] == pytest.approx(TRUE["A"], rel=1e-4)
+    assert rep["params"] == ["A"] and "A" in rep["stderr"]
+    assert rep["correlation"][0][0] == pytest.approx(1.0)
+    assert rep["material"]["A"] == rep["fitted"]["A"]
+    assert rep["material"]["mu_s"] == GLASS_BEADS.mu_s  # the flag default, held fixed
+    assert rep["solves"] == rep["evaluations"] >= 3
+    obs, = rep["observations"]
+    assert len(obs["residual"]) == len(obs["model"]) == len(obs["r_m"]) == RADII.size
+    np.testing.assert_allclose(obs["model"], obs["measured"], atol=1e-6)
+    png = out / "calibration_flows.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+
+
+def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth, capsys):
+    """--mu-s 10% off is held fixed while A is fitted: A then compensates and the fit is
+    not exact (cost > 0), so the flag reached the solves."""
+    import json
+
+    from granular_fluidity.cli import main
+
+    path = _cli_csv(tmp_path, truth)
+    out = tmp_path / "out"
+    rc = main(["calibrate", str(path), "--mu-s", f"{0.9 * GLASS_BEADS.mu_s!r}", "--out",
+               str(out)])
+    assert rc == 0, capsys.readouterr().err
+    rep = json.loads((out / "calibration_flows.json").read_text())
+    assert rep["material"]["mu_s"] == pytest.approx(0.9 * GLASS_BEADS.mu_s)
+    assert rep["cost"] > 1e-8
+    assert abs(rep["fitted"]["A"] - TRUE["A"]) > 1e-3
+
+
+@pytest.mark.parametrize("text", [
+    "H,d,r\n0.02,0.0022,0.08\n",                       # missing column omega
+    "H,d,r,omega\n0.02,0.0022,0.08,1.5\n",             # omega outside [0, 1]
+    "H,d,r,omega\n0.02,0.0022,0.08,abc\n",             # not a number
+])
+def test_cli_calibrate_bad_csv_exits_2_with_one_line(tmp_path, capsys, text):
+    from granular_fluidity.cli import main
+
+    rc = main(["calibrate", str(_write(tmp_path, text)), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2
+    assert err.count("\n") == 1 and "error:" in err and ("line 1" in err or "line 2" in err)
+
+
+def test_cli_calibrate_missing_file_and_unknown_param_exit_2(tmp_path, capsys):
+    from granular_fluidity.cli import main
+
+    rc = main(["calibrate", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("\n") == 1 and "cannot read" in err
+    path = _write(tmp_path, GOOD)
+    with pytest.raises(SystemExit) as exc:
+        main(["calibrate", str(path), "--params", "A", "Q"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "'Q'" in err
