@@ -64,8 +64,10 @@ import numpy as np
 from scipy.special import erf
 
 from . import forms
+from .erf_fit import fit_erf
 from .linear import factor
 from .rheology import FORMS, source_over_g_parameter_derivatives
+from .solver import _System
 
 __all__ = ["PARAMETERS", "SensitivityResult", "sensitivity", "erf_fit_exact", "ErfFitExact"]
 
@@ -115,8 +117,6 @@ def erf_fit_exact(r, omega, start: tuple[float, float] | None = None,
     Returns an :class:`ErfFitExact` with ``dtheta_domega = H^-1 Jm^T``, H the Hessian of half
     the squared misfit (positive definite at a minimum; a ValueError is raised otherwise).
     """
-    from .solution import fit_erf
-
     r = np.asarray(r, dtype=float)
     om = np.asarray(omega, dtype=float)
     if r.shape != om.shape or r.ndim != 1 or r.size < 3:
@@ -404,10 +404,8 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
         Unknown output or parameter names (named), a point outside the cell, an erf output of
         a cell that is not split-bottom, an unconverged solution.
     """
-    from .solution import Solution
-    from .solver import _System
-
-    if not isinstance(solution, Solution):
+    # a Solution (not imported: solution.py imports this module for Solution.sensitivity)
+    if not all(hasattr(solution, a) for a in ("disc", "result", "cell", "u", "s", "converged")):
         raise TypeError(f"solution must be a Solution, got {type(solution).__name__}")
     if method not in _METHODS:
         raise ValueError(f"method must be one of {_METHODS}, got {method!r}")

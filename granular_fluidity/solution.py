@@ -4,34 +4,18 @@ from __future__ import annotations
 
 import json
 import math
-import warnings
 from collections.abc import Mapping
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-from scipy.optimize import curve_fit
-from scipy.special import erf
-
 from . import forms
+from .erf_fit import ErfFit, fit_erf
 from .forms import Discretization
 from .geometry import AnnularCell
 from .rheology import inertial_number
 from .solver import NewtonResult, SolverError
 
 __all__ = ["ErfFit", "Solution", "fit_erf", "to_jsonable"]
-
-
-@dataclass(frozen=True)
-class ErfFit:
-    """Fit of the surface flow to Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c) / W)``.
-
-    ``R_c`` and ``W`` in m; ``max_misfit`` is the largest absolute difference between the nodal
-    surface flow and the fitted curve (dimensionless, the paper's criterion is 0.01)."""
-
-    R_c: float
-    W: float
-    max_misfit: float
 
 
 def to_jsonable(obj):
@@ -46,27 +30,6 @@ def to_jsonable(obj):
     if isinstance(obj, float) and not math.isfinite(obj):
         return None
     return obj
-
-
-def _erf_model(r, Rc, W):
-    return 0.5 + 0.5 * erf((r - Rc) / W)
-
-
-def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
-    """Least-squares fit of a surface flow ``omega(r)`` (``r`` in m, increasing) to the paper's
-    Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c)/W)``."""
-    r = np.asarray(r, dtype=float)
-    om = np.asarray(omega, dtype=float)
-    # start: the centre where omega crosses 1/2, the width from the 0.16..0.84 spread
-    Rc0 = float(np.interp(0.5, om, r)) if np.all(np.diff(om) >= -1e-12) else float(np.mean(r))
-    spread = np.interp([0.16, 0.84], om, r) if np.all(np.diff(om) >= -1e-12) else [r[0], r[-1]]
-    W0 = max(float(spread[1] - spread[0]) / 1.4, 1e-3 * (r[-1] - r[0]))
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        p, _ = curve_fit(_erf_model, r, om, p0=[Rc0, W0], maxfev=10000)
-    Rc, W = float(p[0]), abs(float(p[1]))
-    misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
-    return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
 
 
 def _vertex_projection(disc: Discretization):
@@ -441,8 +404,7 @@ class Solution:
     def sensitivity(self, outputs, params=("A",), *, method: str = "auto"):
         """Derivatives of ``outputs`` (e.g. ``["R_c", "W"]``) with respect to the material
         parameters ``params`` (e.g. ``("A", "mu_s")``) by the adjoint method; see
-        :func:`granular_fluidity.sensitivity.sensitivity` (imported on call: that module
-        imports this one)."""
+        :func:`granular_fluidity.sensitivity.sensitivity`."""
         from .sensitivity import sensitivity
 
         return sensitivity(self, outputs, params, method=method)

@@ -46,21 +46,10 @@ from . import forms
 from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
 from .linear import LINEAR_SOLVERS, AMGReuse, LinearCounts, LinearSolverError, make_solver
+from .newton import SolverError, _solve, nmt_newton as _nmt_newton
 
 __all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
            "solve_sequenced"]
-
-
-class SolverError(RuntimeError):
-    """A nonlinear solve failed. ``history`` holds the iteration records, ``x`` the last
-    iterate ``(u, s)`` and ``linear_counts`` (a :class:`~granular_fluidity.linear.
-    LinearCounts`) the linear solves it made."""
-
-    def __init__(self, message: str, history: list, x: tuple | None = None):
-        super().__init__(message)
-        self.history = history
-        self.x = x
-        self.linear_counts = LinearCounts()
 
 
 class NonConvergenceWarning(RuntimeWarning):
@@ -265,10 +254,6 @@ class NewtonResult:
                                   if "linear_solver" in r))
 
 
-def _rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(x * x))) if x.size else 0.0
-
-
 class _System:
     """Bookkeeping of free unknowns: x = [u_free, s] (u Dirichlet values are fixed)."""
 
@@ -320,163 +305,6 @@ def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions,
     out = u.copy()
     out[f] += du
     return out
-
-
-def _solve(lin, b, tol, x0, where: str, history: list, x) -> np.ndarray:
-    """``lin.solve`` with a failed LU (singular matrix) reported as :class:`SolverError`."""
-    try:
-        return lin.solve(b, tol=tol, x0=x0)
-    except LinearSolverError as err:
-        raise SolverError(f"{where}: {err}", history, x) from err
-
-
-#: Smallest Krylov tolerance the forcing term asks for.
-_ETA_MIN = 1e-10
-
-
-def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) -> float:
-    """Relative tolerance of the linear solve of Newton step ``k``: Eisenstat and Walker's
-    choice 2 (gamma = 0.9, exponent 2, with their safeguard), with the contraction
-    ``theta = |dx_bar|/|dx|`` of the previous step in place of the residual-norm ratio
-    (the error-oriented analogue: the simplified correction predicts the next correction)."""
-    if k == 0 or theta_prev is None:
-        return eta_max
-    eta = 0.9 * theta_prev ** 2
-    if 0.9 * eta_prev ** 2 > 0.1:
-        eta = max(eta, 0.9 * eta_prev ** 2)
-    return float(min(max(eta, _ETA_MIN), eta_max))
-
-
-def _nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
-                check_residual, verbose, label, max_step, prepare, eta_max):
-    """Damped Newton with Deuflhard's natural monotonicity test.
-
-    ``evaluate(x)`` returns ``(R, aux)``, the residual and whatever the state at x (e.g. the
-    quadrature-point quantities) ``jacobian(x, aux)`` and ``check_residual(x, R, aux)`` reuse;
-    the accepted damping trial's evaluation serves the next step, so no point is evaluated
-    twice. ``check_residual`` returns a tuple of relative residuals (all must be <= rtol);
-    ``prepare(J)`` returns a linear solver of J
-    (see :mod:`granular_fluidity.linear`) used for the correction and the damping trials, with
-    the relative tolerance from :func:`_forcing` capped by ``eta_max``.
-    Returns (x, converged, message, history).
-    """
-    x = x0.copy()
-    history: list = []
-    lam = 1.0
-    prev = None  # (norm dx, dxbar, lam) of the previous accepted step
-    theta_prev, eta = None, eta_max
-    state = None  # (R, aux) at x when the accepted trial already evaluated it
-    for k in range(max_iter + 1):
-        t0 = time.perf_counter()
-        lin = J = None  # free the previous step's matrix and solver before building the next
-        R, aux = evaluate(x) if state is None else state
-        state = None
-        if not np.all(np.isfinite(R)):
-            raise SolverError(f"{label}: residual is not finite at iteration {k}", history, x)
-        J = jacobian(x, aux)
-        try:
-            lin = prepare(J)
-        except SolverError as err:
-            raise SolverError(f"{label}: {err} at iteration {k}", history, x) from err
-        eta = _forcing(k, theta_prev, eta, eta_max)
-        dx = -_solve(lin, R, eta, None, f"{label} at iteration {k}", history, x)
-        if not np.all(np.isfinite(dx)):
-            raise SolverError(f"{label}: Newton correction is not finite at iteration {k}"
-                              " (singular Jacobian?)", history, x)
-        ndx = _rms(dx)
-        step = float(np.max(np.abs(dx))) if dx.size else 0.0
-        rel = check_residual(x, R, aux)
-        aux = None  # large (a quadrature state): not kept through the damping trials
-        rec = {"iteration": k, "step_max": step, "step_rms": ndx,
-               "rel_residual": list(rel), "lambda": None, "linear_solver": lin.name,
-               "krylov_tol": eta if lin.name != "direct" else None}
-        if step <= step_tol and max(rel) <= rtol:
-            x = x + dx
-            rec["lambda"] = 1.0
-            rec["time"] = time.perf_counter() - t0
-            rec.update(lin.record())
-            history.append(rec)
-            if verbose:
-                print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
-            return x, True, f"converged in {k} iterations", history
-        if k == max_iter:
-            rec.update(lin.record())
-            history.append(rec)
-            break
-        if prev is not None:
-            ndx_p, dxbar_p, lam_p = prev
-            denom = _rms(dxbar_p - dx) * ndx
-            mu = (ndx_p * _rms(dxbar_p)) / denom * lam_p if denom > 0 else 1.0
-            lam = min(1.0, mu)
-        lam = max(min(lam, max_step / step) if step > 0 else lam, lambda_min)
-        reductions = 0
-        grew = False
-        aux_t = None
-        while True:
-            aux_t = None  # free the previous trial's state before evaluating the next one
-            xt = x + lam * dx
-            Rt, aux_t = evaluate(xt)
-            if not np.all(np.isfinite(Rt)):
-                lam *= 0.25
-                reductions += 1
-                if lam < lambda_min:
-                    raise SolverError(f"{label}: damping factor below lambda_min={lambda_min:g} at "
-                                      f"iteration {k} (non-finite trial residual)", history, x)
-                continue
-            dxbar = -_solve(lin, Rt, eta, -(1.0 - lam) * dx, f"{label} at iteration {k}",
-                            history, x)
-            if not np.all(np.isfinite(dxbar)):
-                raise SolverError(f"{label}: simplified correction is not finite at iteration "
-                                  f"{k}", history, x)
-            theta = _rms(dxbar) / ndx if ndx > 0 else 0.0
-            w = _rms(dxbar - (1.0 - lam) * dx)
-            mu_t = 0.5 * ndx * lam * lam / w if w > 0 else 1.0
-            if theta >= 1.0 - lam / 4.0:
-                lam = max(min(mu_t, 0.5 * lam), 0.1 * lam)
-                reductions += 1
-                if lam < lambda_min:
-                    rec.update({"lambda": lam, "theta": theta, **lin.record()})
-                    history.append(rec)
-                    return x, False, (f"{label}: natural monotonicity test failed with "
-                                      f"lambda < {lambda_min:g} at iteration {k}"), history
-                continue
-            lam_new = min(1.0, mu_t)
-            if not grew and lam < 1.0 and lam_new >= 4.0 * lam:
-                grew = True
-                lam = lam_new
-                continue
-            break
-        x = xt
-        state = (Rt, aux_t)
-        rec.update({"lambda": lam, "theta": theta, "reductions": reductions,
-                    "time": time.perf_counter() - t0, **lin.record()})
-        history.append(rec)
-        if verbose:
-            kry = f"  krylov {sum(rec['krylov_iterations'])}" if lin.name != "direct" else ""
-            print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  lambda {lam:6.3f}"
-                  f"  theta {theta:6.3f}{kry}")
-        prev = (ndx, dxbar, lam)
-        theta_prev = theta
-        if lam == 1.0 and theta < 0.5:
-            # after a full step the trial's simplified correction dx_bar = -J(x_old)^-1 R(x) is
-            # the next Newton correction up to O(theta |dx_bar|): if it already passes the
-            # test, stop without a new Jacobian and factorization (as NLEQ-ERR does)
-            t1 = time.perf_counter()
-            sbar = float(np.max(np.abs(dxbar))) if dxbar.size else 0.0
-            if sbar <= step_tol:
-                rel_t = check_residual(x, Rt, aux_t)
-                if max(rel_t) <= rtol:
-                    history.append({"iteration": k + 1, "step_max": sbar, "step_rms": _rms(dxbar),
-                                    "rel_residual": list(rel_t), "lambda": 1.0,
-                                    "linear_solver": lin.name, "krylov_tol": None,
-                                    "simplified_correction": True,
-                                    "time": time.perf_counter() - t1,
-                                    "krylov_iterations": [], "fallbacks": 0})
-                    if verbose:
-                        print(f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"
-                              "  converged (simplified correction)")
-                    return x + dxbar, True, f"converged in {k + 1} iterations", history
-    return x, False, f"{label}: no convergence in {max_iter} iterations", history
 
 
 def initial_guess(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:

@@ -19,7 +19,8 @@ from granular_fluidity.flows import solve_linear_shear
 from granular_fluidity.geometry import split_bottom_cell
 from granular_fluidity.linear import AMGSolver, DirectSolver, make_solver
 from granular_fluidity.materials import GLASS_BEADS
-from granular_fluidity.solver import NonConvergenceWarning, _System, _forcing, solve_coupled
+from granular_fluidity.newton import _forcing
+from granular_fluidity.solver import NonConvergenceWarning, _System, solve_coupled
 
 D = 1.2e-3
 
