@@ -28,6 +28,8 @@ FIGURES = {
     "fig3_deep_split_bottom.ipynb": ["fig3ABC_omega_rz.png", "fig3D_omega_p.png"],
     "fig4_annular_and_linear_shear.ipynb": ["fig4_shear_profiles.png"],
     "custom_cells.ipynb": ["custom_disk.png", "custom_cone.png", "custom_channel.png"],
+    "calibrate.ipynb": ["calibrate_misfit.png", "calibrate_profiles.png",
+                        "calibrate_profiles_A_mu_s.png"],
 }
 
 
