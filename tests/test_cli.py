@@ -519,7 +519,8 @@ def test_every_material_field_is_a_flag_with_its_default_in_help():
     for name, parser in ((n, p) for n, p in subs.items() if n != "run"):
         text = " ".join(parser.format_help().split())
         actions = {a.dest: a for a in parser._actions}
-        assert "d" in actions and "--d" in actions["d"].option_strings, name
+        if name != "calibrate":  # calibrate reads d per cell from its CSV
+            assert "d" in actions and "--d" in actions["d"].option_strings, name
         for field, flag in MATERIAL_FLAGS.items():
             a = actions[field]
             default = getattr(GLASS_BEADS, field)
