@@ -113,7 +113,7 @@ def _err(section: str, key: str | None, message: str) -> InputError:
 
 
 def _table(data: dict, section: str, required: bool = False) -> dict:
-    val = data.get(section, None)
+    val = data.get(section)
     if val is None:
         if required:
             raise _err(section, None, "this section is required")

@@ -29,8 +29,14 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import (InputError, check_bool, check_choice, check_instance, check_positive,
-                        check_range)
+from ._validate import (
+    InputError,
+    check_bool,
+    check_choice,
+    check_instance,
+    check_positive,
+    check_range,
+)
 from .api import MAX_NODES, resolve_h, resolve_options, solve_cell, solve_split_bottom
 from .discretize import Guards, discretize_column
 from .geometry import AnnularCell

@@ -63,7 +63,6 @@ Reuse of the coarsening (:class:`AMGReuse`, ``SolverOptions.amg_reuse``)
 from __future__ import annotations
 
 from dataclasses import dataclass
-
 from typing import Protocol
 
 import numpy as np
@@ -140,7 +139,7 @@ class LinearCounts:
     krylov_iterations: int = 0
     direct_solves: int = 0
 
-    def add(self, other: "LinearCounts") -> None:
+    def add(self, other: LinearCounts) -> None:
         """Add ``other``'s counts to these."""
         for name in self.__dataclass_fields__:
             setattr(self, name, getattr(self, name) + getattr(other, name))

@@ -83,7 +83,7 @@ class Material:
         if self.d is not None:
             check_field("d", self.d)
 
-    def with_grain_size(self, d: float) -> "Material":
+    def with_grain_size(self, d: float) -> Material:
         """Return a copy of this material with grain diameter ``d`` (m)."""
         return replace(self, d=check_field("d", d))
 

@@ -47,8 +47,17 @@ def column_mesh(depth: float, h: float) -> MeshLine:
 def _lagrange_element(mesh_from, n: int):
     """The scalar Lagrange element of ``mesh_from`` with ``n`` degrees of freedom (linear or
     quadratic), or a ValueError."""
-    from skfem import (ElementLineP1, ElementLineP2, ElementQuad1, ElementQuad2, ElementTriP1,
-                       ElementTriP2, MeshLine1, MeshQuad1, MeshTri1)
+    from skfem import (
+        ElementLineP1,
+        ElementLineP2,
+        ElementQuad1,
+        ElementQuad2,
+        ElementTriP1,
+        ElementTriP2,
+        MeshLine1,
+        MeshQuad1,
+        MeshTri1,
+    )
 
     nv, nf, ne = mesh_from.nvertices, mesh_from.nfacets, mesh_from.nelements
     table = {MeshTri1: ((ElementTriP1, nv), (ElementTriP2, nv + nf)),

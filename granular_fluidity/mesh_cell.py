@@ -54,9 +54,9 @@ from ._validate import (
     check_positive,
     check_real,
 )
+from .api import MAX_NODES
 from .discretize import Guards, _dirichlet
 from .forms import Discretization
-from .api import MAX_NODES
 from .materials import GLASS_BEADS, GRAVITY, Material
 from .rheology import FORMS
 from .solution import Solution

@@ -8,6 +8,7 @@ from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
+
 from . import forms
 from .erf_fit import ErfFit, fit_erf
 from .forms import Discretization

@@ -46,7 +46,8 @@ from . import forms
 from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
 from .linear import LINEAR_SOLVERS, AMGReuse, LinearCounts, LinearSolverError, make_solver
-from .newton import SolverError, _solve, nmt_newton as _nmt_newton
+from .newton import SolverError, _solve
+from .newton import nmt_newton as _nmt_newton
 
 __all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
            "solve_sequenced"]
