@@ -35,7 +35,8 @@ def range_text(lo: float | None = None, hi: float | None = None, *, lo_open: boo
 def check_real(name: str, value: object) -> float:
     """Return ``value`` as a finite float, or raise naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r} of type {type(value).__name__}")
+        raise TypeError(f"{name} must be a real number, got {value!r} of type "
+                        f"{type(value).__name__}")
     v = float(value)
     if not math.isfinite(v):
         raise InputError(f"{name} must be finite, got {value!r}")
@@ -72,7 +73,8 @@ def check_int(name: str, value: object, lo: int = 1, hi: int | None = None) -> i
 def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     """Return ``value`` after checking it is one of ``choices``."""
     if not isinstance(value, str) or value not in choices:
-        raise InputError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}")
+        raise InputError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, "
+                         f"got {value!r}")
     return value
 
 
@@ -81,7 +83,8 @@ def check_bool(name: str, value: object) -> bool:
     import numpy as np
 
     if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be True or False, got {value!r} of type {type(value).__name__}")
+        raise TypeError(f"{name} must be True or False, got {value!r} of type "
+                        f"{type(value).__name__}")
     return bool(value)
 
 

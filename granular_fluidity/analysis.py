@@ -28,6 +28,7 @@ Interruption
 from __future__ import annotations
 
 import concurrent.futures as cf
+import contextlib
 import dataclasses
 import hashlib
 import inspect
@@ -246,10 +247,8 @@ def _atomic_write_json(path: Path, obj) -> None:
         os.chmod(tmp, 0o644)
         os.replace(tmp, path)
     except BaseException:
-        try:
+        with contextlib.suppress(FileNotFoundError):
             os.unlink(tmp)
-        except FileNotFoundError:
-            pass
         raise
     try:  # make the rename itself durable
         dfd = os.open(path.parent, os.O_RDONLY)
@@ -366,15 +365,11 @@ def _run_pool(jobs, finish, workers: int):
         ex.shutdown(wait=False, cancel_futures=True)
         if not isinstance(err, Exception):  # interrupted: do not wait for the cases in flight
             for p in procs:
-                try:
+                with contextlib.suppress(Exception):
                     p.terminate()
-                except Exception:
-                    pass
             for p in procs:
-                try:
+                with contextlib.suppress(Exception):
                     p.join(timeout=5)
-                except Exception:
-                    pass
         raise
     ex.shutdown(wait=True)
 
@@ -450,7 +445,7 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
         its message, ``"error": "SolverError"`` and ``R_c_m = W_m = None``; other exceptions
         propagate (the cases already finished stay on disk).
     """
-    if isinstance(cases, Mapping) or isinstance(cases, (str, bytes)):
+    if isinstance(cases, (Mapping, str, bytes)):
         raise TypeError(f"cases must be a list of dicts, got {type(cases).__name__}")
     cases = list(cases)
     if solve_kwargs is not None and not isinstance(solve_kwargs, Mapping):

@@ -1,9 +1,10 @@
 """The assembly engine: element matrices and loads of scalar H1 bases on fixed sparsity
 patterns, without ``skfem.asm``.
 
-Every bilinear integrand of :mod:`granular_fluidity.forms` is a sum of terms ``coef * D_a phi_j * D_b phi_i`` (trial j,
-test i), with D_0 the value and D_k (k = 1..dim) the derivative along x_k, and coef a
-(nelems, nqp) quadrature-point array. The element matrices of all elements are computed at
+Every bilinear integrand of :mod:`granular_fluidity.forms` is a sum of terms
+``coef * D_a phi_j * D_b phi_i`` (trial j, test i), with D_0 the value and D_k (k = 1..dim)
+the derivative along x_k, and coef a (nelems, nqp) quadrature-point array. The element
+matrices of all elements are computed at
 once and scattered into a CSR pattern built once per discretization, with no Python loop over
 elements or nodes. This replaces ``skfem.asm`` in the Newton loop (COO triplets and their sort
 into CSR, every Newton step and every damping trial) and ``bmat`` plus fancy indexing for the

@@ -463,7 +463,8 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
     Raises
     ------
     InputError
-        (a ``ValueError``) unknown parameter names, bad bounds or start, inconsistent sigma, no observations.
+        (a ``ValueError``) unknown parameter names, bad bounds or start, inconsistent sigma,
+        no observations.
     """
     t0 = time.perf_counter()
     params = _check_params(params)
@@ -524,8 +525,10 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
     JtJ = J.T @ J
     if model.weighted:
         sigma2 = 1.0
+    elif m > n:
+        sigma2 = float(r @ r) / (m - n)
     else:
-        sigma2 = float(r @ r) / (m - n) if m > n else float("nan")
+        sigma2 = float("nan")
     try:
         cov = sigma2 * np.linalg.inv(JtJ)
     except np.linalg.LinAlgError:

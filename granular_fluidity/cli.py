@@ -311,7 +311,8 @@ def _outdir(args) -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise _UserError(f"cannot create the output directory {str(out)!r}: {err.strerror}")
+        raise _UserError(f"cannot create the output directory {str(out)!r}: "
+                         f"{err.strerror}") from err
     return out
 
 

@@ -212,7 +212,8 @@ def solve_annular_shear(Ri: float = 51e-3, Ro: float = 63e-3, H: float = 10e-3,
                        floor=((Ri, Ro, None),))
     d = check_positive("d", d, unit="m")
     h = resolve_h(h, d)
-    nz = 2 * math.ceil(cell.H / (2.0 * h) - 1e-9)  # an even number of layers: z = H/2 is a mesh line
+    # an even number of layers: z = H/2 is a mesh line
+    nz = 2 * math.ceil(cell.H / (2.0 * h) - 1e-9)
     h_eff = cell.H / nz
     guards = Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
     sol = solve_cell(cell, d, material=material, form=form, h=h_eff, guards=guards,

@@ -58,9 +58,10 @@ class Discretization:
     """Everything the nonlinear solver needs to know about one flow problem.
 
     Attributes hold quadrature-point arrays of shape ``(nelems, nqp)``:
-    ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in gamma_dot = c |grad u|, m/s), ``w_m`` (momentum
-    weight) and ``w_f`` (fluidity weight). ``dirichlet`` are the indices of the ``u`` degrees
-    of freedom with prescribed values ``u_D``; ``s`` has none (zero flux everywhere).
+    ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in gamma_dot =
+    c |grad u|, m/s), ``w_m`` (momentum weight) and ``w_f`` (fluidity weight). ``dirichlet``
+    are the indices of the ``u`` degrees of freedom with prescribed values ``u_D``; ``s`` has
+    none (zero flux everywhere).
     ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node
     shared by two boundaries having weight 1/2 in each.
     """
@@ -100,8 +101,8 @@ class Discretization:
             return sp.csr_matrix((data, (np.tile(rows, nloc), cols)), shape=(nel * nq, b.N))
 
         dim = b.mesh.p.shape[0]
-        return (op(lambda f: np.asarray(f)),) + tuple(
-            op(lambda f, k=k: np.asarray(f.grad)[k]) for k in range(dim))
+        return (op(lambda f: np.asarray(f)),
+                *(op(lambda f, k=k: np.asarray(f.grad)[k]) for k in range(dim)))
 
     @cached_property
     def assembly(self) -> Assembly:

@@ -64,7 +64,9 @@ class AnnularCell:
         for k, seg in enumerate(segs):
             if len(seg) != 3:
                 raise InputError(f"floor[{k}] must be (r_start, r_end, omega or None), got {seg!r}")
-            r0, r1, om = check_real(f"floor[{k}].r_start", seg[0]), check_real(f"floor[{k}].r_end", seg[1]), seg[2]
+            r0 = check_real(f"floor[{k}].r_start", seg[0])
+            r1 = check_real(f"floor[{k}].r_end", seg[1])
+            om = seg[2]
             if abs(r0 - prev) > 1e-12 * Ro or not r1 > r0:
                 raise InputError(f"floor segments must cover [Ri, Ro] in increasing order; "
                                  f"floor[{k}] = {seg!r} does not start at {prev!r} or is empty")
@@ -89,6 +91,7 @@ def split_bottom_cell(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: flo
     Rs = check_real("Rs", Rs)
     Ro = check_real("Ro", Ro)
     if not (Ri < Rs < Ro):
-        raise InputError(f"radii must satisfy 0 <= Ri < Rs < Ro, got Ri={Ri!r}, Rs={Rs!r}, Ro={Ro!r}")
+        raise InputError(f"radii must satisfy 0 <= Ri < Rs < Ro, got Ri={Ri!r}, Rs={Rs!r}, "
+                         f"Ro={Ro!r}")
     return AnnularCell(Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=0.0, outer=1.0,
                        floor=((Ri, Rs, 0.0), (Rs, Ro, 1.0)))

@@ -92,7 +92,8 @@ class Material:
         return self.phi * self.rho_s * G
 
     def inertial_rate(self, P: float, d: float) -> float:
-        """The rate ``sqrt(P / (rho_s d^2))`` in 1/s at pressure ``P`` (Pa) and diameter ``d`` (m)."""
+        """The rate ``sqrt(P / (rho_s d^2))`` in 1/s at pressure ``P`` (Pa) and diameter ``d``
+        (m)."""
         return math.sqrt(P / (self.rho_s * d * d))
 
 

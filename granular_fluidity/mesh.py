@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from itertools import pairwise
 
 import numpy as np
 from skfem import MeshLine, MeshQuad
@@ -18,13 +19,13 @@ def _segments(a: float, b: float, h: float) -> int:
 
 def axis_count(breakpoints: list[float], h: float) -> int:
     """Number of :func:`axis_nodes` (without building them)."""
-    return 1 + sum(_segments(a, b, h) for a, b in zip(breakpoints[:-1], breakpoints[1:]))
+    return 1 + sum(_segments(a, b, h) for a, b in pairwise(breakpoints))
 
 
 def axis_nodes(breakpoints: list[float], h: float) -> np.ndarray:
     """Nodes along one axis with spacing at most ``h`` (m) and a node at every breakpoint."""
     pieces = []
-    for a, b in zip(breakpoints[:-1], breakpoints[1:]):
+    for a, b in pairwise(breakpoints):
         n = _segments(a, b, h)
         pieces.append(np.linspace(a, b, n + 1)[:-1])
     pieces.append(np.array([breakpoints[-1]]))

@@ -81,7 +81,8 @@ def inertial_number(gamma_dot, P, mat: Material, d: float):
     """Inertial number ``I = gamma_dot sqrt(rho_s d^2 / P)`` (dimensionless; inf where P = 0
     and gamma_dot > 0, nan where both vanish)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        return np.asarray(gamma_dot, dtype=float) * d * np.sqrt(mat.rho_s / np.asarray(P, dtype=float))
+        return (np.asarray(gamma_dot, dtype=float) * d
+                * np.sqrt(mat.rho_s / np.asarray(P, dtype=float)))
 
 
 def source(form: str, g, mu, P, mat: Material, d: float):

@@ -13,9 +13,10 @@ One sparse LU of K (:func:`granular_fluidity.linear.factor`) serves every right-
 one transposed solve per output (adjoint) or one solve per parameter (forward), whichever is
 fewer. The LU is that of the solver's direct path, whatever linear solver the solve used (on
 the default cell, d = 1.2 mm at 0.25 d, 1.8e4 unknowns: 0.3 s against 2.9 s for the solve; an
-LU needs much more memory than AMG on the finest meshes, see :mod:`granular_fluidity.linear`). ``dR/dp`` is assembled analytically with
-the integrands of :mod:`granular_fluidity.forms` differentiated at the quadrature points (no
-finite differences); the pointwise derivatives of the source are
+LU needs much more memory than AMG on the finest meshes, see :mod:`granular_fluidity.linear`).
+``dR/dp`` is assembled analytically with the integrands of :mod:`granular_fluidity.forms`
+differentiated at the quadrature points (no finite differences); the pointwise derivatives of
+the source are
 :func:`granular_fluidity.rheology.source_over_g_parameter_derivatives`.
 
 Parameters (:data:`PARAMETERS`) and where they enter
@@ -125,8 +126,7 @@ def erf_fit_exact(r, omega, start: tuple[float, float] | None = None,
         f = fit_erf(r, om)
         start = (f.R_c, f.W)
     theta = np.array(start, dtype=float)
-    steps = 0
-    for steps in range(1, max_steps + 1):
+    for step in range(1, max_steps + 1):
         m, Jm, Hm = _erf_parts(r, *theta)
         res = m - om
         G = Jm @ res
@@ -134,6 +134,7 @@ def erf_fit_exact(r, omega, start: tuple[float, float] | None = None,
         delta = np.linalg.solve(H, G)
         theta = theta - delta
         if np.max(np.abs(delta)) <= 1e-14 * abs(theta[1]):
+            steps = step
             break
     else:
         raise ValueError(f"erf_fit_exact: Newton did not converge in {max_steps} steps")
@@ -232,7 +233,7 @@ def _check_params(params) -> tuple:
 
 
 def _torque_choices(sol) -> list:
-    return ["rotating", "fixed", "total"] + sorted(sol.disc.boundaries)
+    return ["rotating", "fixed", "total", *sorted(sol.disc.boundaries)]
 
 
 def _parse_outputs(sol, outputs) -> list:
@@ -384,9 +385,9 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
         A converged solution of :func:`~granular_fluidity.solve_cell` or
         :func:`~granular_fluidity.solve_split_bottom` (exact problem, ``converged=True``).
     outputs : sequence (or one str)
-        Output specifications (a tuple spec must be inside the sequence): ``"R_c"``, ``"W"``, ``"omega_p"``, ``"torque"``,
-        ``"torque:<which>"``, ``("torque", which)``, ``("omega", r, z)``, ``("surface",
-        radii)`` (r, z in m).
+        Output specifications (a tuple spec must be inside the sequence): ``"R_c"``, ``"W"``,
+        ``"omega_p"``, ``"torque"``, ``"torque:<which>"``, ``("torque", which)``,
+        ``("omega", r, z)``, ``("surface", radii)`` (r, z in m).
     params : sequence of str
         Among :data:`PARAMETERS` (``"A"``, ``"mu_s"``, ``"b"``, ``"d"``, ``"rho_s"``,
         ``"phi"``).
@@ -432,7 +433,7 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
     dRu_full = {}
     fit = None
     blocks = None
-    for i, (kind, label, arg) in enumerate(items):
+    for i, (kind, _label, arg) in enumerate(items):
         if kind == "erf":
             if fit is None:
                 top = np.flatnonzero(np.abs(sol.z - sol.cell.H) <= 1e-9 * sol.cell.H)

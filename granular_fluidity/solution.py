@@ -83,8 +83,8 @@ class Solution:
     ``residual_history`` and ``wall_time`` (s).
     """
 
-    def __init__(self, disc: Discretization, result: NewtonResult, *, cell: AnnularCell | None = None,
-                 params: dict | None = None, mesh_cell=None):
+    def __init__(self, disc: Discretization, result: NewtonResult, *,
+                 cell: AnnularCell | None = None, params: dict | None = None, mesh_cell=None):
         self.disc = disc
         self.cell = cell
         # a granular_fluidity.mesh_cell.MeshCell (duck-typed here: that module imports this
@@ -195,8 +195,9 @@ class Solution:
         """``omega(r = 0, z = H)``: rotation of the top centre point (cells with ``Ri = 0``)."""
         self._need_cell("omega_p")
         if self.cell.Ri != 0.0:
-            raise ValueError(f"omega_p needs a cell without inner wall (Ri = 0), this one has Ri={self.cell.Ri!r}")
-        r, om = self.surface_profile()
+            raise ValueError(f"omega_p needs a cell without inner wall (Ri = 0), this one has "
+                             f"Ri={self.cell.Ri!r}")
+        _, om = self.surface_profile()
         return float(om[0])
 
     # ---------------------------------------------------------------- values at points
@@ -308,9 +309,8 @@ class Solution:
             r, om = self.surface_profile()
             out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
                         "surface_r_m": r.tolist(), "surface_omega": om.tolist()})
-        if self.cell is not None:
-            if self.cell.Ri == 0.0:
-                out["omega_p"] = self.omega_p
+        if self.cell is not None and self.cell.Ri == 0.0:
+            out["omega_p"] = self.omega_p
         return out
 
     def save_json(self, path: str | Path) -> Path:
@@ -370,7 +370,8 @@ class Solution:
         if self.cell is not None:
             c = self.cell
             lines.append(f"annular cell Ri={c.Ri*1e3:g} mm, Ro={c.Ro*1e3:g} mm, H={c.H*1e3:g} mm, "
-                         f"Omega={c.Omega:g} rad/s, d={self.disc.d*1e3:g} mm, form={self.disc.form}")
+                         f"Omega={c.Omega:g} rad/s, d={self.disc.d*1e3:g} mm, "
+                         f"form={self.disc.form}")
         lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan'))*1e3:.4g} mm")
         status = "converged" if self.converged else "NOT CONVERGED"
         solvers = self.result.linear_solvers

@@ -204,8 +204,9 @@ class NewtonResult:
     ``history`` has one record per Newton step, the continuation stages' first (each with its
     ``ratio_cap``; None for the exact problem); ``iterations`` counts them, less the closing
     check of a converged solve. ``continuation`` lists the capped stages (dicts with
-    ``ratio_cap``, ``converged``, ``iterations``, ``message``), ``linear_counts`` the linear solves of the whole solve (Picard start
-    and, after :func:`solve_sequenced`, coarse levels included)."""
+    ``ratio_cap``, ``converged``, ``iterations``, ``message``), ``linear_counts`` the linear
+    solves of the whole solve (Picard start and, after :func:`solve_sequenced`, coarse levels
+    included)."""
 
     u: np.ndarray
     s: np.ndarray
