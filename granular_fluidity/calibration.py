@@ -434,7 +434,7 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
     x0 : dict or sequence, optional
         Start ({name: value} or one value per parameter); default the values in ``material``.
     bounds : dict {name: (lo, hi)} or (lo, hi) sequences, optional
-        Default :data:`DEFAULT_BOUNDS`.
+        Default ``DEFAULT_BOUNDS``.
     material : Material
         The material whose other parameters are held fixed (default :data:`GLASS_BEADS`).
     options : SolverOptions, optional

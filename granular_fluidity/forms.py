@@ -29,7 +29,7 @@ Guards (named parameters of :class:`Guards`, documented there):
 * ``|grad u|`` is evaluated as ``sqrt(|grad u|^2 + grad_eps^2)``.
 
 Assembly: the skfem forms below define the integrands; the Newton loop assembles the same
-integrands, written as lists of terms (:func:`_jacobian_terms`) and loads, with the engine of
+integrands, written as lists of terms (``_jacobian_terms``) and loads, with the engine of
 :mod:`granular_fluidity.assembly` on patterns cached per :class:`Discretization`
 (``Discretization.assembly``), and the reduced coupled Jacobian by :func:`coupled_jacobian`.
 They agree with ``skfem.asm`` to round-off (tests/test_assembly.py).
@@ -58,8 +58,8 @@ class Discretization:
     """Everything the nonlinear solver needs to know about one flow problem.
 
     Attributes hold quadrature-point arrays of shape ``(nelems, nqp)``:
-    ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in gamma_dot =
-    c |grad u|, m/s), ``w_m`` (momentum weight) and ``w_f`` (fluidity weight). ``dirichlet``
+    ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in ``gamma_dot =
+    c |grad u|``, m/s), ``w_m`` (momentum weight) and ``w_f`` (fluidity weight). ``dirichlet``
     are the indices of the ``u`` degrees of freedom with prescribed values ``u_D``; ``s`` has
     none (zero flux everywhere).
     ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node

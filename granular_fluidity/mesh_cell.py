@@ -395,12 +395,12 @@ class MeshCell:
     # ------------------------------------------------------------------ queries
     @property
     def tags(self) -> dict[str, np.ndarray]:
-        """Tag -> boundary facet indices of :attr:`mesh`."""
+        """Tag -> boundary facet indices of ``mesh``."""
         return _facet_tags(self.mesh)
 
     def tags_of(self, *kinds: str) -> list[str]:
         """The tags whose condition is one of ``kinds`` ("rough", "smooth", "free_surface",
-        "plate"), in the order of :attr:`conditions`."""
+        "plate"), in the order of ``conditions``."""
         return [n for n, (k, _) in self.conditions.items() if k in kinds]
 
     def z_top(self, x: np.ndarray) -> np.ndarray:

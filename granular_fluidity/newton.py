@@ -18,8 +18,8 @@ __all__ = ["SolverError", "nmt_newton"]
 
 class SolverError(RuntimeError):
     """A nonlinear solve failed. ``history`` holds the iteration records, ``x`` the last
-    iterate ``(u, s)`` and ``linear_counts`` (a :class:`~granular_fluidity.linear.
-    LinearCounts`) the linear solves it made."""
+    iterate ``(u, s)`` and ``linear_counts`` (a
+    :class:`~granular_fluidity.linear.LinearCounts`) the linear solves it made."""
 
     def __init__(self, message: str, history: list, x: tuple | None = None):
         super().__init__(message)
@@ -67,7 +67,7 @@ def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
     twice. ``check_residual`` returns a tuple of relative residuals (all must be <= rtol);
     ``prepare(J)`` returns a linear solver of J
     (see :mod:`granular_fluidity.linear`) used for the correction and the damping trials, with
-    the relative tolerance from :func:`_forcing` capped by ``eta_max``.
+    the relative tolerance from ``_forcing`` capped by ``eta_max``.
     Returns (x, converged, message, history).
     """
     x = x0.copy()

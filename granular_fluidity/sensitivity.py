@@ -19,7 +19,8 @@ differentiated at the quadrature points (no finite differences); the pointwise d
 the source are
 :func:`granular_fluidity.rheology.source_over_g_parameter_derivatives`.
 
-Parameters (:data:`PARAMETERS`) and where they enter
+Parameters (:data:`PARAMETERS`) and where they enter::
+
     ``A``      the diffusion term ``A^2 d^2`` of the fluidity equation only;
     ``mu_s``, ``b``   the pointwise source (g_loc, and the dynamic2014 term);
     ``d``      ``A^2 d^2``; the rate ``sqrt(P/(rho_s d^2))`` of the source; the surcharge
