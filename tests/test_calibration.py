@@ -135,7 +135,7 @@ def test_bad_parameter_names_and_inputs(truth):
         calibrate(obs, "A", bounds={"mu_s": (0.1, 1.0)})
     torque = TorqueObservation(cell=cell, torque=res.values[2])
     with pytest.raises(ValueError, match="different kinds"):
-        calibrate(obs + [torque], "A")
+        calibrate([*obs, torque], "A")
     with pytest.raises(ValueError, match="sigma for every observation"):
         calibrate([SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01), *obs],
                   "A")

@@ -31,8 +31,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import FULL
 
+from conftest import FULL
 from granular_fluidity import (
     GLASS_BEADS,
     AnnularCell,
@@ -299,7 +299,8 @@ def test_floor_segments_alone_balance_with_smooth_walls(rough_and_smooth):
 @pytest.mark.parametrize("kw", [
     {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RO, None),)},
     {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RS, None), (RS, RO, None))},
-    {"Ri": 0.0, "inner": 1.0, "outer": None, "floor": ((0.0, RO, None),)},   # no inner wall at Ri = 0
+    # no inner wall at Ri = 0
+    {"Ri": 0.0, "inner": 1.0, "outer": None, "floor": ((0.0, RO, None),)},
 ], ids=["smooth-everywhere", "two-smooth-segments", "axis-and-smooth"])
 def test_a_cell_without_rough_boundary_is_refused(kw):
     """Nothing prescribes omega: the momentum problem would be singular (any rigid rotation
@@ -357,7 +358,7 @@ def test_material_helpers():
     m2 = m.with_grain_size(2e-3)
     assert m2.d == 2e-3 and m.d is None
     assert all(getattr(m2, f.name) == getattr(m, f.name) for f in fields(m) if f.name != "d")
-    with pytest.raises(ValueError, match="^d must be"):
+    with pytest.raises(ValueError, match=r"^d must be"):
         m.with_grain_size(-1.0)
     assert m.inertial_rate(2000.0 * 1e-6 * 4.0, 1e-3) == pytest.approx(2.0, rel=1e-15)
     assert m.bulk_weight(10.0) == pytest.approx(0.6 * 2000.0 * 10.0)
@@ -422,7 +423,7 @@ def test_sweep_keeps_the_solve_when_the_fit_fails_and_lists_warnings(tmp_path, m
 
     def no_fit(r, omega):
         for _ in range(2):
-            warnings.warn("forced fit warning", UserWarning)
+            warnings.warn("forced fit warning", UserWarning, stacklevel=1)
         raise RuntimeError("forced: optimal parameters not found")
 
     monkeypatch.setattr(solution, "fit_erf", no_fit)
@@ -658,11 +659,11 @@ def test_case_ids_and_scaling_fit_inputs():
     assert analysis.case_id(as_numpy) == analysis.case_id(base)
     assert analysis.case_id({"H": 0.015, "d": 0.0022, "h": 0.0022}) == analysis.case_id(
         {"H": np.float64(0.015), "d": 0.0022, "h": 0.0022})
-    with pytest.raises(TypeError, match="^case must be a dict"):
+    with pytest.raises(TypeError, match=r"^case must be a dict"):
         analysis.case_id([("H", 0.01)])
-    with pytest.raises(TypeError, match="^cases must be a list of dicts"):
+    with pytest.raises(TypeError, match=r"^cases must be a list of dicts"):
         analysis.sweep({"H": 0.01, "d": 0.001}, "unused")
-    with pytest.raises(TypeError, match="^records must be dicts"):
+    with pytest.raises(TypeError, match=r"^records must be dicts"):
         analysis.scaling_fit([("d_m", 1e-3)])
     d = 1e-3
     good = [{"converged": True, "d_m": d, "H_m": x * d, "W_m": 2 * math.sqrt(x) * d}
@@ -687,11 +688,11 @@ def test_flow_input_checks():
         fit_decay_length(np.arange(3.0), np.ones(3), window=(1e-3, 0.5, 1.0))
     with pytest.raises(ValueError, match=r"^h must be in \(0, 0.01\] m \(at most the depth\)"):
         solve_linear_shear(depth=10e-3, h=20e-3)
-    with pytest.raises(ValueError, match="^H_values must hold at least one height"):
+    with pytest.raises(ValueError, match=r"^H_values must hold at least one height"):
         deep_split_bottom_sweep(95e-3, [])
-    with pytest.raises(ValueError, match="^H_values must hold at least one height"):
+    with pytest.raises(ValueError, match=r"^H_values must hold at least one height"):
         torque_vs_H([])
-    with pytest.raises(TypeError, match="^H_values must be a sequence of numbers"):
+    with pytest.raises(TypeError, match=r"^H_values must be a sequence of numbers"):
         torque_vs_H("0.02")
 
 

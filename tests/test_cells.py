@@ -10,9 +10,9 @@ omega_b.
 
 import numpy as np
 import pytest
-from wall_stress import dissipation_torque, wall_torque
 
 from granular_fluidity import AnnularCell, solve_cell
+from wall_stress import dissipation_torque, wall_torque
 
 D = 2.2e-3
 H = 15e-3

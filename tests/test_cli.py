@@ -491,11 +491,11 @@ def test_linear_solver_flag(tmp_path, capsys):
 
 
 # ------------------------------------------------------------- the material flags
-import dataclasses  # noqa: E402
+import dataclasses
 
-from granular_fluidity import GLASS_BEADS, Material  # noqa: E402
-from granular_fluidity import cli as cli_module  # noqa: E402
-from granular_fluidity.materials import field_range_text  # noqa: E402
+from granular_fluidity import GLASS_BEADS, Material
+from granular_fluidity import cli as cli_module
+from granular_fluidity.materials import field_range_text
 
 SUBCOMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep")
 #: every Material field but d has its own flag; d is the --d flag (mm) every subcommand has

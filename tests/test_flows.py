@@ -14,11 +14,10 @@ from __future__ import annotations
 
 import math
 
-import _bvp_reference as _bvp
 import numpy as np
 import pytest
-from wall_stress import cylinder_torques, dissipation_torque, wall_torque
 
+import _bvp_reference as _bvp
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
 from granular_fluidity.flows import (
     ANNULAR_SHEAR_OMEGA,
@@ -29,6 +28,7 @@ from granular_fluidity.flows import (
     solve_linear_shear,
     torque_vs_H,
 )
+from wall_stress import cylinder_torques, dissipation_torque, wall_torque
 
 # Glass beads, from the paper's text (and MODEL.md §1); G in m/s^2 (typed in there).
 MU_S, B, A, RHO_S, PHI, G = _bvp.MU_S, _bvp.B, _bvp.A, _bvp.RHO_S, _bvp.PHI, _bvp.G

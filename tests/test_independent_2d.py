@@ -43,8 +43,8 @@ Observed orders of W (Q1): pnas2013 2.64 (16-32-64), 2.81 (32-64-128), 2.24 (64-
 2.25 (128-256-512); dynamic2014 1.90, 1.98, 2.03. Extrapolated W from the three finest
 levels: pnas2013 6.156736 mm (Q1 to 512) and 6.156620 mm (Q2 to 128, order 2.22), i.e. the
 two discretizations agree to 2e-5; dynamic2014 6.348865 mm (Q1 32-64-128) and 6.348899 mm
-(Q2 16-32-64, order 3.0), 5e-6 apart. The torque is not mesh-converged (it grows by a constant per halving, a
-logarithmic divergence at the split; see the torque test).
+(Q2 16-32-64, order 3.0), 5e-6 apart. The torque is not mesh-converged (it grows by a
+constant per halving, a logarithmic divergence at the split; see the torque test).
 """
 
 from __future__ import annotations
@@ -59,9 +59,8 @@ import pytest
 sys.path.insert(0, os.path.dirname(__file__))
 
 from conftest import FULL
-from reference_q2 import Problem, Reference, erf_fit, pointwise
-
 from granular_fluidity import solve_split_bottom
+from reference_q2 import Problem, Reference, erf_fit, pointwise
 
 D = 1.2e-3
 H = 20e-3
@@ -84,10 +83,11 @@ def richardson(x1: float, x2: float, x3: float):
     geometric tail ``err = |d2| / (2^q - 1)`` with ``q = max(p, 1)`` (q = 1 when p is nan),
     and ``x_ext = x3 + sign(d2) err`` (``x3`` when the differences alternate). With ``p >= 1``
     this is Richardson extrapolation; for a sequence that alternates, or contracts slower than
-    first order, or not at all, ``err = |d2|``, the last change: the assumption is that the finest level converges at least at
-    first order from there on (for an alternating sequence it is the alternating-series
-    bound). That was checked where it matters: the Q2 pnas2013 R_c changes by +7.3 and +7.5 um
-    from n = 16 to 64, then by +0.27 um to n = 128 (762 s, outside the suite)."""
+    first order, or not at all, ``err = |d2|``, the last change: the assumption is that the
+    finest level converges at least at first order from there on (for an alternating sequence
+    it is the alternating-series bound). That was checked where it matters: the Q2 pnas2013
+    R_c changes by +7.3 and +7.5 um from n = 16 to 64, then by +0.27 um to n = 128 (762 s,
+    outside the suite)."""
     d1, d2 = x2 - x1, x3 - x2
     if d2 == 0.0:
         return math.inf, x3, 0.0
@@ -213,7 +213,8 @@ def test_reference_pointwise_rheology_limits():
         p = Problem(form=form)
         pw = pointwise(p, r, z, grad_om, s)
         e = 1e-6
-        fd = (pointwise(p, r, z, grad_om, s + e)["f"] - pointwise(p, r, z, grad_om, s - e)["f"]) / (2 * e)
+        fd = (pointwise(p, r, z, grad_om, s + e)["f"]
+              - pointwise(p, r, z, grad_om, s - e)["f"]) / (2 * e)
         assert np.allclose(fd, pw["f_s"] + pw["f_mu"] * pw["dmu_ds"], rtol=1e-6, atol=1e-9), form
 
 

@@ -12,8 +12,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity import forms
+from granular_fluidity import SolverOptions, forms, solve_split_bottom
 from granular_fluidity.discretize import discretize_annular
 from granular_fluidity.flows import solve_linear_shear
 from granular_fluidity.geometry import split_bottom_cell
@@ -133,7 +132,7 @@ def test_default_is_auto_and_small_cells_use_lu():
 
 def test_make_solver_refuses_unknown_choices():
     A = sp.identity(5, format="csr")
-    with pytest.raises(ValueError, match="^linear_solver must"):
+    with pytest.raises(ValueError, match=r"^linear_solver must"):
         make_solver("lu", A, amg_threshold=0)
     for name in ("restart", "maxiter"):
         with pytest.raises(ValueError, match=rf"^{name} must"):
@@ -153,7 +152,8 @@ def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
     # GMRES allowed a single iteration fails on every Newton matrix: each step falls back to
     # LU, the result is the direct one, and the count says so
     opt = dict(coarse_levels=0)
-    a = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", **opt))
+    a = solve_split_bottom(15e-3, D, h=0.5 * D,
+                           options=SolverOptions(linear_solver="direct", **opt))
     b = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="amg",
                                                                       krylov_maxiter=1, **opt))
     # one fallback per Newton matrix (every record but a closing simplified-correction check,
@@ -364,7 +364,7 @@ def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
 def test_amg_reuse_option_is_validated():
     from granular_fluidity.linear import AMGReuse
 
-    with pytest.raises(TypeError, match="^amg_reuse must"):
+    with pytest.raises(TypeError, match=r"^amg_reuse must"):
         SolverOptions(amg_reuse="yes")
     for kw in ({"max_growth": 0.5}, {"slack": -1.0}):
         with pytest.raises(ValueError, match=f"^{next(iter(kw))} must"):

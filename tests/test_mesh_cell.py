@@ -459,7 +459,7 @@ def test_no_rough_boundary():
 
 def test_negative_radius():
     m = _tag(_box(x=(-0.01, 0.03)))
-    with pytest.raises(ValueError, match="r = .* < 0"):
+    with pytest.raises(ValueError, match=r"r = .* < 0"):
         MeshCell(m, BOX)
     MeshCell(m, BOX, kind="planar")  # fine in a planar cell
 
@@ -471,20 +471,20 @@ def test_degenerate_and_inverted_elements():
     # a quadrilateral collapsed to zero area at a corner: the node onto its neighbour
     p_deg = p.copy()
     p_deg[:, j] = [0.020, 0.005]
-    with pytest.raises(ValueError, match="mesh element .* is degenerate"):
+    with pytest.raises(ValueError, match=r"mesh element .* is degenerate"):
         MeshCell(_tag(skfem.MeshQuad(p_deg, m.t)), BOX)
     # a node pushed through the opposite side: inverted (non-convex) quadrilaterals
     p_inv = p.copy()
     p_inv[:, j] = [0.0265, 0.005]
-    with pytest.raises(ValueError, match="mesh element .* is inverted"):
+    with pytest.raises(ValueError, match=r"mesh element .* is inverted"):
         MeshCell(_tag(skfem.MeshQuad(p_inv, m.t)), BOX)
     # triangles: the same node through its neighbours folds the mesh
     tri = _box(tri=True)
-    with pytest.raises(ValueError, match="mesh element .* is inverted"):
+    with pytest.raises(ValueError, match=r"mesh element .* is inverted"):
         MeshCell(_tag(skfem.MeshTri(p_inv, tri.t)), BOX)
     p_deg = p.copy()
     p_deg[:, j] = [0.015, 0.0]   # onto the floor: triangles of zero area
-    with pytest.raises(ValueError, match="mesh element .* is degenerate"):
+    with pytest.raises(ValueError, match=r"mesh element .* is degenerate"):
         MeshCell(_tag(skfem.MeshTri(p_deg, tri.t)), BOX)
 
 

@@ -128,7 +128,7 @@ def test_vtu_keeps_the_tags(sol, tmp_path):
     nv = m.p.shape[1]
     assert set(back.cells_dict) == {"triangle" if m.t.shape[0] == 3 else "quad", "line"}
     lines = back.cells_dict["line"]
-    k = [i for i, c in enumerate(back.cells) if c.type == "line"][0]
+    k = next(i for i, c in enumerate(back.cells) if c.type == "line")
     names = list(sol.mesh_cell.conditions)
     assert sorted(key for key in back.cell_data if key.startswith("tag:")) == sorted(
         f"tag:{n}" for n in names)

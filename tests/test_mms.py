@@ -54,7 +54,7 @@ def solve_mms(Ri, h):
     assert np.all(r > 0)  # quadrature points are interior: 1/r is finite there
     s_ex_q, _, _, S = exact(r, z, Ri)
     s = np.zeros(basis.N)
-    for it in range(20):
+    for step in range(20):
         Sq = basis.interpolate(s)
         f = K * (np.asarray(Sq) - s_ex_q) - S
         # the forms read grad s from `gs` (quadrature-point array); `s` is passed as well for
@@ -65,6 +65,7 @@ def solve_mms(Ri, h):
         ds = spla.spsolve(J.tocsc(), -R)
         s = s + ds
         if np.max(np.abs(ds)) < 1e-12:
+            it = step
             break
     else:
         raise AssertionError("Newton did not converge on the MMS problem")
@@ -108,8 +109,9 @@ def test_manufactured_solution_is_exact_for_the_operator():
     s = lambda rr, zz: exact(rr, zz, Ri)[0]
     s_r = (s(r + e, z) - s(r - e, z)) / (2 * e)
     s_z = (s(r, z + e) - s(r, z - e)) / (2 * e)
-    lap = ((r + e / 2) * (s(r + e, z) - s(r, z)) - (r - e / 2) * (s(r, z) - s(r - e, z))) / (r * e * e) \
-        + (s(r, z + e) - 2 * s(r, z) + s(r, z - e)) / (e * e)
+    lap = (((r + e / 2) * (s(r + e, z) - s(r, z)) - (r - e / 2) * (s(r, z) - s(r - e, z)))
+           / (r * e * e)
+           + (s(r, z + e) - 2 * s(r, z) + s(r, z - e)) / (e * e))
     S_fd = -A2 * (lap + s_r ** 2 + s_z ** 2)
     np.testing.assert_allclose(exact(r, z, Ri)[3], S_fd, rtol=1e-5)
     # zero normal derivative on all four sides
@@ -122,7 +124,8 @@ def test_manufactured_solution_is_exact_for_the_operator():
 def test_mms_l2_rate(mms_errors):
     Ri, errs = mms_errors
     rw = rates(errs, "L2r")
-    print(f"\nRi={Ri}: r-weighted L2 errors {[float('%.3e' % x['L2r']) for x in errs]} rates {rw}")
+    shown = [float(f"{x['L2r']:.3e}") for x in errs]
+    print(f"\nRi={Ri}: r-weighted L2 errors {shown} rates {rw}")
     assert np.all(rw >= 1.8), rw
     # and small relative to the solution itself on the finest mesh
     assert errs[-1]["L2r"] < 1e-3 * errs[-1]["L2r_ex"]
@@ -131,12 +134,13 @@ def test_mms_l2_rate(mms_errors):
 def test_mms_h1_rate(mms_errors):
     Ri, errs = mms_errors
     rw = rates(errs, "H1r")
-    print(f"\nRi={Ri}: r-weighted H1-seminorm errors {[float('%.3e' % x['H1r']) for x in errs]} rates {rw}")
+    shown = [float(f"{x['H1r']:.3e}") for x in errs]
+    print(f"\nRi={Ri}: r-weighted H1-seminorm errors {shown} rates {rw}")
     assert np.all(rw >= 0.9), rw
 
 
 def test_mms_plain_norm_rates(mms_errors):
-    Ri, errs = mms_errors
+    _, errs = mms_errors
     assert np.all(rates(errs, "L2") >= 1.8)
     assert np.all(rates(errs, "H1") >= 0.9)
     assert np.all(rates(errs, "nodal_max") >= 1.8)

@@ -20,13 +20,13 @@ tests at the end.
 from __future__ import annotations
 
 import dataclasses
+import io
+import json
 import math
 import os
 import re
 import tempfile
 import warnings
-import io
-import json
 from contextlib import contextmanager, redirect_stderr, redirect_stdout
 from pathlib import Path
 from unittest import mock
@@ -35,23 +35,31 @@ import numpy as np
 import pytest
 
 hypothesis = pytest.importorskip("hypothesis")
-from hypothesis import HealthCheck, Phase, assume, given, settings  # noqa: E402
-from hypothesis.configuration import set_hypothesis_home_dir  # noqa: E402
+from hypothesis import HealthCheck, Phase, assume, given, settings
+from hypothesis.configuration import set_hypothesis_home_dir
 
 # hypothesis keeps caches in ./.hypothesis; keep them out of the repository
 if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
     set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "granular_fluidity_hypothesis")
-from hypothesis import strategies as st  # noqa: E402
+from hypothesis import strategies as st
 
-import granular_fluidity.analysis as analysis  # noqa: E402
-import granular_fluidity.api as api  # noqa: E402
-import granular_fluidity.flows as flows  # noqa: E402
-from granular_fluidity.cli import main as cli_main  # noqa: E402
-from granular_fluidity.flows import (deep_split_bottom_sweep, solve_annular_shear,  # noqa: E402
-                                     solve_linear_shear)
-from granular_fluidity import (GLASS_BEADS, AnnularCell, Guards, Material,  # noqa: E402
-                               ShallowLayerWarning, SolverError, SolverOptions, solve_cell,
-                               solve_split_bottom, split_bottom_cell)
+import granular_fluidity.analysis as analysis
+import granular_fluidity.api as api
+import granular_fluidity.flows as flows
+from granular_fluidity import (
+    GLASS_BEADS,
+    AnnularCell,
+    Guards,
+    Material,
+    ShallowLayerWarning,
+    SolverError,
+    SolverOptions,
+    solve_cell,
+    solve_split_bottom,
+    split_bottom_cell,
+)
+from granular_fluidity.cli import main as cli_main
+from granular_fluidity.flows import deep_split_bottom_sweep, solve_annular_shear, solve_linear_shear
 
 # no example database (it would be written into the repository), no per-example deadline
 # flakiness on a loaded machine: an example that is not refused is stopped by the stub anyway

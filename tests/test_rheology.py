@@ -10,8 +10,7 @@ import warnings
 import numpy as np
 import pytest
 
-from granular_fluidity import GLASS_BEADS
-from granular_fluidity import rheology
+from granular_fluidity import GLASS_BEADS, rheology
 
 MAT = GLASS_BEADS
 FORMS = ("pnas2013", "dynamic2014")
@@ -82,7 +81,8 @@ def test_xi_diverges_at_yield():
 
 def test_inertial_number_hand_value():
     # I = gamma_dot d sqrt(rho_s / P): 3 1/s * 1e-3 m * sqrt(2450 / 100) = 3e-3 * 4.9497474683
-    assert rheology.inertial_number(3.0, 100.0, MAT, 1e-3) == pytest.approx(0.0148492424049, rel=1e-10)
+    assert rheology.inertial_number(3.0, 100.0, MAT, 1e-3) == pytest.approx(0.0148492424049,
+                                                                            rel=1e-10)
 
 
 def test_local_law_is_mu_of_I():
@@ -108,7 +108,7 @@ def _random_points(rng, n=200):
 def test_source_derivatives_match_central_differences(form):
     rng = np.random.default_rng(1234)
     g, mu, P, d = _random_points(rng)
-    F, dF_dg, dF_dmu = rheology.source(form, g, mu, P, MAT, d)
+    _F, dF_dg, dF_dmu = rheology.source(form, g, mu, P, MAT, d)
     # F is a polynomial of degree <= 2 in g, so the central difference has no truncation
     # error; the step is scaled with g + g_loc to keep round-off small where g << g_loc
     eg = 1e-5 * (g + rheology.g_loc(mu, P, MAT, d))
@@ -140,7 +140,7 @@ def test_source_over_g_derivatives_match_central_differences(form):
     rng = np.random.default_rng(7)
     g, mu, P, d = _random_points(rng)
     s = np.log(g)
-    f, df_ds, df_dmu = rheology.source_over_g(form, g, mu, P, MAT, d)
+    _f, df_ds, df_dmu = rheology.source_over_g(form, g, mu, P, MAT, d)
     es = 1e-6
 
     def fs(sv):

@@ -26,7 +26,7 @@ def _points(seed, n=400):
 def test_capped_source_derivatives_match_central_differences(cap):
     g, mu, P, d = _points(3)
     s = np.log(g)
-    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, mu, P, MAT, d, ratio_cap=cap)
+    _f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, mu, P, MAT, d, ratio_cap=cap)
 
     def fs(sv):
         return rheology.source_over_g("pnas2013", np.exp(sv), mu, P, MAT, d, ratio_cap=cap)[0]
@@ -116,14 +116,14 @@ def test_quad_state_and_residual_scale_follow_the_cap():
     rho = rheology.g_loc(q0.mu, disc.P, MAT, disc.d) / q0.g
     assert rho.max() > 1e4 * K  # the cap is active at this state
     # the state's source is the capped pointwise source at its own (g, mu, P)
-    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", q.g, q.mu, disc.P, MAT, disc.d,
-                                              ratio_cap=K)
+    f, df_ds, _df_dmu = rheology.source_over_g("pnas2013", q.g, q.mu, disc.P, MAT, disc.d,
+                                               ratio_cap=K)
     np.testing.assert_array_equal(q.f, f)
     np.testing.assert_array_equal(q.df_ds, df_ds)
     assert np.max(np.abs(q.f - q0.f)) > 1e3 * np.max(np.abs(q.f))
     # the residual scale bounds the capped residual row by row and is the capped one: far
     # smaller than the exact problem's where the ratio is capped
-    Ru, Rs = forms.residual(disc, u, s, q)
+    _Ru, Rs = forms.residual(disc, u, s, q)
     Au, As = forms.residual_scale(disc, u, s, q)
     Au0, As0 = forms.residual_scale(disc, u, s, q0)
     assert np.all(np.abs(Rs) <= As * (1 + 1e-12))

@@ -10,8 +10,9 @@ to 1e-8 for omega_p and 2e-5 for the torque, whose difference quotient carries t
 residual's round-off floor (2.5e-9 of its scale there; the torque's agreement improves to
 2e-6 with a step of 1e-3, where truncation then limits omega_p to 4e-5). The test asks 1e-4,
 the issue's tolerance. The difference solves start from the base solution (same answer to
-the Newton tolerance, fewer steps). A derivative that vanishes (the fields do not depend on rho_s) is compared
-on the scale |y| / |p| (a change of y by 1e-4 of itself per 100% change of p would fail).
+the Newton tolerance, fewer steps). A derivative that vanishes (the fields do not depend on
+rho_s) is compared on the scale |y| / |p| (a change of y by 1e-4 of itself per 100% change of
+p would fail).
 
 The pointwise derivatives of the rheology are checked against central differences with a
 relative step 1e-6 (agreement ~1e-9).

@@ -375,7 +375,7 @@ def test_nonfinite_start_is_refused_whatever_raise_on_failure(small_disc):
     SolverError even with raise_on_failure=False (documented), without an iterate."""
     u0, s0 = solver.initial_guess(small_disc)
     s0[3] = np.nan
-    with pytest.raises(SolverError, match="^the Picard start produced non-finite values$") as info:
+    with pytest.raises(SolverError, match=r"^the Picard start produced non-finite values$") as info:
         solver.solve_coupled(small_disc, SolverOptions(picard_sweeps=0, raise_on_failure=False),
                              x0=(u0, s0))
     assert info.value.x is None and info.value.history == []
@@ -386,7 +386,8 @@ def test_picard_sweeps_that_produce_nan_are_refused(small_disc, monkeypatch):
     Picard sweep's fluidity iteration then stops on a non-finite residual, which the sweep
     records (keeping its last finite iterate) instead of raising, and the start check refuses
     the result: SolverError whose history is the two sweeps' records."""
-    monkeypatch.setattr(solver, "_solve_u", lambda sysm, u, s, opt, counts=None: np.full_like(u, np.nan))
+    monkeypatch.setattr(solver, "_solve_u",
+                        lambda sysm, u, s, opt, counts=None: np.full_like(u, np.nan))
     with pytest.raises(SolverError, match="Picard start produced non-finite") as info:
         solver.solve_coupled(small_disc, SolverOptions(picard_sweeps=2, raise_on_failure=False))
     assert info.value.x is None
@@ -406,7 +407,7 @@ def test_newton_failure_without_an_iterate_is_reraised(small_disc, monkeypatch):
         return orig(*args, label=label, **kw)
 
     monkeypatch.setattr(solver, "_nmt_newton", fake)
-    with pytest.raises(SolverError, match="^no iterate$"):
+    with pytest.raises(SolverError, match=r"^no iterate$"):
         solver.solve_coupled(small_disc, SolverOptions(raise_on_failure=False))
 
 

@@ -18,10 +18,16 @@ import numpy as np
 import pytest
 from scipy.optimize import curve_fit
 from scipy.special import erf
-from wall_stress import dissipation_torque, wall_torque
 
-from granular_fluidity import (Guards, NonConvergenceWarning, ShallowLayerWarning, SolverError,
-                               SolverOptions, solve_split_bottom)
+from granular_fluidity import (
+    Guards,
+    NonConvergenceWarning,
+    ShallowLayerWarning,
+    SolverError,
+    SolverOptions,
+    solve_split_bottom,
+)
+from wall_stress import dissipation_torque, wall_torque
 
 D = 1.2e-3
 RS = 85e-3
@@ -294,7 +300,7 @@ def test_surcharge_does_not_move_Rc(surcharge_shifts, record_property):
 
 
 def test_surcharge_does_not_move_W(surcharge_shifts):
-    for f, (dRc, dW) in surcharge_shifts.items():
+    for f, (_dRc, dW) in surcharge_shifts.items():
         assert dW < 1e-3, f"surcharge x{f}: W moved by {dW:.2e}"
 
 

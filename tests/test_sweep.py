@@ -9,14 +9,14 @@ import signal
 import subprocess
 import sys
 import time
+from itertools import pairwise
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.analysis import (case_id, fit_power_law, scaling_fit, sweep,
-                                        table_cases)
+from granular_fluidity.analysis import case_id, fit_power_law, scaling_fit, sweep, table_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -117,7 +117,7 @@ def test_serial_records(serial):
         assert rec["linear_solvers"] == ["direct"] and rec["krylov_iterations"] == 0
         assert rec["linear_fallbacks"] == 0
     Rc = [rec["R_c_m"] for rec in serial]
-    assert all(a > b for a, b in zip(Rc, Rc[1:]))             # inward as H grows
+    assert all(a > b for a, b in pairwise(Rc))             # inward as H grows
 
 
 def test_process_pool_equals_serial(serial, tmp_path):

@@ -19,8 +19,17 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from granular_fluidity import GLASS_BEADS, Guards, NonConvergenceWarning, SolverOptions
-from granular_fluidity import discretize, forms, linear, rheology, solver
+from granular_fluidity import (
+    GLASS_BEADS,
+    Guards,
+    NonConvergenceWarning,
+    SolverOptions,
+    discretize,
+    forms,
+    linear,
+    rheology,
+    solver,
+)
 
 MAT = GLASS_BEADS
 D = 1e-3            # grain diameter, m

@@ -7,8 +7,16 @@ import warnings
 import pytest
 
 import granular_fluidity
-from granular_fluidity import (GLASS_BEADS, Guards, Material, NonConvergenceWarning,
-                               ShallowLayerWarning, SolverOptions, solve_cell, solve_split_bottom)
+from granular_fluidity import (
+    GLASS_BEADS,
+    Guards,
+    Material,
+    NonConvergenceWarning,
+    ShallowLayerWarning,
+    SolverOptions,
+    solve_cell,
+    solve_split_bottom,
+)
 
 # a coarse mesh so that a validation that wrongly lets the input through still ends quickly
 OK = dict(H=10e-3, d=1.2e-3, h=2e-3)

@@ -6,8 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity import analysis
+from granular_fluidity import SolverOptions, analysis, solve_split_bottom
 from granular_fluidity.analysis import sweep
 from granular_fluidity.api import neighbour_start
 from granular_fluidity.flows import solve_linear_shear
@@ -100,7 +99,6 @@ def test_a_start_that_fails_is_followed_by_the_picard_start(pair, monkeypatch):
 
 
 def test_bad_starts_are_refused(pair):
-    a, _, _ = pair
     with pytest.raises(TypeError, match="start"):
         solve_split_bottom(15e-3, **KW, start=object())
     col = solve_linear_shear(depth=10e-3, d=1e-3, h=1e-3).solution
