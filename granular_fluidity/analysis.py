@@ -458,7 +458,8 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
     if client is not None and not callable(getattr(client, "submit", None)):
         raise TypeError(f"client must be a dask.distributed.Client, got {type(client).__name__}")
     common = dict(solve_kwargs or {})
-    ids, norm = [], {}
+    ids: list[str] = []
+    norm: dict[str, dict] = {}
     for i, case in enumerate(cases):
         if not isinstance(case, Mapping):
             raise TypeError(f"cases[{i}] must be a dict of solve_split_bottom keyword arguments, "

@@ -79,7 +79,7 @@ def _inverse(J: np.ndarray) -> np.ndarray:
     return np.linalg.inv(J.transpose(2, 0, 1)).transpose(1, 2, 0)
 
 
-def _affine_tables(basis: Basis):
+def _affine_tables(basis: Basis) -> tuple[np.ndarray, np.ndarray] | None:
     """Reference tables of an affinely mapped scalar H1 basis, or None if it is not one.
 
     If every element is the image ``x = x0 + J xi`` of the reference element with J constant
@@ -181,10 +181,15 @@ class Assembly:
         self.N = basis.N
         tables = _affine_tables(basis)
         self.affine = tables is not None
-        self.ref, self.jinv = tables if self.affine else (None, None)
-        self.jinv_nz = np.any(self.jinv != 0.0, axis=2) if self.affine else None
-        self._products = {}
-        self._coupled = None
+        # reference tables (1 + dim, nloc, nqp) and inverse Jacobians (dim, dim, nelems) of an
+        # affine mesh; empty otherwise (the methods that read them are for affine meshes only)
+        no_tables = (np.empty((0, 0, 0)), np.empty((0, 0, 0)))
+        self.ref: np.ndarray
+        self.jinv: np.ndarray
+        self.ref, self.jinv = tables if tables is not None else no_tables
+        self.jinv_nz = np.any(self.jinv != 0.0, axis=2)
+        self._products: dict = {}
+        self._coupled: CoupledPattern | None = None
         self._build_pattern()
 
     def _build_pattern(self) -> None:

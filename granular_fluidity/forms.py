@@ -37,7 +37,7 @@ They agree with ``skfem.asm`` to round-off (tests/test_assembly.py).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
@@ -79,7 +79,8 @@ class Discretization:
     P_nodal: np.ndarray
     g_floor: float
     grad_eps: float
-    boundaries: dict = None  # name -> (nodes, weights, prescribed u) of each moving boundary
+    # name -> (nodes, weights, prescribed u) of each moving boundary
+    boundaries: dict = field(default_factory=dict)
 
     @property
     def N(self) -> int:

@@ -232,7 +232,7 @@ def _pattern_key(A: sp.csr_matrix) -> tuple:
     what must match for a matrix to reuse another's coarsening."""
     import zlib
 
-    return (A.shape, A.nnz, A.indptr.copy(), zlib.crc32(np.ascontiguousarray(A.indices)))
+    return (A.shape, A.nnz, A.indptr.copy(), zlib.crc32(np.ascontiguousarray(A.indices).data))
 
 
 def _same_pattern(key: tuple, other: tuple) -> bool:
@@ -329,7 +329,7 @@ class AMGSolver(_Stats):
         self.spd = spd
         self.nu = nu
         self.cache = cache
-        self._direct = None
+        self._direct: spla.SuperLU | None = None
         self.M = None
         self.reused = False
         self._kept: _Kept | None = None
@@ -351,7 +351,8 @@ class AMGSolver(_Stats):
         blocks = self._blocks()
         kind = ("single", self.spd) if self.nu is None else ("coupled", self.nu)
         pattern = _pattern_key(self.A) if self.cache is not None else None
-        kept = self.cache.lookup(kind, pattern) if (self.cache is not None and reuse) else None
+        kept = (self.cache.lookup(kind, pattern)
+                if (self.cache is not None and pattern is not None and reuse) else None)
         self.counts.amg_setups += 1
         if kept is not None:
             mls = [_galerkin_hierarchy(B, c) for B, c in zip(blocks, kept.coarsenings)]
@@ -360,18 +361,20 @@ class AMGSolver(_Stats):
         else:
             mls = [_amg(B) for B in blocks]
             self.reused = False
-            if self.cache is not None:
+            if self.cache is not None and pattern is not None:
                 kept = self.cache.keep(kind, pattern, [_coarsening(ml) for ml in mls])
         self._kept = kept
         self._judged = False
         self.M = self._preconditioner([_v_cycle(ml) for ml in mls])
 
-    def _fall_back(self) -> None:
-        """From now on solve with the LU of A (raises :class:`LinearSolverError` if singular)."""
+    def _fall_back(self) -> spla.SuperLU:
+        """From now on solve with the LU of A (raises :class:`LinearSolverError` if singular);
+        returns that LU."""
         self.fallbacks += 1
         if self._direct is None:
             self._direct = factor(self.A)
             self.counts.factorizations += 1
+        return self._direct
 
     def _preconditioner(self, cycles: list):
         n = self.A.shape[0]
@@ -398,7 +401,8 @@ class AMGSolver(_Stats):
             self.counts.direct_solves += 1
             return self._direct.solve(b)
         x, info, its = self._counted_krylov(b, tol, x0)
-        if self._kept is not None and not self._judged and x0 is None:
+        if (self._kept is not None and self.cache is not None and not self._judged
+                and x0 is None):
             # the first solve from zero judges a reused hierarchy (or sets the reference)
             self._judged = True
             self.cache.judge(self._kept, not self.reused, its if info == 0 else self.maxiter,
@@ -408,18 +412,18 @@ class AMGSolver(_Stats):
             try:
                 self._setup(reuse=False)
             except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
-                self._fall_back()
+                direct = self._fall_back()
                 self.counts.direct_solves += 1
-                return self._direct.solve(b)
+                return direct.solve(b)
             x, info, its = self._counted_krylov(b, tol, x0)
-            if x0 is None:
+            if x0 is None and self._kept is not None and self.cache is not None:
                 self._judged = True
                 self.cache.judge(self._kept, True, its, tol)
         if info == 0 and np.all(np.isfinite(x)):
             return x
-        self._fall_back()
+        direct = self._fall_back()
         self.counts.direct_solves += 1
-        return self._direct.solve(b)
+        return direct.solve(b)
 
     def _counted_krylov(self, b, tol, x0):
         from threadpoolctl import threadpool_limits

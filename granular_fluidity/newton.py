@@ -21,7 +21,8 @@ class SolverError(RuntimeError):
     iterate ``(u, s)`` and ``linear_counts`` (a
     :class:`~granular_fluidity.linear.LinearCounts`) the linear solves it made."""
 
-    def __init__(self, message: str, history: list, x: tuple | None = None):
+    def __init__(self, message: str, history: list,
+                 x: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None):
         super().__init__(message)
         self.history = history
         self.x = x

@@ -61,6 +61,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy.special import erf
@@ -241,7 +242,7 @@ def _parse_outputs(sol, outputs) -> list:
     """``[(kind, label, arg)]`` with kind in erf/point/torque."""
     if isinstance(outputs, str):
         outputs = [outputs]
-    items = []
+    items: list[tuple[str, str, Any]] = []
     for item in outputs:
         if isinstance(item, str):
             if item in ("R_c", "W"):

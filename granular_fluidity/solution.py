@@ -99,8 +99,8 @@ class Solution:
         self.iterations = int(result.iterations)
         self.history = result.history
         self.wall_time = float(result.wall_time)
-        self._reactions = None
-        self._fit = None
+        self._reactions: np.ndarray | None = None
+        self._fit: ErfFit | None = None
         X = disc.basis.doflocs
         self.mesh = disc.basis.mesh
         if X.shape[0] == 2:
@@ -175,8 +175,8 @@ class Solution:
             r, om = self.r[top], self.u[top]
             k = np.argsort(r, kind="stable")
             return r[k], om[k]
-        self._need_cell("surface_profile")
-        top = np.abs(self.z - self.cell.H) <= 1e-9 * self.cell.H
+        cell = self._need_cell("surface_profile")
+        top = np.abs(self.z - cell.H) <= 1e-9 * cell.H
         r, om = self.r[top], self.u[top]
         k = np.argsort(r)
         return r[k], om[k]
@@ -193,10 +193,10 @@ class Solution:
     @property
     def omega_p(self) -> float:
         """``omega(r = 0, z = H)``: rotation of the top centre point (cells with ``Ri = 0``)."""
-        self._need_cell("omega_p")
-        if self.cell.Ri != 0.0:
+        cell = self._need_cell("omega_p")
+        if cell.Ri != 0.0:
             raise ValueError(f"omega_p needs a cell without inner wall (Ri = 0), this one has "
-                             f"Ri={self.cell.Ri!r}")
+                             f"Ri={cell.Ri!r}")
         _, om = self.surface_profile()
         return float(om[0])
 
@@ -396,9 +396,10 @@ class Solution:
         # the erf fit (Eq. 5) describes split-bottom surface flows; elsewhere it means nothing
         return self.cell is not None and "Rs_m" in self.params
 
-    def _need_cell(self, what: str) -> None:
+    def _need_cell(self, what: str) -> AnnularCell:
         if self.cell is None:
             raise AttributeError(f"{what} is defined for annular cells only")
+        return self.cell
 
     def __repr__(self) -> str:
         return f"<Solution {self.disc.form} N={self.disc.N} converged={self.converged}>"

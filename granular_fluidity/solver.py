@@ -38,6 +38,7 @@ from __future__ import annotations
 import time
 import warnings
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -269,7 +270,7 @@ class _System:
         self.nu = self.ufree.size
         self.idx = np.concatenate([self.ufree, N + np.arange(N)])
 
-    def split(self, u_base: np.ndarray, x: np.ndarray):
+    def split(self, u_base: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = u_base.copy()
         u[self.ufree] = x[: self.nu]
         return u, x[self.nu:]
@@ -446,8 +447,8 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
             raise
         if opt.raise_on_failure:  # the documented (u, s), not the flat [u_free, s]
             raise SolverError(str(err), done + err.history,
-                              sysm.split(u_base, err.x)) from err
-        x, ok, msg, hist = err.x, False, str(err), err.history
+                              sysm.split(u_base, cast(np.ndarray, err.x))) from err
+        x, ok, msg, hist = cast(np.ndarray, err.x), False, str(err), err.history
     hist = done + hist
     steps = _steps(hist, ok)
     if ok and stages:
