@@ -148,7 +148,7 @@ def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
     params = {"d_m": d, "h_m": h, "form": form, "H_m": cell.H, "Ri_m": cell.Ri, "Ro_m": cell.Ro,
               "Omega_rad_s": cell.Omega, "surcharge": guards.surcharge,
               "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps,
-              "start_H_m": None if start is None else start.cell.H}
+              "start_H_m": None if start is None or start.cell is None else start.cell.H}
     return Solution(disc, result, cell=cell, params=params)
 
 

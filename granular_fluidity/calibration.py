@@ -60,6 +60,7 @@ import warnings
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
@@ -362,9 +363,10 @@ class _Model:
             return self.cache[1], self.cache[2]
         t0 = time.perf_counter()
         mat = self.material_at(x)
-        res = [None] * len(self.obs)
-        jac = [None] * len(self.obs)
-        vals = [None] * len(self.obs)
+        # per observation, filled cell by cell
+        res: list[Any] = [None] * len(self.obs)
+        jac: list[Any] = [None] * len(self.obs)
+        vals: list[Any] = [None] * len(self.obs)
         sols = []
         for cell, members in self.cells:
             kw = dict(cell)
@@ -378,7 +380,7 @@ class _Model:
                                                 for lv in sol.result.levels)
             self.prev[key] = sol
             sols.append(sol)
-            outputs = []
+            outputs: list = []
             spans = []
             for k in members:
                 o = self.obs[k].outputs()
@@ -404,8 +406,8 @@ class _Model:
         cost = 0.5 * float(r @ r)
         self.history.append({"x": x.tolist(), "cost": cost, "time": time.perf_counter() - t0})
         if self.verbose:
-            vals = "  ".join(f"{p}={v:.8g}" for p, v in zip(self.params, x))
-            print(f"calibrate: evaluation {len(self.history):3d}  {vals}  cost {cost:.6e}  "
+            shown = "  ".join(f"{p}={v:.8g}" for p, v in zip(self.params, x))
+            print(f"calibrate: evaluation {len(self.history):3d}  {shown}  cost {cost:.6e}  "
                   f"({time.perf_counter() - t0:.1f} s)", flush=True)
         return r, J
 
@@ -642,7 +644,7 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
         if len(row) != len(header):
             raise InputError(f"{path}, line {lineno}: {len(row)} values, the header has "
                              f"{len(header)} columns")
-        vals = {}
+        vals: dict[str, Any] = {}  # the form's name or numbers
         for name, text in zip(header, row):
             text = text.strip()
             at = f"{path}, line {lineno}, column {name!r}"

@@ -53,12 +53,13 @@ import dataclasses
 import inspect
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-try:
+if sys.version_info >= (3, 11):
     import tomllib
-except ModuleNotFoundError:  # Python < 3.11
+else:  # Python < 3.11
     import tomli as tomllib
 
 from ._validate import InputError
@@ -364,11 +365,10 @@ def run_case(case: Case, *, verbose: bool = False) -> tuple:
         summary.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
                         "surface_r_m": r, "surface_omega": om})
     if case.points:
-        r, z = zip(*case.points)
         summary["points"] = [
             {"r_m": ri, "z_m": zi, **{f: sol.value_at(f, ri, zi) for f in
                                       ("omega", "g", "mu", "P")}}
-            for ri, zi in zip(r, z)]
+            for ri, zi in case.points]
     summary["case"] = case.raw
     case.out_dir.mkdir(parents=True, exist_ok=True)
     written = []

@@ -46,6 +46,7 @@ import time
 import traceback
 import warnings
 from pathlib import Path
+from typing import Any
 
 from ._validate import InputError
 from .materials import GLASS_BEADS, Material, check_field, field_range_text
@@ -380,7 +381,8 @@ def _deep(args) -> int:
     d = args.d * 1e-3
     Rs = args.Rs * 1e-3
     opt = _options(args)
-    points, sols, names = [], [], []
+    points: list[dict[str, Any]] = []
+    sols, names = [], []
     stem = f"deep_Rs{args.Rs:g}_d{args.d:g}_{args.form}"
     n = len(args.H)
     for k, H in enumerate(args.H, 1):
@@ -390,6 +392,7 @@ def _deep(args) -> int:
                                      h=args.h_over_d * d, form=args.form, material=material,
                                      options=opt, keep_solutions=True)
         sol = p.solution
+        assert sol is not None  # keep_solutions=True
         print(f"  {sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.1f} s, "
               f"{sol.disc.N} nodes: omega_p = {p.omega_p:.4f}, torque on the rotating part "
               f"{p.torque_rotating:.4g} N m", flush=True)

@@ -149,6 +149,7 @@ class AnnularShearResult:
 
 def _annular_profile(sol: Solution, z: float, d: float) -> tuple[np.ndarray, np.ndarray]:
     cell = sol.cell
+    assert cell is not None  # the solution of an annular shear cell
     z = check_range("z", z, 0.0, cell.H, unit="m")
     zs = np.unique(sol.z)
     z0 = zs[np.argmin(np.abs(zs - z))]

@@ -32,7 +32,7 @@ Shapes (``x`` is r in the axisymmetric ones, ``z`` up):
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -423,6 +423,7 @@ def channel(H: float, *, width: float = 40e-3, x_s: float | None = None, V: floa
 
 
 #: Shape name -> function (the case file's ``[mesh] shape``).
-SHAPES = {"split_bottom": split_bottom, "conical_floor": conical_floor,
-          "disk_split_bottom": disk_split_bottom, "rod": rod_cell, "sphere": sphere_cell,
-          "channel": channel}
+SHAPES: dict[str, Callable[..., MeshCell]] = {
+    "split_bottom": split_bottom, "conical_floor": conical_floor,
+    "disk_split_bottom": disk_split_bottom, "rod": rod_cell, "sphere": sphere_cell,
+    "channel": channel}
