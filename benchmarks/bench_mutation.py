@@ -150,7 +150,8 @@ def _redecorate(path: Path) -> list[str]:
                     continue
                 ln = dec.lineno - 1
                 assert lines[ln].strip() == "@" + dec.id, lines[ln]
-                lines[ln] = lines[ln].replace("@" + dec.id, "# @" + dec.id + " (re-applied at the end)")
+                lines[ln] = lines[ln].replace("@" + dec.id,
+                                              "# @" + dec.id + " (re-applied at the end)")
                 if owner is None:
                     tail.append(f"{node.name} = {dec.id}({node.name})")
                     names.append(node.name)
@@ -163,7 +164,7 @@ def _redecorate(path: Path) -> list[str]:
 
     visit(tree.body)
     if tail:
-        lines += ["", "# re-applied for the mutation run (bench_mutation.py)"] + tail + [""]
+        lines += ["", "# re-applied for the mutation run (bench_mutation.py)", *tail, ""]
         path.write_text("\n".join(lines))
     return names
 
@@ -311,7 +312,8 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
         spans = meta.get("source_span_by_key", {})
         status = {k: STATUS.get(status_by_exit_code[v], status_by_exit_code[v])
                   for k, v in codes.items()}
-        counts = {s: sum(1 for v in status.values() if v == s) for s in sorted(set(STATUS.values()))}
+        counts = {s: sum(1 for v in status.values() if v == s)
+                  for s in sorted(set(STATUS.values()))}
         counts = {k: v for k, v in counts.items() if v or k in ("killed", "survived", "timeout")}
         tested = counts["killed"] + counts["survived"] + counts["timeout"]
         left = sorted((k for k, v in status.items() if v not in ("killed", "timeout")), key=_order)

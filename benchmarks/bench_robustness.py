@@ -24,9 +24,9 @@ status 1 if any cell did not converge (not a timing test).
 
 Usage::
 
-    python benchmarks/bench_robustness.py                    # paper cells at 0.25 d, random at 0.5 d
-    python benchmarks/bench_robustness.py --only random      # the random family only
-    python benchmarks/bench_robustness.py --quick --check    # CI
+    python benchmarks/bench_robustness.py                  # paper cells at 0.25 d, random at 0.5 d
+    python benchmarks/bench_robustness.py --only random    # the random family only
+    python benchmarks/bench_robustness.py --quick --check  # CI
 """
 
 from __future__ import annotations
@@ -139,9 +139,11 @@ def main(argv=None) -> int:
                          "or the random family")
     ap.add_argument("--form", choices=FORMS, default=None, help="one form only")
     ap.add_argument("--h-over-d", type=float, default=None,
-                    help="paper cells' element size in grain diameters (default 0.25; 1 with --quick)")
+                    help="paper cells' element size in grain diameters "
+                         "(default 0.25; 1 with --quick)")
     ap.add_argument("--random-h-over-d", type=float, default=None,
-                    help="random cells' element size in grain diameters (default 0.5; 1 with --quick)")
+                    help="random cells' element size in grain diameters "
+                         "(default 0.5; 1 with --quick)")
     ap.add_argument("--n-random", type=int, default=None, help="random cells (default 40; 4 quick)")
     ap.add_argument("--seed", type=int, default=20261216)
     ap.add_argument("--workers", type=int, default=None)

@@ -125,8 +125,9 @@ def reuse_study(sizes: list, repeat: int, out: Path) -> int:
                       f"{row['amg_full_setups']:3d}  reuses {c['amg_reuses']:3d}  "
                       f"solve {row['wall_time_s']:7.2f} s  per fine step "
                       f"{row['time_per_newton_step_s']:6.3f} s  whole/omega "
-                      f"{row['whole_over_omega_block_solve']:6.1f}  cpu {row['call_cpu_time_s']:7.2f}"
-                      f" s  cpu whole/omega {row['whole_over_omega_block_solve_cpu']:6.1f}",
+                      f"{row['whole_over_omega_block_solve']:6.1f}  "
+                      f"cpu {row['call_cpu_time_s']:7.2f} s  "
+                      f"cpu whole/omega {row['whole_over_omega_block_solve_cpu']:6.1f}",
                       flush=True)
     res = {"benchmark": "scaling_reuse", "d_m": D, "H_m": H, "form": "pnas2013",
            "solver": "amg", "rows": rows}

@@ -6,7 +6,8 @@ function within 0.01 are flagged, not dropped.
 
 Usage::
 
-    python benchmarks/run_table.py --form pnas2013 --h-over-d 0.5 --out benchmarks/results/table_pnas2013.json
+    python benchmarks/run_table.py --form pnas2013 --h-over-d 0.5 \\
+        --out benchmarks/results/table_pnas2013.json
 """
 
 from __future__ import annotations
@@ -51,7 +52,8 @@ def run_case(d_mm: float, H_mm: float, form: str, h_over_d: float) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap = argparse.ArgumentParser(description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--form", default="pnas2013", choices=["pnas2013", "dynamic2014"])
     ap.add_argument("--h-over-d", type=float, default=0.5, help="element size in grain diameters")
     ap.add_argument("--d", type=float, nargs="*", default=list(D_MM), help="grain sizes in mm")
