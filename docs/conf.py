@@ -91,7 +91,7 @@ numpydoc_class_members_toctree = False
 numpydoc_xref_param_type = False
 
 # -- myst and notebook execution -------------------------------------------------------------
-myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence"]
+myst_enable_extensions = ["dollarmath", "amsmath", "colon_fence", "deflist"]
 myst_heading_anchors = 3
 # always run: the stored notebooks carry no outputs (GF_DOCS_EXECUTE=off skips it while
 # writing prose; CI uses the default)
@@ -160,9 +160,15 @@ def _home(module: str, name: str) -> str:
     return module
 
 
-def _summary(obj) -> str:
-    doc = inspect.getdoc(obj) if (inspect.isclass(obj) or inspect.isfunction(obj)) else None
-    return doc.strip().split("\n\n")[0].replace("\n", " ") if doc else ""
+def _summary(obj, home: str, name: str) -> str:
+    """The first paragraph of the docstring (of the ``#:`` comment for a constant)."""
+    if inspect.isclass(obj) or inspect.isfunction(obj):
+        doc = inspect.getdoc(obj) or ""
+    else:
+        from sphinx.pycode import ModuleAnalyzer
+
+        doc = "\n".join(ModuleAnalyzer.for_module(home).find_attr_docs().get(("", name), []))
+    return doc.strip().split("\n\n")[0].replace("\n", " ")
 
 
 def write_api_pages(out: Path = DOCS / "api") -> None:
@@ -203,7 +209,7 @@ def write_api_pages(out: Path = DOCS / "api") -> None:
                     "(set once, in ``granular_fluidity/__init__.py``)"]
             continue
         home = _home("granular_fluidity", n)
-        summary = _summary(getattr(granular_fluidity, n)) or f"(defined in :mod:`{home}`)"
+        summary = _summary(getattr(granular_fluidity, n), home, n) or f"(in :mod:`{home}`)"
         top += [f"   * - :py:obj:`~{home}.{n}`", f"     - {summary}"]
     index = ["API reference", "=============", "",
              "Every public name: the package namespace first, then each module with the names "
