@@ -37,8 +37,8 @@ import granular_fluidity  # noqa: E402
 
 # -- project ---------------------------------------------------------------------------------
 project = "granular-fluidity"
-author = "the granular-fluidity authors"
-copyright = "2025, the granular-fluidity authors"  # noqa: A001
+author = "The granular-fluidity developers"
+copyright = "2026, The granular-fluidity developers (MIT License)"
 release = granular_fluidity.__version__
 version = release
 
@@ -54,7 +54,7 @@ extensions = [
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 root_doc = "index"
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints", "README.md"]
+exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
 templates_path = ["_templates"]
 nitpicky = True  # every cross-reference must resolve (the CI build also passes -n)
 
@@ -237,7 +237,7 @@ def _aliases() -> dict[str, str]:
     all mean ``h.n``, and so does the bare ``n`` when only one object has that name."""
     aliases: dict[str, str] = {}
     bare: dict[str, set[str]] = {}
-    for modname in _public_modules() + ["granular_fluidity"]:
+    for modname in [*_public_modules(), "granular_fluidity"]:
         mod = importlib.import_module(modname)
         short = modname.rpartition(".")[2]
         for n in getattr(mod, "__all__", ()):
@@ -266,7 +266,7 @@ def _resolve_public_name(app, env, node, contnode):
     for i in range(len(parts), 0, -1):
         home = ALIASES.get(".".join(parts[:i]))
         if home:
-            full = ".".join([home] + parts[i:])
+            full = ".".join([home, *parts[i:]])
             obj = env.get_domain("py").objects.get(full)
             if obj is None:
                 return None
