@@ -1,8 +1,10 @@
 """Figures in the style of the paper (Henann & Kamrin, PNAS 2013, Figs. 1-4).
 
 Each function draws one panel from precomputed results (nothing is solved here) and returns
-the matplotlib :class:`~matplotlib.figure.Figure`. Pass ``ax=`` to draw into an existing axes
-(several panels in one figure, see :func:`figure_grid`); otherwise a new figure is made.
+the figure it drew on: a new :class:`~matplotlib.figure.Figure`, or, with ``ax=`` (draw into
+an existing axes, e.g. several panels in one figure, see :func:`figure_grid`), the figure that
+holds that axes -- a :class:`~matplotlib.figure.SubFigure` if the axes lies in one (hence
+the return type ``Figure | SubFigure``; a SubFigure's ``.figure`` is its top-level Figure).
 
 Figures are built with :class:`matplotlib.figure.Figure` directly, not through ``pyplot``: no
 GUI backend is touched, no global figure list grows, and the functions work the same in a
@@ -37,11 +39,12 @@ from typing import Any
 
 import numpy as np
 from matplotlib.axes import Axes
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, SubFigure
 from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 from matplotlib.tri import Triangulation
 from scipy.special import erf
 
+from .geometry import AnnularCell
 from .solution import Solution, fit_erf
 
 __all__ = ["figure_grid", "surface_flow_item", "records_by_d", "plot_omega_rz", "plot_field",
@@ -62,7 +65,9 @@ def figure_grid(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] 
     return fig, axes
 
 
-def _fig_ax(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure, Axes]:
+def _fig_ax(ax: Axes | None, figsize: tuple[float, float]
+            ) -> tuple[Figure | SubFigure, Axes]:
+    """A new figure and its single axes, or ``ax`` and the (sub)figure that holds it."""
     if ax is None:
         fig = Figure(figsize=figsize, layout="constrained")
         return fig, fig.subplots()
@@ -78,9 +83,12 @@ def _triangulation(sol: Solution) -> Triangulation:
     return Triangulation(sol.r[:nv] * _MM, sol.z[:nv] * _MM, tris)
 
 
-def _need_annular(sol: Any, what: str) -> None:
-    if not isinstance(sol, Solution) or sol.cell is None:
-        raise TypeError(f"{what} needs annular-cell Solutions, got {type(sol).__name__}")
+def _annular_cell(sol: Solution, what: str) -> AnnularCell:
+    """The annular cell of ``sol``; TypeError if it is the Solution of another cell."""
+    if sol.cell is None:
+        raise TypeError(f"{what} needs annular-cell Solutions, got the Solution of a "
+                        + ("mesh cell" if sol.mesh_cell is not None else "column"))
+    return sol.cell
 
 
 def _need_2d(sol: Any, what: str) -> None:
@@ -107,7 +115,7 @@ def _moving_parts(sol: Solution, ax: Axes) -> None:
         segs = np.stack([np.column_stack([x[0], z[0]]), np.column_stack([x[1], z[1]])], axis=1)
         from matplotlib.collections import LineCollection
 
-        ax.add_collection(LineCollection(segs, colors="tab:red" if value else "k",
+        ax.add_collection(LineCollection(list(segs), colors="tab:red" if value else "k",
                                          linewidths=3 if value else 1.5, zorder=4,
                                          capstyle="butt", clip_on=False))
 
@@ -132,8 +140,9 @@ def _get(rec: Mapping, base: str) -> float | None:
 
 def _as_record(item: Any) -> dict:
     if isinstance(item, Solution):
+        H = _annular_cell(item, "a record").H
         fit = item.fit_erf()
-        rec = {"d_m": item.disc.d, "H_m": item.cell.H, "R_c_m": fit.R_c, "W_m": fit.W,
+        rec = {"d_m": item.disc.d, "H_m": H, "R_c_m": fit.R_c, "W_m": fit.W,
                "converged": item.converged}
         if "Rs_m" in item.params:
             rec["Rs_m"] = item.params["Rs_m"]
@@ -157,14 +166,14 @@ def records_by_d(records: Iterable[Any], *, drop_flagged: bool = True
             continue
         if drop_flagged and rec.get("band_reaches_inner_wall") is True:
             continue
-        vals = {k: _get(rec, k) for k in ("d", "H", "R_c", "W")}
-        if any(v is None for v in vals.values()):
+        d, H, R_c, W = (_get(rec, k) for k in ("d", "H", "R_c", "W"))
+        if d is None or H is None or R_c is None or W is None:
             continue
         rs = _get(rec, "Rs")
-        out = {f"{k}_m": v for k, v in vals.items()}
+        out = {"d_m": d, "H_m": H, "R_c_m": R_c, "W_m": W}
         if rs is not None:
             out["Rs_m"] = rs
-        key = round(vals["d"], 12)
+        key = round(d, 12)
         groups.setdefault(key, []).append(out)
     return {d: sorted(groups[d], key=lambda r: r["H_m"]) for d in sorted(groups)}
 
@@ -176,7 +185,7 @@ def _d_label(d: float) -> str:
 # ------------------------------------------------------------------------------ Figs. 1B/C, 3A-C
 def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(0.1, 0.9, 9)),
                   ax: Axes | None = None, title: str | None = None, cmap: str = "viridis",
-                  colorbar: bool = True) -> Figure:
+                  colorbar: bool = True) -> Figure | SubFigure:
     """Contours of omega in the r-z plane (Figs. 1B/C, 3A-C), axes in mm, equal aspect.
 
     Filled contours (21 levels from 0 to 1) show the flow; black lines at ``levels`` (default
@@ -207,7 +216,7 @@ def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(
     ax.set_xlabel("x (mm)" if planar else "r (mm)")
     ax.set_ylabel("z (mm)")
     Rs = sol.params.get("Rs_m") if c is not None else None
-    if Rs is not None:
+    if c is not None and Rs is not None:
         ax.plot([Rs * _MM, c.Ro * _MM], [0, 0], color="tab:red", lw=3, clip_on=False,
                 solid_capstyle="butt")
         ax.plot([Rs * _MM], [0], marker="^", color="tab:red", ms=8, clip_on=False)
@@ -237,7 +246,7 @@ _FIELD_LABELS = {"omega": (r"$\omega$", False), "g": (r"fluidity $g$ (1/s)", Tru
 def plot_field(sol: Solution, field: str = "g", *, log: bool | None = None,
                ax: Axes | None = None, title: str | None = None, cmap: str = "magma",
                colorbar: bool = True, vmin: float | None = None,
-               vmax: float | None = None) -> Figure:
+               vmax: float | None = None) -> Figure | SubFigure:
     """Any nodal field of an annular- or mesh-cell Solution in the r-z plane (mm), drawn with
     Gouraud shading on the mesh's triangles (``tripcolor``): ``"omega"``, ``"g"`` (1/s),
     ``"mu"``, ``"gamma_dot"`` (1/s), ``"I"``, ``"P"`` (Pa) or ``"v_theta"`` (m/s).
@@ -258,6 +267,7 @@ def plot_field(sol: Solution, field: str = "g", *, log: bool | None = None,
     x0, x1, z0, z1 = _extent(sol)
     width = 7.0
     fig, ax = _fig_ax(ax, (width, width * max((z1 - z0) / max(x1 - x0, 1e-12), 0.2) + 1.4))
+    norm: Normalize
     if log:
         top = float(np.max(vals)) if np.max(vals) > 0 else 1.0
         vals = np.maximum(vals, 1e-12 * top)
@@ -286,11 +296,11 @@ def surface_flow_item(item: Any) -> dict:
     ``omega`` arrays (optionally ``R_c_m``, ``W_m``, ``H_m``; the erf fit is made when R_c or
     W is missing) -- a light stand-in to keep instead of a whole solution."""
     if isinstance(item, Solution):
-        _need_annular(item, "a surface flow")
+        cell = _annular_cell(item, "a surface flow")
         r, om = item.surface_profile()
         f = item.fit_erf()
         return {"r_m": r, "omega": om, "R_c_m": f.R_c, "W_m": f.W,
-                "erf_max_misfit": f.max_misfit, "H_m": item.cell.H}
+                "erf_max_misfit": f.max_misfit, "H_m": cell.H}
     if isinstance(item, Mapping) and "r_m" in item and "omega" in item:
         r = np.asarray(item["r_m"], dtype=float)
         om = np.asarray(item["omega"], dtype=float)
@@ -308,7 +318,7 @@ def surface_flow_item(item: Any) -> dict:
 
 
 def plot_surface_flows(sols: Sequence[Any], *, ax: Axes | None = None,
-                       fit: bool = True) -> Figure:
+                       fit: bool = True) -> Figure | SubFigure:
     """Surface flow omega(r, z = H) of each solution (Fig. 1D), nodal values as markers and
     the erf fit (Eq. 5) dashed: ``len(sols)`` lines, twice that with ``fit``. Items are
     Solutions or surface-flow dicts (see :func:`surface_flow_item`)."""
@@ -325,16 +335,22 @@ def plot_surface_flows(sols: Sequence[Any], *, ax: Axes | None = None,
     ax.set_xlabel("r (mm)")
     ax.set_ylabel(r"$\omega(r, z=H)$")
     ax.set_ylim(-0.05, 1.05)
-    if any(line.get_label() and not line.get_label().startswith("_") for line in ax.lines):
+    if any(_has_legend_label(line) for line in ax.lines):
         ax.legend(fontsize="small")
     ax.set_title("surface flows" + (" (dashed: erf fit, Eq. 5)" if fit else ""),
                  fontsize="medium")
     return fig
 
 
+def _has_legend_label(artist: Any) -> bool:
+    """True if ``artist`` has a label the legend shows (non-empty, not starting with ``_``)."""
+    label = artist.get_label()
+    return isinstance(label, str) and bool(label) and not label.startswith("_")
+
+
 # ------------------------------------------------------------------------------ Fig. 2A
 def plot_erf_collapse(sols: Sequence[Any], *, ax: Axes | None = None,
-                      lam_range: tuple[float, float] = (-3.0, 3.0)) -> Figure:
+                      lam_range: tuple[float, float] = (-3.0, 3.0)) -> Figure | SubFigure:
     """All surface flows against ``lambda = (r - R_c)/W`` (each with its own erf fit) and
     Eq. 5, ``omega = 1/2 + 1/2 erf(lambda)``, in green (Fig. 2A). Draws ``len(sols) + 1`` lines
     (markers for the simulations, the curve last). The largest misfit is in the legend.
@@ -359,7 +375,7 @@ def plot_erf_collapse(sols: Sequence[Any], *, ax: Axes | None = None,
 
 
 def plot_Rc_vs_H(records: Iterable[Any], *, Rs: float | None = None, ax: Axes | None = None,
-                 drop_flagged: bool = True) -> Figure:
+                 drop_flagged: bool = True) -> Figure | SubFigure:
     """Shear-zone centre R_c against fill height H, one marker set per grain size, with the
     experimental law ``(R_s - R_c)/R_s = (H/R_s)^(5/2)`` (Fig. 2A inset). ``Rs`` (m) defaults
     to the records' ``Rs_m`` or else 85 mm. Draws ``n_d + 1`` lines. ``drop_flagged``: see
@@ -386,7 +402,7 @@ def plot_Rc_vs_H(records: Iterable[Any], *, Rs: float | None = None, ax: Axes | 
 
 # ------------------------------------------------------------------------------ Fig. 2B
 def plot_W_vs_H(records: Iterable[Any], *, ax: Axes | None = None,
-                drop_flagged: bool = True) -> Figure:
+                drop_flagged: bool = True) -> Figure | SubFigure:
     """Shear-zone width W against H, one line per grain size (Fig. 2B): ``n_d`` lines.
     ``drop_flagged``: see :func:`records_by_d`."""
     fig, ax = _fig_ax(ax, (5.0, 4.0))
@@ -403,7 +419,7 @@ def plot_W_vs_H(records: Iterable[Any], *, ax: Axes | None = None,
 
 
 def plot_W_over_d_loglog(records: Iterable[Any], *, slope: float = 2.0 / 3.0,
-                         ax: Axes | None = None, drop_flagged: bool = True) -> Figure:
+                         ax: Axes | None = None, drop_flagged: bool = True) -> Figure | SubFigure:
     """``W/d`` against ``H/d`` on log-log axes, one marker set per grain size, with a reference
     power law of exponent ``slope`` (default 2/3) through the data's geometric centre (Fig. 2B
     inset). Draws ``n_d + 1`` lines. ``drop_flagged``: see :func:`records_by_d`."""
@@ -456,9 +472,13 @@ def _deep_items(points: Any) -> list[tuple[float, float, float]]:
     else:
         items = list(points)
     out = []
+    Rs: float | None
+    H: float | None
+    om: float | None
     for p in items:
         if isinstance(p, Solution):
-            Rs, H, om, ok = p.params.get("Rs_m"), p.cell.H, p.omega_p, p.converged
+            Rs, H, om, ok = (p.params.get("Rs_m"), _annular_cell(p, "omega_p").H, p.omega_p,
+                             p.converged)
         elif isinstance(p, Mapping):
             Rs, H, om, ok = _get(p, "Rs"), _get(p, "H"), p.get("omega_p"), p.get("converged", True)
         else:
@@ -470,7 +490,7 @@ def _deep_items(points: Any) -> list[tuple[float, float, float]]:
     return out
 
 
-def plot_omega_p(points: Any, *, ax: Axes | None = None) -> Figure:
+def plot_omega_p(points: Any, *, ax: Axes | None = None) -> Figure | SubFigure:
     """Rotation of the top centre point ``omega_p = omega(0, H)`` against ``H/R_s``, one line
     per split radius (Fig. 3D): ``n_Rs`` lines. Failed points are skipped."""
     fig, ax = _fig_ax(ax, (5.0, 4.0))
@@ -507,16 +527,16 @@ def _semilog(ax: Axes, vmin: float) -> None:
 
 
 def plot_annular_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
-                       vmin: float = 1e-5, title: str | None = None) -> Figure:
+                       vmin: float = 1e-5, title: str | None = None) -> Figure | SubFigure:
     """Annular shear (Fig. 4A): ``v_theta/(Omega R_i)`` against ``(r - R_i)/d`` on semi-log
     axes, at the free surface and at mid-height; with ``fit`` the exponential fitted to the
     mid-height profile dashed, its decay length in the legend. Draws 2 lines (+1 with fit)."""
     fig, ax = _fig_ax(ax, (5.0, 4.0))
     window = getattr(res, "fit_window", (1e-3, 0.5))
-    for x, v, lab, style in ((res.x_surface, res.v_surface, "surface z = H",
-                              {"ls": "none", "marker": "o", "ms": 6, "mfc": "none"}),
-                             (res.x_mid, res.v_mid, "mid-height z = H/2",
-                              {"ls": "-", "marker": ".", "ms": 4, "lw": 1})):
+    surface_style: dict[str, Any] = {"ls": "none", "marker": "o", "ms": 6, "mfc": "none"}
+    mid_style: dict[str, Any] = {"ls": "-", "marker": ".", "ms": 4, "lw": 1}
+    for x, v, lab, style in ((res.x_surface, res.v_surface, "surface z = H", surface_style),
+                             (res.x_mid, res.v_mid, "mid-height z = H/2", mid_style)):
         x, v = np.asarray(x), np.asarray(v)
         ax.plot(x, np.where(v > 0, v, np.nan), label=lab, **style)
     if fit:
@@ -533,7 +553,7 @@ def plot_annular_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
 
 
 def plot_linear_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
-                      vmin: float = 1e-5, title: str | None = None) -> Figure:
+                      vmin: float = 1e-5, title: str | None = None) -> Figure | SubFigure:
     """Linear shear with gravity (Fig. 4B): ``v/V`` against depth below the plate in grain
     diameters on semi-log axes; with ``fit`` the fitted exponential dashed. Draws 1 line
     (+1 with fit)."""

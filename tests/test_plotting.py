@@ -12,7 +12,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 from matplotlib.contour import ContourSet
-from matplotlib.figure import Figure
+from matplotlib.figure import Figure, SubFigure
 
 from granular_fluidity import SolverOptions, plotting, solve_split_bottom
 from granular_fluidity.flows import solve_annular_shear, solve_linear_shear
@@ -255,3 +255,27 @@ def test_bad_inputs_raise_type_error():
         plotting.plot_surface_flows([object()])
     with pytest.raises(TypeError):
         plotting.plot_W_vs_H([1.0])
+
+
+def test_column_solution_is_not_a_surface_flow_or_record(linear):
+    """A Solution without annular cell (here the 1-D column of the linear shear) is refused
+    with a TypeError naming what it is, by the surface flows, the records and omega_p."""
+    col = linear.solution
+    assert col.cell is None and col.mesh_cell is None
+    for call in (lambda: plotting.plot_surface_flows([col]),
+                 lambda: plotting.records_by_d([col]),
+                 lambda: plotting.plot_omega_p([col])):
+        with pytest.raises(TypeError, match="annular-cell Solutions, got the Solution of a "
+                                            "column"):
+            call()
+
+
+def test_axes_in_a_subfigure_return_the_subfigure(shallow):
+    """With ``ax=`` the figure that holds the axes is returned, a SubFigure if it is one
+    (hence the return type Figure | SubFigure); its ``.figure`` is the top-level Figure."""
+    fig = Figure(layout="constrained")
+    sub = fig.subfigures(1, 2)[1]
+    ax = sub.subplots()
+    out = plotting.plot_omega_rz(shallow[0], ax=ax)
+    assert isinstance(out, SubFigure) and out is sub and out.figure is fig
+    assert plotting.plot_W_vs_H(shallow, ax=sub.subplots()) is sub
