@@ -73,7 +73,8 @@ _EXTERNAL = {
         "skfem.assembly.basis.cell_basis.CellBasis", "skfem.mesh.mesh_quad_1.MeshQuad1",
         "skfem.mesh.MeshLine1",
         # matplotlib
-        "matplotlib.figure.Figure", "matplotlib.axes._axes.Axes",
+        "matplotlib.figure.Figure", "matplotlib.figure.SubFigure",
+        "matplotlib.axes._axes.Axes",
         # private helpers of this package that appear in type hints of public functions
         "granular_fluidity.linear._Kept", "granular_fluidity.linear._Stats",
         "granular_fluidity.linear.LinearSolver", "granular_fluidity.solver._System",
