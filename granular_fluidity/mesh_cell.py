@@ -67,7 +67,8 @@ __all__ = ["ELEMENTS", "KINDS", "MeshCell", "discretize_mesh_cell", "dof_count",
 #: The geometry kinds of a mesh cell.
 KINDS = ("axisymmetric", "planar")
 
-#: Element names by mesh type (the first is the default).
+#: Element names by mesh type, (linear, quadratic); the quadratic one is the default
+#: (benchmarks/bench_elements.py: fastest for a given accuracy in W).
 ELEMENTS = {MeshTri1: ("P1", "P2"), MeshQuad1: ("Q1", "Q2")}
 _ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1,
                     "Q2": ElementQuad2}
@@ -435,7 +436,7 @@ class MeshCell:
 def _element(cell: MeshCell, element: str | None) -> str:
     allowed = ELEMENTS[type(cell.mesh)]
     if element is None:
-        return allowed[0]
+        return allowed[1]
     if element not in allowed:
         raise InputError(f"element must be one of {', '.join(map(repr, allowed))} on a "
                          f"{type(cell.mesh).__name__} mesh, got {element!r}")
@@ -466,7 +467,10 @@ def discretize_mesh_cell(cell: MeshCell, material: Material, d: float, *,
     d : float
         Grain diameter in m, > 0.
     element : {"P1", "P2"} on triangles, {"Q1", "Q2"} on quadrilaterals, optional
-        The same Lagrange element for u and s = ln g (default the linear one).
+        The same Lagrange element for u and s = ln g (default the quadratic one, P2 or Q2:
+        for a given accuracy in W it is the fastest; in the paper's shallow cell, d = 1.2 mm,
+        H = 20 mm, pnas2013, P2 at h = 2 d is within 0.1% of the converged W in 0.2 s, P1
+        needs h = 0.25 d and 4 s, benchmarks/bench_elements.py).
     form : {"pnas2013", "dynamic2014"}
     guards : Guards
         ``surcharge`` sets the pressure at the free surface, ``p_top = surcharge phi rho_s G

@@ -92,9 +92,10 @@ def test_the_case_reaches_the_solve(tmp_path):
     assert case.material.A == 0.5 and case.d == 0.0022 and case.refine == 1
     sol, summary, written = run_case(case)
     ref = solve_mesh_cell(case.cell, 0.0022, material=replace(GLASS_BEADS, A=0.5), refine=1,
-                          guards=Guards(surcharge=0.02))
+                          element="P1", guards=Guards(surcharge=0.02))
     np.testing.assert_allclose(sol.u, ref.u, atol=1e-10)
-    other = solve_mesh_cell(case.cell, 0.0022, refine=1, guards=Guards(surcharge=0.02))
+    other = solve_mesh_cell(case.cell, 0.0022, refine=1, element="P1",
+                            guards=Guards(surcharge=0.02))
     assert np.max(np.abs(other.u - sol.u)) > 1e-3
     assert summary["surcharge"] == 0.02
     assert [p.suffix for p in written] == [".json", ".vtu", ".png"]

@@ -49,7 +49,7 @@ def test_quad_mesh_cell_is_the_structured_discretization(structured):
     solve_split_bottom at h = 0.5 d, so R_c, W and every boundary torque agree to the
     solver's tolerance (measured: 7e-11 relative in W, 2e-11 in the torques)."""
     cell = MeshCell(_split_bottom_tags(rz_mesh([RI, RS, RO], H, D)), SPLIT, rate=OMEGA)
-    sol = solve_mesh_cell(cell, D, refine=1)
+    sol = solve_mesh_cell(cell, D, element="Q1", refine=1)
     assert sol.converged and sol.disc.N == structured.disc.N
     assert sol.result.levels and sol.result.levels[0]["nodes"] < sol.disc.N  # a coarse level ran
     ref, new = structured.fit_erf(), sol.fit_erf()
@@ -77,7 +77,7 @@ def test_triangle_mesh_cell_agrees_with_the_structured_solver(structured):
     same h (measured: -0.006 mm, -0.25%; the one-diagonal split is biased: -0.084 mm, -1.2% at
     0.5 d, -0.034 mm, -0.27% at 0.25 d)."""
     tri = _split_bottom_tags(rz_mesh([RI, RS, RO], H, 0.5 * D).to_meshtri(style="x"))
-    sol = solve_mesh_cell(MeshCell(tri, SPLIT, rate=OMEGA), D)
+    sol = solve_mesh_cell(MeshCell(tri, SPLIT, rate=OMEGA), D, element="P1")
     assert sol.converged
     ref, new = structured.fit_erf(), sol.fit_erf()
     assert abs(new.R_c - ref.R_c) < 0.05e-3
@@ -129,7 +129,7 @@ def test_planar_cell_reproduces_the_column():
         "sides": lambda x: (np.abs(x[0]) < EPS) | (np.abs(x[0] - width) < EPS)})
     cell = MeshCell(m, {"bottom": ("rough", 0.0), "plate": ("plate", 1.0), "sides": "smooth"},
                     kind="planar", rate=ls.V)
-    sol = solve_mesh_cell(cell, ls.d, guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
+    sol = solve_mesh_cell(cell, ls.d, element="Q1", guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
     assert sol.converged
     for side in (0.0, width):
         on = np.abs(sol.r - side) < EPS
@@ -548,6 +548,16 @@ def test_dof_count_and_the_size_limit(element):
         discretize_mesh_cell(big, GLASS_BEADS, 1e-3, element=element, refine=8)
 
 
+@pytest.mark.parametrize("tri, default", [(True, "P2"), (False, "Q2")])
+def test_the_default_element_is_quadratic(tri, default):
+    """No element given: the quadratic one of the mesh type (benchmarks/bench_elements.py:
+    fastest for a given accuracy in W)."""
+    cell = MeshCell(_tag(_box(tri=tri)), BOX)
+    disc = discretize_mesh_cell(cell, GLASS_BEADS, 1e-3)
+    assert disc.N == dof_count(cell, default) != dof_count(cell, default[0] + "1")
+    assert type(disc.basis.elem).__name__ == {"P2": "ElementTriP2", "Q2": "ElementQuad2"}[default]
+
+
 def test_element_must_match_the_mesh():
     cell = MeshCell(_tag(_box(tri=True)), BOX)
     with pytest.raises(ValueError, match="element must be one of 'P1', 'P2'"):
@@ -616,7 +626,7 @@ def test_solution_outputs_on_a_triangle_cell():
     torque per tag (balance) and v_theta work without an AnnularCell."""
     m = _split_bottom_tags(rz_mesh([65e-3, 75e-3, 85e-3], 10e-3, 2.5e-3).to_meshtri(),
                            Ri=65e-3, Rs=75e-3, Ro=85e-3, H=10e-3)
-    sol = solve_mesh_cell(MeshCell(m, SPLIT, rate=OMEGA), 2.2e-3, refine=1)
+    sol = solve_mesh_cell(MeshCell(m, SPLIT, rate=OMEGA), 2.2e-3, element="P1", refine=1)
     assert sol.converged
     r, om = sol.surface_profile()
     assert np.all(np.diff(r) > 0) and r[0] == pytest.approx(65e-3) and r[-1] == pytest.approx(85e-3)
