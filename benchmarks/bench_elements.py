@@ -31,8 +31,8 @@ tensor rectangle of 1.2 d), with ``SolverOptions(linear_solver=...)`` (``--linea
 default "amg" on every level), from about 1e4 to 1e6 unknowns;
 fits time per fine Newton step ~ N^p (N >= 1e4) as bench_scaling.py does, and the whole solve;
 writes ``elements_scaling.json`` and ``elements_scaling.png``. ``--profile`` adds one cProfile
-of the largest P1 run (its top functions by cumulative and by own time in
-``elements_profile.json``).
+of the largest run of the first element (its top functions by cumulative and by own time in
+``elements_profile_<element>_<unknowns>.json``).
 
 Usage::
 
@@ -296,31 +296,36 @@ def summarize(res: dict) -> dict:
 
 
 def plot_accuracy(res: dict, out: Path) -> None:
+    """elements.png: |W error| against the solve's wall time (fastest repeat), per form
+    (columns), against the Q1 0.0625 d run (top) and the extrapolated W (bottom)."""
     from granular_fluidity.plotting import figure_grid
 
     forms = sorted({r["form"] for r in res["rows"]})
-    fig, axes = figure_grid(1, len(forms), figsize=(6.0 * len(forms), 4.5))
+    fig, axes = figure_grid(2, len(forms), figsize=(6.0 * len(forms), 9.0))
     marks = {"Q1-structured": "o-", "Q1-rect": "s--", "Q2-rect": "D-", "P1-gmsh": "^-",
              "P2-gmsh": "v-", "Q2-gmshquad": "P-"}
-    for ax, form in zip(axes[0], forms):
-        for config, mk in marks.items():
-            rows = [r for r in res["rows"] if r["form"] == form and r["config"] == config
-                    and "error" not in r]
-            if not rows:
-                continue
-            hds = sorted({r["h_over_d"] for r in rows}, reverse=True)
-            t = [min(r["call_time_s"] for r in rows if r["h_over_d"] == hd) for hd in hds]
-            e = [abs(next(r["W_err_ref"] for r in rows if r["h_over_d"] == hd)) for hd in hds]
-            ax.loglog(t, e, mk, mfc="none" if "rect" in config else None, label=config)
-            for ti, ei, hd in zip(t, e, hds):
-                ax.annotate(f"{hd:g}d", (ti, ei), fontsize=6, xytext=(3, 3),
-                            textcoords="offset points")
-        for tol in (5e-3, 1e-3):
-            ax.axhline(tol, color="k", lw=0.6, ls=":")
-        ax.set_xlabel("wall time of the solve (s, fastest of the repeats)")
-        ax.set_ylabel("|W / W_ref - 1| (W_ref: Q1 at 0.0625 d)")
-        ax.set_title(f"d = 1.2 mm, H = 20 mm, {form}")
-        ax.legend(fontsize="small")
+    measures = (("W_err_ref", "|W / W_ref - 1| (W_ref: Q1 at 0.0625 d)"),
+                ("W_err_extrapolated", "|W / W_ext - 1| (W_ext: Richardson, Q1 to 0.016 d)"))
+    for row_axes, (measure, ylabel) in zip(axes, measures):
+        for ax, form in zip(row_axes, forms):
+            for config, mk in marks.items():
+                rows = [r for r in res["rows"] if r["form"] == form and r["config"] == config
+                        and "error" not in r]
+                if not rows:
+                    continue
+                hds = sorted({r["h_over_d"] for r in rows}, reverse=True)
+                t = [min(r["call_time_s"] for r in rows if r["h_over_d"] == hd) for hd in hds]
+                e = [abs(next(r[measure] for r in rows if r["h_over_d"] == hd)) for hd in hds]
+                ax.loglog(t, e, mk, mfc="none" if "rect" in config else None, label=config)
+                for ti, ei, hd in zip(t, e, hds):
+                    ax.annotate(f"{hd:g}d", (ti, ei), fontsize=6, xytext=(3, 3),
+                                textcoords="offset points")
+            for tol in (5e-3, 1e-3, 1e-4):
+                ax.axhline(tol, color="k", lw=0.6, ls=":")
+            ax.set_xlabel("wall time of the solve (s, fastest of the repeats)")
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"d = 1.2 mm, H = 20 mm, {form}")
+            ax.legend(fontsize="small")
     fig.savefig(out / "elements.png", dpi=120, bbox_inches="tight")
 
 
@@ -394,14 +399,22 @@ def scaling_study(elements: list, solver: str, repeat: int, profile: bool, out: 
 
 
 def profile_run(spec: dict, out: Path) -> dict:
-    """cProfile of one scaling run in a subprocess; the top functions in
+    """cProfile of one scaling run in a subprocess; its top functions in
     elements_profile.json."""
-    import pstats
-
     stats_path = out / "elements_profile.prof"
     row = _child({**spec, "profile": str(stats_path)}, 3600)
     if "error" in row:
         return row
+    prof = profile_summary(stats_path, row, out)
+    stats_path.unlink()
+    return {"file": prof["file"], "total_s": prof["total_s"], **prof["run"]}
+
+
+def profile_summary(stats_path: Path, row: dict, out: Path) -> dict:
+    """The top functions (by cumulative and by own time) of a cProfile stats file, with the
+    run's row; written to elements_profile_<element>_<unknowns>.json."""
+    import pstats
+
     st = pstats.Stats(str(stats_path))
     total = st.total_tt
 
@@ -411,12 +424,14 @@ def profile_run(spec: dict, out: Path) -> dict:
                  "own_s": float(v[2]), "cumulative_s": float(v[3]),
                  "cumulative_fraction": float(v[3] / total)} for f, v in items]
 
-    prof = {"run": {k: row[k] for k in ("config", "refine", "unknowns", "newton_iterations",
-                                        "coarse_iterations", "call_time_s", "peak_rss_MiB")},
-            "total_s": float(total), "by_cumulative": top(3), "by_own_time": top(2)}
-    (out / "elements_profile.json").write_text(json.dumps(prof, indent=1))
-    stats_path.unlink()
-    return {"file": "elements_profile.json", "total_s": float(total), **prof["run"]}
+    keys = ("config", "refine", "unknowns", "newton_iterations", "coarse_iterations",
+            "call_time_s", "call_cpu_time_s", "time_per_newton_step_s", "linear_counts",
+            "peak_rss_MiB", "element")
+    name = f"elements_profile_{row['element']}_{row['unknowns']}.json"
+    prof = {"file": name, "run": {k: row[k] for k in keys if k in row}, "total_s": float(total),
+            "by_cumulative": top(3), "by_own_time": top(2)}
+    (out / name).write_text(json.dumps(prof, indent=1))
+    return prof
 
 
 def plot_scaling(res: dict, out: Path) -> None:
