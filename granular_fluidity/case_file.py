@@ -9,7 +9,7 @@ Every value is SI (m, rad, rad/s, m/s, Pa, kg/m^3). Sections (only ``[mesh]`` an
     H = 0.02                    #   channel; any keyword of that function (H, Rs, Ro, angle,
     Rs = 0.04                   #   a, z_c, width, x_s, Omega, V, h, quads, floor, walls ...)
     Ro = 0.06
-    h = 0.0011                  # element size (default 0.25 d)
+    h = 0.0011                  # element size (default d)
     # file = "cell.msh"         # ... or a mesh file (meshio: gmsh .msh, ...), relative to the
     # kind = "axisymmetric"     #   case file; then kind and rate (Omega in rad/s, or V in m/s
     # rate = 0.16               #   for a planar cell), and a condition for every tag

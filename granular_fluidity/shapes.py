@@ -6,8 +6,12 @@ imported when a shape is built, not when this module is imported. All lengths in
 rad, rates in rad/s (axisymmetric) or m/s (planar). Each function returns a cell with its
 boundary tags named and their conditions set (normalized rate 1 on the moving parts, 0 on the
 fixed ones), meshed with straight-sided triangles (default) or quadrilaterals
-(``quads=True``, gmsh's recombination) of size ``h`` (default ``0.25 d`` when the grain
-diameter ``d`` is given: the paper's resolution; one of the two is required).
+(``quads=True``, gmsh's recombination) of size ``h`` (default ``d`` when the grain diameter
+``d`` is given; one of the two is required). That default suits the quadratic elements that
+:func:`~granular_fluidity.mesh_cell.solve_mesh_cell` uses by default: on the paper's shallow
+cell P2 at h = d gives W within 0.035% of the converged value in 0.6 s, where P1 needs
+h = 0.25 d for 0.08% (4 s) (``benchmarks/bench_elements.py``); with linear elements pass
+``h = 0.25 * d``, the paper's resolution.
 
 Shapes (``x`` is r in the axisymmetric ones, ``z`` up):
 
@@ -64,14 +68,14 @@ def _gmsh():
 
 
 def element_size(d: float | None, h: float | None) -> float:
-    """The element size in m: ``h`` if given (> 0), else ``0.25 d`` (the paper's); one of
-    them is required."""
+    """The element size in m: ``h`` if given (> 0), else ``d`` (see the module docstring);
+    one of them is required."""
     if h is not None:
         return check_positive("h", h, unit="m")
     if d is None:
         raise InputError("give the element size h (m) or the grain diameter d (m), for the "
-                         "default h = 0.25 d")
-    return 0.25 * check_positive("d", d, unit="m")
+                         "default h = d")
+    return check_positive("d", d, unit="m")
 
 
 def _check_h(h: float, smallest: float, what: str, area: float) -> None:
@@ -193,7 +197,7 @@ def split_bottom(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 
     Omega : float
         Rotation rate of the outer part in rad/s, > 0.
     d, h : float, optional
-        Grain diameter and element size in m; ``h`` defaults to ``0.25 d``.
+        Grain diameter and element size in m; ``h`` defaults to ``d``.
     quads : bool
         Quadrilaterals (gmsh recombination) instead of triangles.
 

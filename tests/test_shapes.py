@@ -49,8 +49,8 @@ def test_split_bottom_shape():
     assert vol == pytest.approx(math.pi * (Ro ** 2 - Ri ** 2) * H, rel=1e-12)
     assert L == pytest.approx({"floor_in": Rs - Ri, "floor_out": Ro - Rs, "outer": H,
                                "top": Ro - Ri, "inner": H}, rel=1e-12)
-    # the default h = 0.25 d: mean longest edge within 30% of it
-    assert 0.7 * 0.25 * D < cell.h < 1.3 * 0.25 * D
+    # the default h = d: mean longest edge within 30% of it
+    assert 0.7 * D < cell.h < 1.3 * D
     # no inner wall: the axis, smooth
     deep = shapes.split_bottom(30e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=3e-3)
     assert deep.conditions["axis"] == ("smooth", None) and "inner" not in deep.conditions
@@ -197,13 +197,13 @@ def test_quads_must_be_a_bool():
 
 # ============================================================ solves
 def test_rectangle_reproduces_the_structured_solver():
-    """The paper's shallow cell (d = 1.2 mm, H = 20 mm) meshed by gmsh with triangles at the
+    """The paper's shallow cell (d = 1.2 mm, H = 20 mm) meshed by gmsh with P1 triangles at the
     paper's h = 0.25 d against solve_split_bottom at the same h: R_c within 0.05 mm, W within
     0.5% (measured: +0.011 mm, -0.08%; at h = 0.5 d the triangles give +0.030 mm, -0.57%
     against the Q1 solution, whose own W falls by 0.85% from 0.5 d to 0.25 d)."""
     d, H = 1.2e-3, 20e-3
     ref = solve_split_bottom(H, d, h=0.25 * d).fit_erf()
-    sol = solve_mesh_cell(shapes.split_bottom(H, d=d), d)
+    sol = solve_mesh_cell(shapes.split_bottom(H, d=d, h=0.25 * d), d, element="P1")
     assert sol.converged
     fit = sol.fit_erf()
     assert abs(fit.R_c - ref.R_c) < 0.05e-3
