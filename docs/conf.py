@@ -70,8 +70,8 @@ _EXTERNAL = {
         "numpy.ndarray", "SuperLU",
         "scipy.sparse._matrix.spmatrix", "scipy.sparse._csr.csr_matrix",
         "scipy.optimize._optimize.OptimizeResult",
-        "skfem.assembly.basis.cell_basis.CellBasis", "skfem.mesh.mesh_quad_1.MeshQuad1",
-        "skfem.mesh.MeshLine1",
+        "skfem.assembly.basis.cell_basis.CellBasis", "skfem.mesh.mesh_tri_1.MeshTri1",
+        "skfem.mesh.mesh_quad_1.MeshQuad1", "skfem.mesh.MeshLine1",
         # matplotlib
         "matplotlib.figure.Figure", "matplotlib.figure.SubFigure",
         "matplotlib.axes._axes.Axes",

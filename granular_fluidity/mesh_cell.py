@@ -133,11 +133,12 @@ def _check_elements(mesh, scale: float) -> None:
     # quadrilaterals: the bilinear map's Jacobian determinant at the four corners (its extreme
     # values) must be nonzero and of one sign in each element and in the whole mesh
     q = [p[:, t[k]] for k in range(4)]
-    dets = []
+    corner_dets = []
     for k in range(4):
         a, nxt, prv = q[k], q[(k + 1) % 4], q[(k - 1) % 4]
-        dets.append((nxt[0] - a[0]) * (prv[1] - a[1]) - (nxt[1] - a[1]) * (prv[0] - a[0]))
-    dets = np.array(dets)
+        corner_dets.append((nxt[0] - a[0]) * (prv[1] - a[1])
+                           - (nxt[1] - a[1]) * (prv[0] - a[0]))
+    dets = np.array(corner_dets)
     sign = np.sign(np.sum(dets))
     bad = np.flatnonzero(np.min(np.abs(dets), axis=0) <= tiny)
     if bad.size:
@@ -233,7 +234,7 @@ class MeshCell:
         elements, or (axisymmetric) a node at r < 0.
     """
 
-    mesh: object
+    mesh: MeshTri1 | MeshQuad1
     conditions: Mapping
     kind: str = "axisymmetric"
     rate: float = 1.0
