@@ -52,6 +52,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from bench_scaling import _peak_rss_mib  # the sibling script (benchmarks/ is on sys.path)
 
 D, H = 1.2e-3, 20e-3
 RI, RS, RO, OMEGA = 65e-3, 85e-3, 105e-3, 0.16
@@ -66,16 +67,6 @@ ALL_CONFIGS = CONFIGS
 SCALING_BASE = {"P1": ("gmsh", 0.6), "P2": ("gmsh", 1.2), "Q2": ("rect", 1.2)}
 SCALING_REFINE = (1, 2, 3, 4)
 EPS = 1e-9
-
-
-def _peak_rss_mib() -> float:
-    with open("/proc/self/status") as fh:
-        for line in fh:
-            if line.startswith("VmHWM:"):
-                return int(line.split()[1]) / 1024.0
-    import resource
-
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _rect_cell(h: float):

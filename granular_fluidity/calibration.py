@@ -69,7 +69,7 @@ from ._validate import InputError
 from .api import solve_split_bottom
 from .materials import GLASS_BEADS, Material
 from .rheology import FORMS
-from .sensitivity import sensitivity
+from .sensitivity import check_params, sensitivity
 from .solver import SolverOptions
 
 __all__ = ["SurfaceFlow", "ErfObservation", "TorqueObservation", "calibrate",
@@ -296,21 +296,6 @@ class CalibrationResult(OptimizeResult):
         return "\n".join(lines)
 
 
-def _check_params(params) -> tuple:
-    if isinstance(params, str):
-        params = (params,)
-    params = tuple(params)
-    if not params:
-        raise InputError(f"params must name at least one of {CALIBRATION_PARAMETERS}")
-    bad = [p for p in params if p not in CALIBRATION_PARAMETERS]
-    if bad:
-        raise InputError(f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be "
-                         f"among {CALIBRATION_PARAMETERS}")
-    if len(set(params)) != len(params):
-        raise InputError(f"params has duplicates: {params}")
-    return params
-
-
 def _vector(name: str, value, params, default) -> np.ndarray:
     if value is None:
         return np.array([default(p) for p in params], dtype=float)
@@ -469,7 +454,7 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
         no observations.
     """
     t0 = time.perf_counter()
-    params = _check_params(params)
+    params = check_params(params, CALIBRATION_PARAMETERS)
     if not isinstance(material, Material):
         raise TypeError(f"material must be a Material, got {type(material).__name__}")
     options = SolverOptions() if options is None else options

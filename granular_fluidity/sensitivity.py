@@ -67,6 +67,7 @@ import numpy as np
 from scipy.special import erf
 
 from . import forms
+from ._validate import InputError
 from .erf_fit import fit_erf
 from .linear import factor
 from .rheology import FORMS, source_over_g_parameter_derivatives
@@ -219,18 +220,20 @@ class SensitivityResult:
 
 
 # ------------------------------------------------------------------ parsing
-def _check_params(params) -> tuple:
+def check_params(params, allowed: tuple = PARAMETERS) -> tuple:
+    """``params`` (a name or a sequence of names) as a tuple, each one of ``allowed``, at least
+    one, no duplicates; else :class:`~granular_fluidity.InputError` naming them."""
     if isinstance(params, str):
         params = (params,)
     params = tuple(params)
     if not params:
-        raise ValueError(f"params must name at least one of {PARAMETERS}")
-    bad = [p for p in params if p not in PARAMETERS]
+        raise InputError(f"params must name at least one of {allowed}")
+    bad = [p for p in params if p not in allowed]
     if bad:
-        raise ValueError(f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be "
-                         f"among {PARAMETERS}")
+        raise InputError(f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be "
+                         f"among {allowed}")
     if len(set(params)) != len(params):
-        raise ValueError(f"params has duplicates: {params}")
+        raise InputError(f"params has duplicates: {params}")
     return params
 
 
@@ -412,7 +415,7 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
         raise TypeError(f"solution must be a Solution, got {type(solution).__name__}")
     if method not in _METHODS:
         raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
-    params = _check_params(params)
+    params = check_params(params)
     if solution.cell is None:
         raise ValueError("sensitivity is implemented for annular cells (solve_cell, "
                          "solve_split_bottom), not for mesh cells or columns")
