@@ -74,14 +74,22 @@ def _rect_cell(h: float):
     from granular_fluidity.mesh import rz_mesh
     from granular_fluidity.mesh_cell import MeshCell
 
-    m = rz_mesh([RI, RS, RO], H, h).with_boundaries({
-        "inner": lambda x: np.abs(x[0] - RI) < EPS,
-        "outer": lambda x: np.abs(x[0] - RO) < EPS,
-        "floor_in": lambda x: (np.abs(x[1]) < EPS) & (x[0] < RS),
-        "floor_out": lambda x: (np.abs(x[1]) < EPS) & (x[0] > RS),
-        "top": lambda x: np.abs(x[1] - H) < EPS})
-    cond = {"inner": ("rough", 0.0), "outer": ("rough", 1.0), "floor_in": ("rough", 0.0),
-            "floor_out": ("rough", 1.0), "top": "free_surface"}
+    m = rz_mesh([RI, RS, RO], H, h).with_boundaries(
+        {
+            "inner": lambda x: np.abs(x[0] - RI) < EPS,
+            "outer": lambda x: np.abs(x[0] - RO) < EPS,
+            "floor_in": lambda x: (np.abs(x[1]) < EPS) & (x[0] < RS),
+            "floor_out": lambda x: (np.abs(x[1]) < EPS) & (x[0] > RS),
+            "top": lambda x: np.abs(x[1] - H) < EPS,
+        }
+    )
+    cond = {
+        "inner": ("rough", 0.0),
+        "outer": ("rough", 1.0),
+        "floor_in": ("rough", 0.0),
+        "floor_out": ("rough", 1.0),
+        "top": "free_surface",
+    }
     return MeshCell(m, cond, rate=OMEGA)
 
 
@@ -113,10 +121,18 @@ def run_one(spec: dict) -> dict:
 
     def solve():
         if cell is None:
-            return solve_split_bottom(H, D, Ri=RI, Rs=RS, Ro=RO, Omega=OMEGA, form=form,
-                                      h=spec["h_over_d"] * D, options=options)
-        return solve_mesh_cell(cell, D, form=form, element=element, refine=refine,
-                               options=options)
+            return solve_split_bottom(
+                H,
+                D,
+                Ri=RI,
+                Rs=RS,
+                Ro=RO,
+                Omega=OMEGA,
+                form=form,
+                h=spec["h_over_d"] * D,
+                options=options,
+            )
+        return solve_mesh_cell(cell, D, form=form, element=element, refine=refine, options=options)
 
     prof = None
     if spec.get("profile"):
@@ -134,28 +150,40 @@ def run_one(spec: dict) -> dict:
     fit = sol.fit_erf()
     counts = sol.result.linear_counts
     T = sol.boundary_torques()
-    row = {**{k: v for k, v in spec.items() if k != "profile"}, "element": element,
-           "h_m": float(sol.params.get("h_m", spec.get("h_over_d", 0) * D)),
-           "dofs": int(sol.disc.N), "unknowns": int(2 * sol.disc.N),
-           "elements": int(sol.disc.basis.mesh.nelements),
-           "converged": bool(sol.converged),
-           "newton_iterations": int(sol.iterations),
-           "coarse_iterations": [int(lv["iterations"]) for lv in sol.result.levels],
-           "coarse_nodes": [int(lv["nodes"]) for lv in sol.result.levels],
-           "damped_steps": sol.result.damped_steps,
-           "linear_solvers": sol.result.linear_solvers,
-           "time_per_newton_step_s": float(np.mean([r["time"] for r in fine])) if fine else None,
-           "krylov_iterations_per_step": float(np.mean([sum(r.get("krylov_iterations", []))
-                                                        for r in fine])) if fine else None,
-           "fine_newton_steps_timed": len(fine),
-           "linear_fallbacks": sol.result.linear_fallbacks,
-           "linear_counts": counts.as_dict(),
-           "mesh_time_s": t_mesh, "wall_time_s": float(sol.wall_time),
-           "call_time_s": t_call, "call_cpu_time_s": c_call,
-           "R_c_m": float(fit.R_c), "W_m": float(fit.W), "erf_max_misfit": float(fit.max_misfit),
-           "torques_Nm": T,
-           "torque_outer_Nm": T["outer"], "torque_rotating_Nm": float(sol.torque("rotating")),
-           "torque_balance_Nm": float(sol.torque("total"))}
+    row = {
+        **{k: v for k, v in spec.items() if k != "profile"},
+        "element": element,
+        "h_m": float(sol.params.get("h_m", spec.get("h_over_d", 0) * D)),
+        "dofs": int(sol.disc.N),
+        "unknowns": int(2 * sol.disc.N),
+        "elements": int(sol.disc.basis.mesh.nelements),
+        "converged": bool(sol.converged),
+        "newton_iterations": int(sol.iterations),
+        "coarse_iterations": [int(lv["iterations"]) for lv in sol.result.levels],
+        "coarse_nodes": [int(lv["nodes"]) for lv in sol.result.levels],
+        "damped_steps": sol.result.damped_steps,
+        "linear_solvers": sol.result.linear_solvers,
+        "time_per_newton_step_s": float(np.mean([r["time"] for r in fine])) if fine else None,
+        "krylov_iterations_per_step": float(
+            np.mean([sum(r.get("krylov_iterations", [])) for r in fine])
+        )
+        if fine
+        else None,
+        "fine_newton_steps_timed": len(fine),
+        "linear_fallbacks": sol.result.linear_fallbacks,
+        "linear_counts": counts.as_dict(),
+        "mesh_time_s": t_mesh,
+        "wall_time_s": float(sol.wall_time),
+        "call_time_s": t_call,
+        "call_cpu_time_s": c_call,
+        "R_c_m": float(fit.R_c),
+        "W_m": float(fit.W),
+        "erf_max_misfit": float(fit.max_misfit),
+        "torques_Nm": T,
+        "torque_outer_Nm": T["outer"],
+        "torque_rotating_Nm": float(sol.torque("rotating")),
+        "torque_balance_Nm": float(sol.torque("total")),
+    }
     row["peak_rss_MiB"] = _peak_rss_mib()
     if prof is not None:
         import pstats
@@ -169,13 +197,22 @@ def run_one(spec: dict) -> dict:
 def _child(spec: dict, timeout: float) -> dict:
     """One run in a fresh subprocess; its row (or a row with ``error``)."""
     try:
-        proc = subprocess.run([sys.executable, __file__, "--one", json.dumps(spec)],
-                              check=False, capture_output=True, text=True, timeout=timeout)
+        proc = subprocess.run(
+            [sys.executable, __file__, "--one", json.dumps(spec)],
+            check=False,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
     except subprocess.TimeoutExpired:
         return {**spec, "error": f"timeout after {timeout:g} s"}
     if proc.returncode != 0:
-        return {**spec, "error": proc.stderr.strip().splitlines()[-1] if proc.stderr else
-                f"exit {proc.returncode}"}
+        return {
+            **spec,
+            "error": proc.stderr.strip().splitlines()[-1]
+            if proc.stderr
+            else f"exit {proc.returncode}",
+        }
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -190,38 +227,66 @@ def _errors(row: dict, ref: dict) -> None:
 
 def _line(row: dict) -> str:
     if "error" in row:
-        return f"{row['form']:11s} {row['config']:14s} h/d {row.get('h_over_d', 0):6g}  " \
-               f"FAILED: {row['error']}"
-    return (f"{row['form']:11s} {row['config']:14s} h/d {row.get('h_over_d', 0):6g} "
-            f"{row['unknowns']:8d} unk  steps {row['coarse_iterations']}+"
-            f"{row['newton_iterations']:2d}  solve {row['call_time_s']:7.2f} s  "
-            f"{row['peak_rss_MiB']:6.0f} MiB  R_c {row['R_c_m'] * 1e3:.5f}  "
-            f"W {row['W_m'] * 1e3:.5f} mm"
-            + (f"  dW/W {row['W_err_ref'] * 100:+.3f}% "
-               f"(ext {row['W_err_extrapolated'] * 100:+.3f}%)  "
-               f"dT_outer {row['torque_outer_err_ref'] * 100:+.3f}%"
-               if "W_err_ref" in row else ""))
+        return (
+            f"{row['form']:11s} {row['config']:14s} h/d {row.get('h_over_d', 0):6g}  "
+            f"FAILED: {row['error']}"
+        )
+    return (
+        f"{row['form']:11s} {row['config']:14s} h/d {row.get('h_over_d', 0):6g} "
+        f"{row['unknowns']:8d} unk  steps {row['coarse_iterations']}+"
+        f"{row['newton_iterations']:2d}  solve {row['call_time_s']:7.2f} s  "
+        f"{row['peak_rss_MiB']:6.0f} MiB  R_c {row['R_c_m'] * 1e3:.5f}  "
+        f"W {row['W_m'] * 1e3:.5f} mm"
+        + (
+            f"  dW/W {row['W_err_ref'] * 100:+.3f}% "
+            f"(ext {row['W_err_extrapolated'] * 100:+.3f}%)  "
+            f"dT_outer {row['torque_outer_err_ref'] * 100:+.3f}%"
+            if "W_err_ref" in row
+            else ""
+        )
+    )
 
 
-def accuracy_study(forms: list, sizes: list, configs: list, repeat: int, max_seconds: float,
-                   out: Path) -> int:
+def accuracy_study(
+    forms: list, sizes: list, configs: list, repeat: int, max_seconds: float, out: Path
+) -> int:
     path = out / "elements.json"
-    res = {"benchmark": "elements", "d_m": D, "H_m": H, "radii_m": [RI, RS, RO],
-           "Omega": OMEGA, "W_extrapolated_m": W_EXTRAPOLATED, "reference_h_over_d": REFERENCE_HD,
-           "repeat": {}, "max_seconds": max_seconds, "references": {}, "rows": [],
-           "skipped": []}
+    res = {
+        "benchmark": "elements",
+        "d_m": D,
+        "H_m": H,
+        "radii_m": [RI, RS, RO],
+        "Omega": OMEGA,
+        "W_extrapolated_m": W_EXTRAPOLATED,
+        "reference_h_over_d": REFERENCE_HD,
+        "repeat": {},
+        "max_seconds": max_seconds,
+        "references": {},
+        "rows": [],
+        "skipped": [],
+    }
     if path.exists():  # keep the other forms' results
         old = json.loads(path.read_text())
         res["references"] = {k: v for k, v in old.get("references", {}).items() if k not in forms}
         res["rows"] = [r for r in old.get("rows", []) if r["form"] not in forms]
         res["skipped"] = [r for r in old.get("skipped", []) if r["form"] not in forms]
         old_repeat = old.get("repeat", {})
-        res["repeat"] = {k: v for k, v in (old_repeat.items() if isinstance(old_repeat, dict)
-                                           else ()) if k not in forms}
+        res["repeat"] = {
+            k: v
+            for k, v in (old_repeat.items() if isinstance(old_repeat, dict) else ())
+            if k not in forms
+        }
     res["repeat"].update({form: repeat for form in forms})
     for form in forms:
-        ref = _child({"config": "Q1-structured", "h_over_d": REFERENCE_HD, "form": form,
-                      "linear_solver": "amg"}, 900)
+        ref = _child(
+            {
+                "config": "Q1-structured",
+                "h_over_d": REFERENCE_HD,
+                "form": form,
+                "linear_solver": "amg",
+            },
+            900,
+        )
         if "error" in ref:
             print(_line(ref), flush=True)
             return 1
@@ -233,10 +298,19 @@ def accuracy_study(forms: list, sizes: list, configs: list, repeat: int, max_sec
                 for config in configs:
                     if predicted.get(config, 0.0) > max_seconds:
                         if k == 0:
-                            res["skipped"].append({"form": form, "config": config, "h_over_d": hd,
-                                                   "predicted_s": predicted[config]})
-                            print(f"{form:11s} {config:14s} h/d {hd:6g}  skipped (predicted "
-                                  f"{predicted[config]:.0f} s)", flush=True)
+                            res["skipped"].append(
+                                {
+                                    "form": form,
+                                    "config": config,
+                                    "h_over_d": hd,
+                                    "predicted_s": predicted[config],
+                                }
+                            )
+                            print(
+                                f"{form:11s} {config:14s} h/d {hd:6g}  skipped (predicted "
+                                f"{predicted[config]:.0f} s)",
+                                flush=True,
+                            )
                         continue
                     row = _child({"config": config, "h_over_d": hd, "form": form}, 4 * max_seconds)
                     row["repeat"] = k
@@ -247,12 +321,21 @@ def accuracy_study(forms: list, sizes: list, configs: list, repeat: int, max_sec
                     path.write_text(json.dumps(res, indent=1))
             # the next (halved) h costs about 4-6 times more: predict from the fastest repeat
             for config in configs:
-                t = [r["call_time_s"] for r in res["rows"] if r["form"] == form and
-                     r["config"] == config and r.get("h_over_d") == hd and "error" not in r]
+                t = [
+                    r["call_time_s"]
+                    for r in res["rows"]
+                    if r["form"] == form
+                    and r["config"] == config
+                    and r.get("h_over_d") == hd
+                    and "error" not in r
+                ]
                 if t:
                     predicted[config] = 6.0 * min(t)
-                elif config in [r["config"] for r in res["rows"] if r["form"] == form and
-                                r.get("h_over_d") == hd]:
+                elif config in [
+                    r["config"]
+                    for r in res["rows"]
+                    if r["form"] == form and r.get("h_over_d") == hd
+                ]:
                     predicted[config] = np.inf  # failed: do not try finer
     res["summary"] = summarize(res)
     path.write_text(json.dumps(res, indent=1))
@@ -280,8 +363,10 @@ def summarize(res: dict) -> dict:
                 for (config, hd), t in cands.items():
                     if t < per_config.get(config, (np.inf,))[0]:
                         per_config[config] = (t, hd)
-                best[f"{tol:g}"] = {c: {"time_s": t, "h_over_d": hd} for c, (t, hd) in
-                                    sorted(per_config.items(), key=lambda kv: kv[1])}
+                best[f"{tol:g}"] = {
+                    c: {"time_s": t, "h_over_d": hd}
+                    for c, (t, hd) in sorted(per_config.items(), key=lambda kv: kv[1])
+                }
             out[form][measure] = best
     return out
 
@@ -293,15 +378,26 @@ def plot_accuracy(res: dict, out: Path) -> None:
 
     forms = sorted({r["form"] for r in res["rows"]})
     fig, axes = figure_grid(2, len(forms), figsize=(6.0 * len(forms), 9.0))
-    marks = {"Q1-structured": "o-", "Q1-rect": "s--", "Q2-rect": "D-", "P1-gmsh": "^-",
-             "P2-gmsh": "v-", "Q2-gmshquad": "P-"}
-    measures = (("W_err_ref", "|W / W_ref - 1| (W_ref: Q1 at 0.0625 d)"),
-                ("W_err_extrapolated", "|W / W_ext - 1| (W_ext: Richardson, Q1 to 0.016 d)"))
+    marks = {
+        "Q1-structured": "o-",
+        "Q1-rect": "s--",
+        "Q2-rect": "D-",
+        "P1-gmsh": "^-",
+        "P2-gmsh": "v-",
+        "Q2-gmshquad": "P-",
+    }
+    measures = (
+        ("W_err_ref", "|W / W_ref - 1| (W_ref: Q1 at 0.0625 d)"),
+        ("W_err_extrapolated", "|W / W_ext - 1| (W_ext: Richardson, Q1 to 0.016 d)"),
+    )
     for row_axes, (measure, ylabel) in zip(axes, measures):
         for ax, form in zip(row_axes, forms):
             for config, mk in marks.items():
-                rows = [r for r in res["rows"] if r["form"] == form and r["config"] == config
-                        and "error" not in r]
+                rows = [
+                    r
+                    for r in res["rows"]
+                    if r["form"] == form and r["config"] == config and "error" not in r
+                ]
                 if not rows:
                     continue
                 hds = sorted({r["h_over_d"] for r in rows}, reverse=True)
@@ -309,8 +405,9 @@ def plot_accuracy(res: dict, out: Path) -> None:
                 e = [abs(next(r[measure] for r in rows if r["h_over_d"] == hd)) for hd in hds]
                 ax.loglog(t, e, mk, mfc="none" if "rect" in config else None, label=config)
                 for ti, ei, hd in zip(t, e, hds):
-                    ax.annotate(f"{hd:g}d", (ti, ei), fontsize=6, xytext=(3, 3),
-                                textcoords="offset points")
+                    ax.annotate(
+                        f"{hd:g}d", (ti, ei), fontsize=6, xytext=(3, 3), textcoords="offset points"
+                    )
             for tol in (5e-3, 1e-3, 1e-4):
                 ax.axhline(tol, color="k", lw=0.6, ls=":")
             ax.set_xlabel("wall time of the solve (s, fastest of the repeats)")
@@ -333,24 +430,39 @@ def _scaling_base(element: str):
 
 def _scaling_spec(element: str, refine: int, solver: str) -> dict:
     hd = SCALING_BASE[element][1]
-    return {"config": _scaling_base(element)[1], "base_h_over_d": hd,
-            "h_over_d": hd / 2 ** refine, "refine": refine, "form": "pnas2013",
-            "linear_solver": solver}
+    return {
+        "config": _scaling_base(element)[1],
+        "base_h_over_d": hd,
+        "h_over_d": hd / 2**refine,
+        "refine": refine,
+        "form": "pnas2013",
+        "linear_solver": solver,
+    }
 
 
-def scaling_study(elements: list, solver: str, repeat: int, profile: bool, out: Path,
-                  max_unknowns: float) -> int:
+def scaling_study(
+    elements: list, solver: str, repeat: int, profile: bool, out: Path, max_unknowns: float
+) -> int:
     from granular_fluidity.analysis import fit_power_law
     from granular_fluidity.mesh_cell import dof_count
 
     path = out / "elements_scaling.json"
     old = json.loads(path.read_text()) if path.exists() else {}
     # keep the other elements' rows (a study can be run element by element)
-    rows = [r for r in old.get("rows", []) if r.get("element") not in elements
-            and old.get("linear_solver") == solver]
-    res = {"benchmark": "elements_scaling", "d_m": D, "H_m": H, "form": "pnas2013",
-           "linear_solver": solver, "base_h_over_d": {e: SCALING_BASE[e] for e in SCALING_BASE},
-           "rows": rows}
+    rows = [
+        r
+        for r in old.get("rows", [])
+        if r.get("element") not in elements and old.get("linear_solver") == solver
+    ]
+    res = {
+        "benchmark": "elements_scaling",
+        "d_m": D,
+        "H_m": H,
+        "form": "pnas2013",
+        "linear_solver": solver,
+        "base_h_over_d": {e: SCALING_BASE[e] for e in SCALING_BASE},
+        "rows": rows,
+    }
     for element in elements:
         base = _scaling_base(element)[0]
         for refine in SCALING_REFINE:
@@ -360,14 +472,24 @@ def scaling_study(elements: list, solver: str, repeat: int, profile: bool, out: 
                 row = _child(_scaling_spec(element, refine, solver), 1800)
                 row["repeat"] = k
                 rows.append(row)
-                print(_line(row) + (f"  per step {row['time_per_newton_step_s']:.3f} s  "
-                                    f"krylov/step {row['krylov_iterations_per_step']:.0f}"
-                                    if "error" not in row else ""), flush=True)
+                print(
+                    _line(row)
+                    + (
+                        f"  per step {row['time_per_newton_step_s']:.3f} s  "
+                        f"krylov/step {row['krylov_iterations_per_step']:.0f}"
+                        if "error" not in row
+                        else ""
+                    ),
+                    flush=True,
+                )
                 path.write_text(json.dumps(res, indent=1))
     fits = {}
     for element in sorted({r.get("element") for r in rows if "error" not in r}):
-        sel = [r for r in rows if r.get("element") == element and "error" not in r
-               and r["unknowns"] >= 1e4]
+        sel = [
+            r
+            for r in rows
+            if r.get("element") == element and "error" not in r and r["unknowns"] >= 1e4
+        ]
         if len({r["unknowns"] for r in sel}) < 2:
             continue
         N = [r["unknowns"] for r in sel]
@@ -375,7 +497,8 @@ def scaling_study(elements: list, solver: str, repeat: int, profile: bool, out: 
             "time_per_newton_step": fit_power_law(N, [r["time_per_newton_step_s"] for r in sel])[0],
             "whole_solve": fit_power_law(N, [r["call_time_s"] for r in sel])[0],
             "whole_solve_cpu": fit_power_law(N, [r["call_cpu_time_s"] for r in sel])[0],
-            "peak_rss": fit_power_law(N, [r["peak_rss_MiB"] for r in sel])[0]}
+            "peak_rss": fit_power_law(N, [r["peak_rss_MiB"] for r in sel])[0],
+        }
     res["growth_exponents"] = fits
     res["growth_exponent_fit_range"] = "unknowns >= 1e4, every repeat"
     if profile:
@@ -411,16 +534,38 @@ def profile_summary(stats_path: Path, row: dict, out: Path) -> dict:
 
     def top(key: int, n: int = 40) -> list:
         items = sorted(st.stats.items(), key=lambda kv: kv[1][key], reverse=True)[:n]
-        return [{"function": f"{Path(f[0]).name}:{f[1]}({f[2]})", "calls": int(v[1]),
-                 "own_s": float(v[2]), "cumulative_s": float(v[3]),
-                 "cumulative_fraction": float(v[3] / total)} for f, v in items]
+        return [
+            {
+                "function": f"{Path(f[0]).name}:{f[1]}({f[2]})",
+                "calls": int(v[1]),
+                "own_s": float(v[2]),
+                "cumulative_s": float(v[3]),
+                "cumulative_fraction": float(v[3] / total),
+            }
+            for f, v in items
+        ]
 
-    keys = ("config", "refine", "unknowns", "newton_iterations", "coarse_iterations",
-            "call_time_s", "call_cpu_time_s", "time_per_newton_step_s", "linear_counts",
-            "peak_rss_MiB", "element")
+    keys = (
+        "config",
+        "refine",
+        "unknowns",
+        "newton_iterations",
+        "coarse_iterations",
+        "call_time_s",
+        "call_cpu_time_s",
+        "time_per_newton_step_s",
+        "linear_counts",
+        "peak_rss_MiB",
+        "element",
+    )
     name = f"elements_profile_{row['element']}_{row['unknowns']}.json"
-    prof = {"file": name, "run": {k: row[k] for k in keys if k in row}, "total_s": float(total),
-            "by_cumulative": top(3), "by_own_time": top(2)}
+    prof = {
+        "file": name,
+        "run": {k: row[k] for k in keys if k in row},
+        "total_s": float(total),
+        "by_cumulative": top(3),
+        "by_own_time": top(2),
+    }
     (out / name).write_text(json.dumps(prof, indent=1))
     return prof
 
@@ -436,11 +581,16 @@ def plot_scaling(res: dict, out: Path) -> None:
         N = [r["unknowns"] for r in sel]
         p = res.get("growth_exponents", {}).get(element, {})
         lab = f" (p = {p['time_per_newton_step']:.2f})" if p else ""
-        axes[0, 0].loglog(N, [r["time_per_newton_step_s"] for r in sel], mk,
-                          label=f"{element}, per fine Newton step{lab}")
+        axes[0, 0].loglog(
+            N,
+            [r["time_per_newton_step_s"] for r in sel],
+            mk,
+            label=f"{element}, per fine Newton step{lab}",
+        )
         lab = f" (p = {p['whole_solve']:.2f})" if p else ""
-        axes[0, 0].loglog(N, [r["call_time_s"] for r in sel], mk, mfc="none",
-                          label=f"{element}, whole solve{lab}")
+        axes[0, 0].loglog(
+            N, [r["call_time_s"] for r in sel], mk, mfc="none", label=f"{element}, whole solve{lab}"
+        )
         axes[0, 1].loglog(N, [r["peak_rss_MiB"] for r in sel], mk, label=element)
     N = np.array([1e4, 1e6])
     axes[0, 0].loglog(N, 0.05 * (N / 1e4) ** 1.15, "k:", lw=0.8, label="N^1.15")
@@ -456,23 +606,47 @@ def plot_scaling(res: dict, out: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--forms", nargs="+", default=["pnas2013", "dynamic2014"],
-                    choices=["pnas2013", "dynamic2014"])
-    ap.add_argument("--sizes", type=float, nargs="+", default=[2.0, 1.0, 0.5, 0.25, 0.125],
-                    help="element sizes h / d (default 2 1 0.5 0.25 0.125)")
+    ap.add_argument(
+        "--forms",
+        nargs="+",
+        default=["pnas2013", "dynamic2014"],
+        choices=["pnas2013", "dynamic2014"],
+    )
+    ap.add_argument(
+        "--sizes",
+        type=float,
+        nargs="+",
+        default=[2.0, 1.0, 0.5, 0.25, 0.125],
+        help="element sizes h / d (default 2 1 0.5 0.25 0.125)",
+    )
     ap.add_argument("--configs", nargs="+", default=list(CONFIGS), choices=ALL_CONFIGS)
     ap.add_argument("--repeat", type=int, default=2, help="runs per case (default 2)")
-    ap.add_argument("--max-seconds", type=float, default=180.0,
-                    help="skip a run predicted to take longer (default 180)")
+    ap.add_argument(
+        "--max-seconds",
+        type=float,
+        default=180.0,
+        help="skip a run predicted to take longer (default 180)",
+    )
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
     ap.add_argument("--scaling", action="store_true", help="the scaling study instead")
     ap.add_argument("--scaling-elements", nargs="+", default=["P1"], choices=["P1", "P2", "Q2"])
-    ap.add_argument("--linear-solver", default="amg", choices=["auto", "amg", "direct"],
-                    help="SolverOptions.linear_solver of the scaling study (default amg)")
-    ap.add_argument("--max-unknowns", type=float, default=1.2e6,
-                    help="largest scaling run, in unknowns (default 1.2e6)")
-    ap.add_argument("--profile", action="store_true",
-                    help="with --scaling: cProfile of the largest run of the first element")
+    ap.add_argument(
+        "--linear-solver",
+        default="amg",
+        choices=["auto", "amg", "direct"],
+        help="SolverOptions.linear_solver of the scaling study (default amg)",
+    )
+    ap.add_argument(
+        "--max-unknowns",
+        type=float,
+        default=1.2e6,
+        help="largest scaling run, in unknowns (default 1.2e6)",
+    )
+    ap.add_argument(
+        "--profile",
+        action="store_true",
+        help="with --scaling: cProfile of the largest run of the first element",
+    )
     ap.add_argument("--replot", action="store_true", help="redraw the PNGs from the JSON")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
@@ -492,10 +666,10 @@ def main(argv=None) -> int:
         return 0
     if args.scaling:
         scaling = [e.upper() for e in args.scaling_elements]
-        return scaling_study(scaling, args.linear_solver, args.repeat, args.profile, out,
-                             args.max_unknowns)
-    return accuracy_study(args.forms, args.sizes, args.configs, args.repeat, args.max_seconds,
-                          out)
+        return scaling_study(
+            scaling, args.linear_solver, args.repeat, args.profile, out, args.max_unknowns
+        )
+    return accuracy_study(args.forms, args.sizes, args.configs, args.repeat, args.max_seconds, out)
 
 
 if __name__ == "__main__":

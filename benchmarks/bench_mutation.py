@@ -54,27 +54,47 @@ FILES = ("granular_fluidity/rheology.py", "granular_fluidity/forms.py")
 
 #: The default test selection: the tests of the rheology and of the forms, all fast (about
 #: 5 s together). tests/test_forms_properties.py is used when it exists.
-TESTS = ("tests/test_rheology.py", "tests/test_rheology_cap.py", "tests/test_jacobian.py",
-         "tests/test_assembly.py", "tests/test_mms.py", "tests/test_uniform_shear.py",
-         "tests/test_forms_properties.py")
+TESTS = (
+    "tests/test_rheology.py",
+    "tests/test_rheology_cap.py",
+    "tests/test_jacobian.py",
+    "tests/test_assembly.py",
+    "tests/test_mms.py",
+    "tests/test_uniform_shear.py",
+    "tests/test_forms_properties.py",
+)
 
 #: Decorators mutmut skips; in the scratch copy they are re-applied at the end of the module.
 REDECORATE = ("LinearForm", "BilinearForm", "property", "cached_property")
 
 #: mutmut's status names -> the names of this benchmark.
-STATUS = {"killed": "killed", "survived": "survived", "timeout": "timeout",
-          "no tests": "no_tests", "suspicious": "suspicious", "segfault": "segfault",
-          "caught by type check": "type_check", "skipped": "skipped",
-          "check was interrupted by user": "interrupted", "not checked": "not_checked"}
+STATUS = {
+    "killed": "killed",
+    "survived": "survived",
+    "timeout": "timeout",
+    "no tests": "no_tests",
+    "suspicious": "suspicious",
+    "segfault": "segfault",
+    "caught by type check": "type_check",
+    "skipped": "skipped",
+    "check was interrupted by user": "interrupted",
+    "not checked": "not_checked",
+}
 
-_WARN = ("np.errstate only decides whether numpy reports a floating-point event (a "
-         "RuntimeWarning), never a value; ")
-_DTYPE = ("without dtype=float an integer or bool input stays integer until its first "
-          "operation with a float parameter, which gives the same float64; only a float32 "
-          "input would be evaluated in single precision, and the package only passes float64 "
-          "quadrature-point arrays")
-_RECOMPUTE = ("the state is recomputed from the same (u, s) instead of reusing the one passed "
-              "in, which the callers build from that (u, s); only slower")
+_WARN = (
+    "np.errstate only decides whether numpy reports a floating-point event (a "
+    "RuntimeWarning), never a value; "
+)
+_DTYPE = (
+    "without dtype=float an integer or bool input stays integer until its first "
+    "operation with a float parameter, which gives the same float64; only a float32 "
+    "input would be evaluated in single precision, and the package only passes float64 "
+    "quadrature-point arrays"
+)
+_RECOMPUTE = (
+    "the state is recomputed from the same (u, s) instead of reusing the one passed "
+    "in, which the callers build from that (u, s); only slower"
+)
 
 #: Why a survivor is harmless, as rules ``(function, old, new, class, why)``: a survivor of
 #: ``function`` whose removed line contains ``old`` and whose added line contains ``new``
@@ -82,53 +102,129 @@ _RECOMPUTE = ("the state is recomputed from the same (u, s) instead of reusing t
 #: gives another result), "equivalent here" (results differ only for inputs the package never
 #: produces, named in ``why``), "warning only" (same values; only whether numpy warns).
 CLASSIFICATION = [
-    ("g_loc", r"errstate\(divide=", r"errstate\((divide=None|invalid=)", "equivalent",
-     ("no division by zero can happen in g_loc: the one division is excess / (b mu), and "
-      "where mu = 0 the excess max(mu - mu_s, 0) is 0 too (0/0 is 'invalid', not 'divide'); "
-      "_rate divides by rho_s d^2 > 0")),
-    ("(g_loc|dg_loc_dmu|source|source_over_g|source_over_g_magnitude|xi|inertial_number)",
-     r"asarray\(.*dtype=float", r"asarray\([^()]*, \)|dtype=None", "equivalent here", _DTYPE),
-    ("dg_loc_dmu", r"mu > mat\.mu_s", r"mu >= mat\.mu_s", "equivalent here",
-     ("differs only at mu = mu_s exactly, where g_loc has a kink (left derivative 0, right "
-      "derivative sqrt(P/(rho_s d^2))/(b mu_s)): either one-sided value is a valid "
-      "(sub)derivative, and every use (source, source_over_g) multiplies it by "
-      "|mu - mu_s| = 0 there")),
-    ("inertial_number", r"errstate\(.*invalid=", r"invalid=None|errstate\(divide=\"ignore\", \)",
-     "warning only",
-     _WARN + ("'invalid' arises only for P < 0 (not produced: the pressure is hydrostatic plus "
-              "a surcharge) or for 0 * inf at gamma_dot = 0 and P = 0, where the value is nan "
-              "either way")),
-    ("quad_state", r"errstate\(over=", r"under=None|errstate\(over=\"ignore\", \)",
-     "equivalent here",
-     ("with under=None numpy's own setting applies, whose default is to ignore underflow: "
-      "exp(s) underflows to 0 silently either way (it would differ only for a caller that "
-      "made underflow an error with np.seterr)")),
-    ("quad_state", r"errstate\(over=", r"over=None|errstate\(under=", "warning only",
-     _WARN + ("exp(s) overflows only for s > 709 (g > 1e308), reached at most by a rejected "
-              "damping trial; the value (inf) is the same")),
-    ("(residual|residual_scale|jacobian)", r"if q is None else q", r"\(q is None\) or True",
-     "equivalent", _RECOMPUTE),
-    ("residual_scale", r"absolute=True", r"absolute=(None|False)|fmag\), \)", "equivalent here",
-     ("the shape functions of the package's elements (Q1 quadrilaterals, P1 lines) are "
-      "non-negative on their element, so int c |phi_i| = int c phi_i for every test "
-      "function")),
-    ("_jacobian_terms", r"out=np\.zeros_like\(den\)", r"out=None|den, where=", "equivalent here",
-     ("without out=zeros the factor speed / den is left uninitialised where den = 0. den = "
-      "|grad u| g_e is 0 only where grad u = 0 exactly (g_e >= g_floor > 0), and there the "
-      "factor multiplies grad u = 0: the term is 0 unless the uninitialised memory holds inf "
-      "or nan (then the Jacobian would be nan, and "
-      "test_jacobian_where_the_shear_rate_vanishes fails)")),
-    ("interpolation", r"b\.X\.shape\[-1\]", r"b\.X\.shape\[\+1\]", "equivalent",
-     "b.X (the quadrature points on the reference element) is 2-D, so shape[+1] is shape[-1]"),
-    ("interpolation", r"shape=\(nel \* nq, b\.N\)", r"shape=None|cols\)\), \)",
-     "equivalent here",
-     ("without the shape scipy infers it from the largest row and column index: every "
-      "quadrature point is a row, and every node belongs to an element (so is a column) on "
-      "the package's meshes, which gives the same (nel * nq, N)")),
-    ("coupled_jacobian", r"np\.empty\(pat\.nnz \+ 1\)", r"np\.empty\(pat\.nnz \+ 2\)",
-     "equivalent",
-     ("one more scratch slot at the end of the buffer: the dropped (Dirichlet) entries go to "
-      "slot nnz and only buf[:nnz] is used")),
+    (
+        "g_loc",
+        r"errstate\(divide=",
+        r"errstate\((divide=None|invalid=)",
+        "equivalent",
+        (
+            "no division by zero can happen in g_loc: the one division is excess / (b mu), and "
+            "where mu = 0 the excess max(mu - mu_s, 0) is 0 too (0/0 is 'invalid', not 'divide'); "
+            "_rate divides by rho_s d^2 > 0"
+        ),
+    ),
+    (
+        "(g_loc|dg_loc_dmu|source|source_over_g|source_over_g_magnitude|xi|inertial_number)",
+        r"asarray\(.*dtype=float",
+        r"asarray\([^()]*, \)|dtype=None",
+        "equivalent here",
+        _DTYPE,
+    ),
+    (
+        "dg_loc_dmu",
+        r"mu > mat\.mu_s",
+        r"mu >= mat\.mu_s",
+        "equivalent here",
+        (
+            "differs only at mu = mu_s exactly, where g_loc has a kink (left derivative 0, right "
+            "derivative sqrt(P/(rho_s d^2))/(b mu_s)): either one-sided value is a valid "
+            "(sub)derivative, and every use (source, source_over_g) multiplies it by "
+            "|mu - mu_s| = 0 there"
+        ),
+    ),
+    (
+        "inertial_number",
+        r"errstate\(.*invalid=",
+        r"invalid=None|errstate\(divide=\"ignore\", \)",
+        "warning only",
+        _WARN
+        + (
+            "'invalid' arises only for P < 0 (not produced: the pressure is hydrostatic plus "
+            "a surcharge) or for 0 * inf at gamma_dot = 0 and P = 0, where the value is nan "
+            "either way"
+        ),
+    ),
+    (
+        "quad_state",
+        r"errstate\(over=",
+        r"under=None|errstate\(over=\"ignore\", \)",
+        "equivalent here",
+        (
+            "with under=None numpy's own setting applies, whose default is to ignore underflow: "
+            "exp(s) underflows to 0 silently either way (it would differ only for a caller that "
+            "made underflow an error with np.seterr)"
+        ),
+    ),
+    (
+        "quad_state",
+        r"errstate\(over=",
+        r"over=None|errstate\(under=",
+        "warning only",
+        _WARN
+        + (
+            "exp(s) overflows only for s > 709 (g > 1e308), reached at most by a rejected "
+            "damping trial; the value (inf) is the same"
+        ),
+    ),
+    (
+        "(residual|residual_scale|jacobian)",
+        r"if q is None else q",
+        r"\(q is None\) or True",
+        "equivalent",
+        _RECOMPUTE,
+    ),
+    (
+        "residual_scale",
+        r"absolute=True",
+        r"absolute=(None|False)|fmag\), \)",
+        "equivalent here",
+        (
+            "the shape functions of the package's elements (Q1 quadrilaterals, P1 lines) are "
+            "non-negative on their element, so int c |phi_i| = int c phi_i for every test "
+            "function"
+        ),
+    ),
+    (
+        "_jacobian_terms",
+        r"out=np\.zeros_like\(den\)",
+        r"out=None|den, where=",
+        "equivalent here",
+        (
+            "without out=zeros the factor speed / den is left uninitialised where den = 0. den = "
+            "|grad u| g_e is 0 only where grad u = 0 exactly (g_e >= g_floor > 0), and there the "
+            "factor multiplies grad u = 0: the term is 0 unless the uninitialised memory holds inf "
+            "or nan (then the Jacobian would be nan, and "
+            "test_jacobian_where_the_shear_rate_vanishes fails)"
+        ),
+    ),
+    (
+        "interpolation",
+        r"b\.X\.shape\[-1\]",
+        r"b\.X\.shape\[\+1\]",
+        "equivalent",
+        "b.X (the quadrature points on the reference element) is 2-D, so shape[+1] is shape[-1]",
+    ),
+    (
+        "interpolation",
+        r"shape=\(nel \* nq, b\.N\)",
+        r"shape=None|cols\)\), \)",
+        "equivalent here",
+        (
+            "without the shape scipy infers it from the largest row and column index: every "
+            "quadrature point is a row, and every node belongs to an element (so is a column) on "
+            "the package's meshes, which gives the same (nel * nq, N)"
+        ),
+    ),
+    (
+        "coupled_jacobian",
+        r"np\.empty\(pat\.nnz \+ 1\)",
+        r"np\.empty\(pat\.nnz \+ 2\)",
+        "equivalent",
+        (
+            "one more scratch slot at the end of the buffer: the dropped (Dirichlet) entries go to "
+            "slot nnz and only buf[:nnz] is used"
+        ),
+    ),
 ]
 
 
@@ -150,16 +246,21 @@ def _redecorate(path: Path) -> list[str]:
                     continue
                 ln = dec.lineno - 1
                 assert lines[ln].strip() == "@" + dec.id, lines[ln]
-                lines[ln] = lines[ln].replace("@" + dec.id,
-                                              "# @" + dec.id + " (re-applied at the end)")
+                lines[ln] = lines[ln].replace(
+                    "@" + dec.id, "# @" + dec.id + " (re-applied at the end)"
+                )
                 if owner is None:
                     tail.append(f"{node.name} = {dec.id}({node.name})")
                     names.append(node.name)
                 else:
-                    tail.extend([f"_redecorated = {dec.id}({owner}.{node.name})",
-                                 "if hasattr(_redecorated, '__set_name__'):",
-                                 f"    _redecorated.__set_name__({owner}, {node.name!r})",
-                                 f"{owner}.{node.name} = _redecorated"])
+                    tail.extend(
+                        [
+                            f"_redecorated = {dec.id}({owner}.{node.name})",
+                            "if hasattr(_redecorated, '__set_name__'):",
+                            f"    _redecorated.__set_name__({owner}, {node.name!r})",
+                            f"{owner}.{node.name} = _redecorated",
+                        ]
+                    )
                     names.append(f"{owner}.{node.name}")
 
     visit(tree.body)
@@ -187,17 +288,30 @@ def _prepare(work: Path, tests: list[str]) -> dict:
 
 def _env() -> dict:
     env = dict(os.environ)
-    env.update({"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
-                "MPLBACKEND": "Agg", "PYTHONDONTWRITEBYTECODE": "1"})
+    env.update(
+        {
+            "OMP_NUM_THREADS": "1",
+            "OPENBLAS_NUM_THREADS": "1",
+            "MKL_NUM_THREADS": "1",
+            "MPLBACKEND": "Agg",
+            "PYTHONDONTWRITEBYTECODE": "1",
+        }
+    )
     env.pop("MUTANT_UNDER_TEST", None)
     return env
 
 
 def _mutmut(work: Path, *args: str, log=None) -> subprocess.CompletedProcess:
     exe = shutil.which("mutmut", path=str(Path(sys.executable).parent)) or "mutmut"
-    return subprocess.run([exe, *args], cwd=work, env=_env(), text=True, check=False,
-                          stdout=log if log else subprocess.PIPE,
-                          stderr=subprocess.STDOUT if log else subprocess.PIPE)
+    return subprocess.run(
+        [exe, *args],
+        cwd=work,
+        env=_env(),
+        text=True,
+        check=False,
+        stdout=log if log else subprocess.PIPE,
+        stderr=subprocess.STDOUT if log else subprocess.PIPE,
+    )
 
 
 def _widen_stats(work: Path) -> None:
@@ -244,8 +358,15 @@ def _diffs(work: Path, mutants: dict[str, str]) -> dict[str, str]:
     """The unified diff of each mutant (mutant name -> source path), in one process."""
     if not mutants:
         return {}
-    proc = subprocess.run([sys.executable, "-c", _DIFFS], cwd=work, env=_env(), text=True,
-                          input=json.dumps(mutants), capture_output=True, check=False)
+    proc = subprocess.run(
+        [sys.executable, "-c", _DIFFS],
+        cwd=work,
+        env=_env(),
+        text=True,
+        input=json.dumps(mutants),
+        capture_output=True,
+        check=False,
+    )
     if proc.returncode == 0:
         return json.loads(proc.stdout)
     return {k: _mutmut(work, "show", k).stdout for k in mutants}  # slower, same answer
@@ -268,15 +389,30 @@ def _classify(func: str, old: str, new: str) -> tuple[str, str]:
 
 def _survivor(mutant: str, status: str, span, diff: str) -> dict:
     path, func = _parse_name(mutant)
-    old = [ln[1:].strip() for ln in diff.splitlines()
-           if ln.startswith("-") and not ln.startswith("---")]
-    new = [ln[1:].strip() for ln in diff.splitlines()
-           if ln.startswith("+") and not ln.startswith("+++")]
+    old = [
+        ln[1:].strip()
+        for ln in diff.splitlines()
+        if ln.startswith("-") and not ln.startswith("---")
+    ]
+    new = [
+        ln[1:].strip()
+        for ln in diff.splitlines()
+        if ln.startswith("+") and not ln.startswith("+++")
+    ]
     o, n = " / ".join(old), " / ".join(new)
     cls, why = _classify(func, o, n)
-    return {"mutant": mutant, "status": status, "file": path, "function": func,
-            "line": span[0] if span else None, "column": span[1] if span else None,
-            "original": o, "mutated": n, "classification": cls, "explanation": why}
+    return {
+        "mutant": mutant,
+        "status": status,
+        "file": path,
+        "function": func,
+        "line": span[0] if span else None,
+        "column": span[1] if span else None,
+        "original": o,
+        "mutated": n,
+        "classification": cls,
+        "explanation": why,
+    }
 
 
 def _order(name: str) -> tuple[str, int]:
@@ -294,8 +430,9 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
     with open(work / "mutmut-run.log", "w") as log:
         # 1. generate the mutants and record which tests reach which function (mutmut needs
         #    some mutants to run: the first of each function of rheology.py, run again below)
-        proc = _mutmut(work, "run", "--max-children", "1",
-                       "granular_fluidity.rheology.*__mutmut_1", log=log)
+        proc = _mutmut(
+            work, "run", "--max-children", "1", "granular_fluidity.rheology.*__mutmut_1", log=log
+        )
         if proc.returncode == 0:
             _widen_stats(work)
             _reset_results(work)
@@ -310,33 +447,50 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
         meta = json.loads(_meta(work, f).read_text())
         codes = meta["exit_code_by_key"]
         spans = meta.get("source_span_by_key", {})
-        status = {k: STATUS.get(status_by_exit_code[v], status_by_exit_code[v])
-                  for k, v in codes.items()}
-        counts = {s: sum(1 for v in status.values() if v == s)
-                  for s in sorted(set(STATUS.values()))}
+        status = {
+            k: STATUS.get(status_by_exit_code[v], status_by_exit_code[v]) for k, v in codes.items()
+        }
+        counts = {
+            s: sum(1 for v in status.values() if v == s) for s in sorted(set(STATUS.values()))
+        }
         counts = {k: v for k, v in counts.items() if v or k in ("killed", "survived", "timeout")}
         tested = counts["killed"] + counts["survived"] + counts["timeout"]
         left = sorted((k for k, v in status.items() if v not in ("killed", "timeout")), key=_order)
         diffs = _diffs(work, {k: f for k in left})
         survivors = [_survivor(k, status[k], spans.get(k), diffs.get(k, "")) for k in left]
-        per_file[f] = {"mutants": len(codes), **counts,
-                       "score": (counts["killed"] + counts["timeout"]) / tested if tested else None,
-                       "redecorated_functions": redecorated[f], "survivors": survivors}
-    total = {k: sum(p.get(k, 0) for p in per_file.values())
-             for k in ("mutants", "killed", "survived", "timeout")}
+        per_file[f] = {
+            "mutants": len(codes),
+            **counts,
+            "score": (counts["killed"] + counts["timeout"]) / tested if tested else None,
+            "redecorated_functions": redecorated[f],
+            "survivors": survivors,
+        }
+    total = {
+        k: sum(p.get(k, 0) for p in per_file.values())
+        for k in ("mutants", "killed", "survived", "timeout")
+    }
     tested = total["killed"] + total["survived"] + total["timeout"]
     total["score"] = (total["killed"] + total["timeout"]) / tested if tested else None
     surv = [s for p in per_file.values() for s in p["survivors"]]
-    total["survivors_by_class"] = {c: sum(1 for s in surv if s["classification"] == c)
-                                   for c in sorted({s["classification"] for s in surv})}
+    total["survivors_by_class"] = {
+        c: sum(1 for s in surv if s["classification"] == c)
+        for c in sorted({s["classification"] for s in surv})
+    }
     import mutmut
 
-    out = {"benchmark": "mutation", "tool": f"mutmut {mutmut.__version__}",
-           "files": list(FILES), "tests": tests, "max_children": 1,
-           "test_attribution": "whole test modules (see _widen_stats)",
-           "timeout": "mutmut's CPU-time limit per mutant: 2 x 15 x (measured time of its "
-                      "tests + 1 s)",
-           "wall_time_s": round(wall, 1), "total": total, "per_file": per_file}
+    out = {
+        "benchmark": "mutation",
+        "tool": f"mutmut {mutmut.__version__}",
+        "files": list(FILES),
+        "tests": tests,
+        "max_children": 1,
+        "test_attribution": "whole test modules (see _widen_stats)",
+        "timeout": "mutmut's CPU-time limit per mutant: 2 x 15 x (measured time of its "
+        "tests + 1 s)",
+        "wall_time_s": round(wall, 1),
+        "total": total,
+        "per_file": per_file,
+    }
     if not keep:
         shutil.rmtree(work, ignore_errors=True)
     return out
@@ -349,8 +503,7 @@ def plot(res: dict, path: Path) -> None:
     ax = axes[0, 0]
     names = [Path(f).name for f in res["per_file"]]
     bottom = [0] * len(names)
-    for key, colour in (("killed", "tab:green"), ("timeout", "tab:blue"),
-                        ("survived", "tab:red")):
+    for key, colour in (("killed", "tab:green"), ("timeout", "tab:blue"), ("survived", "tab:red")):
         vals = [p.get(key, 0) for p in res["per_file"].values()]
         ax.bar(names, vals, bottom=bottom, color=colour, label=key)
         for i, (b, v) in enumerate(zip(bottom, vals)):
@@ -359,24 +512,37 @@ def plot(res: dict, path: Path) -> None:
         bottom = [b + v for b, v in zip(bottom, vals)]
     ax.set_ylabel("mutants")
     t = res["total"]
-    ax.set_title(f"{res['tool']}: {t['killed'] + t['timeout']} of "
-                 f"{t['killed'] + t['survived'] + t['timeout']} killed "
-                 f"({100 * t['score']:.1f}%), {res['wall_time_s']:.0f} s", fontsize="medium")
+    ax.set_title(
+        f"{res['tool']}: {t['killed'] + t['timeout']} of "
+        f"{t['killed'] + t['survived'] + t['timeout']} killed "
+        f"({100 * t['score']:.1f}%), {res['wall_time_s']:.0f} s",
+        fontsize="medium",
+    )
     ax.legend(fontsize="small")
     fig.savefig(path, dpi=120, bbox_inches="tight")
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--tests", nargs="+", default=list(TESTS),
-                    help="test files (or node ids) to run against each mutant")
+    ap.add_argument(
+        "--tests",
+        nargs="+",
+        default=list(TESTS),
+        help="test files (or node ids) to run against each mutant",
+    )
     ap.add_argument("--name", default="mutation", help="output name (default mutation)")
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
-    ap.add_argument("--workdir", default=None,
-                    help="scratch folder for the copy (default: a new temporary folder)")
+    ap.add_argument(
+        "--workdir",
+        default=None,
+        help="scratch folder for the copy (default: a new temporary folder)",
+    )
     ap.add_argument("--keep", action="store_true", help="keep the scratch copy and mutants/")
-    ap.add_argument("--reclassify", metavar="JSON",
-                    help="only apply the current CLASSIFICATION to the survivors of a saved run")
+    ap.add_argument(
+        "--reclassify",
+        metavar="JSON",
+        help="only apply the current CLASSIFICATION to the survivors of a saved run",
+    )
     args = ap.parse_args(argv)
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)
@@ -384,11 +550,13 @@ def main(argv=None) -> int:
         res = json.loads(Path(args.reclassify).read_text())
         surv = [s for p in res["per_file"].values() for s in p["survivors"]]
         for s in surv:
-            s["classification"], s["explanation"] = _classify(s["function"], s["original"],
-                                                              s["mutated"])
+            s["classification"], s["explanation"] = _classify(
+                s["function"], s["original"], s["mutated"]
+            )
         res["total"]["survivors_by_class"] = {
             c: sum(1 for s in surv if s["classification"] == c)
-            for c in sorted({s["classification"] for s in surv})}
+            for c in sorted({s["classification"] for s in surv})
+        }
         Path(args.reclassify).write_text(json.dumps(res, indent=1, ensure_ascii=False) + "\n")
         print(res["total"])
         return 0
@@ -397,15 +565,21 @@ def main(argv=None) -> int:
     (out / f"{args.name}.json").write_text(json.dumps(res, indent=1, ensure_ascii=False) + "\n")
     plot(res, out / f"{args.name}.png")
     for f, p in res["per_file"].items():
-        print(f"{f}: {p['mutants']} mutants, {p['killed']} killed, {p['survived']} survived, "
-              f"{p['timeout']} timed out" + (f", score {100 * p['score']:.1f}%" if p["score"]
-                                              is not None else ""))
+        print(
+            f"{f}: {p['mutants']} mutants, {p['killed']} killed, {p['survived']} survived, "
+            f"{p['timeout']} timed out"
+            + (f", score {100 * p['score']:.1f}%" if p["score"] is not None else "")
+        )
         for s in p["survivors"]:
-            print(f"  {s['file']}:{s['line']} {s['function']} [{s['classification']}]  "
-                  f"{s['original']}  ->  {s['mutated']}")
+            print(
+                f"  {s['file']}:{s['line']} {s['function']} [{s['classification']}]  "
+                f"{s['original']}  ->  {s['mutated']}"
+            )
     t = res["total"]
-    print(f"total: {t['mutants']} mutants, score {100 * t['score']:.1f}%, survivors by class "
-          f"{t['survivors_by_class']}, wall time {res['wall_time_s']:.0f} s")
+    print(
+        f"total: {t['mutants']} mutants, score {100 * t['score']:.1f}%, survivors by class "
+        f"{t['survivors_by_class']}, wall time {res['wall_time_s']:.0f} s"
+    )
     return 0
 
 

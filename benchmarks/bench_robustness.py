@@ -52,13 +52,22 @@ def paper_cells(h_over_d: float) -> list[dict]:
         for d in SHALLOW_D_MM:
             for H in SHALLOW_H_MM:
                 if H >= 5 * d * (1 - 1e-12):
-                    cases.append({"H": H * 1e-3, "d": d * 1e-3, "h": h_over_d * d * 1e-3,
-                                  "form": form})
+                    cases.append(
+                        {"H": H * 1e-3, "d": d * 1e-3, "h": h_over_d * d * 1e-3, "form": form}
+                    )
         for Rs, (H0, H1) in DEEP.items():
             for k in range(7):
                 H = H0 + (H1 - H0) * k / 6
-                cases.append({"H": round(H, 9) * 1e-3, "d": 1.2e-3, "h": h_over_d * 1.2e-3,
-                              "Ri": 0.0, "Rs": Rs * 1e-3, "form": form})
+                cases.append(
+                    {
+                        "H": round(H, 9) * 1e-3,
+                        "d": 1.2e-3,
+                        "h": h_over_d * 1.2e-3,
+                        "Ri": 0.0,
+                        "Rs": Rs * 1e-3,
+                        "form": form,
+                    }
+                )
     return cases
 
 
@@ -76,8 +85,9 @@ def random_cells(n: int, seed: int, h_over_d: float) -> list[dict]:
         Rs = rng.uniform(Ri + 3 * d, Ro - 3 * d)
         Omega = math.exp(rng.uniform(math.log(0.01), math.log(1.0)))
         form = FORMS[int(rng.integers(2))]
-        cases.append({"H": H, "d": d, "h": h_over_d * d, "Ri": Ri, "Rs": Rs, "Omega": Omega,
-                      "form": form})
+        cases.append(
+            {"H": H, "d": d, "h": h_over_d * d, "Ri": Ri, "Rs": Rs, "Omega": Omega, "form": form}
+        )
     return cases
 
 
@@ -87,11 +97,17 @@ def summarize(rec: dict, kind: str) -> dict:
     counts = rec.get("linear_counts") or {}
     case = rec.get("case", {})
     return {
-        "kind": kind, "form": case.get("form", "pnas2013"),
-        "d_mm": case["d"] * 1e3, "H_mm": case["H"] * 1e3, "Ri_mm": case.get("Ri", 65e-3) * 1e3,
-        "Rs_mm": case.get("Rs", 85e-3) * 1e3, "Omega_rad_s": case.get("Omega", 0.16),
-        "h_mm": case.get("h", 0.0) * 1e3, "nodes": rec.get("nodes"),
-        "converged": bool(rec.get("converged")), "message": rec.get("message"),
+        "kind": kind,
+        "form": case.get("form", "pnas2013"),
+        "d_mm": case["d"] * 1e3,
+        "H_mm": case["H"] * 1e3,
+        "Ri_mm": case.get("Ri", 65e-3) * 1e3,
+        "Rs_mm": case.get("Rs", 85e-3) * 1e3,
+        "Omega_rad_s": case.get("Omega", 0.16),
+        "h_mm": case.get("h", 0.0) * 1e3,
+        "nodes": rec.get("nodes"),
+        "converged": bool(rec.get("converged")),
+        "message": rec.get("message"),
         "steps_fine": rec.get("iterations"),
         "steps_coarse": [lv.get("iterations") for lv in levels],
         "coarse_converged": [lv.get("converged") for lv in levels],
@@ -103,7 +119,8 @@ def summarize(rec: dict, kind: str) -> dict:
         "krylov_solves": counts.get("krylov_solves"),
         "krylov_iterations": counts.get("krylov_iterations"),
         "linear_fallbacks": rec.get("linear_fallbacks"),
-        "wall_time_s": rec.get("wall_time_s"), "peak_rss_MiB": rec.get("peak_rss_MiB"),
+        "wall_time_s": rec.get("wall_time_s"),
+        "peak_rss_MiB": rec.get("peak_rss_MiB"),
         "R_c_mm": None if rec.get("R_c_m") is None else rec["R_c_m"] * 1e3,
         "W_mm": None if rec.get("W_m") is None else rec["W_m"] * 1e3,
         "omega_p": rec.get("omega_p"),
@@ -132,18 +149,31 @@ def main(argv=None) -> int:
     from granular_fluidity.analysis import sweep
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true",
-                    help="a few cells of each kind at h = 1 d (paper) and 1 d (random)")
-    ap.add_argument("--only", choices=["paper", "shallow", "deep", "random"], default=None,
-                    help="one group: the paper's cells (or only their shallow or deep ones), "
-                         "or the random family")
+    ap.add_argument(
+        "--quick",
+        action="store_true",
+        help="a few cells of each kind at h = 1 d (paper) and 1 d (random)",
+    )
+    ap.add_argument(
+        "--only",
+        choices=["paper", "shallow", "deep", "random"],
+        default=None,
+        help="one group: the paper's cells (or only their shallow or deep ones), "
+        "or the random family",
+    )
     ap.add_argument("--form", choices=FORMS, default=None, help="one form only")
-    ap.add_argument("--h-over-d", type=float, default=None,
-                    help="paper cells' element size in grain diameters "
-                         "(default 0.25; 1 with --quick)")
-    ap.add_argument("--random-h-over-d", type=float, default=None,
-                    help="random cells' element size in grain diameters "
-                         "(default 0.5; 1 with --quick)")
+    ap.add_argument(
+        "--h-over-d",
+        type=float,
+        default=None,
+        help="paper cells' element size in grain diameters (default 0.25; 1 with --quick)",
+    )
+    ap.add_argument(
+        "--random-h-over-d",
+        type=float,
+        default=None,
+        help="random cells' element size in grain diameters (default 0.5; 1 with --quick)",
+    )
     ap.add_argument("--n-random", type=int, default=None, help="random cells (default 40; 4 quick)")
     ap.add_argument("--seed", type=int, default=20261216)
     ap.add_argument("--workers", type=int, default=None)
@@ -167,11 +197,19 @@ def main(argv=None) -> int:
             # (R_s = 95 mm, H = 48 mm) and the deepest R_s = 65 mm cell, both forms
             # (d = 0.35 mm is left out: at h = 1 d its coarse level has 2 d elements,
             # coarser than the band, and takes minutes)
-            cells = [c for c in cells if (c["d"] == 1.2e-3 and c["H"] == 20e-3 and "Ri" not in c)
-                     or (c["d"] == 0.8e-3 and c["H"] == 35e-3)
-                     or (c.get("Ri") == 0.0
-                         and any(abs(c["Rs"] - Rs) < 1e-9 and abs(c["H"] - H) < 1e-9
-                                 for Rs, H in ((95e-3, 48e-3), (65e-3, 52e-3))))]
+            cells = [
+                c
+                for c in cells
+                if (c["d"] == 1.2e-3 and c["H"] == 20e-3 and "Ri" not in c)
+                or (c["d"] == 0.8e-3 and c["H"] == 35e-3)
+                or (
+                    c.get("Ri") == 0.0
+                    and any(
+                        abs(c["Rs"] - Rs) < 1e-9 and abs(c["H"] - H) < 1e-9
+                        for Rs, H in ((95e-3, 48e-3), (65e-3, 52e-3))
+                    )
+                )
+            ]
         groups["paper"] = cells
     if args.only in (None, "random"):
         groups["random"] = random_cells(n_random, args.seed, hr)
@@ -195,15 +233,20 @@ def main(argv=None) -> int:
     rows = []
     t0 = time.perf_counter()
     for kind, cases in groups.items():
+
         def progress(done, total, rec, kind=kind):
             row = summarize(rec, kind)
-            print(f"[{kind} {done:3d}/{total}] {row['form']:11s} d={row['d_mm']:.3g} mm "
-                  f"H={row['H_mm']:.3g} mm Ri={row['Ri_mm']:.3g} Rs={row['Rs_mm']:.3g} "
-                  f"Omega={row['Omega_rad_s']:.3g}: "
-                  f"{'ok ' if row['converged'] else 'FAILED'} steps {row['steps_coarse']} + "
-                  f"{row['steps_fine']} {row['continuation_fine']}, "
-                  f"LU {row['factorizations']}, Krylov {row['krylov_solves']}"
-                  f"/{row['krylov_iterations']}, {row['wall_time_s'] or 0:.1f} s", flush=True)
+            print(
+                f"[{kind} {done:3d}/{total}] {row['form']:11s} d={row['d_mm']:.3g} mm "
+                f"H={row['H_mm']:.3g} mm Ri={row['Ri_mm']:.3g} Rs={row['Rs_mm']:.3g} "
+                f"Omega={row['Omega_rad_s']:.3g}: "
+                f"{'ok ' if row['converged'] else 'FAILED'} steps {row['steps_coarse']} + "
+                f"{row['steps_fine']} {row['continuation_fine']}, "
+                f"LU {row['factorizations']}, Krylov {row['krylov_solves']}"
+                f"/{row['krylov_iterations']}, {row['wall_time_s'] or 0:.1f} s",
+                flush=True,
+            )
+
         recs = sweep(cases, case_dir / kind, workers=args.workers, progress=progress)
         rows += [summarize(r, kind) for r in recs]
     wall = time.perf_counter() - t0
@@ -211,31 +254,45 @@ def main(argv=None) -> int:
     def stats(sel):
         fine = sorted(r["steps_fine"] for r in sel if r["steps_fine"] is not None)
         per_level = [s for r in sel for s in [r["steps_fine"], *r["steps_coarse"]] if s is not None]
-        return {"cells": len(sel), "converged": sum(r["converged"] for r in sel),
-                "median_steps_fine": fine[len(fine) // 2] if fine else None,
-                "max_steps_any_level": max(per_level) if per_level else None,
-                "solve_time_s": sum(r["wall_time_s"] or 0.0 for r in sel)}
+        return {
+            "cells": len(sel),
+            "converged": sum(r["converged"] for r in sel),
+            "median_steps_fine": fine[len(fine) // 2] if fine else None,
+            "max_steps_any_level": max(per_level) if per_level else None,
+            "solve_time_s": sum(r["wall_time_s"] or 0.0 for r in sel),
+        }
 
-    summary = {"wall_time_s": wall, "h_over_d_paper": hp, "h_over_d_random": hr,
-               "seed": args.seed, "all": stats(rows)}
+    summary = {
+        "wall_time_s": wall,
+        "h_over_d_paper": hp,
+        "h_over_d_random": hr,
+        "seed": args.seed,
+        "all": stats(rows),
+    }
     for kind in groups:
         for form in FORMS:
-            summary[f"{kind}_{form}"] = stats([r for r in rows
-                                               if r["kind"] == kind and r["form"] == form])
+            summary[f"{kind}_{form}"] = stats(
+                [r for r in rows if r["kind"] == kind and r["form"] == form]
+            )
     import granular_fluidity
 
-    doc = {"benchmark": "robustness", "version": granular_fluidity.__version__,
-           "summary": summary, "cells": rows}
+    doc = {
+        "benchmark": "robustness",
+        "version": granular_fluidity.__version__,
+        "summary": summary,
+        "cells": rows,
+    }
     path = out / f"robustness_{tag}.json"
     path.write_text(json.dumps(doc, indent=1, allow_nan=False))
-    plot(rows, out / f"robustness_{tag}.png",
-         f"Newton steps per level, {len(rows)} cells ({tag})")
+    plot(rows, out / f"robustness_{tag}.png", f"Newton steps per level, {len(rows)} cells ({tag})")
     print(json.dumps(summary, indent=1))
     print(f"wrote {path} and {path.with_suffix('.png')}")
     failed = [r for r in rows if not r["converged"]]
     for r in failed:
-        print(f"NOT CONVERGED: {r['kind']} {r['form']} d={r['d_mm']:.3g} mm H={r['H_mm']:.3g} mm "
-              f"Ri={r['Ri_mm']:.3g} Rs={r['Rs_mm']:.3g}: {r['message']}")
+        print(
+            f"NOT CONVERGED: {r['kind']} {r['form']} d={r['d_mm']:.3g} mm H={r['H_mm']:.3g} mm "
+            f"Ri={r['Ri_mm']:.3g} Rs={r['Rs_mm']:.3g}: {r['message']}"
+        )
     return 1 if (args.check and failed) else 0
 
 

@@ -56,28 +56,36 @@ def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
     from granular_fluidity.linear import AMGSolver
 
     t_total, c_total = time.perf_counter(), time.process_time()
-    sol = solve_split_bottom(H, D, h=h, options=SolverOptions(linear_solver=solver,
-                                                              amg_reuse=amg_reuse))
+    sol = solve_split_bottom(
+        H, D, h=h, options=SolverOptions(linear_solver=solver, amg_reuse=amg_reuse)
+    )
     t_total, c_total = time.perf_counter() - t_total, time.process_time() - c_total
     # the Newton steps proper (a closing check on the simplified correction costs no
     # Jacobian or linear solve and is not counted as a step)
     fine = [r for r in sol.history if "time" in r and not r.get("simplified_correction")]
     fit = sol.fit_erf()
     counts = sol.result.linear_counts
-    row = {"h_over_d": h / D, "solver": solver, "amg_reuse": amg_reuse,
-           "nodes": int(sol.disc.N),
-           "unknowns": int(2 * sol.disc.N), "converged": sol.converged,
-           "newton_iterations": sol.iterations,
-           "coarse_iterations": [lv["iterations"] for lv in sol.result.levels],
-           "time_per_newton_step_s": float(np.mean([r["time"] for r in fine])),
-           "krylov_iterations_per_step": float(np.mean([sum(r["krylov_iterations"])
-                                                        for r in fine])),
-           "linear_fallbacks": sol.result.linear_fallbacks,
-           "wall_time_s": sol.wall_time, "call_time_s": t_total, "call_cpu_time_s": c_total,
-           "fine_newton_steps_timed": len(fine),
-           "linear_counts": counts.as_dict(),
-           "amg_full_setups": counts.amg_setups - counts.amg_reuses,
-           "R_c_m": fit.R_c, "W_m": fit.W}
+    row = {
+        "h_over_d": h / D,
+        "solver": solver,
+        "amg_reuse": amg_reuse,
+        "nodes": int(sol.disc.N),
+        "unknowns": int(2 * sol.disc.N),
+        "converged": sol.converged,
+        "newton_iterations": sol.iterations,
+        "coarse_iterations": [lv["iterations"] for lv in sol.result.levels],
+        "time_per_newton_step_s": float(np.mean([r["time"] for r in fine])),
+        "krylov_iterations_per_step": float(np.mean([sum(r["krylov_iterations"]) for r in fine])),
+        "linear_fallbacks": sol.result.linear_fallbacks,
+        "wall_time_s": sol.wall_time,
+        "call_time_s": t_total,
+        "call_cpu_time_s": c_total,
+        "fine_newton_steps_timed": len(fine),
+        "linear_counts": counts.as_dict(),
+        "amg_full_setups": counts.amg_setups - counts.amg_reuses,
+        "R_c_m": fit.R_c,
+        "W_m": fit.W,
+    }
     if solver == "amg":
         disc = sol.disc
         Juu = forms.jacobian(disc, sol.u, sol.s, blocks="uu")[0].tocsr()
@@ -89,10 +97,15 @@ def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
         t1 = time.perf_counter()
         x = lin.solve(b, tol=1e-8)
         t2, c2 = time.perf_counter(), time.process_time()
-        row.update({"omega_block_amg_setup_s": t1 - t0, "omega_block_cg_solve_s": t2 - t1,
-                    "omega_block_cg_iterations": lin.krylov_iterations[0],
-                    "omega_block_fallbacks": lin.fallbacks,
-                    "omega_block_max_diff_from_newton": float(np.max(np.abs(x - sol.u[free])))})
+        row.update(
+            {
+                "omega_block_amg_setup_s": t1 - t0,
+                "omega_block_cg_solve_s": t2 - t1,
+                "omega_block_cg_iterations": lin.krylov_iterations[0],
+                "omega_block_fallbacks": lin.fallbacks,
+                "omega_block_max_diff_from_newton": float(np.max(np.abs(x - sol.u[free]))),
+            }
+        )
         row["whole_over_omega_block_solve"] = sol.wall_time / (t2 - t0)
         # the same ratio in CPU time (single-threaded runs): less sensitive to other load
         row["omega_block_cpu_time_s"] = c2 - c0
@@ -103,8 +116,12 @@ def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
 
 def _child(hd: float, solver: str, reuse: str) -> dict:
     """One run in a fresh subprocess; its row."""
-    proc = subprocess.run([sys.executable, __file__, "--one", repr(hd), solver, reuse],
-                          capture_output=True, text=True, check=True)
+    proc = subprocess.run(
+        [sys.executable, __file__, "--one", repr(hd), solver, reuse],
+        capture_output=True,
+        text=True,
+        check=True,
+    )
     return json.loads(proc.stdout.strip().splitlines()[-1])
 
 
@@ -119,18 +136,26 @@ def reuse_study(sizes: list, repeat: int, out: Path) -> int:
                 row["repeat"] = k
                 rows.append(row)
                 c = row["linear_counts"]
-                print(f"h/d {hd:g}  {row['unknowns']:8d} unknowns  reuse {reuse:3s}  "
-                      f"steps {row['coarse_iterations']} + {row['newton_iterations']}  "
-                      f"krylov {c['krylov_iterations']:5d}  full setups "
-                      f"{row['amg_full_setups']:3d}  reuses {c['amg_reuses']:3d}  "
-                      f"solve {row['wall_time_s']:7.2f} s  per fine step "
-                      f"{row['time_per_newton_step_s']:6.3f} s  whole/omega "
-                      f"{row['whole_over_omega_block_solve']:6.1f}  "
-                      f"cpu {row['call_cpu_time_s']:7.2f} s  "
-                      f"cpu whole/omega {row['whole_over_omega_block_solve_cpu']:6.1f}",
-                      flush=True)
-    res = {"benchmark": "scaling_reuse", "d_m": D, "H_m": H, "form": "pnas2013",
-           "solver": "amg", "rows": rows}
+                print(
+                    f"h/d {hd:g}  {row['unknowns']:8d} unknowns  reuse {reuse:3s}  "
+                    f"steps {row['coarse_iterations']} + {row['newton_iterations']}  "
+                    f"krylov {c['krylov_iterations']:5d}  full setups "
+                    f"{row['amg_full_setups']:3d}  reuses {c['amg_reuses']:3d}  "
+                    f"solve {row['wall_time_s']:7.2f} s  per fine step "
+                    f"{row['time_per_newton_step_s']:6.3f} s  whole/omega "
+                    f"{row['whole_over_omega_block_solve']:6.1f}  "
+                    f"cpu {row['call_cpu_time_s']:7.2f} s  "
+                    f"cpu whole/omega {row['whole_over_omega_block_solve_cpu']:6.1f}",
+                    flush=True,
+                )
+    res = {
+        "benchmark": "scaling_reuse",
+        "d_m": D,
+        "H_m": H,
+        "form": "pnas2013",
+        "solver": "amg",
+        "rows": rows,
+    }
     (out / "scaling_reuse.json").write_text(json.dumps(res, indent=1))
     plot_reuse(rows, out)
     return 0
@@ -148,10 +173,16 @@ def plot_reuse(rows: list, out: Path) -> None:
         label = "reuse on" if reuse else "reuse off"
         face = "none" if reuse else None
         N = [r["unknowns"] for r in sel]
-        axes[0, 0].loglog(N, [r["call_cpu_time_s"] for r in sel], mk, mfc=face,
-                          label=f"{label}, whole solve (CPU)")
-        axes[0, 1].semilogx(N, [r["whole_over_omega_block_solve_cpu"] for r in sel], mk,
-                            mfc=face, label=label)
+        axes[0, 0].loglog(
+            N,
+            [r["call_cpu_time_s"] for r in sel],
+            mk,
+            mfc=face,
+            label=f"{label}, whole solve (CPU)",
+        )
+        axes[0, 1].semilogx(
+            N, [r["whole_over_omega_block_solve_cpu"] for r in sel], mk, mfc=face, label=label
+        )
     axes[0, 0].set_xlabel("unknowns")
     axes[0, 0].set_ylabel("CPU time (s)")
     axes[0, 0].legend(fontsize="small")
@@ -165,25 +196,52 @@ def plot_reuse(rows: list, out: Path) -> None:
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--max-unknowns", type=float, default=1.2e6,
-                    help="largest mesh to run, in unknowns (default 1.2e6)")
-    ap.add_argument("--direct-max-unknowns", type=float, default=3.5e5,
-                    help="largest mesh for the direct solver (default 3.5e5; its memory grows "
-                         "fastest)")
+    ap.add_argument(
+        "--max-unknowns",
+        type=float,
+        default=1.2e6,
+        help="largest mesh to run, in unknowns (default 1.2e6)",
+    )
+    ap.add_argument(
+        "--direct-max-unknowns",
+        type=float,
+        default=3.5e5,
+        help="largest mesh for the direct solver (default 3.5e5; its memory grows fastest)",
+    )
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
-    ap.add_argument("--amg-reuse", choices=("on", "off"), default="on",
-                    help="SolverOptions.amg_reuse of the runs (default on)")
-    ap.add_argument("--reuse-study", action="store_true",
-                    help="AMG path only, reuse off and on, on --sizes; writes scaling_reuse.json")
-    ap.add_argument("--sizes", type=float, nargs="+", default=[0.125, 0.0625],
-                    help="meshes of --reuse-study, as h/d (default 0.125 0.0625: 7.3e4 and "
-                         "2.9e5 unknowns; 0.03125 is 1.1e6)")
-    ap.add_argument("--repeat", type=int, default=2,
-                    help="runs per mesh and setting in --reuse-study (default 2)")
-    ap.add_argument("--replot-reuse", action="store_true",
-                    help="redraw scaling_reuse.png from scaling_reuse.json")
-    ap.add_argument("--one", nargs=3, metavar=("H_OVER_D", "SOLVER", "REUSE"),
-                    help=argparse.SUPPRESS)
+    ap.add_argument(
+        "--amg-reuse",
+        choices=("on", "off"),
+        default="on",
+        help="SolverOptions.amg_reuse of the runs (default on)",
+    )
+    ap.add_argument(
+        "--reuse-study",
+        action="store_true",
+        help="AMG path only, reuse off and on, on --sizes; writes scaling_reuse.json",
+    )
+    ap.add_argument(
+        "--sizes",
+        type=float,
+        nargs="+",
+        default=[0.125, 0.0625],
+        help="meshes of --reuse-study, as h/d (default 0.125 0.0625: 7.3e4 and "
+        "2.9e5 unknowns; 0.03125 is 1.1e6)",
+    )
+    ap.add_argument(
+        "--repeat",
+        type=int,
+        default=2,
+        help="runs per mesh and setting in --reuse-study (default 2)",
+    )
+    ap.add_argument(
+        "--replot-reuse",
+        action="store_true",
+        help="redraw scaling_reuse.png from scaling_reuse.json",
+    )
+    ap.add_argument(
+        "--one", nargs=3, metavar=("H_OVER_D", "SOLVER", "REUSE"), help=argparse.SUPPRESS
+    )
     args = ap.parse_args(argv)
     if args.one:  # child process: one run, its row as JSON on the last line
         print(json.dumps(run_one(float(args.one[0]) * D, args.one[1], args.one[2] == "on")))
@@ -202,7 +260,7 @@ def main(argv=None) -> int:
     rows = []
     k = 0
     while True:
-        hd = 0.5 / 2 ** k
+        hd = 0.5 / 2**k
         n_unknowns = 2 * (round(WIDTH / (hd * D)) + 1) * (round(H / (hd * D)) + 1)
         if n_unknowns > args.max_unknowns:
             break
@@ -217,13 +275,20 @@ def main(argv=None) -> int:
     for solver in ("direct", "amg"):
         sel = [r for r in rows if r["solver"] == solver and r["unknowns"] >= 1e4]
         if len({r["unknowns"] for r in sel}) >= 2:
-            fits[solver] = fit_power_law([r["unknowns"] for r in sel],
-                                         [r["time_per_newton_step_s"] for r in sel])[0]
+            fits[solver] = fit_power_law(
+                [r["unknowns"] for r in sel], [r["time_per_newton_step_s"] for r in sel]
+            )[0]
         else:
             fits[solver] = None
-    res = {"benchmark": "scaling", "d_m": D, "H_m": H, "form": "pnas2013",
-           "growth_exponent_time_per_step": fits,
-           "growth_exponent_fit_range": "unknowns >= 1e4", "rows": rows}
+    res = {
+        "benchmark": "scaling",
+        "d_m": D,
+        "H_m": H,
+        "form": "pnas2013",
+        "growth_exponent_time_per_step": fits,
+        "growth_exponent_fit_range": "unknowns >= 1e4",
+        "rows": rows,
+    }
     (out / "scaling.json").write_text(json.dumps(res, indent=1))
     fig, axes = figure_grid(1, 2, figsize=(10, 4))
     for solver, mk in (("direct", "o"), ("amg", "s")):
@@ -232,16 +297,24 @@ def main(argv=None) -> int:
             continue
         N = [r["unknowns"] for r in sel]
         p = fits[solver]
-        axes[0, 0].loglog(N, [r["time_per_newton_step_s"] for r in sel], mk + "-",
-                          label=f"{solver}, per Newton step" + (f" (p = {p:.2f})" if p else ""))
-        axes[0, 0].loglog(N, [r["wall_time_s"] for r in sel], mk + "--",
-                          label=f"{solver}, whole solve")
+        axes[0, 0].loglog(
+            N,
+            [r["time_per_newton_step_s"] for r in sel],
+            mk + "-",
+            label=f"{solver}, per Newton step" + (f" (p = {p:.2f})" if p else ""),
+        )
+        axes[0, 0].loglog(
+            N, [r["wall_time_s"] for r in sel], mk + "--", label=f"{solver}, whole solve"
+        )
         axes[0, 1].loglog(N, [r["peak_rss_MiB"] for r in sel], mk + "-", label=solver)
     amg = [r for r in rows if r["solver"] == "amg"]
     if amg:
-        axes[0, 0].loglog([r["unknowns"] for r in amg],
-                          [r["omega_block_amg_setup_s"] + r["omega_block_cg_solve_s"]
-                           for r in amg], "^:", label="one AMG-CG solve of the omega block")
+        axes[0, 0].loglog(
+            [r["unknowns"] for r in amg],
+            [r["omega_block_amg_setup_s"] + r["omega_block_cg_solve_s"] for r in amg],
+            "^:",
+            label="one AMG-CG solve of the omega block",
+        )
     axes[0, 0].set_xlabel("unknowns")
     axes[0, 0].set_ylabel("time (s)")
     axes[0, 0].legend(fontsize="small")

@@ -31,7 +31,8 @@ ROOT = DOCS.parent
 # a source checkout that is not installed still builds (autodoc, and the notebooks' kernels)
 sys.path.insert(0, str(ROOT))
 os.environ["PYTHONPATH"] = os.pathsep.join(
-    p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p
+)
 
 import granular_fluidity  # noqa: E402
 
@@ -64,20 +65,32 @@ nitpicky = True  # every cross-reference must resolve (the CI build also passes 
 _EXTERNAL = {
     "py:class": [
         # the standard library
-        "collections.abc.Callable", "collections.abc.Iterable", "collections.abc.Mapping",
-        "collections.abc.Sequence", "argparse.ArgumentParser", "os.PathLike", "pathlib.Path",
+        "collections.abc.Callable",
+        "collections.abc.Iterable",
+        "collections.abc.Mapping",
+        "collections.abc.Sequence",
+        "argparse.ArgumentParser",
+        "os.PathLike",
+        "pathlib.Path",
         # numpy, scipy and scikit-fem, under the module paths where they define these classes
-        "numpy.ndarray", "SuperLU",
-        "scipy.sparse._matrix.spmatrix", "scipy.sparse._csr.csr_matrix",
+        "numpy.ndarray",
+        "SuperLU",
+        "scipy.sparse._matrix.spmatrix",
+        "scipy.sparse._csr.csr_matrix",
         "scipy.optimize._optimize.OptimizeResult",
-        "skfem.assembly.basis.cell_basis.CellBasis", "skfem.mesh.mesh_tri_1.MeshTri1",
-        "skfem.mesh.mesh_quad_1.MeshQuad1", "skfem.mesh.MeshLine1",
+        "skfem.assembly.basis.cell_basis.CellBasis",
+        "skfem.mesh.mesh_tri_1.MeshTri1",
+        "skfem.mesh.mesh_quad_1.MeshQuad1",
+        "skfem.mesh.MeshLine1",
         # matplotlib
-        "matplotlib.figure.Figure", "matplotlib.figure.SubFigure",
+        "matplotlib.figure.Figure",
+        "matplotlib.figure.SubFigure",
         "matplotlib.axes._axes.Axes",
         # private helpers of this package that appear in type hints of public functions
-        "granular_fluidity.linear._Kept", "granular_fluidity.linear._Stats",
-        "granular_fluidity.linear.LinearSolver", "granular_fluidity.solver._System",
+        "granular_fluidity.linear._Kept",
+        "granular_fluidity.linear._Stats",
+        "granular_fluidity.linear.LinearSolver",
+        "granular_fluidity.solver._System",
     ],
 }
 nitpick_ignore = [(kind, name) for kind, names in _EXTERNAL.items() for name in names]
@@ -97,8 +110,8 @@ myst_heading_anchors = 3
 # always run: the stored notebooks carry no outputs (GF_DOCS_EXECUTE=off skips it while
 # writing prose; CI uses the default)
 nb_execution_mode = os.environ.get("GF_DOCS_EXECUTE", "force")
-nb_execution_timeout = 1800          # seconds per cell; the slowest quick cell takes ~40 s
-nb_execution_raise_on_error = True   # an error in a notebook fails the build
+nb_execution_timeout = 1800  # seconds per cell; the slowest quick cell takes ~40 s
+nb_execution_raise_on_error = True  # an error in a notebook fails the build
 nb_execution_show_tb = True
 nb_merge_streams = True
 nb_execution_allow_errors = False
@@ -185,8 +198,15 @@ def write_api_pages(out: Path = DOCS / "api") -> None:
         own = [n for n in names if _home(modname, n) == modname]
         reexported = [(n, _home(modname, n)) for n in names if n not in own]
         title = f"``{modname}``"
-        lines = [title, "=" * len(title), "", f".. automodule:: {modname}", "",
-                 f".. currentmodule:: {modname}", ""]
+        lines = [
+            title,
+            "=" * len(title),
+            "",
+            f".. automodule:: {modname}",
+            "",
+            f".. currentmodule:: {modname}",
+            "",
+        ]
         if own:
             lines += [".. autosummary::", "   :toctree: generated", "   :nosignatures:", ""]
             lines += [f"   {n}" for n in own] + [""]
@@ -197,26 +217,46 @@ def write_api_pages(out: Path = DOCS / "api") -> None:
         pages[modname] = "\n".join(lines)
 
     # the package itself: everything in granular_fluidity.__all__, with where it lives
-    top = ["The package namespace", "=====================", "",
-           ".. automodule:: granular_fluidity", "",
-           "``from granular_fluidity import ...`` gives these names "
-           "(``granular_fluidity.__all__``); each is documented in the module that defines it.",
-           "", ".. list-table::", "   :header-rows: 1", "   :widths: 30 70", "",
-           "   * - name", "     - summary"]
+    top = [
+        "The package namespace",
+        "=====================",
+        "",
+        ".. automodule:: granular_fluidity",
+        "",
+        "``from granular_fluidity import ...`` gives these names "
+        "(``granular_fluidity.__all__``); each is documented in the module that defines it.",
+        "",
+        ".. list-table::",
+        "   :header-rows: 1",
+        "   :widths: 30 70",
+        "",
+        "   * - name",
+        "     - summary",
+    ]
     for n in granular_fluidity.__all__:
         if n == "__version__":
-            top += ["   * - ``__version__``",
-                    f"     - the package version, ``\"{granular_fluidity.__version__}\"`` "
-                    "(set once, in ``granular_fluidity/__init__.py``)"]
+            top += [
+                "   * - ``__version__``",
+                f'     - the package version, ``"{granular_fluidity.__version__}"`` '
+                "(set once, in ``granular_fluidity/__init__.py``)",
+            ]
             continue
         home = _home("granular_fluidity", n)
         summary = _summary(getattr(granular_fluidity, n), home, n) or f"(in :mod:`{home}`)"
         top += [f"   * - :py:obj:`~{home}.{n}`", f"     - {summary}"]
-    index = ["API reference", "=============", "",
-             "Every public name: the package namespace first, then each module with the names "
-             "of its ``__all__``. Lengths, pressures and times are in SI units (m, Pa, s) "
-             "throughout the Python API; the command line takes millimetres.", "",
-             ".. toctree::", "   :maxdepth: 1", "", "   granular_fluidity"]
+    index = [
+        "API reference",
+        "=============",
+        "",
+        "Every public name: the package namespace first, then each module with the names "
+        "of its ``__all__``. Lengths, pressures and times are in SI units (m, Pa, s) "
+        "throughout the Python API; the command line takes millimetres.",
+        "",
+        ".. toctree::",
+        "   :maxdepth: 1",
+        "",
+        "   granular_fluidity",
+    ]
     index += [f"   {m}" for m in modules] + [""]
     files = {"index.rst": "\n".join(index), "granular_fluidity.rst": "\n".join(top) + "\n"}
     files.update({f"{m}.rst": text for m, text in pages.items()})
@@ -271,8 +311,9 @@ def _resolve_public_name(app, env, node, contnode):
             obj = env.get_domain("py").objects.get(full)
             if obj is None:
                 return None
-            return make_refnode(app.builder, node["refdoc"], obj.docname, obj.node_id,
-                                contnode, full)
+            return make_refnode(
+                app.builder, node["refdoc"], obj.docname, obj.node_id, contnode, full
+            )
     return None
 
 

@@ -11,8 +11,17 @@ from __future__ import annotations
 import math
 import numbers
 
-__all__ = ["InputError", "range_text", "check_real", "check_positive", "check_range",
-           "check_choice", "check_int", "check_bool", "check_instance"]
+__all__ = [
+    "InputError",
+    "range_text",
+    "check_real",
+    "check_positive",
+    "check_range",
+    "check_choice",
+    "check_int",
+    "check_bool",
+    "check_instance",
+]
 
 
 class InputError(ValueError):
@@ -21,8 +30,14 @@ class InputError(ValueError):
     catches it; its message names the parameter, the value received and the allowed range."""
 
 
-def range_text(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
-               hi_open: bool = False, unit: str = "") -> str:
+def range_text(
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    unit: str = "",
+) -> str:
     """The interval ``[lo, hi]`` as text, e.g. ``(0, 10)`` or ``(0, inf) kg/m^3``
     (None = unbounded, always an open end)."""
     left = "-inf" if lo is None else f"{lo:g}"
@@ -35,20 +50,30 @@ def range_text(lo: float | None = None, hi: float | None = None, *, lo_open: boo
 def check_real(name: str, value: object) -> float:
     """Return ``value`` as a finite float, or raise naming ``name``."""
     if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number, got {value!r} of type "
-                        f"{type(value).__name__}")
+        raise TypeError(
+            f"{name} must be a real number, got {value!r} of type {type(value).__name__}"
+        )
     v = float(value)
     if not math.isfinite(v):
         raise InputError(f"{name} must be finite, got {value!r}")
     return v
 
 
-def check_range(name: str, value: object, lo: float | None = None, hi: float | None = None, *,
-                lo_open: bool = False, hi_open: bool = False, unit: str = "") -> float:
+def check_range(
+    name: str,
+    value: object,
+    lo: float | None = None,
+    hi: float | None = None,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    unit: str = "",
+) -> float:
     """Return ``value`` as a float after checking ``lo <= value <= hi`` (open ends if asked)."""
     v = check_real(name, value)
-    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or \
-          (hi is not None and (v > hi or (hi_open and v == hi)))
+    bad = (lo is not None and (v < lo or (lo_open and v == lo))) or (
+        hi is not None and (v > hi or (hi_open and v == hi))
+    )
     if bad:
         text = range_text(lo, hi, lo_open=lo_open, hi_open=hi_open, unit=unit)
         raise InputError(f"{name} must be in {text}, got {v!r}")
@@ -73,8 +98,9 @@ def check_int(name: str, value: object, lo: int = 1, hi: int | None = None) -> i
 def check_choice(name: str, value: object, choices: tuple[str, ...]) -> str:
     """Return ``value`` after checking it is one of ``choices``."""
     if not isinstance(value, str) or value not in choices:
-        raise InputError(f"{name} must be one of {', '.join(repr(c) for c in choices)}, "
-                         f"got {value!r}")
+        raise InputError(
+            f"{name} must be one of {', '.join(repr(c) for c in choices)}, got {value!r}"
+        )
     return value
 
 
@@ -83,8 +109,9 @@ def check_bool(name: str, value: object) -> bool:
     import numpy as np
 
     if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be True or False, got {value!r} of type "
-                        f"{type(value).__name__}")
+        raise TypeError(
+            f"{name} must be True or False, got {value!r} of type {type(value).__name__}"
+        )
     return bool(value)
 
 

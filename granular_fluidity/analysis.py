@@ -61,8 +61,9 @@ __all__ = ["sweep", "case_id", "table_cases", "fit_power_law", "scaling_fit"]
 
 # a case is solve_split_bottom's keyword arguments, less the warm start (a Solution, which the
 # sweep itself passes between neighbouring cases: see ``warm_start``)
-_PARAMS = {k: p for k, p in inspect.signature(solve_split_bottom).parameters.items()
-           if k != "start"}
+_PARAMS = {
+    k: p for k, p in inspect.signature(solve_split_bottom).parameters.items() if k != "start"
+}
 #: Keys of a case dict: the keyword arguments of solve_split_bottom (but ``start``).
 CASE_KEYS: tuple[str, ...] = tuple(_PARAMS)
 _REQUIRED = tuple(k for k, p in _PARAMS.items() if p.default is inspect.Parameter.empty)
@@ -76,9 +77,17 @@ def _check_case_inputs(kw: dict) -> None:
     bound = inspect.signature(solve_split_bottom).bind(**kw)
     bound.apply_defaults()
     a = bound.arguments
-    cell, guards = split_bottom_args(a["H"], a["d"], Ri=a["Ri"], Rs=a["Rs"], Ro=a["Ro"],
-                                     Omega=a["Omega"], surcharge=a["surcharge"],
-                                     fluidity_floor=a["fluidity_floor"], grad_eps=a["grad_eps"])
+    cell, guards = split_bottom_args(
+        a["H"],
+        a["d"],
+        Ri=a["Ri"],
+        Rs=a["Rs"],
+        Ro=a["Ro"],
+        Omega=a["Omega"],
+        surcharge=a["surcharge"],
+        fluidity_floor=a["fluidity_floor"],
+        grad_eps=a["grad_eps"],
+    )
     check_cell_args(cell, a["d"], a["material"], a["form"], a["h"], guards, a["options"], GRAVITY)
 
 
@@ -109,12 +118,16 @@ def _jsonable_number(v, keep_int: bool = False):
 def _normalize(case: Mapping, where: str = "case") -> dict:
     """Validate a case and return its JSON form (see the module docstring)."""
     if not isinstance(case, Mapping):
-        raise TypeError(f"{where} must be a dict of solve_split_bottom keyword arguments, got "
-                        f"{type(case).__name__}")
+        raise TypeError(
+            f"{where} must be a dict of solve_split_bottom keyword arguments, got "
+            f"{type(case).__name__}"
+        )
     unknown = [k for k in case if k not in _PARAMS]
     if unknown:
-        raise TypeError(f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; a case takes "
-                        f"the keyword arguments of solve_split_bottom: {', '.join(CASE_KEYS)}")
+        raise TypeError(
+            f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; a case takes "
+            f"the keyword arguments of solve_split_bottom: {', '.join(CASE_KEYS)}"
+        )
     missing = [k for k in _REQUIRED if k not in case]
     if missing:
         raise TypeError(f"{where}: missing key(s) {', '.join(map(repr, missing))}")
@@ -126,9 +139,15 @@ def _normalize(case: Mapping, where: str = "case") -> dict:
     out = {}
     for k, v in kw.items():
         if k == "options":
-            v = None if v is None else {f: _jsonable_number(getattr(v, f), keep_int=True)
-                                        for f, dflt in _OPTION_DEFAULTS.items()
-                                        if getattr(v, f) != dflt}
+            v = (
+                None
+                if v is None
+                else {
+                    f: _jsonable_number(getattr(v, f), keep_int=True)
+                    for f, dflt in _OPTION_DEFAULTS.items()
+                    if getattr(v, f) != dflt
+                }
+            )
         elif k == "material":
             v = {f.name: _jsonable_number(getattr(v, f.name)) for f in dataclasses.fields(v)}
         else:
@@ -172,7 +191,7 @@ def _peak_memory_mib() -> float:
     import resource
 
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / 2.0 ** 20 if sys.platform == "darwin" else peak / 1024.0
+    return peak / 2.0**20 if sys.platform == "darwin" else peak / 1024.0
 
 
 def _solve_case(case: dict, cid: str) -> dict:
@@ -208,30 +227,47 @@ def _solve_from(case: dict, cid: str, prev: tuple | None = None) -> tuple:
         warnings.simplefilter("always")
         warnings.filterwarnings("ignore", category=DeprecationWarning)
         try:
-            sol = solve_split_bottom(**_as_objects(case),
-                                     start=None if prev is None else prev[1])
+            sol = solve_split_bottom(**_as_objects(case), start=None if prev is None else prev[1])
         except SolverError as err:
-            rec = {"converged": False, "message": str(err), "error": "SolverError",
-                   "iterations": len(err.history), "wall_time_s": time.perf_counter() - t0,
-                   "R_c_m": None, "W_m": None}
+            rec = {
+                "converged": False,
+                "message": str(err),
+                "error": "SolverError",
+                "iterations": len(err.history),
+                "wall_time_s": time.perf_counter() - t0,
+                "R_c_m": None,
+                "W_m": None,
+            }
         else:
             try:
                 rec = sol.to_dict()
             except Exception as err:  # the fit of Eq. 5 failed: keep the solve's outcome
-                rec = {"converged": sol.converged, "message": sol.message,
-                       "iterations": sol.iterations, "wall_time_s": sol.wall_time,
-                       "nodes": int(sol.disc.N), "residual_history": sol.residual_history,
-                       **sol.params, "R_c_m": None, "W_m": None,
-                       "fit_error": f"{type(err).__name__}: {err}"}
+                rec = {
+                    "converged": sol.converged,
+                    "message": sol.message,
+                    "iterations": sol.iterations,
+                    "wall_time_s": sol.wall_time,
+                    "nodes": int(sol.disc.N),
+                    "residual_history": sol.residual_history,
+                    **sol.params,
+                    "R_c_m": None,
+                    "W_m": None,
+                    "fit_error": f"{type(err).__name__}: {err}",
+                }
     seen = []
     for w in caught:
         text = f"{w.category.__name__}: {w.message}"
         if text not in seen:
             seen.append(text)
     rec.update({"peak_rss_MiB": _peak_memory_mib(), "peak_rss_is_per_case": per_case})
-    out = {"case_id": cid, **rec, "case": case, "warnings": seen[:20],
-           "start_from": None if prev is None else prev[0],
-           "granular_fluidity_version": granular_fluidity.__version__}
+    out = {
+        "case_id": cid,
+        **rec,
+        "case": case,
+        "warnings": seen[:20],
+        "start_from": None if prev is None else prev[0],
+        "granular_fluidity_version": granular_fluidity.__version__,
+    }
     return json.loads(json.dumps(to_jsonable(out), allow_nan=False)), sol
 
 
@@ -279,8 +315,10 @@ def _load(path: Path, cid: str) -> dict | None:
 def _sigterm_as_exit():
     """While sweeping, SIGTERM unwinds like Ctrl-C (workers are stopped, temp files removed).
     Only installed from the main thread and when nobody else handles SIGTERM."""
-    if (threading.current_thread() is not threading.main_thread()
-            or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL):
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
+    ):
         yield
         return
 
@@ -354,8 +392,12 @@ def _run_serial(jobs, finish):
 
 
 def _run_pool(jobs, finish, workers: int):
-    ex = cf.ProcessPoolExecutor(max_workers=workers, mp_context=_mp_context(),
-                                initializer=_watch_parent, initargs=(os.getpid(),))
+    ex = cf.ProcessPoolExecutor(
+        max_workers=workers,
+        mp_context=_mp_context(),
+        initializer=_watch_parent,
+        initargs=(os.getpid(),),
+    )
     try:
         futs = [ex.submit(fn, *args) for fn, args, _ in jobs]
         for fut in cf.as_completed(futs):
@@ -378,11 +420,14 @@ def _run_dask(client, jobs, finish):
     try:
         from distributed import as_completed
     except ImportError as err:  # pragma: no cover - depends on the optional extra
-        raise ImportError("sweep(client=...) needs dask.distributed; install the 'dask' extra "
-                          "(pip install 'granular-fluidity[dask]')") from err
+        raise ImportError(
+            "sweep(client=...) needs dask.distributed; install the 'dask' extra "
+            "(pip install 'granular-fluidity[dask]')"
+        ) from err
     tag = uuid.uuid4().hex[:8]
-    futs = [client.submit(fn, *args, key=f"granular-fluidity-{label}-{tag}")
-            for fn, args, label in jobs]
+    futs = [
+        client.submit(fn, *args, key=f"granular-fluidity-{label}-{tag}") for fn, args, label in jobs
+    ]
     try:
         for fut in as_completed(futs):
             _deliver(fut.result(), finish)
@@ -392,9 +437,16 @@ def _run_dask(client, jobs, finish):
 
 
 # ------------------------------------------------------------------------- sweep
-def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int | None = None,
-          client=None, progress: Callable[[int, int, dict], object] | None = None,
-          solve_kwargs: Mapping | None = None, warm_start: bool = False) -> list[dict]:
+def sweep(
+    cases: Sequence[Mapping],
+    out_dir: str | os.PathLike,
+    *,
+    workers: int | None = None,
+    client=None,
+    progress: Callable[[int, int, dict], object] | None = None,
+    solve_kwargs: Mapping | None = None,
+    warm_start: bool = False,
+) -> list[dict]:
     """Solve every case with :func:`~granular_fluidity.solve_split_bottom`, one JSON file each.
 
     Parameters
@@ -462,8 +514,10 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
     norm: dict[str, dict] = {}
     for i, case in enumerate(cases):
         if not isinstance(case, Mapping):
-            raise TypeError(f"cases[{i}] must be a dict of solve_split_bottom keyword arguments, "
-                            f"got {type(case).__name__}")
+            raise TypeError(
+                f"cases[{i}] must be a dict of solve_split_bottom keyword arguments, "
+                f"got {type(case).__name__}"
+            )
         nc = _normalize({**common, **case}, f"cases[{i}]")
         cid = _id_of(nc)
         ids.append(cid)
@@ -503,9 +557,12 @@ def sweep(cases: Sequence[Mapping], out_dir: str | os.PathLike, *, workers: int 
 
 
 # ------------------------------------------------------------------------- the table
-def table_cases(d_mm: Sequence[float] = (0.35, 0.8, 1.2, 2.2),
-                H_mm: Sequence[float] = (5, 10, 15, 20, 25, 30, 35), h_over_d: float = 0.5,
-                form: str = "pnas2013") -> list[dict]:
+def table_cases(
+    d_mm: Sequence[float] = (0.35, 0.8, 1.2, 2.2),
+    H_mm: Sequence[float] = (5, 10, 15, 20, 25, 30, 35),
+    h_over_d: float = 0.5,
+    form: str = "pnas2013",
+) -> list[dict]:
     """The shallow split-bottom table as :func:`sweep` cases (SI units): every
     ``(d, H)`` with ``H/d >= 5``, element size ``h = h_over_d * d``. The defaults give the
     25 cases of ``benchmarks/run_table.py``."""
@@ -513,8 +570,12 @@ def table_cases(d_mm: Sequence[float] = (0.35, 0.8, 1.2, 2.2),
     Hs = [check_positive("H_mm", v, unit="mm") for v in _seq("H_mm", H_mm)]
     h_over_d = check_positive("h_over_d", h_over_d)
     check_choice("form", form, FORMS)
-    return [{"H": H / 1000.0, "d": d / 1000.0, "h": h_over_d * d / 1000.0, "form": form}
-            for d in ds for H in Hs if H >= 5.0 * d * (1.0 - 1e-12)]
+    return [
+        {"H": H / 1000.0, "d": d / 1000.0, "h": h_over_d * d / 1000.0, "form": form}
+        for d in ds
+        for H in Hs
+        if H >= 5.0 * d * (1.0 - 1e-12)
+    ]
 
 
 def _seq(name: str, value) -> list:
@@ -572,5 +633,7 @@ def scaling_fit(records: Sequence[Mapping]) -> dict:
             continue
         groups.setdefault(d, []).append((H / d, W / d))
         pooled.append((H / d, W / d))
-    return {"per_d": {d: _fit_group(pts) for d, pts in sorted(groups.items())},
-            "all": _fit_group(pooled)}
+    return {
+        "per_d": {d: _fit_group(pts) for d, pts in sorted(groups.items())},
+        "all": _fit_group(pooled),
+    }

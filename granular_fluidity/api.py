@@ -15,9 +15,15 @@ from .rheology import FORMS
 from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
 
-__all__ = ["solve_cell", "solve_split_bottom", "split_bottom_args", "check_cell_args",
-           "ShallowLayerWarning", "MAX_NODES",
-           "neighbour_start"]
+__all__ = [
+    "solve_cell",
+    "solve_split_bottom",
+    "split_bottom_args",
+    "check_cell_args",
+    "ShallowLayerWarning",
+    "MAX_NODES",
+    "neighbour_start",
+]
 
 
 class ShallowLayerWarning(UserWarning):
@@ -40,9 +46,16 @@ def resolve_options(options: SolverOptions | None) -> SolverOptions:
     return SolverOptions() if options is None else check_instance("options", options, SolverOptions)
 
 
-def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
-                    h: float | None, guards: Guards | None, options: SolverOptions | None,
-                    G: float) -> tuple:
+def check_cell_args(
+    cell: AnnularCell,
+    d: float,
+    material: Material,
+    form: str,
+    h: float | None,
+    guards: Guards | None,
+    options: SolverOptions | None,
+    G: float,
+) -> tuple:
     """The single validation of :func:`solve_cell`'s arguments (also used by sweeps before
     anything is solved). Returns ``(d, h, guards, options, G)`` with defaults resolved."""
     check_instance("cell", cell, AnnularCell)
@@ -55,9 +68,11 @@ def check_cell_args(cell: AnnularCell, d: float, material: Material, form: str,
     options = resolve_options(options)
     nodes = axis_count(cell.breakpoints, h) * axis_count([0.0, cell.H], h)
     if nodes > MAX_NODES:
-        raise InputError(f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
-                         f"h = {h!r} m is too small for H = {cell.H!r} m, Ro - Ri = "
-                         f"{cell.Ro - cell.Ri!r} m (d = {d!r} m); use a larger h")
+        raise InputError(
+            f"the mesh would have {nodes:.3g} nodes, more than {MAX_NODES}: "
+            f"h = {h!r} m is too small for H = {cell.H!r} m, Ro - Ri = "
+            f"{cell.Ro - cell.Ri!r} m (d = {d!r} m); use a larger h"
+        )
     return d, h, guards, options, G
 
 
@@ -78,8 +93,10 @@ def neighbour_start(start: Solution, cell: AnnularCell):
     check_instance("start", start, Solution)
     old = start.cell
     if old is None or len(old.breakpoints) != len(cell.breakpoints):
-        raise InputError("start must be the Solution of an annular cell with the same walls "
-                         f"and splits ({len(cell.breakpoints)} breakpoints in r)")
+        raise InputError(
+            "start must be the Solution of an annular cell with the same walls "
+            f"and splits ({len(cell.breakpoints)} breakpoints in r)"
+        )
     if not start.converged:
         raise InputError("start must be a converged Solution (converged=False)")
     rb_new, rb_old = np.asarray(cell.breakpoints), np.asarray(old.breakpoints)
@@ -95,10 +112,18 @@ def neighbour_start(start: Solution, cell: AnnularCell):
     return start_at
 
 
-def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
-               form: str = "pnas2013", h: float | None = None, guards: Guards | None = None,
-               options: SolverOptions | None = None, G: float = GRAVITY,
-               start: Solution | None = None) -> Solution:
+def solve_cell(
+    cell: AnnularCell,
+    d: float,
+    *,
+    material: Material = GLASS_BEADS,
+    form: str = "pnas2013",
+    h: float | None = None,
+    guards: Guards | None = None,
+    options: SolverOptions | None = None,
+    G: float = GRAVITY,
+    start: Solution | None = None,
+) -> Solution:
     """Steady flow in an arbitrary :class:`~granular_fluidity.geometry.AnnularCell`.
 
     Parameters
@@ -136,30 +161,53 @@ def solve_cell(cell: AnnularCell, d: float, *, material: Material = GLASS_BEADS,
     """
     d, h, guards, options, G = check_cell_args(cell, d, material, form, h, guards, options, G)
     if cell.H < 5 * d * (1 - 1e-9):
-        warnings.warn(f"H/d = {cell.H / d:.3g} < 5: the layer is only a few grains deep, outside "
-                      "the range the paper considers", ShallowLayerWarning, stacklevel=3)
+        warnings.warn(
+            f"H/d = {cell.H / d:.3g} < 5: the layer is only a few grains deep, outside "
+            "the range the paper considers",
+            ShallowLayerWarning,
+            stacklevel=3,
+        )
 
     def build(hk: float):
         return discretize_annular(cell, material, d, h=hk, form=form, guards=guards, G=G)
 
     start_at = None if start is None else neighbour_start(start, cell)
-    disc, result = solve_sequenced(build, h, min(cell.H, cell.Ro - cell.Ri), options,
-                                   start=start_at)
-    params = {"d_m": d, "h_m": h, "form": form, "H_m": cell.H, "Ri_m": cell.Ri, "Ro_m": cell.Ro,
-              "Omega_rad_s": cell.Omega, "surcharge": guards.surcharge,
-              "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps,
-              "start_H_m": None if start is None or start.cell is None else start.cell.H}
+    disc, result = solve_sequenced(
+        build, h, min(cell.H, cell.Ro - cell.Ri), options, start=start_at
+    )
+    params = {
+        "d_m": d,
+        "h_m": h,
+        "form": form,
+        "H_m": cell.H,
+        "Ri_m": cell.Ri,
+        "Ro_m": cell.Ro,
+        "Omega_rad_s": cell.Omega,
+        "surcharge": guards.surcharge,
+        "fluidity_floor": guards.fluidity_floor,
+        "grad_eps": guards.grad_eps,
+        "start_H_m": None if start is None or start.cell is None else start.cell.H,
+    }
     return Solution(disc, result, cell=cell, params=params)
 
 
-def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e-3,
-                       Ro: float = 105e-3, Omega: float = 0.16, material: Material = GLASS_BEADS,
-                       form: str = "pnas2013", h: float | None = None,
-                       surcharge: float = Guards.surcharge,
-                       fluidity_floor: float = Guards.fluidity_floor,
-                       grad_eps: float = Guards.grad_eps,
-                       options: SolverOptions | None = None,
-                       start: Solution | None = None) -> Solution:
+def solve_split_bottom(
+    H: float,
+    d: float,
+    *,
+    Ri: float = 65e-3,
+    Rs: float = 85e-3,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    material: Material = GLASS_BEADS,
+    form: str = "pnas2013",
+    h: float | None = None,
+    surcharge: float = Guards.surcharge,
+    fluidity_floor: float = Guards.fluidity_floor,
+    grad_eps: float = Guards.grad_eps,
+    options: SolverOptions | None = None,
+    start: Solution | None = None,
+) -> Solution:
     """Steady flow in a split-bottom cell (Henann & Kamrin 2013, Figs. 1-3).
 
     The inner wall (``r = Ri``) and the floor ``r < Rs`` are fixed; the outer wall and the floor
@@ -196,19 +244,36 @@ def solve_split_bottom(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e
     Solution
         Fields, ``surface_profile()``, ``fit_erf()``, ``torque()``, ``summary()``, ``save()``.
     """
-    cell, guards = split_bottom_args(H, d, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega, surcharge=surcharge,
-                                     fluidity_floor=fluidity_floor, grad_eps=grad_eps)
-    sol = solve_cell(cell, d, material=material, form=form, h=h, guards=guards, options=options,
-                     start=start)
+    cell, guards = split_bottom_args(
+        H,
+        d,
+        Ri=Ri,
+        Rs=Rs,
+        Ro=Ro,
+        Omega=Omega,
+        surcharge=surcharge,
+        fluidity_floor=fluidity_floor,
+        grad_eps=grad_eps,
+    )
+    sol = solve_cell(
+        cell, d, material=material, form=form, h=h, guards=guards, options=options, start=start
+    )
     sol.params["Rs_m"] = Rs  # marks a split-bottom cell: its surface flow is fitted by Eq. 5
     return sol
 
 
-def split_bottom_args(H: float, d: float, *, Ri: float = 65e-3, Rs: float = 85e-3,
-                      Ro: float = 105e-3, Omega: float = 0.16,
-                      surcharge: float = Guards.surcharge,
-                      fluidity_floor: float = Guards.fluidity_floor,
-                      grad_eps: float = Guards.grad_eps) -> tuple[AnnularCell, Guards]:
+def split_bottom_args(
+    H: float,
+    d: float,
+    *,
+    Ri: float = 65e-3,
+    Rs: float = 85e-3,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    surcharge: float = Guards.surcharge,
+    fluidity_floor: float = Guards.fluidity_floor,
+    grad_eps: float = Guards.grad_eps,
+) -> tuple[AnnularCell, Guards]:
     """Validate the split-bottom arguments and build ``(cell, guards)`` (SI units)."""
     H = check_positive("H", H, unit="m")
     check_positive("d", d, unit="m")

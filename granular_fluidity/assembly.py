@@ -62,7 +62,7 @@ def _matmul_rows(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     out = np.empty((n, B.shape[1]))
     step = max(1, _MATMUL_SIZE // max(1, k * B.shape[1]))
     for start in range(0, n, step):
-        np.matmul(A[start:start + step], B, out=out[start:start + step])
+        np.matmul(A[start : start + step], B, out=out[start : start + step])
     return out
 
 
@@ -130,9 +130,11 @@ def _affine_tables(basis: Basis) -> tuple[np.ndarray, np.ndarray] | None:
         f = basis.basis[i][0]
         grad_ = np.einsum("lke,lq->keq", jinv, ref[1:, i])
         scale = max(float(np.max(np.abs(f.grad))), np.finfo(float).tiny)
-        if not (np.all(np.isfinite(grad_))
-                and np.max(np.abs(np.asarray(f) - ref[0, i])) <= 1e-12
-                and np.max(np.abs(grad_ - f.grad)) <= 1e-8 * scale):
+        if not (
+            np.all(np.isfinite(grad_))
+            and np.max(np.abs(np.asarray(f) - ref[0, i])) <= 1e-12
+            and np.max(np.abs(grad_ - f.grad)) <= 1e-8 * scale
+        ):
             return None
     return ref, jinv
 
@@ -195,8 +197,9 @@ class Assembly:
     def _build_pattern(self) -> None:
         """CSR pattern of one N x N block (nodes sharing an element) and ``slot``."""
         dofs, N, nel, nloc = self.dofs, self.N, self.nel, self.nloc
-        inc = sp.csr_matrix((np.ones(dofs.size), (dofs.ravel(), np.tile(np.arange(nel), nloc))),
-                            shape=(N, nel))
+        inc = sp.csr_matrix(
+            (np.ones(dofs.size), (dofs.ravel(), np.tile(np.arange(nel), nloc))), shape=(N, nel)
+        )
         adj = (inc @ inc.T).tocsr()
         adj.sort_indices()
         nnz = adj.nnz
@@ -238,9 +241,14 @@ class Assembly:
         M = self._products.get(keys)
         if M is None:
             nl2 = self.nloc * self.nloc
-            M = np.ascontiguousarray(np.concatenate(
-                [np.einsum("iq,jq->qij", self.ref[lb], self.ref[la]).reshape(self.nq, nl2)
-                 for la, lb in keys]))
+            M = np.ascontiguousarray(
+                np.concatenate(
+                    [
+                        np.einsum("iq,jq->qij", self.ref[lb], self.ref[la]).reshape(self.nq, nl2)
+                        for la, lb in keys
+                    ]
+                )
+            )
             self._products[keys] = M
         return M
 
@@ -261,8 +269,16 @@ class Assembly:
             return K.reshape(nel, nloc * nloc)
         # pull the coefficients back to the reference derivatives: one row block of X per pair
         # (la, lb) of reference derivatives, filled term by term
-        keys = tuple(sorted({(la, lb) for _, a, b in terms
-                             for _, la in self._pull_back(a) for _, lb in self._pull_back(b)}))
+        keys = tuple(
+            sorted(
+                {
+                    (la, lb)
+                    for _, a, b in terms
+                    for _, la in self._pull_back(a)
+                    for _, lb in self._pull_back(b)
+                }
+            )
+        )
         X = np.zeros((len(keys), nq, nel))
         for coef, a, b in terms:
             wdxT = (coef[part] * dx).T
@@ -286,7 +302,7 @@ class Assembly:
             part = slice(start, start + self.CHUNK)
             K = self.element_matrices(terms, part)
             # ufunc.at rather than bincount: no int64 copy of the slots
-            np.add.at(data, self.slot[start * nl2:start * nl2 + K.size], K.reshape(-1))
+            np.add.at(data, self.slot[start * nl2 : start * nl2 + K.size], K.reshape(-1))
         return data
 
     def matrix(self, terms: list) -> sp.csr_matrix:
@@ -321,6 +337,7 @@ class Assembly:
         """``sum_e sum_q (cv phi_i + cg . grad phi_i)`` for every node i, the quadrature
         weights ``dx`` already in ``cv`` (nelems, nqp) and ``cg`` (dim, nelems, nqp); either may
         be None. Affine meshes only (the transpose of :meth:`interpolate`)."""
+
         def local(part):
             loc = np.zeros((self.dx[part].shape[0], self.nloc))
             if cv is not None:
@@ -335,10 +352,12 @@ class Assembly:
                     if c is not None:
                         loc += _matmul_rows(c, self.ref[1 + l].T)
             return loc.T
+
         return self._load(local)
 
     def value_load(self, coef: np.ndarray, absolute: bool = False) -> np.ndarray:
         """``int coef phi_i`` (``int coef |phi_i|`` if ``absolute``) for every node i."""
+
         def local(part):
             wdx = coef[part] * self.dx[part]
             if self.affine:
@@ -349,11 +368,13 @@ class Assembly:
                 v = self._table(0, i)[part]
                 loc[i] = np.einsum("eq,eq->e", wdx, np.abs(v) if absolute else v)
             return loc
+
         return self._load(local)
 
     def abs_grad_load(self, vec: np.ndarray, outer: np.ndarray | None = None) -> np.ndarray:
         """``int outer |vec . grad phi_i|`` for every node i; ``vec`` (dim, nelems, nqp),
         ``outer`` (nelems, nqp) or None for 1."""
+
         def local(part):
             dx = self.dx[part]
             wdx = np.ascontiguousarray((dx if outer is None else outer[part] * dx).T)
@@ -372,8 +393,10 @@ class Assembly:
                     if c is not None:
                         factors.append((c, lambda i, l=l: self.ref[1 + l, i][:, None]))
             else:
-                factors = [(vec[k][part].T, lambda i, k=k: self._table(1 + k, i)[part].T)
-                           for k in range(self.dim)]
+                factors = [
+                    (vec[k][part].T, lambda i, k=k: self._table(1 + k, i)[part].T)
+                    for k in range(self.dim)
+                ]
             for i in range(self.nloc):
                 for n, (c, table) in enumerate(factors):
                     np.multiply(c, table(i), out=acc if n == 0 else tmp)
@@ -383,6 +406,7 @@ class Assembly:
                 acc *= wdx
                 loc[i] = acc.sum(axis=0)
             return loc
+
         return self._load(local)
 
     # -- the reduced coupled matrix ---------------------------------------------------------
@@ -400,8 +424,9 @@ class Assembly:
             return c
         free = np.asarray(free)
         N = self.N
-        if free.ndim != 1 or (free.size and (free[0] < 0 or free[-1] >= N
-                                             or np.any(np.diff(free) <= 0))):
+        if free.ndim != 1 or (
+            free.size and (free[0] < 0 or free[-1] >= N or np.any(np.diff(free) <= 0))
+        ):
             raise ValueError("free must be strictly increasing node indices in [0, N)")
         nu = free.size
         n = nu + N
@@ -444,7 +469,13 @@ class Assembly:
                 cind[m[keep]] = cols[keep]
                 m[~keep] = nnz  # the dummy slot
             maps[name] = _readonly(m)
-        pat = CoupledPattern(free=_readonly(free.copy()), indptr=_readonly(cptr),
-                              indices=_readonly(cind), maps=maps, nnz=nnz, n=n)
+        pat = CoupledPattern(
+            free=_readonly(free.copy()),
+            indptr=_readonly(cptr),
+            indices=_readonly(cind),
+            maps=maps,
+            nnz=nnz,
+            n=n,
+        )
         self._coupled = pat
         return pat

@@ -72,10 +72,21 @@ from .rheology import FORMS
 from .sensitivity import check_params, sensitivity
 from .solver import SolverOptions
 
-__all__ = ["SurfaceFlow", "ErfObservation", "TorqueObservation", "calibrate",
-           "CalibrationResult", "IdentifiabilityWarning", "load_surface_flows",
-           "CALIBRATION_PARAMETERS", "COND_BOUND", "CSV_COLUMNS", "calibration_report",
-           "plot_calibration", "calibrate_csv"]
+__all__ = [
+    "SurfaceFlow",
+    "ErfObservation",
+    "TorqueObservation",
+    "calibrate",
+    "CalibrationResult",
+    "IdentifiabilityWarning",
+    "load_surface_flows",
+    "CALIBRATION_PARAMETERS",
+    "COND_BOUND",
+    "CSV_COLUMNS",
+    "calibration_report",
+    "plot_calibration",
+    "calibrate_csv",
+]
 
 #: Material parameters :func:`calibrate` can fit.
 CALIBRATION_PARAMETERS: tuple[str, ...] = ("A", "mu_s", "b", "rho_s", "phi")
@@ -85,12 +96,27 @@ COND_BOUND: float = 1e6
 
 #: Default bounds of the fitted parameters (inside the ranges of :class:`Material`).
 DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
-    "A": (1e-3, 10.0), "mu_s": (1e-3, 5.0), "b": (1e-3, 100.0), "rho_s": (1.0, 1e5),
-    "phi": (1e-3, 1.0)}
+    "A": (1e-3, 10.0),
+    "mu_s": (1e-3, 5.0),
+    "b": (1e-3, 100.0),
+    "rho_s": (1.0, 1e5),
+    "phi": (1e-3, 1.0),
+}
 
 # keyword arguments of solve_split_bottom a cell may have
-_CELL_KEYS = ("H", "d", "Ri", "Rs", "Ro", "Omega", "form", "h", "surcharge", "fluidity_floor",
-              "grad_eps")
+_CELL_KEYS = (
+    "H",
+    "d",
+    "Ri",
+    "Rs",
+    "Ro",
+    "Omega",
+    "form",
+    "h",
+    "surcharge",
+    "fluidity_floor",
+    "grad_eps",
+)
 _CELL_DEFAULTS = {"Ri": 65e-3, "Rs": 85e-3, "Ro": 105e-3, "Omega": 0.16}
 
 
@@ -103,8 +129,9 @@ def _check_cell(cell: Mapping, where: str) -> dict:
         raise TypeError(f"{where}: cell must be a dict of solve_split_bottom keyword arguments")
     bad = [k for k in cell if k not in _CELL_KEYS]
     if bad:
-        raise InputError(f"{where}: unknown cell key(s) {', '.join(map(repr, bad))}; allowed: "
-                         f"{_CELL_KEYS}")
+        raise InputError(
+            f"{where}: unknown cell key(s) {', '.join(map(repr, bad))}; allowed: {_CELL_KEYS}"
+        )
     for k in ("H", "d"):
         if k not in cell:
             raise InputError(f"{where}: the cell needs {k!r} (m)")
@@ -116,8 +143,10 @@ def _check_cell(cell: Mapping, where: str) -> dict:
             out[k] = v
         elif v is not None:
             v = float(v)
-            if not (math.isfinite(v) and (v > 0 or (k == "Ri" and v == 0.0)
-                                          or (k == "grad_eps" and v == 0.0))):
+            if not (
+                math.isfinite(v)
+                and (v > 0 or (k == "Ri" and v == 0.0) or (k == "grad_eps" and v == 0.0))
+            ):
                 raise InputError(f"{where}: cell {k} must be a finite number > 0, got {v!r}")
             out[k] = v
     return out
@@ -291,8 +320,10 @@ class CalibrationResult(OptimizeResult):
         lines = [f"{'param':<8} {'value':>12} {'std err':>12} {'rel':>9}"]
         for k, v, e in zip(self.params, self.x, self.stderr):
             lines.append(f"{k:<8} {v:12.6g} {e:12.3g} {e / abs(v):9.2e}")
-        lines.append(f"cost {self.cost:.4g}, {self.solves} solves, {self.evaluations} "
-                     f"evaluations, {self.wall_time:.1f} s; {self.message}")
+        lines.append(
+            f"cost {self.cost:.4g}, {self.solves} solves, {self.evaluations} "
+            f"evaluations, {self.wall_time:.1f} s; {self.message}"
+        )
         return "\n".join(lines)
 
 
@@ -302,8 +333,9 @@ def _vector(name: str, value, params, default) -> np.ndarray:
     if isinstance(value, Mapping):
         bad = [k for k in value if k not in params]
         if bad:
-            raise InputError(f"{name}: key(s) {', '.join(map(repr, bad))} are not fitted "
-                             f"parameters {params}")
+            raise InputError(
+                f"{name}: key(s) {', '.join(map(repr, bad))} are not fitted parameters {params}"
+            )
         return np.array([value[p] if p in value else default(p) for p in params], dtype=float)
     v = np.atleast_1d(np.asarray(value, dtype=float))
     if v.shape != (len(params),):
@@ -329,8 +361,9 @@ class _Model:
         self.cells = list(cells.values())
         sig = [ob.sigma for ob in observations]
         self.weighted = sig[0] is not None
-        self.weights = [np.ones(ob.measured.size) if s is None else 1.0 / s
-                        for ob, s in zip(observations, sig)]
+        self.weights = [
+            np.ones(ob.measured.size) if s is None else 1.0 / s for ob, s in zip(observations, sig)
+        ]
         self.prev: dict = {}
         self.cache = None
         self.solves = 0
@@ -357,12 +390,16 @@ class _Model:
             kw = dict(cell)
             key = _cell_key(cell)
             start = self.prev.get(key) if self.warm_start else None
-            sol = solve_split_bottom(kw.pop("H"), kw.pop("d"), material=mat,
-                                     options=self.warm_options if start is not None
-                                     else self.options, start=start, **kw)
+            sol = solve_split_bottom(
+                kw.pop("H"),
+                kw.pop("d"),
+                material=mat,
+                options=self.warm_options if start is not None else self.options,
+                start=start,
+                **kw,
+            )
             self.solves += 1
-            self.newton += sol.iterations + sum(lv.get("iterations", 0)
-                                                for lv in sol.result.levels)
+            self.newton += sol.iterations + sum(lv.get("iterations", 0) for lv in sol.result.levels)
             self.prev[key] = sol
             sols.append(sol)
             outputs: list = []
@@ -392,8 +429,11 @@ class _Model:
         self.history.append({"x": x.tolist(), "cost": cost, "time": time.perf_counter() - t0})
         if self.verbose:
             shown = "  ".join(f"{p}={v:.8g}" for p, v in zip(self.params, x))
-            print(f"calibrate: evaluation {len(self.history):3d}  {shown}  cost {cost:.6e}  "
-                  f"({time.perf_counter() - t0:.1f} s)", flush=True)
+            print(
+                f"calibrate: evaluation {len(self.history):3d}  {shown}  cost {cost:.6e}  "
+                f"({time.perf_counter() - t0:.1f} s)",
+                flush=True,
+            )
         return r, J
 
 
@@ -401,14 +441,25 @@ def _direction_text(params, v) -> str:
     return " ".join(f"{c:+.3f} d{p}/{p}" for p, c in zip(params, v))
 
 
-def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
-              x0: Mapping | Sequence | None = None,
-              bounds: Mapping | tuple | None = None,
-              material: Material = GLASS_BEADS, options: SolverOptions | None = None,
-              warm_start: bool = True, x_scale=None, ftol: float = 1e-10,
-              xtol: float = 1e-10, gtol: float = 1e-10, max_nfev: int = 50,
-              cond_bound: float = COND_BOUND, rel_error_bound: float = 1.0,
-              verbose: bool = False, start: Sequence | None = None) -> CalibrationResult:
+def calibrate(
+    observations: Sequence,
+    params: Sequence[str] = ("A",),
+    *,
+    x0: Mapping | Sequence | None = None,
+    bounds: Mapping | tuple | None = None,
+    material: Material = GLASS_BEADS,
+    options: SolverOptions | None = None,
+    warm_start: bool = True,
+    x_scale=None,
+    ftol: float = 1e-10,
+    xtol: float = 1e-10,
+    gtol: float = 1e-10,
+    max_nfev: int = 50,
+    cond_bound: float = COND_BOUND,
+    rel_error_bound: float = 1.0,
+    verbose: bool = False,
+    start: Sequence | None = None,
+) -> CalibrationResult:
     """Fit material parameters to measured split-bottom flows (module docstring).
 
     Parameters
@@ -465,22 +516,29 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
         raise InputError("observations is empty")
     for k, ob in enumerate(observations):
         if not isinstance(ob, _OBS_TYPES):
-            raise TypeError(f"observations[{k}] must be a SurfaceFlow, ErfObservation or "
-                            f"TorqueObservation, got {type(ob).__name__}")
+            raise TypeError(
+                f"observations[{k}] must be a SurfaceFlow, ErfObservation or "
+                f"TorqueObservation, got {type(ob).__name__}"
+            )
     has = [ob.sigma is not None for ob in observations]
     if any(has) and not all(has):
-        raise InputError("give sigma for every observation or for none (observations "
-                         f"{[k for k, h in enumerate(has) if not h]} have none)")
+        raise InputError(
+            "give sigma for every observation or for none (observations "
+            f"{[k for k, h in enumerate(has) if not h]} have none)"
+        )
     if not any(has) and len({ob.kind for ob in observations}) > 1:
-        raise InputError("observations of different kinds (omega, lengths, torques) need sigma "
-                         "to be weighed against each other")
+        raise InputError(
+            "observations of different kinds (omega, lengths, torques) need sigma "
+            "to be weighed against each other"
+        )
     x0v = _vector("x0", x0, params, lambda p: getattr(material, p))
     if bounds is None or isinstance(bounds, Mapping):
         bd = {} if bounds is None else dict(bounds)
         bad = [k for k in bd if k not in params]
         if bad:
-            raise InputError(f"bounds: key(s) {', '.join(map(repr, bad))} are not fitted "
-                             f"parameters {params}")
+            raise InputError(
+                f"bounds: key(s) {', '.join(map(repr, bad))} are not fitted parameters {params}"
+            )
         lo = np.array([bd.get(p, DEFAULT_BOUNDS[p])[0] for p in params], dtype=float)
         hi = np.array([bd.get(p, DEFAULT_BOUNDS[p])[1] for p in params], dtype=float)
     else:
@@ -498,15 +556,26 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
     if start is not None:
         start = list(start)
         if len(start) != len(model.cells):
-            raise InputError(f"start: one Solution (or None) per cell, {len(model.cells)} "
-                             f"cells, got {len(start)}")
+            raise InputError(
+                f"start: one Solution (or None) per cell, {len(model.cells)} "
+                f"cells, got {len(start)}"
+            )
         for (cell, _), sol in zip(model.cells, start):
             if sol is not None:
                 model.prev[_cell_key(cell)] = sol
 
-    out = least_squares(lambda x: model.evaluate(x)[0], x0v,
-                        jac=lambda x: model.evaluate(x)[1], bounds=(lo, hi), x_scale=scale,
-                        method="trf", ftol=ftol, xtol=xtol, gtol=gtol, max_nfev=max_nfev)
+    out = least_squares(
+        lambda x: model.evaluate(x)[0],
+        x0v,
+        jac=lambda x: model.evaluate(x)[1],
+        bounds=(lo, hi),
+        x_scale=scale,
+        method="trf",
+        ftol=ftol,
+        xtol=xtol,
+        gtol=gtol,
+        max_nfev=max_nfev,
+    )
     r, J = model.evaluate(out.x)  # the final solutions (cached when out.x was evaluated last)
     m, n = r.size, len(params)
     JtJ = J.T @ J
@@ -537,28 +606,56 @@ def calibrate(observations: Sequence, params: Sequence[str] = ("A",), *,
     identifiable = True
     if n > 1 and cond > cond_bound:
         identifiable = False
-        warnings.warn(f"the parameters {params} are not identifiable from these data: the "
-                      f"condition number of the scaled J^T J is {cond:.3g} > {cond_bound:g}; "
-                      f"the weakest direction is {_direction_text(params, w)}",
-                      IdentifiabilityWarning, stacklevel=2)
+        warnings.warn(
+            f"the parameters {params} are not identifiable from these data: the "
+            f"condition number of the scaled J^T J is {cond:.3g} > {cond_bound:g}; "
+            f"the weakest direction is {_direction_text(params, w)}",
+            IdentifiabilityWarning,
+            stacklevel=2,
+        )
     rel_err = stderr / np.abs(out.x)
     weak = [p for p, e in zip(params, rel_err) if not (e <= rel_error_bound)]
     if weak:
         identifiable = False
-        warnings.warn(f"parameter(s) {weak} not determined by these data: relative standard "
-                      f"error {', '.join(f'{e:.3g}' for p, e in zip(params, rel_err) if p in weak)}"
-                      f" > {rel_error_bound:g}", IdentifiabilityWarning, stacklevel=2)
+        warnings.warn(
+            f"parameter(s) {weak} not determined by these data: relative standard "
+            f"error {', '.join(f'{e:.3g}' for p, e in zip(params, rel_err) if p in weak)}"
+            f" > {rel_error_bound:g}",
+            IdentifiabilityWarning,
+            stacklevel=2,
+        )
     return CalibrationResult(
-        params=params, x=out.x.copy(), fitted=dict(zip(params, map(float, out.x))),
-        stderr=stderr, cov=cov, corr=corr, sigma2=sigma2, residuals=list(model.per_obs),
-        model_values=list(model.per_obs_model), material=model.material_at(out.x),
-        fun=r, jac=J, cost=0.5 * float(r @ r), condition_number=cond, weakest_direction=w,
-        identifiable=identifiable, solves=model.solves, newton_iterations=model.newton,
-        linear_solves=model.linear_solves, evaluations=len(model.history),
-        nfev=int(out.nfev), njev=int(out.njev) if out.njev is not None else None,
-        wall_time=time.perf_counter() - t0, success=bool(out.success), status=int(out.status),
-        message=str(out.message), solutions=list(model.solutions), history=model.history,
-        optimality=float(out.optimality), active_mask=out.active_mask)
+        params=params,
+        x=out.x.copy(),
+        fitted=dict(zip(params, map(float, out.x))),
+        stderr=stderr,
+        cov=cov,
+        corr=corr,
+        sigma2=sigma2,
+        residuals=list(model.per_obs),
+        model_values=list(model.per_obs_model),
+        material=model.material_at(out.x),
+        fun=r,
+        jac=J,
+        cost=0.5 * float(r @ r),
+        condition_number=cond,
+        weakest_direction=w,
+        identifiable=identifiable,
+        solves=model.solves,
+        newton_iterations=model.newton,
+        linear_solves=model.linear_solves,
+        evaluations=len(model.history),
+        nfev=int(out.nfev),
+        njev=int(out.njev) if out.njev is not None else None,
+        wall_time=time.perf_counter() - t0,
+        success=bool(out.success),
+        status=int(out.status),
+        message=str(out.message),
+        solutions=list(model.solutions),
+        history=model.history,
+        optimality=float(out.optimality),
+        active_mask=out.active_mask,
+    )
 
 
 # ------------------------------------------------------------------ CSV
@@ -599,13 +696,17 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
     path = Path(path)
     try:
         with path.open(newline="", encoding="utf-8") as fh:
-            numbered = [(k + 1, line) for k, line in enumerate(fh)
-                        if line.strip() and not line.lstrip().startswith("#")]
+            numbered = [
+                (k + 1, line)
+                for k, line in enumerate(fh)
+                if line.strip() and not line.lstrip().startswith("#")
+            ]
     except OSError as err:
         raise InputError(f"{path}: cannot read the file: {err.strerror or err}") from None
     except UnicodeDecodeError as err:
-        raise InputError(f"{path}: not a text (UTF-8) CSV file: {err.reason} at byte "
-                         f"{err.start}") from None
+        raise InputError(
+            f"{path}: not a text (UTF-8) CSV file: {err.reason} at byte {err.start}"
+        ) from None
     if not numbered:
         raise InputError(f"{path}: no header line")
     reader = csv.reader([line for _, line in numbered])
@@ -614,8 +715,10 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
     where = f"{path}, line {numbered[0][0]}"
     unknown = [h for h in header if h not in CSV_COLUMNS]
     if unknown:
-        raise InputError(f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; the "
-                         f"columns are {list(CSV_COLUMNS)}")
+        raise InputError(
+            f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; the "
+            f"columns are {list(CSV_COLUMNS)}"
+        )
     dup = sorted({h for h in header if header.count(h) > 1})
     if dup:
         raise InputError(f"{where}: duplicate column(s) {dup}")
@@ -627,8 +730,9 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
     groups: dict = {}
     for (lineno, _), row in zip(numbered[1:], rows[1:]):
         if len(row) != len(header):
-            raise InputError(f"{path}, line {lineno}: {len(row)} values, the header has "
-                             f"{len(header)} columns")
+            raise InputError(
+                f"{path}, line {lineno}: {len(row)} values, the header has {len(header)} columns"
+            )
         vals: dict[str, Any] = {}  # the form's name or numbers
         for name, text in zip(header, row):
             text = text.strip()
@@ -658,11 +762,14 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
         Ri = vals.get("Ri", _CELL_DEFAULTS["Ri"])
         Ro = vals.get("Ro", _CELL_DEFAULTS["Ro"])
         if not (Ri <= vals["r"] <= Ro):
-            raise InputError(f"{path}, line {lineno}, column 'r': r = {vals['r']!r} m is "
-                             f"outside the cell [Ri, Ro] = [{Ri!r}, {Ro!r}] m")
+            raise InputError(
+                f"{path}, line {lineno}, column 'r': r = {vals['r']!r} m is "
+                f"outside the cell [Ri, Ro] = [{Ri!r}, {Ro!r}] m"
+            )
         cell = {k: v for k, v in vals.items() if k not in ("r", "omega", "sigma")}
-        g = groups.setdefault(_cell_key(cell), {"cell": cell, "r": [], "omega": [],
-                                                "sigma": [], "lines": []})
+        g = groups.setdefault(
+            _cell_key(cell), {"cell": cell, "r": [], "omega": [], "sigma": [], "lines": []}
+        )
         g["r"].append(vals["r"])
         g["omega"].append(vals["omega"])
         g["sigma"].append(vals.get("sigma"))
@@ -672,19 +779,32 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
         sig = g["sigma"]
         if any(s is None for s in sig) and not all(s is None for s in sig):
             k = next(i for i, s in enumerate(sig) if s is None)
-            raise InputError(f"{path}, line {g['lines'][k]}, column 'sigma': missing value "
-                             "(sigma must be given on all rows of a cell or on none)")
-        out.append(SurfaceFlow(cell=g["cell"], r=np.array(g["r"]), omega=np.array(g["omega"]),
-                               sigma=None if sig[0] is None else np.array(sig)))
+            raise InputError(
+                f"{path}, line {g['lines'][k]}, column 'sigma': missing value "
+                "(sigma must be given on all rows of a cell or on none)"
+            )
+        out.append(
+            SurfaceFlow(
+                cell=g["cell"],
+                r=np.array(g["r"]),
+                omega=np.array(g["omega"]),
+                sigma=None if sig[0] is None else np.array(sig),
+            )
+        )
     return out
 
 
 # ------------------------------------------------------------------ report and plot
 def _obs_record(ob, res, model_values) -> dict:
-    rec = {"kind": type(ob).__name__, "cell": dict(ob.cell), "labels": ob.labels(),
-           "measured": ob.measured, "model": model_values,
-           "sigma": None if ob.sigma is None else np.asarray(ob.sigma, dtype=float),
-           "residual": res}
+    rec = {
+        "kind": type(ob).__name__,
+        "cell": dict(ob.cell),
+        "labels": ob.labels(),
+        "measured": ob.measured,
+        "model": model_values,
+        "sigma": None if ob.sigma is None else np.asarray(ob.sigma, dtype=float),
+        "residual": res,
+    }
     if isinstance(ob, SurfaceFlow):
         rec["r_m"] = ob.r
     return rec
@@ -718,8 +838,9 @@ def calibration_report(fit: CalibrationResult, observations: Sequence) -> dict:
     """
     observations = list(observations)
     if len(observations) != len(fit.residuals):
-        raise InputError(f"observations: {len(observations)} given, the fit was made with "
-                         f"{len(fit.residuals)}")
+        raise InputError(
+            f"observations: {len(observations)} given, the fit was made with {len(fit.residuals)}"
+        )
     from dataclasses import asdict
 
     p = list(fit.params)
@@ -733,14 +854,20 @@ def calibration_report(fit: CalibrationResult, observations: Sequence) -> dict:
         "condition_number": fit.condition_number,
         "weakest_direction": dict(zip(p, map(float, fit.weakest_direction))),
         "identifiable": fit.identifiable,
-        "cost": fit.cost, "sigma2": fit.sigma2,
+        "cost": fit.cost,
+        "sigma2": fit.sigma2,
         "weighted": observations[0].sigma is not None,
-        "solves": fit.solves, "newton_iterations": fit.newton_iterations,
-        "linear_solves": fit.linear_solves, "evaluations": fit.evaluations,
-        "wall_time_s": fit.wall_time, "success": fit.success, "message": fit.message,
+        "solves": fit.solves,
+        "newton_iterations": fit.newton_iterations,
+        "linear_solves": fit.linear_solves,
+        "evaluations": fit.evaluations,
+        "wall_time_s": fit.wall_time,
+        "success": fit.success,
+        "message": fit.message,
         "material": asdict(fit.material),
-        "observations": [_obs_record(ob, r, m) for ob, r, m in
-                         zip(observations, fit.residuals, fit.model_values)],
+        "observations": [
+            _obs_record(ob, r, m) for ob, r, m in zip(observations, fit.residuals, fit.model_values)
+        ],
         "history": fit.history,
     }
 
@@ -775,16 +902,18 @@ def plot_calibration(fit: CalibrationResult, observations: Sequence, *, title: s
 
     observations = list(observations)
     if len(observations) != len(fit.residuals):
-        raise InputError(f"observations: {len(observations)} given, the fit was made with "
-                         f"{len(fit.residuals)}")
+        raise InputError(
+            f"observations: {len(observations)} given, the fit was made with {len(fit.residuals)}"
+        )
     flows = [(k, ob) for k, ob in enumerate(observations) if isinstance(ob, SurfaceFlow)]
     if not flows:
         raise InputError("plot_calibration draws surface flows: the observations have none")
     # the final solutions are in the order of each cell's first appearance
     keys = list(dict.fromkeys(_cell_key(ob.cell) for ob in observations))
     sol_of = dict(zip(keys, fit.solutions))
-    fig, axes = figure_grid(2, 1, figsize=(7.0, 6.5), sharex=True,
-                            gridspec_kw={"height_ratios": [3, 1.3]})
+    fig, axes = figure_grid(
+        2, 1, figsize=(7.0, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]}
+    )
     top, bottom = axes[0, 0], axes[1, 0]
     for n, (k, ob) in enumerate(flows):
         color = f"C{n % 10}"
@@ -798,15 +927,26 @@ def plot_calibration(fit: CalibrationResult, observations: Sequence, *, title: s
             top.plot(ob.r * 1e3, ob.omega, "o", ms=3.5, color=color, label=label)
             bottom.plot(ob.r * 1e3, diff, "o", ms=3.5, color=color)
         else:
-            top.errorbar(ob.r * 1e3, ob.omega, yerr=ob.sigma, fmt="o", ms=3.5, color=color,
-                         capsize=2, lw=0.8, label=label)
-            bottom.errorbar(ob.r * 1e3, diff, yerr=ob.sigma, fmt="o", ms=3.5, color=color,
-                            capsize=2, lw=0.8)
+            top.errorbar(
+                ob.r * 1e3,
+                ob.omega,
+                yerr=ob.sigma,
+                fmt="o",
+                ms=3.5,
+                color=color,
+                capsize=2,
+                lw=0.8,
+                label=label,
+            )
+            bottom.errorbar(
+                ob.r * 1e3, diff, yerr=ob.sigma, fmt="o", ms=3.5, color=color, capsize=2, lw=0.8
+            )
     top.plot([], [], "-", color="0.3", label="fitted model")
     bottom.axhline(0.0, color="0.3", lw=0.8)
     if title is None:
-        title = "fit: " + ", ".join(f"{p} = {v:.4g} ± {e:.2g}"
-                                    for p, v, e in zip(fit.params, fit.x, fit.stderr))
+        title = "fit: " + ", ".join(
+            f"{p} = {v:.4g} ± {e:.2g}" for p, v, e in zip(fit.params, fit.x, fit.stderr)
+        )
     top.set_title(title, loc="left", fontsize=10)
     top.set_ylabel(r"surface flow $\omega(r, H)$")
     top.legend(fontsize=8, loc="upper left")
@@ -815,11 +955,18 @@ def plot_calibration(fit: CalibrationResult, observations: Sequence, *, title: s
     return fig
 
 
-def calibrate_csv(path: str | Path, params: Sequence[str] = ("A",), *,
-                  material: Material = GLASS_BEADS, options: SolverOptions | None = None,
-                  h_over_d: float | None = None, form: str | None = None,
-                  max_nfev: int = 50, out_dir: str | Path | None = None,
-                  verbose: bool = True) -> tuple[CalibrationResult, list, list[Path]]:
+def calibrate_csv(
+    path: str | Path,
+    params: Sequence[str] = ("A",),
+    *,
+    material: Material = GLASS_BEADS,
+    options: SolverOptions | None = None,
+    h_over_d: float | None = None,
+    form: str | None = None,
+    max_nfev: int = 50,
+    out_dir: str | Path | None = None,
+    verbose: bool = True,
+) -> tuple[CalibrationResult, list, list[Path]]:
     """Load surface flows from a CSV file, fit ``params`` and write the results (the work
     of ``granular-fluidity calibrate``).
 
@@ -866,8 +1013,9 @@ def calibrate_csv(path: str | Path, params: Sequence[str] = ("A",), *,
         if form is not None and "form" not in cell:
             cell["form"] = form
         fixed.append(SurfaceFlow(cell=cell, r=ob.r, omega=ob.omega, sigma=ob.sigma))
-    fit = calibrate(fixed, params, material=material, options=options, max_nfev=max_nfev,
-                    verbose=verbose)
+    fit = calibrate(
+        fixed, params, material=material, options=options, max_nfev=max_nfev, verbose=verbose
+    )
     written: list[Path] = []
     if out_dir is not None:
         import json
@@ -879,10 +1027,17 @@ def calibrate_csv(path: str | Path, params: Sequence[str] = ("A",), *,
         stem = f"calibration_{path.stem}"
         report = calibration_report(fit, fixed)
         report["data_file"] = str(path)
-        (out / f"{stem}.json").write_text(json.dumps(to_jsonable(report), indent=2,
-                                                     allow_nan=False))
-        fig = plot_calibration(fit, fixed, title=f"{path.name}: " + ", ".join(
-            f"{p} = {v:.4g} ± {e:.2g}" for p, v, e in zip(fit.params, fit.x, fit.stderr)))
+        (out / f"{stem}.json").write_text(
+            json.dumps(to_jsonable(report), indent=2, allow_nan=False)
+        )
+        fig = plot_calibration(
+            fit,
+            fixed,
+            title=f"{path.name}: "
+            + ", ".join(
+                f"{p} = {v:.4g} ± {e:.2g}" for p, v, e in zip(fit.params, fit.x, fit.stderr)
+            ),
+        )
         fig.savefig(out / f"{stem}.png", dpi=130, bbox_inches="tight")
         written = [out / f"{stem}.json", out / f"{stem}.png"]
     return fit, fixed, written

@@ -127,8 +127,11 @@ def _table(data: dict, section: str, required: bool = False) -> dict:
 def _unknown(section: str, table: dict, allowed) -> None:
     for key in table:
         if key not in allowed:
-            raise _err(section, key, f"unknown key; the keys of [{section}] are "
-                                     f"{', '.join(sorted(allowed))}")
+            raise _err(
+                section,
+                key,
+                f"unknown key; the keys of [{section}] are {', '.join(sorted(allowed))}",
+            )
 
 
 def _number(section: str, key: str, value) -> float:
@@ -144,13 +147,17 @@ def _condition(tag: str, value):
     if isinstance(value, str):
         return value
     if isinstance(value, dict) and len(value) == 1:
-        (kind, rate), = value.items()
+        ((kind, rate),) = value.items()
         if kind in ("rough", "plate"):
             return (kind, _number("boundaries", tag, rate))
     if isinstance(value, list) and len(value) == 2 and value[0] in ("rough", "plate"):
         return (value[0], _number("boundaries", tag, value[1]))
-    raise _err("boundaries", tag, "a condition is \"smooth\", \"free_surface\", {rough = rate} "
-                                  f"or {{plate = rate}}, got {value!r}")
+    raise _err(
+        "boundaries",
+        tag,
+        'a condition is "smooth", "free_surface", {rough = rate} '
+        f"or {{plate = rate}}, got {value!r}",
+    )
 
 
 def _checked(section: str, key: str | None, fn, *args, **kwargs):
@@ -169,8 +176,12 @@ def _mesh(data: dict, base: Path, boundaries: dict, d: float | None):
     mesh = _table(data, "mesh", required=True)
     has_shape, has_file = "shape" in mesh, "file" in mesh
     if has_shape == has_file:
-        raise _err("mesh", None, "give either shape = \"<name>\" (one of "
-                                 f"{', '.join(shapes_mod.SHAPES)}) or file = \"<path>\"")
+        raise _err(
+            "mesh",
+            None,
+            'give either shape = "<name>" (one of '
+            f'{", ".join(shapes_mod.SHAPES)}) or file = "<path>"',
+        )
     conds = {tag: _condition(tag, v) for tag, v in boundaries.items()}
     if has_file:
         _unknown("mesh", mesh, _FILE_KEYS)
@@ -182,35 +193,45 @@ def _mesh(data: dict, base: Path, boundaries: dict, d: float | None):
             raise _err("mesh", "file", f"no such file: {str(path)!r}")
         kind = mesh.get("kind", "axisymmetric")
         if kind not in KINDS:
-            raise _err("mesh", "kind", f"must be one of {', '.join(map(repr, KINDS))}, got "
-                                       f"{kind!r}")
+            raise _err(
+                "mesh", "kind", f"must be one of {', '.join(map(repr, KINDS))}, got {kind!r}"
+            )
         rate = _number("mesh", "rate", mesh.get("rate", 1.0))
         if not conds:
-            raise _err("boundaries", None, "a mesh file needs a condition for each of its "
-                                           "tags")
+            raise _err("boundaries", None, "a mesh file needs a condition for each of its tags")
         try:
             import meshio
 
             m = meshio.read(str(path))
         except (Exception, SystemExit) as err:  # meshio exits on a file no reader takes
-            raise _err("mesh", "file", f"cannot read {str(path)!r}: "
-                                       f"{err if str(err) else type(err).__name__}") from None
+            raise _err(
+                "mesh",
+                "file",
+                f"cannot read {str(path)!r}: {err if str(err) else type(err).__name__}",
+            ) from None
         try:
             return MeshCell.from_meshio(m, conds, kind=kind, rate=rate), None
         except (InputError, TypeError) as err:  # a tag or condition, or the mesh itself
             about_tags = "condition" in str(err) or "tag" in str(err)
-            raise (_err("boundaries", None, str(err)) if about_tags
-                   else _err("mesh", "file", str(err))) from None
+            raise (
+                _err("boundaries", None, str(err)) if about_tags else _err("mesh", "file", str(err))
+            ) from None
     name = mesh["shape"]
     if name not in shapes_mod.SHAPES:
-        raise _err("mesh", "shape", f"must be one of {', '.join(map(repr, shapes_mod.SHAPES))}"
-                                    f", got {name!r}")
+        raise _err(
+            "mesh",
+            "shape",
+            f"must be one of {', '.join(map(repr, shapes_mod.SHAPES))}, got {name!r}",
+        )
     fn = shapes_mod.SHAPES[name]
     params = inspect.signature(fn).parameters
     kwargs = {k: v for k, v in mesh.items() if k != "shape"}
     _unknown("mesh", kwargs, [p for p in params if p != "d"])
-    missing = [p for p, spec in params.items() if spec.default is inspect.Parameter.empty
-               and p not in kwargs]
+    missing = [
+        p
+        for p, spec in params.items()
+        if spec.default is inspect.Parameter.empty and p not in kwargs
+    ]
     if missing:
         raise _err("mesh", missing[0], f"shape {name!r} needs {', '.join(missing)}")
     if d is not None:
@@ -223,11 +244,15 @@ def _mesh(data: dict, base: Path, boundaries: dict, d: float | None):
     if conds:
         for tag in conds:
             if tag not in cell.conditions:
-                raise _err("boundaries", tag, f"shape {name!r} has no tag {tag!r}; its tags are "
-                                              f"{', '.join(cell.conditions)}")
+                raise _err(
+                    "boundaries",
+                    tag,
+                    f"shape {name!r} has no tag {tag!r}; its tags are {', '.join(cell.conditions)}",
+                )
         merged = {**cell.conditions, **conds}
-        cell = _checked("boundaries", None, MeshCell, cell.mesh, merged, kind=cell.kind,
-                        rate=cell.rate)
+        cell = _checked(
+            "boundaries", None, MeshCell, cell.mesh, merged, kind=cell.kind, rate=cell.rate
+        )
     return cell, name
 
 
@@ -266,8 +291,11 @@ def load_case(path: str | Path) -> Case:
         raise InputError(f"the case file {str(path)!r} is not valid TOML: {err}") from None
     for sec in data:
         if sec not in SECTIONS:
-            raise _err(sec, None, f"unknown section; the sections are "
-                                  f"{', '.join(f'[{s}]' for s in SECTIONS)}")
+            raise _err(
+                sec,
+                None,
+                f"unknown section; the sections are {', '.join(f'[{s}]' for s in SECTIONS)}",
+            )
     base = path.resolve().parent
     # material first: the grain size sets the shape's default element size
     mat = dict(_table(data, "material"))
@@ -285,23 +313,27 @@ def load_case(path: str | Path) -> Case:
     _unknown("solve", solve, _SOLVE_KEYS)
     form = solve.get("form", "pnas2013")
     if form not in FORMS:
-        raise _err("solve", "form", f"must be one of {', '.join(map(repr, FORMS))}, got "
-                                    f"{form!r}")
+        raise _err("solve", "form", f"must be one of {', '.join(map(repr, FORMS))}, got {form!r}")
     element = solve.get("element")
     from .mesh_cell import ELEMENTS
 
     allowed = ELEMENTS[type(cell.mesh)]
     if element is not None and element not in allowed:
-        raise _err("solve", "element", f"must be one of {', '.join(map(repr, allowed))} on "
-                                       f"this {type(cell.mesh).__name__} mesh, got {element!r}")
+        raise _err(
+            "solve",
+            "element",
+            f"must be one of {', '.join(map(repr, allowed))} on "
+            f"this {type(cell.mesh).__name__} mesh, got {element!r}",
+        )
     refine = solve.get("refine", 0)
     if isinstance(refine, bool) or not isinstance(refine, int) or not 0 <= refine <= 8:
         raise _err("solve", "refine", f"must be an integer in [0, 8], got {refine!r}")
     G = _number("solve", "G", solve.get("G", GRAVITY))
     if G <= 0:
         raise _err("solve", "G", f"must be in (0, inf) m/s^2, got {G!r}")
-    options = _dataclass_from("solve.options", _table(solve, "options"), SolverOptions,
-                              skip=_FIXED_OPTIONS)
+    options = _dataclass_from(
+        "solve.options", _table(solve, "options"), SolverOptions, skip=_FIXED_OPTIONS
+    )
     guards = _dataclass_from("solve.guards", _table(solve, "guards"), Guards)
 
     out = _table(data, "output")
@@ -317,23 +349,41 @@ def load_case(path: str | Path) -> Case:
         raise _err("output", "name", f"must be a file stem (no directory), got {name!r}")
     files = out.get("files", list(OUTPUT_FILES))
     if not isinstance(files, list) or any(f not in OUTPUT_FILES for f in files):
-        raise _err("output", "files", f"must be a list of {', '.join(map(repr, OUTPUT_FILES))}"
-                                      f", got {files!r}")
+        raise _err(
+            "output",
+            "files",
+            f"must be a list of {', '.join(map(repr, OUTPUT_FILES))}, got {files!r}",
+        )
     erf_fit = out.get("erf_fit", shape in _ERF_SHAPES)
     if not isinstance(erf_fit, bool):
         raise _err("output", "erf_fit", f"must be true or false, got {erf_fit!r}")
     if erf_fit and not cell.tags_of("free_surface"):
         raise _err("output", "erf_fit", "needs a free_surface tag")
     points = out.get("points", [])
-    if not isinstance(points, list) or any(not isinstance(p, list) or len(p) != 2
-                                           for p in points):
+    if not isinstance(points, list) or any(not isinstance(p, list) or len(p) != 2 for p in points):
         raise _err("output", "points", f"must be a list of [r, z] pairs (m), got {points!r}")
-    points = tuple((_number("output", "points", p[0]), _number("output", "points", p[1]))
-                   for p in points)
-    return Case(path=path, cell=cell, d=d, material=material, form=form, element=element,
-                refine=refine, G=G, options=options, guards=guards, out_dir=out_dir,
-                name=name, files=tuple(dict.fromkeys(files)), erf_fit=erf_fit,
-                points=points, shape=shape, raw=data)
+    points = tuple(
+        (_number("output", "points", p[0]), _number("output", "points", p[1])) for p in points
+    )
+    return Case(
+        path=path,
+        cell=cell,
+        d=d,
+        material=material,
+        form=form,
+        element=element,
+        refine=refine,
+        G=G,
+        options=options,
+        guards=guards,
+        out_dir=out_dir,
+        name=name,
+        files=tuple(dict.fromkeys(files)),
+        erf_fit=erf_fit,
+        points=points,
+        shape=shape,
+        raw=data,
+    )
 
 
 def run_case(case: Case, *, verbose: bool = False) -> tuple:
@@ -349,26 +399,50 @@ def run_case(case: Case, *, verbose: bool = False) -> tuple:
     from .solution import to_jsonable
 
     options = dataclasses.replace(case.options, verbose=verbose)
-    sol = solve_mesh_cell(case.cell, case.d, material=case.material, form=case.form,
-                          element=case.element, refine=case.refine, guards=case.guards,
-                          options=options, G=case.G)
+    sol = solve_mesh_cell(
+        case.cell,
+        case.d,
+        material=case.material,
+        form=case.form,
+        element=case.element,
+        refine=case.refine,
+        guards=case.guards,
+        options=options,
+        G=case.G,
+    )
     summary = sol.to_dict()
     cell = case.cell
     summary["material"] = dataclasses.asdict(case.material.with_grain_size(case.d))
-    summary["mesh"] = {"shape": case.shape, "kind": cell.kind, "rate": cell.rate,
-                       "rate_unit": "rad/s" if cell.kind == "axisymmetric" else "m/s",
-                       "elements": int(sol.mesh.nelements), "vertices": int(sol.mesh.nvertices),
-                       "conditions": {k: list(v) for k, v in cell.conditions.items()}}
+    summary["mesh"] = {
+        "shape": case.shape,
+        "kind": cell.kind,
+        "rate": cell.rate,
+        "rate_unit": "rad/s" if cell.kind == "axisymmetric" else "m/s",
+        "elements": int(sol.mesh.nelements),
+        "vertices": int(sol.mesh.nvertices),
+        "conditions": {k: list(v) for k, v in cell.conditions.items()},
+    }
     if case.erf_fit:
         fit = sol.fit_erf()
         r, om = sol.surface_profile()
-        summary.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
-                        "surface_r_m": r, "surface_omega": om})
+        summary.update(
+            {
+                "R_c_m": fit.R_c,
+                "W_m": fit.W,
+                "erf_max_misfit": fit.max_misfit,
+                "surface_r_m": r,
+                "surface_omega": om,
+            }
+        )
     if case.points:
         summary["points"] = [
-            {"r_m": ri, "z_m": zi, **{f: sol.value_at(f, ri, zi) for f in
-                                      ("omega", "g", "mu", "P")}}
-            for ri, zi in case.points]
+            {
+                "r_m": ri,
+                "z_m": zi,
+                **{f: sol.value_at(f, ri, zi) for f in ("omega", "g", "mu", "P")},
+            }
+            for ri, zi in case.points
+        ]
     summary["case"] = case.raw
     case.out_dir.mkdir(parents=True, exist_ok=True)
     written = []

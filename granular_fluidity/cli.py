@@ -75,19 +75,23 @@ class _UserError(InputError):
 # ------------------------------------------------------------------------------ flag types
 def _number(unit: str, lo: float | None = 0.0, lo_open: bool = True):
     """An argparse type: a finite float ``> lo`` (``>= lo`` unless ``lo_open``)."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number{unit and ' in ' + unit}, "
-                                             f"got {text!r}") from None
+            raise argparse.ArgumentTypeError(
+                f"expected a number{unit and ' in ' + unit}, got {text!r}"
+            ) from None
         if not math.isfinite(v):
             raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
         if lo is not None and (v < lo or (lo_open and v == lo)):
             op = ">" if lo_open else ">="
-            raise argparse.ArgumentTypeError(f"must be {op} {lo:g}{unit and ' ' + unit}, "
-                                             f"got {text!r}")
+            raise argparse.ArgumentTypeError(
+                f"must be {op} {lo:g}{unit and ' ' + unit}, got {text!r}"
+            )
         return v
+
     parse.__name__ = "number"
     return parse
 
@@ -106,11 +110,13 @@ _POS_MM = _number("mm")
 _NONNEG_MM = _number("mm", lo_open=False)
 
 #: Help text of each material flag (the range and the default come from materials.py).
-_MATERIAL_HELP = {"mu_s": "static friction coefficient mu_s",
-                  "b": "slope b of the local rheology (Eq. 1)",
-                  "A": "nonlocal amplitude A (Eq. 4), the model's fitted parameter",
-                  "rho_s": "grain density rho_s",
-                  "phi": "packing fraction phi (bulk density phi rho_s)"}
+_MATERIAL_HELP = {
+    "mu_s": "static friction coefficient mu_s",
+    "b": "slope b of the local rheology (Eq. 1)",
+    "A": "nonlocal amplitude A (Eq. 4), the model's fitted parameter",
+    "rho_s": "grain density rho_s",
+    "phi": "packing fraction phi (bulk density phi rho_s)",
+}
 
 #: Material fields that have their own flag: all but ``d``, which is the ``--d`` flag (mm).
 _MATERIAL_FLAGS = tuple(f.name for f in dataclasses.fields(Material) if f.name != "d")
@@ -118,6 +124,7 @@ _MATERIAL_FLAGS = tuple(f.name for f in dataclasses.fields(Material) if f.name !
 
 def _material_value(name: str):
     """An argparse type: a number checked as the Material field ``name`` is checked."""
+
     def parse(text: str) -> float:
         try:
             v = float(text)
@@ -127,6 +134,7 @@ def _material_value(name: str):
             return check_field(name, v)
         except InputError as err:
             raise argparse.ArgumentTypeError(str(err)) from None
+
     parse.__name__ = name
     return parse
 
@@ -137,163 +145,308 @@ def _material_flags(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("material (default: glass beads, Henann & Kamrin 2013)")
     for name in _MATERIAL_FLAGS:
         default = getattr(GLASS_BEADS, name)
-        g.add_argument("--" + name.replace("_", "-"), dest=name, type=_material_value(name),
-                       default=default, metavar="X",
-                       help=f"{_MATERIAL_HELP.get(name, name)}, in {field_range_text(name)} "
-                            f"(default {default:g})")
+        g.add_argument(
+            "--" + name.replace("_", "-"),
+            dest=name,
+            type=_material_value(name),
+            default=default,
+            metavar="X",
+            help=f"{_MATERIAL_HELP.get(name, name)}, in {field_range_text(name)} "
+            f"(default {default:g})",
+        )
 
 
-def _common(p: argparse.ArgumentParser, *, d: float = 1.2, max_iter: int = 100,
-            h_over_d: float | None = 0.25,
-            h_help: str = "element size in grain diameters (default 0.25, the paper's)") -> None:
+def _common(
+    p: argparse.ArgumentParser,
+    *,
+    d: float = 1.2,
+    max_iter: int = 100,
+    h_over_d: float | None = 0.25,
+    h_help: str = "element size in grain diameters (default 0.25, the paper's)",
+) -> None:
     """The flags of a single-solve subcommand: grain size, solver flags, output."""
-    p.add_argument("--d", type=_POS_MM, default=d, metavar="MM",
-                   help=f"grain diameter in mm (default {d:g})")
+    p.add_argument(
+        "--d", type=_POS_MM, default=d, metavar="MM", help=f"grain diameter in mm (default {d:g})"
+    )
     _solve_flags(p, max_iter=max_iter, h_over_d=h_over_d, h_help=h_help)
     _material_flags(p)
-    p.add_argument("--out", default="out", metavar="DIR",
-                   help="output directory (default ./out)")
+    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     p.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
 
 
-def _solve_flags(p: argparse.ArgumentParser, *, max_iter: int = 100,
-                 h_over_d: float | None = 0.25,
-                 h_help: str = "element size in grain diameters (default 0.25, the paper's)"
-                 ) -> None:
+def _solve_flags(
+    p: argparse.ArgumentParser,
+    *,
+    max_iter: int = 100,
+    h_over_d: float | None = 0.25,
+    h_help: str = "element size in grain diameters (default 0.25, the paper's)",
+) -> None:
     """Fluidity form, mesh size and nonlinear/linear solver flags."""
     from .linear import LINEAR_SOLVERS
     from .rheology import FORMS
     from .solver import SolverOptions
 
-    p.add_argument("--form", choices=list(FORMS), default="pnas2013",
-                   help="fluidity equation (default pnas2013, the paper's)")
+    p.add_argument(
+        "--form",
+        choices=list(FORMS),
+        default="pnas2013",
+        help="fluidity equation (default pnas2013, the paper's)",
+    )
     p.add_argument("--h-over-d", type=_number(""), default=h_over_d, metavar="X", help=h_help)
-    p.add_argument("--max-iter", type=_count, default=max_iter, metavar="N",
-                   help=f"maximum number of Newton iterations per solve (default {max_iter})")
-    p.add_argument("--linear-solver", choices=list(LINEAR_SOLVERS), default="auto",
-                   help="linear solver of the Newton steps: sparse LU (direct), AMG-"
-                        "preconditioned GMRES (amg), or auto (LU up to "
-                        f"{SolverOptions.amg_threshold:,} unknowns, AMG above; default)")
+    p.add_argument(
+        "--max-iter",
+        type=_count,
+        default=max_iter,
+        metavar="N",
+        help=f"maximum number of Newton iterations per solve (default {max_iter})",
+    )
+    p.add_argument(
+        "--linear-solver",
+        choices=list(LINEAR_SOLVERS),
+        default="auto",
+        help="linear solver of the Newton steps: sparse LU (direct), AMG-"
+        "preconditioned GMRES (amg), or auto (LU up to "
+        f"{SolverOptions.amg_threshold:,} unknowns, AMG above; default)",
+    )
 
 
-def _split_cell_flags(p: argparse.ArgumentParser, *, inner_wall: bool = True,
-                      Rs: float = 85.0) -> None:
+def _split_cell_flags(
+    p: argparse.ArgumentParser, *, inner_wall: bool = True, Rs: float = 85.0
+) -> None:
     """Geometry and rotation of a split-bottom cell, in mm and rad/s."""
     if inner_wall:
-        p.add_argument("--Ri", type=_NONNEG_MM, default=65.0, metavar="MM",
-                       help="inner wall radius in mm, 0 = none (default 65)")
-    p.add_argument("--Rs", type=_POS_MM, default=Rs, metavar="MM",
-                   help=f"split radius in mm (default {Rs:g})")
-    p.add_argument("--Ro", type=_POS_MM, default=105.0, metavar="MM",
-                   help="outer wall radius in mm (default 105)")
-    p.add_argument("--Omega", type=_number("rad/s"), default=0.16, metavar="RAD_S",
-                   help="rotation rate in rad/s (default 0.16)")
+        p.add_argument(
+            "--Ri",
+            type=_NONNEG_MM,
+            default=65.0,
+            metavar="MM",
+            help="inner wall radius in mm, 0 = none (default 65)",
+        )
+    p.add_argument(
+        "--Rs", type=_POS_MM, default=Rs, metavar="MM", help=f"split radius in mm (default {Rs:g})"
+    )
+    p.add_argument(
+        "--Ro",
+        type=_POS_MM,
+        default=105.0,
+        metavar="MM",
+        help="outer wall radius in mm (default 105)",
+    )
+    p.add_argument(
+        "--Omega",
+        type=_number("rad/s"),
+        default=0.16,
+        metavar="RAD_S",
+        help="rotation rate in rad/s (default 0.16)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of ``granular-fluidity``."""
-    ap = _Parser(prog=_PROG,
-                 description="Nonlocal granular fluidity model (Henann & Kamrin, PNAS 2013). "
-                             "Lengths in mm, rates in rad/s.")
-    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser,
-                            metavar="SUBCOMMAND")
+    ap = _Parser(
+        prog=_PROG,
+        description="Nonlocal granular fluidity model (Henann & Kamrin, PNAS 2013). "
+        "Lengths in mm, rates in rad/s.",
+    )
+    sub = ap.add_subparsers(
+        dest="command", required=True, parser_class=_Parser, metavar="SUBCOMMAND"
+    )
 
-    sb = sub.add_parser("split-bottom", help="shallow or deep split-bottom cell (Figs. 1-3)",
-                        description="One split-bottom cell: inner wall and floor r < Rs fixed, "
-                                    "outer wall and floor r > Rs rotating at Omega, free top.")
-    sb.add_argument("--H", type=_POS_MM, default=20.0, metavar="MM",
-                    help="fill height in mm (default 20)")
+    sb = sub.add_parser(
+        "split-bottom",
+        help="shallow or deep split-bottom cell (Figs. 1-3)",
+        description="One split-bottom cell: inner wall and floor r < Rs fixed, "
+        "outer wall and floor r > Rs rotating at Omega, free top.",
+    )
+    sb.add_argument(
+        "--H", type=_POS_MM, default=20.0, metavar="MM", help="fill height in mm (default 20)"
+    )
     _split_cell_flags(sb)
     _common(sb)
 
-    dp = sub.add_parser("deep", help="deep split-bottom cells without inner wall: omega_p vs "
-                                     "H/Rs (Fig. 3)",
-                        description="Split-bottom cells with no inner wall (Ri = 0), one per "
-                                    "fill height; reports omega_p = omega(r=0, z=H).")
-    dp.add_argument("--H", type=_POS_MM, nargs="+", default=[68.0], metavar="MM",
-                    help="fill height(s) in mm (default 68; the paper: 48-78 for Rs = 95, "
-                         "40-52 for Rs = 65)")
+    dp = sub.add_parser(
+        "deep",
+        help="deep split-bottom cells without inner wall: omega_p vs H/Rs (Fig. 3)",
+        description="Split-bottom cells with no inner wall (Ri = 0), one per "
+        "fill height; reports omega_p = omega(r=0, z=H).",
+    )
+    dp.add_argument(
+        "--H",
+        type=_POS_MM,
+        nargs="+",
+        default=[68.0],
+        metavar="MM",
+        help="fill height(s) in mm (default 68; the paper: 48-78 for Rs = 95, 40-52 for Rs = 65)",
+    )
     _split_cell_flags(dp, inner_wall=False, Rs=95.0)
     _common(dp, max_iter=400)
 
-    an = sub.add_parser("annular-shear", help="annular shear: velocity decay from the rotating "
-                                              "inner wall (Fig. 4A)",
-                        description="Rough inner wall rotating at Omega, rough fixed outer "
-                                    "wall, smooth floor, free top (Losert et al.'s cell).")
-    an.add_argument("--Ri", type=_POS_MM, default=51.0, metavar="MM",
-                    help="inner (rotating) wall radius in mm (default 51)")
-    an.add_argument("--Ro", type=_POS_MM, default=63.0, metavar="MM",
-                    help="outer (fixed) wall radius in mm (default 63)")
-    an.add_argument("--H", type=_POS_MM, default=10.0, metavar="MM",
-                    help="fill height in mm (default 10)")
-    an.add_argument("--Omega", type=_number("rad/s"), default=1e-4, metavar="RAD_S",
-                    help="inner-wall rotation rate in rad/s (default 1e-4, the slow, "
-                         "rate-independent regime)")
-    an.add_argument("--G", type=_number("m/s^2", lo_open=False), default=9.81,
-                    metavar="M_S2", help="gravitational acceleration in m/s^2 (default 9.81)")
+    an = sub.add_parser(
+        "annular-shear",
+        help="annular shear: velocity decay from the rotating inner wall (Fig. 4A)",
+        description="Rough inner wall rotating at Omega, rough fixed outer "
+        "wall, smooth floor, free top (Losert et al.'s cell).",
+    )
+    an.add_argument(
+        "--Ri",
+        type=_POS_MM,
+        default=51.0,
+        metavar="MM",
+        help="inner (rotating) wall radius in mm (default 51)",
+    )
+    an.add_argument(
+        "--Ro",
+        type=_POS_MM,
+        default=63.0,
+        metavar="MM",
+        help="outer (fixed) wall radius in mm (default 63)",
+    )
+    an.add_argument(
+        "--H", type=_POS_MM, default=10.0, metavar="MM", help="fill height in mm (default 10)"
+    )
+    an.add_argument(
+        "--Omega",
+        type=_number("rad/s"),
+        default=1e-4,
+        metavar="RAD_S",
+        help="inner-wall rotation rate in rad/s (default 1e-4, the slow, rate-independent regime)",
+    )
+    an.add_argument(
+        "--G",
+        type=_number("m/s^2", lo_open=False),
+        default=9.81,
+        metavar="M_S2",
+        help="gravitational acceleration in m/s^2 (default 9.81)",
+    )
     _common(an, d=0.75)
 
-    ls = sub.add_parser("linear-shear", help="linear shear with gravity under a moving plate "
-                                             "(Fig. 4B)",
-                        description="A planar layer on a fixed rough bottom, sheared by a "
-                                    "rough plate moving at V and pressing with p_top.")
-    ls.add_argument("--depth", type=_POS_MM, default=10.0, metavar="MM",
-                    help="layer depth in mm (default 10, the paper's)")
-    ls.add_argument("--p-top", type=_number("Pa"), default=None, metavar="PA",
-                    help="plate pressure in Pa (default 6.67 phi rho_s G d)")
-    ls.add_argument("--V", type=_number("mm/s"), default=None, metavar="MM_S",
-                    help="plate speed in mm/s (default 1e-3 sqrt(G d), slow flow)")
-    ls.add_argument("--G", type=_number("m/s^2", lo_open=False), default=9.81,
-                    metavar="M_S2", help="gravitational acceleration in m/s^2 (default 9.81; "
-                                         "0 = plane Couette, then --p-top and --V are needed)")
-    _common(ls, d=1.0, h_over_d=None,
-            h_help="element size in grain diameters (default: min(depth/100, 0.25 d), the "
-                   "paper's 100 elements)")
+    ls = sub.add_parser(
+        "linear-shear",
+        help="linear shear with gravity under a moving plate (Fig. 4B)",
+        description="A planar layer on a fixed rough bottom, sheared by a "
+        "rough plate moving at V and pressing with p_top.",
+    )
+    ls.add_argument(
+        "--depth",
+        type=_POS_MM,
+        default=10.0,
+        metavar="MM",
+        help="layer depth in mm (default 10, the paper's)",
+    )
+    ls.add_argument(
+        "--p-top",
+        type=_number("Pa"),
+        default=None,
+        metavar="PA",
+        help="plate pressure in Pa (default 6.67 phi rho_s G d)",
+    )
+    ls.add_argument(
+        "--V",
+        type=_number("mm/s"),
+        default=None,
+        metavar="MM_S",
+        help="plate speed in mm/s (default 1e-3 sqrt(G d), slow flow)",
+    )
+    ls.add_argument(
+        "--G",
+        type=_number("m/s^2", lo_open=False),
+        default=9.81,
+        metavar="M_S2",
+        help="gravitational acceleration in m/s^2 (default 9.81; "
+        "0 = plane Couette, then --p-top and --V are needed)",
+    )
+    _common(
+        ls,
+        d=1.0,
+        h_over_d=None,
+        h_help="element size in grain diameters (default: min(depth/100, 0.25 d), the "
+        "paper's 100 elements)",
+    )
 
-    sw = sub.add_parser("sweep", help="table of shallow split-bottom cells: R_c and W vs H and "
-                                      "d (Fig. 2)",
-                        description="Every (d, H) with H/d >= 5 in a shallow split-bottom "
-                                    "cell; one JSON per case under DIR/cases (a rerun resumes).")
-    sw.add_argument("--d", type=_POS_MM, nargs="+", default=[0.35, 0.8, 1.2, 2.2],
-                    metavar="MM", help="grain diameters in mm (default 0.35 0.8 1.2 2.2)")
-    sw.add_argument("--H", type=_POS_MM, nargs="+", default=[5, 10, 15, 20, 25, 30, 35],
-                    metavar="MM", help="fill heights in mm (default 5 10 ... 35)")
+    sw = sub.add_parser(
+        "sweep",
+        help="table of shallow split-bottom cells: R_c and W vs H and d (Fig. 2)",
+        description="Every (d, H) with H/d >= 5 in a shallow split-bottom "
+        "cell; one JSON per case under DIR/cases (a rerun resumes).",
+    )
+    sw.add_argument(
+        "--d",
+        type=_POS_MM,
+        nargs="+",
+        default=[0.35, 0.8, 1.2, 2.2],
+        metavar="MM",
+        help="grain diameters in mm (default 0.35 0.8 1.2 2.2)",
+    )
+    sw.add_argument(
+        "--H",
+        type=_POS_MM,
+        nargs="+",
+        default=[5, 10, 15, 20, 25, 30, 35],
+        metavar="MM",
+        help="fill heights in mm (default 5 10 ... 35)",
+    )
     _split_cell_flags(sw)
     _solve_flags(sw)
     _material_flags(sw)
-    sw.add_argument("--workers", type=_count, default=None, metavar="N",
-                    help="worker processes (default: all cores; 1 = in this process)")
+    sw.add_argument(
+        "--workers",
+        type=_count,
+        default=None,
+        metavar="N",
+        help="worker processes (default: all cores; 1 = in this process)",
+    )
     sw.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
 
-    rn = sub.add_parser("run", help="a cell described by a case file (TOML): a mesh file or a "
-                                    "named shape, conditions by tag, material, solver, outputs",
-                        description="Solve the mesh cell of a TOML case file (SI units; see "
-                                    "granular_fluidity.case_file for its sections) and write "
-                                    "the outputs it asks for.")
+    rn = sub.add_parser(
+        "run",
+        help="a cell described by a case file (TOML): a mesh file or a "
+        "named shape, conditions by tag, material, solver, outputs",
+        description="Solve the mesh cell of a TOML case file (SI units; see "
+        "granular_fluidity.case_file for its sections) and write "
+        "the outputs it asks for.",
+    )
     rn.add_argument("case", metavar="CASE.toml", help="the case file")
-    rn.add_argument("--out", default=None, metavar="DIR",
-                    help="output directory (default: [output] directory of the case file, "
-                         "relative to it)")
+    rn.add_argument(
+        "--out",
+        default=None,
+        metavar="DIR",
+        help="output directory (default: [output] directory of the case file, relative to it)",
+    )
     rn.add_argument("--quiet", action="store_true", help="do not print Newton iterations")
 
     from .calibration import CALIBRATION_PARAMETERS
 
-    ca = sub.add_parser("calibrate", help="fit material parameters (A, mu_s, ...) to measured "
-                                          "surface flows in a CSV file",
-                        description="Fit material parameters to the surface flows of split-"
-                                    "bottom cells read from a CSV file (SI units; columns: "
-                                    "granular_fluidity.calibration.CSV_COLUMNS). The material "
-                                    "flags give the start values of the fitted parameters and "
-                                    "the values of the others. One line per evaluation (each "
-                                    "solves every cell), then the table of fitted values.")
+    ca = sub.add_parser(
+        "calibrate",
+        help="fit material parameters (A, mu_s, ...) to measured surface flows in a CSV file",
+        description="Fit material parameters to the surface flows of split-"
+        "bottom cells read from a CSV file (SI units; columns: "
+        "granular_fluidity.calibration.CSV_COLUMNS). The material "
+        "flags give the start values of the fitted parameters and "
+        "the values of the others. One line per evaluation (each "
+        "solves every cell), then the table of fitted values.",
+    )
     ca.add_argument("data", metavar="DATA.csv", help="the measured surface flows")
-    ca.add_argument("--params", nargs="+", choices=list(CALIBRATION_PARAMETERS), default=["A"],
-                    metavar="NAME", help="parameters to fit, among "
-                                         f"{', '.join(CALIBRATION_PARAMETERS)} (default A)")
-    ca.add_argument("--max-nfev", type=_count, default=50, metavar="N",
-                    help="maximum number of evaluations (default 50)")
-    _solve_flags(ca, h_help="element size in grain diameters for the cells whose rows give "
-                            "no h (default 0.25, the paper's)")
+    ca.add_argument(
+        "--params",
+        nargs="+",
+        choices=list(CALIBRATION_PARAMETERS),
+        default=["A"],
+        metavar="NAME",
+        help=f"parameters to fit, among {', '.join(CALIBRATION_PARAMETERS)} (default A)",
+    )
+    ca.add_argument(
+        "--max-nfev",
+        type=_count,
+        default=50,
+        metavar="N",
+        help="maximum number of evaluations (default 50)",
+    )
+    _solve_flags(
+        ca,
+        h_help="element size in grain diameters for the cells whose rows give "
+        "no h (default 0.25, the paper's)",
+    )
     _material_flags(ca)
     ca.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     return ap
@@ -312,16 +465,21 @@ def _outdir(args) -> Path:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as err:
-        raise _UserError(f"cannot create the output directory {str(out)!r}: "
-                         f"{err.strerror}") from err
+        raise _UserError(
+            f"cannot create the output directory {str(out)!r}: {err.strerror}"
+        ) from err
     return out
 
 
 def _options(args, **kw):
     from . import SolverOptions
 
-    return SolverOptions(verbose=not getattr(args, "quiet", True), max_iter=args.max_iter,
-                         linear_solver=args.linear_solver, **kw)
+    return SolverOptions(
+        verbose=not getattr(args, "quiet", True),
+        max_iter=args.max_iter,
+        linear_solver=args.linear_solver,
+        **kw,
+    )
 
 
 def _material(args) -> Material:
@@ -357,9 +515,18 @@ def _split_bottom(args) -> int:
     _check_out(args)
     d = args.d * 1e-3
     material = _material(args)
-    sol = solve_split_bottom(H=args.H * 1e-3, d=d, Ri=args.Ri * 1e-3, Rs=args.Rs * 1e-3,
-                             Ro=args.Ro * 1e-3, Omega=args.Omega, material=material,
-                             form=args.form, h=args.h_over_d * d, options=_options(args))
+    sol = solve_split_bottom(
+        H=args.H * 1e-3,
+        d=d,
+        Ri=args.Ri * 1e-3,
+        Rs=args.Rs * 1e-3,
+        Ro=args.Ro * 1e-3,
+        Omega=args.Omega,
+        material=material,
+        form=args.form,
+        h=args.h_over_d * d,
+        options=_options(args),
+    )
     print(sol.summary())
     out = _outdir(args)
     stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
@@ -386,32 +553,65 @@ def _deep(args) -> int:
     stem = f"deep_Rs{args.Rs:g}_d{args.d:g}_{args.form}"
     n = len(args.H)
     for k, H in enumerate(args.H, 1):
-        print(f"[{k}/{n}] deep split-bottom cell Rs = {args.Rs:g} mm, H = {H:g} mm "
-              f"(H/Rs = {H / args.Rs:.3f})", flush=True)
-        p, = deep_split_bottom_sweep(Rs, [H * 1e-3], d, Ro=args.Ro * 1e-3, Omega=args.Omega,
-                                     h=args.h_over_d * d, form=args.form, material=material,
-                                     options=opt, keep_solutions=True)
+        print(
+            f"[{k}/{n}] deep split-bottom cell Rs = {args.Rs:g} mm, H = {H:g} mm "
+            f"(H/Rs = {H / args.Rs:.3f})",
+            flush=True,
+        )
+        (p,) = deep_split_bottom_sweep(
+            Rs,
+            [H * 1e-3],
+            d,
+            Ro=args.Ro * 1e-3,
+            Omega=args.Omega,
+            h=args.h_over_d * d,
+            form=args.form,
+            material=material,
+            options=opt,
+            keep_solutions=True,
+        )
         sol = p.solution
         assert sol is not None  # keep_solutions=True
-        print(f"  {sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.1f} s, "
-              f"{sol.disc.N} nodes: omega_p = {p.omega_p:.4f}, torque on the rotating part "
-              f"{p.torque_rotating:.4g} N m", flush=True)
+        print(
+            f"  {sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.1f} s, "
+            f"{sol.disc.N} nodes: omega_p = {p.omega_p:.4f}, torque on the rotating part "
+            f"{p.torque_rotating:.4g} N m",
+            flush=True,
+        )
         vtu = f"{stem}_H{H:g}.vtu"
         sol.save(out / vtu)
         names.append(vtu)
         sols.append(sol)
-        points.append({"Rs_m": p.Rs, "H_m": p.H, "H_over_Rs": p.H_over_Rs,
-                       "omega_p": p.omega_p, "converged": p.converged,
-                       "iterations": p.iterations, "wall_time_s": p.wall_time,
-                       "torque_rotating_Nm": p.torque_rotating, "message": p.message,
-                       "h_m": p.h})
+        points.append(
+            {
+                "Rs_m": p.Rs,
+                "H_m": p.H,
+                "H_over_Rs": p.H_over_Rs,
+                "omega_p": p.omega_p,
+                "converged": p.converged,
+                "iterations": p.iterations,
+                "wall_time_s": p.wall_time,
+                "torque_rotating_Nm": p.torque_rotating,
+                "message": p.message,
+                "h_m": p.h,
+            }
+        )
     print("   H (mm)   H/Rs    omega_p")
     for q in points:
         print(f"  {q['H_m'] * 1e3:7.2f}  {q['H_over_Rs']:6.3f}  {q['omega_p']:8.4f}")
-    summary = {"case": "deep_split_bottom", "Ri_m": 0.0, "Rs_m": Rs, "Ro_m": args.Ro * 1e-3,
-               "Omega_rad_s": args.Omega, "d_m": d, "h_m": args.h_over_d * d,
-               "form": args.form, "material": _material_json(material, d), "points": points,
-               "solutions": [s.to_dict() for s in sols]}
+    summary = {
+        "case": "deep_split_bottom",
+        "Ri_m": 0.0,
+        "Rs_m": Rs,
+        "Ro_m": args.Ro * 1e-3,
+        "Omega_rad_s": args.Omega,
+        "d_m": d,
+        "h_m": args.h_over_d * d,
+        "form": args.form,
+        "material": _material_json(material, d),
+        "points": points,
+        "solutions": [s.to_dict() for s in sols],
+    }
     _write_json(out / f"{stem}.json", summary)
     ncol = n + (1 if n > 1 else 0)
     fig, axes = figure_grid(1, ncol, figsize=(5.5 * ncol, 4.6))
@@ -433,25 +633,43 @@ def _annular_shear(args) -> int:
     _check_out(args)
     d = args.d * 1e-3
     material = _material(args)
-    res = solve_annular_shear(Ri=args.Ri * 1e-3, Ro=args.Ro * 1e-3, H=args.H * 1e-3, d=d,
-                              Omega=args.Omega, material=material, form=args.form,
-                              h=args.h_over_d * d, G=args.G, options=_options(args))
+    res = solve_annular_shear(
+        Ri=args.Ri * 1e-3,
+        Ro=args.Ro * 1e-3,
+        H=args.H * 1e-3,
+        d=d,
+        Omega=args.Omega,
+        material=material,
+        form=args.form,
+        h=args.h_over_d * d,
+        G=args.G,
+        options=_options(args),
+    )
     sol = res.solution
-    print(f"annular shear Ri = {args.Ri:g} mm, Ro = {args.Ro:g} mm, H = {args.H:g} mm, "
-          f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s: {sol.message}, "
-          f"{sol.iterations} Newton iterations, {sol.wall_time:.2f} s")
-    print(f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
-          f"{res.decay_length_surface:.3f} d at the surface")
+    print(
+        f"annular shear Ri = {args.Ri:g} mm, Ro = {args.Ro:g} mm, H = {args.H:g} mm, "
+        f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s: {sol.message}, "
+        f"{sol.iterations} Newton iterations, {sol.wall_time:.2f} s"
+    )
+    print(
+        f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
+        f"{res.decay_length_surface:.3f} d at the surface"
+    )
     summary = sol.to_dict()
-    summary.update({"G_m_s2": args.G, "material": _material_json(material, d),
-                    "torque_inner_wall_Nm": sol.torque("rotating"),
-                    "decay_length_mid_d": res.decay_length,
-                    "decay_length_surface_d": res.decay_length_surface,
-                    "fit_window_v_over_wall_speed": list(res.fit_window),
-                    "distance_from_inner_wall_mid_d": res.x_mid,
-                    "v_over_wall_speed_mid": res.v_mid,
-                    "distance_from_inner_wall_surface_d": res.x_surface,
-                    "v_over_wall_speed_surface": res.v_surface})
+    summary.update(
+        {
+            "G_m_s2": args.G,
+            "material": _material_json(material, d),
+            "torque_inner_wall_Nm": sol.torque("rotating"),
+            "decay_length_mid_d": res.decay_length,
+            "decay_length_surface_d": res.decay_length_surface,
+            "fit_window_v_over_wall_speed": list(res.fit_window),
+            "distance_from_inner_wall_mid_d": res.x_mid,
+            "v_over_wall_speed_mid": res.v_mid,
+            "distance_from_inner_wall_surface_d": res.x_surface,
+            "v_over_wall_speed_surface": res.v_surface,
+        }
+    )
     out = _outdir(args)
     stem = f"annular_shear_d{args.d:g}_{args.form}"
     _write_json(out / f"{stem}.json", summary)
@@ -471,20 +689,42 @@ def _linear_shear(args) -> int:
     h = None if args.h_over_d is None else args.h_over_d * d
     V = None if args.V is None else args.V * 1e-3
     material = _material(args)
-    res = solve_linear_shear(depth, d, p_top=args.p_top, V=V, G=args.G, material=material,
-                             form=args.form, h=h, options=_options(args))
+    res = solve_linear_shear(
+        depth,
+        d,
+        p_top=args.p_top,
+        V=V,
+        G=args.G,
+        material=material,
+        form=args.form,
+        h=h,
+        options=_options(args),
+    )
     sol = res.solution
-    print(f"linear shear depth = {args.depth:g} mm, d = {args.d:g} mm, p_top = "
-          f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2: "
-          f"{sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.2f} s")
-    print(f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
-          f"of v/V {res.decay_length:.3f} d")
+    print(
+        f"linear shear depth = {args.depth:g} mm, d = {args.d:g} mm, p_top = "
+        f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2: "
+        f"{sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.2f} s"
+    )
+    print(
+        f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
+        f"of v/V {res.decay_length:.3f} d"
+    )
     summary = sol.to_dict()
-    summary.update({"material": _material_json(material, d), "tau_Pa": res.tau,
-                    "mu_plate": res.mu_plate, "decay_length_d": res.decay_length,
-                    "fit_window_v_over_V": list(res.fit_window),
-                    "depth_below_plate_d": res.y, "v_over_V": res.v,
-                    "g_per_s": res.g, "mu": res.mu, "P_Pa": res.P})
+    summary.update(
+        {
+            "material": _material_json(material, d),
+            "tau_Pa": res.tau,
+            "mu_plate": res.mu_plate,
+            "decay_length_d": res.decay_length,
+            "fit_window_v_over_V": list(res.fit_window),
+            "depth_below_plate_d": res.y,
+            "v_over_V": res.v,
+            "g_per_s": res.g,
+            "mu": res.mu,
+            "P_Pa": res.P,
+        }
+    )
     out = _outdir(args)
     stem = f"linear_shear_d{args.d:g}_depth{args.depth:g}_{args.form}"
     _write_json(out / f"{stem}.json", summary)
@@ -505,10 +745,22 @@ def _sweep(args) -> int:
     material = _material(args)
     # the material is part of each case, hence of its id: a rerun with another material
     # solves again instead of resuming from the first material's files
-    cases = [{"H": H * 1e-3, "d": d * 1e-3, "h": args.h_over_d * d * 1e-3, "form": args.form,
-              "Ri": args.Ri * 1e-3, "Rs": args.Rs * 1e-3, "Ro": args.Ro * 1e-3,
-              "Omega": args.Omega, "material": _material_json(material, d * 1e-3)}
-             for d in args.d for H in args.H if H >= 5.0 * d * (1.0 - 1e-12)]
+    cases = [
+        {
+            "H": H * 1e-3,
+            "d": d * 1e-3,
+            "h": args.h_over_d * d * 1e-3,
+            "form": args.form,
+            "Ri": args.Ri * 1e-3,
+            "Rs": args.Rs * 1e-3,
+            "Ro": args.Ro * 1e-3,
+            "Omega": args.Omega,
+            "material": _material_json(material, d * 1e-3),
+        }
+        for d in args.d
+        for H in args.H
+        if H >= 5.0 * d * (1.0 - 1e-12)
+    ]
     if not cases:
         raise _UserError("no (d, H) pair with H >= 5 d: give larger --H or smaller --d")
     opts = {}
@@ -520,27 +772,36 @@ def _sweep(args) -> int:
         for c in cases:
             c["options"] = dict(opts)
     n = len(cases)
-    print(f"sweep: {n} cases (H/d >= 5), h = {args.h_over_d:g} d, form {args.form}; "
-          f"results in {out / 'cases'}", flush=True)
+    print(
+        f"sweep: {n} cases (H/d >= 5), h = {args.h_over_d:g} d, form {args.form}; "
+        f"results in {out / 'cases'}",
+        flush=True,
+    )
     t0 = time.perf_counter()
     # the bar (rate, time left) only on a terminal (disable=None: off when stderr is not a
     # tty, as in CI); the per-case lines go to stdout either way, around the bar
-    bar = tqdm(total=n, desc="sweep", unit="case", file=sys.stderr, disable=None,
-               dynamic_ncols=True)
+    bar = tqdm(
+        total=n, desc="sweep", unit="case", file=sys.stderr, disable=None, dynamic_ncols=True
+    )
 
     def progress(done, total, rec):
         case = rec.get("case") or {}  # a failed solve's record has no d_m, H_m: its inputs do
         d_mm = (rec.get("d_m") or case.get("d") or float("nan")) * 1e3
         H_mm = (rec.get("H_m") or case.get("H") or float("nan")) * 1e3
         if rec.get("R_c_m") is not None and rec.get("W_m") is not None:
-            res = (f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
-                   f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}")
+            res = (
+                f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
+                f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}"
+            )
         else:
             res = "FAILED: " + " ".join(str(rec.get("message", "")).split())[:120]
         status = "" if rec.get("converged") else " (not converged)"
-        tqdm.write(f"{done}/{total} d = {d_mm:g} mm, H = {H_mm:g} mm: {res}{status}, "
-                   f"{rec.get('wall_time_s') or 0:.1f} s  [{time.perf_counter() - t0:.0f} s "
-                   "elapsed]", file=sys.stdout)
+        tqdm.write(
+            f"{done}/{total} d = {d_mm:g} mm, H = {H_mm:g} mm: {res}{status}, "
+            f"{rec.get('wall_time_s') or 0:.1f} s  [{time.perf_counter() - t0:.0f} s "
+            "elapsed]",
+            file=sys.stdout,
+        )
         sys.stdout.flush()
         bar.total = total
         bar.update(done - bar.n)
@@ -561,16 +822,24 @@ def _sweep(args) -> int:
         if r.get("W_m") is None:
             continue
         note = "  band reaches the inner wall: not plotted" if r["band_reaches_inner_wall"] else ""
-        print(f"  {r['d_m'] * 1e3:7.3g} {r['H_m'] * 1e3:7.3g}  {r['R_c_m'] * 1e3:9.3f} "
-              f"{r['W_m'] * 1e3:8.3f} {r['W_m'] / r['d_m']:6.2f} {r['H_m'] / r['d_m']:6.2f}{note}")
+        print(
+            f"  {r['d_m'] * 1e3:7.3g} {r['H_m'] * 1e3:7.3g}  {r['R_c_m'] * 1e3:9.3f} "
+            f"{r['W_m'] * 1e3:8.3f} {r['W_m'] / r['d_m']:6.2f} {r['H_m'] / r['d_m']:6.2f}{note}"
+        )
     if fit["all"]["alpha"] is not None:
-        print(f"W/d = {fit['all']['prefactor']:.3f} (H/d)^{fit['all']['alpha']:.3f} "
-              f"over the {fit['all']['n']} plotted cases (the paper: roughly 2/3)")
+        print(
+            f"W/d = {fit['all']['prefactor']:.3f} (H/d)^{fit['all']['alpha']:.3f} "
+            f"over the {fit['all']['n']} plotted cases (the paper: roughly 2/3)"
+        )
     stem = f"sweep_{args.form}_h{args.h_over_d:g}d"
-    _write_json(out / f"{stem}.json", {"material": _material_json(material),
-                                       "records": records,
-                                       "power_law_W_over_d_vs_H_over_d":
-                                           {"all": fit["all"], "per_d": fits}})
+    _write_json(
+        out / f"{stem}.json",
+        {
+            "material": _material_json(material),
+            "records": records,
+            "power_law_W_over_d_vs_H_over_d": {"all": fit["all"], "per_d": fits},
+        },
+    )
     fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
     plot_W_vs_H(records, ax=axes[0, 0])
     plot_W_over_d_loglog(records, ax=axes[0, 1])
@@ -591,22 +860,28 @@ def _run(args) -> int:
             raise _UserError(f"--out {str(out)!r} exists and is not a directory")
         case = dc.replace(case, out_dir=out)
     cell = case.cell
-    print(f"case {str(case.path)!r}: {cell.kind} cell"
-          + (f" (shape {case.shape})" if case.shape else "")
-          + f", {cell.mesh.nelements} elements, refined {case.refine} times, element "
-            f"{case.element or 'default'}, d = {case.d * 1e3:g} mm, form {case.form}",
-          flush=True)
+    print(
+        f"case {str(case.path)!r}: {cell.kind} cell"
+        + (f" (shape {case.shape})" if case.shape else "")
+        + f", {cell.mesh.nelements} elements, refined {case.refine} times, element "
+        f"{case.element or 'default'}, d = {case.d * 1e3:g} mm, form {case.form}",
+        flush=True,
+    )
     sol, summary, written = run_case(case, verbose=not args.quiet)
     print(sol.summary())
     unit = "N/m" if cell.kind == "planar" else "N m"
     for tag, T in sol.boundary_torques().items():
         print(f"  {'force' if cell.kind == 'planar' else 'torque'} on {tag}: {T:.5g} {unit}")
     if case.erf_fit:
-        print(f"surface flow: R_c = {summary['R_c_m'] * 1e3:.3f} mm, W = "
-              f"{summary['W_m'] * 1e3:.3f} mm, erf misfit {summary['erf_max_misfit']:.4f}")
+        print(
+            f"surface flow: R_c = {summary['R_c_m'] * 1e3:.3f} mm, W = "
+            f"{summary['W_m'] * 1e3:.3f} mm, erf misfit {summary['erf_max_misfit']:.4f}"
+        )
     for p in summary.get("points", []):
-        print(f"  at (r, z) = ({p['r_m'] * 1e3:g}, {p['z_m'] * 1e3:g}) mm: omega = "
-              f"{p['omega']:.4f}, g = {p['g']:.4g} 1/s")
+        print(
+            f"  at (r, z) = ({p['r_m'] * 1e3:g}, {p['z_m'] * 1e3:g}) mm: omega = "
+            f"{p['omega']:.4f}, g = {p['g']:.4g} 1/s"
+        )
     if written:
         print("wrote " + ", ".join(str(p) for p in written))
     return 0 if sol.converged else 1
@@ -617,22 +892,40 @@ def _calibrate(args) -> int:
 
     _check_out(args)
     print(f"calibrate {', '.join(args.params)} to {args.data}", flush=True)
-    fit, _, written = calibrate_csv(args.data, args.params, material=_material(args),
-                                    options=_options(args), h_over_d=args.h_over_d,
-                                    form=args.form, max_nfev=args.max_nfev,
-                                    out_dir=_outdir(args))
+    fit, _, written = calibrate_csv(
+        args.data,
+        args.params,
+        material=_material(args),
+        options=_options(args),
+        h_over_d=args.h_over_d,
+        form=args.form,
+        max_nfev=args.max_nfev,
+        out_dir=_outdir(args),
+    )
     print(fit.table())
     if len(fit.params) > 1:
-        print("correlation: " + "; ".join(
-            f"{a}-{b} {fit.corr[i, j]:+.4f}" for i, a in enumerate(fit.params)
-            for j, b in enumerate(fit.params) if j > i))
+        print(
+            "correlation: "
+            + "; ".join(
+                f"{a}-{b} {fit.corr[i, j]:+.4f}"
+                for i, a in enumerate(fit.params)
+                for j, b in enumerate(fit.params)
+                if j > i
+            )
+        )
     print("wrote " + ", ".join(map(str, written)))
     return 0 if fit.success else 1
 
 
-_COMMANDS = {"split-bottom": _split_bottom, "deep": _deep, "annular-shear": _annular_shear,
-             "linear-shear": _linear_shear, "sweep": _sweep, "run": _run,
-             "calibrate": _calibrate}
+_COMMANDS = {
+    "split-bottom": _split_bottom,
+    "deep": _deep,
+    "annular-shear": _annular_shear,
+    "linear-shear": _linear_shear,
+    "sweep": _sweep,
+    "run": _run,
+    "calibrate": _calibrate,
+}
 
 
 def _one_line(err: BaseException) -> str:
@@ -640,8 +933,10 @@ def _one_line(err: BaseException) -> str:
 
 
 def _show_warning(message, category, filename, lineno, file=None, line=None):
-    print(f"{_PROG}: warning: {_one_line(message) if isinstance(message, Warning) else message}",
-          file=sys.stderr if file is None else file)
+    print(
+        f"{_PROG}: warning: {_one_line(message) if isinstance(message, Warning) else message}",
+        file=sys.stderr if file is None else file,
+    )
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -657,8 +952,10 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{_PROG}: error: {_one_line(err)}", file=sys.stderr)
             return 2
         except InputError as err:  # the package's validation, whose values are SI
-            print(f"{_PROG}: error: {_one_line(err)} (values in SI units: lengths in m)",
-                  file=sys.stderr)
+            print(
+                f"{_PROG}: error: {_one_line(err)} (values in SI units: lengths in m)",
+                file=sys.stderr,
+            )
             return 2
         except SolverError as err:
             print(f"{_PROG}: the solve did not converge: {_one_line(err)}", file=sys.stderr)
@@ -670,9 +967,12 @@ def main(argv: list[str] | None = None) -> int:
             from . import __version__
 
             traceback.print_exc()
-            print(f"{_PROG}: internal error: this is a bug in granular-fluidity {__version__}, "
-                  f"not a mistake in the input; please report it, with the command line and "
-                  f"the traceback above, at {ISSUES_URL}", file=sys.stderr)
+            print(
+                f"{_PROG}: internal error: this is a bug in granular-fluidity {__version__}, "
+                f"not a mistake in the input; please report it, with the command line and "
+                f"the traceback above, at {ISSUES_URL}",
+                file=sys.stderr,
+            )
             return EXIT_BUG
 
 

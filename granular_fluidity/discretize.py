@@ -74,9 +74,17 @@ def _dirichlet(points: np.ndarray, conds: list) -> tuple[np.ndarray, np.ndarray,
     return nodes, acc[nodes] / cnt[nodes], boundaries
 
 
-def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: float,
-                       form: str = "pnas2013", guards: Guards = Guards(), G: float = GRAVITY,
-                       intorder: int = 3) -> Discretization:
+def discretize_annular(
+    cell: AnnularCell,
+    material: Material,
+    d: float,
+    *,
+    h: float,
+    form: str = "pnas2013",
+    guards: Guards = Guards(),
+    G: float = GRAVITY,
+    intorder: int = 3,
+) -> Discretization:
     """Discretize ``cell`` with bilinear quadrilaterals of size <= ``h`` (m)."""
     mesh = rz_mesh(cell.breakpoints, cell.H, h)
     basis = Basis(mesh, ElementQuad1(), intorder=intorder)
@@ -95,23 +103,48 @@ def discretize_annular(cell: AnnularCell, material: Material, d: float, *, h: fl
     on_floor = np.abs(X[1]) < 1e-9 * max(cell.H, cell.Ro)
     for k, (r0, r1, om) in enumerate(cell.floor):
         if om is not None:
-            conds.append((f"floor[{k}]", on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol),
-                          float(om)))
+            conds.append(
+                (f"floor[{k}]", on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol), float(om))
+            )
     nodes, vals, boundaries = _dirichlet(X, conds)
     if nodes.size == 0:
-        raise InputError("the cell has no rough boundary: at least one wall or floor segment "
-                         "must prescribe omega")
+        raise InputError(
+            "the cell has no rough boundary: at least one wall or floor segment "
+            "must prescribe omega"
+        )
     P_max = gamma * cell.H + p_top
     g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
-    return Discretization(basis=basis, P=P, speed=Om * r, w_m=Om * r ** 3, w_f=r,
-                          dirichlet=nodes, u_D=vals, material=material, d=d, form=form,
-                          P_nodal=gamma * (cell.H - X[1]) + p_top, boundaries=boundaries,
-                          g_floor=float(g_floor), grad_eps=guards.grad_eps / d)
+    return Discretization(
+        basis=basis,
+        P=P,
+        speed=Om * r,
+        w_m=Om * r**3,
+        w_f=r,
+        dirichlet=nodes,
+        u_D=vals,
+        material=material,
+        d=d,
+        form=form,
+        P_nodal=gamma * (cell.H - X[1]) + p_top,
+        boundaries=boundaries,
+        g_floor=float(g_floor),
+        grad_eps=guards.grad_eps / d,
+    )
 
 
-def discretize_column(depth: float, material: Material, d: float, *, h: float, V: float,
-                      p_top: float, G: float = GRAVITY, form: str = "pnas2013",
-                      guards: Guards = Guards(), intorder: int = 3) -> Discretization:
+def discretize_column(
+    depth: float,
+    material: Material,
+    d: float,
+    *,
+    h: float,
+    V: float,
+    p_top: float,
+    G: float = GRAVITY,
+    form: str = "pnas2013",
+    guards: Guards = Guards(),
+    intorder: int = 3,
+) -> Discretization:
     """A planar column ``0 <= z <= depth`` (m): bottom fixed (u = 0), top plate (u = 1) moving at
     ``V`` (m/s) and pressing with ``p_top`` (Pa); ``P = p_top + phi rho_s G (depth - z)``."""
     mesh = column_mesh(depth, h)
@@ -126,7 +159,19 @@ def discretize_column(depth: float, material: Material, d: float, *, h: float, V
     P_max = p_top + gamma * depth
     g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
     ones = np.ones_like(z)
-    return Discretization(basis=basis, P=P, speed=V * ones, w_m=V * ones, w_f=ones,
-                          dirichlet=nodes, u_D=vals, material=material, d=d, form=form,
-                          P_nodal=p_top + gamma * (depth - X), boundaries=boundaries,
-                          g_floor=float(g_floor), grad_eps=guards.grad_eps / d)
+    return Discretization(
+        basis=basis,
+        P=P,
+        speed=V * ones,
+        w_m=V * ones,
+        w_f=ones,
+        dirichlet=nodes,
+        u_D=vals,
+        material=material,
+        d=d,
+        form=form,
+        P_nodal=p_top + gamma * (depth - X),
+        boundaries=boundaries,
+        g_floor=float(g_floor),
+        grad_eps=guards.grad_eps / d,
+    )

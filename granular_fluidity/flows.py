@@ -46,13 +46,20 @@ from .solution import Solution
 from .solver import SolverError, SolverOptions, solve_coupled
 
 __all__ = [
-    "ANNULAR_SHEAR_OMEGA", "LINEAR_SHEAR_P_TOP", "LINEAR_SHEAR_V",
+    "ANNULAR_SHEAR_OMEGA",
+    "LINEAR_SHEAR_P_TOP",
+    "LINEAR_SHEAR_V",
     "fit_decay_length",
-    "AnnularShearResult", "solve_annular_shear",
-    "LinearShearResult", "solve_linear_shear",
-    "DeepSplitBottomPoint", "deep_split_bottom_sweep", "paper_deep_sweeps",
+    "AnnularShearResult",
+    "solve_annular_shear",
+    "LinearShearResult",
+    "solve_linear_shear",
+    "DeepSplitBottomPoint",
+    "deep_split_bottom_sweep",
+    "paper_deep_sweeps",
     "PAPER_DEEP_SWEEPS",
-    "TorquePoint", "torque_vs_H",
+    "TorquePoint",
+    "torque_vs_H",
 ]
 
 #: Default rotation rate of the inner wall in annular shear, rad/s. The paper does not give
@@ -81,15 +88,17 @@ def _check_window(window, name: str = "fit_window") -> tuple[float, float]:
     try:
         lo, hi = window
     except (TypeError, ValueError):
-        raise TypeError(f"{name} must be a pair (lo, hi) of normalized velocities, got "
-                        f"{window!r}") from None
+        raise TypeError(
+            f"{name} must be a pair (lo, hi) of normalized velocities, got {window!r}"
+        ) from None
     lo = check_range(f"{name}[0]", lo, 0.0, None, lo_open=True)
     hi = check_range(f"{name}[1]", hi, lo, None, lo_open=True)
     return lo, hi
 
 
-def fit_decay_length(x: np.ndarray, v: np.ndarray, window: tuple[float, float] = (1e-3, 0.5)
-                     ) -> float:
+def fit_decay_length(
+    x: np.ndarray, v: np.ndarray, window: tuple[float, float] = (1e-3, 0.5)
+) -> float:
     """Least-squares fit of ``ln v = a - x / lambda`` over the points with ``window[0] <= v <=
     window[1]``; returns ``lambda`` in the units of ``x`` (here grain diameters).
 
@@ -160,14 +169,23 @@ def _annular_profile(sol: Solution, z: float, d: float) -> tuple[np.ndarray, np.
     return (r - cell.Ri) / d, v
 
 
-def solve_annular_shear(Ri: float = 51e-3, Ro: float = 63e-3, H: float = 10e-3,
-                        d: float = 0.75e-3, Omega: float = ANNULAR_SHEAR_OMEGA, *,
-                        material: Material = GLASS_BEADS, form: str = "pnas2013",
-                        h: float | None = None, surcharge: float = Guards.surcharge,
-                        fluidity_floor: float = Guards.fluidity_floor,
-                        grad_eps: float = Guards.grad_eps, G: float = GRAVITY,
-                        options: SolverOptions | None = None,
-                        fit_window: tuple[float, float] = (1e-3, 0.5)) -> AnnularShearResult:
+def solve_annular_shear(
+    Ri: float = 51e-3,
+    Ro: float = 63e-3,
+    H: float = 10e-3,
+    d: float = 0.75e-3,
+    Omega: float = ANNULAR_SHEAR_OMEGA,
+    *,
+    material: Material = GLASS_BEADS,
+    form: str = "pnas2013",
+    h: float | None = None,
+    surcharge: float = Guards.surcharge,
+    fluidity_floor: float = Guards.fluidity_floor,
+    grad_eps: float = Guards.grad_eps,
+    G: float = GRAVITY,
+    options: SolverOptions | None = None,
+    fit_window: tuple[float, float] = (1e-3, 0.5),
+) -> AnnularShearResult:
     """Annular shear flow (paper Fig. 4; Losert et al.'s cell).
 
     The inner wall (``r = Ri``) is rough and rotates at ``Omega`` (omega = 1), the outer wall
@@ -209,24 +227,40 @@ def solve_annular_shear(Ri: float = 51e-3, Ro: float = 63e-3, H: float = 10e-3,
     _check_window(fit_window)
     check_positive("Ri", Ri, unit="m")  # the rotating inner wall needs Ri > 0
     # the cell checks Ro, H and Omega; solve_cell checks d, material, form and h
-    cell = AnnularCell(Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=1.0, outer=0.0,
-                       floor=((Ri, Ro, None),))
+    cell = AnnularCell(
+        Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=1.0, outer=0.0, floor=((Ri, Ro, None),)
+    )
     d = check_positive("d", d, unit="m")
     h = resolve_h(h, d)
     # an even number of layers: z = H/2 is a mesh line
     nz = 2 * math.ceil(cell.H / (2.0 * h) - 1e-9)
     h_eff = cell.H / nz
     guards = Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
-    sol = solve_cell(cell, d, material=material, form=form, h=h_eff, guards=guards,
-                     options=resolve_options(options), G=G)
+    sol = solve_cell(
+        cell,
+        d,
+        material=material,
+        form=form,
+        h=h_eff,
+        guards=guards,
+        options=resolve_options(options),
+        G=G,
+    )
     sol.params["case"] = "annular_shear"
     xs, vs = _annular_profile(sol, H, d)
     xm, vm = _annular_profile(sol, 0.5 * H, d)
-    return AnnularShearResult(solution=sol, Omega=cell.Omega, d=d, x_surface=xs, v_surface=vs,
-                              x_mid=xm, v_mid=vm,
-                              decay_length=fit_decay_length(xm, vm, fit_window),
-                              decay_length_surface=fit_decay_length(xs, vs, fit_window),
-                              fit_window=tuple(fit_window))
+    return AnnularShearResult(
+        solution=sol,
+        Omega=cell.Omega,
+        d=d,
+        x_surface=xs,
+        v_surface=vs,
+        x_mid=xm,
+        v_mid=vm,
+        decay_length=fit_decay_length(xm, vm, fit_window),
+        decay_length_surface=fit_decay_length(xs, vs, fit_window),
+        fit_window=tuple(fit_window),
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -280,12 +314,21 @@ class LinearShearResult:
     fit_window: tuple = (1e-3, 0.5)
 
 
-def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | None = None,
-                       V: float | None = None, G: float = GRAVITY,
-                       material: Material = GLASS_BEADS, form: str = "pnas2013",
-                       h: float | None = None, fluidity_floor: float = Guards.fluidity_floor,
-                       grad_eps: float = Guards.grad_eps, options: SolverOptions | None = None,
-                       fit_window: tuple[float, float] = (1e-3, 0.5)) -> LinearShearResult:
+def solve_linear_shear(
+    depth: float = 10e-3,
+    d: float = 1e-3,
+    *,
+    p_top: float | None = None,
+    V: float | None = None,
+    G: float = GRAVITY,
+    material: Material = GLASS_BEADS,
+    form: str = "pnas2013",
+    h: float | None = None,
+    fluidity_floor: float = Guards.fluidity_floor,
+    grad_eps: float = Guards.grad_eps,
+    options: SolverOptions | None = None,
+    fit_window: tuple[float, float] = (1e-3, 0.5),
+) -> LinearShearResult:
     """Linear shear with gravity: a planar layer ``0 <= z <= depth`` on a fixed rough bottom,
     sheared by a rough plate at ``z = depth`` moving at ``V`` and pressing with ``p_top``, so
     that ``P = p_top + phi rho_s G (depth - z)``. With ``G = 0`` it is plane Couette flow.
@@ -329,31 +372,47 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     check_choice("form", form, FORMS)
     if p_top is None:
         if G == 0.0:
-            raise InputError("p_top must be given (in (0, inf) Pa) when G = 0: the default "
-                             "6.67 phi rho_s G d would vanish")
+            raise InputError(
+                "p_top must be given (in (0, inf) Pa) when G = 0: the default "
+                "6.67 phi rho_s G d would vanish"
+            )
         p_top = LINEAR_SHEAR_P_TOP * material.bulk_weight(G) * d
     p_top = check_positive("p_top", p_top, unit="Pa")
     if V is None:
         if G == 0.0:
-            raise InputError("V must be given (in (0, inf) m/s) when G = 0: the default "
-                             "1e-3 sqrt(G d) would vanish")
+            raise InputError(
+                "V must be given (in (0, inf) m/s) when G = 0: the default "
+                "1e-3 sqrt(G d) would vanish"
+            )
         V = LINEAR_SHEAR_V * math.sqrt(G * d)
     V = check_positive("V", V, unit="m/s")
     h = min(depth / 100.0, 0.25 * d) if h is None else check_positive("h", h, unit="m")
     if h > depth:
         raise InputError(f"h must be in (0, {depth!r}] m (at most the depth), got {h!r}")
     if depth / h + 1 > MAX_NODES:
-        raise InputError(f"the column would have {depth / h + 1:.3g} nodes, more than "
-                         f"{MAX_NODES}: h = {h!r} m is too small for depth = {depth!r} m; use "
-                         f"h in [{depth / (MAX_NODES - 1):.3g}, {depth!r}] m")
+        raise InputError(
+            f"the column would have {depth / h + 1:.3g} nodes, more than "
+            f"{MAX_NODES}: h = {h!r} m is too small for depth = {depth!r} m; use "
+            f"h in [{depth / (MAX_NODES - 1):.3g}, {depth!r}] m"
+        )
     opt = resolve_options(options)
     guards = Guards(fluidity_floor=fluidity_floor, grad_eps=grad_eps)
-    disc = discretize_column(depth, material, d, h=h, V=V, p_top=p_top, G=G, form=form,
-                             guards=guards)
+    disc = discretize_column(
+        depth, material, d, h=h, V=V, p_top=p_top, G=G, form=form, guards=guards
+    )
     result = solve_coupled(disc, opt)
-    params = {"case": "linear_shear", "depth_m": depth, "d_m": d, "h_m": h, "V_m_s": V,
-              "p_top_Pa": p_top, "G_m_s2": G, "form": form, "fluidity_floor": fluidity_floor,
-              "grad_eps": grad_eps}
+    params = {
+        "case": "linear_shear",
+        "depth_m": depth,
+        "d_m": d,
+        "h_m": h,
+        "V_m_s": V,
+        "p_top_Pa": p_top,
+        "G_m_s2": G,
+        "form": form,
+        "fluidity_floor": fluidity_floor,
+        "grad_eps": grad_eps,
+    }
     sol = Solution(disc, result, cell=None, params=params)
     k = np.argsort(-sol.z)  # from the plate down
     y = (depth - sol.z[k]) / d
@@ -364,11 +423,23 @@ def solve_linear_shear(depth: float = 10e-3, d: float = 1e-3, *, p_top: float | 
     tau_q = np.asarray(q.eta * q.gamma_dot)
     wts = np.asarray(disc.basis.dx)
     tau = float(np.sum(tau_q * wts) / np.sum(wts))
-    res = LinearShearResult(solution=sol, depth=depth, d=d, V=V, p_top=p_top, G=G, y=y, v=v,
-                            g=sol.g[k], mu=sol.mu[k], P=sol.P[k], tau=tau,
-                            mu_plate=tau / p_top,
-                            decay_length=fit_decay_length(y, v, fit_window),
-                            fit_window=tuple(fit_window))
+    res = LinearShearResult(
+        solution=sol,
+        depth=depth,
+        d=d,
+        V=V,
+        p_top=p_top,
+        G=G,
+        y=y,
+        v=v,
+        g=sol.g[k],
+        mu=sol.mu[k],
+        P=sol.P[k],
+        tau=tau,
+        mu_plate=tau / p_top,
+        decay_length=fit_decay_length(y, v, fit_window),
+        fit_window=tuple(fit_window),
+    )
     return res
 
 
@@ -397,16 +468,24 @@ class DeepSplitBottomPoint:
     solution: Solution | None = field(default=None, repr=False)
 
 
-def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float = 105e-3,
-                            Omega: float = 0.16, h: float | None = None,
-                            form: str = "pnas2013", material: Material = GLASS_BEADS,
-                            surcharge: float = Guards.surcharge,
-                            fluidity_floor: float = Guards.fluidity_floor,
-                            grad_eps: float = Guards.grad_eps,
-                            options: SolverOptions | None = None,
-                            on_failure: str = "raise",
-                            keep_solutions: bool = False,
-                            warm_start: bool = False) -> list[DeepSplitBottomPoint]:
+def deep_split_bottom_sweep(
+    Rs: float,
+    H_values,
+    d: float = 1.2e-3,
+    *,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    h: float | None = None,
+    form: str = "pnas2013",
+    material: Material = GLASS_BEADS,
+    surcharge: float = Guards.surcharge,
+    fluidity_floor: float = Guards.fluidity_floor,
+    grad_eps: float = Guards.grad_eps,
+    options: SolverOptions | None = None,
+    on_failure: str = "raise",
+    keep_solutions: bool = False,
+    warm_start: bool = False,
+) -> list[DeepSplitBottomPoint]:
     """Deep split-bottom cells without inner wall (``Ri = 0``): omega_p against ``H / Rs``.
 
     Parameters
@@ -463,39 +542,76 @@ def deep_split_bottom_sweep(Rs: float, H_values, d: float = 1.2e-3, *, Ro: float
     for H in Hs:
         t0 = time.perf_counter()
         try:
-            sol = solve_split_bottom(H, d, Ri=0.0, Rs=Rs, Ro=Ro, Omega=Omega, material=material,
-                                     form=form, h=h, surcharge=surcharge,
-                                     fluidity_floor=fluidity_floor, grad_eps=grad_eps,
-                                     options=opt, start=prev)
+            sol = solve_split_bottom(
+                H,
+                d,
+                Ri=0.0,
+                Rs=Rs,
+                Ro=Ro,
+                Omega=Omega,
+                material=material,
+                form=form,
+                h=h,
+                surcharge=surcharge,
+                fluidity_floor=fluidity_floor,
+                grad_eps=grad_eps,
+                options=opt,
+                start=prev,
+            )
         except SolverError as err:
             prev = None
             if on_failure == "raise":
                 raise
-            out.append(DeepSplitBottomPoint(Rs=Rs, H=H, H_over_Rs=H / Rs, omega_p=float("nan"),
-                                            converged=False, iterations=len(err.history),
-                                            wall_time=time.perf_counter() - t0,
-                                            torque_rotating=float("nan"), message=str(err),
-                                            h=h, history=err.history))
+            out.append(
+                DeepSplitBottomPoint(
+                    Rs=Rs,
+                    H=H,
+                    H_over_Rs=H / Rs,
+                    omega_p=float("nan"),
+                    converged=False,
+                    iterations=len(err.history),
+                    wall_time=time.perf_counter() - t0,
+                    torque_rotating=float("nan"),
+                    message=str(err),
+                    h=h,
+                    history=err.history,
+                )
+            )
             continue
-        out.append(DeepSplitBottomPoint(Rs=Rs, H=H, H_over_Rs=H / Rs, omega_p=sol.omega_p,
-                                        converged=sol.converged, iterations=sol.iterations,
-                                        wall_time=sol.wall_time,
-                                        torque_rotating=sol.torque("rotating"),
-                                        message=sol.message, h=h, history=sol.history,
-                                        solution=sol if keep_solutions else None))
+        out.append(
+            DeepSplitBottomPoint(
+                Rs=Rs,
+                H=H,
+                H_over_Rs=H / Rs,
+                omega_p=sol.omega_p,
+                converged=sol.converged,
+                iterations=sol.iterations,
+                wall_time=sol.wall_time,
+                torque_rotating=sol.torque("rotating"),
+                message=sol.message,
+                h=h,
+                history=sol.history,
+                solution=sol if keep_solutions else None,
+            )
+        )
         prev = sol if warm_start and sol.converged else None
     return out
 
 
 #: The paper's two deep sweeps (Fig. 3D): split radius (m) -> (H_min, H_max) in m.
-PAPER_DEEP_SWEEPS: dict[float, tuple[float, float]] = {95e-3: (48e-3, 78e-3),
-                                                        65e-3: (40e-3, 52e-3)}
+PAPER_DEEP_SWEEPS: dict[float, tuple[float, float]] = {95e-3: (48e-3, 78e-3), 65e-3: (40e-3, 52e-3)}
 
 
-def paper_deep_sweeps(d: float = 1.2e-3, *, n_H: int | dict = 7, h: float | None = None,
-                      form: str = "pnas2013", options: SolverOptions | None = None,
-                      on_failure: str = "raise",
-                      **kwargs) -> dict[float, list[DeepSplitBottomPoint]]:
+def paper_deep_sweeps(
+    d: float = 1.2e-3,
+    *,
+    n_H: int | dict = 7,
+    h: float | None = None,
+    form: str = "pnas2013",
+    options: SolverOptions | None = None,
+    on_failure: str = "raise",
+    **kwargs,
+) -> dict[float, list[DeepSplitBottomPoint]]:
     """Run the paper's two deep sweeps (Fig. 3D): ``Rs = 95 mm`` with H from 48 to 78 mm and
     ``Rs = 65 mm`` with H from 40 to 52 mm (``Ri = 0``, ``Ro = 105 mm``, ``d = 1.2 mm``).
 
@@ -521,8 +637,16 @@ def paper_deep_sweeps(d: float = 1.2e-3, *, n_H: int | dict = 7, h: float | None
         if isinstance(n, bool) or not isinstance(n, int) or n < 2:
             raise InputError(f"n_H must be an integer in [2, inf), got {n!r}")
         Hs = np.linspace(H0, H1, n)
-        out[Rs] = deep_split_bottom_sweep(Rs, [float(H) for H in Hs], d, h=h, form=form,
-                                          options=options, on_failure=on_failure, **kwargs)
+        out[Rs] = deep_split_bottom_sweep(
+            Rs,
+            [float(H) for H in Hs],
+            d,
+            h=h,
+            form=form,
+            options=options,
+            on_failure=on_failure,
+            **kwargs,
+        )
     return out
 
 
@@ -541,12 +665,23 @@ class TorquePoint:
     solution: Solution | None = field(default=None, repr=False)
 
 
-def torque_vs_H(H_values, d: float = 1.2e-3, *, Ri: float = 65e-3, Rs: float = 85e-3,
-                Ro: float = 105e-3, Omega: float = 0.16, form: str = "pnas2013",
-                material: Material = GLASS_BEADS, h: float | None = None,
-                surcharge: float = Guards.surcharge, fluidity_floor: float = Guards.fluidity_floor,
-                grad_eps: float = Guards.grad_eps, options: SolverOptions | None = None,
-                keep_solutions: bool = False) -> list[TorquePoint]:
+def torque_vs_H(
+    H_values,
+    d: float = 1.2e-3,
+    *,
+    Ri: float = 65e-3,
+    Rs: float = 85e-3,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    form: str = "pnas2013",
+    material: Material = GLASS_BEADS,
+    h: float | None = None,
+    surcharge: float = Guards.surcharge,
+    fluidity_floor: float = Guards.fluidity_floor,
+    grad_eps: float = Guards.grad_eps,
+    options: SolverOptions | None = None,
+    keep_solutions: bool = False,
+) -> list[TorquePoint]:
     """Torque (N m) on the rotating part (outer wall and outer floor) of the shallow
     split-bottom cell against the fill height, from ``Solution.torque("rotating")`` (the
     reaction of the momentum equation, MODEL.md §2).
@@ -560,13 +695,31 @@ def torque_vs_H(H_values, d: float = 1.2e-3, *, Ri: float = 65e-3, Rs: float = 8
     opt = resolve_options(options)
     out = []
     for H in Hs:
-        sol = solve_split_bottom(H, d, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega, material=material,
-                                 form=form, h=h, surcharge=surcharge,
-                                 fluidity_floor=fluidity_floor, grad_eps=grad_eps, options=opt)
-        out.append(TorquePoint(H=H, torque_rotating=sol.torque("rotating"),
-                               torque_fixed=sol.torque("fixed"), iterations=sol.iterations,
-                               wall_time=sol.wall_time,
-                               solution=sol if keep_solutions else None))
+        sol = solve_split_bottom(
+            H,
+            d,
+            Ri=Ri,
+            Rs=Rs,
+            Ro=Ro,
+            Omega=Omega,
+            material=material,
+            form=form,
+            h=h,
+            surcharge=surcharge,
+            fluidity_floor=fluidity_floor,
+            grad_eps=grad_eps,
+            options=opt,
+        )
+        out.append(
+            TorquePoint(
+                H=H,
+                torque_rotating=sol.torque("rotating"),
+                torque_fixed=sol.torque("fixed"),
+                iterations=sol.iterations,
+                wall_time=sol.wall_time,
+                solution=sol if keep_solutions else None,
+            )
+        )
     return out
 
 

@@ -49,8 +49,15 @@ from .assembly import Assembly, csr_on_pattern
 from .materials import Material
 from .rheology import source_over_g, source_over_g_magnitude
 
-__all__ = ["Discretization", "QuadState", "quad_state", "residual", "jacobian", "residual_scale",
-           "coupled_jacobian"]
+__all__ = [
+    "Discretization",
+    "QuadState",
+    "quad_state",
+    "residual",
+    "jacobian",
+    "residual_scale",
+    "coupled_jacobian",
+]
 
 
 @dataclass
@@ -102,8 +109,10 @@ class Discretization:
             return sp.csr_matrix((data, (np.tile(rows, nloc), cols)), shape=(nel * nq, b.N))
 
         dim = b.mesh.p.shape[0]
-        return (op(lambda f: np.asarray(f)),
-                *(op(lambda f, k=k: np.asarray(f.grad)[k]) for k in range(dim)))
+        return (
+            op(lambda f: np.asarray(f)),
+            *(op(lambda f, k=k: np.asarray(f.grad)[k]) for k in range(dim)),
+        )
 
     @cached_property
     def assembly(self) -> Assembly:
@@ -143,8 +152,9 @@ class QuadState:
     ratio_cap: float | None = None
 
 
-def quad_state(disc: Discretization, u: np.ndarray, s: np.ndarray,
-               ratio_cap: float | None = None) -> QuadState:
+def quad_state(
+    disc: Discretization, u: np.ndarray, s: np.ndarray, ratio_cap: float | None = None
+) -> QuadState:
     """Interpolate the iterate to quadrature points and evaluate the rheology there.
 
     ``ratio_cap`` evaluates the pnas2013 source with the saturated ratio g_loc/g of
@@ -153,15 +163,16 @@ def quad_state(disc: Discretization, u: np.ndarray, s: np.ndarray,
     the state all follow it."""
     gu = disc.to_quadrature(u)[1]
     sv, gs = disc.to_quadrature(s)
-    gnorm = np.sqrt(np.sum(gu * gu, axis=0) + disc.grad_eps ** 2)
+    gnorm = np.sqrt(np.sum(gu * gu, axis=0) + disc.grad_eps**2)
     with np.errstate(over="ignore", under="ignore"):
         g = np.exp(sv)
     ge = g + disc.g_floor
     eta = disc.P / ge
     gamma_dot = disc.speed * gnorm
     mu = gamma_dot / ge
-    f, df_ds, df_dmu = source_over_g(disc.form, g, mu, disc.P, disc.material, disc.d,
-                                     ratio_cap=ratio_cap)
+    f, df_ds, df_dmu = source_over_g(
+        disc.form, g, mu, disc.P, disc.material, disc.d, ratio_cap=ratio_cap
+    )
     return QuadState(gu, sv, gs, gnorm, g, ge, eta, gamma_dot, mu, f, df_ds, df_dmu, ratio_cap)
 
 
@@ -189,8 +200,9 @@ def _fluidity_residual(v, w):
 @LinearForm
 def _fluidity_abs(v, w):
     gs = w["gs"]
-    return w["wf"] * (w["a2"] * (np.abs(dot(gs, grad(v))) + dot(gs, gs) * np.abs(v))
-                      + w["fmag"] * np.abs(v))
+    return w["wf"] * (
+        w["a2"] * (np.abs(dot(gs, grad(v))) + dot(gs, gs) * np.abs(v)) + w["fmag"] * np.abs(v)
+    )
 
 
 @BilinearForm
@@ -213,8 +225,9 @@ def _value_test_times_grad(u, v, w):
 @BilinearForm
 def _fluidity_ss(u, v, w):
     gs = w["gs"]
-    return w["wf"] * (w["a2"] * (dot(grad(u), grad(v)) - 2.0 * dot(gs, grad(u)) * v)
-                      + w["c"] * u * v)
+    return w["wf"] * (
+        w["a2"] * (dot(grad(u), grad(v)) - 2.0 * dot(gs, grad(u)) * v) + w["c"] * u * v
+    )
 
 
 def _a2(disc: Discretization) -> float:
@@ -246,8 +259,9 @@ def residual_scale(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadSt
     asmb = disc.assembly
     a2 = _a2(disc)
     Au = asmb.abs_grad_load((q.eta * disc.w_m) * q.gu)
-    fmag = source_over_g_magnitude(disc.form, q.g, q.mu, disc.P, disc.material, disc.d,
-                                   ratio_cap=q.ratio_cap)
+    fmag = source_over_g_magnitude(
+        disc.form, q.g, q.mu, disc.P, disc.material, disc.d, ratio_cap=q.ratio_cap
+    )
     As = asmb.abs_grad_load(q.gs, outer=disc.w_f * a2)
     As += asmb.value_load(disc.w_f * (a2 * np.sum(q.gs * q.gs, axis=0) + fmag), absolute=True)
     return Au, As
@@ -276,13 +290,23 @@ def _jacobian_terms(disc: Discretization, q: QuadState, blocks: str):
     if blocks in ("all", "ss"):
         dmu_ds = -q.mu * q.g / q.ge
         wa = disc.w_f * a2
-        yield "ss", ([(wa, k, k) for k in grads]
-                     + [(-2.0 * wa * q.gs[k - 1], k, 0) for k in grads]
-                     + [(disc.w_f * (q.df_ds + q.df_dmu * dmu_ds), 0, 0)])
+        yield (
+            "ss",
+            (
+                [(wa, k, k) for k in grads]
+                + [(-2.0 * wa * q.gs[k - 1], k, 0) for k in grads]
+                + [(disc.w_f * (q.df_ds + q.df_dmu * dmu_ds), 0, 0)]
+            ),
+        )
 
 
-def jacobian(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None,
-             blocks: str = "all"):
+def jacobian(
+    disc: Discretization,
+    u: np.ndarray,
+    s: np.ndarray,
+    q: QuadState | None = None,
+    blocks: str = "all",
+):
     """Assemble the exact Jacobian blocks of (R_u, R_s) with respect to (u, s).
 
     Returns ``(J_uu, J_us, J_su, J_ss)`` as CSR matrices; with ``blocks="uu"`` or ``"ss"`` only

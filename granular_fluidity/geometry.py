@@ -58,8 +58,9 @@ class AnnularCell:
         try:
             segs = tuple(tuple(s) for s in self.floor) or ((Ri, Ro, None),)
         except TypeError:
-            raise TypeError("floor must be a sequence of (r_start, r_end, omega or None), got "
-                            f"{self.floor!r}") from None
+            raise TypeError(
+                f"floor must be a sequence of (r_start, r_end, omega or None), got {self.floor!r}"
+            ) from None
         prev = Ri
         for k, seg in enumerate(segs):
             if len(seg) != 3:
@@ -68,8 +69,10 @@ class AnnularCell:
             r1 = check_real(f"floor[{k}].r_end", seg[1])
             om = seg[2]
             if abs(r0 - prev) > 1e-12 * Ro or not r1 > r0:
-                raise InputError(f"floor segments must cover [Ri, Ro] in increasing order; "
-                                 f"floor[{k}] = {seg!r} does not start at {prev!r} or is empty")
+                raise InputError(
+                    f"floor segments must cover [Ri, Ro] in increasing order; "
+                    f"floor[{k}] = {seg!r} does not start at {prev!r} or is empty"
+                )
             if om is not None:
                 check_real(f"floor[{k}].omega", om)
             prev = r1
@@ -83,15 +86,18 @@ class AnnularCell:
         return [self.Ri] + [seg[1] for seg in self.floor]
 
 
-def split_bottom_cell(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 105e-3,
-                      Omega: float = 0.16) -> AnnularCell:
+def split_bottom_cell(
+    H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 105e-3, Omega: float = 0.16
+) -> AnnularCell:
     """The split-bottom cell of Fenistein & van Hecke: fixed inner wall and inner floor
     (``r < Rs``), outer wall and outer floor rotating at ``Omega`` (rad/s). Lengths in m."""
     Ri = check_range("Ri", Ri, 0.0, None, unit="m")
     Rs = check_real("Rs", Rs)
     Ro = check_real("Ro", Ro)
     if not (Ri < Rs < Ro):
-        raise InputError(f"radii must satisfy 0 <= Ri < Rs < Ro, got Ri={Ri!r}, Rs={Rs!r}, "
-                         f"Ro={Ro!r}")
-    return AnnularCell(Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=0.0, outer=1.0,
-                       floor=((Ri, Rs, 0.0), (Rs, Ro, 1.0)))
+        raise InputError(
+            f"radii must satisfy 0 <= Ri < Rs < Ro, got Ri={Ri!r}, Rs={Rs!r}, Ro={Ro!r}"
+        )
+    return AnnularCell(
+        Ri=Ri, Ro=Ro, H=H, Omega=Omega, inner=0.0, outer=1.0, floor=((Ri, Rs, 0.0), (Rs, Ro, 1.0))
+    )

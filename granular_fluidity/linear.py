@@ -71,8 +71,16 @@ import scipy.sparse.linalg as spla
 
 from ._validate import check_choice, check_int, check_range
 
-__all__ = ["LINEAR_SOLVERS", "LinearSolverError", "LinearCounts", "factor", "DirectSolver",
-           "AMGSolver", "AMGReuse", "make_solver"]
+__all__ = [
+    "LINEAR_SOLVERS",
+    "LinearSolverError",
+    "LinearCounts",
+    "factor",
+    "DirectSolver",
+    "AMGSolver",
+    "AMGReuse",
+    "make_solver",
+]
 
 #: Choices of ``SolverOptions.linear_solver``.
 LINEAR_SOLVERS: tuple[str, ...] = ("auto", "direct", "amg")
@@ -89,8 +97,7 @@ class LinearSolver(Protocol):
     krylov_iterations: list[int]
     fallbacks: int
 
-    def solve(self, b: np.ndarray, tol: float = ..., x0: np.ndarray | None = ...
-              ) -> np.ndarray: ...
+    def solve(self, b: np.ndarray, tol: float = ..., x0: np.ndarray | None = ...) -> np.ndarray: ...
 
     def record(self) -> dict: ...
 
@@ -102,8 +109,9 @@ def factor(A: sp.spmatrix) -> spla.SuperLU:
     :class:`LinearSolverError` if ``A`` is singular."""
     A = sp.csc_matrix(A)
     try:
-        lu = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                       options={"SymmetricMode": True})
+        lu = spla.splu(
+            A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+        )
         x = np.ones(A.shape[0])
         b = A @ x
         y = lu.solve(b)
@@ -171,8 +179,7 @@ class DirectSolver(_Stats):
         self._lu = factor(A)
         self.counts.factorizations += 1
 
-    def solve(self, b: np.ndarray, tol: float = 1e-8,
-              x0: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, b: np.ndarray, tol: float = 1e-8, x0: np.ndarray | None = None) -> np.ndarray:
         self.counts.direct_solves += 1
         return self._lu.solve(b)
 
@@ -188,9 +195,13 @@ def _amg(A: sp.csr_matrix):
     """A fresh Ruge-Stuben hierarchy (pyamg ``MultilevelSolver``) of ``A``."""
     import pyamg
 
-    return pyamg.ruge_stuben_solver(sp.csr_matrix(A), max_coarse=_MAX_COARSE,
-                                    coarse_solver=_COARSE_SOLVER, presmoother=_SMOOTHER,
-                                    postsmoother=_SMOOTHER)
+    return pyamg.ruge_stuben_solver(
+        sp.csr_matrix(A),
+        max_coarse=_MAX_COARSE,
+        coarse_solver=_COARSE_SOLVER,
+        presmoother=_SMOOTHER,
+        postsmoother=_SMOOTHER,
+    )
 
 
 def _coarsening(ml) -> list:
@@ -236,8 +247,12 @@ def _pattern_key(A: sp.csr_matrix) -> tuple:
 
 
 def _same_pattern(key: tuple, other: tuple) -> bool:
-    return (key[0] == other[0] and key[1] == other[1] and key[3] == other[3]
-            and np.array_equal(key[2], other[2]))
+    return (
+        key[0] == other[0]
+        and key[1] == other[1]
+        and key[3] == other[3]
+        and np.array_equal(key[2], other[2])
+    )
 
 
 class _Kept:
@@ -298,7 +313,8 @@ class AMGReuse:
         if fresh:
             kept.rate = rate
         elif kept.rate is not None and (
-                iterations > self.max_growth * kept.rate * _decades(tol) + self.slack):
+            iterations > self.max_growth * kept.rate * _decades(tol) + self.slack
+        ):
             kept.stale = True
 
 
@@ -317,9 +333,17 @@ class AMGSolver(_Stats):
 
     name = "amg"
 
-    def __init__(self, A: sp.spmatrix, nu: int | None = None, *, restart: int = 40,
-                 maxiter: int = 200, spd: bool = False, counts: LinearCounts | None = None,
-                 cache: AMGReuse | None = None):
+    def __init__(
+        self,
+        A: sp.spmatrix,
+        nu: int | None = None,
+        *,
+        restart: int = 40,
+        maxiter: int = 200,
+        spd: bool = False,
+        counts: LinearCounts | None = None,
+        cache: AMGReuse | None = None,
+    ):
         super().__init__(counts)
         check_int("restart", restart, 1)
         check_int("maxiter", maxiter, 1)
@@ -351,8 +375,11 @@ class AMGSolver(_Stats):
         blocks = self._blocks()
         kind = ("single", self.spd) if self.nu is None else ("coupled", self.nu)
         pattern = _pattern_key(self.A) if self.cache is not None else None
-        kept = (self.cache.lookup(kind, pattern)
-                if (self.cache is not None and pattern is not None and reuse) else None)
+        kept = (
+            self.cache.lookup(kind, pattern)
+            if (self.cache is not None and pattern is not None and reuse)
+            else None
+        )
         self.counts.amg_setups += 1
         if kept is not None:
             mls = [_galerkin_hierarchy(B, c) for B, c in zip(blocks, kept.coarsenings)]
@@ -391,8 +418,7 @@ class AMGSolver(_Stats):
 
         return spla.LinearOperator((n, n), matvec=apply, dtype=float)
 
-    def solve(self, b: np.ndarray, tol: float = 1e-8,
-              x0: np.ndarray | None = None) -> np.ndarray:
+    def solve(self, b: np.ndarray, tol: float = 1e-8, x0: np.ndarray | None = None) -> np.ndarray:
         """Solve ``A x = b`` to ``|M (b - A x)| <= tol |M b|`` (GMRES and CG alike: the
         preconditioned residual). If that fails with a reused hierarchy, once more with a full
         setup; if it fails with a full setup, with the LU of A, as are all later solves of
@@ -401,12 +427,10 @@ class AMGSolver(_Stats):
             self.counts.direct_solves += 1
             return self._direct.solve(b)
         x, info, its = self._counted_krylov(b, tol, x0)
-        if (self._kept is not None and self.cache is not None and not self._judged
-                and x0 is None):
+        if self._kept is not None and self.cache is not None and not self._judged and x0 is None:
             # the first solve from zero judges a reused hierarchy (or sets the reference)
             self._judged = True
-            self.cache.judge(self._kept, not self.reused, its if info == 0 else self.maxiter,
-                             tol)
+            self.cache.judge(self._kept, not self.reused, its if info == 0 else self.maxiter, tol)
         if (info != 0 or not np.all(np.isfinite(x))) and self.reused:
             self.counts.amg_retries += 1
             try:
@@ -444,20 +468,44 @@ class AMGSolver(_Stats):
         from pyamg.krylov import cg, gmres
 
         if self.spd:
-            x, info = cg(self.A, b, x0=x0, tol=tol, criteria="MrMr", maxiter=self.maxiter,
-                         M=self.M, residuals=res)
+            x, info = cg(
+                self.A,
+                b,
+                x0=x0,
+                tol=tol,
+                criteria="MrMr",
+                maxiter=self.maxiter,
+                M=self.M,
+                residuals=res,
+            )
         else:
             restart = min(self.restart, self.maxiter)
-            x, info = gmres(self.A, b, x0=x0, tol=tol, restart=restart,
-                            maxiter=-(-self.maxiter // restart), M=self.M, residuals=res,
-                            orthog="mgs")
+            x, info = gmres(
+                self.A,
+                b,
+                x0=x0,
+                tol=tol,
+                restart=restart,
+                maxiter=-(-self.maxiter // restart),
+                M=self.M,
+                residuals=res,
+                orthog="mgs",
+            )
         return x, info
 
 
-def make_solver(choice: str, A: sp.spmatrix, nu: int | None = None, *, amg_threshold: int,
-                restart: int = 40, maxiter: int = 200, spd: bool = False,
-                counts: LinearCounts | None = None,
-                cache: AMGReuse | None = None) -> LinearSolver:
+def make_solver(
+    choice: str,
+    A: sp.spmatrix,
+    nu: int | None = None,
+    *,
+    amg_threshold: int,
+    restart: int = 40,
+    maxiter: int = 200,
+    spd: bool = False,
+    counts: LinearCounts | None = None,
+    cache: AMGReuse | None = None,
+) -> LinearSolver:
     """The prepared solver for matrix ``A`` under ``SolverOptions.linear_solver = choice``
     (one of :data:`LINEAR_SOLVERS`); its work is added to ``counts`` if given, and an AMG
     solver reuses the coarsenings of ``cache`` (an :class:`AMGReuse`) if given."""
@@ -466,5 +514,4 @@ def make_solver(choice: str, A: sp.spmatrix, nu: int | None = None, *, amg_thres
         choice = "amg" if A.shape[0] > amg_threshold else "direct"
     if choice == "direct":
         return DirectSolver(A, counts)
-    return AMGSolver(A, nu, restart=restart, maxiter=maxiter, spd=spd, counts=counts,
-                     cache=cache)
+    return AMGSolver(A, nu, restart=restart, maxiter=maxiter, spd=spd, counts=counts, cache=cache)

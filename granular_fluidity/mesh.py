@@ -8,8 +8,15 @@ from itertools import pairwise
 import numpy as np
 from skfem import MeshLine, MeshQuad
 
-__all__ = ["axis_nodes", "axis_count", "rz_mesh", "column_mesh", "transfer", "locate",
-           "probe_matrix"]
+__all__ = [
+    "axis_nodes",
+    "axis_count",
+    "rz_mesh",
+    "column_mesh",
+    "transfer",
+    "locate",
+    "probe_matrix",
+]
 
 
 def _segments(a: float, b: float, h: float) -> int:
@@ -61,14 +68,18 @@ def _lagrange_element(mesh_from, n: int):
     )
 
     nv, nf, ne = mesh_from.nvertices, mesh_from.nfacets, mesh_from.nelements
-    table = {MeshTri1: ((ElementTriP1, nv), (ElementTriP2, nv + nf)),
-             MeshQuad1: ((ElementQuad1, nv), (ElementQuad2, nv + nf + ne)),
-             MeshLine1: ((ElementLineP1, nv), (ElementLineP2, nv + ne))}
+    table = {
+        MeshTri1: ((ElementTriP1, nv), (ElementTriP2, nv + nf)),
+        MeshQuad1: ((ElementQuad1, nv), (ElementQuad2, nv + nf + ne)),
+        MeshLine1: ((ElementLineP1, nv), (ElementLineP2, nv + ne)),
+    }
     for elem, size in table.get(type(mesh_from), ()):
         if size == n:
             return elem()
-    raise ValueError(f"transfer: {n} values match no linear or quadratic Lagrange element on "
-                     f"this {type(mesh_from).__name__} ({nv} vertices)")
+    raise ValueError(
+        f"transfer: {n} values match no linear or quadratic Lagrange element on "
+        f"this {type(mesh_from).__name__} ({nv} vertices)"
+    )
 
 
 def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) -> np.ndarray:
@@ -102,15 +113,20 @@ def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) ->
         if xs.size * ys.size == p.shape[1] and mesh_from.nelements == (xs.size - 1) * (ys.size - 1):
             grid = np.empty((xs.size, ys.size))
             grid[ix, iy] = values
-            f = RegularGridInterpolator((xs, ys), grid, method="linear", bounds_error=False,
-                                        fill_value=None)
-            return f(np.column_stack([np.clip(points[0], xs[0], xs[-1]),
-                                      np.clip(points[1], ys[0], ys[-1])]))
+            f = RegularGridInterpolator(
+                (xs, ys), grid, method="linear", bounds_error=False, fill_value=None
+            )
+            return f(
+                np.column_stack(
+                    [np.clip(points[0], xs[0], xs[-1]), np.clip(points[1], ys[0], ys[-1])]
+                )
+            )
     elem = _lagrange_element(mesh_from, values.shape[0]) if element is None else element
     basis = Basis(mesh_from, elem)
     if basis.N != values.shape[0]:
-        raise ValueError(f"transfer: {values.shape[0]} values for an element with {basis.N} "
-                         "degrees of freedom")
+        raise ValueError(
+            f"transfer: {values.shape[0]} values for an element with {basis.N} degrees of freedom"
+        )
     return probe_matrix(basis, points, what="transfer") @ values
 
 
@@ -131,7 +147,7 @@ def locate(mesh, points: np.ndarray, *, tol: float = 1e-8, what: str = "locate")
     points = np.asarray(points, dtype=float)
     n = points.shape[1]
     tri = isinstance(mesh, MeshTri1)
-    tmesh = mesh if tri else mesh.to_meshtri()   # quad k -> triangles k and k + nelements
+    tmesh = mesh if tri else mesh.to_meshtri()  # quad k -> triangles k and k + nelements
     p, t = tmesh.p, tmesh.t
     k = min(16, tmesh.nelements)
     _, cand = cKDTree(np.mean(p[:, t], axis=1).T).query(points.T, k)
@@ -152,8 +168,10 @@ def locate(mesh, points: np.ndarray, *, tol: float = 1e-8, what: str = "locate")
     out = np.flatnonzero(best < -tol)
     if out.size:
         j = int(out[0])
-        raise ValueError(f"{what}: a point is outside the mesh: ({points[0, j]:.6g}, "
-                         f"{points[1, j]:.6g}) m ({out.size} such points)")
+        raise ValueError(
+            f"{what}: a point is outside the mesh: ({points[0, j]:.6g}, "
+            f"{points[1, j]:.6g}) m ({out.size} such points)"
+        )
     if not tri:
         cells = cells % mesh.nelements
     X = mesh._mapping().invF(points[:, :, None], tind=cells)
@@ -171,8 +189,9 @@ def probe_matrix(basis, points: np.ndarray, *, what: str = "probe"):
     if points.shape[0] == 1:  # segments: skfem's own search is exact there
         return basis.probes(points)
     cells, X = locate(basis.mesh, points, what=what)
-    phis = np.array([basis.elem.gbasis(basis.mapping, X, i, tind=cells)[0]
-                     for i in range(basis.Nbfun)]).reshape(basis.Nbfun, -1)
+    phis = np.array(
+        [basis.elem.gbasis(basis.mapping, X, i, tind=cells)[0] for i in range(basis.Nbfun)]
+    ).reshape(basis.Nbfun, -1)
     n = points.shape[1]
     rows = np.tile(np.arange(n), basis.Nbfun)
     cols = basis.element_dofs[:, cells].ravel()

@@ -70,8 +70,7 @@ KINDS = ("axisymmetric", "planar")
 #: Element names by mesh type, (linear, quadratic); the quadratic one is the default
 #: (benchmarks/bench_elements.py: fastest for a given accuracy in W).
 ELEMENTS = {MeshTri1: ("P1", "P2"), MeshQuad1: ("Q1", "Q2")}
-_ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1,
-                    "Q2": ElementQuad2}
+_ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1, "Q2": ElementQuad2}
 
 # relative tolerance (times the domain size) for geometric comparisons
 _TOL = 1e-9
@@ -84,15 +83,23 @@ def _normalize_condition(tag: str, cond) -> tuple[str, float | None]:
             return cond, None
         if cond in ("rough", "plate"):
             raise InputError(f"conditions[{tag!r}] = {cond!r} needs a rate: ({cond!r}, value)")
-        raise InputError(f"conditions[{tag!r}] must be 'smooth', 'free_surface', "
-                         f"('rough', value) or ('plate', value), got {cond!r}")
+        raise InputError(
+            f"conditions[{tag!r}] must be 'smooth', 'free_surface', "
+            f"('rough', value) or ('plate', value), got {cond!r}"
+        )
     if isinstance(cond, (tuple, list)) and len(cond) == 2 and cond[0] in ("rough", "plate"):
         return cond[0], check_real(f"conditions[{tag!r}] rate", cond[1])
-    if isinstance(cond, tuple) and len(cond) == 2 and cond[0] in ("smooth", "free_surface") \
-            and cond[1] is None:  # the normalized form
+    if (
+        isinstance(cond, tuple)
+        and len(cond) == 2
+        and cond[0] in ("smooth", "free_surface")
+        and cond[1] is None
+    ):  # the normalized form
         return cond
-    raise InputError(f"conditions[{tag!r}] must be 'smooth', 'free_surface', ('rough', value) "
-                     f"or ('plate', value), got {cond!r}")
+    raise InputError(
+        f"conditions[{tag!r}] must be 'smooth', 'free_surface', ('rough', value) "
+        f"or ('plate', value), got {cond!r}"
+    )
 
 
 def _facet_tags(mesh) -> dict[str, np.ndarray]:
@@ -108,8 +115,10 @@ def _check_elements(mesh, scale: float) -> None:
         det = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
         bad = np.flatnonzero(np.abs(det) <= tiny)
         if bad.size:
-            raise InputError(f"mesh element {int(bad[0])} is degenerate (Jacobian determinant "
-                             f"{det[bad[0]]:.3g} m^2, zero area); {bad.size} such elements")
+            raise InputError(
+                f"mesh element {int(bad[0])} is degenerate (Jacobian determinant "
+                f"{det[bad[0]]:.3g} m^2, zero area); {bad.size} such elements"
+            )
         # skfem stores triangles with sorted vertices, so the orientation of one triangle says
         # nothing; an inverted (folded) triangle lies on the same side of a shared edge as
         # its neighbour: test every interior facet
@@ -126,9 +135,11 @@ def _check_elements(mesh, scale: float) -> None:
         fold = np.flatnonzero(sides[0] * sides[1] >= 0)
         if fold.size:
             e0, e1 = f2t[0, inner[fold[0]]], f2t[1, inner[fold[0]]]
-            raise InputError(f"mesh element {int(e1)} is inverted: it overlaps element "
-                             f"{int(e0)} across their shared edge (non-positive Jacobian "
-                             f"determinant relative to its neighbour); {fold.size} such edges")
+            raise InputError(
+                f"mesh element {int(e1)} is inverted: it overlaps element "
+                f"{int(e0)} across their shared edge (non-positive Jacobian "
+                f"determinant relative to its neighbour); {fold.size} such edges"
+            )
         return
     # quadrilaterals: the bilinear map's Jacobian determinant at the four corners (its extreme
     # values) must be nonzero and of one sign in each element and in the whole mesh
@@ -136,20 +147,23 @@ def _check_elements(mesh, scale: float) -> None:
     corner_dets = []
     for k in range(4):
         a, nxt, prv = q[k], q[(k + 1) % 4], q[(k - 1) % 4]
-        corner_dets.append((nxt[0] - a[0]) * (prv[1] - a[1])
-                           - (nxt[1] - a[1]) * (prv[0] - a[0]))
+        corner_dets.append((nxt[0] - a[0]) * (prv[1] - a[1]) - (nxt[1] - a[1]) * (prv[0] - a[0]))
     dets = np.array(corner_dets)
     sign = np.sign(np.sum(dets))
     bad = np.flatnonzero(np.min(np.abs(dets), axis=0) <= tiny)
     if bad.size:
-        raise InputError(f"mesh element {int(bad[0])} is degenerate (Jacobian determinant "
-                         f"{np.min(np.abs(dets[:, bad[0]])):.3g} m^2 at a corner); {bad.size} "
-                         "such elements")
+        raise InputError(
+            f"mesh element {int(bad[0])} is degenerate (Jacobian determinant "
+            f"{np.min(np.abs(dets[:, bad[0]])):.3g} m^2 at a corner); {bad.size} "
+            "such elements"
+        )
     bad = np.flatnonzero(np.any(dets * sign <= 0, axis=0))
     if bad.size:
-        raise InputError(f"mesh element {int(bad[0])} is inverted or not convex (non-positive "
-                         f"Jacobian determinant at a corner, {dets[:, bad[0]] * sign}); "
-                         f"{bad.size} such elements")
+        raise InputError(
+            f"mesh element {int(bad[0])} is inverted or not convex (non-positive "
+            f"Jacobian determinant at a corner, {dets[:, bad[0]] * sign}); "
+            f"{bad.size} such elements"
+        )
 
 
 def _drop_unused_nodes(mesh):
@@ -163,9 +177,12 @@ def _drop_unused_nodes(mesh):
     new[used] = np.arange(used.size)
     out = type(mesh)(mesh.p[:, used], new[mesh.t])
     lookup = {tuple(sorted(f)): i for i, f in enumerate(out.facets.T.tolist())}
-    tags = {k: np.array([lookup[tuple(sorted(new[mesh.facets[:, f]].tolist()))] for f in v],
-                        dtype=np.int64)
-            for k, v in _facet_tags(mesh).items()}
+    tags = {
+        k: np.array(
+            [lookup[tuple(sorted(new[mesh.facets[:, f]].tolist()))] for f in v], dtype=np.int64
+        )
+        for k, v in _facet_tags(mesh).items()
+    }
     return out.with_boundaries(tags) if tags else out
 
 
@@ -197,10 +214,16 @@ class _Surface:
             inside |= ok
         if not np.all(inside):
             j = int(np.flatnonzero(~inside)[0])
-            raise InputError(f"a {what} at x = {flat[j]:.6g} m has no free surface above it (the "
-                             f"free surface covers x in [{self.x0[0]:.6g}, {self.x1[-1]:.6g}] m"
-                             + (" with gaps" if self.x0.size > 1 and np.any(
-                                 self.x0[1:] > self.x1[:-1] + self.tol) else "") + ")")
+            raise InputError(
+                f"a {what} at x = {flat[j]:.6g} m has no free surface above it (the "
+                f"free surface covers x in [{self.x0[0]:.6g}, {self.x1[-1]:.6g}] m"
+                + (
+                    " with gaps"
+                    if self.x0.size > 1 and np.any(self.x0[1:] > self.x1[:-1] + self.tol)
+                    else ""
+                )
+                + ")"
+            )
         return out.reshape(x.shape)
 
 
@@ -243,14 +266,23 @@ class MeshCell:
     def __post_init__(self) -> None:
         mesh = self.mesh
         if type(mesh) not in ELEMENTS:
-            raise InputError("mesh must be a straight-sided 2-D skfem mesh (MeshTri1 or "
-                             f"MeshQuad1), got {type(mesh).__name__}")
+            raise InputError(
+                "mesh must be a straight-sided 2-D skfem mesh (MeshTri1 or "
+                f"MeshQuad1), got {type(mesh).__name__}"
+            )
         check_choice("kind", self.kind, KINDS)
-        object.__setattr__(self, "rate", check_positive(
-            "rate", self.rate, unit="rad/s" if self.kind == "axisymmetric" else "m/s"))
+        object.__setattr__(
+            self,
+            "rate",
+            check_positive(
+                "rate", self.rate, unit="rad/s" if self.kind == "axisymmetric" else "m/s"
+            ),
+        )
         if not isinstance(self.conditions, Mapping):
-            raise TypeError(f"conditions must be a mapping tag -> condition, got "
-                            f"{type(self.conditions).__name__}")
+            raise TypeError(
+                f"conditions must be a mapping tag -> condition, got "
+                f"{type(self.conditions).__name__}"
+            )
         conds = {str(k): _normalize_condition(str(k), v) for k, v in self.conditions.items()}
         object.__setattr__(self, "conditions", conds)
         mesh = _drop_unused_nodes(mesh)
@@ -262,8 +294,10 @@ class MeshCell:
         tol = _TOL * scale
         if self.kind == "axisymmetric" and np.min(p[0]) < -tol:
             j = int(np.argmin(p[0]))
-            raise InputError(f"mesh node {j} is at r = {p[0, j]:.6g} m < 0: an axisymmetric "
-                             "cell lies in r >= 0 (x is r)")
+            raise InputError(
+                f"mesh node {j} is at r = {p[0, j]:.6g} m < 0: an axisymmetric "
+                "cell lies in r >= 0 (x is r)"
+            )
         _check_elements(mesh, scale)
         # tags against the boundary facets
         tags = _facet_tags(mesh)
@@ -275,35 +309,49 @@ class MeshCell:
         for i, name in enumerate(names):
             f = tags[name]
             if np.any(~is_bnd[f]):
-                raise InputError(f"tag {name!r} contains interior facets (e.g. facet "
-                                 f"{int(f[~is_bnd[f]][0])}); tags name boundary facets only")
+                raise InputError(
+                    f"tag {name!r} contains interior facets (e.g. facet "
+                    f"{int(f[~is_bnd[f]][0])}); tags name boundary facets only"
+                )
             twice = f[owner[f] >= 0]
             if twice.size:
-                raise InputError(f"boundary facet {int(twice[0])} is in both tags "
-                                 f"{names[owner[twice[0]]]!r} and {name!r}")
+                raise InputError(
+                    f"boundary facet {int(twice[0])} is in both tags "
+                    f"{names[owner[twice[0]]]!r} and {name!r}"
+                )
             owner[f] = i
         untagged = bfacets[owner[bfacets] < 0]
         if untagged.size:
             mid = p[:, mesh.facets[:, untagged[0]]].mean(axis=1)
-            raise InputError(f"{untagged.size} boundary facets have no tag, e.g. facet "
-                             f"{int(untagged[0])} at (x, z) = ({mid[0]:.6g}, {mid[1]:.6g}) m; "
-                             "every boundary facet needs a tag")
+            raise InputError(
+                f"{untagged.size} boundary facets have no tag, e.g. facet "
+                f"{int(untagged[0])} at (x, z) = ({mid[0]:.6g}, {mid[1]:.6g}) m; "
+                "every boundary facet needs a tag"
+            )
         for name in names:
             if name not in conds:
-                raise InputError(f"tag {name!r} has no condition: give conditions[{name!r}] "
-                                 "('smooth', 'free_surface', ('rough', value) or "
-                                 "('plate', value))")
+                raise InputError(
+                    f"tag {name!r} has no condition: give conditions[{name!r}] "
+                    "('smooth', 'free_surface', ('rough', value) or "
+                    "('plate', value))"
+                )
         for name in conds:
             if name not in tags or tags[name].size == 0:
-                raise InputError(f"conditions names tag {name!r}, which has no facets in the "
-                                 f"mesh (its tags: {sorted(n for n in names if tags[n].size)})")
+                raise InputError(
+                    f"conditions names tag {name!r}, which has no facets in the "
+                    f"mesh (its tags: {sorted(n for n in names if tags[n].size)})"
+                )
         ref = [n for n, (k, _) in conds.items() if k in ("free_surface", "plate")]
         if not ref:
-            raise InputError("the cell has no free surface: tag one boundary 'free_surface' "
-                             "(or ('plate', value)); it sets the pressure reference")
+            raise InputError(
+                "the cell has no free surface: tag one boundary 'free_surface' "
+                "(or ('plate', value)); it sets the pressure reference"
+            )
         if not any(k in ("rough", "plate") for k, _ in conds.values()):
-            raise InputError("the cell has no rough boundary: at least one tag must be "
-                             "('rough', value) or ('plate', value)")
+            raise InputError(
+                "the cell has no rough boundary: at least one tag must be "
+                "('rough', value) or ('plate', value)"
+            )
         object.__setattr__(self, "surface", self._surface(ref, tags, tol))
 
     def _surface(self, ref: list[str], tags: dict, tol: float) -> _Surface:
@@ -320,15 +368,19 @@ class MeshCell:
         vert = np.flatnonzero(np.abs(tx) <= tol)
         if vert.size:
             j = vert[0]
-            raise InputError(f"the free surface of tag {str(which[j])!r} is vertical at x = "
-                             f"{a[0, j]:.6g} m: it is not single-valued in height")
+            raise InputError(
+                f"the free surface of tag {str(which[j])!r} is vertical at x = "
+                f"{a[0, j]:.6g} m: it is not single-valued in height"
+            )
         down = np.flatnonzero(nz <= 0)
         if down.size:
             j = down[0]
-            raise InputError(f"the free surface of tag {str(which[j])!r} overhangs material near "
-                             f"(x, z) = ({(a[0, j] + b[0, j]) / 2:.6g}, "
-                             f"{(a[1, j] + b[1, j]) / 2:.6g}) m (material above it): it must "
-                             "be the top of the material, single-valued in height")
+            raise InputError(
+                f"the free surface of tag {str(which[j])!r} overhangs material near "
+                f"(x, z) = ({(a[0, j] + b[0, j]) / 2:.6g}, "
+                f"{(a[1, j] + b[1, j]) / 2:.6g}) m (material above it): it must "
+                "be the top of the material, single-valued in height"
+            )
         lo = a[0] < b[0]
         x0, x1 = np.where(lo, a[0], b[0]), np.where(lo, b[0], a[0])
         z0, z1 = np.where(lo, a[1], b[1]), np.where(lo, b[1], a[1])
@@ -337,31 +389,38 @@ class MeshCell:
         over = np.flatnonzero(x0[1:] < x1[:-1] - tol)
         if over.size:
             j = over[0]
-            raise InputError(f"the free surface is not single-valued in height: facets of tags "
-                             f"{str(which[j])!r} and {str(which[j + 1])!r} are both above x = "
-                             f"{(x0[j + 1] + min(x1[j], x1[j + 1])) / 2:.6g} m")
+            raise InputError(
+                f"the free surface is not single-valued in height: facets of tags "
+                f"{str(which[j])!r} and {str(which[j + 1])!r} are both above x = "
+                f"{(x0[j + 1] + min(x1[j], x1[j + 1])) / 2:.6g} m"
+            )
         surf = _Surface(x0, z0, x1, z1, tol)
         # every node under the surface, and no element spanning a gap of the surface
         zt = surf.z_top(p[0], "mesh node")
         above = np.flatnonzero(p[1] > zt + tol)
         if above.size:
             j = above[0]
-            raise InputError(f"mesh node {int(j)} at (x, z) = ({p[0, j]:.6g}, {p[1, j]:.6g}) m "
-                             f"is above the free surface (z_top = {zt[j]:.6g} m): the free "
-                             "surface must be the top of the material, single-valued in height")
+            raise InputError(
+                f"mesh node {int(j)} at (x, z) = ({p[0, j]:.6g}, {p[1, j]:.6g}) m "
+                f"is above the free surface (z_top = {zt[j]:.6g} m): the free "
+                "surface must be the top of the material, single-valued in height"
+            )
         xe = p[0, mesh.t]
         for g0, g1 in zip(x1[:-1], x0[1:]):
             if g1 > g0 + tol:
                 span = np.flatnonzero((xe.min(axis=0) < g1 - tol) & (xe.max(axis=0) > g0 + tol))
                 if span.size:
-                    raise InputError(f"mesh element {int(span[0])} is in x in ({g0:.6g}, "
-                                     f"{g1:.6g}) m, where no free surface is above it")
+                    raise InputError(
+                        f"mesh element {int(span[0])} is in x in ({g0:.6g}, "
+                        f"{g1:.6g}) m, where no free surface is above it"
+                    )
         return surf
 
     # ------------------------------------------------------------------ construction
     @classmethod
-    def from_meshio(cls, m, conditions: Mapping, kind: str = "axisymmetric",
-                    rate: float = 1.0) -> MeshCell:
+    def from_meshio(
+        cls, m, conditions: Mapping, kind: str = "axisymmetric", rate: float = 1.0
+    ) -> MeshCell:
         """A cell from a meshio mesh whose line cells carry the boundary tags (gmsh physical
         groups of curves; both .msh 4 cell sets and .msh 2.2 physical tags). The third
         coordinate must be zero; vertices used by no element are dropped. Triangles are
@@ -370,24 +429,30 @@ class MeshCell:
 
         pts = np.asarray(m.points, dtype=float)
         if pts.shape[1] > 2 and np.any(pts[:, 2:] != 0.0):
-            raise InputError("the mesh must be planar (z coordinate 0): its cross-section lies "
-                             "in the (x, y) plane")
+            raise InputError(
+                "the mesh must be planar (z coordinate 0): its cross-section lies "
+                "in the (x, y) plane"
+            )
         for block in m.cells:
             if block.type == "triangle":
                 a, b, c = (pts[block.data[:, k], :2] for k in range(3))
                 det = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (
-                    c[:, 0] - a[:, 0])
+                    c[:, 0] - a[:, 0]
+                )
                 sign = np.sign(np.sum(det))
                 bad = np.flatnonzero(det * sign <= 0)
                 if bad.size:
-                    raise InputError(f"mesh element {int(bad[0])} (triangle) is inverted or "
-                                     f"degenerate: its Jacobian determinant {det[bad[0]]:.3g} "
-                                     "has the wrong sign or vanishes")
+                    raise InputError(
+                        f"mesh element {int(bad[0])} (triangle) is inverted or "
+                        f"degenerate: its Jacobian determinant {det[bad[0]]:.3g} "
+                        "has the wrong sign or vanishes"
+                    )
         return cls(from_meshio(m), conditions, kind=kind, rate=rate)
 
     @classmethod
-    def from_file(cls, path: str | Path, conditions: Mapping, kind: str = "axisymmetric",
-                  rate: float = 1.0) -> MeshCell:
+    def from_file(
+        cls, path: str | Path, conditions: Mapping, kind: str = "axisymmetric", rate: float = 1.0
+    ) -> MeshCell:
         """A cell from a mesh file read by meshio (e.g. a gmsh ``.msh``); see
         :meth:`from_meshio`."""
         import meshio
@@ -439,8 +504,10 @@ def _element(cell: MeshCell, element: str | None) -> str:
     if element is None:
         return allowed[1]
     if element not in allowed:
-        raise InputError(f"element must be one of {', '.join(map(repr, allowed))} on a "
-                         f"{type(cell.mesh).__name__} mesh, got {element!r}")
+        raise InputError(
+            f"element must be one of {', '.join(map(repr, allowed))} on a "
+            f"{type(cell.mesh).__name__} mesh, got {element!r}"
+        )
     return element
 
 
@@ -455,10 +522,18 @@ def dof_count(cell: MeshCell, element: str, refine: int = 0) -> int:
     return {"P1": nv, "Q1": nv, "P2": nv + nf, "Q2": nv + nf + ne}[element]
 
 
-def discretize_mesh_cell(cell: MeshCell, material: Material, d: float, *,
-                         element: str | None = None, form: str = "pnas2013",
-                         guards: Guards = Guards(), G: float = GRAVITY, refine: int = 0,
-                         intorder: int | None = None) -> Discretization:
+def discretize_mesh_cell(
+    cell: MeshCell,
+    material: Material,
+    d: float,
+    *,
+    element: str | None = None,
+    form: str = "pnas2013",
+    guards: Guards = Guards(),
+    G: float = GRAVITY,
+    refine: int = 0,
+    intorder: int | None = None,
+) -> Discretization:
     """Discretize ``cell`` (its mesh uniformly refined ``refine`` times).
 
     Parameters
@@ -505,9 +580,11 @@ def discretize_mesh_cell(cell: MeshCell, material: Material, d: float, *,
     intorder = (5 if quadratic else 3) if intorder is None else check_int("intorder", intorder, 1)
     n = dof_count(cell, name, refine)
     if n > MAX_NODES:
-        raise InputError(f"the mesh would have {n:.3g} degrees of freedom per unknown, more "
-                         f"than {MAX_NODES}: refine = {refine} is too many refinements of this "
-                         f"{cell.mesh.nelements}-element mesh with {name} elements")
+        raise InputError(
+            f"the mesh would have {n:.3g} degrees of freedom per unknown, more "
+            f"than {MAX_NODES}: refine = {refine} is too many refinements of this "
+            f"{cell.mesh.nelements}-element mesh with {name} elements"
+        )
     fine = cell.refined(refine)
     mesh = fine.mesh
     basis = Basis(mesh, _ELEMENT_CLASSES[name](), intorder=intorder)
@@ -527,20 +604,40 @@ def discretize_mesh_cell(cell: MeshCell, material: Material, d: float, *,
     g_floor = guards.fluidity_floor * np.sqrt(float(np.max(P_nodal)) / (material.rho_s * d * d))
     rate = cell.rate
     if cell.kind == "axisymmetric":
-        speed, w_m, w_f = rate * x, rate * x ** 3, x
+        speed, w_m, w_f = rate * x, rate * x**3, x
     else:
         ones = np.ones_like(x)
         speed, w_m, w_f = rate * ones, rate * ones, ones
-    return Discretization(basis=basis, P=P, speed=speed, w_m=w_m, w_f=w_f, dirichlet=nodes,
-                          u_D=vals, material=material, d=d, form=form, P_nodal=P_nodal,
-                          boundaries=boundaries, g_floor=float(g_floor),
-                          grad_eps=guards.grad_eps / d)
+    return Discretization(
+        basis=basis,
+        P=P,
+        speed=speed,
+        w_m=w_m,
+        w_f=w_f,
+        dirichlet=nodes,
+        u_D=vals,
+        material=material,
+        d=d,
+        form=form,
+        P_nodal=P_nodal,
+        boundaries=boundaries,
+        g_floor=float(g_floor),
+        grad_eps=guards.grad_eps / d,
+    )
 
 
-def solve_mesh_cell(cell: MeshCell, d: float, *, material: Material = GLASS_BEADS,
-                    form: str = "pnas2013", element: str | None = None, refine: int = 0,
-                    guards: Guards | None = None, options: SolverOptions | None = None,
-                    G: float = GRAVITY) -> Solution:
+def solve_mesh_cell(
+    cell: MeshCell,
+    d: float,
+    *,
+    material: Material = GLASS_BEADS,
+    form: str = "pnas2013",
+    element: str | None = None,
+    refine: int = 0,
+    guards: Guards | None = None,
+    options: SolverOptions | None = None,
+    G: float = GRAVITY,
+) -> Solution:
     """Steady flow in a :class:`MeshCell`.
 
     The finest mesh is ``cell.mesh`` refined ``refine`` times. Nested iteration
@@ -574,22 +671,33 @@ def solve_mesh_cell(cell: MeshCell, d: float, *, material: Material = GLASS_BEAD
     name = _element(cell, element)
     refine = check_int("refine", refine, 0, 8)
     guards = Guards() if guards is None else check_instance("guards", guards, Guards)
-    options = SolverOptions() if options is None else check_instance("options", options,
-                                                                     SolverOptions)
+    options = (
+        SolverOptions() if options is None else check_instance("options", options, SolverOptions)
+    )
     G = check_positive("G", G, unit="m/s^2")
     h0 = cell.h
-    h = h0 / 2 ** refine
+    h = h0 / 2**refine
 
     def build(hk: float) -> Discretization:
         level = refine - round(math.log2(hk / h))
-        return discretize_mesh_cell(cell, material, d, element=name, form=form, guards=guards,
-                                    G=G, refine=level)
+        return discretize_mesh_cell(
+            cell, material, d, element=name, form=form, guards=guards, G=G, refine=level
+        )
 
     # solve_sequenced skips a coarse level k when min_extent / (h 2^k) < 4: this extent admits
     # exactly the levels k <= refine (the cell's own mesh and finer)
     min_extent = 4.0 * h0 * (1.0 + 1e-9)
     disc, result = solve_sequenced(build, h, min_extent, options)
-    params = {"d_m": d, "h_m": h, "form": form, "element": name, "kind": cell.kind,
-              "rate": cell.rate, "refine": refine, "surcharge": guards.surcharge,
-              "fluidity_floor": guards.fluidity_floor, "grad_eps": guards.grad_eps}
+    params = {
+        "d_m": d,
+        "h_m": h,
+        "form": form,
+        "element": name,
+        "kind": cell.kind,
+        "rate": cell.rate,
+        "refine": refine,
+        "surcharge": guards.surcharge,
+        "fluidity_floor": guards.fluidity_floor,
+        "grad_eps": guards.grad_eps,
+    }
     return Solution(disc, result, mesh_cell=cell, params=params)

@@ -21,8 +21,12 @@ class SolverError(RuntimeError):
     iterate ``(u, s)`` and ``linear_counts`` (a
     :class:`~granular_fluidity.linear.LinearCounts`) the linear solves it made."""
 
-    def __init__(self, message: str, history: list,
-                 x: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None):
+    def __init__(
+        self,
+        message: str,
+        history: list,
+        x: np.ndarray | tuple[np.ndarray, np.ndarray] | None = None,
+    ):
         super().__init__(message)
         self.history = history
         self.x = x
@@ -52,14 +56,28 @@ def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) 
     (the error-oriented analogue: the simplified correction predicts the next correction)."""
     if k == 0 or theta_prev is None:
         return eta_max
-    eta = 0.9 * theta_prev ** 2
-    if 0.9 * eta_prev ** 2 > 0.1:
-        eta = max(eta, 0.9 * eta_prev ** 2)
+    eta = 0.9 * theta_prev**2
+    if 0.9 * eta_prev**2 > 0.1:
+        eta = max(eta, 0.9 * eta_prev**2)
     return float(min(max(eta, _ETA_MIN), eta_max))
 
 
-def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
-                check_residual, verbose, label, max_step, prepare, eta_max):
+def nmt_newton(
+    evaluate,
+    jacobian,
+    x0,
+    *,
+    step_tol,
+    rtol,
+    max_iter,
+    lambda_min,
+    check_residual,
+    verbose,
+    label,
+    max_step,
+    prepare,
+    eta_max,
+):
     """Damped Newton with Deuflhard's natural monotonicity test.
 
     ``evaluate(x)`` returns ``(R, aux)``, the residual and whatever the state at x (e.g. the
@@ -92,15 +110,24 @@ def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
         eta = _forcing(k, theta_prev, eta, eta_max)
         dx = -_solve(lin, R, eta, None, f"{label} at iteration {k}", history, x)
         if not np.all(np.isfinite(dx)):
-            raise SolverError(f"{label}: Newton correction is not finite at iteration {k}"
-                              " (singular Jacobian?)", history, x)
+            raise SolverError(
+                f"{label}: Newton correction is not finite at iteration {k} (singular Jacobian?)",
+                history,
+                x,
+            )
         ndx = _rms(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
         rel = check_residual(x, R, aux)
         aux = None  # large (a quadrature state): not kept through the damping trials
-        rec = {"iteration": k, "step_max": step, "step_rms": ndx,
-               "rel_residual": list(rel), "lambda": None, "linear_solver": lin.name,
-               "krylov_tol": eta if lin.name != "direct" else None}
+        rec = {
+            "iteration": k,
+            "step_max": step,
+            "step_rms": ndx,
+            "rel_residual": list(rel),
+            "lambda": None,
+            "linear_solver": lin.name,
+            "krylov_tol": eta if lin.name != "direct" else None,
+        }
         if step <= step_tol and max(rel) <= rtol:
             x = x + dx
             rec["lambda"] = 1.0
@@ -131,14 +158,20 @@ def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
                 lam *= 0.25
                 reductions += 1
                 if lam < lambda_min:
-                    raise SolverError(f"{label}: damping factor below lambda_min={lambda_min:g} at "
-                                      f"iteration {k} (non-finite trial residual)", history, x)
+                    raise SolverError(
+                        f"{label}: damping factor below lambda_min={lambda_min:g} at "
+                        f"iteration {k} (non-finite trial residual)",
+                        history,
+                        x,
+                    )
                 continue
-            dxbar = -_solve(lin, Rt, eta, -(1.0 - lam) * dx, f"{label} at iteration {k}",
-                            history, x)
+            dxbar = -_solve(
+                lin, Rt, eta, -(1.0 - lam) * dx, f"{label} at iteration {k}", history, x
+            )
             if not np.all(np.isfinite(dxbar)):
-                raise SolverError(f"{label}: simplified correction is not finite at iteration "
-                                  f"{k}", history, x)
+                raise SolverError(
+                    f"{label}: simplified correction is not finite at iteration {k}", history, x
+                )
             theta = _rms(dxbar) / ndx if ndx > 0 else 0.0
             w = _rms(dxbar - (1.0 - lam) * dx)
             mu_t = 0.5 * ndx * lam * lam / w if w > 0 else 1.0
@@ -148,8 +181,15 @@ def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
                 if lam < lambda_min:
                     rec.update({"lambda": lam, "theta": theta, **lin.record()})
                     history.append(rec)
-                    return x, False, (f"{label}: natural monotonicity test failed with "
-                                      f"lambda < {lambda_min:g} at iteration {k}"), history
+                    return (
+                        x,
+                        False,
+                        (
+                            f"{label}: natural monotonicity test failed with "
+                            f"lambda < {lambda_min:g} at iteration {k}"
+                        ),
+                        history,
+                    )
                 continue
             lam_new = min(1.0, mu_t)
             if not grew and lam < 1.0 and lam_new >= 4.0 * lam:
@@ -159,13 +199,22 @@ def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
             break
         x = xt
         state = (Rt, aux_t)
-        rec.update({"lambda": lam, "theta": theta, "reductions": reductions,
-                    "time": time.perf_counter() - t0, **lin.record()})
+        rec.update(
+            {
+                "lambda": lam,
+                "theta": theta,
+                "reductions": reductions,
+                "time": time.perf_counter() - t0,
+                **lin.record(),
+            }
+        )
         history.append(rec)
         if verbose:
             kry = f"  krylov {sum(rec['krylov_iterations'])}" if lin.name != "direct" else ""
-            print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  lambda {lam:6.3f}"
-                  f"  theta {theta:6.3f}{kry}")
+            print(
+                f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  lambda {lam:6.3f}"
+                f"  theta {theta:6.3f}{kry}"
+            )
         prev = (ndx, dxbar, lam)
         theta_prev = theta
         if lam == 1.0 and theta < 0.5:
@@ -177,14 +226,25 @@ def nmt_newton(evaluate, jacobian, x0, *, step_tol, rtol, max_iter, lambda_min,
             if sbar <= step_tol:
                 rel_t = check_residual(x, Rt, aux_t)
                 if max(rel_t) <= rtol:
-                    history.append({"iteration": k + 1, "step_max": sbar, "step_rms": _rms(dxbar),
-                                    "rel_residual": list(rel_t), "lambda": 1.0,
-                                    "linear_solver": lin.name, "krylov_tol": None,
-                                    "simplified_correction": True,
-                                    "time": time.perf_counter() - t1,
-                                    "krylov_iterations": [], "fallbacks": 0})
+                    history.append(
+                        {
+                            "iteration": k + 1,
+                            "step_max": sbar,
+                            "step_rms": _rms(dxbar),
+                            "rel_residual": list(rel_t),
+                            "lambda": 1.0,
+                            "linear_solver": lin.name,
+                            "krylov_tol": None,
+                            "simplified_correction": True,
+                            "time": time.perf_counter() - t1,
+                            "krylov_iterations": [],
+                            "fallbacks": 0,
+                        }
+                    )
                     if verbose:
-                        print(f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"
-                              "  converged (simplified correction)")
+                        print(
+                            f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"
+                            "  converged (simplified correction)"
+                        )
                     return x + dxbar, True, f"converged in {k + 1} iterations", history
     return x, False, f"{label}: no convergence in {max_iter} iterations", history

@@ -47,17 +47,31 @@ from scipy.special import erf
 from .geometry import AnnularCell
 from .solution import Solution, fit_erf
 
-__all__ = ["figure_grid", "surface_flow_item", "records_by_d", "plot_omega_rz", "plot_field",
-           "plot_surface_flows", "plot_erf_collapse", "plot_Rc_vs_H", "plot_W_vs_H",
-           "plot_W_over_d_loglog", "plot_shallow_scaling", "plot_omega_p", "plot_annular_shear",
-           "plot_linear_shear", "plot_shear_profiles"]
+__all__ = [
+    "figure_grid",
+    "surface_flow_item",
+    "records_by_d",
+    "plot_omega_rz",
+    "plot_field",
+    "plot_surface_flows",
+    "plot_erf_collapse",
+    "plot_Rc_vs_H",
+    "plot_W_vs_H",
+    "plot_W_over_d_loglog",
+    "plot_shallow_scaling",
+    "plot_omega_p",
+    "plot_annular_shear",
+    "plot_linear_shear",
+    "plot_shear_profiles",
+]
 
 _MM = 1e3
 
 
 # ------------------------------------------------------------------------------ helpers
-def figure_grid(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None,
-                **kwargs) -> tuple[Figure, np.ndarray]:
+def figure_grid(
+    nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None, **kwargs
+) -> tuple[Figure, np.ndarray]:
     """A new figure (not registered with pyplot) with an ``nrows x ncols`` array of axes,
     always a 2-D array, in constrained layout."""
     fig = Figure(figsize=figsize or (5.0 * ncols, 4.0 * nrows), layout="constrained")
@@ -65,8 +79,7 @@ def figure_grid(nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] 
     return fig, axes
 
 
-def _fig_ax(ax: Axes | None, figsize: tuple[float, float]
-            ) -> tuple[Figure | SubFigure, Axes]:
+def _fig_ax(ax: Axes | None, figsize: tuple[float, float]) -> tuple[Figure | SubFigure, Axes]:
     """A new figure and its single axes, or ``ax`` and the (sub)figure that holds it."""
     if ax is None:
         fig = Figure(figsize=figsize, layout="constrained")
@@ -86,16 +99,19 @@ def _triangulation(sol: Solution) -> Triangulation:
 def _annular_cell(sol: Solution, what: str) -> AnnularCell:
     """The annular cell of ``sol``; TypeError if it is the Solution of another cell."""
     if sol.cell is None:
-        raise TypeError(f"{what} needs annular-cell Solutions, got the Solution of a "
-                        + ("mesh cell" if sol.mesh_cell is not None else "column"))
+        raise TypeError(
+            f"{what} needs annular-cell Solutions, got the Solution of a "
+            + ("mesh cell" if sol.mesh_cell is not None else "column")
+        )
     return sol.cell
 
 
 def _need_2d(sol: Any, what: str) -> None:
     if not isinstance(sol, Solution) or (sol.cell is None and sol.mesh_cell is None):
-        raise TypeError(f"{what} needs the Solution of an annular cell or a mesh cell, got "
-                        f"{type(sol).__name__}" + (" of a column" if isinstance(sol, Solution)
-                                                   else ""))
+        raise TypeError(
+            f"{what} needs the Solution of an annular cell or a mesh cell, got "
+            f"{type(sol).__name__}" + (" of a column" if isinstance(sol, Solution) else "")
+        )
 
 
 def _planar(sol: Solution) -> bool:
@@ -115,9 +131,16 @@ def _moving_parts(sol: Solution, ax: Axes) -> None:
         segs = np.stack([np.column_stack([x[0], z[0]]), np.column_stack([x[1], z[1]])], axis=1)
         from matplotlib.collections import LineCollection
 
-        ax.add_collection(LineCollection(list(segs), colors="tab:red" if value else "k",
-                                         linewidths=3 if value else 1.5, zorder=4,
-                                         capstyle="butt", clip_on=False))
+        ax.add_collection(
+            LineCollection(
+                list(segs),
+                colors="tab:red" if value else "k",
+                linewidths=3 if value else 1.5,
+                zorder=4,
+                capstyle="butt",
+                clip_on=False,
+            )
+        )
 
 
 def _extent(sol: Solution) -> tuple[float, float, float, float]:
@@ -142,8 +165,13 @@ def _as_record(item: Any) -> dict:
     if isinstance(item, Solution):
         H = _annular_cell(item, "a record").H
         fit = item.fit_erf()
-        rec = {"d_m": item.disc.d, "H_m": H, "R_c_m": fit.R_c, "W_m": fit.W,
-               "converged": item.converged}
+        rec = {
+            "d_m": item.disc.d,
+            "H_m": H,
+            "R_c_m": fit.R_c,
+            "W_m": fit.W,
+            "converged": item.converged,
+        }
         if "Rs_m" in item.params:
             rec["Rs_m"] = item.params["Rs_m"]
         return rec
@@ -152,8 +180,7 @@ def _as_record(item: Any) -> dict:
     raise TypeError(f"a record must be a dict (or a Solution), got {type(item).__name__}")
 
 
-def records_by_d(records: Iterable[Any], *, drop_flagged: bool = True
-                 ) -> dict[float, list[dict]]:
+def records_by_d(records: Iterable[Any], *, drop_flagged: bool = True) -> dict[float, list[dict]]:
     """Group usable shallow records by grain size: ``{d (m): [record, ...]}`` sorted by d, each
     list sorted by H. Each record gets SI values under ``d_m``, ``H_m``, ``R_c_m``, ``W_m``.
     Records with ``converged`` False or without R_c/W are left out, and so, with
@@ -183,9 +210,15 @@ def _d_label(d: float) -> str:
 
 
 # ------------------------------------------------------------------------------ Figs. 1B/C, 3A-C
-def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(0.1, 0.9, 9)),
-                  ax: Axes | None = None, title: str | None = None, cmap: str = "viridis",
-                  colorbar: bool = True) -> Figure | SubFigure:
+def plot_omega_rz(
+    sol: Solution,
+    *,
+    levels: Sequence[float] = tuple(np.linspace(0.1, 0.9, 9)),
+    ax: Axes | None = None,
+    title: str | None = None,
+    cmap: str = "viridis",
+    colorbar: bool = True,
+) -> Figure | SubFigure:
     """Contours of omega in the r-z plane (Figs. 1B/C, 3A-C), axes in mm, equal aspect.
 
     Filled contours (21 levels from 0 to 1) show the flow; black lines at ``levels`` (default
@@ -217,8 +250,14 @@ def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(
     ax.set_ylabel("z (mm)")
     Rs = sol.params.get("Rs_m") if c is not None else None
     if c is not None and Rs is not None:
-        ax.plot([Rs * _MM, c.Ro * _MM], [0, 0], color="tab:red", lw=3, clip_on=False,
-                solid_capstyle="butt")
+        ax.plot(
+            [Rs * _MM, c.Ro * _MM],
+            [0, 0],
+            color="tab:red",
+            lw=3,
+            clip_on=False,
+            solid_capstyle="butt",
+        )
         ax.plot([Rs * _MM], [0], marker="^", color="tab:red", ms=8, clip_on=False)
     if sol.mesh_cell is not None:
         _moving_parts(sol, ax)
@@ -229,24 +268,38 @@ def plot_omega_rz(sol: Solution, *, levels: Sequence[float] = tuple(np.linspace(
         rs = f", R_s = {Rs * _MM:g} mm" if Rs is not None else ""
         default = f"d = {sol.disc.d * _MM:g} mm, H = {c.H * _MM:g} mm{rs}"
     else:
-        default = (f"{sol.mesh_cell.kind} cell, d = {sol.disc.d * _MM:g} mm, "
-                   f"{sol.params.get('element', '')} on {sol.mesh.nelements} elements")
+        default = (
+            f"{sol.mesh_cell.kind} cell, d = {sol.disc.d * _MM:g} mm, "
+            f"{sol.params.get('element', '')} on {sol.mesh.nelements} elements"
+        )
     ax.set_title(title or default)
     return fig
 
 
 #: Field name -> (colour-bar label, logarithmic colour scale by default).
-_FIELD_LABELS = {"omega": (r"$\omega$", False), "g": (r"fluidity $g$ (1/s)", True),
-                 "mu": (r"stress ratio $\mu$", False),
-                 "gamma_dot": (r"shear rate $\dot\gamma$ (1/s)", True),
-                 "I": (r"inertial number $I$", True), "P": (r"pressure $P$ (Pa)", False),
-                 "v_theta": (r"$v_\theta$ (m/s)", False)}
+_FIELD_LABELS = {
+    "omega": (r"$\omega$", False),
+    "g": (r"fluidity $g$ (1/s)", True),
+    "mu": (r"stress ratio $\mu$", False),
+    "gamma_dot": (r"shear rate $\dot\gamma$ (1/s)", True),
+    "I": (r"inertial number $I$", True),
+    "P": (r"pressure $P$ (Pa)", False),
+    "v_theta": (r"$v_\theta$ (m/s)", False),
+}
 
 
-def plot_field(sol: Solution, field: str = "g", *, log: bool | None = None,
-               ax: Axes | None = None, title: str | None = None, cmap: str = "magma",
-               colorbar: bool = True, vmin: float | None = None,
-               vmax: float | None = None) -> Figure | SubFigure:
+def plot_field(
+    sol: Solution,
+    field: str = "g",
+    *,
+    log: bool | None = None,
+    ax: Axes | None = None,
+    title: str | None = None,
+    cmap: str = "magma",
+    colorbar: bool = True,
+    vmin: float | None = None,
+    vmax: float | None = None,
+) -> Figure | SubFigure:
     """Any nodal field of an annular- or mesh-cell Solution in the r-z plane (mm), drawn with
     Gouraud shading on the mesh's triangles (``tripcolor``): ``"omega"``, ``"g"`` (1/s),
     ``"mu"``, ``"gamma_dot"`` (1/s), ``"I"``, ``"P"`` (Pa) or ``"v_theta"`` (m/s).
@@ -258,8 +311,9 @@ def plot_field(sol: Solution, field: str = "g", *, log: bool | None = None,
 
     _need_2d(sol, "plot_field")
     if field not in _FIELD_LABELS:
-        raise ValueError(f"field must be one of {', '.join(map(repr, _FIELD_LABELS))}, got "
-                         f"{field!r}")
+        raise ValueError(
+            f"field must be one of {', '.join(map(repr, _FIELD_LABELS))}, got {field!r}"
+        )
     label, default_log = _FIELD_LABELS[field]
     log = default_log if log is None else bool(log)
     nv = sol.mesh.p.shape[1]
@@ -271,8 +325,10 @@ def plot_field(sol: Solution, field: str = "g", *, log: bool | None = None,
     if log:
         top = float(np.max(vals)) if np.max(vals) > 0 else 1.0
         vals = np.maximum(vals, 1e-12 * top)
-        norm = LogNorm(vmin=vmin if vmin is not None else float(vals.min()),
-                       vmax=vmax if vmax is not None else float(vals.max()))
+        norm = LogNorm(
+            vmin=vmin if vmin is not None else float(vals.min()),
+            vmax=vmax if vmax is not None else float(vals.max()),
+        )
     else:
         norm = Normalize(vmin=vmin, vmax=vmax)
     pc = ax.tripcolor(_triangulation(sol), vals, shading="gouraud", cmap=cmap, norm=norm)
@@ -299,8 +355,14 @@ def surface_flow_item(item: Any) -> dict:
         cell = _annular_cell(item, "a surface flow")
         r, om = item.surface_profile()
         f = item.fit_erf()
-        return {"r_m": r, "omega": om, "R_c_m": f.R_c, "W_m": f.W,
-                "erf_max_misfit": f.max_misfit, "H_m": cell.H}
+        return {
+            "r_m": r,
+            "omega": om,
+            "R_c_m": f.R_c,
+            "W_m": f.W,
+            "erf_max_misfit": f.max_misfit,
+            "H_m": cell.H,
+        }
     if isinstance(item, Mapping) and "r_m" in item and "omega" in item:
         r = np.asarray(item["r_m"], dtype=float)
         om = np.asarray(item["omega"], dtype=float)
@@ -311,14 +373,23 @@ def surface_flow_item(item: Any) -> dict:
             f = fit_erf(r, om)
             Rc, W = f.R_c, f.W
         misfit = float(np.max(np.abs(0.5 + 0.5 * erf((r - Rc) / W) - om)))
-        return {"r_m": r, "omega": om, "R_c_m": float(Rc), "W_m": float(W),
-                "erf_max_misfit": misfit, "H_m": item.get("H_m")}
-    raise TypeError("a surface flow must be an annular-cell Solution or a dict with 'r_m' and "
-                    f"'omega', got {type(item).__name__}")
+        return {
+            "r_m": r,
+            "omega": om,
+            "R_c_m": float(Rc),
+            "W_m": float(W),
+            "erf_max_misfit": misfit,
+            "H_m": item.get("H_m"),
+        }
+    raise TypeError(
+        "a surface flow must be an annular-cell Solution or a dict with 'r_m' and "
+        f"'omega', got {type(item).__name__}"
+    )
 
 
-def plot_surface_flows(sols: Sequence[Any], *, ax: Axes | None = None,
-                       fit: bool = True) -> Figure | SubFigure:
+def plot_surface_flows(
+    sols: Sequence[Any], *, ax: Axes | None = None, fit: bool = True
+) -> Figure | SubFigure:
     """Surface flow omega(r, z = H) of each solution (Fig. 1D), nodal values as markers and
     the erf fit (Eq. 5) dashed: ``len(sols)`` lines, twice that with ``fit``. Items are
     Solutions or surface-flow dicts (see :func:`surface_flow_item`)."""
@@ -327,18 +398,22 @@ def plot_surface_flows(sols: Sequence[Any], *, ax: Axes | None = None,
         sf = surface_flow_item(item)
         r, om = sf["r_m"], sf["omega"]
         label = f"H = {sf['H_m'] * _MM:g} mm" if sf.get("H_m") is not None else None
-        line, = ax.plot(r * _MM, om, "o", ms=3, label=label)
+        (line,) = ax.plot(r * _MM, om, "o", ms=3, label=label)
         if fit:
             rr = np.linspace(r[0], r[-1], 400)
-            ax.plot(rr * _MM, 0.5 + 0.5 * erf((rr - sf["R_c_m"]) / sf["W_m"]), "--",
-                    color=line.get_color(), lw=1)
+            ax.plot(
+                rr * _MM,
+                0.5 + 0.5 * erf((rr - sf["R_c_m"]) / sf["W_m"]),
+                "--",
+                color=line.get_color(),
+                lw=1,
+            )
     ax.set_xlabel("r (mm)")
     ax.set_ylabel(r"$\omega(r, z=H)$")
     ax.set_ylim(-0.05, 1.05)
     if any(_has_legend_label(line) for line in ax.lines):
         ax.legend(fontsize="small")
-    ax.set_title("surface flows" + (" (dashed: erf fit, Eq. 5)" if fit else ""),
-                 fontsize="medium")
+    ax.set_title("surface flows" + (" (dashed: erf fit, Eq. 5)" if fit else ""), fontsize="medium")
     return fig
 
 
@@ -349,8 +424,9 @@ def _has_legend_label(artist: Any) -> bool:
 
 
 # ------------------------------------------------------------------------------ Fig. 2A
-def plot_erf_collapse(sols: Sequence[Any], *, ax: Axes | None = None,
-                      lam_range: tuple[float, float] = (-3.0, 3.0)) -> Figure | SubFigure:
+def plot_erf_collapse(
+    sols: Sequence[Any], *, ax: Axes | None = None, lam_range: tuple[float, float] = (-3.0, 3.0)
+) -> Figure | SubFigure:
     """All surface flows against ``lambda = (r - R_c)/W`` (each with its own erf fit) and
     Eq. 5, ``omega = 1/2 + 1/2 erf(lambda)``, in green (Fig. 2A). Draws ``len(sols) + 1`` lines
     (markers for the simulations, the curve last). The largest misfit is in the legend.
@@ -363,19 +439,35 @@ def plot_erf_collapse(sols: Sequence[Any], *, ax: Axes | None = None,
         lam = (sf["r_m"] - sf["R_c_m"]) / sf["W_m"]
         ax.plot(lam, sf["omega"], ".", ms=3, alpha=0.8, zorder=3)
     lam = np.linspace(*lam_range, 400)
-    ax.plot(lam, 0.5 + 0.5 * erf(lam), "-", color="tab:green", lw=1.5, zorder=2,
-            label=r"Eq. 5: $\frac{1}{2} + \frac{1}{2}\,\mathrm{erf}(\lambda)$")
+    ax.plot(
+        lam,
+        0.5 + 0.5 * erf(lam),
+        "-",
+        color="tab:green",
+        lw=1.5,
+        zorder=2,
+        label=r"Eq. 5: $\frac{1}{2} + \frac{1}{2}\,\mathrm{erf}(\lambda)$",
+    )
     ax.set_xlim(*lam_range)
     ax.set_ylim(-0.05, 1.05)
     ax.set_xlabel(r"$\lambda = (r - R_c)/W$")
     ax.set_ylabel(r"$\omega(r, z=H)$")
-    ax.legend(loc="upper left", fontsize="small",
-              title=f"{len(sols)} flows, largest misfit {worst:.3g}", title_fontsize="small")
+    ax.legend(
+        loc="upper left",
+        fontsize="small",
+        title=f"{len(sols)} flows, largest misfit {worst:.3g}",
+        title_fontsize="small",
+    )
     return fig
 
 
-def plot_Rc_vs_H(records: Iterable[Any], *, Rs: float | None = None, ax: Axes | None = None,
-                 drop_flagged: bool = True) -> Figure | SubFigure:
+def plot_Rc_vs_H(
+    records: Iterable[Any],
+    *,
+    Rs: float | None = None,
+    ax: Axes | None = None,
+    drop_flagged: bool = True,
+) -> Figure | SubFigure:
     """Shear-zone centre R_c against fill height H, one marker set per grain size, with the
     experimental law ``(R_s - R_c)/R_s = (H/R_s)^(5/2)`` (Fig. 2A inset). ``Rs`` (m) defaults
     to the records' ``Rs_m`` or else 85 mm. Draws ``n_d + 1`` lines. ``drop_flagged``: see
@@ -392,8 +484,13 @@ def plot_Rc_vs_H(records: Iterable[Any], *, Rs: float | None = None, ax: Axes | 
         Hmax = max(Hmax, float(H.max()))
         ax.plot(H * _MM, Rc * _MM, "o", ms=4, label=_d_label(d))
     HH = np.linspace(0.0, max(Hmax * 1.1, 0.4 * Rs), 200)
-    ax.plot(HH * _MM, Rs * (1.0 - (HH / Rs) ** 2.5) * _MM, "k-", lw=1,
-            label=r"$(R_s - R_c)/R_s = (H/R_s)^{5/2}$")
+    ax.plot(
+        HH * _MM,
+        Rs * (1.0 - (HH / Rs) ** 2.5) * _MM,
+        "k-",
+        lw=1,
+        label=r"$(R_s - R_c)/R_s = (H/R_s)^{5/2}$",
+    )
     ax.set_xlabel("H (mm)")
     ax.set_ylabel(r"$R_c$ (mm)")
     ax.legend(fontsize="small")
@@ -401,8 +498,9 @@ def plot_Rc_vs_H(records: Iterable[Any], *, Rs: float | None = None, ax: Axes | 
 
 
 # ------------------------------------------------------------------------------ Fig. 2B
-def plot_W_vs_H(records: Iterable[Any], *, ax: Axes | None = None,
-                drop_flagged: bool = True) -> Figure | SubFigure:
+def plot_W_vs_H(
+    records: Iterable[Any], *, ax: Axes | None = None, drop_flagged: bool = True
+) -> Figure | SubFigure:
     """Shear-zone width W against H, one line per grain size (Fig. 2B): ``n_d`` lines.
     ``drop_flagged``: see :func:`records_by_d`."""
     fig, ax = _fig_ax(ax, (5.0, 4.0))
@@ -418,8 +516,13 @@ def plot_W_vs_H(records: Iterable[Any], *, ax: Axes | None = None,
     return fig
 
 
-def plot_W_over_d_loglog(records: Iterable[Any], *, slope: float = 2.0 / 3.0,
-                         ax: Axes | None = None, drop_flagged: bool = True) -> Figure | SubFigure:
+def plot_W_over_d_loglog(
+    records: Iterable[Any],
+    *,
+    slope: float = 2.0 / 3.0,
+    ax: Axes | None = None,
+    drop_flagged: bool = True,
+) -> Figure | SubFigure:
     """``W/d`` against ``H/d`` on log-log axes, one marker set per grain size, with a reference
     power law of exponent ``slope`` (default 2/3) through the data's geometric centre (Fig. 2B
     inset). Draws ``n_d + 1`` lines. ``drop_flagged``: see :func:`records_by_d`."""
@@ -435,8 +538,13 @@ def plot_W_over_d_loglog(records: Iterable[Any], *, slope: float = 2.0 / 3.0,
         x, y = np.concatenate(xs), np.concatenate(ys)
         lx, ly = np.log(x), np.log(y)
         xx = np.geomspace(x.min() / 1.3, x.max() * 1.3, 50)
-        ax.plot(xx, np.exp(ly.mean() + slope * (np.log(xx) - lx.mean())), "k--", lw=1,
-                label=f"slope {slope:.3g}")
+        ax.plot(
+            xx,
+            np.exp(ly.mean() + slope * (np.log(xx) - lx.mean())),
+            "k--",
+            lw=1,
+            label=f"slope {slope:.3g}",
+        )
     ax.set_xscale("log")
     ax.set_yscale("log")
     for axis in (ax.xaxis, ax.yaxis):
@@ -449,8 +557,9 @@ def plot_W_over_d_loglog(records: Iterable[Any], *, slope: float = 2.0 / 3.0,
     return fig
 
 
-def plot_shallow_scaling(sols: Sequence[Solution], records: Iterable[Any] | None = None, *,
-                         Rs: float | None = None) -> Figure:
+def plot_shallow_scaling(
+    sols: Sequence[Solution], records: Iterable[Any] | None = None, *, Rs: float | None = None
+) -> Figure:
     """Fig. 2 as four panels: (a) erf collapse of ``sols``, (b) R_c vs H, (c) W vs H,
     (d) W/d vs H/d log-log. ``records`` default to the records of ``sols``."""
     records = list(sols) if records is None else list(records)
@@ -477,8 +586,12 @@ def _deep_items(points: Any) -> list[tuple[float, float, float]]:
     om: float | None
     for p in items:
         if isinstance(p, Solution):
-            Rs, H, om, ok = (p.params.get("Rs_m"), _annular_cell(p, "omega_p").H, p.omega_p,
-                             p.converged)
+            Rs, H, om, ok = (
+                p.params.get("Rs_m"),
+                _annular_cell(p, "omega_p").H,
+                p.omega_p,
+                p.converged,
+            )
         elif isinstance(p, Mapping):
             Rs, H, om, ok = _get(p, "Rs"), _get(p, "H"), p.get("omega_p"), p.get("converged", True)
         else:
@@ -526,8 +639,14 @@ def _semilog(ax: Axes, vmin: float) -> None:
     ax.set_xlim(left=0)
 
 
-def plot_annular_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
-                       vmin: float = 1e-5, title: str | None = None) -> Figure | SubFigure:
+def plot_annular_shear(
+    res: Any,
+    *,
+    ax: Axes | None = None,
+    fit: bool = True,
+    vmin: float = 1e-5,
+    title: str | None = None,
+) -> Figure | SubFigure:
     """Annular shear (Fig. 4A): ``v_theta/(Omega R_i)`` against ``(r - R_i)/d`` on semi-log
     axes, at the free surface and at mid-height; with ``fit`` the exponential fitted to the
     mid-height profile dashed, its decay length in the legend. Draws 2 lines (+1 with fit)."""
@@ -535,13 +654,14 @@ def plot_annular_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
     window = getattr(res, "fit_window", (1e-3, 0.5))
     surface_style: dict[str, Any] = {"ls": "none", "marker": "o", "ms": 6, "mfc": "none"}
     mid_style: dict[str, Any] = {"ls": "-", "marker": ".", "ms": 4, "lw": 1}
-    for x, v, lab, style in ((res.x_surface, res.v_surface, "surface z = H", surface_style),
-                             (res.x_mid, res.v_mid, "mid-height z = H/2", mid_style)):
+    for x, v, lab, style in (
+        (res.x_surface, res.v_surface, "surface z = H", surface_style),
+        (res.x_mid, res.v_mid, "mid-height z = H/2", mid_style),
+    ):
         x, v = np.asarray(x), np.asarray(v)
         ax.plot(x, np.where(v > 0, v, np.nan), label=lab, **style)
     if fit:
-        line = _exp_fit_line(np.asarray(res.x_mid), np.asarray(res.v_mid), res.decay_length,
-                             window)
+        line = _exp_fit_line(np.asarray(res.x_mid), np.asarray(res.v_mid), res.decay_length, window)
         if line is not None:
             ax.plot(*line, "k--", lw=1, label=f"exp. fit, decay length {res.decay_length:.2f} d")
     _semilog(ax, vmin)
@@ -552,8 +672,14 @@ def plot_annular_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
     return fig
 
 
-def plot_linear_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
-                      vmin: float = 1e-5, title: str | None = None) -> Figure | SubFigure:
+def plot_linear_shear(
+    res: Any,
+    *,
+    ax: Axes | None = None,
+    fit: bool = True,
+    vmin: float = 1e-5,
+    title: str | None = None,
+) -> Figure | SubFigure:
     """Linear shear with gravity (Fig. 4B): ``v/V`` against depth below the plate in grain
     diameters on semi-log axes; with ``fit`` the fitted exponential dashed. Draws 1 line
     (+1 with fit)."""
@@ -567,8 +693,7 @@ def plot_linear_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
     _semilog(ax, vmin)
     ax.set_xlabel("depth below the plate / d")
     ax.set_ylabel(r"$v / V$")
-    ax.set_title(title or f"linear shear with gravity, d = {res.d * _MM:g} mm",
-                 fontsize="medium")
+    ax.set_title(title or f"linear shear with gravity, d = {res.d * _MM:g} mm", fontsize="medium")
     ax.legend(fontsize="small")
     return fig
 
@@ -576,8 +701,13 @@ def plot_linear_shear(res: Any, *, ax: Axes | None = None, fit: bool = True,
 def plot_shear_profiles(annular: Any, linear: Any, *, vmin: float = 1e-5) -> Figure:
     """Fig. 4 as two panels: annular shear and linear shear, semi-log."""
     fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
-    plot_annular_shear(annular, ax=axes[0, 0], vmin=vmin,
-                       title=f"(A) annular shear, d = {annular.d * _MM:g} mm")
-    plot_linear_shear(linear, ax=axes[0, 1], vmin=vmin,
-                      title=f"(B) linear shear with gravity, d = {linear.d * _MM:g} mm")
+    plot_annular_shear(
+        annular, ax=axes[0, 0], vmin=vmin, title=f"(A) annular shear, d = {annular.d * _MM:g} mm"
+    )
+    plot_linear_shear(
+        linear,
+        ax=axes[0, 1],
+        vmin=vmin,
+        title=f"(B) linear shear with gravity, d = {linear.d * _MM:g} mm",
+    )
     return fig

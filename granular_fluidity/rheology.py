@@ -39,8 +39,16 @@ import numpy as np
 
 from .materials import Material
 
-__all__ = ["FORMS", "g_loc", "dg_loc_dmu", "xi", "inertial_number", "source", "source_over_g",
-           "source_over_g_magnitude"]
+__all__ = [
+    "FORMS",
+    "g_loc",
+    "dg_loc_dmu",
+    "xi",
+    "inertial_number",
+    "source",
+    "source_over_g",
+    "source_over_g_magnitude",
+]
 
 #: The fluidity forms the package implements.
 FORMS: tuple[str, ...] = ("pnas2013", "dynamic2014")
@@ -81,8 +89,9 @@ def inertial_number(gamma_dot, P, mat: Material, d: float):
     """Inertial number ``I = gamma_dot sqrt(rho_s d^2 / P)`` (dimensionless; inf where P = 0
     and gamma_dot > 0, nan where both vanish)."""
     with np.errstate(divide="ignore", invalid="ignore"):
-        return (np.asarray(gamma_dot, dtype=float) * d
-                * np.sqrt(mat.rho_s / np.asarray(P, dtype=float)))
+        return (
+            np.asarray(gamma_dot, dtype=float) * d * np.sqrt(mat.rho_s / np.asarray(P, dtype=float))
+        )
 
 
 def source(form: str, g, mu, P, mat: Material, d: float):
@@ -157,8 +166,9 @@ def source_over_g(form: str, g, mu, P, mat: Material, d: float, ratio_cap: float
     return f, df_ds, df_dmu
 
 
-def source_over_g_magnitude(form: str, g, mu, P, mat: Material, d: float,
-                            ratio_cap: float | None = None):
+def source_over_g_magnitude(
+    form: str, g, mu, P, mat: Material, d: float, ratio_cap: float | None = None
+):
     """Size of the terms that make up ``f = F/g`` (the sum of their absolute values).
 
     ``|mu - mu_s| (1 + g_loc/g)`` for pnas2013 (with the capped ratio for a ``ratio_cap``,
@@ -202,8 +212,13 @@ def g_loc_parameter_derivatives(mu, P, mat: Material, d: float) -> dict:
     with np.errstate(divide="ignore", invalid="ignore"):
         dmu_s = np.where(above, -_rate(P, mat, d) / (mat.b * mu), 0.0)
         dP = np.where(above & (P > 0.0), gl / (2.0 * np.where(P > 0.0, P, 1.0)), 0.0)
-    return {"mu_s": dmu_s, "b": -gl / mat.b, "rho_s": -gl / (2.0 * mat.rho_s), "d": -gl / d,
-            "P": dP}
+    return {
+        "mu_s": dmu_s,
+        "b": -gl / mat.b,
+        "rho_s": -gl / (2.0 * mat.rho_s),
+        "d": -gl / d,
+        "P": dP,
+    }
 
 
 def source_over_g_parameter_derivatives(form: str, g, mu, P, mat: Material, d: float) -> dict:
@@ -233,10 +248,18 @@ def source_over_g_parameter_derivatives(form: str, g, mu, P, mat: Material, d: f
         return out
     if form == "dynamic2014":
         kmg = mat.b / _rate(P, mat, d) * mu * g
-        return {"mu_s": np.ones_like(kmg), "b": kmg / mat.b, "rho_s": kmg / (2.0 * mat.rho_s),
-                "d": kmg / d, "P": -kmg / (2.0 * P)}
+        return {
+            "mu_s": np.ones_like(kmg),
+            "b": kmg / mat.b,
+            "rho_s": kmg / (2.0 * mat.rho_s),
+            "d": kmg / d,
+            "P": -kmg / (2.0 * P),
+        }
     raise ValueError(f"form must be one of {FORMS}, got {form!r}")
 
 
-__all__ += ["SOURCE_PARAMETERS", "g_loc_parameter_derivatives",
-            "source_over_g_parameter_derivatives"]
+__all__ += [
+    "SOURCE_PARAMETERS",
+    "g_loc_parameter_derivatives",
+    "source_over_g_parameter_derivatives",
+]

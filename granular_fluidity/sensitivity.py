@@ -92,9 +92,9 @@ def _erf_parts(r: np.ndarray, Rc: float, W: float):
     m1 = np.exp(-t * t) / math.sqrt(math.pi)  # dm/dt
     m2 = -2.0 * t * m1  # d2m/dt2
     grad = np.array([-m1 / W, -m1 * t / W])
-    hrr = m2 / W ** 2
-    hrw = (m2 * t + m1) / W ** 2
-    hww = (m2 * t * t + 2.0 * m1 * t) / W ** 2
+    hrr = m2 / W**2
+    hrw = (m2 * t + m1) / W**2
+    hww = (m2 * t * t + 2.0 * m1 * t) / W**2
     hess = np.array([[hrr, hrw], [hrw, hww]])
     return m, grad, hess
 
@@ -111,8 +111,9 @@ class ErfFitExact:
     newton_steps: int
 
 
-def erf_fit_exact(r, omega, start: tuple[float, float] | None = None,
-                  max_steps: int = 50) -> ErfFitExact:
+def erf_fit_exact(
+    r, omega, start: tuple[float, float] | None = None, max_steps: int = 50
+) -> ErfFitExact:
     """Solve the optimality condition of the erf fit, ``sum_j (m_j - omega_j) dm_j/dtheta = 0``
     with ``m = 1/2 + 1/2 erf((r - R_c)/W)``, by Newton's method with the full Hessian, from
     ``start = (R_c, W)`` (m; default: :func:`granular_fluidity.solution.fit_erf`), until the
@@ -145,8 +146,12 @@ def erf_fit_exact(r, omega, start: tuple[float, float] | None = None,
     H = Jm @ Jm.T + np.einsum("abn,n->ab", Hm, m - om)
     if np.any(np.linalg.eigvalsh(H) <= 0.0):
         raise ValueError("erf_fit_exact: the fit is not at a strict minimum of the misfit")
-    return ErfFitExact(R_c=float(theta[0]), W=float(theta[1]),
-                       dtheta_domega=np.linalg.solve(H, Jm), newton_steps=steps)
+    return ErfFitExact(
+        R_c=float(theta[0]),
+        W=float(theta[1]),
+        dtheta_domega=np.linalg.solve(H, Jm),
+        newton_steps=steps,
+    )
 
 
 # ------------------------------------------------------------------ result
@@ -200,22 +205,30 @@ class SensitivityResult:
 
     def as_dict(self) -> dict:
         """JSON-ready: ``{"values": {out: v}, "jacobian": {out: {param: d}}, ...}``."""
-        return {"values": dict(zip(self.outputs, map(float, self.values))),
-                "jacobian": {o: dict(zip(self.params, map(float, row)))
-                             for o, row in zip(self.outputs, self.jacobian)},
-                "method": self.method, "linear_solves": self.linear_solves,
-                "factorizations": self.factorizations}
+        return {
+            "values": dict(zip(self.outputs, map(float, self.values))),
+            "jacobian": {
+                o: dict(zip(self.params, map(float, row)))
+                for o, row in zip(self.outputs, self.jacobian)
+            },
+            "method": self.method,
+            "linear_solves": self.linear_solves,
+            "factorizations": self.factorizations,
+        }
 
     def table(self) -> str:
         """The derivatives as a text table (one row per output)."""
         w = max([len(o) for o in self.outputs] + [6])
-        head = f"{'output':<{w}}  {'value':>12}  " + "  ".join(f"{'d/d' + p:>12}"
-                                                           for p in self.params)
+        head = f"{'output':<{w}}  {'value':>12}  " + "  ".join(
+            f"{'d/d' + p:>12}" for p in self.params
+        )
         lines = [head]
         for o, v, row in zip(self.outputs, self.values, self.jacobian):
             lines.append(f"{o:<{w}}  {v:12.5e}  " + "  ".join(f"{x:12.5e}" for x in row))
-        lines.append(f"({self.method}, {self.linear_solves} linear solves, "
-                     f"{self.factorizations} factorization)")
+        lines.append(
+            f"({self.method}, {self.linear_solves} linear solves, "
+            f"{self.factorizations} factorization)"
+        )
         return "\n".join(lines)
 
 
@@ -230,8 +243,9 @@ def check_params(params, allowed: tuple = PARAMETERS) -> tuple:
         raise InputError(f"params must name at least one of {allowed}")
     bad = [p for p in params if p not in allowed]
     if bad:
-        raise InputError(f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be "
-                         f"among {allowed}")
+        raise InputError(
+            f"unknown parameter(s) {', '.join(map(repr, bad))}; params must be among {allowed}"
+        )
     if len(set(params)) != len(params):
         raise InputError(f"params has duplicates: {params}")
     return params
@@ -252,15 +266,19 @@ def _parse_outputs(sol, outputs) -> list:
                 items.append(("erf", item, item))
             elif item == "omega_p":
                 if sol.cell.Ri != 0.0:
-                    raise ValueError(f"output 'omega_p' needs a cell without inner wall (Ri = 0), "
-                                     f"this one has Ri={sol.cell.Ri!r}")
+                    raise ValueError(
+                        f"output 'omega_p' needs a cell without inner wall (Ri = 0), "
+                        f"this one has Ri={sol.cell.Ri!r}"
+                    )
                 items.append(("point", "omega_p", (0.0, sol.cell.H)))
             elif item == "torque" or item.startswith("torque:"):
                 which = item.split(":", 1)[1] if ":" in item else "rotating"
                 items.append(("torque", f"torque:{which}", which))
             else:
-                raise ValueError(f"unknown output {item!r}; outputs are {SCALAR_OUTPUTS}, "
-                                 "('omega', r, z), ('torque', which) or ('surface', radii)")
+                raise ValueError(
+                    f"unknown output {item!r}; outputs are {SCALAR_OUTPUTS}, "
+                    "('omega', r, z), ('torque', which) or ('surface', radii)"
+                )
         elif isinstance(item, tuple) and item and item[0] == "omega" and len(item) == 3:
             r, z = float(item[1]), float(item[2])
             items.append(("point", f"omega(r={r:g} m, z={z:g} m)", (r, z)))
@@ -269,27 +287,36 @@ def _parse_outputs(sol, outputs) -> list:
         elif isinstance(item, tuple) and item and item[0] == "surface" and len(item) == 2:
             radii = np.atleast_1d(np.asarray(item[1], dtype=float))
             if radii.ndim != 1 or radii.size == 0:
-                raise ValueError("output ('surface', radii): radii must be a non-empty 1-D "
-                                 "sequence of radii in m")
+                raise ValueError(
+                    "output ('surface', radii): radii must be a non-empty 1-D "
+                    "sequence of radii in m"
+                )
             for rk in radii:
                 items.append(("point", f"omega(r={rk:g} m, H)", (float(rk), sol.cell.H)))
         else:
-            raise ValueError(f"unknown output {item!r}; outputs are {SCALAR_OUTPUTS}, "
-                             "('omega', r, z), ('torque', which) or ('surface', radii)")
+            raise ValueError(
+                f"unknown output {item!r}; outputs are {SCALAR_OUTPUTS}, "
+                "('omega', r, z), ('torque', which) or ('surface', radii)"
+            )
     for kind, label, arg in items:
         if kind == "torque" and arg not in _torque_choices(sol):
-            raise ValueError(f"output {label!r}: the torque's boundary must be one of "
-                             f"{_torque_choices(sol)}, got {arg!r}")
+            raise ValueError(
+                f"output {label!r}: the torque's boundary must be one of "
+                f"{_torque_choices(sol)}, got {arg!r}"
+            )
         if kind == "erf" and "Rs_m" not in sol.params:
-            raise ValueError(f"output {label!r} (the erf fit of Eq. 5) is defined for "
-                             "split-bottom cells only")
+            raise ValueError(
+                f"output {label!r} (the erf fit of Eq. 5) is defined for split-bottom cells only"
+            )
         if kind == "point":
             r, z = arg
             c = sol.cell
             tol = 1e-12 * c.Ro
             if not (c.Ri - tol <= r <= c.Ro + tol and -tol <= z <= c.H + tol):
-                raise ValueError(f"output {label!r}: the point (r={r!r}, z={z!r}) m is outside "
-                                 f"the cell [{c.Ri!r}, {c.Ro!r}] x [0, {c.H!r}] m")
+                raise ValueError(
+                    f"output {label!r}: the point (r={r!r}, z={z!r}) m is outside "
+                    f"the cell [{c.Ri!r}, {c.Ro!r}] x [0, {c.H!r}] m"
+                )
     return items
 
 
@@ -303,12 +330,17 @@ def _pressure_parts(sol):
     sur = float(sol.params["surcharge"])
     ff = float(sol.params["fluidity_floor"])
     mat = disc.material
-    ok = (math.isclose(p_top, sur * gamma * disc.d, rel_tol=1e-9)
-          and math.isclose(disc.g_floor, ff * math.sqrt(P_max / (mat.rho_s * disc.d ** 2)),
-                           rel_tol=1e-9, abs_tol=0.0 if ff > 0 else 1e-300))
+    ok = math.isclose(p_top, sur * gamma * disc.d, rel_tol=1e-9) and math.isclose(
+        disc.g_floor,
+        ff * math.sqrt(P_max / (mat.rho_s * disc.d**2)),
+        rel_tol=1e-9,
+        abs_tol=0.0 if ff > 0 else 1e-300,
+    )
     if not ok:
-        raise ValueError("sensitivity: the solution's pressure and fluidity floor are not those "
-                         "of solve_cell's hydrostatic annular cell")
+        raise ValueError(
+            "sensitivity: the solution's pressure and fluidity floor are not those "
+            "of solve_cell's hydrostatic annular cell"
+        )
     return p_top, P_max, gamma
 
 
@@ -326,8 +358,12 @@ def _directions(sol, q, name: str):
         return 0.0, zero, 0.0, 0.0
     if name == "d":
         dPmax = p_top / d
-        return (2.0 * A * A * d, np.full_like(disc.P, p_top / d),
-                gf * (0.5 * dPmax / P_max - 1.0 / d), -disc.grad_eps / d)
+        return (
+            2.0 * A * A * d,
+            np.full_like(disc.P, p_top / d),
+            gf * (0.5 * dPmax / P_max - 1.0 / d),
+            -disc.grad_eps / d,
+        )
     if name == "rho_s":
         return 0.0, disc.P / mat.rho_s, 0.0, 0.0
     if name == "phi":
@@ -365,8 +401,7 @@ def residual_parameter_derivative(sol, q, name: str) -> tuple[np.ndarray, np.nda
     ge = q.ge
     deta = dP / ge - disc.P * dgf / (ge * ge)
     Ru = _load(disc, None, (deta * disc.w_m * dx) * q.gu)
-    parts = source_over_g_parameter_derivatives(disc.form, q.g, q.mu, disc.P, disc.material,
-                                                disc.d)
+    parts = source_over_g_parameter_derivatives(disc.form, q.g, q.mu, disc.P, disc.material, disc.d)
     df = parts["P"] * dP
     if name in parts:
         df = df + parts[name]
@@ -417,8 +452,10 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
         raise ValueError(f"method must be one of {_METHODS}, got {method!r}")
     params = check_params(params)
     if solution.cell is None:
-        raise ValueError("sensitivity is implemented for annular cells (solve_cell, "
-                         "solve_split_bottom), not for mesh cells or columns")
+        raise ValueError(
+            "sensitivity is implemented for annular cells (solve_cell, "
+            "solve_split_bottom), not for mesh cells or columns"
+        )
     if not solution.converged:
         raise ValueError("sensitivity needs a converged solution (converged=False)")
     if solution.disc.form not in FORMS:
@@ -458,8 +495,12 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
         else:  # torque = 2 pi c . R_u (all nodes)
             c = np.zeros(N)
             for name, (nodes, w, val) in disc.boundaries.items():
-                if (arg == "total" or arg == name or (arg == "rotating" and val != 0.0)
-                        or (arg == "fixed" and val == 0.0)):
+                if (
+                    arg == "total"
+                    or arg == name
+                    or (arg == "rotating" and val != 0.0)
+                    or (arg == "fixed" and val == 0.0)
+                ):
                     np.add.at(c, nodes, w)
             if blocks is None:
                 blocks = forms.jacobian(disc, sol.u, sol.s, q)
@@ -492,8 +533,16 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
         dxdp = -lu.solve(Rp)
         jac = gp + gx.T @ dxdp
         solves = n_par
-    info = {"erf_newton_steps": fit[1].newton_steps if fit is not None else None,
-            "unknowns": int(K.shape[0])}
-    return SensitivityResult(outputs=[lab for _, lab, _ in items], params=params,
-                             values=values, jacobian=np.asarray(jac), method=method,
-                             linear_solves=int(solves), info=info)
+    info = {
+        "erf_newton_steps": fit[1].newton_steps if fit is not None else None,
+        "unknowns": int(K.shape[0]),
+    }
+    return SensitivityResult(
+        outputs=[lab for _, lab, _ in items],
+        params=params,
+        values=values,
+        jacobian=np.asarray(jac),
+        method=method,
+        linear_solves=int(solves),
+        info=info,
+    )

@@ -55,8 +55,10 @@ __all__ = [
     "split_bottom",
 ]
 
-_INSTALL = ('the cell shapes need the optional gmsh Python package: pip install '
-            '"granular-fluidity[gmsh]" (or pip install gmsh)')
+_INSTALL = (
+    "the cell shapes need the optional gmsh Python package: pip install "
+    '"granular-fluidity[gmsh]" (or pip install gmsh)'
+)
 
 
 def _gmsh():
@@ -73,8 +75,9 @@ def element_size(d: float | None, h: float | None) -> float:
     if h is not None:
         return check_positive("h", h, unit="m")
     if d is None:
-        raise InputError("give the element size h (m) or the grain diameter d (m), for the "
-                         "default h = d")
+        raise InputError(
+            "give the element size h (m) or the grain diameter d (m), for the default h = d"
+        )
     return check_positive("d", d, unit="m")
 
 
@@ -84,13 +87,19 @@ def _check_h(h: float, smallest: float, what: str, area: float) -> None:
         raise InputError(f"h must be in (0, {smallest / 2:.6g}] m, half the {what}, got {h!r}")
     nodes = 1.2 * area / (h * h)  # Frontal-Delaunay triangles: ~1.15 nodes per h^2
     if nodes > MAX_NODES:
-        raise InputError(f"h = {h!r} m would give about {nodes:.3g} mesh nodes, more than "
-                         f"{MAX_NODES}: use a larger h")
+        raise InputError(
+            f"h = {h!r} m would give about {nodes:.3g} mesh nodes, more than "
+            f"{MAX_NODES}: use a larger h"
+        )
 
 
 # ------------------------------------------------------------------------------ meshing
-def _mesh(points: Sequence[tuple[float, float]], edges: Sequence[tuple[str, tuple | None]],
-          h: float, quads: bool):
+def _mesh(
+    points: Sequence[tuple[float, float]],
+    edges: Sequence[tuple[str, tuple | None]],
+    h: float,
+    quads: bool,
+):
     """Mesh the polygon (or curvilinear polygon) ``points`` (counter-clockwise, closed):
     edge k joins point k to k + 1 and is ``(tag, centre)``, ``centre`` None for a straight
     segment or the centre of a circular arc (less than half a turn). Returns a skfem
@@ -125,20 +134,23 @@ def _mesh(points: Sequence[tuple[float, float]], edges: Sequence[tuple[str, tupl
         gmsh.option.setNumber("Mesh.MeshSizeMax", h)
         gmsh.option.setNumber("Mesh.MeshSizeFromCurvature", 0)
         if quads:
-            gmsh.option.setNumber("Mesh.Algorithm", 8)        # frontal-Delaunay for quads
+            gmsh.option.setNumber("Mesh.Algorithm", 8)  # frontal-Delaunay for quads
             gmsh.option.setNumber("Mesh.RecombineAll", 1)
             gmsh.option.setNumber("Mesh.RecombinationAlgorithm", 1)
         else:
-            gmsh.option.setNumber("Mesh.Algorithm", 6)        # frontal-Delaunay
+            gmsh.option.setNumber("Mesh.Algorithm", 6)  # frontal-Delaunay
         gmsh.model.mesh.generate(2)
         node_tags, coords, _ = gmsh.model.mesh.getNodes()
         types, _, conn = gmsh.model.mesh.getElements(2, surface)
-        want = 3 if quads else 2                             # gmsh: 2 triangle, 3 quadrangle
+        want = 3 if quads else 2  # gmsh: 2 triangle, 3 quadrangle
         if list(types) != [want]:
             raise RuntimeError(f"gmsh gave element types {list(types)}, expected only {want}")
-        lines = {tag: np.concatenate([np.asarray(gmsh.model.mesh.getElements(1, c)[2][0])
-                                      for c in cs]).reshape(-1, 2)
-                 for tag, cs in curves.items()}
+        lines = {
+            tag: np.concatenate(
+                [np.asarray(gmsh.model.mesh.getElements(1, c)[2][0]) for c in cs]
+            ).reshape(-1, 2)
+            for tag, cs in curves.items()
+        }
         conn = np.asarray(conn[0]).reshape(-1, 4 if quads else 3)
     finally:
         gmsh.model.remove()
@@ -149,15 +161,19 @@ def _mesh(points: Sequence[tuple[float, float]], edges: Sequence[tuple[str, tupl
     lookup[node_tags] = np.arange(node_tags.size)
     p = np.asarray(coords, dtype=float).reshape(-1, 3)[:, :2].T.copy()
     t = lookup[conn].T.copy()
-    used = np.unique(t)                                      # drop geometry-only points
+    used = np.unique(t)  # drop geometry-only points
     renum = -np.ones(node_tags.size, dtype=np.int64)
     renum[used] = np.arange(used.size)
-    mesh = (skfem.MeshQuad1 if quads else skfem.MeshTri1)(np.ascontiguousarray(p[:, used]),
-                                                        np.ascontiguousarray(renum[t]))
+    mesh = (skfem.MeshQuad1 if quads else skfem.MeshTri1)(
+        np.ascontiguousarray(p[:, used]), np.ascontiguousarray(renum[t])
+    )
     facet_of = {tuple(sorted(f)): i for i, f in enumerate(mesh.facets.T.tolist())}
-    tags = {tag: np.array([facet_of[tuple(sorted(e))] for e in renum[lookup[ln]].tolist()],
-                          dtype=np.int64)
-            for tag, ln in lines.items()}
+    tags = {
+        tag: np.array(
+            [facet_of[tuple(sorted(e))] for e in renum[lookup[ln]].tolist()], dtype=np.int64
+        )
+        for tag, ln in lines.items()
+    }
     return mesh.with_boundaries(tags)
 
 
@@ -182,9 +198,17 @@ _FIX = ("rough", 0.0)
 
 
 # ------------------------------------------------------------------------------ shapes
-def split_bottom(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 105e-3,
-                 Omega: float = 0.16, d: float | None = None, h: float | None = None,
-                 quads: bool = False) -> MeshCell:
+def split_bottom(
+    H: float,
+    *,
+    Ri: float = 65e-3,
+    Rs: float = 85e-3,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    d: float | None = None,
+    h: float | None = None,
+    quads: bool = False,
+) -> MeshCell:
     """The paper's split-bottom cell, ``[R_i, R_o] x [0, H]``.
 
     Parameters
@@ -214,16 +238,29 @@ def split_bottom(H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 
     _check_h(h, min(H, Rs - Ri, Ro - Rs), "smallest of H, Rs - Ri, Ro - Rs", (Ro - Ri) * H)
     inner = "axis" if Ri == 0.0 else "inner"
     pts = [(Ri, 0.0), (Rs, 0.0), (Ro, 0.0), (Ro, H), (Ri, H)]
-    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None),
-             (inner, None)]
-    cond = {"floor_in": _FIX, "floor_out": _ROT, "outer": _ROT, "top": "free_surface",
-            inner: "smooth" if Ri == 0.0 else _FIX}
+    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None), (inner, None)]
+    cond = {
+        "floor_in": _FIX,
+        "floor_out": _ROT,
+        "outer": _ROT,
+        "top": "free_surface",
+        inner: "smooth" if Ri == 0.0 else _FIX,
+    }
     return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
 
 
-def conical_floor(H: float, *, angle: float, Ri: float = 65e-3, Rs: float = 85e-3,
-                  Ro: float = 105e-3, Omega: float = 0.16, d: float | None = None,
-                  h: float | None = None, quads: bool = False) -> MeshCell:
+def conical_floor(
+    H: float,
+    *,
+    angle: float,
+    Ri: float = 65e-3,
+    Rs: float = 85e-3,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    d: float | None = None,
+    h: float | None = None,
+    quads: bool = False,
+) -> MeshCell:
     """A split-bottom cell whose floor is a cone through the split point,
     ``z_floor(r) = (r - R_s) tan(angle)``, under a flat free surface at ``z = H``.
 
@@ -244,33 +281,50 @@ def conical_floor(H: float, *, angle: float, Ri: float = 65e-3, Rs: float = 85e-
         ``"floor_in"``, ``"floor_out"``).
     """
     H = check_positive("H", H, unit="m")
-    angle = check_range("angle", angle, -math.pi / 3, math.pi / 3, lo_open=True, hi_open=True,
-                        unit="rad")
+    angle = check_range(
+        "angle", angle, -math.pi / 3, math.pi / 3, lo_open=True, hi_open=True, unit="rad"
+    )
     Ri, Rs, Ro = _radii(Ri, Rs, Ro)
     h = element_size(d, h)
     slope = math.tan(angle)
     z_in, z_out = (Ri - Rs) * slope, (Ro - Rs) * slope
     top = max(z_in, z_out)
     if not H > top:
-        raise InputError(f"H must be in ({top:.6g}, inf) m, above the floor's highest point "
-                         f"(the floor rises to {top:.6g} m at r = {Ro if z_out > z_in else Ri:g}"
-                         f" m), got {H!r}")
+        raise InputError(
+            f"H must be in ({top:.6g}, inf) m, above the floor's highest point "
+            f"(the floor rises to {top:.6g} m at r = {Ro if z_out > z_in else Ri:g}"
+            f" m), got {H!r}"
+        )
     shallow = min(H - z_in, H - z_out)
-    _check_h(h, min(shallow, Rs - Ri, Ro - Rs),
-             "smallest of the depth at the walls, Rs - Ri, Ro - Rs",
-             (Ro - Ri) * (H - 0.5 * (z_in + z_out)))
+    _check_h(
+        h,
+        min(shallow, Rs - Ri, Ro - Rs),
+        "smallest of the depth at the walls, Rs - Ri, Ro - Rs",
+        (Ro - Ri) * (H - 0.5 * (z_in + z_out)),
+    )
     inner = "axis" if Ri == 0.0 else "inner"
     pts = [(Ri, z_in), (Rs, 0.0), (Ro, z_out), (Ro, H), (Ri, H)]
-    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None),
-             (inner, None)]
-    cond = {"floor_in": _FIX, "floor_out": _ROT, "outer": _ROT, "top": "free_surface",
-            inner: "smooth" if Ri == 0.0 else _FIX}
+    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None), (inner, None)]
+    cond = {
+        "floor_in": _FIX,
+        "floor_out": _ROT,
+        "outer": _ROT,
+        "top": "free_surface",
+        inner: "smooth" if Ri == 0.0 else _FIX,
+    }
     return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
 
 
-def disk_split_bottom(H: float, *, Rs: float = 65e-3, Ro: float = 105e-3, Omega: float = 0.16,
-                      d: float | None = None, h: float | None = None,
-                      quads: bool = False) -> MeshCell:
+def disk_split_bottom(
+    H: float,
+    *,
+    Rs: float = 65e-3,
+    Ro: float = 105e-3,
+    Omega: float = 0.16,
+    d: float | None = None,
+    h: float | None = None,
+    quads: bool = False,
+) -> MeshCell:
     """A rotating disk of radius ``R_s`` in the fixed floor of a cylinder of radius ``R_o``,
     no inner wall: ``[0, R_o] x [0, H]``.
 
@@ -297,14 +351,21 @@ def disk_split_bottom(H: float, *, Rs: float = 65e-3, Ro: float = 105e-3, Omega:
     _check_h(h, min(H, Rs, Ro - Rs), "smallest of H, Rs, Ro - Rs", Ro * H)
     pts = [(0.0, 0.0), (Rs, 0.0), (Ro, 0.0), (Ro, H), (0.0, H)]
     edges = [("disk", None), ("floor", None), ("outer", None), ("top", None), ("axis", None)]
-    cond = {"disk": _ROT, "floor": _FIX, "outer": _FIX, "top": "free_surface",
-            "axis": "smooth"}
+    cond = {"disk": _ROT, "floor": _FIX, "outer": _FIX, "top": "free_surface", "axis": "smooth"}
     return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
 
 
-def rod_cell(H: float, *, a: float = 5e-3, Ro: float = 50e-3, Omega: float = 0.16,
-             floor: str = "rough", d: float | None = None, h: float | None = None,
-             quads: bool = False) -> MeshCell:
+def rod_cell(
+    H: float,
+    *,
+    a: float = 5e-3,
+    Ro: float = 50e-3,
+    Omega: float = 0.16,
+    floor: str = "rough",
+    d: float | None = None,
+    h: float | None = None,
+    quads: bool = False,
+) -> MeshCell:
     """A rough rod of radius ``a`` on the axis, through the whole layer, rotating at
     ``Omega``, in a fixed cylinder of radius ``R_o``: ``[a, R_o] x [0, H]``.
 
@@ -333,14 +394,26 @@ def rod_cell(H: float, *, a: float = 5e-3, Ro: float = 50e-3, Omega: float = 0.1
     _check_h(h, min(H, Ro - a), "smallest of H, Ro - a", (Ro - a) * H)
     pts = [(a, 0.0), (Ro, 0.0), (Ro, H), (a, H)]
     edges = [("floor", None), ("outer", None), ("top", None), ("rod", None)]
-    cond = {"rod": _ROT, "floor": _FIX if floor == "rough" else "smooth", "outer": _FIX,
-            "top": "free_surface"}
+    cond = {
+        "rod": _ROT,
+        "floor": _FIX if floor == "rough" else "smooth",
+        "outer": _FIX,
+        "top": "free_surface",
+    }
     return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
 
 
-def sphere_cell(H: float, *, a: float = 10e-3, z_c: float | None = None, Ro: float = 50e-3,
-                Omega: float = 0.16, d: float | None = None, h: float | None = None,
-                quads: bool = False) -> MeshCell:
+def sphere_cell(
+    H: float,
+    *,
+    a: float = 10e-3,
+    z_c: float | None = None,
+    Ro: float = 50e-3,
+    Omega: float = 0.16,
+    d: float | None = None,
+    h: float | None = None,
+    quads: bool = False,
+) -> MeshCell:
     """A rough sphere of radius ``a`` centred on the axis at height ``z_c``, buried in a layer
     of height ``H`` in a fixed cylinder of radius ``R_o``, rotating about the axis at
     ``Omega``: ``[0, R_o] x [0, H]`` without the half disk of the sphere.
@@ -366,24 +439,44 @@ def sphere_cell(H: float, *, a: float = 10e-3, z_c: float | None = None, Ro: flo
     H = check_positive("H", H, unit="m")
     Ro = check_positive("Ro", Ro, unit="m")
     a = check_range("a", a, 0.0, min(Ro, H / 2), lo_open=True, hi_open=True, unit="m")
-    z_c = H / 2 if z_c is None else check_range("z_c", z_c, a, H - a, lo_open=True,
-                                                hi_open=True, unit="m")
+    z_c = (
+        H / 2
+        if z_c is None
+        else check_range("z_c", z_c, a, H - a, lo_open=True, hi_open=True, unit="m")
+    )
     h = element_size(d, h)
-    _check_h(h, min(a, z_c - a, H - z_c - a, Ro - a),
-             "smallest of a, the gaps below and above the sphere and Ro - a",
-             Ro * H - 0.5 * math.pi * a * a)
+    _check_h(
+        h,
+        min(a, z_c - a, H - z_c - a, Ro - a),
+        "smallest of a, the gaps below and above the sphere and Ro - a",
+        Ro * H - 0.5 * math.pi * a * a,
+    )
     c = (0.0, z_c)
     pts = [(0.0, 0.0), (Ro, 0.0), (Ro, H), (0.0, H), (0.0, z_c + a), (a, z_c), (0.0, z_c - a)]
-    edges = [("floor", None), ("outer", None), ("top", None), ("axis", None), ("sphere", c),
-             ("sphere", c), ("axis", None)]
-    cond = {"sphere": _ROT, "floor": _FIX, "outer": _FIX, "top": "free_surface",
-            "axis": "smooth"}
+    edges = [
+        ("floor", None),
+        ("outer", None),
+        ("top", None),
+        ("axis", None),
+        ("sphere", c),
+        ("sphere", c),
+        ("axis", None),
+    ]
+    cond = {"sphere": _ROT, "floor": _FIX, "outer": _FIX, "top": "free_surface", "axis": "smooth"}
     return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
 
 
-def channel(H: float, *, width: float = 40e-3, x_s: float | None = None, V: float = 0.0136,
-            walls: str = "rough", d: float | None = None, h: float | None = None,
-            quads: bool = False) -> MeshCell:
+def channel(
+    H: float,
+    *,
+    width: float = 40e-3,
+    x_s: float | None = None,
+    V: float = 0.0136,
+    walls: str = "rough",
+    d: float | None = None,
+    h: float | None = None,
+    quads: bool = False,
+) -> MeshCell:
     """Cross-section ``[0, width] x [0, H]`` of a straight channel with a split bottom (the
     linear split-bottom cell, planar: the flow is along the channel).
 
@@ -412,22 +505,39 @@ def channel(H: float, *, width: float = 40e-3, x_s: float | None = None, V: floa
     """
     H = check_positive("H", H, unit="m")
     width = check_positive("width", width, unit="m")
-    x_s = width / 2 if x_s is None else check_range("x_s", x_s, 0.0, width, lo_open=True,
-                                                    hi_open=True, unit="m")
+    x_s = (
+        width / 2
+        if x_s is None
+        else check_range("x_s", x_s, 0.0, width, lo_open=True, hi_open=True, unit="m")
+    )
     check_choice("walls", walls, ("rough", "smooth"))
     h = element_size(d, h)
     _check_h(h, min(H, x_s, width - x_s), "smallest of H, x_s, width - x_s", width * H)
     pts = [(0.0, 0.0), (x_s, 0.0), (width, 0.0), (width, H), (0.0, H)]
-    edges = [("floor_fixed", None), ("floor_moving", None), ("wall_moving", None),
-             ("top", None), ("wall_fixed", None)]
+    edges = [
+        ("floor_fixed", None),
+        ("floor_moving", None),
+        ("wall_moving", None),
+        ("top", None),
+        ("wall_fixed", None),
+    ]
     rough = walls == "rough"
-    cond = {"floor_fixed": _FIX, "floor_moving": _ROT, "top": "free_surface",
-            "wall_moving": _ROT if rough else "smooth", "wall_fixed": _FIX if rough else "smooth"}
+    cond = {
+        "floor_fixed": _FIX,
+        "floor_moving": _ROT,
+        "top": "free_surface",
+        "wall_moving": _ROT if rough else "smooth",
+        "wall_fixed": _FIX if rough else "smooth",
+    }
     return _cell(pts, edges, cond, h, quads, "planar", V)
 
 
 #: Shape name -> function (the case file's ``[mesh] shape``).
 SHAPES: dict[str, Callable[..., MeshCell]] = {
-    "split_bottom": split_bottom, "conical_floor": conical_floor,
-    "disk_split_bottom": disk_split_bottom, "rod": rod_cell, "sphere": sphere_cell,
-    "channel": channel}
+    "split_bottom": split_bottom,
+    "conical_floor": conical_floor,
+    "disk_split_bottom": disk_split_bottom,
+    "rod": rod_cell,
+    "sphere": sphere_cell,
+    "channel": channel,
+}

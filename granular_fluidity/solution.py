@@ -47,8 +47,11 @@ def _vertex_projection(disc: Discretization):
     t = lin.element_dofs  # (nloc1, nelems): the vertices
     phi = [np.asarray(lin.basis[i][0]) for i in range(t.shape[0])]  # (nelems, nqp) each
     # the linear functions at the quadratic element's reference degrees of freedom
-    at = skfem.Basis(mesh, mesh.elem(), quadrature=(np.asarray(b.elem.doflocs).T,
-                                                    np.ones(b.elem.doflocs.shape[0])))
+    at = skfem.Basis(
+        mesh,
+        mesh.elem(),
+        quadrature=(np.asarray(b.elem.doflocs).T, np.ones(b.elem.doflocs.shape[0])),
+    )
     phi_dof = [np.asarray(at.basis[i][0]) for i in range(t.shape[0])]  # (nelems, nloc2)
     dofs2 = b.element_dofs  # (nloc2, nelems)
     wdx = disc.w_f * b.dx
@@ -83,8 +86,15 @@ class Solution:
     ``residual_history`` and ``wall_time`` (s).
     """
 
-    def __init__(self, disc: Discretization, result: NewtonResult, *,
-                 cell: AnnularCell | None = None, params: dict | None = None, mesh_cell=None):
+    def __init__(
+        self,
+        disc: Discretization,
+        result: NewtonResult,
+        *,
+        cell: AnnularCell | None = None,
+        params: dict | None = None,
+        mesh_cell=None,
+    ):
         self.disc = disc
         self.cell = cell
         # a granular_fluidity.mesh_cell.MeshCell (duck-typed here: that module imports this
@@ -137,8 +147,9 @@ class Solution:
             return self.cell.Omega * self.r * self.u
         if self.mesh_cell is not None and self.mesh_cell.kind == "axisymmetric":
             return self.mesh_cell.rate * self.r * self.u
-        raise AttributeError("v_theta is defined for axisymmetric cells; use omega * V in a "
-                             "planar cell or column")
+        raise AttributeError(
+            "v_theta is defined for axisymmetric cells; use omega * V in a planar cell or column"
+        )
 
     def _project(self) -> None:
         disc = self.disc
@@ -146,6 +157,7 @@ class Solution:
         asmb = disc.assembly  # weighted L2 projection with a lumped mass, int w_f val phi_i
         mass = asmb.value_load(disc.w_f)
         if np.all(mass > 0) and disc.basis.N == disc.basis.mesh.p.shape[1]:
+
             def proj(val):
                 return asmb.value_load(disc.w_f * val) / mass
         else:
@@ -157,8 +169,11 @@ class Solution:
         self._quad = q
         for name in ("u", "s", "mu", "gamma_dot", "P", "I"):
             if not np.all(np.isfinite(getattr(self, name))):
-                raise SolverError(f"the solution has non-finite values in {name}",
-                                  self.result.history, (self.u, self.s))
+                raise SolverError(
+                    f"the solution has non-finite values in {name}",
+                    self.result.history,
+                    (self.u, self.s),
+                )
 
     # ---------------------------------------------------------------- surface flow
     def surface_profile(self) -> tuple[np.ndarray, np.ndarray]:
@@ -195,8 +210,9 @@ class Solution:
         """``omega(r = 0, z = H)``: rotation of the top centre point (cells with ``Ri = 0``)."""
         cell = self._need_cell("omega_p")
         if cell.Ri != 0.0:
-            raise ValueError(f"omega_p needs a cell without inner wall (Ri = 0), this one has "
-                             f"Ri={cell.Ri!r}")
+            raise ValueError(
+                f"omega_p needs a cell without inner wall (Ri = 0), this one has Ri={cell.Ri!r}"
+            )
         _, om = self.surface_profile()
         return float(om[0])
 
@@ -213,8 +229,9 @@ class Solution:
         from .mesh import probe_matrix
 
         if field not in self.FIELDS:
-            raise ValueError(f"field must be one of {', '.join(map(repr, self.FIELDS))}, got "
-                             f"{field!r}")
+            raise ValueError(
+                f"field must be one of {', '.join(map(repr, self.FIELDS))}, got {field!r}"
+            )
         if self.r is None:
             raise ValueError("value_at needs a 2-D cell (r, z); a column has z only")
         r_b, z_b = np.broadcast_arrays(np.asarray(r, dtype=float), np.asarray(z, dtype=float))
@@ -225,8 +242,14 @@ class Solution:
         elif field == "v_theta":
             out = self._rate_for_v_theta() * pts[0] * (M @ self.u)
         else:
-            vals = {"omega": self.u, "s": self.s, "mu": self.mu, "gamma_dot": self.gamma_dot,
-                    "I": self.I, "P": self.P}[field]
+            vals = {
+                "omega": self.u,
+                "s": self.s,
+                "mu": self.mu,
+                "gamma_dot": self.gamma_dot,
+                "I": self.I,
+                "P": self.P,
+            }[field]
             out = M @ vals
         out = out.reshape(r_b.shape)
         return float(out) if out.ndim == 0 else out
@@ -236,8 +259,9 @@ class Solution:
             return self.cell.Omega
         if self.mesh_cell is not None and self.mesh_cell.kind == "axisymmetric":
             return self.mesh_cell.rate
-        raise ValueError("v_theta is defined for axisymmetric cells; use omega * V in a planar "
-                         "cell")
+        raise ValueError(
+            "v_theta is defined for axisymmetric cells; use omega * V in a planar cell"
+        )
 
     # ---------------------------------------------------------------- torque
     def reactions(self) -> np.ndarray:
@@ -257,8 +281,10 @@ class Solution:
         planar = self.mesh_cell is not None and self.mesh_cell.kind == "planar"
         factor = 1.0 if planar else 2.0 * math.pi
         R = self.reactions()
-        return {name: float(factor * np.sum(w * R[nodes]))
-                for name, (nodes, w, _) in self.disc.boundaries.items()}
+        return {
+            name: float(factor * np.sum(w * R[nodes]))
+            for name, (nodes, w, _) in self.disc.boundaries.items()
+        }
 
     def torque(self, which: str = "rotating") -> float:
         """Torque (N m) exerted on the material by the rough boundaries.
@@ -276,8 +302,9 @@ class Solution:
             return float(sum(T.values()))
         if which in T:
             return T[which]
-        raise ValueError(f"which must be 'rotating', 'fixed', 'total' or one of {sorted(T)}, "
-                         f"got {which!r}")
+        raise ValueError(
+            f"which must be 'rotating', 'fixed', 'total' or one of {sorted(T)}, got {which!r}"
+        )
 
     # ---------------------------------------------------------------- output
     def to_dict(self) -> dict:
@@ -287,28 +314,44 @@ class Solution:
         ``residual_history`` are those of the finest level's Newton steps (continuation
         stages included); ``linear_counts`` counts every linear solve of the whole solve
         (Picard start and coarse levels too), and ``coarse_levels`` has each coarse level's."""
-        out = {"converged": self.converged, "message": self.message, "iterations": self.iterations,
-               "wall_time_s": self.wall_time, "nodes": int(self.disc.N),
-               "residual_history": self.residual_history,
-               "linear_solvers": self.result.linear_solvers,
-               "krylov_iterations": self.result.krylov_iterations,
-               "linear_fallbacks": self.result.linear_fallbacks,
-               "linear_counts": self.result.linear_counts.as_dict(),
-               "damped_steps": self.result.damped_steps,
-               "continuation": [dict(st) for st in self.result.continuation],
-               "coarse_levels": list(getattr(self.result, "levels", []))}
+        out = {
+            "converged": self.converged,
+            "message": self.message,
+            "iterations": self.iterations,
+            "wall_time_s": self.wall_time,
+            "nodes": int(self.disc.N),
+            "residual_history": self.residual_history,
+            "linear_solvers": self.result.linear_solvers,
+            "krylov_iterations": self.result.krylov_iterations,
+            "linear_fallbacks": self.result.linear_fallbacks,
+            "linear_counts": self.result.linear_counts.as_dict(),
+            "damped_steps": self.result.damped_steps,
+            "continuation": [dict(st) for st in self.result.continuation],
+            "coarse_levels": list(getattr(self.result, "levels", [])),
+        }
         out.update({k: v for k, v in self.params.items()})
         if self.mesh_cell is not None:
             unit = "N_per_m" if self.mesh_cell.kind == "planar" else "Nm"
             out.update({f"boundary_{k}_{unit}": v for k, v in self.boundary_torques().items()})
         if self.cell is not None:
-            out.update({"torque_rotating_Nm": self.torque("rotating"),
-                        "torque_fixed_Nm": self.torque("fixed")})
+            out.update(
+                {
+                    "torque_rotating_Nm": self.torque("rotating"),
+                    "torque_fixed_Nm": self.torque("fixed"),
+                }
+            )
         if self._is_split_bottom:
             fit = self.fit_erf()
             r, om = self.surface_profile()
-            out.update({"R_c_m": fit.R_c, "W_m": fit.W, "erf_max_misfit": fit.max_misfit,
-                        "surface_r_m": r.tolist(), "surface_omega": om.tolist()})
+            out.update(
+                {
+                    "R_c_m": fit.R_c,
+                    "W_m": fit.W,
+                    "erf_max_misfit": fit.max_misfit,
+                    "surface_r_m": r.tolist(),
+                    "surface_omega": om.tolist(),
+                }
+            )
         if self.cell is not None and self.cell.Ri == 0.0:
             out["omega_p"] = self.omega_p
         return out
@@ -341,10 +384,17 @@ class Solution:
         else:
             pts = np.column_stack([self.r[:nv], self.z[:nv], np.zeros(nv)])
             cells = [("triangle" if m.t.shape[0] == 3 else "quad", m.t.T.copy())]
-        data = {"omega": self.u, "g": self.g, "mu": self.mu, "I": self.I, "P": self.P,
-                "gamma_dot": self.gamma_dot}
-        if self.cell is not None or (self.mesh_cell is not None
-                                     and self.mesh_cell.kind == "axisymmetric"):
+        data = {
+            "omega": self.u,
+            "g": self.g,
+            "mu": self.mu,
+            "I": self.I,
+            "P": self.P,
+            "gamma_dot": self.gamma_dot,
+        }
+        if self.cell is not None or (
+            self.mesh_cell is not None and self.mesh_cell.kind == "axisymmetric"
+        ):
             data["v_theta"] = self.v_theta
         data = {k: np.asarray(v)[:nv] for k, v in data.items()}
         cell_data = {}
@@ -357,10 +407,13 @@ class Solution:
             ne = m.t.shape[1]
             cell_data["boundary"] = [np.zeros(ne, dtype=np.int32), ids.astype(np.int32)]
             for k, n in enumerate(names):
-                cell_data[f"tag:{n}"] = [np.zeros(ne, dtype=np.int8),
-                                         (ids == k + 1).astype(np.int8)]
-        meshio.write(str(path), meshio.Mesh(pts, cells, point_data=data,
-                                            cell_data=cell_data or None))
+                cell_data[f"tag:{n}"] = [
+                    np.zeros(ne, dtype=np.int8),
+                    (ids == k + 1).astype(np.int8),
+                ]
+        meshio.write(
+            str(path), meshio.Mesh(pts, cells, point_data=data, cell_data=cell_data or None)
+        )
         return path
 
     def summary(self) -> str:
@@ -369,22 +422,32 @@ class Solution:
         p = self.params
         if self.cell is not None:
             c = self.cell
-            lines.append(f"annular cell Ri={c.Ri*1e3:g} mm, Ro={c.Ro*1e3:g} mm, H={c.H*1e3:g} mm, "
-                         f"Omega={c.Omega:g} rad/s, d={self.disc.d*1e3:g} mm, "
-                         f"form={self.disc.form}")
-        lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan'))*1e3:.4g} mm")
+            lines.append(
+                f"annular cell Ri={c.Ri * 1e3:g} mm, Ro={c.Ro * 1e3:g} mm, H={c.H * 1e3:g} mm, "
+                f"Omega={c.Omega:g} rad/s, d={self.disc.d * 1e3:g} mm, "
+                f"form={self.disc.form}"
+            )
+        lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan')) * 1e3:.4g} mm")
         status = "converged" if self.converged else "NOT CONVERGED"
         solvers = self.result.linear_solvers
         fb = self.result.linear_fallbacks
-        lin = (f" ({self.result.krylov_iterations} Krylov iterations, {'/'.join(solvers)}"
-               + (f", {fb} fallbacks to LU" if fb else "") + ")"
-               if solvers and solvers != ["direct"] else "")
-        lines.append(f"solver: {status} ({self.message}), {self.iterations} Newton iterations"
-                     f"{lin}, {self.wall_time:.2f} s")
+        lin = (
+            f" ({self.result.krylov_iterations} Krylov iterations, {'/'.join(solvers)}"
+            + (f", {fb} fallbacks to LU" if fb else "")
+            + ")"
+            if solvers and solvers != ["direct"]
+            else ""
+        )
+        lines.append(
+            f"solver: {status} ({self.message}), {self.iterations} Newton iterations"
+            f"{lin}, {self.wall_time:.2f} s"
+        )
         if self._is_split_bottom:
             fit = self.fit_erf()
-            lines.append(f"R_c = {fit.R_c*1e3:.3f} mm   W = {fit.W*1e3:.3f} mm   "
-                         f"erf misfit = {fit.max_misfit:.4f}")
+            lines.append(
+                f"R_c = {fit.R_c * 1e3:.3f} mm   W = {fit.W * 1e3:.3f} mm   "
+                f"erf misfit = {fit.max_misfit:.4f}"
+            )
         if self.cell is not None:
             lines.append(f"torque on rotating part = {self.torque('rotating'):.5g} N m")
             if self.cell.Ri == 0.0:

@@ -50,8 +50,14 @@ from .linear import LINEAR_SOLVERS, AMGReuse, LinearCounts, LinearSolverError, m
 from .newton import SolverError, _solve
 from .newton import nmt_newton as _nmt_newton
 
-__all__ = ["SolverOptions", "SolverError", "NonConvergenceWarning", "NewtonResult", "solve_coupled",
-           "solve_sequenced"]
+__all__ = [
+    "SolverOptions",
+    "SolverError",
+    "NonConvergenceWarning",
+    "NewtonResult",
+    "solve_coupled",
+    "solve_sequenced",
+]
 
 
 class NonConvergenceWarning(RuntimeWarning):
@@ -175,8 +181,9 @@ class SolverOptions:
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
-            raise TypeError(f"ratio_caps must be a tuple of numbers > 0, got "
-                            f"{self.ratio_caps!r}") from None
+            raise TypeError(
+                f"ratio_caps must be a tuple of numbers > 0, got {self.ratio_caps!r}"
+            ) from None
         for k, cap in enumerate(caps):
             # K > 1: below, the capped source has no root above mu_s (rho_K < K <= 1)
             low = caps[k - 1] if k else 1.0
@@ -184,16 +191,29 @@ class SolverOptions:
         check_range("stage_tol", self.stage_tol, 0.0, 1.0, lo_open=True)
         object.__setattr__(self, "ratio_caps", tuple(float(c) for c in caps))
 
-    def linear(self, A: sp.spmatrix, nu: int | None = None, spd: bool = False,
-               counts: LinearCounts | None = None, cache: AMGReuse | None = None):
+    def linear(
+        self,
+        A: sp.spmatrix,
+        nu: int | None = None,
+        spd: bool = False,
+        counts: LinearCounts | None = None,
+        cache: AMGReuse | None = None,
+    ):
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
         block), as chosen by ``linear_solver``; its work is added to ``counts`` if given. An
         AMG solver reuses the coarsenings kept in ``cache`` (the nonlinear solve's
         :class:`~granular_fluidity.linear.AMGReuse`) if given and ``amg_reuse`` is on."""
         try:
-            return make_solver(self.linear_solver, A, nu, amg_threshold=self.amg_threshold,
-                               maxiter=self.krylov_maxiter, spd=spd, counts=counts,
-                               cache=cache if self.amg_reuse else None)
+            return make_solver(
+                self.linear_solver,
+                A,
+                nu,
+                amg_threshold=self.amg_threshold,
+                maxiter=self.krylov_maxiter,
+                spd=spd,
+                counts=counts,
+                cache=cache if self.amg_reuse else None,
+            )
         except LinearSolverError as err:
             raise SolverError(str(err), []) from err
 
@@ -225,8 +245,9 @@ class NewtonResult:
     def damped_steps(self) -> int:
         """Newton steps of this level (continuation stages included) whose damping factor
         was below 1."""
-        return int(sum(1 for r in self.history
-                       if r.get("lambda") is not None and r["lambda"] < 1.0))
+        return int(
+            sum(1 for r in self.history if r.get("lambda") is not None and r["lambda"] < 1.0)
+        )
 
     @property
     def factorizations(self) -> int:
@@ -253,8 +274,7 @@ class NewtonResult:
     @property
     def linear_solvers(self) -> list[str]:
         """The linear solvers the coupled Newton steps used, in order of first use."""
-        return list(dict.fromkeys(r["linear_solver"] for r in self.history
-                                  if "linear_solver" in r))
+        return list(dict.fromkeys(r["linear_solver"] for r in self.history if "linear_solver" in r))
 
 
 class _System:
@@ -273,7 +293,7 @@ class _System:
     def split(self, u_base: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         u = u_base.copy()
         u[self.ufree] = x[: self.nu]
-        return u, x[self.nu:]
+        return u, x[self.nu :]
 
     def join(self, u: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.concatenate([u[self.ufree], s])
@@ -288,14 +308,19 @@ class _System:
 
     def rel_residuals(self, u, s, R, q=None):
         Au, As = forms.residual_scale(self.disc, u, s, q)
-        Ru, Rs = R[: self.nu], R[self.nu:]
+        Ru, Rs = R[: self.nu], R[self.nu :]
         ru = np.linalg.norm(Ru) / max(np.linalg.norm(Au[self.ufree]), np.finfo(float).tiny)
         rs = np.linalg.norm(Rs) / max(np.linalg.norm(As), np.finfo(float).tiny)
         return float(ru), float(rs)
 
 
-def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions,
-             counts: LinearCounts | None = None) -> np.ndarray:
+def _solve_u(
+    sysm: _System,
+    u: np.ndarray,
+    s: np.ndarray,
+    opt: SolverOptions,
+    counts: LinearCounts | None = None,
+) -> np.ndarray:
     """Momentum at fixed g: one linear solve (the equation is linear in u)."""
     disc = sysm.disc
     q = forms.quad_state(disc, u, s)
@@ -303,8 +328,15 @@ def _solve_u(sysm: _System, u: np.ndarray, s: np.ndarray, opt: SolverOptions,
     Ru = forms.residual(disc, u, s, q)[0]
     f = sysm.ufree
     K = Juu[f][:, f]
-    du = _solve(opt.linear(K, spd=True, counts=counts), -Ru[f], 1e-10, None,
-                "momentum solve at fixed g", [], None)
+    du = _solve(
+        opt.linear(K, spd=True, counts=counts),
+        -Ru[f],
+        1e-10,
+        None,
+        "momentum solve at fixed g",
+        [],
+        None,
+    )
     out = u.copy()
     out[f] += du
     return out
@@ -325,8 +357,11 @@ def initial_guess(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:
     return u, s
 
 
-def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
-                  x0: tuple[np.ndarray, np.ndarray] | None = None) -> NewtonResult:
+def solve_coupled(
+    disc: Discretization,
+    options: SolverOptions | None = None,
+    x0: tuple[np.ndarray, np.ndarray] | None = None,
+) -> NewtonResult:
     """Solve the coupled problem; see the module docstring for the algorithm and the test.
 
     Runs with one BLAS thread: the solve makes many BLAS calls on vectors and thin matrices
@@ -346,8 +381,12 @@ def solve_coupled(disc: Discretization, options: SolverOptions | None = None,
             raise
 
 
-def _solve_coupled(disc: Discretization, options: SolverOptions | None,
-                   x0: tuple[np.ndarray, np.ndarray] | None, counts: LinearCounts) -> NewtonResult:
+def _solve_coupled(
+    disc: Discretization,
+    options: SolverOptions | None,
+    x0: tuple[np.ndarray, np.ndarray] | None,
+    counts: LinearCounts,
+) -> NewtonResult:
     opt = options or SolverOptions()
     t_start = time.perf_counter()
     sysm = _System(disc)
@@ -368,6 +407,7 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         def evaluate(sv):
             q = forms.quad_state(disc, uf, sv, ratio_cap=cap0)
             return forms.residual(disc, uf, sv, q)[1], q
+
         return evaluate
 
     def jac_s(uf):
@@ -377,16 +417,30 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         u = _solve_u(sysm, u, s, opt, counts)
         try:
             s_new, ok, msg, h = _nmt_newton(
-                eval_s(u), jac_s(u), s, step_tol=1e-3, rtol=np.inf, max_iter=30,
-                lambda_min=opt.lambda_min, check_residual=lambda x, R, q: (0.0,), verbose=False,
-                label=f"picard {sweep}", max_step=opt.max_step,
+                eval_s(u),
+                jac_s(u),
+                s,
+                step_tol=1e-3,
+                rtol=np.inf,
+                max_iter=30,
+                lambda_min=opt.lambda_min,
+                check_residual=lambda x, R, q: (0.0,),
+                verbose=False,
+                label=f"picard {sweep}",
+                max_step=opt.max_step,
                 prepare=lambda J: opt.linear(J, counts=counts, cache=amg_cache),
-                eta_max=opt.krylov_tol)
+                eta_max=opt.krylov_tol,
+            )
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, msg, h = err.x, str(err), err.history
-        picard_hist.append({"sweep": sweep, "fluidity_iterations": len(h), "message": msg,
-                            "factorizations": sum(1 for r in h
-                                                  if not r.get("simplified_correction"))})
+        picard_hist.append(
+            {
+                "sweep": sweep,
+                "fluidity_iterations": len(h),
+                "message": msg,
+                "factorizations": sum(1 for r in h if not r.get("simplified_correction")),
+            }
+        )
         s = s_new
     if opt.picard_sweeps:
         u = _solve_u(sysm, u, s, opt, counts)
@@ -412,12 +466,20 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
         hist: list = []
         try:
             x, ok, msg, hist = _nmt_newton(
-                evaluate, jacobian, x, step_tol=max(opt.step_tol, tol),
-                rtol=max(opt.rtol, tol), max_iter=opt.max_iter, lambda_min=opt.lambda_min,
-                check_residual=check, verbose=opt.verbose, label=label,
+                evaluate,
+                jacobian,
+                x,
+                step_tol=max(opt.step_tol, tol),
+                rtol=max(opt.rtol, tol),
+                max_iter=opt.max_iter,
+                lambda_min=opt.lambda_min,
+                check_residual=check,
+                verbose=opt.verbose,
+                label=label,
                 max_step=opt.max_step,
                 prepare=lambda J: opt.linear(J, sysm.nu, counts=counts, cache=amg_cache),
-                eta_max=opt.krylov_tol)
+                eta_max=opt.krylov_tol,
+            )
         except SolverError as err:
             hist = err.history
             raise
@@ -438,32 +500,44 @@ def _solve_coupled(disc: Discretization, options: SolverOptions | None,
             x = x_k
         done += hist_k
         # its records (a converged stage's closing check applies its last correction too)
-        stages.append({"ratio_cap": cap, "converged": ok_k, "iterations": len(hist_k),
-                       "message": msg_k})
+        stages.append(
+            {"ratio_cap": cap, "converged": ok_k, "iterations": len(hist_k), "message": msg_k}
+        )
     try:
         x, ok, msg, hist = newton(x, None, "newton")
     except SolverError as err:
         if err.x is None:
             raise
         if opt.raise_on_failure:  # the documented (u, s), not the flat [u_free, s]
-            raise SolverError(str(err), done + err.history,
-                              sysm.split(u_base, cast(np.ndarray, err.x))) from err
+            raise SolverError(
+                str(err), done + err.history, sysm.split(u_base, cast(np.ndarray, err.x))
+            ) from err
         x, ok, msg, hist = cast(np.ndarray, err.x), False, str(err), err.history
     hist = done + hist
     steps = _steps(hist, ok)
     if ok and stages:
         capped = sum(st["iterations"] for st in stages)
-        msg = (f"converged in {steps} iterations: {capped} with g_loc/g capped, "
-               f"{steps - capped} exact")
+        msg = (
+            f"converged in {steps} iterations: {capped} with g_loc/g capped, {steps - capped} exact"
+        )
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start
     if not ok:
         if opt.raise_on_failure:
             raise SolverError(msg, hist, (u, s))
         warnings.warn(msg, NonConvergenceWarning, stacklevel=3)
-    return NewtonResult(u=u, s=s, converged=ok, message=msg, iterations=steps,
-                        history=hist, picard_history=picard_hist, wall_time=wall,
-                        continuation=stages, linear_counts=counts)
+    return NewtonResult(
+        u=u,
+        s=s,
+        converged=ok,
+        message=msg,
+        iterations=steps,
+        history=hist,
+        picard_history=picard_hist,
+        wall_time=wall,
+        continuation=stages,
+        linear_counts=counts,
+    )
 
 
 def _meets(sysm: _System, u: np.ndarray, s: np.ndarray, tol: float) -> bool:
@@ -488,8 +562,10 @@ def _start_from(prev, disc: Discretization):
     from .mesh import transfer
 
     mesh = prev[0].basis.mesh
-    return (transfer(mesh, prev[1].u, disc.basis.doflocs),
-            transfer(mesh, prev[1].s, disc.basis.doflocs))
+    return (
+        transfer(mesh, prev[1].u, disc.basis.doflocs),
+        transfer(mesh, prev[1].s, disc.basis.doflocs),
+    )
 
 
 def _attempt(disc: Discretization, opt: SolverOptions, x0, quiet: bool) -> NewtonResult:
@@ -500,24 +576,35 @@ def _attempt(disc: Discretization, opt: SolverOptions, x0, quiet: bool) -> Newto
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NonConvergenceWarning)
         try:
-            return solve_coupled(disc, replace(opt, raise_on_failure=False,
-                                               verbose=opt.verbose and not quiet), x0=x0)
+            return solve_coupled(
+                disc, replace(opt, raise_on_failure=False, verbose=opt.verbose and not quiet), x0=x0
+            )
         except SolverError as err:
-            return NewtonResult(u=np.zeros(disc.N), s=np.zeros(disc.N), converged=False,
-                                message=str(err), iterations=len(err.history),
-                                linear_counts=err.linear_counts)
+            return NewtonResult(
+                u=np.zeros(disc.N),
+                s=np.zeros(disc.N),
+                converged=False,
+                message=str(err),
+                iterations=len(err.history),
+                linear_counts=err.linear_counts,
+            )
 
 
 def _linear_stats(res: NewtonResult) -> dict:
-    return {"linear_solvers": res.linear_solvers, "krylov_iterations": res.krylov_iterations,
-            "linear_fallbacks": res.linear_fallbacks, "damped_steps": res.damped_steps,
-            "factorizations": res.linear_counts.factorizations,
-            "krylov_solves": res.linear_counts.krylov_solves,
-            "continuation": [dict(st) for st in res.continuation]}
+    return {
+        "linear_solvers": res.linear_solvers,
+        "krylov_iterations": res.krylov_iterations,
+        "linear_fallbacks": res.linear_fallbacks,
+        "damped_steps": res.damped_steps,
+        "factorizations": res.linear_counts.factorizations,
+        "krylov_solves": res.linear_counts.krylov_solves,
+        "continuation": [dict(st) for st in res.continuation],
+    }
 
 
-def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions | None = None,
-                    start=None):
+def solve_sequenced(
+    build, h: float, min_extent: float, options: SolverOptions | None = None, start=None
+):
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (the finest level without Picard sweeps from that start;
     coarse levels keep them, see ``SolverOptions.picard_sweeps``).
@@ -543,9 +630,15 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
     total = LinearCounts()
 
     def level_record(disc_k, res_k, hk, **extra):
-        return {"h": hk, "nodes": int(disc_k.N), "converged": res_k.converged,
-                "iterations": res_k.iterations, "wall_time": res_k.wall_time,
-                **_linear_stats(res_k), **extra}
+        return {
+            "h": hk,
+            "nodes": int(disc_k.N),
+            "converged": res_k.converged,
+            "iterations": res_k.iterations,
+            "wall_time": res_k.wall_time,
+            **_linear_stats(res_k),
+            **extra,
+        }
 
     def given_start(disc_k, hk):
         """The first level solved from ``start``; None if there is none or it failed."""
@@ -561,7 +654,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         return None
 
     for k in range(opt.coarse_levels, 0, -1):
-        hk = h * 2 ** k
+        hk = h * 2**k
         if min_extent / hk < 4:
             continue
         disc_k = build(hk)
@@ -586,8 +679,7 @@ def solve_sequenced(build, h: float, min_extent: float, options: SolverOptions |
         res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
         total.add(res.linear_counts)
         if not res.converged:
-            levels.append(level_record(disc, res, h, start="coarse solution",
-                                       message=res.message))
+            levels.append(level_record(disc, res, h, start="coarse solution", message=res.message))
             res = None
     if res is None:
         try:

@@ -30,8 +30,9 @@ def source_over_g(form: str, s, mu, P, d):
     raise ValueError(form)
 
 
-def linear_shear(depth: float, d: float, p_top: float, V: float, G_: float = G,
-                 form: str = "pnas2013"):
+def linear_shear(
+    depth: float, d: float, p_top: float, V: float, G_: float = G, form: str = "pnas2013"
+):
     """Linear shear with gravity: z is the height above the fixed bottom, the plate (speed V,
     pressure p_top) at z = depth. Unknowns s = ln g, q = s', u = v/V; unknown parameter tau
     (Pa), constant in z (x-momentum). ``mu = tau / P``, ``P = p_top + phi rho_s G (depth - z)``;
@@ -47,14 +48,13 @@ def linear_shear(depth: float, d: float, p_top: float, V: float, G_: float = G,
     def rhs(z, y, p):
         s, q, _u = y
         mu = p[0] / P(z)
-        return np.vstack([q, source_over_g(form, s, mu, P(z), d) / a2 - q * q,
-                          mu * np.exp(s) / V])
+        return np.vstack([q, source_over_g(form, s, mu, P(z), d) / a2 - q * q, mu * np.exp(s) / V])
 
     def bc(ya, yb, p):
         return np.array([ya[1], yb[1], ya[2], yb[2] - 1.0])
 
     z = np.linspace(0.0, depth, 401)
-    ell = 1.5 * d                       # generic guess: exponential decay from the plate
+    ell = 1.5 * d  # generic guess: exponential decay from the plate
     prof = np.exp(-(depth - z) / ell)
     y0 = np.vstack([np.log(V / ell / MU_S * prof), np.full_like(z, 1.0 / ell), prof])
     sol = solve_bvp(rhs, bc, z, y0, p=[MU_S * p_top], tol=1e-6, max_nodes=20000)
@@ -70,12 +70,13 @@ def annular_effective_pressure(H: float, d: float, surcharge: float, G_: float =
     test_annular_shear_is_radial_and_matches_1d, for the reduction)."""
     gam = PHI * RHO_S * G_
     p_top = surcharge * gam * d
-    mean_sqrt_P = (2.0 / 3.0) * ((gam * H + p_top) ** 1.5 - p_top ** 1.5) / (gam * H)
-    return mean_sqrt_P ** 2
+    mean_sqrt_P = (2.0 / 3.0) * ((gam * H + p_top) ** 1.5 - p_top**1.5) / (gam * H)
+    return mean_sqrt_P**2
 
 
-def annular_shear(Ri: float, Ro: float, d: float, Omega: float, P_eff: float,
-                  form: str = "pnas2013"):
+def annular_shear(
+    Ri: float, Ro: float, d: float, Omega: float, P_eff: float, form: str = "pnas2013"
+):
     """Radial annular shear, inner wall rotating (omega = 1), outer fixed. Unknowns s = ln g,
     q = s', omega; unknown parameter C = mu r^2 (theta-momentum: r^2 sigma_rtheta constant).
     ``A^2 d^2 (1/r)(r g')' = F  <=>  q' = (F/g)/(A^2 d^2) - q^2 - q/r``;
@@ -86,9 +87,14 @@ def annular_shear(Ri: float, Ro: float, d: float, Omega: float, P_eff: float,
 
     def rhs(r, y, p):
         s, q, _w = y
-        mu = p[0] / r ** 2
-        return np.vstack([q, source_over_g(form, s, mu, P_eff, d) / a2 - q * q - q / r,
-                          -mu * np.exp(s) / (Omega * r)])
+        mu = p[0] / r**2
+        return np.vstack(
+            [
+                q,
+                source_over_g(form, s, mu, P_eff, d) / a2 - q * q - q / r,
+                -mu * np.exp(s) / (Omega * r),
+            ]
+        )
 
     def bc(ya, yb, p):
         return np.array([ya[1], yb[1], ya[2] - 1.0, yb[2]])
@@ -97,7 +103,7 @@ def annular_shear(Ri: float, Ro: float, d: float, Omega: float, P_eff: float,
     ell = 2.0 * d
     prof = np.exp(-(r - Ri) / ell)
     y0 = np.vstack([np.log(Omega * Ri / ell / MU_S * prof), np.full_like(r, -1.0 / ell), prof])
-    sol = solve_bvp(rhs, bc, r, y0, p=[MU_S * Ri ** 2], tol=1e-6, max_nodes=50000)
+    sol = solve_bvp(rhs, bc, r, y0, p=[MU_S * Ri**2], tol=1e-6, max_nodes=50000)
     if sol.status != 0:
         raise RuntimeError(f"annular-shear reference: {sol.message}")
     return sol
@@ -108,7 +114,7 @@ def annular_torque(C: float, H: float, d: float, surcharge: float, G_: float = G
     integrated over the wall, ``2 pi C int_0^H P dz`` (N m)."""
     gam = PHI * RHO_S * G_
     p_top = surcharge * gam * d
-    return 2.0 * math.pi * C * (0.5 * gam * H ** 2 + p_top * H)
+    return 2.0 * math.pi * C * (0.5 * gam * H**2 + p_top * H)
 
 
 def decay_length(x, v, window=(1e-3, 0.5)) -> float:

@@ -18,7 +18,8 @@ FULL = os.environ.get("GF_TEST_FULL", "") == "1"
 
 def pytest_configure(config):
     config.addinivalue_line(
-        "markers", "slow: a long test; runs at reduced resolution unless GF_TEST_FULL=1")
+        "markers", "slow: a long test; runs at reduced resolution unless GF_TEST_FULL=1"
+    )
 
 
 @pytest.fixture(scope="session")

@@ -88,7 +88,7 @@ class Problem:
     @property
     def g_floor(self) -> float:
         P_max = self.weight * self.H + self.p_top
-        return self.floor * math.sqrt(P_max / (self.rho_s * self.d ** 2))
+        return self.floor * math.sqrt(P_max / (self.rho_s * self.d**2))
 
     @property
     def a2(self) -> float:
@@ -109,14 +109,14 @@ def pointwise(prob: Problem, r, z, grad_om, s):
     n = np.sqrt(grad_om[0] ** 2 + grad_om[1] ** 2)
     mu = prob.Omega * r * n / ge
     x = mu - prob.mu_s
-    rate = np.sqrt(P / (prob.rho_s * prob.d ** 2))
+    rate = np.sqrt(P / (prob.rho_s * prob.d**2))
     with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
         if prob.form == "pnas2013":
             pos = x > 0.0
             # x > 0:  f = x (1 - g_loc/g) = x - rate x^2 / (b mu g);  x <= 0:  f = -x
-            q = rate * x / (prob.b * mu * g)          # = g_loc / g where x > 0
+            q = rate * x / (prob.b * mu * g)  # = g_loc / g where x > 0
             f = np.where(pos, x - x * q, -x)
-            f_s = np.where(pos, x * q, 0.0)            # d/ds of -x q (q ~ 1/g) at fixed mu
+            f_s = np.where(pos, x * q, 0.0)  # d/ds of -x q (q ~ 1/g) at fixed mu
             # d/dmu of x - rate x^2/(b mu g) = 1 - rate (2 x mu - x^2)/(b mu^2 g)
             f_mu = np.where(pos, 1.0 - rate * x * (mu + prob.mu_s) / (prob.b * mu * mu * g), -1.0)
         elif prob.form == "dynamic2014":
@@ -127,19 +127,30 @@ def pointwise(prob: Problem, r, z, grad_om, s):
         else:
             raise ValueError(prob.form)
         fac = np.where(n > 0, prob.Omega * r / (n * ge), 0.0)
-    return {"P": P, "g": g, "ge": ge, "eta": eta, "mu": mu, "f": f, "f_s": f_s, "f_mu": f_mu,
-            "deta_ds": -P * g / ge ** 2, "dmu_ds": -mu * g / ge,
-            "dmu_dgrad": fac * grad_om}
+    return {
+        "P": P,
+        "g": g,
+        "ge": ge,
+        "eta": eta,
+        "mu": mu,
+        "f": f,
+        "f_s": f_s,
+        "f_mu": f_mu,
+        "deta_ds": -P * g / ge**2,
+        "dmu_ds": -mu * g / ge,
+        "dmu_dgrad": fac * grad_om,
+    }
 
 
 # ------------------------------------------------------------------ the weak forms
 # Coefficients are quadrature-point arrays (nelems, nqp) passed to skfem.asm as keywords; the
 # solution fields are skfem DiscreteFields (w["om"], w["s"]) with .grad.
 
+
 @LinearForm
 def res_omega(v, w):
     r = w.x[0]
-    return w["eta"] * w["Om"] * r ** 3 * dot(w["om"].grad, grad(v))
+    return w["eta"] * w["Om"] * r**3 * dot(w["om"].grad, grad(v))
 
 
 @LinearForm
@@ -152,14 +163,14 @@ def res_s(v, w):
 @BilinearForm
 def jac_oo(u, v, w):
     r = w.x[0]
-    return w["eta"] * w["Om"] * r ** 3 * dot(grad(u), grad(v))
+    return w["eta"] * w["Om"] * r**3 * dot(grad(u), grad(v))
 
 
 @BilinearForm
 def jac_os(u, v, w):
     # d R_omega / d s: eta depends on s
     r = w.x[0]
-    return w["deta_ds"] * w["Om"] * r ** 3 * dot(w["om"].grad, grad(v)) * u
+    return w["deta_ds"] * w["Om"] * r**3 * dot(w["om"].grad, grad(v)) * u
 
 
 @BilinearForm
@@ -173,12 +184,15 @@ def jac_so(u, v, w):
 def jac_ss(u, v, w):
     r = w.x[0]
     gs = w["s"].grad
-    return r * (w["a2"] * (dot(grad(u), grad(v)) - 2.0 * dot(gs, grad(u)) * v)
-                + (w["f_s"] + w["f_mu"] * w["dmu_ds"]) * u * v)
+    return r * (
+        w["a2"] * (dot(grad(u), grad(v)) - 2.0 * dot(gs, grad(u)) * v)
+        + (w["f_s"] + w["f_mu"] * w["dmu_ds"]) * u * v
+    )
 
 
 def erf_fit(r, om):
     """Least-squares fit of ``om(r)`` to ``1/2 + 1/2 erf((r - R_c)/W)``: ``(R_c, W, misfit)``."""
+
     def model(x, Rc, W):
         return 0.5 + 0.5 * erf((x - Rc) / W)
 
@@ -223,10 +237,12 @@ class Reference:
         self.X = X
         tol = 1e-9 * prob.Ro
         # Dirichlet data: average of the conditions that apply at each node
-        conds = [(np.abs(X[0] - prob.Ri) < tol, 0.0),                      # inner wall
-                 (np.abs(X[0] - prob.Ro) < tol, 1.0),                      # outer wall
-                 ((np.abs(X[1]) < tol) & (X[0] <= prob.Rs + tol), 0.0),    # floor r <= R_s
-                 ((np.abs(X[1]) < tol) & (X[0] >= prob.Rs - tol), 1.0)]    # floor r >= R_s
+        conds = [
+            (np.abs(X[0] - prob.Ri) < tol, 0.0),  # inner wall
+            (np.abs(X[0] - prob.Ro) < tol, 1.0),  # outer wall
+            ((np.abs(X[1]) < tol) & (X[0] <= prob.Rs + tol), 0.0),  # floor r <= R_s
+            ((np.abs(X[1]) < tol) & (X[0] >= prob.Rs - tol), 1.0),
+        ]  # floor r >= R_s
         total = np.zeros(self.N)
         count = np.zeros(self.N)
         for mask, val in conds:
@@ -245,7 +261,7 @@ class Reference:
         om = np.zeros(self.N)
         om[self.dir] = self.om_D
         om[self.free] = x[: self.nf]
-        return om, x[self.nf:]
+        return om, x[self.nf :]
 
     def join(self, om, s):
         return np.concatenate([om[self.free], s])
@@ -276,8 +292,9 @@ class Reference:
         Joo = asm(jac_oo, b, eta=pw["eta"], Om=Om).tocsr()
         Jos = asm(jac_os, b, om=omf, deta_ds=pw["deta_ds"], Om=Om).tocsr()
         Jso = asm(jac_so, b, f_mu=pw["f_mu"], dmu_dgrad=pw["dmu_dgrad"]).tocsr()
-        Jss = asm(jac_ss, b, s=sf, a2=self.prob.a2, f_s=pw["f_s"], f_mu=pw["f_mu"],
-                  dmu_ds=pw["dmu_ds"]).tocsr()
+        Jss = asm(
+            jac_ss, b, s=sf, a2=self.prob.a2, f_s=pw["f_s"], f_mu=pw["f_mu"], dmu_ds=pw["dmu_ds"]
+        ).tocsr()
         f = self.free
         return sp.bmat([[Joo[f][:, f], Jos[f]], [Jso[:, f], Jss]], format="csc")
 
@@ -295,8 +312,13 @@ class Reference:
             if np.isnan(grid).any():
                 raise ValueError("the start must be given on a full tensor grid")
             f = RegularGridInterpolator((rs, zs), grid, method="linear")
-            out.append(f(np.column_stack([np.clip(self.X[0], rs[0], rs[-1]),
-                                          np.clip(self.X[1], zs[0], zs[-1])])))
+            out.append(
+                f(
+                    np.column_stack(
+                        [np.clip(self.X[0], rs[0], rs[-1]), np.clip(self.X[1], zs[0], zs[-1])]
+                    )
+                )
+            )
         om, s = out
         om[self.dir] = self.om_D
         return om, s

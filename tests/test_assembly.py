@@ -41,22 +41,28 @@ def _remeshed(disc, move):
 def _sheared(disc):
     def move(p):
         return np.array([p[0] + 0.3 * p[1], p[1] + 0.2 * p[0]])
+
     return _remeshed(disc, move)
 
 
 def _distorted(disc):
     def move(p):
         rng = np.random.default_rng(3)
-        inner = ((p[0] > p[0].min()) & (p[0] < p[0].max())
-                 & (p[1] > p[1].min()) & (p[1] < p[1].max()))
+        inner = (
+            (p[0] > p[0].min()) & (p[0] < p[0].max()) & (p[1] > p[1].min()) & (p[1] < p[1].max())
+        )
         p[:, inner] += 0.2 * 1.2e-3 * rng.uniform(-1, 1, size=(2, inner.sum()))
         return p
+
     return _remeshed(disc, move)
 
 
-CASES = {"annular": (_annular, True), "column": (_column, True),
-         "sheared": (lambda: _sheared(_annular()), True),
-         "distorted": (lambda: _distorted(_annular()), False)}
+CASES = {
+    "annular": (_annular, True),
+    "column": (_column, True),
+    "sheared": (lambda: _sheared(_annular()), True),
+    "distorted": (lambda: _distorted(_annular()), False),
+}
 
 
 def _state(disc, seed=0):
@@ -74,20 +80,27 @@ def _reference(disc, q):
     b = disc.basis
     a2 = forms._a2(disc)
     c = q.eta * disc.w_m
-    R = (skfem.asm(forms._momentum_residual, b, gu=q.gu, c=c),
-         skfem.asm(forms._fluidity_residual, b, gs=q.gs, wf=disc.w_f, a2=a2, f=q.f))
+    R = (
+        skfem.asm(forms._momentum_residual, b, gu=q.gu, c=c),
+        skfem.asm(forms._fluidity_residual, b, gs=q.gs, wf=disc.w_f, a2=a2, f=q.f),
+    )
     fmag = source_over_g_magnitude(disc.form, q.g, q.mu, disc.P, disc.material, disc.d)
-    A = (skfem.asm(forms._momentum_abs, b, gu=q.gu, c=c),
-         skfem.asm(forms._fluidity_abs, b, gs=q.gs, wf=disc.w_f, a2=a2, fmag=fmag))
+    A = (
+        skfem.asm(forms._momentum_abs, b, gu=q.gu, c=c),
+        skfem.asm(forms._fluidity_abs, b, gs=q.gs, wf=disc.w_f, a2=a2, fmag=fmag),
+    )
     dmu_ds = -q.mu * q.g / q.ge
     deta_ds = -disc.P * q.g / (q.ge * q.ge)
     den = q.gnorm * q.ge
     fac = np.divide(disc.speed, den, out=np.zeros_like(den), where=den > 0)
-    J = (skfem.asm(forms._diffusion, b, c=c),
-         skfem.asm(forms._grad_test_times_value, b, vec=(deta_ds * disc.w_m) * q.gu),
-         skfem.asm(forms._value_test_times_grad, b, vec=(disc.w_f * q.df_dmu) * fac * q.gu),
-         skfem.asm(forms._fluidity_ss, b, gs=q.gs, wf=disc.w_f, a2=a2,
-                   c=q.df_ds + q.df_dmu * dmu_ds))
+    J = (
+        skfem.asm(forms._diffusion, b, c=c),
+        skfem.asm(forms._grad_test_times_value, b, vec=(deta_ds * disc.w_m) * q.gu),
+        skfem.asm(forms._value_test_times_grad, b, vec=(disc.w_f * q.df_dmu) * fac * q.gu),
+        skfem.asm(
+            forms._fluidity_ss, b, gs=q.gs, wf=disc.w_f, a2=a2, c=q.df_ds + q.df_dmu * dmu_ds
+        ),
+    )
     return R, A, J
 
 
@@ -132,8 +145,11 @@ def test_state_straddles_yield(case):
 
 def test_residual_and_scale(case):
     _, disc, _, u, s, q, (R, A, _) = case
-    for new, ref, what in zip(forms.residual(disc, u, s, q) + forms.residual_scale(disc, u, s, q),
-                              R + A, ("R_u", "R_s", "|R_u|", "|R_s|")):
+    for new, ref, what in zip(
+        forms.residual(disc, u, s, q) + forms.residual_scale(disc, u, s, q),
+        R + A,
+        ("R_u", "R_s", "|R_u|", "|R_s|"),
+    ):
         assert _rel(new, ref) <= TOL, what
 
 

@@ -67,8 +67,11 @@ def test_recovers_A_and_mu_s_from_30_percent_off(truth):
 def test_recovers_A_from_erf_and_torque_data_with_sigma(truth):
     obs = []
     for cell, _, res in truth:
-        obs.append(ErfObservation(cell=cell, R_c=res.values[0], W=res.values[1],
-                                  sigma_R_c=1e-4, sigma_W=1e-4))
+        obs.append(
+            ErfObservation(
+                cell=cell, R_c=res.values[0], W=res.values[1], sigma_R_c=1e-4, sigma_W=1e-4
+            )
+        )
         obs.append(TorqueObservation(cell=cell, torque=res.values[2], sigma=1e-3))
     fit = calibrate(obs, "A", x0={"A": 0.7 * TRUE["A"]}, options=OPT)
     assert fit.success
@@ -87,8 +90,11 @@ def test_recovers_A_from_erf_and_torque_data_with_sigma(truth):
         for ob in obs[::2]:
             sol = _solve(ob.cell, replace(GLASS_BEADS, A=A))
             ef = erf_fit_exact(*sol.surface_profile())
-            out += [(ef.R_c - ob.R_c) / 1e-4, (ef.W - ob.W) / 1e-4,
-                    (sol.torque() - obs[obs.index(ob) + 1].torque) / 1e-3]
+            out += [
+                (ef.R_c - ob.R_c) / 1e-4,
+                (ef.W - ob.W) / 1e-4,
+                (sol.torque() - obs[obs.index(ob) + 1].torque) / 1e-3,
+            ]
         return np.array(out)
 
     A, h = fit.x[0], 1e-4 * fit.x[0]
@@ -108,8 +114,9 @@ def test_collinear_parameters_warn_naming_the_direction(truth):
     """b and phi enter the quasi-static surface flow only through sqrt(phi)/b (g_loc and the
     rate; the fluidity floor's sqrt(phi) is ~1e-9 of it): J^T J is singular to round-off and
     the weakest direction is db/b = dphi/phi / 2, i.e. (1, 2)/sqrt(5)."""
-    obs = [SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01)
-           for cell, _, res in truth]
+    obs = [
+        SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01) for cell, _, res in truth
+    ]
     with pytest.warns(IdentifiabilityWarning) as rec:
         fit = calibrate(obs, ("b", "phi"), options=OPT)
     msgs = [str(w.message) for w in rec]
@@ -117,8 +124,7 @@ def test_collinear_parameters_warn_naming_the_direction(truth):
     # and each parameter alone is undetermined (relative standard errors >> 1)
     assert any("['b', 'phi'] not determined" in m for m in msgs), msgs
     assert fit.condition_number > 1e6
-    np.testing.assert_allclose(np.abs(fit.weakest_direction), [1 / 5 ** 0.5, 2 / 5 ** 0.5],
-                               atol=1e-3)
+    np.testing.assert_allclose(np.abs(fit.weakest_direction), [1 / 5**0.5, 2 / 5**0.5], atol=1e-3)
     assert not fit.identifiable
 
 
@@ -137,8 +143,7 @@ def test_bad_parameter_names_and_inputs(truth):
     with pytest.raises(ValueError, match="different kinds"):
         calibrate([*obs, torque], "A")
     with pytest.raises(ValueError, match="sigma for every observation"):
-        calibrate([SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01), *obs],
-                  "A")
+        calibrate([SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01), *obs], "A")
     with pytest.raises(ValueError, match="'Hmax'"):
         SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "Hmax": 1}, r=[0.08], omega=[0.5])
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
@@ -172,26 +177,35 @@ def test_csv_loader_groups_rows_by_cell(tmp_path):
     assert set(CSV_COLUMNS) >= {"H", "d", "r", "omega", "sigma"}
 
 
-@pytest.mark.parametrize("text, match", [
-    ("H,d,r\n0.02,0.001,0.08\n", r"line 1: missing column\(s\) 'omega'"),
-    ("H,d,r,omega,colour\n0.02,0.001,0.08,0.5,red\n", r"line 1: unknown column\(s\) 'colour'"),
-    ("H,d,r,omega\n0.02,0.001,0.08,0.5\n0.02,0.001,0.09,abc\n",
-     r"line 3, column 'omega': 'abc' is not a number"),
-    ("H,d,r,omega\n0.02,0.001,0.08,1.5\n", r"line 2, column 'omega': omega = 1.5 is outside"),
-    ("H,d,r,omega\n0.02,0.001,0.08,-0.1\n", r"line 2, column 'omega'"),
-    ("# c\nH,d,r,omega\n0.02,0.001,0.08,0.5\n0.02,0.001,0.2,0.5\n",
-     r"line 4, column 'r': r = 0.2 m is outside the cell"),
-    ("H,d,r,omega,Ri\n0.02,0.001,0.06,0.5,0.07\n", r"line 2, column 'r'"),
-    ("H,d,r,omega\n0.02,,0.08,0.5\n", r"line 2, column 'd': missing value"),
-    ("H,d,r,omega,sigma\n0.02,0.001,0.08,0.5,0\n", r"line 2, column 'sigma'"),
-    ("H,d,r,omega,sigma\n0.02,0.001,0.08,0.5,0.01\n0.02,0.001,0.09,0.5,\n",
-     r"line 3, column 'sigma': missing value"),
-    ("H,d,r,omega\n-0.02,0.001,0.08,0.5\n", r"line 2, column 'H'"),
-    ("H,d,r,omega,form\n0.02,0.001,0.08,0.5,pnas\n", r"line 2, column 'form'"),
-    ("H,d,r,omega\n0.02,0.001,0.08\n", r"line 2: 3 values"),
-    ("H,d,r,omega\n", r"no data rows"),
-    ("# only a comment\n", r"no header"),
-])
+@pytest.mark.parametrize(
+    "text, match",
+    [
+        ("H,d,r\n0.02,0.001,0.08\n", r"line 1: missing column\(s\) 'omega'"),
+        ("H,d,r,omega,colour\n0.02,0.001,0.08,0.5,red\n", r"line 1: unknown column\(s\) 'colour'"),
+        (
+            "H,d,r,omega\n0.02,0.001,0.08,0.5\n0.02,0.001,0.09,abc\n",
+            r"line 3, column 'omega': 'abc' is not a number",
+        ),
+        ("H,d,r,omega\n0.02,0.001,0.08,1.5\n", r"line 2, column 'omega': omega = 1.5 is outside"),
+        ("H,d,r,omega\n0.02,0.001,0.08,-0.1\n", r"line 2, column 'omega'"),
+        (
+            "# c\nH,d,r,omega\n0.02,0.001,0.08,0.5\n0.02,0.001,0.2,0.5\n",
+            r"line 4, column 'r': r = 0.2 m is outside the cell",
+        ),
+        ("H,d,r,omega,Ri\n0.02,0.001,0.06,0.5,0.07\n", r"line 2, column 'r'"),
+        ("H,d,r,omega\n0.02,,0.08,0.5\n", r"line 2, column 'd': missing value"),
+        ("H,d,r,omega,sigma\n0.02,0.001,0.08,0.5,0\n", r"line 2, column 'sigma'"),
+        (
+            "H,d,r,omega,sigma\n0.02,0.001,0.08,0.5,0.01\n0.02,0.001,0.09,0.5,\n",
+            r"line 3, column 'sigma': missing value",
+        ),
+        ("H,d,r,omega\n-0.02,0.001,0.08,0.5\n", r"line 2, column 'H'"),
+        ("H,d,r,omega,form\n0.02,0.001,0.08,0.5,pnas\n", r"line 2, column 'form'"),
+        ("H,d,r,omega\n0.02,0.001,0.08\n", r"line 2: 3 values"),
+        ("H,d,r,omega\n", r"no data rows"),
+        ("# only a comment\n", r"no header"),
+    ],
+)
 def test_csv_bad_files(tmp_path, text, match):
     with pytest.raises(ValueError, match=match):
         load_surface_flows(_write(tmp_path, text))
@@ -201,8 +215,10 @@ def test_csv_round_trip_fit(tmp_path, truth):
     """A file written from synthetic data fits like the objects do."""
     lines = ["H,d,h,r,omega"]
     for cell, _, res in truth:
-        lines += [f"{cell['H']!r},{cell['d']!r},{cell['h']!r},{float(r)!r},{float(om)!r}"
-                  for r, om in zip(RADII, res.values[3:])]
+        lines += [
+            f"{cell['H']!r},{cell['d']!r},{cell['h']!r},{float(r)!r},{float(om)!r}"
+            for r, om in zip(RADII, res.values[3:])
+        ]
     obs = load_surface_flows(_write(tmp_path, "\n".join(lines) + "\n"))
     with warnings.catch_warnings():
         warnings.simplefilter("error", IdentifiabilityWarning)
@@ -230,8 +246,7 @@ def test_one_sigma_intervals_cover_the_truth_about_68_percent():
         warnings.simplefilter("error", IdentifiabilityWarning)
         for _ in range(50):
             data = om + 0.01 * rng.standard_normal(om.size)
-            fit = calibrate([SurfaceFlow(cell=cell, r=r, omega=data, sigma=0.01)], "A",
-                            options=opt)
+            fit = calibrate([SurfaceFlow(cell=cell, r=r, omega=data, sigma=0.01)], "A", options=opt)
             hits += abs(fit.x[0] - GLASS_BEADS.A) <= fit.stderr[0]
     assert 25 <= hits <= 43, hits
 
@@ -252,8 +267,7 @@ def test_b_from_quasi_static_surface_flows_is_reported_unidentifiable():
     radii = np.linspace(0.075, 0.095, 10)
     om = _at(cell, [("surface", radii)], opt)
     with pytest.warns(IdentifiabilityWarning, match=r"\['b'\] not determined"):
-        fit = calibrate([SurfaceFlow(cell=cell, r=radii, omega=om, sigma=0.01)], "b",
-                        options=opt)
+        fit = calibrate([SurfaceFlow(cell=cell, r=radii, omega=om, sigma=0.01)], "b", options=opt)
     assert not fit.identifiable and fit.stderr[0] > fit.x[0]
 
 
@@ -282,8 +296,10 @@ def _cli_csv(tmp_path, truth):
     """Noise-free surface flows of the first coarse cell, written as the CLI reads them."""
     cell, _, res = truth[0]
     lines = ["# synthetic, SI units", "H,d,h,r,omega"]
-    lines += [f"{cell['H']!r},{cell['d']!r},{cell['h']!r},{float(r)!r},{float(om)!r}"
-              for r, om in zip(RADII, res.values[3:])]
+    lines += [
+        f"{cell['H']!r},{cell['d']!r},{cell['h']!r},{float(r)!r},{float(om)!r}"
+        for r, om in zip(RADII, res.values[3:])
+    ]
     return _write(tmp_path, "\n".join(lines) + "\n", "flows.csv")
 
 
@@ -306,7 +322,7 @@ def test_cli_calibrate_end_to_end(tmp_path, truth, capsys):
     assert rep["material"]["A"] == rep["fitted"]["A"]
     assert rep["material"]["mu_s"] == GLASS_BEADS.mu_s  # the flag default, held fixed
     assert rep["solves"] == rep["evaluations"] >= 3
-    obs, = rep["observations"]
+    (obs,) = rep["observations"]
     assert len(obs["residual"]) == len(obs["model"]) == len(obs["r_m"]) == RADII.size
     np.testing.assert_allclose(obs["model"], obs["measured"], atol=1e-6)
     png = out / "calibration_flows.png"
@@ -322,8 +338,7 @@ def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth,
 
     path = _cli_csv(tmp_path, truth)
     out = tmp_path / "out"
-    rc = main(["calibrate", str(path), "--mu-s", f"{0.9 * GLASS_BEADS.mu_s!r}", "--out",
-               str(out)])
+    rc = main(["calibrate", str(path), "--mu-s", f"{0.9 * GLASS_BEADS.mu_s!r}", "--out", str(out)])
     assert rc == 0, capsys.readouterr().err
     rep = json.loads((out / "calibration_flows.json").read_text())
     assert rep["material"]["mu_s"] == pytest.approx(0.9 * GLASS_BEADS.mu_s)
@@ -331,11 +346,14 @@ def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth,
     assert abs(rep["fitted"]["A"] - TRUE["A"]) > 1e-3
 
 
-@pytest.mark.parametrize("text", [
-    "H,d,r\n0.02,0.0022,0.08\n",                       # missing column omega
-    "H,d,r,omega\n0.02,0.0022,0.08,1.5\n",             # omega outside [0, 1]
-    "H,d,r,omega\n0.02,0.0022,0.08,abc\n",             # not a number
-])
+@pytest.mark.parametrize(
+    "text",
+    [
+        "H,d,r\n0.02,0.0022,0.08\n",  # missing column omega
+        "H,d,r,omega\n0.02,0.0022,0.08,1.5\n",  # omega outside [0, 1]
+        "H,d,r,omega\n0.02,0.0022,0.08,abc\n",  # not a number
+    ],
+)
 def test_cli_calibrate_bad_csv_exits_2_with_one_line(tmp_path, capsys, text):
     from granular_fluidity.cli import main
 

@@ -64,13 +64,16 @@ def test_run_a_shape_through_the_cli(tmp_path, capsys):
     res = tmp_path / "results"
     summary = json.loads((res / "chan.json").read_text())
     assert summary["converged"] is True
-    assert summary["material"] == {**{k: getattr(GLASS_BEADS, k) for k in
-                                      ("mu_s", "b", "rho_s", "phi")}, "A": 0.5, "d": 0.0022}
+    assert summary["material"] == {
+        **{k: getattr(GLASS_BEADS, k) for k in ("mu_s", "b", "rho_s", "phi")},
+        "A": 0.5,
+        "d": 0.0022,
+    }
     assert summary["element"] == "P1" and summary["refine"] == 1 and summary["kind"] == "planar"
     assert summary["mesh"]["shape"] == "channel"
     assert summary["mesh"]["conditions"]["floor_moving"] == ["rough", 1.0]
-    assert abs(summary["R_c_m"] - 0.02) < 0.05e-3      # the band centred on the split
-    assert summary["case"]["material"]["A"] == 0.5       # the case as read
+    assert abs(summary["R_c_m"] - 0.02) < 0.05e-3  # the band centred on the split
+    assert summary["case"]["material"]["A"] == 0.5  # the case as read
     pts = summary["points"]
     assert len(pts) == 2 and 0.0 < pts[0]["omega"] < 1.0 and pts[0]["g"] > 0
     assert summary["boundary_floor_moving_N_per_m"] > 0
@@ -91,18 +94,28 @@ def test_the_case_reaches_the_solve(tmp_path):
     assert case.options.max_iter == 60 and case.guards == Guards(surcharge=0.02)
     assert case.material.A == 0.5 and case.d == 0.0022 and case.refine == 1
     sol, summary, written = run_case(case)
-    ref = solve_mesh_cell(case.cell, 0.0022, material=replace(GLASS_BEADS, A=0.5), refine=1,
-                          element="P1", guards=Guards(surcharge=0.02))
+    ref = solve_mesh_cell(
+        case.cell,
+        0.0022,
+        material=replace(GLASS_BEADS, A=0.5),
+        refine=1,
+        element="P1",
+        guards=Guards(surcharge=0.02),
+    )
     np.testing.assert_allclose(sol.u, ref.u, atol=1e-10)
-    other = solve_mesh_cell(case.cell, 0.0022, refine=1, element="P1",
-                            guards=Guards(surcharge=0.02))
+    other = solve_mesh_cell(
+        case.cell, 0.0022, refine=1, element="P1", guards=Guards(surcharge=0.02)
+    )
     assert np.max(np.abs(other.u - sol.u)) > 1e-3
     assert summary["surcharge"] == 0.02
     assert [p.suffix for p in written] == [".json", ".vtu", ".png"]
 
 
 def test_boundaries_replace_the_shape_conditions(tmp_path):
-    case = load_case(_write(tmp_path, """
+    case = load_case(
+        _write(
+            tmp_path,
+            """
         [mesh]
         shape = "rod"
         H = 0.02
@@ -114,7 +127,9 @@ def test_boundaries_replace_the_shape_conditions(tmp_path):
         d = 0.002
         [output]
         files = ["json"]
-        """))
+        """,
+        )
+    )
     assert case.cell.conditions["floor"] == ("smooth", None)
     assert case.cell.conditions["outer"] == ("rough", 0.5)
     assert case.cell.conditions["rod"] == ("rough", 1.0)
@@ -135,13 +150,17 @@ def test_a_mesh_file_case(tmp_path, capsys):
     phys = [np.full(len(tri), 99), ids]
     field_data = {n: np.array([k + 1, 1]) for k, n in enumerate(names)}
     field_data["material"] = np.array([99, 2])
-    mm = meshio.Mesh(np.column_stack([m.p.T, np.zeros(m.nvertices)]),
-                     [("triangle", tri), ("line", lines)],
-                     cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
-                     field_data=field_data)
+    mm = meshio.Mesh(
+        np.column_stack([m.p.T, np.zeros(m.nvertices)]),
+        [("triangle", tri), ("line", lines)],
+        cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
+        field_data=field_data,
+    )
     (tmp_path / "mesh").mkdir()
     meshio.write(str(tmp_path / "mesh" / "disk.msh"), mm, file_format="gmsh22", binary=False)
-    case = _write(tmp_path, """
+    case = _write(
+        tmp_path,
+        """
         [mesh]
         file = "mesh/disk.msh"
         kind = "axisymmetric"
@@ -160,7 +179,8 @@ def test_a_mesh_file_case(tmp_path, capsys):
         directory = "o"
         name = "from_file"
         files = ["json", "vtu"]
-        """)
+        """,
+    )
     assert main(["run", str(case), "--quiet", "--out", str(tmp_path / "elsewhere")]) == 0
     summary = json.loads((tmp_path / "elsewhere" / "from_file.json").read_text())
     assert summary["element"] == "P2" and summary["mesh"]["shape"] is None
@@ -170,8 +190,7 @@ def test_a_mesh_file_case(tmp_path, capsys):
     from granular_fluidity import solve_mesh_cell
 
     ref = solve_mesh_cell(cell, 0.0022, element="P2")
-    assert summary["boundary_disk_Nm"] == pytest.approx(ref.boundary_torques()["disk"],
-                                                        rel=1e-9)
+    assert summary["boundary_disk_Nm"] == pytest.approx(ref.boundary_torques()["disk"], rel=1e-9)
 
 
 def test_cli_subprocess_exit_status(tmp_path):
@@ -180,15 +199,29 @@ def test_cli_subprocess_exit_status(tmp_path):
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     bad = _write(tmp_path, CHANNEL.replace("H = 0.02", "H = -0.02"), "bad.toml")
-    p = subprocess.run([sys.executable, "-m", "granular_fluidity.cli", "run", str(bad)],
-                       capture_output=True, text=True, env=env, timeout=300, check=False)
+    p = subprocess.run(
+        [sys.executable, "-m", "granular_fluidity.cli", "run", str(bad)],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=False,
+    )
     assert p.returncode == 2
     assert p.stderr.count("\n") == 1 and "[mesh] H: H must be in (0, inf) m" in p.stderr
-    good = _write(tmp_path, CHANNEL.replace('directory = "results"', 'directory = "r2"\n'
-                                            'files = ["json"]'), "good.toml")
-    p = subprocess.run([sys.executable, "-m", "granular_fluidity.cli", "run", str(good),
-                        "--quiet"], capture_output=True, text=True, env=env, timeout=300,
-                       check=False)
+    good = _write(
+        tmp_path,
+        CHANNEL.replace('directory = "results"', 'directory = "r2"\nfiles = ["json"]'),
+        "good.toml",
+    )
+    p = subprocess.run(
+        [sys.executable, "-m", "granular_fluidity.cli", "run", str(good), "--quiet"],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=300,
+        check=False,
+    )
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "r2" / "good.json").exists()
 
@@ -210,18 +243,20 @@ BAD = [
     (_case(mesh='shape = "channel"\nfile = "x.msh"'), r"\[mesh\]: give either shape"),
     (_case(mesh='shape = "donut"\nH = 0.02'), r"\[mesh\] shape: must be one of 'split_bottom'"),
     (_case(mesh='shape = "channel"\nh = 0.004'), r"\[mesh\] H: shape 'channel' needs H"),
-    (_case(mesh='shape = "channel"\nH = 0.02\nradius = 1.0'),
-     r"\[mesh\] radius: unknown key; the keys of \[mesh\] are H, V, h, quads, walls, width, x_s"),
+    (
+        _case(mesh='shape = "channel"\nH = 0.02\nradius = 1.0'),
+        r"\[mesh\] radius: unknown key; the keys of \[mesh\] are H, V, h, quads, walls, width, x_s",
+    ),
     (_case(mesh='shape = "channel"\nH = -0.02'), r"\[mesh\] H: H must be in \(0, inf\) m"),
     (_case(mesh='shape = "channel"\nH = "deep"'), r"\[mesh\] H: H must be a real number"),
     (_case(mesh='shape = "channel"\nH = 0.02\nwalls = "wavy"'), r"\[mesh\] walls: walls must"),
     (_case(mesh='shape = "channel"\nH = 0.02\nquads = 1'), r"\[mesh\] quads: quads must be"),
     (_case(mesh='file = "nothere.msh"'), r"\[mesh\] file: no such file"),
-    (_case(mesh='file = 3'), r"\[mesh\] file: must be a path"),
+    (_case(mesh="file = 3"), r"\[mesh\] file: must be a path"),
     (_case(boundaries='lid = "smooth"'), r"\[boundaries\] lid: shape 'channel' has no tag"),
     (_case(boundaries='top = "sticky"'), r"\[boundaries\]: conditions\['top'\] must be"),
     (_case(boundaries='top = {rough = "fast"}'), r"\[boundaries\] top: must be a number"),
-    (_case(boundaries='top = {slip = 1.0}'), r"\[boundaries\] top: a condition is"),
+    (_case(boundaries="top = {slip = 1.0}"), r"\[boundaries\] top: a condition is"),
     (_case(boundaries='top = "smooth"'), r"\[boundaries\]: the cell has no free surface"),
     (_case(material="A = 0.5"), r"\[material\] d: the grain diameter d \(m\) is required"),
     (_case(material="d = 0.002\nmu = 0.4"), r"\[material\] mu: unknown key"),
@@ -229,8 +264,11 @@ BAD = [
     (_case(material="d = -0.002"), r"\[material\] d: d must be in \(0, inf\) m"),
     (_case(material="d = 0.002\nphi = true"), r"\[material\] phi: must be a number"),
     (_case(solve='form = "pnas"'), r"\[solve\] form: must be one of 'pnas2013'"),
-    (_case(solve='element = "Q1"'), r"\[solve\] element: must be one of 'P1', 'P2' on this "
-                                    "MeshTri1 mesh"),
+    (
+        _case(solve='element = "Q1"'),
+        r"\[solve\] element: must be one of 'P1', 'P2' on this "
+        "MeshTri1 mesh",
+    ),
     (_case(solve="refine = 9"), r"\[solve\] refine: must be an integer in \[0, 8\]"),
     (_case(solve="refine = 1.5"), r"\[solve\] refine: must be an integer"),
     (_case(solve="G = 0"), r"\[solve\] G: must be in \(0, inf\)"),
@@ -238,11 +276,16 @@ BAD = [
     (_case(solve="[solve.options]\nmaxiter = 3"), r"\[solve.options\] maxiter: unknown key"),
     (_case(solve="[solve.options]\nverbose = true"), r"\[solve.options\] verbose: unknown key"),
     (_case(solve="[solve.options]\nmax_iter = 0"), r"\[solve.options\] max_iter: max_iter must"),
-    (_case(solve='[solve.options]\nlinear_solver = "magic"'),
-     r"\[solve.options\] linear_solver: linear_solver must be one of"),
+    (
+        _case(solve='[solve.options]\nlinear_solver = "magic"'),
+        r"\[solve.options\] linear_solver: linear_solver must be one of",
+    ),
     (_case(solve="[solve.guards]\nsurcharge = -1"), r"\[solve.guards\] surcharge: surcharge must"),
-    (_case(output='files = ["pdf"]'), r"\[output\] files: must be a list of 'json', 'vtu', "
-                                      "'png'"),
+    (
+        _case(output='files = ["pdf"]'),
+        r"\[output\] files: must be a list of 'json', 'vtu', "
+        "'png'",
+    ),
     (_case(output="erf_fit = 1"), r"\[output\] erf_fit: must be true or false"),
     (_case(output="points = [1.0, 2.0]"), r"\[output\] points: must be a list of \[r, z\]"),
     (_case(output='name = "a/b"'), r"\[output\] name: must be a file stem"),

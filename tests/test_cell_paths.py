@@ -117,8 +117,9 @@ def test_mirror_cell_is_one_minus_the_split_bottom_cell(form):
     tolerance: omega' + omega = 1 within 1e-7, ln g within 1e-6, each boundary torque within
     1e-6 of the total."""
     a = _split(form)
-    cell = AnnularCell(Ri=RI, Ro=RO, H=15e-3, inner=1.0, outer=0.0,
-                       floor=((RI, RS, 1.0), (RS, RO, 0.0)))
+    cell = AnnularCell(
+        Ri=RI, Ro=RO, H=15e-3, inner=1.0, outer=0.0, floor=((RI, RS, 1.0), (RS, RO, 0.0))
+    )
     b = solve_cell(cell, D, h=0.5 * D, form=form)
     assert a.converged and b.converged
     np.testing.assert_array_equal(a.r, b.r)
@@ -162,7 +163,7 @@ def test_paper_deep_sweeps_heights_and_transition(deep_sweeps):
         assert all(b > a for a, b in itertools.pairwise(om)), om
         assert om[0] < 0.1 and om[-1] > 0.5, om
         assert all(p.torque_rotating > 0 for p in pts)
-        assert all(p.solution is None for p in pts)        # keep_solutions defaults to False
+        assert all(p.solution is None for p in pts)  # keep_solutions defaults to False
 
 
 @pytest.mark.slow
@@ -182,8 +183,9 @@ def test_deep_sweep_records_a_failed_point(deep_sweeps, monkeypatch):
 
     monkeypatch.setattr(flows, "solve_split_bottom", failing)
     h = D if FULL else 2 * D
-    pts = deep_split_bottom_sweep(65e-3, [40e-3, 46e-3, 52e-3], D, h=h, form="dynamic2014",
-                                  on_failure="record")
+    pts = deep_split_bottom_sweep(
+        65e-3, [40e-3, 46e-3, 52e-3], D, h=h, form="dynamic2014", on_failure="record"
+    )
     ref = deep_sweeps[65e-3]
     bad = pts[1]
     assert bad.converged is False and math.isnan(bad.omega_p) and math.isnan(bad.torque_rotating)
@@ -244,8 +246,12 @@ def rough_and_smooth(request):
     inner wall, a smooth outer wall and both smooth."""
     form = request.param
     out = {}
-    for key, kw in (("rough", {}), ("inner", {"inner": None}), ("outer", {"outer": None}),
-                    ("both", {"inner": None, "outer": None})):
+    for key, kw in (
+        ("rough", {}),
+        ("inner", {"inner": None}),
+        ("outer", {"outer": None}),
+        ("both", {"inner": None, "outer": None}),
+    ):
         out[key] = solve_cell(_cell(**kw), D, h=0.5 * D, form=form)
     return out
 
@@ -290,18 +296,24 @@ def test_floor_segments_alone_balance_with_smooth_walls(rough_and_smooth):
     assert s["inner"].torque("rotating") == pytest.approx(T_band, rel=1e-3)
     assert s["outer"].torque("rotating") == pytest.approx(T_band, rel=1e-3)
     # the smooth wall's torque reappears on the floor segment under the same rigid block
-    assert T["inner"]["floor[0]"] == pytest.approx(T["rough"]["floor[0]"] + T["rough"]["inner"],
-                                                   abs=1e-3 * T_band)
-    assert T["outer"]["floor[1]"] == pytest.approx(T["rough"]["floor[1]"] + T["rough"]["outer"],
-                                                   abs=1e-3 * T_band)
+    assert T["inner"]["floor[0]"] == pytest.approx(
+        T["rough"]["floor[0]"] + T["rough"]["inner"], abs=1e-3 * T_band
+    )
+    assert T["outer"]["floor[1]"] == pytest.approx(
+        T["rough"]["floor[1]"] + T["rough"]["outer"], abs=1e-3 * T_band
+    )
 
 
-@pytest.mark.parametrize("kw", [
-    {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RO, None),)},
-    {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RS, None), (RS, RO, None))},
-    # no inner wall at Ri = 0
-    {"Ri": 0.0, "inner": 1.0, "outer": None, "floor": ((0.0, RO, None),)},
-], ids=["smooth-everywhere", "two-smooth-segments", "axis-and-smooth"])
+@pytest.mark.parametrize(
+    "kw",
+    [
+        {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RO, None),)},
+        {"Ri": RI, "inner": None, "outer": None, "floor": ((RI, RS, None), (RS, RO, None))},
+        # no inner wall at Ri = 0
+        {"Ri": 0.0, "inner": 1.0, "outer": None, "floor": ((0.0, RO, None),)},
+    ],
+    ids=["smooth-everywhere", "two-smooth-segments", "axis-and-smooth"],
+)
 def test_a_cell_without_rough_boundary_is_refused(kw):
     """Nothing prescribes omega: the momentum problem would be singular (any rigid rotation
     solves it). The discretization refuses it with a ValueError naming the cause, before any
@@ -342,7 +354,7 @@ def test_band_width_grows_with_the_nonlocal_amplitude():
     delta = 0.05 * A0
     c = (W[1.05] - W[0.95]) / (2 * delta)
     fwd = (W[1.1] - W[1.0]) / (2 * delta)
-    W2 = (W[1.05] - 2 * W[1.0] + W[0.95]) / delta ** 2
+    W2 = (W[1.05] - 2 * W[1.0] + W[0.95]) / delta**2
     assert c > 0 and fwd > 0
     e = c * A0 / W[1.0]
     assert 0.25 <= e <= 0.6, e
@@ -380,8 +392,9 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
     mat = replace(GLASS_BEADS, A=2 * GLASS_BEADS.A)
     cases = [_small(options={"max_iter": 1}), _small(), _small(material=mat)]
     seen = []
-    recs = analysis.sweep(cases, tmp_path, workers=1,
-                          progress=lambda done, total, rec: seen.append((done, total)))
+    recs = analysis.sweep(
+        cases, tmp_path, workers=1, progress=lambda done, total, rec: seen.append((done, total))
+    )
     assert seen == [(1, 3), (2, 3), (3, 3)]
     bad, good, wide = recs
     assert bad["converged"] is False and bad["error"] == "SolverError"
@@ -401,8 +414,9 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
 
     solved = []
     orig = analysis._solve_case
-    monkeypatch.setattr(analysis, "_solve_case",
-                        lambda case, cid: solved.append(cid) or orig(case, cid))
+    monkeypatch.setattr(
+        analysis, "_solve_case", lambda case, cid: solved.append(cid) or orig(case, cid)
+    )
     assert analysis.sweep(cases, tmp_path, workers=1) == recs
     assert solved == []
     (tmp_path / f"{ids[1]}.json").write_text(json.dumps({"case_id": "0" * 16, "converged": True}))
@@ -427,7 +441,7 @@ def test_sweep_keeps_the_solve_when_the_fit_fails_and_lists_warnings(tmp_path, m
         raise RuntimeError("forced: optimal parameters not found")
 
     monkeypatch.setattr(solution, "fit_erf", no_fit)
-    rec, = analysis.sweep([_small(H=10e-3)], tmp_path, workers=1)
+    (rec,) = analysis.sweep([_small(H=10e-3)], tmp_path, workers=1)
     assert rec["converged"] is True and rec["iterations"] > 0
     assert rec["R_c_m"] is None and rec["W_m"] is None
     assert rec["fit_error"] == "RuntimeError: forced: optimal parameters not found"
@@ -442,6 +456,7 @@ def test_sweep_on_dask_cancels_the_rest_on_an_error(tmp_path):
     every submitted case and reaches the caller. An in-process cluster; the client is wrapped
     to see the cancel call."""
     import distributed
+
     cases = [_small(), _small(H=11e-3)]
 
     class Watched:
@@ -460,8 +475,9 @@ def test_sweep_on_dask_cancels_the_rest_on_an_error(tmp_path):
     def progress(done, total, rec):
         raise RuntimeError("stop the dask sweep")
 
-    with distributed.Client(processes=False, n_workers=1, threads_per_worker=1,
-                            dashboard_address=None) as client:
+    with distributed.Client(
+        processes=False, n_workers=1, threads_per_worker=1, dashboard_address=None
+    ) as client:
         w = Watched(client)
         with pytest.raises(RuntimeError, match="stop the dask sweep"):
             analysis.sweep(cases, tmp_path, client=w, progress=progress)
@@ -489,7 +505,7 @@ def test_sweep_pool_interrupted_terminates_the_workers(tmp_path):
     worker is alive when the caller sees it (checked at once: without the termination the
     idle or busy workers outlive the call)."""
     cases = [_small(), _small(H=11e-3), _small(H=13e-3), _small(H=12e-3)]
-    before = set(multiprocessing.active_children())   # e.g. a previous test's pool winding down
+    before = set(multiprocessing.active_children())  # e.g. a previous test's pool winding down
 
     def progress(done, total, rec):
         raise KeyboardInterrupt
@@ -509,8 +525,10 @@ def test_pool_worker_watchdog_exits_when_the_sweeper_dies():
     import sys
 
     def child(pid, then):
-        code = ("import time; from granular_fluidity.analysis import _watch_parent; "
-                f"_watch_parent({pid}); time.sleep({then})")
+        code = (
+            "import time; from granular_fluidity.analysis import _watch_parent; "
+            f"_watch_parent({pid}); time.sleep({then})"
+        )
         return subprocess.Popen([sys.executable, "-c", code])
 
     sweeper = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(120)"])
@@ -606,7 +624,7 @@ def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, m
         analysis._atomic_write_json(path, {"a": 1})
     assert list(tmp_path.iterdir()) == []
 
-    def vanish_then_fail(src, dst):      # the temporary file already gone: still the rename error
+    def vanish_then_fail(src, dst):  # the temporary file already gone: still the rename error
         os.unlink(src)
         raise OSError("forced rename failure after the file vanished")
 
@@ -654,11 +672,16 @@ def test_case_ids_and_scaling_fit_inputs():
     converge, lack a key, hold None or a non-positive width are left out, so four exact points
     W/d = 2 (H/d)^0.5 among them give alpha = 0.5 and prefactor 2 to round-off."""
     base = _small(options={"max_iter": 7})
-    as_numpy = {"H": np.float64(15e-3), "d": np.float64(2.2e-3), "h": 2.2e-3,
-                "options": {"max_iter": np.int64(7)}}
+    as_numpy = {
+        "H": np.float64(15e-3),
+        "d": np.float64(2.2e-3),
+        "h": 2.2e-3,
+        "options": {"max_iter": np.int64(7)},
+    }
     assert analysis.case_id(as_numpy) == analysis.case_id(base)
     assert analysis.case_id({"H": 0.015, "d": 0.0022, "h": 0.0022}) == analysis.case_id(
-        {"H": np.float64(0.015), "d": 0.0022, "h": 0.0022})
+        {"H": np.float64(0.015), "d": 0.0022, "h": 0.0022}
+    )
     with pytest.raises(TypeError, match=r"^case must be a dict"):
         analysis.case_id([("H", 0.01)])
     with pytest.raises(TypeError, match=r"^cases must be a list of dicts"):
@@ -666,13 +689,17 @@ def test_case_ids_and_scaling_fit_inputs():
     with pytest.raises(TypeError, match=r"^records must be dicts"):
         analysis.scaling_fit([("d_m", 1e-3)])
     d = 1e-3
-    good = [{"converged": True, "d_m": d, "H_m": x * d, "W_m": 2 * math.sqrt(x) * d}
-            for x in (5.0, 10.0, 20.0, 40.0)]
-    junk = [{"converged": False, "d_m": d, "H_m": 7 * d, "W_m": 9 * d},
-            {"converged": True, "d_m": d, "H_m": 7 * d},
-            {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": None},
-            {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": -1.0},
-            {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": float("nan")}]
+    good = [
+        {"converged": True, "d_m": d, "H_m": x * d, "W_m": 2 * math.sqrt(x) * d}
+        for x in (5.0, 10.0, 20.0, 40.0)
+    ]
+    junk = [
+        {"converged": False, "d_m": d, "H_m": 7 * d, "W_m": 9 * d},
+        {"converged": True, "d_m": d, "H_m": 7 * d},
+        {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": None},
+        {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": -1.0},
+        {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": float("nan")},
+    ]
     fit = analysis.scaling_fit(junk[:2] + good + junk[2:])
     assert fit["all"]["n"] == 4 and fit["per_d"][d]["n"] == 4
     assert fit["all"]["alpha"] == pytest.approx(0.5, rel=1e-12)
@@ -705,8 +732,9 @@ def test_transfer_is_exact_for_the_interpolated_space():
     col = column_mesh(0.01, 0.003)
     z = col.p[0]
     pts = np.array([[0.0, 0.0012, 0.0055, 0.01, 0.02]])
-    np.testing.assert_allclose(transfer(col, 1.0 + 3.0 * z, pts),
-                               1.0 + 3.0 * np.minimum(pts[0], 0.01), rtol=1e-14)
+    np.testing.assert_allclose(
+        transfer(col, 1.0 + 3.0 * z, pts), 1.0 + 3.0 * np.minimum(pts[0], 0.01), rtol=1e-14
+    )
     m = rz_mesh([0.0, 0.004, 0.01], 0.006, 0.0025)
     r, zz = m.p
 
@@ -720,7 +748,10 @@ def test_transfer_is_exact_for_the_interpolated_space():
     # a mesh that is not a tensor product takes the general path (element finder): exact for
     # its P1 interpolant; a point outside it is refused
     tri = MeshTri.init_symmetric().scaled(0.01)
-    np.testing.assert_allclose(transfer(tri, 1.0 + 2.0 * tri.p[0] + 3.0 * tri.p[1], q),
-                               1.0 + 2.0 * q[0] + 3.0 * q[1], rtol=1e-13)
+    np.testing.assert_allclose(
+        transfer(tri, 1.0 + 2.0 * tri.p[0] + 3.0 * tri.p[1], q),
+        1.0 + 2.0 * q[0] + 3.0 * q[1],
+        rtol=1e-13,
+    )
     with pytest.raises(ValueError, match="outside the mesh"):
         transfer(tri, np.zeros(tri.p.shape[1]), np.array([[0.02], [0.005]]))

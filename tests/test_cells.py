@@ -19,11 +19,25 @@ H = 15e-3
 
 #: inner wall and inner floor (r < 85 mm) rotate, outer floor and outer wall are fixed: the
 #: mirror image of the split-bottom cell, which the paper never ran
-MIRROR = AnnularCell(Ri=65e-3, Ro=105e-3, H=H, Omega=0.16, inner=1.0, outer=0.0,
-                     floor=((65e-3, 85e-3, 1.0), (85e-3, 105e-3, 0.0)))
+MIRROR = AnnularCell(
+    Ri=65e-3,
+    Ro=105e-3,
+    H=H,
+    Omega=0.16,
+    inner=1.0,
+    outer=0.0,
+    floor=((65e-3, 85e-3, 1.0), (85e-3, 105e-3, 0.0)),
+)
 #: a floor in three rough segments at the rates 0, 1/2 and 1 (two splits), walls at 0 and 1
-THREE = AnnularCell(Ri=65e-3, Ro=105e-3, H=H, Omega=0.16, inner=0.0, outer=1.0,
-                    floor=((65e-3, 78e-3, 0.0), (78e-3, 92e-3, 0.5), (92e-3, 105e-3, 1.0)))
+THREE = AnnularCell(
+    Ri=65e-3,
+    Ro=105e-3,
+    H=H,
+    Omega=0.16,
+    inner=0.0,
+    outer=1.0,
+    floor=((65e-3, 78e-3, 0.0), (78e-3, 92e-3, 0.5), (92e-3, 105e-3, 1.0)),
+)
 CELLS = {"mirror": MIRROR, "three": THREE}
 H_OVER_D = (1.0, 0.5, 0.25)
 
@@ -38,8 +52,7 @@ def _rates(cell):
 @pytest.fixture(scope="module")
 def solutions():
     """Each cell at h = D, 0.5 D, 0.25 D (D = 2.2 mm: 20, 40, 80 cells across the gap)."""
-    return {name: [solve_cell(cell, D, h=f * D) for f in H_OVER_D]
-            for name, cell in CELLS.items()}
+    return {name: [solve_cell(cell, D, h=f * D) for f in H_OVER_D] for name, cell in CELLS.items()}
 
 
 def test_rotating_inner_wall_over_split_floor(solutions):
@@ -75,8 +88,10 @@ def test_power_balance(solutions, name):
         assert set(T) == set(rates)
         power = sum(rates[k] * T[k] for k in rates)
         T_diss = dissipation_torque(sol)
-        print(f"\n{name}, h = {sol.params['h_m'] * 1e3:.3g} mm: sum omega_b T_b = {power:.7g}, "
-              f"dissipation/Omega = {T_diss:.7g} ({T_diss / power - 1:+.1e})")
+        print(
+            f"\n{name}, h = {sol.params['h_m'] * 1e3:.3g} mm: sum omega_b T_b = {power:.7g}, "
+            f"dissipation/Omega = {T_diss:.7g} ({T_diss / power - 1:+.1e})"
+        )
         assert power > 0
         assert T_diss == pytest.approx(power, rel=5e-4)
 
@@ -94,8 +109,9 @@ def test_wall_torques_converge_to_the_wall_stress(solutions, name):
     sols = solutions[name]
     for wall in ("inner", "outer"):
         e = np.array([wall_torque(s, wall) / s.torque(wall) - 1.0 for s in sols])
-        print(f"\n{name}, {wall} wall: (T_wall - T_reaction)/T_reaction at h = D, 0.5 D, "
-              f"0.25 D: {e}")
+        print(
+            f"\n{name}, {wall} wall: (T_wall - T_reaction)/T_reaction at h = D, 0.5 D, 0.25 D: {e}"
+        )
         assert np.all(np.abs(e[1:]) <= 0.5 * np.abs(e[:-1])), (wall, e)
         assert abs(e[-1]) < 0.05, (wall, e)
 
@@ -105,8 +121,15 @@ def test_torque_does_not_scale_with_the_prescribed_rate_value():
     # v_theta field and the same torque (the torque is not weighted by the rate value), and
     # the power it puts in is (2 Omega) T in both
     def cell(rate, Omega):
-        return AnnularCell(Ri=51e-3, Ro=63e-3, H=10e-3, Omega=Omega, inner=rate, outer=0.0,
-                           floor=((51e-3, 63e-3, None),))
+        return AnnularCell(
+            Ri=51e-3,
+            Ro=63e-3,
+            H=10e-3,
+            Omega=Omega,
+            inner=rate,
+            outer=0.0,
+            floor=((51e-3, 63e-3, None),),
+        )
 
     a = solve_cell(cell(2.0, 1e-4), 0.75e-3, h=0.375e-3)
     b = solve_cell(cell(1.0, 2e-4), 0.75e-3, h=0.375e-3)
@@ -123,8 +146,9 @@ def test_torque_does_not_scale_with_the_prescribed_rate_value():
         a.torque("floor[0]")  # the smooth floor is not a rough boundary
 
 
-@pytest.mark.parametrize("bp, h", [([0.065, 0.085, 0.105], 3e-4), ([0.0, 0.02], 7e-4),
-                                   ([0.0, 1e-4, 0.02], 1e-3)])
+@pytest.mark.parametrize(
+    "bp, h", [([0.065, 0.085, 0.105], 3e-4), ([0.0, 0.02], 7e-4), ([0.0, 1e-4, 0.02], 1e-3)]
+)
 def test_axis_count_is_the_number_of_axis_nodes(bp, h):
     # the mesh-size cap of the solve functions counts nodes without building the mesh
     from granular_fluidity.mesh import axis_count, axis_nodes

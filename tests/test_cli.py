@@ -30,9 +30,15 @@ PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 def _run(args, cwd=None):
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    return subprocess.run([sys.executable, "-m", "granular_fluidity.cli", *args],
-                          capture_output=True, text=True, env=env, cwd=cwd, timeout=300,
-                          check=False)
+    return subprocess.run(
+        [sys.executable, "-m", "granular_fluidity.cli", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        cwd=cwd,
+        timeout=300,
+        check=False,
+    )
 
 
 def _one(out: Path, pattern: str) -> Path:
@@ -55,8 +61,9 @@ def _check_vtu(path: Path, fields=("omega", "g", "mu", "I", "P")) -> meshio.Mesh
 
 def test_split_bottom_subprocess(tmp_path):
     """Through the real entry point; H/d < 5 warns in one line, and still succeeds."""
-    p = _run(["split-bottom", "--d", "2.2", "--H", "10", "--h-over-d", "1", "--out",
-              str(tmp_path / "o")])
+    p = _run(
+        ["split-bottom", "--d", "2.2", "--H", "10", "--h-over-d", "1", "--out", str(tmp_path / "o")]
+    )
     assert p.returncode == 0, p.stderr
     assert "newton" in p.stdout and "R_c =" in p.stdout  # Newton residuals, then the result
     err = p.stderr.strip().splitlines()
@@ -71,14 +78,39 @@ def test_split_bottom_subprocess(tmp_path):
 
 def test_split_bottom_defaults_are_the_papers():
     a = build_parser().parse_args(["split-bottom"])
-    assert (a.H, a.d, a.Ri, a.Rs, a.Ro, a.Omega, a.h_over_d, a.form, a.out) == \
-        (20.0, 1.2, 65.0, 85.0, 105.0, 0.16, 0.25, "pnas2013", "out")
+    assert (a.H, a.d, a.Ri, a.Rs, a.Ro, a.Omega, a.h_over_d, a.form, a.out) == (
+        20.0,
+        1.2,
+        65.0,
+        85.0,
+        105.0,
+        0.16,
+        0.25,
+        "pnas2013",
+        "out",
+    )
 
 
 def test_deep(tmp_path, capsys):
     out = tmp_path / "deep"
-    rc = main(["deep", "--Rs", "40", "--Ro", "60", "--H", "20", "30", "--d", "2.2",
-               "--h-over-d", "1", "--out", str(out)])
+    rc = main(
+        [
+            "deep",
+            "--Rs",
+            "40",
+            "--Ro",
+            "60",
+            "--H",
+            "20",
+            "30",
+            "--d",
+            "2.2",
+            "--h-over-d",
+            "1",
+            "--out",
+            str(out),
+        ]
+    )
     cap = capsys.readouterr()
     assert rc == 0, cap.err
     assert "[1/2]" in cap.out and "[2/2]" in cap.out and "newton" in cap.out
@@ -130,9 +162,9 @@ def test_annular_shear(tmp_path, capsys):
     P_eff = bvp.annular_effective_pressure(H, d, s["surcharge"])
     ref = bvp.annular_shear(Ri, Ro, d, Om, P_eff)
     r = Ri + x * d
-    v_ref = ref.sol(r)[2] * r / Ri                          # v_theta / (Omega Ri)
+    v_ref = ref.sol(r)[2] * r / Ri  # v_theta / (Omega Ri)
     flowing = v >= 1e-3
-    assert np.count_nonzero(flowing) >= 10                  # the band spans several d
+    assert np.count_nonzero(flowing) >= 10  # the band spans several d
     assert np.max(np.abs(v - v_ref)[flowing]) <= 0.04
     lam_ref = bvp.decay_length(x, v_ref, s["fit_window_v_over_wall_speed"])
     assert s["decay_length_mid_d"] == pytest.approx(lam_ref, rel=0.016)
@@ -146,8 +178,10 @@ def test_annular_shear(tmp_path, capsys):
 # measured CLI - reference differences of the default linear-shear run (100 elements, 0.1 d)
 # per form: (mu_plate relative, largest |v/V| difference over v/V >= 1e-3, decay length
 # relative), and the tolerances, about 1.5x (see test_linear_shear)
-LINEAR_SHEAR_ERRORS = {"pnas2013": ((-1.04e-3, 7.4e-4, -4.7e-4), (1.6e-3, 1.1e-3, 7e-4)),
-                       "dynamic2014": ((2.6e-4, 8.6e-5, 3.3e-4), (4e-4, 1.3e-4, 5e-4))}
+LINEAR_SHEAR_ERRORS = {
+    "pnas2013": ((-1.04e-3, 7.4e-4, -4.7e-4), (1.6e-3, 1.1e-3, 7e-4)),
+    "dynamic2014": ((2.6e-4, 8.6e-5, 3.3e-4), (4e-4, 1.3e-4, 5e-4)),
+}
 
 
 @pytest.mark.parametrize("form", sorted(LINEAR_SHEAR_ERRORS))
@@ -189,7 +223,7 @@ def test_linear_shear(tmp_path, capsys, form):
     mu_ref = ref.p[0] / s["p_top_Pa"]
     _, (tol_mu, tol_v, tol_lam) = LINEAR_SHEAR_ERRORS[form]
     flowing = v >= 1e-3
-    assert np.count_nonzero(flowing) >= 40                  # the band spans several d
+    assert np.count_nonzero(flowing) >= 40  # the band spans several d
     assert np.max(np.abs(v - v_ref)[flowing]) <= tol_v
     assert s["mu_plate"] == pytest.approx(mu_ref, rel=tol_mu)
     assert s["tau_Pa"] == pytest.approx(ref.p[0], rel=tol_mu)
@@ -201,8 +235,20 @@ def test_linear_shear(tmp_path, capsys, form):
 
 def test_linear_shear_flags_in_units(tmp_path, capsys):
     out = tmp_path / "lin2"
-    rc = main(["linear-shear", "--quiet", "--V", "0.1", "--p-top", "100", "--depth", "12",
-               "--out", str(out)])
+    rc = main(
+        [
+            "linear-shear",
+            "--quiet",
+            "--V",
+            "0.1",
+            "--p-top",
+            "100",
+            "--depth",
+            "12",
+            "--out",
+            str(out),
+        ]
+    )
     assert rc == 0, capsys.readouterr().err
     s = json.loads(_one(out, "*.json").read_text())
     assert s["V_m_s"] == pytest.approx(1e-4) and s["p_top_Pa"] == pytest.approx(100.0)
@@ -211,8 +257,20 @@ def test_linear_shear_flags_in_units(tmp_path, capsys):
 
 def test_sweep(tmp_path, capsys):
     out = tmp_path / "sw"
-    args = ["sweep", "--d", "2.2", "--H", "12", "16", "--h-over-d", "1", "--workers", "1",
-            "--out", str(out)]
+    args = [
+        "sweep",
+        "--d",
+        "2.2",
+        "--H",
+        "12",
+        "16",
+        "--h-over-d",
+        "1",
+        "--workers",
+        "1",
+        "--out",
+        str(out),
+    ]
     rc = main(args)
     cap = capsys.readouterr()
     assert rc == 0, cap.err
@@ -256,7 +314,7 @@ def test_split_bottom_without_inner_wall(tmp_path, capsys):
 
     deep = tmp_path / "deep"
     assert main(["deep", *flags, "--out", str(deep)]) == 0, capsys.readouterr().err
-    pt, = json.loads(_one(deep, "*.json").read_text())["points"]
+    (pt,) = json.loads(_one(deep, "*.json").read_text())["points"]
     assert pt["omega_p"] == pytest.approx(s["omega_p"], abs=1e-7)
     assert pt["torque_rotating_Nm"] == pytest.approx(s["torque_rotating_Nm"], rel=1e-6)
 
@@ -265,9 +323,11 @@ def test_split_bottom_without_inner_wall(tmp_path, capsys):
 COARSE = ["--d", "2.2", "--h-over-d", "1"]
 
 
-@pytest.mark.parametrize("argv", [["split-bottom", "--H", "11"],
-                                  ["deep", "--Rs", "40", "--Ro", "60", "--H", "20"]],
-                         ids=["split-bottom", "deep"])
+@pytest.mark.parametrize(
+    "argv",
+    [["split-bottom", "--H", "11"], ["deep", "--Rs", "40", "--Ro", "60", "--H", "20"]],
+    ids=["split-bottom", "deep"],
+)
 def test_non_converged_solve_exits_1(argv, tmp_path, capsys):
     """One Newton step cannot meet the tolerance from the Picard start (the first correction
     of ln g is O(1)): ``--max-iter 1`` fails, exit status 1, one line on stderr; split-bottom
@@ -282,12 +342,23 @@ def test_non_converged_solve_exits_1(argv, tmp_path, capsys):
     if argv[0] == "split-bottom":
         assert not out.exists()
     else:
-        assert not list(out.glob("*"))          # made before the loop, nothing written in it
+        assert not list(out.glob("*"))  # made before the loop, nothing written in it
 
 
 def test_non_converged_subprocess_exits_1(tmp_path):
-    p = _run(["split-bottom", "--H", "11", *COARSE, "--max-iter", "1", "--quiet", "--out",
-              str(tmp_path / "o")])
+    p = _run(
+        [
+            "split-bottom",
+            "--H",
+            "11",
+            *COARSE,
+            "--max-iter",
+            "1",
+            "--quiet",
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
     assert p.returncode == 1
     assert len(p.stderr.splitlines()) == 1 and "did not converge" in p.stderr, p.stderr
     assert not (tmp_path / "o").exists()
@@ -302,7 +373,7 @@ def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
 
     real = analysis.solve_split_bottom
 
-    @functools.wraps(real)                   # the sweep checks cases against the signature
+    @functools.wraps(real)  # the sweep checks cases against the signature
     def one_step_at_13mm(**kw):
         if abs(kw["H"] - 13e-3) < 1e-12:
             kw["options"] = analysis.SolverOptions(max_iter=1, coarse_levels=0)
@@ -315,10 +386,10 @@ def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
     assert rc == 1, cap.err
     lines = [ln for ln in cap.out.splitlines() if "/2 d = " in ln]
     assert len(lines) == 2
-    bad, = [ln for ln in lines if "FAILED" in ln]
+    (bad,) = [ln for ln in lines if "FAILED" in ln]
     assert "d = 2.2 mm, H = 13 mm: FAILED: newton: no convergence in 1 iterations" in bad
     assert "(not converged)" in bad and "nan" not in bad
-    good, = [ln for ln in lines if "FAILED" not in ln]
+    (good,) = [ln for ln in lines if "FAILED" not in ln]
     assert "d = 2.2 mm, H = 11 mm: R_c = " in good
     assert "1/2 converged" in cap.out
     recs = json.loads(_one(out, "sweep_*h1d.json").read_text())["records"]
@@ -335,7 +406,7 @@ def _interrupt_on_call(monkeypatch, module, name, n):
     real = getattr(module, name)
     calls = []
 
-    @functools.wraps(real)                   # the sweep checks cases against the signature
+    @functools.wraps(real)  # the sweep checks cases against the signature
     def wrapper(*a, **kw):
         calls.append(kw.get("H", a[0] if a else None))
         if len(calls) == n:
@@ -368,8 +439,22 @@ def test_interrupt_deep_keeps_the_finished_heights(tmp_path, capsys, monkeypatch
 
     _interrupt_on_call(monkeypatch, flows, "solve_split_bottom", 2)
     out = tmp_path / "o"
-    rc = main(["deep", "--Rs", "40", "--Ro", "60", "--H", "20", "30", *COARSE, "--quiet",
-               "--out", str(out)])
+    rc = main(
+        [
+            "deep",
+            "--Rs",
+            "40",
+            "--Ro",
+            "60",
+            "--H",
+            "20",
+            "30",
+            *COARSE,
+            "--quiet",
+            "--out",
+            str(out),
+        ]
+    )
     cap = capsys.readouterr()
     assert rc == 130
     _interrupted(cap)
@@ -394,7 +479,7 @@ def test_interrupt_sweep_keeps_finished_cases_and_resumes(tmp_path, capsys, monk
     _interrupted(cap)
     assert len(calls) == 2 and "1/3" in cap.out and "2/3" not in cap.out
     files = list((out / "cases").iterdir())
-    assert len(files) == 1 and files[0].suffix == ".json"          # no .tmp left
+    assert len(files) == 1 and files[0].suffix == ".json"  # no .tmp left
     rec = json.loads(files[0].read_text())
     assert rec["converged"] is True and rec["H_m"] == pytest.approx(11e-3)
     assert rec["case_id"] == files[0].stem
@@ -430,8 +515,7 @@ BAD = [
 @pytest.mark.parametrize("argv,needle", BAD, ids=[" ".join(a) for a, _ in BAD])
 def test_user_errors_in_process(argv, needle, tmp_path, capsys):
     try:
-        rc = main([*argv, "--out", str(tmp_path / "x")] if argv[0] != "no-such-command"
-                  else argv)
+        rc = main([*argv, "--out", str(tmp_path / "x")] if argv[0] != "no-such-command" else argv)
     except SystemExit as e:  # argparse exits
         rc = e.code
     cap = capsys.readouterr()
@@ -443,8 +527,14 @@ def test_user_errors_in_process(argv, needle, tmp_path, capsys):
     assert "Traceback" not in cap.err
 
 
-@pytest.mark.parametrize("argv", [["split-bottom", "--d", "-1"], ["split-bottom", "--H", "abc"],
-                                  ["split-bottom", "--Rs", "120", "--Ro", "105"]])
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["split-bottom", "--d", "-1"],
+        ["split-bottom", "--H", "abc"],
+        ["split-bottom", "--Rs", "120", "--Ro", "105"],
+    ],
+)
 def test_user_errors_subprocess(argv, tmp_path):
     p = _run([*argv, "--out", str(tmp_path / "x")])
     assert p.returncode == 2
@@ -483,8 +573,7 @@ def test_linear_solver_flag(tmp_path, capsys):
         rc = main(["linear-shear", "--quiet", "--linear-solver", ls, "--out", str(out)])
         assert rc == 0, capsys.readouterr().err
         res[ls] = json.loads(_one(out, "*.json").read_text())
-    assert res["amg"]["decay_length_d"] == pytest.approx(res["direct"]["decay_length_d"],
-                                                         rel=1e-6)
+    assert res["amg"]["decay_length_d"] == pytest.approx(res["direct"]["decay_length_d"], rel=1e-6)
     with pytest.raises(SystemExit) as exc:
         main(["linear-shear", "--linear-solver", "lu"])
     assert exc.value.code == 2 and "--linear-solver" in capsys.readouterr().err
@@ -499,8 +588,9 @@ from granular_fluidity.materials import field_range_text
 
 SUBCOMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep")
 #: every Material field but d has its own flag; d is the --d flag (mm) every subcommand has
-MATERIAL_FLAGS = {f.name: "--" + f.name.replace("_", "-")
-                  for f in dataclasses.fields(Material) if f.name != "d"}
+MATERIAL_FLAGS = {
+    f.name: "--" + f.name.replace("_", "-") for f in dataclasses.fields(Material) if f.name != "d"
+}
 
 
 def _subparsers():
@@ -533,14 +623,25 @@ def test_material_flags_make_the_material():
     argv = ["--mu-s", "0.5", "--b", "1.1", "--A", "0.6", "--rho-s", "2500", "--phi", "0.58"]
     for name in SUBCOMMANDS:
         args = build_parser().parse_args([name, *argv])
-        assert cli_module._material(args) == Material(mu_s=0.5, b=1.1, A=0.6, rho_s=2500.0,
-                                                      phi=0.58), name
+        assert cli_module._material(args) == Material(
+            mu_s=0.5, b=1.1, A=0.6, rho_s=2500.0, phi=0.58
+        ), name
         assert cli_module._material(build_parser().parse_args([name])) == GLASS_BEADS
 
 
-BAD_MATERIAL = [("--mu-s", "0"), ("--mu-s", "10"), ("--mu-s", "-0.3"), ("--b", "0"),
-                ("--b", "inf"), ("--A", "-0.48"), ("--A", "nan"), ("--rho-s", "0"),
-                ("--rho-s", "heavy"), ("--phi", "0"), ("--phi", "1.01")]
+BAD_MATERIAL = [
+    ("--mu-s", "0"),
+    ("--mu-s", "10"),
+    ("--mu-s", "-0.3"),
+    ("--b", "0"),
+    ("--b", "inf"),
+    ("--A", "-0.48"),
+    ("--A", "nan"),
+    ("--rho-s", "0"),
+    ("--rho-s", "heavy"),
+    ("--phi", "0"),
+    ("--phi", "1.01"),
+]
 
 
 @pytest.mark.parametrize("sub", SUBCOMMANDS)
@@ -580,8 +681,13 @@ COARSE_RUNS = {
     "linear-shear": ["--quiet"],
     "sweep": ["--d", "2.2", "--H", "12", "--h-over-d", "1", "--workers", "1"],
 }
-COARSE_D = {"split-bottom": 2.2e-3, "deep": 2.2e-3, "annular-shear": 1e-3, "linear-shear": 1e-3,
-            "sweep": 2.2e-3}
+COARSE_D = {
+    "split-bottom": 2.2e-3,
+    "deep": 2.2e-3,
+    "annular-shear": 1e-3,
+    "linear-shear": 1e-3,
+    "sweep": 2.2e-3,
+}
 
 
 def _stress_and_kinematics(sub: str, s: dict) -> tuple[float, float]:
@@ -670,10 +776,13 @@ def test_b_enters_as_the_rate_sensitivity(tmp_path, capsys):
     larger stress ratio to shear at the same rate."""
     base = _cli_json("linear-shear", [], tmp_path / "base", capsys)
     V_mm_s = base["V_m_s"] * 1e3
-    same = _cli_json("linear-shear", ["--b", repr(2 * GLASS_BEADS.b), "--V", repr(V_mm_s / 2)],
-                     tmp_path / "same", capsys)
-    steep = _cli_json("linear-shear", ["--b", repr(2 * GLASS_BEADS.b)], tmp_path / "steep",
-                      capsys)
+    same = _cli_json(
+        "linear-shear",
+        ["--b", repr(2 * GLASS_BEADS.b), "--V", repr(V_mm_s / 2)],
+        tmp_path / "same",
+        capsys,
+    )
+    steep = _cli_json("linear-shear", ["--b", repr(2 * GLASS_BEADS.b)], tmp_path / "steep", capsys)
     assert same["material"]["b"] == steep["material"]["b"] == 2 * GLASS_BEADS.b
     assert same["mu_plate"] == pytest.approx(base["mu_plate"], rel=1e-6)
     assert steep["mu_plate"] > base["mu_plate"] + 0.003
@@ -694,8 +803,21 @@ def test_phi_sets_the_pressure(tmp_path, capsys):
 # ------------------------------------------------------------- the sweep's progress
 def test_sweep_progress_without_a_terminal(tmp_path, capsys):
     """Not on a terminal (as in CI): no bar, one line per case on stdout."""
-    main(["sweep", *COARSE_RUNS["sweep"][:2], "--H", "11", "13", "--h-over-d", "1",
-          "--workers", "1", "--out", str(tmp_path / "o")])
+    main(
+        [
+            "sweep",
+            *COARSE_RUNS["sweep"][:2],
+            "--H",
+            "11",
+            "13",
+            "--h-over-d",
+            "1",
+            "--workers",
+            "1",
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
     cap = capsys.readouterr()
     lines = [ln for ln in cap.out.splitlines() if "/2 d = 2.2 mm" in ln]
     assert [ln.split()[0] for ln in lines] == ["1/2", "2/2"]
@@ -728,24 +850,43 @@ def test_sweep_progress_bar_on_a_terminal(tmp_path, capsys, monkeypatch):
     per-case lines still go to stdout, one per case."""
     term = _FakeTerminal()
     monkeypatch.setattr(sys, "stderr", term)
-    rc = main(["sweep", "--d", "2.2", "--H", "11", "13", "--h-over-d", "1", "--workers", "1",
-               "--out", str(tmp_path / "o")])
+    rc = main(
+        [
+            "sweep",
+            "--d",
+            "2.2",
+            "--H",
+            "11",
+            "13",
+            "--h-over-d",
+            "1",
+            "--workers",
+            "1",
+            "--out",
+            str(tmp_path / "o"),
+        ]
+    )
     out = capsys.readouterr().out
     monkeypatch.undo()
     assert rc == 0, term.text
     bar = term.text
     assert "sweep" in bar and "2/2" in bar and "\r" in bar
-    assert "case/s" in bar or "s/case" in bar        # the rate
-    assert "<" in bar                                 # elapsed<remaining
+    assert "case/s" in bar or "s/case" in bar  # the rate
+    assert "<" in bar  # elapsed<remaining
     lines = [ln for ln in out.splitlines() if "/2 d = 2.2 mm" in ln]
     assert [ln.split()[0] for ln in lines] == ["1/2", "2/2"]
 
 
 # ------------------------------------------------------------- bugs versus input errors
-@pytest.mark.parametrize("exc", [RuntimeError("boom in the solver"),
-                                 ValueError("an internal ValueError"),
-                                 TypeError("an internal TypeError")],
-                         ids=lambda e: type(e).__name__)
+@pytest.mark.parametrize(
+    "exc",
+    [
+        RuntimeError("boom in the solver"),
+        ValueError("an internal ValueError"),
+        TypeError("an internal TypeError"),
+    ],
+    ids=lambda e: type(e).__name__,
+)
 def test_internal_error_is_a_bug_with_traceback(exc, tmp_path, capsys, monkeypatch):
     """Anything but an input error is the package's fault: the traceback, a line asking to
     report it, exit status EXIT_BUG (nonzero, not 2). A plain ValueError or TypeError from
@@ -782,15 +923,23 @@ def test_input_error_from_inside_exits_2(tmp_path, capsys, monkeypatch):
 
 def test_internal_error_subprocess(tmp_path):
     """The real exit status of a bug, through a Python process that breaks the solver."""
-    code = ("import sys, granular_fluidity as g\n"
-            "def broken(*a, **kw):\n    raise RuntimeError('boom')\n"
-            "g.solve_split_bottom = broken\n"
-            "from granular_fluidity.cli import main\n"
-            f"sys.exit(main(['split-bottom', '--out', {str(tmp_path / 'o')!r}]))\n")
+    code = (
+        "import sys, granular_fluidity as g\n"
+        "def broken(*a, **kw):\n    raise RuntimeError('boom')\n"
+        "g.solve_split_bottom = broken\n"
+        "from granular_fluidity.cli import main\n"
+        f"sys.exit(main(['split-bottom', '--out', {str(tmp_path / 'o')!r}]))\n"
+    )
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env,
-                       timeout=120, check=False)
+    p = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+        check=False,
+    )
     assert p.returncode not in (0, 2) and p.returncode == cli_module.EXIT_BUG
     assert "Traceback" in p.stderr and "RuntimeError: boom" in p.stderr
     assert "please report it" in p.stderr

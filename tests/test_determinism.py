@@ -9,10 +9,13 @@ from granular_fluidity import SolverOptions, solve_split_bottom
 FIELDS = ("omega", "g", "mu", "P", "I", "gamma_dot")
 
 
-@pytest.mark.parametrize("form, options", [
-    ("pnas2013", None),                               # with the coarse pre-solve
-    ("dynamic2014", SolverOptions(coarse_levels=0)),
-])
+@pytest.mark.parametrize(
+    "form, options",
+    [
+        ("pnas2013", None),  # with the coarse pre-solve
+        ("dynamic2014", SolverOptions(coarse_levels=0)),
+    ],
+)
 def test_identical_solves_are_bitwise_identical(form, options):
     kw = dict(H=15e-3, d=2.2e-3, h=1.1e-3, form=form, options=options)
     a = solve_split_bottom(**kw)
@@ -26,5 +29,5 @@ def test_identical_solves_are_bitwise_identical(form, options):
     da, db = a.to_dict(), b.to_dict()
     for d in (da, db):
         d.pop("wall_time_s")
-        d.pop("coarse_levels", None)                  # holds per-level wall times
+        d.pop("coarse_levels", None)  # holds per-level wall times
     assert da == db

@@ -25,8 +25,15 @@ def sol():
 
 @pytest.fixture(scope="module")
 def deep():
-    return solve_split_bottom(H=20e-3, d=2.2e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=2.2e-3,
-                              options=SolverOptions(coarse_levels=0, max_iter=400))
+    return solve_split_bottom(
+        H=20e-3,
+        d=2.2e-3,
+        Ri=0.0,
+        Rs=40e-3,
+        Ro=60e-3,
+        h=2.2e-3,
+        options=SolverOptions(coarse_levels=0, max_iter=400),
+    )
 
 
 def test_vtu_roundtrip_fields_and_points(sol, tmp_path):
@@ -39,9 +46,13 @@ def test_vtu_roundtrip_fields_and_points(sol, tmp_path):
     np.testing.assert_array_equal(m.points[:, 2], 0.0)
     for name in FIELDS:
         assert name in m.point_data, name
-        np.testing.assert_allclose(np.asarray(m.point_data[name]).ravel(),
-                                   np.asarray(getattr(sol, name)), rtol=1e-15, atol=0,
-                                   err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(m.point_data[name]).ravel(),
+            np.asarray(getattr(sol, name)),
+            rtol=1e-15,
+            atol=0,
+            err_msg=name,
+        )
     # the mesh connectivity survives too: quadrilaterals, one per element
     quads = [c for c in m.cells if c.type == "quad"]
     assert len(quads) == 1 and quads[0].data.shape == (sol.mesh.t.shape[1], 4)
@@ -63,17 +74,40 @@ def test_vtu_roundtrip_column(tmp_path):
     m = meshio.read(col.save(tmp_path / "column.vtu"))
     np.testing.assert_allclose(m.points[:, 1], col.z, rtol=0, atol=1e-15)
     for name in ("omega", "g", "mu", "I", "P"):
-        np.testing.assert_allclose(np.asarray(m.point_data[name]).ravel(), getattr(col, name),
-                                   rtol=1e-15, atol=0, err_msg=name)
+        np.testing.assert_allclose(
+            np.asarray(m.point_data[name]).ravel(),
+            getattr(col, name),
+            rtol=1e-15,
+            atol=0,
+            err_msg=name,
+        )
     assert "v_theta" not in m.point_data  # a planar column has no azimuthal velocity
 
 
 # keys of physical quantities must carry their unit; these are dimensionless or not numbers
-DIMENSIONLESS = {"converged", "message", "iterations", "damped_steps", "linear_counts",
-                 "continuation", "nodes", "residual_history", "form",
-                 "surcharge", "fluidity_floor", "grad_eps", "erf_max_misfit", "omega_p",
-                 "case", "levels", "picard_history", "coarse_levels", "krylov_iterations",
-                 "linear_solvers", "linear_fallbacks"}
+DIMENSIONLESS = {
+    "converged",
+    "message",
+    "iterations",
+    "damped_steps",
+    "linear_counts",
+    "continuation",
+    "nodes",
+    "residual_history",
+    "form",
+    "surcharge",
+    "fluidity_floor",
+    "grad_eps",
+    "erf_max_misfit",
+    "omega_p",
+    "case",
+    "levels",
+    "picard_history",
+    "coarse_levels",
+    "krylov_iterations",
+    "linear_solvers",
+    "linear_fallbacks",
+}
 UNIT = re.compile(r"_(m|s|Nm|rad_s|Pa|m_s|m_s2|per_s)$")
 
 
@@ -84,8 +118,21 @@ def test_to_dict_is_json_with_units(which, sol, deep):
     text = json.dumps(dct, allow_nan=False)  # strict JSON: no NaN, numpy types or arrays
     back = json.loads(text)
     assert back.keys() == dct.keys()
-    for key in ("R_c_m", "W_m", "d_m", "h_m", "H_m", "Ri_m", "Ro_m", "Rs_m", "Omega_rad_s",
-                "wall_time_s", "torque_rotating_Nm", "torque_fixed_Nm", "erf_max_misfit"):
+    for key in (
+        "R_c_m",
+        "W_m",
+        "d_m",
+        "h_m",
+        "H_m",
+        "Ri_m",
+        "Ro_m",
+        "Rs_m",
+        "Omega_rad_s",
+        "wall_time_s",
+        "torque_rotating_Nm",
+        "torque_fixed_Nm",
+        "erf_max_misfit",
+    ):
         assert key in dct, key
     for key, val in dct.items():
         if isinstance(val, (int, float)) and not isinstance(val, bool) and key not in DIMENSIONLESS:

@@ -101,7 +101,7 @@ def test_plane_couette_without_gravity():
     (Eq. 1) and g = gamma_dot / mu. The fluidity floor (1e-9 sqrt(P/(rho_s d^2))) shifts g by
     about 1e-9 mu / I ~ 4e-8 relative, so 1e-6 is tight and still safe."""
     depth, d, P = 10e-3, 1e-3, 50.0
-    inertial = 1e-2                               # the inertial number I
+    inertial = 1e-2  # the inertial number I
     gdot = inertial / (d * math.sqrt(RHO_S / P))
     V = gdot * depth
     res = solve_linear_shear(depth=depth, d=d, p_top=P, V=V, G=0.0, h=0.5 * d)
@@ -181,16 +181,16 @@ def test_annular_shear_is_radial_and_matches_1d(annular_fine):
     assert np.max(np.abs(vm - vf)) <= 0.01
     # (2) the 1-D reference with the depth-averaged pressure
     gam = PHI * RHO_S * G
-    p_top = sol.params["surcharge"] * gam * d   # the top guard (an input, Guards.surcharge)
-    mean_sqrt_P = (2.0 / 3.0) * ((gam * H + p_top) ** 1.5 - p_top ** 1.5) / (gam * H)
-    ref = annular_reference(Ri, Ro, d, Om, mean_sqrt_P ** 2)
+    p_top = sol.params["surcharge"] * gam * d  # the top guard (an input, Guards.surcharge)
+    mean_sqrt_P = (2.0 / 3.0) * ((gam * H + p_top) ** 1.5 - p_top**1.5) / (gam * H)
+    ref = annular_reference(Ri, Ro, d, Om, mean_sqrt_P**2)
     for x, v in ((xs, vs), (xm, vm), (xf, vf)):
         r = Ri + x * d
-        v_ref = ref.sol(r)[2] * r / Ri        # v_theta / (Omega Ri)
+        v_ref = ref.sol(r)[2] * r / Ri  # v_theta / (Omega Ri)
         flowing = (v >= 1e-3) | (v_ref >= 1e-3)  # either solution's flowing region
         assert np.max(np.abs(v - v_ref)[flowing]) <= 0.01
     # (3) torque: r^2 sigma_rtheta = C P(z) integrated over the inner wall
-    T_ref = 2.0 * math.pi * ref.p[0] * (0.5 * gam * H ** 2 + p_top * H)
+    T_ref = 2.0 * math.pi * ref.p[0] * (0.5 * gam * H**2 + p_top * H)
     assert sol.torque("rotating") == pytest.approx(T_ref, rel=0.01)
 
 
@@ -221,7 +221,7 @@ def annular_half():
 def test_annular_shear_height_independent(annular_half):
     """'H has no effect': H = 10 mm and 20 mm give the same profile (mid-height and surface)
     within 1% of the wall speed; same element size (~0.5 d), hence the same radial nodes."""
-    h = 10e-3 / 28                  # 0.48 d; 28 and 56 layers: z = H/2 a mesh line in both
+    h = 10e-3 / 28  # 0.48 d; 28 and 56 layers: z = H/2 a mesh line in both
     a = annular_half
     b = solve_annular_shear(H=20e-3, h=h)
     np.testing.assert_allclose(a.x_mid, b.x_mid)
@@ -277,8 +277,9 @@ def test_annular_wall_torques_converge_to_the_reactions(annular_fine, annular_ha
         T_W = np.array([wall_torque(s, name) for s in sols])
         e = np.abs(T_W / T_R - 1.0)
         order = np.log(e[:-1] / e[1:]) / np.log(hs[:-1] / hs[1:])
-        print(f"\n{name} wall: reaction {T_R}, wall stress {T_W}, rel. difference {e}, "
-              f"order {order}")
+        print(
+            f"\n{name} wall: reaction {T_R}, wall stress {T_W}, rel. difference {e}, order {order}"
+        )
         assert np.all(np.sign(T_W) == np.sign(T_R))
         assert np.all(order >= 0.8), (name, e, order)
         assert e[-1] < 0.02, (name, e)
@@ -318,8 +319,10 @@ def test_split_bottom_torque_is_the_dissipated_power():
     for p in pts:
         assert p.torque_rotating > 0
         T_diss = dissipation_torque(p.solution)
-        print(f"\nH = {p.H * 1e3:g} mm: T_rot = {p.torque_rotating:.6g} N m, "
-              f"dissipation / Omega = {T_diss:.6g} N m")
+        print(
+            f"\nH = {p.H * 1e3:g} mm: T_rot = {p.torque_rotating:.6g} N m, "
+            f"dissipation / Omega = {T_diss:.6g} N m"
+        )
         assert p.torque_rotating == pytest.approx(T_diss, rel=5e-4)
     assert pts[1].torque_rotating > pts[0].torque_rotating
 

@@ -27,8 +27,9 @@ def _annular(guards, form="pnas2013"):
 
 
 def _column(guards, form="pnas2013"):
-    return discretize.discretize_column(20e-3, MAT, D, h=1e-3, V=0.01, p_top=50.0, form=form,
-                                        guards=guards)
+    return discretize.discretize_column(
+        20e-3, MAT, D, h=1e-3, V=0.01, p_top=50.0, form=form, guards=guards
+    )
 
 
 def _random_state(disc, seed):
@@ -60,7 +61,7 @@ def test_quad_state_is_the_models_definitions(case, guards):
     np.testing.assert_allclose(q.ge, g + disc.g_floor, rtol=1e-12)
     # the regularized |grad u|, with (grad_eps / d) from the guard
     eps = GUARDS[guards].grad_eps / D
-    gnorm = np.sqrt(np.sum(grad_u ** 2, axis=0) + eps ** 2)
+    gnorm = np.sqrt(np.sum(grad_u**2, axis=0) + eps**2)
     np.testing.assert_allclose(q.gnorm, gnorm, rtol=1e-12)
     # the speed c: Omega r in the annulus, the plate speed V in the column
     x = np.asarray(b.global_coordinates())[0]

@@ -30,8 +30,9 @@ H_DEEP = 0.5 * 1.2e-3 if FULL else 1.2e-3
 def deep_pair():
     """The deep cell solved with the default continuation and without it (today's path)."""
     new = solve_split_bottom(**DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0))
-    old = solve_split_bottom(**DEEP, h=H_DEEP,
-                             options=SolverOptions(coarse_levels=0, ratio_caps=(), max_iter=400))
+    old = solve_split_bottom(
+        **DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0, ratio_caps=(), max_iter=400)
+    )
     return new, old
 
 
@@ -69,8 +70,13 @@ def _picard_factorizations(res) -> int:
 
 @pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
 def test_factorization_counts_follow_the_history(form):
-    sol = solve_split_bottom(H=10e-3, d=1.2e-3, h=1.2e-3, form=form,
-                             options=SolverOptions(coarse_levels=0, linear_solver="direct"))
+    sol = solve_split_bottom(
+        H=10e-3,
+        d=1.2e-3,
+        h=1.2e-3,
+        form=form,
+        options=SolverOptions(coarse_levels=0, linear_solver="direct"),
+    )
     res = sol.result
     newton = sum(1 for r in res.history if not r.get("simplified_correction"))
     assert res.linear_counts.factorizations == newton + _picard_factorizations(res)
@@ -83,8 +89,9 @@ def test_factorization_counts_follow_the_history(form):
 
 
 def test_krylov_counts_follow_the_history():
-    sol = solve_split_bottom(H=10e-3, d=1.2e-3, h=1.2e-3,
-                             options=SolverOptions(coarse_levels=0, linear_solver="amg"))
+    sol = solve_split_bottom(
+        H=10e-3, d=1.2e-3, h=1.2e-3, options=SolverOptions(coarse_levels=0, linear_solver="amg")
+    )
     res = sol.result
     c = res.linear_counts
     assert res.krylov_solves == c.krylov_solves
@@ -99,8 +106,9 @@ def test_krylov_counts_follow_the_history():
 
 
 def test_nested_counts_add_up():
-    sol = solve_split_bottom(H=10e-3, d=1.2e-3, h=0.6e-3,
-                             options=SolverOptions(linear_solver="direct"))
+    sol = solve_split_bottom(
+        H=10e-3, d=1.2e-3, h=0.6e-3, options=SolverOptions(linear_solver="direct")
+    )
     res = sol.result
     assert len(res.levels) == 1
     lv = res.levels[0]

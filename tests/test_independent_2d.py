@@ -93,7 +93,7 @@ def richardson(x1: float, x2: float, x3: float):
         return math.inf, x3, 0.0
     p = math.log2(d1 / d2) if d1 * d2 > 0 else math.nan
     q = 1.0 if math.isnan(p) or p < 1.0 else p
-    err = abs(d2) / (2.0 ** q - 1.0)
+    err = abs(d2) / (2.0**q - 1.0)
     if math.isnan(p):  # alternating: the limit lies between x2 and x3; keep x3
         return p, x3, err
     return p, x3 + math.copysign(err, d2), err
@@ -103,8 +103,10 @@ def richardson(x1: float, x2: float, x3: float):
 @pytest.fixture(scope="module")
 def q1():
     """The package's structured Q1 solve on the Q1 levels, per form: ``n -> Solution``."""
-    return {form: {n: solve_split_bottom(H=H, d=D, h=L / n, form=form) for n in Q1_LEVELS}
-            for form in FORMS}
+    return {
+        form: {n: solve_split_bottom(H=H, d=D, h=L / n, form=form) for n in Q1_LEVELS}
+        for form in FORMS
+    }
 
 
 @pytest.fixture(scope="module")
@@ -186,7 +188,7 @@ def test_reference_pointwise_rheology_limits():
     prob = Problem()
     z = np.array([5e-3, 10e-3, 15e-3])
     P = prob.weight * (prob.H - z) + prob.p_top
-    rate = np.sqrt(P / (prob.rho_s * prob.d ** 2))
+    rate = np.sqrt(P / (prob.rho_s * prob.d**2))
     r = np.full(3, 80e-3)
     mu_t = np.array([0.45, 0.6, 1.2])
     gl = rate * (mu_t - prob.mu_s) / (prob.b * mu_t)
@@ -213,8 +215,9 @@ def test_reference_pointwise_rheology_limits():
         p = Problem(form=form)
         pw = pointwise(p, r, z, grad_om, s)
         e = 1e-6
-        fd = (pointwise(p, r, z, grad_om, s + e)["f"]
-              - pointwise(p, r, z, grad_om, s - e)["f"]) / (2 * e)
+        fd = (pointwise(p, r, z, grad_om, s + e)["f"] - pointwise(p, r, z, grad_om, s - e)["f"]) / (
+            2 * e
+        )
         assert np.allclose(fd, pw["f_s"] + pw["f_mu"] * pw["dmu_ds"], rtol=1e-6, atol=1e-9), form
 
 
@@ -271,8 +274,10 @@ def test_q1_W_converges_at_second_order(q1, form):
     to 0.25 d) because its coarse-mesh error is large, not because its order is low."""
     W = _q1_values(q1, form, "W")
     p, W_ext, err = richardson(*W)
-    print(f"\n{form}: W = {[f'{w * 1e3:.6f}' for w in W]} mm, order {p:.3f}, "
-          f"extrapolated {W_ext * 1e3:.6f} mm, error of the finest {err / W_ext:.2e}")
+    print(
+        f"\n{form}: W = {[f'{w * 1e3:.6f}' for w in W]} mm, order {p:.3f}, "
+        f"extrapolated {W_ext * 1e3:.6f} mm, error of the finest {err / W_ext:.2e}"
+    )
     assert W_ORDER[0] <= p <= W_ORDER[1], p
     assert err <= W_ERR * W_ext, err / W_ext
 
@@ -296,8 +301,10 @@ def test_q1_R_c_converges(q1, form):
     Richardson one, or the last change if the sequence alternates) is below ``RC_ERR``."""
     Rc = _q1_values(q1, form, "R_c")
     p, Rc_ext, err = richardson(*Rc)
-    print(f"\n{form}: R_c = {[f'{x * 1e3:.5f}' for x in Rc]} mm, order {p:.3f}, "
-          f"extrapolated {Rc_ext * 1e3:.5f} mm, error of the finest {err / Rc_ext:.2e}")
+    print(
+        f"\n{form}: R_c = {[f'{x * 1e3:.5f}' for x in Rc]} mm, order {p:.3f}, "
+        f"extrapolated {Rc_ext * 1e3:.5f} mm, error of the finest {err / Rc_ext:.2e}"
+    )
     if not math.isnan(p):
         assert RC_ORDER[0] <= p <= RC_ORDER[1], p
     else:
@@ -344,10 +351,12 @@ def test_q2_reference_agrees_with_q1(q1, q2, form, what):
     p2, ext2, e2 = richardson(*x2)
     diff = abs(x2[-1] - x1[-1])
     bound = MARGIN * (e1 + e2)
-    print(f"\n{form} {what}: Q1 {[f'{v * 1e3:.6f}' for v in x1]} (p {p1:.2f}, ext "
-          f"{ext1 * 1e3:.6f}, e {e1 * 1e3:.2e}); Q2 {[f'{v * 1e3:.6f}' for v in x2]} "
-          f"(p {p2:.2f}, ext {ext2 * 1e3:.6f}, e {e2 * 1e3:.2e}); |Q2 - Q1| = {diff * 1e3:.2e} "
-          f"mm, |Q2 - ext Q1| = {abs(x2[-1] - ext1) * 1e3:.2e} mm, bound {bound * 1e3:.2e} mm")
+    print(
+        f"\n{form} {what}: Q1 {[f'{v * 1e3:.6f}' for v in x1]} (p {p1:.2f}, ext "
+        f"{ext1 * 1e3:.6f}, e {e1 * 1e3:.2e}); Q2 {[f'{v * 1e3:.6f}' for v in x2]} "
+        f"(p {p2:.2f}, ext {ext2 * 1e3:.6f}, e {e2 * 1e3:.2e}); |Q2 - Q1| = {diff * 1e3:.2e} "
+        f"mm, |Q2 - ext Q1| = {abs(x2[-1] - ext1) * 1e3:.2e} mm, bound {bound * 1e3:.2e} mm"
+    )
     assert diff <= bound
     assert abs(x2[-1] - ext1) <= bound
 
@@ -384,8 +393,14 @@ def test_torque_q2_against_q1_and_its_log_divergence(q1, q2, form):
     d1, d2 = T1[1] - T1[0], T1[2] - T1[1]
     prob = Problem(form=form)
     P_floor = prob.weight * prob.H + prob.p_top
-    bound = (2 * math.log(2) * prob.Omega * prob.Rs ** 3 * prob.b
-             * math.sqrt(prob.rho_s * prob.d ** 2 * P_floor))
+    bound = (
+        2
+        * math.log(2)
+        * prob.Omega
+        * prob.Rs**3
+        * prob.b
+        * math.sqrt(prob.rho_s * prob.d**2 * P_floor)
+    )
     print(f"\n{form}: T (Q1) = {T1}, increments {d1:.3e} {d2:.3e}, lower bound {bound:.3e}")
     assert d2 / d1 >= 0.8 and min(d1, d2) > bound
     ref, res = q2[form][Q2_LEVELS[-1]]

@@ -16,8 +16,9 @@ TOL = 1e-5
 
 def _disc(form, guards):
     cell = geometry.split_bottom_cell(10e-3, Ri=65e-3, Rs=75e-3, Ro=80e-3)
-    return discretize.discretize_annular(cell, GLASS_BEADS, 2.2e-3, h=2.5e-3, form=form,
-                                         guards=guards)
+    return discretize.discretize_annular(
+        cell, GLASS_BEADS, 2.2e-3, h=2.5e-3, form=form, guards=guards
+    )
 
 
 def _state(disc, g_mean, seed):

@@ -30,8 +30,9 @@ def newton_system():
     path (two coupled iterations after the Picard start)."""
     disc = discretize_annular(split_bottom_cell(10e-3), GLASS_BEADS, D, h=0.5 * D)
     with pytest.warns(NonConvergenceWarning):  # stopped on purpose after two steps
-        res = solve_coupled(disc, SolverOptions(max_iter=2, raise_on_failure=False,
-                                                linear_solver="direct"))
+        res = solve_coupled(
+            disc, SolverOptions(max_iter=2, raise_on_failure=False, linear_solver="direct")
+        )
     sysm = _System(disc)
     q = forms.quad_state(disc, res.u, res.s)
     return sysm.jacobian(res.u, res.s, q).tocsr(), sysm.residual(res.u, res.s, q), sysm.nu
@@ -95,19 +96,21 @@ def test_forcing_term():
     assert _forcing(3, 1e-2, 1e-3, 1e-3) == pytest.approx(0.9e-4)
     assert _forcing(3, 1e-9, 1e-4, 1e-3) == 1e-10
     # Eisenstat-Walker safeguard: no sudden drop after a loose step
-    assert _forcing(3, 1e-3, 0.4, 0.5) == pytest.approx(0.9 * 0.4 ** 2)
+    assert _forcing(3, 1e-3, 0.4, 0.5) == pytest.approx(0.9 * 0.4**2)
 
 
 @pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
 def test_amg_solve_equals_direct_solve(form):
-    sols = {ls: solve_split_bottom(15e-3, D, h=0.5 * D, form=form,
-                                   options=SolverOptions(linear_solver=ls))
-            for ls in ("direct", "amg")}
+    sols = {
+        ls: solve_split_bottom(
+            15e-3, D, h=0.5 * D, form=form, options=SolverOptions(linear_solver=ls)
+        )
+        for ls in ("direct", "amg")
+    }
     assert all(s.converged for s in sols.values())
     amg = sols["amg"].history
     assert all(r["linear_solver"] == "amg" and r["fallbacks"] == 0 for r in amg)
-    assert all(sum(r["krylov_iterations"]) > 0 for r in amg
-               if not r.get("simplified_correction"))
+    assert all(sum(r["krylov_iterations"]) > 0 for r in amg if not r.get("simplified_correction"))
     fd, fa = sols["direct"].fit_erf(), sols["amg"].fit_erf()
     # the issue's target: R_c and W to 1e-4 relative; the Newton tolerance gives far better
     assert abs(fa.R_c - fd.R_c) <= 1e-6 * fd.R_c
@@ -152,10 +155,12 @@ def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
     # GMRES allowed a single iteration fails on every Newton matrix: each step falls back to
     # LU, the result is the direct one, and the count says so
     opt = dict(coarse_levels=0)
-    a = solve_split_bottom(15e-3, D, h=0.5 * D,
-                           options=SolverOptions(linear_solver="direct", **opt))
-    b = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="amg",
-                                                                      krylov_maxiter=1, **opt))
+    a = solve_split_bottom(
+        15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", **opt)
+    )
+    b = solve_split_bottom(
+        15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="amg", krylov_maxiter=1, **opt)
+    )
     # one fallback per Newton matrix (every record but a closing simplified-correction check,
     # which builds none)
     matrices = sum(1 for r in b.history if not r.get("simplified_correction"))
@@ -174,8 +179,9 @@ def test_singular_lu_in_a_fallback_is_a_solver_error(monkeypatch):
         raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
 
     monkeypatch.setattr(linear, "factor", broken)
-    opt = SolverOptions(linear_solver="amg", krylov_maxiter=1, coarse_levels=0,
-                        raise_on_failure=False)
+    opt = SolverOptions(
+        linear_solver="amg", krylov_maxiter=1, coarse_levels=0, raise_on_failure=False
+    )
     with pytest.raises(SolverError, match="singular"):
         solve_split_bottom(15e-3, D, h=0.5 * D, options=opt)
 
@@ -184,8 +190,9 @@ def test_simplified_correction_closes_the_solve():
     # the last record is the check on the trial's simplified correction: no Jacobian, the
     # result is x + dx_bar, and a full Newton step from the returned state is below the
     # tolerance
-    sol = solve_split_bottom(15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct",
-                                                                        coarse_levels=0))
+    sol = solve_split_bottom(
+        15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", coarse_levels=0)
+    )
     last = sol.history[-1]
     assert last.get("simplified_correction") is True
     exact = [r for r in sol.history if r["ratio_cap"] is None]  # after the capped stages
@@ -205,9 +212,17 @@ def test_amg_on_a_deep_cell_equals_direct():
     # (fallbacks are allowed and counted), the answer is the direct solver's
     from granular_fluidity.flows import deep_split_bottom_sweep
 
-    pts = {ls: deep_split_bottom_sweep(40e-3, [20e-3], 2.2e-3, h=2.2e-3, Ro=60e-3,
-                                       options=SolverOptions(linear_solver=ls, max_iter=400))[0]
-           for ls in ("direct", "amg")}
+    pts = {
+        ls: deep_split_bottom_sweep(
+            40e-3,
+            [20e-3],
+            2.2e-3,
+            h=2.2e-3,
+            Ro=60e-3,
+            options=SolverOptions(linear_solver=ls, max_iter=400),
+        )[0]
+        for ls in ("direct", "amg")
+    }
     assert pts["direct"].converged and pts["amg"].converged
     assert pts["amg"].omega_p == pytest.approx(pts["direct"].omega_p, abs=1e-6)
 
@@ -331,9 +346,12 @@ def test_failed_reused_solve_is_retried_with_a_full_setup():
 
 def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
     opt = {"linear_solver": "amg", "coarse_levels": 0}
-    sols = {reuse: solve_split_bottom(15e-3, D, h=0.5 * D,
-                                      options=SolverOptions(amg_reuse=reuse, **opt))
-            for reuse in (False, True)}
+    sols = {
+        reuse: solve_split_bottom(
+            15e-3, D, h=0.5 * D, options=SolverOptions(amg_reuse=reuse, **opt)
+        )
+        for reuse in (False, True)
+    }
     assert all(s.converged for s in sols.values())
     off, on = sols[False], sols[True]
     # the same answer to the Newton tolerance (as for AMG against LU)

@@ -24,16 +24,24 @@ EPS = 1e-9
 
 
 def _split_bottom_tags(m, Ri=RI, Rs=RS, Ro=RO, H=H):
-    return m.with_boundaries({
-        "inner": lambda x: np.abs(x[0] - Ri) < EPS,
-        "outer": lambda x: np.abs(x[0] - Ro) < EPS,
-        "floor_in": lambda x: (np.abs(x[1]) < EPS) & (x[0] < Rs),
-        "floor_out": lambda x: (np.abs(x[1]) < EPS) & (x[0] > Rs),
-        "top": lambda x: np.abs(x[1] - H) < EPS})
+    return m.with_boundaries(
+        {
+            "inner": lambda x: np.abs(x[0] - Ri) < EPS,
+            "outer": lambda x: np.abs(x[0] - Ro) < EPS,
+            "floor_in": lambda x: (np.abs(x[1]) < EPS) & (x[0] < Rs),
+            "floor_out": lambda x: (np.abs(x[1]) < EPS) & (x[0] > Rs),
+            "top": lambda x: np.abs(x[1] - H) < EPS,
+        }
+    )
 
 
-SPLIT = {"inner": ("rough", 0.0), "outer": ("rough", 1.0), "floor_in": ("rough", 0.0),
-         "floor_out": ("rough", 1.0), "top": "free_surface"}
+SPLIT = {
+    "inner": ("rough", 0.0),
+    "outer": ("rough", 1.0),
+    "floor_in": ("rough", 0.0),
+    "floor_out": ("rough", 1.0),
+    "top": "free_surface",
+}
 
 
 # ============================================================ against the structured solver
@@ -60,10 +68,13 @@ def test_quad_mesh_cell_is_the_structured_discretization(structured):
     for a, b in names.items():
         assert abs(T[b] - T_ref[a]) < 1e-8 * abs(T_ref[a]), (a, T[b], T_ref[a])
     assert abs(sol.torque("rotating") - structured.torque("rotating")) < 1e-8 * abs(
-        structured.torque("rotating"))
+        structured.torque("rotating")
+    )
+
     # the fields themselves, node by node (the two meshes number their nodes differently)
     def order(a):  # by position, rounded to 1 nm (the refined mesh's midpoints differ in ulps)
         return np.lexsort((np.round(a.z * 1e9), np.round(a.r * 1e9)))
+
     k, k_ref = order(sol), order(structured)
     np.testing.assert_allclose(sol.r[k], structured.r[k_ref], atol=1e-15)
     np.testing.assert_allclose(sol.z[k], structured.z[k_ref], atol=1e-15)
@@ -91,8 +102,7 @@ def test_quadratic_elements_on_the_split_bottom_cell():
     each other (R_c to 0.05 mm, W to 0.5%); the torques balance."""
     quad = _split_bottom_tags(rz_mesh([RI, RS, RO], H, 2 * D))
     q2 = solve_mesh_cell(MeshCell(quad, SPLIT, rate=OMEGA), D, element="Q2", refine=1)
-    p2 = solve_mesh_cell(MeshCell(quad.to_meshtri(style="x"), SPLIT, rate=OMEGA), D,
-                         element="P2")
+    p2 = solve_mesh_cell(MeshCell(quad.to_meshtri(style="x"), SPLIT, rate=OMEGA), D, element="P2")
     assert q2.converged and p2.converged
     assert q2.result.levels and q2.result.levels[0]["converged"]
     a, b = q2.fit_erf(), p2.fit_erf()
@@ -109,8 +119,9 @@ def test_quadratic_elements_on_the_split_bottom_cell():
         m = sol.disc.basis.mesh
         nv = m.p.shape[1]
         f = m.facets
-        np.testing.assert_allclose(sol.mu[nv:nv + m.nfacets], 0.5 * (sol.mu[f[0]] + sol.mu[f[1]]),
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            sol.mu[nv : nv + m.nfacets], 0.5 * (sol.mu[f[0]] + sol.mu[f[1]]), rtol=1e-12
+        )
         assert abs(np.max(sol.gamma_dot) / np.max(sol._quad.gamma_dot) - 1) < 0.5
 
 
@@ -124,11 +135,19 @@ def test_planar_cell_reproduces_the_column():
     col = ls.solution
     width = 2e-3
     z = np.sort(col.z)
-    m = skfem.MeshQuad.init_tensor(np.array([0.0, width]), z).with_boundaries({
-        "bottom": lambda x: np.abs(x[1]) < EPS, "plate": lambda x: np.abs(x[1] - z[-1]) < EPS,
-        "sides": lambda x: (np.abs(x[0]) < EPS) | (np.abs(x[0] - width) < EPS)})
-    cell = MeshCell(m, {"bottom": ("rough", 0.0), "plate": ("plate", 1.0), "sides": "smooth"},
-                    kind="planar", rate=ls.V)
+    m = skfem.MeshQuad.init_tensor(np.array([0.0, width]), z).with_boundaries(
+        {
+            "bottom": lambda x: np.abs(x[1]) < EPS,
+            "plate": lambda x: np.abs(x[1] - z[-1]) < EPS,
+            "sides": lambda x: (np.abs(x[0]) < EPS) | (np.abs(x[0] - width) < EPS),
+        }
+    )
+    cell = MeshCell(
+        m,
+        {"bottom": ("rough", 0.0), "plate": ("plate", 1.0), "sides": "smooth"},
+        kind="planar",
+        rate=ls.V,
+    )
     sol = solve_mesh_cell(cell, ls.d, element="Q1", guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
     assert sol.converged
     for side in (0.0, width):
@@ -152,10 +171,13 @@ def test_pressure_under_a_sloped_free_surface():
     m = skfem.MeshQuad.init_tensor(np.linspace(0.02, 0.04, 5), np.linspace(0, 1, 4))
     x, y = m.p
     m = skfem.MeshQuad(np.array([x, y * (0.010 + 0.2 * (x - 0.02))]), m.t)
-    m = m.with_boundaries({"floor": lambda p: np.abs(p[1]) < EPS,
-                           "top": lambda p: p[1] > 0.0099 + 0.2 * (p[0] - 0.02) - 1e-6,
-                           "walls": lambda p: (np.abs(p[0] - 0.02) < EPS)
-                           | (np.abs(p[0] - 0.04) < EPS)})
+    m = m.with_boundaries(
+        {
+            "floor": lambda p: np.abs(p[1]) < EPS,
+            "top": lambda p: p[1] > 0.0099 + 0.2 * (p[0] - 0.02) - 1e-6,
+            "walls": lambda p: (np.abs(p[0] - 0.02) < EPS) | (np.abs(p[0] - 0.04) < EPS),
+        }
+    )
     cell = MeshCell(m, {"floor": ("rough", 1.0), "top": "free_surface", "walls": "smooth"})
     guards = Guards(surcharge=0.5)
     disc = discretize_mesh_cell(cell, GLASS_BEADS, 1e-3, guards=guards, element="Q2")
@@ -164,10 +186,11 @@ def test_pressure_under_a_sloped_free_surface():
     expect = gamma * (0.010 + 0.2 * (X[0] - 0.02) - X[1]) + 0.5 * gamma * 1e-3
     np.testing.assert_allclose(disc.P_nodal, expect, rtol=1e-12)
     xq, zq = np.asarray(disc.basis.global_coordinates())
-    np.testing.assert_allclose(disc.P, gamma * (0.010 + 0.2 * (xq - 0.02) - zq)
-                               + 0.5 * gamma * 1e-3, rtol=1e-12)
+    np.testing.assert_allclose(
+        disc.P, gamma * (0.010 + 0.2 * (xq - 0.02) - zq) + 0.5 * gamma * 1e-3, rtol=1e-12
+    )
     # axisymmetric weights and the Dirichlet floor on all Q2 degrees of freedom of its facets
-    np.testing.assert_allclose(disc.w_m, 1.0 * xq ** 3, rtol=1e-14)
+    np.testing.assert_allclose(disc.w_m, 1.0 * xq**3, rtol=1e-14)
     np.testing.assert_allclose(disc.w_f, xq, rtol=1e-14)
     floor = np.flatnonzero(np.abs(X[1]) < EPS)
     assert floor.size == 9 and np.array_equal(np.sort(disc.dirichlet), floor)
@@ -178,17 +201,16 @@ def test_pressure_at_a_step_of_the_free_surface():
     """An L-shaped cell (a column x in [1, 2] cm, z up to 3 cm, and a shelf x in [2, 3] cm up to
     1 cm) with both tops free: the degrees of freedom on the wall of the step, x = 2 cm, are
     under the higher surface."""
-    m = skfem.MeshQuad.init_tensor(np.array([1.0, 2.0, 3.0]) * 1e-2,
-                                   np.array([0.0, 1.0, 2.0, 3.0]) * 1e-2)
+    m = skfem.MeshQuad.init_tensor(
+        np.array([1.0, 2.0, 3.0]) * 1e-2, np.array([0.0, 1.0, 2.0, 3.0]) * 1e-2
+    )
     c = m.p[:, m.t].mean(axis=1)
     m = skfem.MeshQuad(m.p, m.t[:, ~((c[0] > 0.02) & (c[1] > 0.01))])
-    tops = lambda p: (np.abs(p[1] - 0.03) < EPS) | ((np.abs(p[1] - 0.01) < EPS)
-                                                     & (p[0] > 0.02))
+    tops = lambda p: (np.abs(p[1] - 0.03) < EPS) | ((np.abs(p[1] - 0.01) < EPS) & (p[0] > 0.02))
     m = m.with_boundaries({"tops": tops, "rest": lambda p: ~tops(p)})
     cell = MeshCell(m, {"tops": "free_surface", "rest": ("rough", 0.0)}, kind="planar")
     assert cell.z_top(np.array([0.015, 0.02, 0.025])) == pytest.approx([0.03, 0.03, 0.01])
-    disc = discretize_mesh_cell(cell, GLASS_BEADS, 1e-3, element="Q2", guards=Guards(
-        surcharge=1.0))
+    disc = discretize_mesh_cell(cell, GLASS_BEADS, 1e-3, element="Q2", guards=Guards(surcharge=1.0))
     gamma = GLASS_BEADS.bulk_weight(9.81)
     X = disc.basis.doflocs
     z_top = np.where(X[0] > 0.02 + EPS, 0.01, 0.03)
@@ -196,8 +218,8 @@ def test_pressure_at_a_step_of_the_free_surface():
 
 
 # ============================================================ manufactured solutions
-X0, X1, ZH = 0.02, 0.06, 0.03   # m: the domain [X0, X1] x [0, ZH], top free
-G0 = 2.0                        # 1/s: the fixed fluidity
+X0, X1, ZH = 0.02, 0.06, 0.03  # m: the domain [X0, X1] x [0, ZH], top free
+G0 = 2.0  # 1/s: the fixed fluidity
 
 
 def _exact(x, z):
@@ -220,15 +242,16 @@ def _source(x, z, kind, rate, gamma, p_top):
     b = (gamma * (ZH - z) + p_top) / G0
     db = -gamma / G0
     if kind == "axisymmetric":
-        a, da = rate * x ** 3, 3 * rate * x ** 2
+        a, da = rate * x**3, 3 * rate * x**2
     else:
         a, da = rate * np.ones_like(x), np.zeros_like(x)
     return -(da * b * ux + a * b * uxx + a * db * uz + a * b * uzz)
 
 
 def _tag_box(m):
-    return m.with_boundaries({"top": lambda p: np.abs(p[1] - ZH) < EPS,
-                              "walls": lambda p: np.abs(p[1] - ZH) >= EPS})
+    return m.with_boundaries(
+        {"top": lambda p: np.abs(p[1] - ZH) < EPS, "walls": lambda p: np.abs(p[1] - ZH) >= EPS}
+    )
 
 
 def _unstructured_triangles(n=6, seed=1):
@@ -255,15 +278,15 @@ def _distorted_quads(n=6, seed=2):
 
 
 def _mms_errors(mesh, kind, element, levels=3):
-    cell = MeshCell(mesh, {"top": "free_surface", "walls": ("rough", 0.0)}, kind=kind,
-                    rate=0.7)
+    cell = MeshCell(mesh, {"top": "free_surface", "walls": ("rough", 0.0)}, kind=kind, rate=0.7)
     guards = Guards(surcharge=2.0, fluidity_floor=0.0)
     gamma = GLASS_BEADS.bulk_weight(9.81)
     d = 1e-3
     out = []
     for level in range(levels + 1):
-        disc = discretize_mesh_cell(cell, GLASS_BEADS, d, element=element, guards=guards,
-                                    refine=level)
+        disc = discretize_mesh_cell(
+            cell, GLASS_BEADS, d, element=element, guards=guards, refine=level
+        )
         basis = disc.basis
         if level == 0:
             assert disc.assembly.affine is (element[0] == "P")
@@ -284,14 +307,21 @@ def _mms_errors(mesh, kind, element, levels=3):
         ue, uxe, uze = _exact(xe, ze)[:3]
         uh = eb.interpolate(u)
         gx, gz = np.asarray(uh.grad)
-        out.append((np.sqrt(np.sum(eb.dx * (np.asarray(uh) - ue) ** 2)),
-                    np.sqrt(np.sum(eb.dx * ((gx - uxe) ** 2 + (gz - uze) ** 2)))))
+        out.append(
+            (
+                np.sqrt(np.sum(eb.dx * (np.asarray(uh) - ue) ** 2)),
+                np.sqrt(np.sum(eb.dx * ((gx - uxe) ** 2 + (gz - uze) ** 2))),
+            )
+        )
     e = np.array(out)
     return np.log2(e[:-1] / e[1:])  # rows: successive refinements; columns: L2, H1
 
 
-MMS = [(kind, el, mesh) for kind in ("axisymmetric", "planar")
-       for el, mesh in (("P1", "tri"), ("P2", "tri"), ("Q1", "quad"), ("Q2", "quad"))]
+MMS = [
+    (kind, el, mesh)
+    for kind in ("axisymmetric", "planar")
+    for el, mesh in (("P1", "tri"), ("P2", "tri"), ("Q1", "quad"), ("Q2", "quad"))
+]
 
 
 @pytest.mark.parametrize("kind, element, mesh", MMS, ids=[f"{k}-{e}" for k, e, _ in MMS])
@@ -344,8 +374,13 @@ def test_jacobian_quadratic_elements(element, form):
         assert err < JAC_TOL, f"{element} {form} block {name}: {err:.2e}"
 
 
-ASM = {"P1": (False, "P1"), "P2": (False, "P2"), "Q2-affine": (None, "Q2"),
-       "Q2-distorted": (True, "Q2"), "Q1-distorted": (True, "Q1")}
+ASM = {
+    "P1": (False, "P1"),
+    "P2": (False, "P2"),
+    "Q2-affine": (None, "Q2"),
+    "Q2-distorted": (True, "Q2"),
+    "Q1-distorted": (True, "Q1"),
+}
 
 
 @pytest.mark.parametrize("case", list(ASM))
@@ -354,8 +389,9 @@ def test_assembly_matches_skfem(case):
     reference forms to round-off, on each element (affine fast path and generic kernels)."""
     distorted, element = ASM[case]
     if distorted is None:
-        m = _split_bottom_tags(rz_mesh([65e-3, 75e-3, 80e-3], 10e-3, 5e-3),
-                               Ri=65e-3, Rs=75e-3, Ro=80e-3, H=10e-3)
+        m = _split_bottom_tags(
+            rz_mesh([65e-3, 75e-3, 80e-3], 10e-3, 5e-3), Ri=65e-3, Rs=75e-3, Ro=80e-3, H=10e-3
+        )
         cell = MeshCell(m, SPLIT, rate=OMEGA)
     else:
         cell = _small_cell(distorted)
@@ -367,8 +403,7 @@ def test_assembly_matches_skfem(case):
     s = np.log(2.0) + 0.5 * rng.standard_normal(disc.N)
     q = forms.quad_state(disc, u, s)
     R, A, J = _reference(disc, q)
-    for new, ref in zip(forms.residual(disc, u, s, q) + forms.residual_scale(disc, u, s, q),
-                        R + A):
+    for new, ref in zip(forms.residual(disc, u, s, q) + forms.residual_scale(disc, u, s, q), R + A):
         assert _rel(new, ref) <= 1e-12
     for new, ref in zip(forms.jacobian(disc, u, s, q), J):
         assert _rel(new, ref) <= 1e-12
@@ -384,8 +419,12 @@ def test_transfer_to_the_refined_mesh_is_exact(element):
     """mesh.transfer of a field of the coarse space to the degrees of freedom of the uniformly
     refined mesh reproduces it (nested spaces), on distorted quadrilaterals and triangles."""
     m = _distorted_quads(3) if element[0] == "Q" else _unstructured_triangles(3)
-    elem = {"P1": skfem.ElementTriP1, "P2": skfem.ElementTriP2, "Q1": skfem.ElementQuad1,
-            "Q2": skfem.ElementQuad2}[element]()
+    elem = {
+        "P1": skfem.ElementTriP1,
+        "P2": skfem.ElementTriP2,
+        "Q1": skfem.ElementQuad1,
+        "Q2": skfem.ElementQuad2,
+    }[element]()
     coarse, fine = skfem.Basis(m, elem), skfem.Basis(m.refined(), elem)
     vals = np.random.default_rng(0).standard_normal(coarse.N)
     out = transfer(m, vals, fine.doflocs)
@@ -403,10 +442,13 @@ def _box(nx=4, nz=2, x=(0.01, 0.03), z=(0.0, 0.01), tri=False):
 
 
 def _tag(m, top=0.01, x0=0.01):
-    return m.with_boundaries({"top": lambda p: np.abs(p[1] - top) < EPS,
-                              "floor": lambda p: np.abs(p[1]) < EPS,
-                              "walls": lambda p: (np.abs(p[1] - top) >= EPS)
-                              & (np.abs(p[1]) >= EPS)})
+    return m.with_boundaries(
+        {
+            "top": lambda p: np.abs(p[1] - top) < EPS,
+            "floor": lambda p: np.abs(p[1]) < EPS,
+            "walls": lambda p: (np.abs(p[1] - top) >= EPS) & (np.abs(p[1]) >= EPS),
+        }
+    )
 
 
 BOX = {"top": "free_surface", "floor": ("rough", 0.0), "walls": ("rough", 1.0)}
@@ -420,8 +462,9 @@ def test_a_valid_box_is_accepted():
 
 
 def test_untagged_boundary_facets():
-    m = _box().with_boundaries({"top": lambda p: np.abs(p[1] - 0.01) < EPS,
-                                "floor": lambda p: np.abs(p[1]) < EPS})
+    m = _box().with_boundaries(
+        {"top": lambda p: np.abs(p[1] - 0.01) < EPS, "floor": lambda p: np.abs(p[1]) < EPS}
+    )
     with pytest.raises(ValueError, match="boundary facets have no tag"):
         MeshCell(m, {"top": "free_surface", "floor": ("rough", 0.0)})
 
@@ -483,7 +526,7 @@ def test_degenerate_and_inverted_elements():
     with pytest.raises(ValueError, match=r"mesh element .* is inverted"):
         MeshCell(_tag(skfem.MeshTri(p_inv, tri.t)), BOX)
     p_deg = p.copy()
-    p_deg[:, j] = [0.015, 0.0]   # onto the floor: triangles of zero area
+    p_deg[:, j] = [0.015, 0.0]  # onto the floor: triangles of zero area
     with pytest.raises(ValueError, match=r"mesh element .* is degenerate"):
         MeshCell(_tag(skfem.MeshTri(p_deg, tri.t)), BOX)
 
@@ -491,8 +534,9 @@ def test_degenerate_and_inverted_elements():
 def _c_shape(tags):
     """Unit squares (mm x 10) forming a C open to the right: a column x in [1, 2], arms
     x in [2, 3] at z in [0, 1] and [2, 3]."""
-    m = skfem.MeshQuad.init_tensor(np.array([1.0, 2.0, 3.0]) * 1e-2,
-                                   np.array([0.0, 1.0, 2.0, 3.0]) * 1e-2)
+    m = skfem.MeshQuad.init_tensor(
+        np.array([1.0, 2.0, 3.0]) * 1e-2, np.array([0.0, 1.0, 2.0, 3.0]) * 1e-2
+    )
     c = m.p[:, m.t].mean(axis=1)
     keep = ~((c[0] > 0.02) & (np.abs(c[1] - 0.015) < 0.001))
     m = skfem.MeshQuad(m.p, m.t[:, keep])
@@ -509,29 +553,44 @@ def test_free_surface_not_single_valued():
         MeshCell(m, {"top": "free_surface", "shelf": "free_surface", "rest": ("rough", 0.0)})
     # the column's top and the shelf as the free surface: the upper arm is material above it
     col = lambda p: top(p) & (p[0] < 0.02)
-    m = _c_shape({"col": col, "arm": lambda p: top(p) & (p[0] > 0.02), "shelf": shelf,
-                  "rest": rest})
+    m = _c_shape(
+        {"col": col, "arm": lambda p: top(p) & (p[0] > 0.02), "shelf": shelf, "rest": rest}
+    )
     with pytest.raises(ValueError, match="is above the free surface"):
-        MeshCell(m, {"col": "free_surface", "arm": ("rough", 1.0), "shelf": "free_surface",
-                     "rest": ("rough", 0.0)})
+        MeshCell(
+            m,
+            {
+                "col": "free_surface",
+                "arm": ("rough", 1.0),
+                "shelf": "free_surface",
+                "rest": ("rough", 0.0),
+            },
+        )
     # the underside of the upper arm as free surface: overhangs material
     under = lambda p: (np.abs(p[1] - 0.02) < EPS) & (p[0] > 0.02)
     m = _c_shape({"top": top, "under": under, "rest": lambda p: ~top(p) & ~under(p)})
     with pytest.raises(ValueError, match="overhangs material"):
         MeshCell(m, {"top": "free_surface", "under": "free_surface", "rest": ("rough", 0.0)})
     # a vertical free surface
-    m = _box().with_boundaries({"top": lambda p: np.abs(p[1] - 0.01) < EPS,
-                                "right": lambda p: np.abs(p[0] - 0.03) < EPS,
-                                "rest": lambda p: (np.abs(p[1] - 0.01) >= EPS)
-                                & (np.abs(p[0] - 0.03) >= EPS)})
+    m = _box().with_boundaries(
+        {
+            "top": lambda p: np.abs(p[1] - 0.01) < EPS,
+            "right": lambda p: np.abs(p[0] - 0.03) < EPS,
+            "rest": lambda p: (np.abs(p[1] - 0.01) >= EPS) & (np.abs(p[0] - 0.03) >= EPS),
+        }
+    )
     with pytest.raises(ValueError, match="vertical"):
         MeshCell(m, {"top": "free_surface", "right": "free_surface", "rest": ("rough", 0.0)})
 
 
 def test_points_outside_the_free_surface_range():
-    m = _box().with_boundaries({"open": lambda p: (np.abs(p[1] - 0.01) < EPS) & (p[0] < 0.02),
-                                "lid": lambda p: (np.abs(p[1] - 0.01) < EPS) & (p[0] > 0.02),
-                                "rest": lambda p: np.abs(p[1] - 0.01) >= EPS})
+    m = _box().with_boundaries(
+        {
+            "open": lambda p: (np.abs(p[1] - 0.01) < EPS) & (p[0] < 0.02),
+            "lid": lambda p: (np.abs(p[1] - 0.01) < EPS) & (p[0] > 0.02),
+            "rest": lambda p: np.abs(p[1] - 0.01) >= EPS,
+        }
+    )
     with pytest.raises(ValueError, match="no free surface above it"):
         MeshCell(m, {"open": "free_surface", "lid": ("rough", 1.0), "rest": ("rough", 0.0)})
 
@@ -597,8 +656,9 @@ def test_from_meshio_and_gmsh_file(tmp_path):
     assert cell.mesh.nvertices == mm.points.shape[0] - 1  # the unused point dropped
     direct = MeshCell(_tag(_box(tri=True)), BOX)
     for tag in BOX:
-        mid = lambda c, tag=tag: np.sort(c.mesh.p[:, c.mesh.facets[:, c.tags[tag]]].mean(axis=1).T,
-                                axis=0)
+        mid = lambda c, tag=tag: np.sort(
+            c.mesh.p[:, c.mesh.facets[:, c.tags[tag]]].mean(axis=1).T, axis=0
+        )
         np.testing.assert_allclose(mid(cell), mid(direct), atol=1e-15)
     # a gmsh 2.2 file with physical groups (meshio needs entity data to write gmsh 4.1)
     tri, lines = mm.cells_dict["triangle"], mm.cells_dict["line"]
@@ -607,16 +667,24 @@ def test_from_meshio_and_gmsh_file(tmp_path):
     for name, (_, idx) in mm.cell_sets.items():
         line_tag[idx] = ids[name]
     phys = [np.full(len(tri), 4), line_tag]
-    m22 = meshio.Mesh(mm.points, [("triangle", tri), ("line", lines)],
-                      cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
-                      field_data={"top": np.array([1, 1]), "floor": np.array([2, 1]),
-                                  "walls": np.array([3, 1]), "domain": np.array([4, 2])})
+    m22 = meshio.Mesh(
+        mm.points,
+        [("triangle", tri), ("line", lines)],
+        cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
+        field_data={
+            "top": np.array([1, 1]),
+            "floor": np.array([2, 1]),
+            "walls": np.array([3, 1]),
+            "domain": np.array([4, 2]),
+        },
+    )
     path = tmp_path / "box.msh"
     meshio.write(str(path), m22, file_format="gmsh22", binary=False)
     from_file = MeshCell.from_file(path, BOX, kind="planar", rate=0.01)
     assert from_file.kind == "planar"
-    assert {k: v.size for k, v in from_file.tags.items()} == {k: v.size for k, v in
-                                                               cell.tags.items()}
+    assert {k: v.size for k, v in from_file.tags.items()} == {
+        k: v.size for k, v in cell.tags.items()
+    }
     with pytest.raises(ValueError, match=r"mesh element 3 \(triangle\) is inverted"):
         MeshCell.from_meshio(_meshio_box(flip=3), BOX)
 
@@ -624,8 +692,13 @@ def test_from_meshio_and_gmsh_file(tmp_path):
 def test_solution_outputs_on_a_triangle_cell():
     """A small P1 triangle cell: the Solution's fields, surface profile along the free surface,
     torque per tag (balance) and v_theta work without an AnnularCell."""
-    m = _split_bottom_tags(rz_mesh([65e-3, 75e-3, 85e-3], 10e-3, 2.5e-3).to_meshtri(),
-                           Ri=65e-3, Rs=75e-3, Ro=85e-3, H=10e-3)
+    m = _split_bottom_tags(
+        rz_mesh([65e-3, 75e-3, 85e-3], 10e-3, 2.5e-3).to_meshtri(),
+        Ri=65e-3,
+        Rs=75e-3,
+        Ro=85e-3,
+        H=10e-3,
+    )
     sol = solve_mesh_cell(MeshCell(m, SPLIT, rate=OMEGA), 2.2e-3, element="P1", refine=1)
     assert sol.converged
     r, om = sol.surface_profile()
@@ -644,12 +717,17 @@ def test_save_writes_the_triangles(tmp_path, element):
     """Solution.save on a triangle cell: triangles, the fields at the vertices."""
     import meshio
 
-    m = _split_bottom_tags(rz_mesh([65e-3, 75e-3, 85e-3], 10e-3, 2.5e-3).to_meshtri(),
-                           Ri=65e-3, Rs=75e-3, Ro=85e-3, H=10e-3)
+    m = _split_bottom_tags(
+        rz_mesh([65e-3, 75e-3, 85e-3], 10e-3, 2.5e-3).to_meshtri(),
+        Ri=65e-3,
+        Rs=75e-3,
+        Ro=85e-3,
+        H=10e-3,
+    )
     sol = solve_mesh_cell(MeshCell(m, SPLIT, rate=OMEGA), 2.2e-3, element=element)
     back = meshio.read(str(sol.save(tmp_path / "cell.vtu")))
     assert set(back.cells_dict) == {"triangle", "line"}  # the tagged boundary facets as lines
     assert back.points.shape[0] == m.nvertices
-    np.testing.assert_allclose(back.point_data["omega"], sol.u[:m.nvertices])
-    np.testing.assert_allclose(back.points[:, 0], sol.r[:m.nvertices])
+    np.testing.assert_allclose(back.point_data["omega"], sol.u[: m.nvertices])
+    np.testing.assert_allclose(back.points[:, 0], sol.r[: m.nvertices])
     assert "v_theta" in back.point_data

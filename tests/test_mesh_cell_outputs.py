@@ -12,18 +12,27 @@ from granular_fluidity.mesh import rz_mesh
 
 EPS = 1e-9
 RI, RS, RO, H, D = 65e-3, 75e-3, 85e-3, 10e-3, 2.2e-3
-SPLIT = {"inner": ("rough", 0.0), "outer": ("rough", 1.0), "floor_in": ("rough", 0.0),
-         "floor_out": ("rough", 1.0), "top": "free_surface"}
+SPLIT = {
+    "inner": ("rough", 0.0),
+    "outer": ("rough", 1.0),
+    "floor_in": ("rough", 0.0),
+    "floor_out": ("rough", 1.0),
+    "top": "free_surface",
+}
 
 
 def _cell(tri: bool, kind="axisymmetric"):
     m = rz_mesh([RI, RS, RO], H, 2.5e-3)
     m = m.to_meshtri() if tri else m
-    m = m.with_boundaries({
-        "inner": lambda x: np.abs(x[0] - RI) < EPS, "outer": lambda x: np.abs(x[0] - RO) < EPS,
-        "floor_in": lambda x: (np.abs(x[1]) < EPS) & (x[0] < RS),
-        "floor_out": lambda x: (np.abs(x[1]) < EPS) & (x[0] > RS),
-        "top": lambda x: np.abs(x[1] - H) < EPS})
+    m = m.with_boundaries(
+        {
+            "inner": lambda x: np.abs(x[0] - RI) < EPS,
+            "outer": lambda x: np.abs(x[0] - RO) < EPS,
+            "floor_in": lambda x: (np.abs(x[1]) < EPS) & (x[0] < RS),
+            "floor_out": lambda x: (np.abs(x[1]) < EPS) & (x[0] > RS),
+            "top": lambda x: np.abs(x[1] - H) < EPS,
+        }
+    )
     return MeshCell(m, SPLIT, kind=kind, rate=0.16 if kind == "axisymmetric" else 0.01)
 
 
@@ -45,8 +54,7 @@ def test_plot_omega_rz_on_a_mesh_cell(sol):
     # the rough boundaries: two moving (red, floor_out and outer), two fixed (black)
     lcs = [c for c in ax.collections if isinstance(c, LineCollection) and c.get_zorder() == 4]
     assert len(lcs) == 4
-    reds = [c for c in lcs if np.allclose(c.get_colors()[0][:3], (0.839, 0.153, 0.157),
-                                          atol=1e-2)]
+    reds = [c for c in lcs if np.allclose(c.get_colors()[0][:3], (0.839, 0.153, 0.157), atol=1e-2)]
     assert len(reds) == 2
     assert sol.params["element"] in ax.get_title()
     # drawn into a given axes, without colour bar
@@ -62,8 +70,8 @@ def test_plot_field(field):
     pc = [c for c in ax.collections if not isinstance(c, LineCollection)]
     assert len(pc) == 1
     arr = np.asarray(pc[0].get_array())
-    vals = np.asarray(getattr(s, field))[:s.mesh.p.shape[1]]
-    if field in ("g", "gamma_dot", "I"):   # log scale, floored at 1e-12 of the largest
+    vals = np.asarray(getattr(s, field))[: s.mesh.p.shape[1]]
+    if field in ("g", "gamma_dot", "I"):  # log scale, floored at 1e-12 of the largest
         assert pc[0].norm.__class__.__name__ == "LogNorm"
         np.testing.assert_allclose(arr, np.maximum(vals, 1e-12 * vals.max()))
     else:
@@ -98,13 +106,13 @@ def test_value_at(sol):
     probe = sol.disc.basis.probes(pts)
     np.testing.assert_allclose(sol.value_at("omega", *pts), probe @ sol.u, atol=1e-12)
     np.testing.assert_allclose(sol.value_at("g", *pts), np.exp(probe @ sol.s), rtol=1e-12)
-    np.testing.assert_allclose(sol.value_at("v_theta", *pts), 0.16 * pts[0] * (probe @ sol.u),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        sol.value_at("v_theta", *pts), 0.16 * pts[0] * (probe @ sol.u), rtol=1e-12
+    )
     # hydrostatic pressure is linear in z: exact for every element
     gamma = sol.disc.material.bulk_weight(9.81)
     p_top = sol.params["surcharge"] * gamma * D
-    np.testing.assert_allclose(sol.value_at("P", *pts), gamma * (H - pts[1]) + p_top,
-                               rtol=1e-10)
+    np.testing.assert_allclose(sol.value_at("P", *pts), gamma * (H - pts[1]) + p_top, rtol=1e-10)
     # scalars and broadcasting
     v = sol.value_at("omega", 0.075, H)
     assert isinstance(v, float) and 0 < v < 1
@@ -131,7 +139,8 @@ def test_vtu_keeps_the_tags(sol, tmp_path):
     k = next(i for i, c in enumerate(back.cells) if c.type == "line")
     names = list(sol.mesh_cell.conditions)
     assert sorted(key for key in back.cell_data if key.startswith("tag:")) == sorted(
-        f"tag:{n}" for n in names)
+        f"tag:{n}" for n in names
+    )
     for j, name in enumerate(names):
         on = back.cell_data[f"tag:{name}"][k] == 1
         np.testing.assert_array_equal(back.cell_data["boundary"][k][on], j + 1)

@@ -36,8 +36,7 @@ def test_points_on_the_boundary_and_just_outside(quad):
     np.testing.assert_allclose(transfer(m, vals, on), f(on), atol=1e-11)
     # inside points agree with skfem's own probes
     inside = np.array([[0.21, 0.5, 0.77], [0.4, 0.6, 0.5]])
-    np.testing.assert_allclose(probe_matrix(b, inside) @ vals, b.probes(inside) @ vals,
-                               atol=1e-13)
+    np.testing.assert_allclose(probe_matrix(b, inside) @ vals, b.probes(inside) @ vals, atol=1e-13)
     # really outside: refused, naming the point
     with pytest.raises(ValueError, match=r"outside the mesh: \(0.5, 0.1\) m"):
         locate(m, np.array([[0.5], [0.1]]))
@@ -46,8 +45,10 @@ def test_points_on_the_boundary_and_just_outside(quad):
 def test_quadratic_transfer_to_a_refined_slanted_mesh():
     """P2 on the refined trapezoid from the coarse P2 field: exact (nested spaces)."""
     m = _slanted(False)
-    coarse, fine = skfem.Basis(m, skfem.ElementTriP2()), skfem.Basis(m.refined(),
-                                                                     skfem.ElementTriP2())
+    coarse, fine = (
+        skfem.Basis(m, skfem.ElementTriP2()),
+        skfem.Basis(m.refined(), skfem.ElementTriP2()),
+    )
     vals = np.random.default_rng(0).standard_normal(coarse.N)
     out = transfer(m, vals, fine.doflocs)
     np.testing.assert_allclose(fine.probes(coarse.doflocs) @ out, vals, atol=1e-10)

@@ -24,11 +24,11 @@ import skfem
 
 from granular_fluidity import forms, mesh
 
-A2 = 1e-4   # m^2: a2 (pi/L)^2 ~ 0.6 and a2 (pi/H)^2 ~ 1.1, comparable with k
+A2 = 1e-4  # m^2: a2 (pi/L)^2 ~ 0.6 and a2 (pi/H)^2 ~ 1.1, comparable with k
 K = 1.0
 H = 0.03
 L = 0.04
-H0 = 5e-3   # coarsest element size; then H0/2, H0/4, H0/8 (exact halvings of 40 x 30 mm)
+H0 = 5e-3  # coarsest element size; then H0/2, H0/4, H0/8 (exact halvings of 40 x 30 mm)
 
 
 def exact(r, z, Ri):
@@ -97,7 +97,7 @@ def rates(errs, key):
 @pytest.fixture(scope="module", params=[0.02, 0.0], ids=["Ri=0.02", "Ri=0-axis"])
 def mms_errors(request):
     Ri = request.param
-    errs = [solve_mms(Ri, H0 / 2 ** k) for k in range(4)]
+    errs = [solve_mms(Ri, H0 / 2**k) for k in range(4)]
     return Ri, errs
 
 
@@ -109,10 +109,10 @@ def test_manufactured_solution_is_exact_for_the_operator():
     s = lambda rr, zz: exact(rr, zz, Ri)[0]
     s_r = (s(r + e, z) - s(r - e, z)) / (2 * e)
     s_z = (s(r, z + e) - s(r, z - e)) / (2 * e)
-    lap = (((r + e / 2) * (s(r + e, z) - s(r, z)) - (r - e / 2) * (s(r, z) - s(r - e, z)))
-           / (r * e * e)
-           + (s(r, z + e) - 2 * s(r, z) + s(r, z - e)) / (e * e))
-    S_fd = -A2 * (lap + s_r ** 2 + s_z ** 2)
+    lap = ((r + e / 2) * (s(r + e, z) - s(r, z)) - (r - e / 2) * (s(r, z) - s(r - e, z))) / (
+        r * e * e
+    ) + (s(r, z + e) - 2 * s(r, z) + s(r, z - e)) / (e * e)
+    S_fd = -A2 * (lap + s_r**2 + s_z**2)
     np.testing.assert_allclose(exact(r, z, Ri)[3], S_fd, rtol=1e-5)
     # zero normal derivative on all four sides
     for rr, zz in [(Ri, 0.01), (Ri + L, 0.01)]:

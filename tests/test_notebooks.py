@@ -28,8 +28,11 @@ FIGURES = {
     "fig3_deep_split_bottom.ipynb": ["fig3ABC_omega_rz.png", "fig3D_omega_p.png"],
     "fig4_annular_and_linear_shear.ipynb": ["fig4_shear_profiles.png"],
     "custom_cells.ipynb": ["custom_disk.png", "custom_cone.png", "custom_channel.png"],
-    "calibrate.ipynb": ["calibrate_misfit.png", "calibrate_profiles.png",
-                        "calibrate_profiles_A_mu_s.png"],
+    "calibrate.ipynb": [
+        "calibrate_misfit.png",
+        "calibrate_profiles.png",
+        "calibrate_profiles_A_mu_s.png",
+    ],
 }
 
 
@@ -55,18 +58,34 @@ def test_notebook_runs(path, tmp_path, monkeypatch):
     monkeypatch.setenv("PYTHONPATH", str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     monkeypatch.setenv("MPLBACKEND", "Agg")
     nb = nbformat.read(path, as_version=4)
-    client = NotebookClient(nb, timeout=600, kernel_name="python3", allow_errors=False,
-                            resources={"metadata": {"path": str(NB_DIR)}})
+    client = NotebookClient(
+        nb,
+        timeout=600,
+        kernel_name="python3",
+        allow_errors=False,
+        resources={"metadata": {"path": str(NB_DIR)}},
+    )
     client.execute()  # raises CellExecutionError on the first failing cell
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
-              if o.output_type == "error"]
+    errors = [
+        o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"
+    ]
     assert not errors
-    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code"
-                   for o in c.outputs if o.output_type == "stream" and o.name == "stdout")
+    text = "".join(
+        o.get("text", "")
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if o.output_type == "stream" and o.name == "stdout"
+    )
     assert "quick = True" in text  # the environment reached the kernel
     assert "Traceback" not in text and "NOT CONVERGED" not in text
-    images = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs
-              if "image/png" in o.get("data", {})]
+    images = [
+        o
+        for c in nb.cells
+        if c.cell_type == "code"
+        for o in c.outputs
+        if "image/png" in o.get("data", {})
+    ]
     assert images, "no figure was displayed"
     for name in FIGURES.get(path.name, []):
         f = out / name

@@ -25,16 +25,20 @@ BENCH = Path(__file__).resolve().parents[1] / "benchmarks" / "results"
 @pytest.fixture(scope="module")
 def shallow():
     """Three shallow cells: two grain sizes, two heights for one of them."""
-    return [solve_split_bottom(H=H, d=d, h=d / 2 if d > 2e-3 else d, options=OPT)
-            for d, H in ((2.2e-3, 15e-3), (2.2e-3, 25e-3), (1.2e-3, 10e-3))]
+    return [
+        solve_split_bottom(H=H, d=d, h=d / 2 if d > 2e-3 else d, options=OPT)
+        for d, H in ((2.2e-3, 15e-3), (2.2e-3, 25e-3), (1.2e-3, 10e-3))
+    ]
 
 
 @pytest.fixture(scope="module")
 def deep():
     """A small cell without inner wall (a deep-cell stand-in that solves in a second)."""
     opt = SolverOptions(coarse_levels=0, max_iter=400)
-    return [solve_split_bottom(H=H, d=2.2e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=2.2e-3, options=opt)
-            for H in (20e-3, 30e-3)]
+    return [
+        solve_split_bottom(H=H, d=2.2e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=2.2e-3, options=opt)
+        for H in (20e-3, 30e-3)
+    ]
 
 
 @pytest.fixture(scope="module")
@@ -160,12 +164,20 @@ def test_W_vs_H_and_loglog(shallow, tmp_path):
 
 def test_scaling_panels_take_benchmark_json_records(tmp_path):
     """Benchmark rows are in mm (d_mm, H_mm, R_c_mm, W_mm): plotted the same way."""
-    rows = [{"d_mm": 0.35, "H_mm": 5, "R_c_mm": 84.8, "W_mm": 1.69, "converged": True},
-            {"d_mm": 0.35, "H_mm": 10, "R_c_mm": 84.4, "W_mm": 2.46, "converged": True},
-            {"d_mm": 1.2, "H_mm": 10, "R_c_mm": 84.3, "W_mm": 4.3, "converged": True},
-            {"d_mm": 1.2, "H_mm": 20, "converged": False, "message": "failed"},
-            {"d_mm": 1.2, "H_mm": 35, "R_c_mm": 76.6, "W_mm": 8.9, "converged": True,
-             "band_reaches_inner_wall": True}]
+    rows = [
+        {"d_mm": 0.35, "H_mm": 5, "R_c_mm": 84.8, "W_mm": 1.69, "converged": True},
+        {"d_mm": 0.35, "H_mm": 10, "R_c_mm": 84.4, "W_mm": 2.46, "converged": True},
+        {"d_mm": 1.2, "H_mm": 10, "R_c_mm": 84.3, "W_mm": 4.3, "converged": True},
+        {"d_mm": 1.2, "H_mm": 20, "converged": False, "message": "failed"},
+        {
+            "d_mm": 1.2,
+            "H_mm": 35,
+            "R_c_mm": 76.6,
+            "W_mm": 8.9,
+            "converged": True,
+            "band_reaches_inner_wall": True,
+        },
+    ]
     files = sorted(BENCH.glob("table_*.json"))
     if files:  # the committed benchmark output, whatever it holds today
         rows += json.loads(files[0].read_text())
@@ -194,8 +206,10 @@ def test_shallow_scaling_composite(shallow, tmp_path):
 
 def test_omega_p(deep, tmp_path):
     # Solutions, records and point objects; two split radii
-    pts = [SimpleNamespace(Rs=65e-3, H=H, omega_p=om, converged=True)
-           for H, om in ((40e-3, 0.02), (46e-3, 0.27), (52e-3, 0.75))]
+    pts = [
+        SimpleNamespace(Rs=65e-3, H=H, omega_p=om, converged=True)
+        for H, om in ((40e-3, 0.02), (46e-3, 0.27), (52e-3, 0.75))
+    ]
     pts.append(SimpleNamespace(Rs=65e-3, H=49e-3, omega_p=float("nan"), converged=False))
     recs = [{"Rs_m": 95e-3, "H_m": H, "omega_p": om} for H, om in ((68e-3, 0.3), (78e-3, 0.88))]
     fig = plotting.plot_omega_p(pts + recs + list(deep))
@@ -220,11 +234,20 @@ def test_annular_shear(annular, tmp_path):
     # a stand-in with an exact exponential: the fitted line reproduces it
     x = np.linspace(0, 16, 17)
     v = np.exp(-x / 1.7)
-    fake = SimpleNamespace(x_surface=x, v_surface=v, x_mid=x, v_mid=v, decay_length=1.7,
-                           decay_length_surface=1.7, d=0.75e-3, fit_window=(1e-3, 0.5))
+    fake = SimpleNamespace(
+        x_surface=x,
+        v_surface=v,
+        x_mid=x,
+        v_mid=v,
+        decay_length=1.7,
+        decay_length_surface=1.7,
+        d=0.75e-3,
+        fit_window=(1e-3, 0.5),
+    )
     fit = _data_lines(plotting.plot_annular_shear(fake).axes[0])[-1]
-    np.testing.assert_allclose(fit.get_ydata(), np.exp(-np.asarray(fit.get_xdata()) / 1.7),
-                               rtol=1e-10)
+    np.testing.assert_allclose(
+        fit.get_ydata(), np.exp(-np.asarray(fit.get_xdata()) / 1.7), rtol=1e-10
+    )
 
 
 def test_linear_shear_and_fig4(linear, annular, tmp_path):
@@ -262,11 +285,12 @@ def test_column_solution_is_not_a_surface_flow_or_record(linear):
     with a TypeError naming what it is, by the surface flows, the records and omega_p."""
     col = linear.solution
     assert col.cell is None and col.mesh_cell is None
-    for call in (lambda: plotting.plot_surface_flows([col]),
-                 lambda: plotting.records_by_d([col]),
-                 lambda: plotting.plot_omega_p([col])):
-        with pytest.raises(TypeError, match="annular-cell Solutions, got the Solution of a "
-                                            "column"):
+    for call in (
+        lambda: plotting.plot_surface_flows([col]),
+        lambda: plotting.records_by_d([col]),
+        lambda: plotting.plot_omega_p([col]),
+    ):
+        with pytest.raises(TypeError, match="annular-cell Solutions, got the Solution of a column"):
             call()
 
 

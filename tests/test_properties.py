@@ -70,9 +70,22 @@ FAST = SolverOptions(coarse_levels=0, max_iter=5, picard_sweeps=1)
 BASE = dict(H=10e-3, d=1.2e-3, h=5e-3, options=FAST)
 
 COUNTS: dict[str, int] = {}
-BAD_TESTS = ("split_bottom", "radii", "material", "cell", "floor", "options", "guards",
-             "solve_cell", "sweep", "helpers", "annular_shear", "linear_shear", "deep_sweep",
-             "cli")
+BAD_TESTS = (
+    "split_bottom",
+    "radii",
+    "material",
+    "cell",
+    "floor",
+    "options",
+    "guards",
+    "solve_cell",
+    "sweep",
+    "helpers",
+    "annular_shear",
+    "linear_shear",
+    "deep_sweep",
+    "cli",
+)
 
 
 class ReachedSolve(Exception):
@@ -85,10 +98,13 @@ def _stub(*args, **kwargs):
 
 @contextmanager
 def no_solve():
-    with mock.patch.object(api, "solve_sequenced", _stub), \
-            mock.patch.object(analysis, "_solve_case", _stub), \
-            mock.patch.object(flows, "discretize_column", _stub), \
-            mock.patch.object(flows, "solve_coupled", _stub), warnings.catch_warnings():
+    with (
+        mock.patch.object(api, "solve_sequenced", _stub),
+        mock.patch.object(analysis, "_solve_case", _stub),
+        mock.patch.object(flows, "discretize_column", _stub),
+        mock.patch.object(flows, "solve_coupled", _stub),
+        warnings.catch_warnings(),
+    ):
         warnings.simplefilter("ignore")
         yield
 
@@ -117,20 +133,38 @@ def refused(counter: str, name: str | tuple, fn, *args, **kwargs) -> None:
 # ---------------------------------------------------------------------------- bad values
 FINITE = dict(allow_nan=False, allow_infinity=False)
 NOT_NUMBER = st.one_of(
-    st.text(max_size=4), st.none(), st.booleans(), st.binary(max_size=2),
-    st.lists(st.floats(**FINITE), max_size=2), st.tuples(st.floats(0.001, 1)),
-    st.complex_numbers(max_magnitude=1.0), st.dictionaries(st.text(max_size=1), st.integers(),
-                                                          max_size=1),
+    st.text(max_size=4),
+    st.none(),
+    st.booleans(),
+    st.binary(max_size=2),
+    st.lists(st.floats(**FINITE), max_size=2),
+    st.tuples(st.floats(0.001, 1)),
+    st.complex_numbers(max_magnitude=1.0),
+    st.dictionaries(st.text(max_size=1), st.integers(), max_size=1),
     st.builds(np.array, st.lists(st.floats(0.001, 1), min_size=1, max_size=2)),
-    st.builds(np.array, st.floats(0.001, 1)),           # 0-d array
-    st.just(object()), st.just(GLASS_BEADS),
+    st.builds(np.array, st.floats(0.001, 1)),  # 0-d array
+    st.just(object()),
+    st.just(GLASS_BEADS),
 )
 NOT_NUMBER_OR_NONE = NOT_NUMBER.filter(lambda v: v is not None)
-NONFINITE = st.sampled_from([math.nan, math.inf, -math.inf, -math.nan, np.float64("nan"),
-                             np.float64("inf"), np.float32("-inf")])
-NONPOSITIVE = st.one_of(st.floats(max_value=0.0, **FINITE), st.integers(-10**6, 0),
-                        st.just(np.float64(-1e-3)), st.just(-5e-324))
-NEGATIVE = st.one_of(st.floats(max_value=-5e-324, **FINITE), st.integers(-10**6, -1))
+NONFINITE = st.sampled_from(
+    [
+        math.nan,
+        math.inf,
+        -math.inf,
+        -math.nan,
+        np.float64("nan"),
+        np.float64("inf"),
+        np.float32("-inf"),
+    ]
+)
+NONPOSITIVE = st.one_of(
+    st.floats(max_value=0.0, **FINITE),
+    st.integers(-(10**6), 0),
+    st.just(np.float64(-1e-3)),
+    st.just(-5e-324),
+)
+NEGATIVE = st.one_of(st.floats(max_value=-5e-324, **FINITE), st.integers(-(10**6), -1))
 
 
 def above(x):
@@ -138,18 +172,22 @@ def above(x):
 
 
 def not_positive_real(allow_none=False):
-    return st.one_of(NOT_NUMBER if not allow_none else NOT_NUMBER_OR_NONE, NONFINITE,
-                     NONPOSITIVE)
+    return st.one_of(NOT_NUMBER if not allow_none else NOT_NUMBER_OR_NONE, NONFINITE, NONPOSITIVE)
 
 
 def not_real():
     return st.one_of(NOT_NUMBER, NONFINITE)
 
 
-BAD_FORM = st.one_of(st.text(max_size=12).filter(lambda s: s not in ("pnas2013", "dynamic2014")),
-                     st.sampled_from(["PNAS2013", "pnas2013 ", "dynamic", b"pnas2013",
-                                      ["pnas2013"], ("dynamic2014",)]),
-                     st.none(), st.integers(), st.floats())
+BAD_FORM = st.one_of(
+    st.text(max_size=12).filter(lambda s: s not in ("pnas2013", "dynamic2014")),
+    st.sampled_from(
+        ["PNAS2013", "pnas2013 ", "dynamic", b"pnas2013", ["pnas2013"], ("dynamic2014",)]
+    ),
+    st.none(),
+    st.integers(),
+    st.floats(),
+)
 
 SPLIT_BOTTOM_BAD = {
     "H": not_positive_real(),
@@ -158,13 +196,18 @@ SPLIT_BOTTOM_BAD = {
     "Rs": not_real(),
     "Ro": not_real(),
     "Omega": not_positive_real(),
-    "h": not_positive_real(allow_none=True),          # None is valid: the default 0.25 d
+    "h": not_positive_real(allow_none=True),  # None is valid: the default 0.25 d
     "form": BAD_FORM,
     "surcharge": st.one_of(not_real(), NEGATIVE),
     "fluidity_floor": st.one_of(not_real(), NEGATIVE, above(1e-2)),
     "grad_eps": st.one_of(not_real(), NEGATIVE, above(1e-2)),
-    "material": st.one_of(st.none(), st.text(max_size=3), st.floats(),
-                          st.builds(dict, mu_s=st.floats(0.1, 1)), st.just(Guards())),
+    "material": st.one_of(
+        st.none(),
+        st.text(max_size=3),
+        st.floats(),
+        st.builds(dict, mu_s=st.floats(0.1, 1)),
+        st.just(Guards()),
+    ),
 }
 
 
@@ -193,7 +236,7 @@ MATERIAL_BAD = {
     "A": not_positive_real(),
     "rho_s": not_positive_real(),
     "phi": st.one_of(not_positive_real(), above(1.0)),
-    "d": not_positive_real(allow_none=True),          # None is valid
+    "d": not_positive_real(allow_none=True),  # None is valid
 }
 
 
@@ -209,11 +252,11 @@ def test_material_refuses_bad_fields(data):
 
 CELL = dict(Ri=0.065, Ro=0.105, H=0.01, Omega=0.16, inner=0.0, outer=1.0)
 CELL_BAD = {
-    "Ri": st.one_of(not_real(), NEGATIVE, st.floats(0.105, 1.0)),     # >= Ro: "Ri must be < Ro"
+    "Ri": st.one_of(not_real(), NEGATIVE, st.floats(0.105, 1.0)),  # >= Ro: "Ri must be < Ro"
     "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.065)),
     "H": not_positive_real(),
     "Omega": not_positive_real(),
-    "inner": st.one_of(NOT_NUMBER_OR_NONE, NONFINITE),                  # None = smooth wall
+    "inner": st.one_of(NOT_NUMBER_OR_NONE, NONFINITE),  # None = smooth wall
     "outer": st.one_of(NOT_NUMBER_OR_NONE, NONFINITE),
 }
 
@@ -232,19 +275,21 @@ def _bad_floors():
     mid = st.floats(Ri + 1e-4, Ro - 1e-4)
     om = st.one_of(st.none(), st.floats(0, 1))
     return st.one_of(
-        st.builds(lambda a, b: [(Ri, a, 0.0), (b, Ro, 1.0)], mid, mid).filter(   # gap/overlap
-            lambda f: abs(f[0][1] - f[1][0]) > 1e-9),
-        st.builds(lambda a: [(Ri, a, 0.0)], mid),                               # short of Ro
-        st.builds(lambda a: [(a, Ro, 0.0)], mid),                               # starts late
-        st.builds(lambda a: [(Ri, a, 0.0), (a, a, 1.0), (a, Ro, 1.0)], mid),    # empty segment
-        st.builds(lambda a: [(a, Ri, 0.0)], st.floats(0.0, Ri)),                # reversed
-        st.lists(st.floats(0, 1), min_size=0, max_size=5).filter(lambda s: len(s) != 3).map(
-            lambda s: [tuple(s)]),                                              # wrong length
-        st.builds(lambda x: [(x, Ro, 0.0)], not_real()),                        # bad r_start
-        st.builds(lambda x: [(Ri, x, 0.0)], not_real()),                        # bad r_end
+        st.builds(lambda a, b: [(Ri, a, 0.0), (b, Ro, 1.0)], mid, mid).filter(  # gap/overlap
+            lambda f: abs(f[0][1] - f[1][0]) > 1e-9
+        ),
+        st.builds(lambda a: [(Ri, a, 0.0)], mid),  # short of Ro
+        st.builds(lambda a: [(a, Ro, 0.0)], mid),  # starts late
+        st.builds(lambda a: [(Ri, a, 0.0), (a, a, 1.0), (a, Ro, 1.0)], mid),  # empty segment
+        st.builds(lambda a: [(a, Ri, 0.0)], st.floats(0.0, Ri)),  # reversed
+        st.lists(st.floats(0, 1), min_size=0, max_size=5)
+        .filter(lambda s: len(s) != 3)
+        .map(lambda s: [tuple(s)]),  # wrong length
+        st.builds(lambda x: [(x, Ro, 0.0)], not_real()),  # bad r_start
+        st.builds(lambda x: [(Ri, x, 0.0)], not_real()),  # bad r_end
         st.builds(lambda x: [(Ri, Ro, x)], st.one_of(NOT_NUMBER_OR_NONE, NONFINITE)),
-        st.builds(lambda o: [(Ri, Ro + 1e-3, o)], om),                          # past Ro
-        st.text(min_size=1, max_size=4).map(lambda s: [s]),                     # "abc" segment
+        st.builds(lambda o: [(Ri, Ro + 1e-3, o)], om),  # past Ro
+        st.text(min_size=1, max_size=4).map(lambda s: [s]),  # "abc" segment
     )
 
 
@@ -255,8 +300,7 @@ def test_annular_cell_refuses_bad_floors(floor):
 
 
 def _int_bad(lo, hi=None):
-    out = [NOT_NUMBER, st.floats(), st.integers(max_value=lo - 1),
-           st.just(np.int64(lo - 1))]
+    out = [NOT_NUMBER, st.floats(), st.integers(max_value=lo - 1), st.just(np.int64(lo - 1))]
     if hi is not None:
         out.append(st.integers(min_value=hi + 1))
     return st.one_of(*out)
@@ -270,9 +314,12 @@ OPTIONS_BAD = {
     "max_iter": _int_bad(1),
     "picard_sweeps": _int_bad(0),
     "coarse_levels": _int_bad(0, 6),
-    "linear_solver": st.one_of(st.text(max_size=8).filter(lambda s: s not in ("auto", "direct",
-                                                                              "amg")),
-                               st.none(), st.integers(), st.just(["direct"])),
+    "linear_solver": st.one_of(
+        st.text(max_size=8).filter(lambda s: s not in ("auto", "direct", "amg")),
+        st.none(),
+        st.integers(),
+        st.just(["direct"]),
+    ),
     "amg_threshold": _int_bad(0),
     "krylov_tol": st.one_of(not_positive_real(), st.floats(min_value=0.5, exclude_min=True)),
     "krylov_maxiter": _int_bad(1),
@@ -298,8 +345,9 @@ def test_guards_refuse_bad_fields(data):
 
 
 SOLVE_CELL_BAD = {
-    "cell": st.one_of(st.none(), st.text(max_size=3), st.floats(), st.just(CELL),
-                      st.just(GLASS_BEADS)),
+    "cell": st.one_of(
+        st.none(), st.text(max_size=3), st.floats(), st.just(CELL), st.just(GLASS_BEADS)
+    ),
     "d": not_positive_real(),
     "material": SPLIT_BOTTOM_BAD["material"],
     "form": BAD_FORM,
@@ -324,8 +372,9 @@ _SWEEP_TMP = tempfile.TemporaryDirectory(prefix="gf_sweep_props_")
 @settings(max_examples=50, **BAD)
 @given(st.data())
 def test_sweep_refuses_bad_cases_before_solving_any(data):
-    name = data.draw(st.sampled_from(sorted(set(SPLIT_BOTTOM_BAD) - {"material"})),
-                     label="parameter")
+    name = data.draw(
+        st.sampled_from(sorted(set(SPLIT_BOTTOM_BAD) - {"material"})), label="parameter"
+    )
     value = data.draw(SPLIT_BOTTOM_BAD[name], label="value")
     good = {"H": 0.01, "d": 0.0012, "h": 0.005}
     position = data.draw(st.integers(0, 2), label="position")
@@ -341,9 +390,14 @@ def test_sweep_refuses_bad_cases_before_solving_any(data):
 def test_helpers_refuse_bad_inputs(data):
     which = data.draw(st.sampled_from(["d_mm", "H_mm", "h_over_d", "form", "x", "y"]))
     if which in ("d_mm", "H_mm"):
-        bad = data.draw(st.one_of(st.lists(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER),
-                                           min_size=1, max_size=3),
-                                  st.none(), st.floats(), st.text(max_size=3)))
+        bad = data.draw(
+            st.one_of(
+                st.lists(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER), min_size=1, max_size=3),
+                st.none(),
+                st.floats(),
+                st.text(max_size=3),
+            )
+        )
         assume(not isinstance(bad, list) or bad)
         refused("helpers", which, analysis.table_cases, **{which: bad})
     elif which == "h_over_d":
@@ -351,9 +405,10 @@ def test_helpers_refuse_bad_inputs(data):
     elif which == "form":
         refused("helpers", which, analysis.table_cases, form=data.draw(BAD_FORM))
     else:
-        bad = data.draw(st.lists(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER), min_size=1,
-                                 max_size=3))
-        good = [1.0, 2.0, 3.0][:len(bad)] + [4.0] * max(0, 2 - len(bad))
+        bad = data.draw(
+            st.lists(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER), min_size=1, max_size=3)
+        )
+        good = [1.0, 2.0, 3.0][: len(bad)] + [4.0] * max(0, 2 - len(bad))
         bad = bad + [5.0] * (len(good) - len(bad))
         kw = {"x": good, "y": good}
         kw[which] = bad
@@ -364,22 +419,30 @@ def test_helpers_refuse_bad_inputs(data):
 def bad_window():
     """Velocity windows of the decay-length fits that are not 0 < lo < hi."""
     return st.one_of(
-        NOT_NUMBER.filter(lambda v: not (isinstance(v, (tuple, list, np.ndarray))
-                                          and np.size(v) == 2)),
+        NOT_NUMBER.filter(
+            lambda v: not (isinstance(v, (tuple, list, np.ndarray)) and np.size(v) == 2)
+        ),
         st.tuples(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER), st.floats(0.1, 1.0)),
         st.tuples(st.floats(0.01, 0.5), st.one_of(NONFINITE, NOT_NUMBER)),
         st.floats(0.01, 0.5).flatmap(lambda lo: st.tuples(st.just(lo), st.floats(0.0, lo))),
     )
 
 
-NOT_OPTIONS = st.one_of(st.text(max_size=3), st.integers(), st.floats(), st.just({}),
-                        st.just({"max_iter": 5}), st.just(GLASS_BEADS), st.just(Guards()))
+NOT_OPTIONS = st.one_of(
+    st.text(max_size=3),
+    st.integers(),
+    st.floats(),
+    st.just({}),
+    st.just({"max_iter": 5}),
+    st.just(GLASS_BEADS),
+    st.just(Guards()),
+)
 GUARD_BAD = {k: SPLIT_BOTTOM_BAD[k] for k in ("surcharge", "fluidity_floor", "grad_eps")}
 
 # solve_annular_shear defaults: Ri 51 mm, Ro 63 mm, H 10 mm, d 0.75 mm
 ANNULAR_SHEAR_BAD = {
-    "Ri": st.one_of(not_positive_real(), st.floats(0.063, 1.0)),      # >= Ro
-    "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.051)),      # <= Ri
+    "Ri": st.one_of(not_positive_real(), st.floats(0.063, 1.0)),  # >= Ro
+    "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.051)),  # <= Ri
     "H": not_positive_real(),
     "d": not_positive_real(),
     "Omega": not_positive_real(),
@@ -401,15 +464,19 @@ def test_annular_shear_refuses_bad_inputs(data):
     refused("annular_shear", name, solve_annular_shear, **{"h": 2e-3, name: value})
 
 
-@pytest.mark.parametrize("fn, kw, name", [
-    (solve_annular_shear, dict(Ri=0.0), "Ri"),        # a cell accepts Ri = 0, a rotating wall not
-    (solve_annular_shear, dict(Ri=0.063), "Ri"),      # = Ro
-    (solve_annular_shear, dict(fit_window=(0.5, 0.5)), "fit_window"),
-    (solve_linear_shear, dict(h=0.0100000001), "h"),  # just deeper than the layer
-    (solve_linear_shear, dict(G=0.0, p_top=10.0), "V"),
-    (deep_split_bottom_sweep, dict(Rs=0.105, H_values=[0.05]), "Rs"),       # = Ro
-    (deep_split_bottom_sweep, dict(Rs=0.095, H_values=[0.05, 0.0]), "H_values"),
-], ids=lambda v: getattr(v, "__name__", None) or str(v))
+@pytest.mark.parametrize(
+    "fn, kw, name",
+    [
+        (solve_annular_shear, dict(Ri=0.0), "Ri"),  # a cell accepts Ri = 0, a rotating wall not
+        (solve_annular_shear, dict(Ri=0.063), "Ri"),  # = Ro
+        (solve_annular_shear, dict(fit_window=(0.5, 0.5)), "fit_window"),
+        (solve_linear_shear, dict(h=0.0100000001), "h"),  # just deeper than the layer
+        (solve_linear_shear, dict(G=0.0, p_top=10.0), "V"),
+        (deep_split_bottom_sweep, dict(Rs=0.105, H_values=[0.05]), "Rs"),  # = Ro
+        (deep_split_bottom_sweep, dict(Rs=0.095, H_values=[0.05, 0.0]), "H_values"),
+    ],
+    ids=lambda v: getattr(v, "__name__", None) or str(v),
+)
 def test_flows_refuse_boundary_values(fn, kw, name):
     """The edges of the valid ranges, which random draws reach only by chance."""
     refused("gaps", name, fn, **kw)
@@ -424,8 +491,9 @@ LINEAR_SHEAR_BAD = {
     "G": st.one_of(not_real(), NEGATIVE),
     "material": SPLIT_BOTTOM_BAD["material"],
     "form": BAD_FORM,
-    "h": st.one_of(not_positive_real(allow_none=True),
-                   st.floats(0.0101, 1.0)),                         # deeper than the layer
+    "h": st.one_of(
+        not_positive_real(allow_none=True), st.floats(0.0101, 1.0)
+    ),  # deeper than the layer
     "options": NOT_OPTIONS,
     "fit_window": bad_window(),
     "fluidity_floor": SPLIT_BOTTOM_BAD["fluidity_floor"],
@@ -454,21 +522,26 @@ def _bad_heights():
     bad = st.one_of(NONPOSITIVE, NONFINITE, st.text(max_size=3), st.none())  # (nested lists
     # of heights are flattened, by design)
     return st.tuples(st.lists(good, max_size=2), bad, st.lists(good, max_size=2)).map(
-        lambda t: [*t[0], t[1], *t[2]])
+        lambda t: [*t[0], t[1], *t[2]]
+    )
 
 
 DEEP_SWEEP_BAD = {
-    "Rs": st.one_of(not_positive_real(), st.floats(0.105, 1.0)),      # >= Ro
+    "Rs": st.one_of(not_positive_real(), st.floats(0.105, 1.0)),  # >= Ro
     "H_values": st.one_of(_bad_heights(), st.just([]), st.text(max_size=3)),
     "d": not_positive_real(),
-    "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.095)),      # <= Rs
+    "Ro": st.one_of(not_positive_real(), st.floats(0.0, 0.095)),  # <= Rs
     "Omega": not_positive_real(),
     "h": not_positive_real(allow_none=True),
     "form": BAD_FORM,
     "material": SPLIT_BOTTOM_BAD["material"],
     "options": NOT_OPTIONS,
-    "on_failure": st.one_of(st.text(max_size=7).filter(lambda t: t not in ("raise", "record")),
-                            st.none(), st.integers(), st.just(["raise"])),
+    "on_failure": st.one_of(
+        st.text(max_size=7).filter(lambda t: t not in ("raise", "record")),
+        st.none(),
+        st.integers(),
+        st.just(["raise"]),
+    ),
     **GUARD_BAD,
 }
 
@@ -497,9 +570,11 @@ def _parses_as(text: str, kind: str) -> bool:
 
 def bad_flag_value(kind: str):
     junk = st.text(alphabet=st.characters(codec="ascii"), max_size=6)
-    numbers = st.one_of(st.floats(max_value=0.0, allow_nan=False).map(repr),
-                        st.integers(-10**6, 0).map(str),
-                        st.sampled_from(["nan", "inf", "-inf", "NaN", "1e400", "-0", "0x10"]))
+    numbers = st.one_of(
+        st.floats(max_value=0.0, allow_nan=False).map(repr),
+        st.integers(-(10**6), 0).map(str),
+        st.sampled_from(["nan", "inf", "-inf", "NaN", "1e400", "-0", "0x10"]),
+    )
     if kind == "count":
         numbers = st.one_of(numbers, st.sampled_from(["1.5", "2.0", "1e3"]))
     return st.one_of(junk, numbers).filter(lambda t: not _parses_as(t, kind))
@@ -507,22 +582,58 @@ def bad_flag_value(kind: str):
 
 # subcommand -> flags with their kind ("pos": > 0, "nonneg": >= 0, "count": integer >= 1)
 CLI_FLAGS = {
-    "split-bottom": {"--H": "pos", "--d": "pos", "--Ri": "nonneg", "--Rs": "pos", "--Ro": "pos",
-                     "--Omega": "pos", "--h-over-d": "pos", "--max-iter": "count"},
-    "deep": {"--H": "pos", "--d": "pos", "--Rs": "pos", "--Ro": "pos", "--Omega": "pos",
-             "--h-over-d": "pos", "--max-iter": "count"},
-    "annular-shear": {"--Ri": "pos", "--Ro": "pos", "--H": "pos", "--d": "pos",
-                      "--Omega": "pos", "--G": "nonneg", "--h-over-d": "pos",
-                      "--max-iter": "count"},
-    "linear-shear": {"--depth": "pos", "--p-top": "pos", "--V": "pos", "--G": "nonneg",
-                     "--d": "pos", "--h-over-d": "pos", "--max-iter": "count"},
-    "sweep": {"--d": "pos", "--H": "pos", "--Ri": "nonneg", "--Rs": "pos", "--Ro": "pos",
-              "--Omega": "pos", "--h-over-d": "pos", "--max-iter": "count",
-              "--workers": "count"},
+    "split-bottom": {
+        "--H": "pos",
+        "--d": "pos",
+        "--Ri": "nonneg",
+        "--Rs": "pos",
+        "--Ro": "pos",
+        "--Omega": "pos",
+        "--h-over-d": "pos",
+        "--max-iter": "count",
+    },
+    "deep": {
+        "--H": "pos",
+        "--d": "pos",
+        "--Rs": "pos",
+        "--Ro": "pos",
+        "--Omega": "pos",
+        "--h-over-d": "pos",
+        "--max-iter": "count",
+    },
+    "annular-shear": {
+        "--Ri": "pos",
+        "--Ro": "pos",
+        "--H": "pos",
+        "--d": "pos",
+        "--Omega": "pos",
+        "--G": "nonneg",
+        "--h-over-d": "pos",
+        "--max-iter": "count",
+    },
+    "linear-shear": {
+        "--depth": "pos",
+        "--p-top": "pos",
+        "--V": "pos",
+        "--G": "nonneg",
+        "--d": "pos",
+        "--h-over-d": "pos",
+        "--max-iter": "count",
+    },
+    "sweep": {
+        "--d": "pos",
+        "--H": "pos",
+        "--Ri": "nonneg",
+        "--Rs": "pos",
+        "--Ro": "pos",
+        "--Omega": "pos",
+        "--h-over-d": "pos",
+        "--max-iter": "count",
+        "--workers": "count",
+    },
 }
-NARGS_PLUS = {("deep", "--H"), ("sweep", "--H"), ("sweep", "--d")}    # flags taking 1+ values
-CHOICE_FLAGS = {"--form": ("pnas2013", "dynamic2014"),
-                "--linear-solver": ("auto", "direct", "amg")}
+NARGS_PLUS = {("deep", "--H"), ("sweep", "--H"), ("sweep", "--d")}  # flags taking 1+ values
+CHOICE_FLAGS = {"--form": ("pnas2013", "dynamic2014"), "--linear-solver": ("auto", "direct", "amg")}
 _CLI_TMP = tempfile.TemporaryDirectory(prefix="gf_cli_props_")
 
 
@@ -535,7 +646,7 @@ def cli_refused(argv: list[str], needle: str) -> None:
     with no_solve(), redirect_stderr(err), redirect_stdout(io.StringIO()):
         try:
             rc = cli_main([*argv, "--out", str(out)])
-        except SystemExit as e:          # argparse
+        except SystemExit as e:  # argparse
             rc = e.code
         except ReachedSolve:
             pytest.fail(f"accepted: granular-fluidity {' '.join(argv)} reached the solve")
@@ -551,11 +662,11 @@ def cli_refused(argv: list[str], needle: str) -> None:
 @given(st.data())
 def test_cli_refuses_bad_flag_values(data):
     cmd = data.draw(st.sampled_from(sorted(CLI_FLAGS)), label="subcommand")
-    flag = data.draw(st.sampled_from(sorted(CLI_FLAGS[cmd]) + sorted(CHOICE_FLAGS)),
-                     label="flag")
+    flag = data.draw(st.sampled_from(sorted(CLI_FLAGS[cmd]) + sorted(CHOICE_FLAGS)), label="flag")
     if flag in CHOICE_FLAGS:
-        value = data.draw(st.text(max_size=12).filter(lambda t: t not in CHOICE_FLAGS[flag]),
-                          label="value")
+        value = data.draw(
+            st.text(max_size=12).filter(lambda t: t not in CHOICE_FLAGS[flag]), label="value"
+        )
     else:
         value = data.draw(bad_flag_value(CLI_FLAGS[cmd][flag]), label="value")
     # the bad value after a good one for the nargs="+" flags; "--flag=value" when it starts
@@ -573,29 +684,36 @@ def test_cli_refuses_bad_flag_values(data):
 def test_cli_refuses_inconsistent_radii(radii):
     Ri, Rs, Ro = radii
     assume(not (Ri < Rs < Ro))
-    assume(Rs > 0 and Ro > 0)            # zero is refused by the flag type (tested above)
+    assume(Rs > 0 and Ro > 0)  # zero is refused by the flag type (tested above)
     argv = ["split-bottom", "--Ri", f"{Ri:g}", "--Rs", f"{Rs:g}", "--Ro", f"{Ro:g}"]
-    cli_refused(argv, "Rs")              # "radii must satisfy Ri < Rs < Ro ..."
+    cli_refused(argv, "Rs")  # "radii must satisfy Ri < Rs < Ro ..."
 
 
 def test_count_of_refused_bad_inputs(capsys):
     ran = [k for k in BAD_TESTS if COUNTS.get(k)]
     total = sum(COUNTS[k] for k in ran)
     with capsys.disabled():
-        print(f"\ntest_properties: {total} generated bad inputs, all refused with "
-              "ValueError/TypeError naming the parameter (" +
-              ", ".join(f"{k} {COUNTS[k]}" for k in ran) + ")")
+        print(
+            f"\ntest_properties: {total} generated bad inputs, all refused with "
+            "ValueError/TypeError naming the parameter ("
+            + ", ".join(f"{k} {COUNTS[k]}" for k in ran)
+            + ")"
+        )
     if len(ran) < len(BAD_TESTS):
         pytest.skip("run the whole module to count")
     assert total >= 300
 
 
 # ---------------------------------------------------------------------------- valid inputs
-MU_S = 0.3819                           # the paper's glass beads
+MU_S = 0.3819  # the paper's glass beads
 # no shrinking: each example is a solve, and shrinking a failure took 13 min (measured, with
 # a deliberately broken boundary value); the first failing example is reported as drawn
-VALID = dict(deadline=None, database=None, phases=(Phase.explicit, Phase.generate),
-             suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much])
+VALID = dict(
+    deadline=None,
+    database=None,
+    phases=(Phase.explicit, Phase.generate),
+    suppress_health_check=[HealthCheck.too_slow, HealthCheck.filter_too_much],
+)
 
 
 def _nodes(H, d, h):
@@ -621,8 +739,12 @@ def _check_annular_solution(sol, Ri, Ro):
 
 
 @settings(max_examples=10, **VALID)
-@given(H_over_d=st.floats(5.0, 20.0), d=st.floats(0.8e-3, 2.2e-3), per_d=st.floats(1.0, 2.0),
-       form=st.sampled_from(["pnas2013", "dynamic2014"]))
+@given(
+    H_over_d=st.floats(5.0, 20.0),
+    d=st.floats(0.8e-3, 2.2e-3),
+    per_d=st.floats(1.0, 2.0),
+    form=st.sampled_from(["pnas2013", "dynamic2014"]),
+)
 def test_valid_split_bottom_converges_with_physical_invariants(H_over_d, d, per_d, form):
     """Shallow cells of the paper's geometry with H/d in [5, 20], d in [0.8, 2.2] mm and
     h in [d/2, d] (at most 2600 nodes, to keep each solve under ~0.5 s) must converge with the
@@ -633,7 +755,7 @@ def test_valid_split_bottom_converges_with_physical_invariants(H_over_d, d, per_
     H, h = H_over_d * d, d / per_d
     assume(_nodes(H, d, h) <= 2600)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ShallowLayerWarning)   # H/d = 5 exactly may round down
+        warnings.simplefilter("ignore", ShallowLayerWarning)  # H/d = 5 exactly may round down
         sol = solve_split_bottom(H, d, h=h, form=form)
     _check_annular_solution(sol, 0.065, 0.105)
     fit = sol.fit_erf()
@@ -643,11 +765,18 @@ def test_valid_split_bottom_converges_with_physical_invariants(H_over_d, d, per_
 
 
 @settings(max_examples=5, **VALID)
-@given(d=st.floats(0.8e-3, 2.2e-3), Ri=st.floats(20e-3, 80e-3), gap_d=st.floats(8.0, 20.0),
-       H_d=st.floats(4.0, 15.0), log_Omega=st.floats(-5.0, -2.0), per_d=st.floats(1.0, 1.5),
-       form=st.sampled_from(["pnas2013", "dynamic2014"]))
-def test_valid_annular_shear_converges_with_physical_invariants(d, Ri, gap_d, H_d, log_Omega,
-                                                                per_d, form):
+@given(
+    d=st.floats(0.8e-3, 2.2e-3),
+    Ri=st.floats(20e-3, 80e-3),
+    gap_d=st.floats(8.0, 20.0),
+    H_d=st.floats(4.0, 15.0),
+    log_Omega=st.floats(-5.0, -2.0),
+    per_d=st.floats(1.0, 1.5),
+    form=st.sampled_from(["pnas2013", "dynamic2014"]),
+)
+def test_valid_annular_shear_converges_with_physical_invariants(
+    d, Ri, gap_d, H_d, log_Omega, per_d, form
+):
     """Annular shear with d in [0.8, 2.2] mm, Ri in [20, 80] mm, a gap of 8-20 d, H of 4-15 d,
     Omega in [1e-5, 1e-2] rad/s, h in [d/1.5, d]: 60 of 60 random cases of this range (h up to
     d/2) converged in 3-36 steps. Invariants: _check_annular_solution; the normalized
@@ -655,8 +784,8 @@ def test_valid_annular_shear_converges_with_physical_invariants(d, Ri, gap_d, H_
     positive and finite."""
     Ro, H = Ri + gap_d * d, H_d * d
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ShallowLayerWarning)   # H < 5 d: no effect here
-        res = solve_annular_shear(Ri, Ro, H, d, 10.0 ** log_Omega, form=form, h=d / per_d)
+        warnings.simplefilter("ignore", ShallowLayerWarning)  # H < 5 d: no effect here
+        res = solve_annular_shear(Ri, Ro, H, d, 10.0**log_Omega, form=form, h=d / per_d)
     _check_annular_solution(res.solution, Ri, Ro)
     for v in (res.v_mid, res.v_surface):
         assert v[0] == pytest.approx(1.0, abs=1e-12) and v[-1] == pytest.approx(0.0, abs=1e-12)
@@ -664,11 +793,18 @@ def test_valid_annular_shear_converges_with_physical_invariants(d, Ri, gap_d, H_
 
 
 @settings(max_examples=10, **VALID)
-@given(d=st.floats(0.5e-3, 2.5e-3), depth_d=st.floats(5.0, 30.0), p_top=st.floats(1.0, 30.0),
-       log_V=st.floats(-4.0, -2.0), elements=st.integers(20, 80),
-       gravity=st.booleans(), form=st.sampled_from(["pnas2013", "dynamic2014"]))
-def test_valid_linear_shear_converges_with_physical_invariants(d, depth_d, p_top, log_V,
-                                                               elements, gravity, form):
+@given(
+    d=st.floats(0.5e-3, 2.5e-3),
+    depth_d=st.floats(5.0, 30.0),
+    p_top=st.floats(1.0, 30.0),
+    log_V=st.floats(-4.0, -2.0),
+    elements=st.integers(20, 80),
+    gravity=st.booleans(),
+    form=st.sampled_from(["pnas2013", "dynamic2014"]),
+)
+def test_valid_linear_shear_converges_with_physical_invariants(
+    d, depth_d, p_top, log_V, elements, gravity, form
+):
     """Linear shear (G = 9.81, or G = 0: plane Couette) with d in [0.5, 2.5] mm, a depth of
     5-30 d, p_top of 1-30 phi rho_s G d, V of 1e-4 - 1e-2 sqrt(G d), 20-80 elements: 150 of
     150 random cases converged. Invariants, each a theorem of the 1-D problem:
@@ -682,9 +818,15 @@ def test_valid_linear_shear_converges_with_physical_invariants(d, depth_d, p_top
     gam = 0.62 * 2450.0 * 9.81
     G = 9.81 if gravity else 0.0
     depth = depth_d * d
-    res = solve_linear_shear(depth, d, p_top=p_top * gam * d,
-                             V=10.0 ** log_V * math.sqrt(9.81 * d), G=G, form=form,
-                             h=depth / elements)
+    res = solve_linear_shear(
+        depth,
+        d,
+        p_top=p_top * gam * d,
+        V=10.0**log_V * math.sqrt(9.81 * d),
+        G=G,
+        form=form,
+        h=depth / elements,
+    )
     assert res.solution.converged
     v = res.v
     assert v[0] == pytest.approx(1.0, abs=1e-12) and v[-1] == pytest.approx(0.0, abs=1e-12)
@@ -695,8 +837,12 @@ def test_valid_linear_shear_converges_with_physical_invariants(d, depth_d, p_top
 
 
 @settings(max_examples=3, **VALID)
-@given(Rs=st.floats(30e-3, 50e-3), extra=st.floats(10e-3, 20e-3), H_Rs=st.floats(0.3, 0.8),
-       form=st.sampled_from(["pnas2013", "dynamic2014"]))
+@given(
+    Rs=st.floats(30e-3, 50e-3),
+    extra=st.floats(10e-3, 20e-3),
+    H_Rs=st.floats(0.3, 0.8),
+    form=st.sampled_from(["pnas2013", "dynamic2014"]),
+)
 def test_valid_deep_sweep_converges_with_physical_invariants(Rs, extra, H_Rs, form):
     """Deep cells without inner wall, d = 2.2 mm, h = d, Rs in [30, 50] mm, Ro = Rs + 10-20 mm,
     H/Rs in [0.3, 0.8]: 30 of 30 random cases of a wider range (Rs up to 60 mm, h down to
@@ -704,17 +850,23 @@ def test_valid_deep_sweep_converges_with_physical_invariants(Rs, extra, H_Rs, fo
     _check_annular_solution (with Ri = 0: the mesh reaches the axis) and 0 <= omega_p <= 1."""
     d = 2.2e-3
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", ShallowLayerWarning)   # H/d < 5 only at small Rs
-        p, = deep_split_bottom_sweep(Rs, [H_Rs * Rs], d, Ro=Rs + extra, h=d, form=form,
-                                     keep_solutions=True)
+        warnings.simplefilter("ignore", ShallowLayerWarning)  # H/d < 5 only at small Rs
+        (p,) = deep_split_bottom_sweep(
+            Rs, [H_Rs * Rs], d, Ro=Rs + extra, h=d, form=form, keep_solutions=True
+        )
     assert p.converged and 0.0 <= p.omega_p <= 1.0
     _check_annular_solution(p.solution, 0.0, Rs + extra)
     assert p.torque_rotating == p.solution.torque("rotating")
 
 
 @settings(max_examples=3, **VALID)
-@given(depth=st.floats(5.0, 20.0), d=st.floats(0.8, 2.2), p_top=st.floats(2.0, 20.0),
-       V=st.floats(0.01, 1.0), form=st.sampled_from(["pnas2013", "dynamic2014"]))
+@given(
+    depth=st.floats(5.0, 20.0),
+    d=st.floats(0.8, 2.2),
+    p_top=st.floats(2.0, 20.0),
+    V=st.floats(0.01, 1.0),
+    form=st.sampled_from(["pnas2013", "dynamic2014"]),
+)
 def test_valid_cli_linear_shear(depth, d, p_top, V, form):
     """``granular-fluidity linear-shear`` with flags in mm, Pa and mm/s (depth 5-20 mm, d
     0.8-2.2 mm, p_top 2-20 Pa (about 0.2-2.6 phi rho_s G d), V 0.01-1 mm/s, coarse h = d/2):
@@ -723,9 +875,26 @@ def test_valid_cli_linear_shear(depth, d, p_top, V, form):
     assume(depth >= 2 * d)
     out = Path(_CLI_TMP.name) / f"lin_{depth:.6g}_{d:.6g}_{p_top:.6g}_{V:.6g}_{form}"
     with redirect_stdout(io.StringIO()), redirect_stderr(io.StringIO()) as err:
-        rc = cli_main(["linear-shear", "--quiet", "--depth", repr(depth), "--d", repr(d),
-                       "--p-top", repr(p_top), "--V", repr(V), "--form", form,
-                       "--h-over-d", "0.5", "--out", str(out)])
+        rc = cli_main(
+            [
+                "linear-shear",
+                "--quiet",
+                "--depth",
+                repr(depth),
+                "--d",
+                repr(d),
+                "--p-top",
+                repr(p_top),
+                "--V",
+                repr(V),
+                "--form",
+                form,
+                "--h-over-d",
+                "0.5",
+                "--out",
+                str(out),
+            ]
+        )
     assert rc == 0, err.getvalue()
     rec = json.loads(next(out.glob("*.json")).read_text())
     assert rec["converged"] and rec["form"] == form
@@ -745,8 +914,9 @@ def test_gap_split_bottom_options_type_is_not_checked(value):
     refused("gaps", "options", solve_split_bottom, **{**BASE, "options": value})
 
 
-@pytest.mark.parametrize("name, value", [("guards", "x"), ("guards", {"surcharge": 0.1}),
-                                         ("options", 1)])
+@pytest.mark.parametrize(
+    "name, value", [("guards", "x"), ("guards", {"surcharge": 0.1}), ("options", 1)]
+)
 def test_gap_solve_cell_guards_options_types_are_not_checked(name, value):
     refused("gaps", name, solve_cell, split_bottom_cell(10e-3), 1.2e-3, h=5e-3, **{name: value})
 
@@ -758,9 +928,16 @@ def test_gap_non_iterable_floor_message_does_not_name_floor(floor):
     refused("gaps", "floor", AnnularCell, **CELL, floor=floor)
 
 
-@pytest.mark.parametrize("name, value", [("raise_on_failure", "no"), ("raise_on_failure", None),
-                                         ("verbose", "yes"), ("lambda_min", 5.0),
-                                         ("lambda_min", 1.5)])
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("raise_on_failure", "no"),
+        ("raise_on_failure", None),
+        ("verbose", "yes"),
+        ("lambda_min", 5.0),
+        ("lambda_min", 1.5),
+    ],
+)
 def test_gap_solver_options_unchecked_fields(name, value):
     refused("gaps", name, SolverOptions, **{name: value})
 
@@ -773,12 +950,15 @@ def test_gap_mesh_size_is_unbounded(kw):
     refused("gaps", name, solve_split_bottom, **{**BASE, **kw})
 
 
-@pytest.mark.parametrize("case", [
-    dict(G=0.0),                                    # refused: no hydrostatic pressure
-    dict(G=1e308),
-    dict(material=dataclasses.replace(GLASS_BEADS, mu_s=1e-300)),
-    dict(material=dataclasses.replace(GLASS_BEADS, A=1e300)),
-])
+@pytest.mark.parametrize(
+    "case",
+    [
+        dict(G=0.0),  # refused: no hydrostatic pressure
+        dict(G=1e308),
+        dict(material=dataclasses.replace(GLASS_BEADS, mu_s=1e-300)),
+        dict(material=dataclasses.replace(GLASS_BEADS, A=1e300)),
+    ],
+)
 def test_gap_raw_runtime_errors_escape_the_solver(case):
     # RuntimeError("Factor is exactly singular") from SuperLU and OverflowError from
     # (A d)**2 escape instead of SolverError (or a ValueError refusing the input)

@@ -33,10 +33,13 @@ def test_glass_beads_parameters_are_the_papers():
 #     sqrt(250 / (2450 * 4e-6)) = sqrt(25510.204...) = 159.719141250...
 #     (0.7 - 0.3819) / (0.9377 * 0.7) = 0.3181 / 0.65639 = 0.484620...
 #     g_loc = 77.4031579269 1/s
-@pytest.mark.parametrize("mu, P, d, expected", [
-    (0.5, 100.0, 1e-3, 50.8900567395),
-    (0.7, 250.0, 2e-3, 77.4031579269),
-])
+@pytest.mark.parametrize(
+    "mu, P, d, expected",
+    [
+        (0.5, 100.0, 1e-3, 50.8900567395),
+        (0.7, 250.0, 2e-3, 77.4031579269),
+    ],
+)
 def test_g_loc_hand_values(mu, P, d, expected):
     assert rheology.g_loc(mu, P, MAT, d) == pytest.approx(expected, rel=1e-10)
     # and the same from the formula written here
@@ -66,11 +69,14 @@ def test_g_loc_scaling_with_pressure_and_diameter():
 #   mu = 0.5, d = 1 mm: 0.48e-3 / sqrt(0.1181) = 0.48e-3 / 0.343656805 = 1.39674230875e-3 m
 #   mu = 0.7, d = 2 mm: 0.96e-3 / sqrt(0.3181) = 0.96e-3 / 0.564003546 = 1.70211695770e-3 m
 #   mu = 0.3, d = 2 mm: 0.96e-3 / sqrt(0.0819) = 0.96e-3 / 0.286181760 = 3.35451147751e-3 m
-@pytest.mark.parametrize("mu, d, expected", [
-    (0.5, 1e-3, 1.39674230875e-3),
-    (0.7, 2e-3, 1.70211695770e-3),
-    (0.3, 2e-3, 3.35451147751e-3),
-])
+@pytest.mark.parametrize(
+    "mu, d, expected",
+    [
+        (0.5, 1e-3, 1.39674230875e-3),
+        (0.7, 2e-3, 1.70211695770e-3),
+        (0.3, 2e-3, 3.35451147751e-3),
+    ],
+)
 def test_xi_hand_values(mu, d, expected):
     assert rheology.xi(mu, MAT, d) == pytest.approx(expected, rel=1e-10)
 
@@ -81,8 +87,9 @@ def test_xi_diverges_at_yield():
 
 def test_inertial_number_hand_value():
     # I = gamma_dot d sqrt(rho_s / P): 3 1/s * 1e-3 m * sqrt(2450 / 100) = 3e-3 * 4.9497474683
-    assert rheology.inertial_number(3.0, 100.0, MAT, 1e-3) == pytest.approx(0.0148492424049,
-                                                                            rel=1e-10)
+    assert rheology.inertial_number(3.0, 100.0, MAT, 1e-3) == pytest.approx(
+        0.0148492424049, rel=1e-10
+    )
 
 
 def test_local_law_is_mu_of_I():
@@ -148,8 +155,10 @@ def test_source_over_g_derivatives_match_central_differences(form):
 
     fd_s = (fs(s + es) - fs(s - es)) / (2 * es)
     em = 1e-6
-    fd_mu = (rheology.source_over_g(form, g, mu + em, P, MAT, d)[0]
-             - rheology.source_over_g(form, g, mu - em, P, MAT, d)[0]) / (2 * em)
+    fd_mu = (
+        rheology.source_over_g(form, g, mu + em, P, MAT, d)[0]
+        - rheology.source_over_g(form, g, mu - em, P, MAT, d)[0]
+    ) / (2 * em)
     np.testing.assert_allclose(df_ds, fd_s, rtol=1e-6, atol=1e-8 * np.max(np.abs(fd_s)))
     np.testing.assert_allclose(df_dmu, fd_mu, rtol=1e-6, atol=1e-8 * np.max(np.abs(fd_mu)))
     # df/ds = g d(F/g)/dg, independently from the dF/dg of `source`
@@ -201,9 +210,11 @@ def test_g_loc_vanishes_as_sqrt_P_at_the_free_surface():
     by_hand = np.sqrt(P / (2450.0 * d * d)) * (mu - 0.3819) / (0.9377 * mu)
     np.testing.assert_allclose(rheology.g_loc(mu, P, MAT, d), by_hand, rtol=1e-13)
     # and so is its mu-derivative, sqrt(P / (rho_s d^2)) mu_s / (b mu^2)
-    np.testing.assert_allclose(rheology.dg_loc_dmu(mu, P, MAT, d),
-                               np.sqrt(P / (2450.0 * d * d)) * 0.3819 / (0.9377 * mu * mu),
-                               rtol=1e-13)
+    np.testing.assert_allclose(
+        rheology.dg_loc_dmu(mu, P, MAT, d),
+        np.sqrt(P / (2450.0 * d * d)) * 0.3819 / (0.9377 * mu * mu),
+        rtol=1e-13,
+    )
     # the limit P -> 0 itself: no rate, no local flow
     assert rheology.g_loc(mu, 0.0, MAT, d) == 0.0
     assert rheology.dg_loc_dmu(mu, 0.0, MAT, d) == 0.0
@@ -238,8 +249,9 @@ def test_limits_are_exact_and_quiet():
         f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, 0.0, P, MAT, d)
         assert (f, df_ds, df_dmu) == pytest.approx((0.3819, 0.0, -1.0), rel=1e-15, abs=1e-300)
         f, df_ds, df_dmu = rheology.source_over_g("dynamic2014", g, 0.0, P, MAT, d)
-        assert (f, df_ds, df_dmu) == pytest.approx((0.3819, 0.0, -1.0 + k * g), rel=1e-13,
-                                                   abs=1e-300)
+        assert (f, df_ds, df_dmu) == pytest.approx(
+            (0.3819, 0.0, -1.0 + k * g), rel=1e-13, abs=1e-300
+        )
 
 
 def _term_sizes_by_hand(form, g, mu, P, d):
@@ -270,9 +282,11 @@ def test_source_magnitude_is_the_size_of_the_terms(form):
     # b sqrt(rho_s d^2/P) mu g_loc = x): the scale is 2 |mu - mu_s|, not 0
     above = mu > MAT.mu_s
     gl = rheology.g_loc(mu[above], P[above], MAT, d)
-    np.testing.assert_allclose(rheology.source_over_g_magnitude(form, gl, mu[above], P[above],
-                                                                MAT, d),
-                               2.0 * (mu[above] - MAT.mu_s), rtol=1e-12)
+    np.testing.assert_allclose(
+        rheology.source_over_g_magnitude(form, gl, mu[above], P[above], MAT, d),
+        2.0 * (mu[above] - MAT.mu_s),
+        rtol=1e-12,
+    )
     # below yield pnas2013 has g_loc = 0: only |mu - mu_s| remains, whatever g
     if form == "pnas2013":
         below = ~above

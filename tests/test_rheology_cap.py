@@ -41,8 +41,9 @@ def test_capped_source_derivatives_match_central_differences(cap):
     fd_s = (fs(s + es) - fs(s - es)) / (2 * es)
     fd_mu = (fm(mu + em) - fm(mu - em)) / (2 * em)
     np.testing.assert_allclose(df_ds, fd_s, rtol=1e-6, atol=1e-9 * np.max(np.abs(fd_s)))
-    np.testing.assert_allclose(df_dmu[away], fd_mu[away], rtol=1e-5,
-                               atol=1e-8 * np.max(np.abs(fd_mu[away])))
+    np.testing.assert_allclose(
+        df_dmu[away], fd_mu[away], rtol=1e-5, atol=1e-8 * np.max(np.abs(fd_mu[away]))
+    )
 
 
 def test_cap_limits():
@@ -60,8 +61,9 @@ def test_cap_limits():
         # close to the exact source where rho << K: |f - f_exact| = |x| rho^2 / (K + rho),
         # i.e. relative to the ratio term |x| rho, a fraction rho / (K + rho)
         err = np.abs(f - exact[0])
-        np.testing.assert_allclose(err, x * rho * rho / (K + rho), rtol=1e-9,
-                                   atol=1e-14 * np.max(x * rho))
+        np.testing.assert_allclose(
+            err, x * rho * rho / (K + rho), rtol=1e-9, atol=1e-14 * np.max(x * rho)
+        )
     # the residual scale follows the capped ratio
     mag = rheology.source_over_g_magnitude("pnas2013", g, mu, P, MAT, d, ratio_cap=10.0)
     assert np.all(mag <= x * 11.0 * (1 + 1e-15))
@@ -116,8 +118,9 @@ def test_quad_state_and_residual_scale_follow_the_cap():
     rho = rheology.g_loc(q0.mu, disc.P, MAT, disc.d) / q0.g
     assert rho.max() > 1e4 * K  # the cap is active at this state
     # the state's source is the capped pointwise source at its own (g, mu, P)
-    f, df_ds, _df_dmu = rheology.source_over_g("pnas2013", q.g, q.mu, disc.P, MAT, disc.d,
-                                               ratio_cap=K)
+    f, df_ds, _df_dmu = rheology.source_over_g(
+        "pnas2013", q.g, q.mu, disc.P, MAT, disc.d, ratio_cap=K
+    )
     np.testing.assert_array_equal(q.f, f)
     np.testing.assert_array_equal(q.df_ds, df_ds)
     assert np.max(np.abs(q.f - q0.f)) > 1e3 * np.max(np.abs(q.f))
@@ -134,8 +137,7 @@ def test_quad_state_and_residual_scale_follow_the_cap():
 def test_capped_source_is_finite_where_g_underflows():
     mu = np.array([MAT.mu_s + 0.1, MAT.mu_s + 0.1, MAT.mu_s - 0.1])
     g = np.array([0.0, 1e-300, 0.0])
-    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, mu, 100.0, MAT, 1e-3,
-                                              ratio_cap=50.0)
+    f, df_ds, df_dmu = rheology.source_over_g("pnas2013", g, mu, 100.0, MAT, 1e-3, ratio_cap=50.0)
     assert np.all(np.isfinite(f)) and np.all(np.isfinite(df_ds)) and np.all(np.isfinite(df_dmu))
     # above mu_s the ratio saturates at K: f = |x| (1 - K); below, g_loc = 0 and f = |x|
     np.testing.assert_allclose(f, [0.1 * (1 - 50.0), 0.1 * (1 - 50.0), 0.1], rtol=1e-12)

@@ -79,14 +79,18 @@ def test_source_parameter_derivatives_central_differences(form):
         fp = source_over_g(form, g, mu, P1, m1, d1)[0]
         fm = source_over_g(form, g, mu, P2, m2, d2)[0]
         fd = (fp - fm) / (2 * step)
-        scale = np.abs(got[name]) + 1e-12 * np.abs(source_over_g(form, g, mu, P, mat, d)[0]
-                                                   / base) + 1e-300
+        scale = (
+            np.abs(got[name])
+            + 1e-12 * np.abs(source_over_g(form, g, mu, P, mat, d)[0] / base)
+            + 1e-300
+        )
         assert np.max(np.abs(fd - got[name]) / scale) < 1e-6, name
         gp = g_loc(mu, P1, m1, d1)
         gm = g_loc(mu, P2, m2, d2)
         gfd = (gp - gm) / (2 * step)
-        assert np.allclose(gfd, glot[name], rtol=1e-6, atol=1e-12 * np.max(np.abs(glot[name]))
-                           + 1e-300), name
+        assert np.allclose(
+            gfd, glot[name], rtol=1e-6, atol=1e-12 * np.max(np.abs(glot[name])) + 1e-300
+        ), name
 
 
 # ------------------------------------------------------------------ whole solves
@@ -94,6 +98,7 @@ def _outputs_of(sol, radii=RADII, point=POINT, deep=False):
     """The outputs recomputed from a solution, without the sensitivity module's code paths
     for the values (erf_fit_exact of the nodal surface flow, Solution.torque, the basis
     interpolation)."""
+
     def at(r, z):
         return float((sol.disc.basis.probes(np.array([[r], [z]])) @ sol.u)[0])
 
@@ -102,8 +107,16 @@ def _outputs_of(sol, radii=RADII, point=POINT, deep=False):
         return np.array([sol.omega_p, sol.torque("rotating"), at(*point)])
     r, om = sol.surface_profile()
     ef = erf_fit_exact(r, om)
-    return np.array([ef.R_c, ef.W, sol.torque("rotating"), sol.torque("inner"), at(*point),
-                     *[at(rk, H) for rk in radii]])
+    return np.array(
+        [
+            ef.R_c,
+            ef.W,
+            sol.torque("rotating"),
+            sol.torque("inner"),
+            at(*point),
+            *[at(rk, H) for rk in radii],
+        ]
+    )
 
 
 SHALLOW_OUTPUTS = ["R_c", "W", "torque", "torque:inner", ("omega", *POINT), ("surface", RADII)]
@@ -114,19 +127,22 @@ def _solve(cell, form, options, mat=GLASS_BEADS, d=None, start=None):
     kw = dict(cell)
     if d is not None:
         kw["d"] = d
-    return solve_split_bottom(kw.pop("H"), kw.pop("d"), form=form, material=mat,
-                              options=options, start=start, **kw)
+    return solve_split_bottom(
+        kw.pop("H"), kw.pop("d"), form=form, material=mat, options=options, start=start, **kw
+    )
 
 
 def _check_against_fd(cell, form, options, outputs, deep):
     sol = _solve(cell, form, options)
     res = sol.sensitivity(outputs, PARAMETERS)
-    other = sensitivity(sol, outputs, PARAMETERS,
-                        method="adjoint" if res.method == "forward" else "forward")
+    other = sensitivity(
+        sol, outputs, PARAMETERS, method="adjoint" if res.method == "forward" else "forward"
+    )
     assert {res.method, other.method} == {"adjoint", "forward"}
     assert res.linear_solves == min(len(res.outputs), len(PARAMETERS))
-    np.testing.assert_allclose(other.jacobian, res.jacobian, rtol=1e-9,
-                               atol=1e-12 * np.max(np.abs(res.jacobian)))
+    np.testing.assert_allclose(
+        other.jacobian, res.jacobian, rtol=1e-9, atol=1e-12 * np.max(np.abs(res.jacobian))
+    )
     np.testing.assert_allclose(res.values, _outputs_of(sol, deep=deep), rtol=1e-12, atol=1e-15)
     worst = []
     for j, p in enumerate(PARAMETERS):
@@ -137,8 +153,11 @@ def _check_against_fd(cell, form, options, outputs, deep):
             v = base + sign * step
             # warm-started from the base solution: same answer to the Newton tolerance, fewer
             # steps
-            s = (_solve(cell, form, options, d=v, start=sol) if p == "d"
-                 else _solve(cell, form, options, mat=replace(GLASS_BEADS, **{p: v}), start=sol))
+            s = (
+                _solve(cell, form, options, d=v, start=sol)
+                if p == "d"
+                else _solve(cell, form, options, mat=replace(GLASS_BEADS, **{p: v}), start=sol)
+            )
             assert s.params["start_H_m"] == cell["H"]
             ys.append(_outputs_of(s, deep=deep))
         fd = (ys[0] - ys[1]) / (2 * step)
@@ -175,8 +194,11 @@ def test_guard_terms_with_exaggerated_guards():
         ys = []
         for sign in (1, -1):
             v = base + sign * step
-            s = (_solve(cell, "pnas2013", TIGHT, d=v, start=sol) if p == "d" else
-                 _solve(cell, "pnas2013", TIGHT, mat=replace(GLASS_BEADS, phi=v), start=sol))
+            s = (
+                _solve(cell, "pnas2013", TIGHT, d=v, start=sol)
+                if p == "d"
+                else _solve(cell, "pnas2013", TIGHT, mat=replace(GLASS_BEADS, phi=v), start=sol)
+            )
             ys.append(_outputs_of(s)[[1, 2]])
         fd = (ys[0] - ys[1]) / (2 * step)
         np.testing.assert_allclose(res.jacobian[:, j], fd, rtol=TOL)
@@ -193,7 +215,8 @@ def test_fields_do_not_depend_on_rho_s_and_torque_is_proportional(shallow_soluti
     assert abs(res["R_c", "rho_s"]) < 1e-12 * res.value("R_c") / GLASS_BEADS.rho_s
     assert abs(res["W", "rho_s"]) < 1e-12 * res.value("W") / GLASS_BEADS.rho_s
     assert res["torque:rotating", "rho_s"] == pytest.approx(
-        res.value("torque:rotating") / GLASS_BEADS.rho_s, rel=1e-8)
+        res.value("torque:rotating") / GLASS_BEADS.rho_s, rel=1e-8
+    )
 
 
 def test_erf_values_agree_with_solution_fit(shallow_solution):

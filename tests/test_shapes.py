@@ -41,20 +41,26 @@ def test_split_bottom_shape():
     cell = shapes.split_bottom(H, d=D)
     assert cell.kind == "axisymmetric" and cell.rate == 0.16
     assert isinstance(cell.mesh, skfem.MeshTri1)
-    assert cell.conditions == {"floor_in": ("rough", 0.0), "floor_out": ("rough", 1.0),
-                               "outer": ("rough", 1.0), "top": ("free_surface", None),
-                               "inner": ("rough", 0.0)}
+    assert cell.conditions == {
+        "floor_in": ("rough", 0.0),
+        "floor_out": ("rough", 1.0),
+        "outer": ("rough", 1.0),
+        "top": ("free_surface", None),
+        "inner": ("rough", 0.0),
+    }
     area, vol, L = _measure(cell)
     assert area == pytest.approx((Ro - Ri) * H, rel=1e-12)
-    assert vol == pytest.approx(math.pi * (Ro ** 2 - Ri ** 2) * H, rel=1e-12)
-    assert L == pytest.approx({"floor_in": Rs - Ri, "floor_out": Ro - Rs, "outer": H,
-                               "top": Ro - Ri, "inner": H}, rel=1e-12)
+    assert vol == pytest.approx(math.pi * (Ro**2 - Ri**2) * H, rel=1e-12)
+    assert L == pytest.approx(
+        {"floor_in": Rs - Ri, "floor_out": Ro - Rs, "outer": H, "top": Ro - Ri, "inner": H},
+        rel=1e-12,
+    )
     # the default h = d: mean longest edge within 30% of it
     assert 0.7 * D < cell.h < 1.3 * D
     # no inner wall: the axis, smooth
     deep = shapes.split_bottom(30e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=3e-3)
     assert deep.conditions["axis"] == ("smooth", None) and "inner" not in deep.conditions
-    assert _measure(deep)[1] == pytest.approx(math.pi * 60e-3 ** 2 * 30e-3, rel=1e-12)
+    assert _measure(deep)[1] == pytest.approx(math.pi * 60e-3**2 * 30e-3, rel=1e-12)
 
 
 def test_conical_floor_shape():
@@ -68,8 +74,11 @@ def test_conical_floor_shape():
 
     # int (H - zf) dr and 2 pi int r (H - zf) dr
     exact_area = (Ro - Ri) * H - s * ((Ro - Rs) ** 2 - (Ri - Rs) ** 2) / 2
-    exact_vol = 2 * math.pi * (H * (Ro ** 2 - Ri ** 2) / 2
-                               - s * ((Ro ** 3 - Ri ** 3) / 3 - Rs * (Ro ** 2 - Ri ** 2) / 2))
+    exact_vol = (
+        2
+        * math.pi
+        * (H * (Ro**2 - Ri**2) / 2 - s * ((Ro**3 - Ri**3) / 3 - Rs * (Ro**2 - Ri**2) / 2))
+    )
     assert area == pytest.approx(exact_area, rel=1e-12)
     assert vol == pytest.approx(exact_vol, rel=1e-12)
     assert L["floor_out"] == pytest.approx((Ro - Rs) / math.cos(ang), rel=1e-12)
@@ -88,27 +97,30 @@ def test_conical_floor_shape():
 def test_disk_rod_sphere_and_channel_shapes():
     H = 20e-3
     disk = shapes.disk_split_bottom(H, Rs=40e-3, Ro=60e-3, h=2e-3)
-    assert disk.conditions == {"disk": ("rough", 1.0), "floor": ("rough", 0.0),
-                               "outer": ("rough", 0.0), "top": ("free_surface", None),
-                               "axis": ("smooth", None)}
+    assert disk.conditions == {
+        "disk": ("rough", 1.0),
+        "floor": ("rough", 0.0),
+        "outer": ("rough", 0.0),
+        "top": ("free_surface", None),
+        "axis": ("smooth", None),
+    }
     area, vol, L = _measure(disk)
-    assert vol == pytest.approx(math.pi * 60e-3 ** 2 * H, rel=1e-12)
+    assert vol == pytest.approx(math.pi * 60e-3**2 * H, rel=1e-12)
     assert L["disk"] == pytest.approx(40e-3, rel=1e-12)
 
     rod = shapes.rod_cell(H, a=5e-3, Ro=50e-3, h=2e-3, floor="smooth")
     assert rod.conditions["rod"] == ("rough", 1.0) and rod.conditions["floor"] == ("smooth", None)
-    assert _measure(rod)[1] == pytest.approx(math.pi * (50e-3 ** 2 - 5e-3 ** 2) * H, rel=1e-12)
+    assert _measure(rod)[1] == pytest.approx(math.pi * (50e-3**2 - 5e-3**2) * H, rel=1e-12)
 
     a, zc, h = 8e-3, 15e-3, 1e-3
     sph = shapes.sphere_cell(30e-3, a=a, z_c=zc, Ro=40e-3, h=h)
-    assert sph.conditions["sphere"] == ("rough", 1.0) and sph.conditions["axis"] == (
-        "smooth", None)
+    assert sph.conditions["sphere"] == ("rough", 1.0) and sph.conditions["axis"] == ("smooth", None)
     area, vol, L = _measure(sph)
     # the sphere's section is a polygon of chords of about h inscribed in the circle: its
     # area deficit is ~ pi h^2 / 12, the volume's ~ h^2 / a^2 of the sphere's
-    hole, ball = 0.5 * math.pi * a * a, 4 / 3 * math.pi * a ** 3
+    hole, ball = 0.5 * math.pi * a * a, 4 / 3 * math.pi * a**3
     assert 0 < area - (40e-3 * 30e-3 - hole) < 0.5 * h * h
-    assert 0 < vol - (math.pi * 40e-3 ** 2 * 30e-3 - ball) < 0.02 * ball
+    assert 0 < vol - (math.pi * 40e-3**2 * 30e-3 - ball) < 0.02 * ball
     assert L["axis"] == pytest.approx(30e-3 - 2 * a, rel=1e-12)
     assert L["sphere"] == pytest.approx(math.pi * a, rel=2e-3)
     f = sph.tags["sphere"]
@@ -117,9 +129,13 @@ def test_disk_rod_sphere_and_channel_shapes():
 
     ch = shapes.channel(H, width=40e-3, x_s=15e-3, V=2e-3, h=2e-3, walls="smooth")
     assert ch.kind == "planar" and ch.rate == 2e-3
-    assert ch.conditions == {"floor_fixed": ("rough", 0.0), "floor_moving": ("rough", 1.0),
-                             "top": ("free_surface", None), "wall_moving": ("smooth", None),
-                             "wall_fixed": ("smooth", None)}
+    assert ch.conditions == {
+        "floor_fixed": ("rough", 0.0),
+        "floor_moving": ("rough", 1.0),
+        "top": ("free_surface", None),
+        "wall_moving": ("smooth", None),
+        "wall_fixed": ("smooth", None),
+    }
     area, _, L = _measure(ch)
     assert area == pytest.approx(40e-3 * H, rel=1e-12)
     assert L["floor_fixed"] == pytest.approx(15e-3, rel=1e-12)
@@ -167,15 +183,21 @@ BAD = [
     (shapes.split_bottom, dict(H=20e-3, h=15e-3), r"h must be in \(0, 0.01\]"),
     (shapes.split_bottom, dict(H=20e-3, h=1e-6), "would give about"),
     (shapes.conical_floor, dict(H=20e-3, angle=1.2, d=D), "angle must be in"),
-    (shapes.conical_floor, dict(H=5e-3, angle=0.3, d=D),
-     r"H must be in \(0.006186\d*, inf\) m, above the floor"),
+    (
+        shapes.conical_floor,
+        dict(H=5e-3, angle=0.3, d=D),
+        r"H must be in \(0.006186\d*, inf\) m, above the floor",
+    ),
     (shapes.disk_split_bottom, dict(H=20e-3, Rs=0.2, d=D), "Rs must be in"),
     (shapes.rod_cell, dict(H=20e-3, a=60e-3, d=D), "a must be in"),
     (shapes.rod_cell, dict(H=20e-3, floor="sticky", d=D), "floor must be one of"),
     (shapes.sphere_cell, dict(H=20e-3, a=12e-3, d=D), r"a must be in \(0, 0.01\)"),
     (shapes.sphere_cell, dict(H=30e-3, a=8e-3, z_c=25e-3, d=D), "z_c must be in"),
-    (shapes.sphere_cell, dict(H=30e-3, a=8e-3, z_c=8.5e-3, d=D), "half the smallest of a, "
-                                                                  "the gaps"),
+    (
+        shapes.sphere_cell,
+        dict(H=30e-3, a=8e-3, z_c=8.5e-3, d=D),
+        "half the smallest of a, the gaps",
+    ),
     (shapes.channel, dict(H=20e-3, x_s=40e-3, d=D), "x_s must be in"),
     (shapes.channel, dict(H=20e-3, width=0.0, d=D), "width must be in"),
     (shapes.channel, dict(H=20e-3, walls="wavy", d=D), "walls must be one of"),
@@ -265,8 +287,9 @@ def test_channel_triangles_and_quads():
     """The planar channel split in the middle: the surface band is centred on the split
     (antisymmetry, within 0.05 mm) and triangles and quadrilaterals agree on W within 1%
     (measured 0.3%)."""
-    tri, quad = (solve_mesh_cell(shapes.channel(20e-3, h=0.5 * D, quads=q), D)
-                 for q in (False, True))
+    tri, quad = (
+        solve_mesh_cell(shapes.channel(20e-3, h=0.5 * D, quads=q), D) for q in (False, True)
+    )
     assert tri.converged and quad.converged
     a, b = tri.fit_erf(), quad.fit_erf()
     assert abs(a.R_c - 20e-3) < 0.05e-3 and abs(b.R_c - 20e-3) < 0.05e-3
@@ -289,13 +312,16 @@ def test_channel_is_the_large_radius_limit_of_the_annular_cell():
     diffs = {}
     for R in (1.0, 4.0):
         p = np.ascontiguousarray(m.p + np.array([[R], [0.0]]))
-        cell = MeshCell(skfem.MeshTri1(p, m.t).with_boundaries(m.boundaries), ch.conditions,
-                        rate=V / (R + 20e-3))
+        cell = MeshCell(
+            skfem.MeshTri1(p, m.t).with_boundaries(m.boundaries),
+            ch.conditions,
+            rate=V / (R + 20e-3),
+        )
         sol = solve_mesh_cell(cell, D)
         assert sol.converged
         diffs[R] = float(np.max(np.abs(sol.u - planar.u)))
     assert 3.5 < diffs[1.0] / diffs[4.0] < 4.5, diffs
     assert diffs[4.0] < 6e-3
     T = sol.boundary_torques()
-    moving = sum(T[k] for k in ("floor_moving", "wall_moving")) / (2 * math.pi * 4.02 ** 2)
+    moving = sum(T[k] for k in ("floor_moving", "wall_moving")) / (2 * math.pi * 4.02**2)
     assert abs(moving / (F["floor_moving"] + F["wall_moving"]) - 1) < 0.01

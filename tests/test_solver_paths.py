@@ -34,7 +34,7 @@ from granular_fluidity.solver import NonConvergenceWarning, SolverError
 
 D = 1.2e-3
 H = 15e-3
-CELL = split_bottom_cell(H)          # Ri 65, Rs 85, Ro 105 mm
+CELL = split_bottom_cell(H)  # Ri 65, Rs 85, Ro 105 mm
 MIN_EXTENT = min(H, CELL.Ro - CELL.Ri)
 
 
@@ -94,8 +94,7 @@ def test_failed_coarse_level_is_only_a_worse_start(record_calls):
 
     def hook(disc, opt, x0, orig):
         if disc.N == n4:
-            raise SolverError("forced failure of the coarsest level", [{"iteration": 0}] * 3,
-                              None)
+            raise SolverError("forced failure of the coarsest level", [{"iteration": 0}] * 3, None)
 
     state["hook"] = hook
     opt = SolverOptions(coarse_levels=2, linear_solver="direct")
@@ -108,7 +107,7 @@ def test_failed_coarse_level_is_only_a_worse_start(record_calls):
     assert first["h"] == pytest.approx(2.4e-3) and first["nodes"] == n4
     assert second["converged"] is True and second["h"] == pytest.approx(1.2e-3)
     assert second["nodes"] == n2 and second["iterations"] > 0
-    assert "start" not in second                  # a coarse level has no start record
+    assert "start" not in second  # a coarse level has no start record
     state["hook"] = None
     _, ref = _reference(opt)
     assert np.max(np.abs(res.u - ref.u)) <= 1e-6
@@ -221,10 +220,20 @@ def _newton(residual, jac, x0, *, lambda_min=1e-6, max_step=1e9, prepare=None, m
         return np.atleast_1d(np.asarray(residual(x), dtype=float)), None
 
     out = solver._nmt_newton(
-        evaluate, lambda x, aux: np.atleast_2d(jac(x)), np.atleast_1d(np.asarray(x0, float)),
-        step_tol=1e-12, rtol=1e-12, max_iter=max_iter, lambda_min=lambda_min,
-        check_residual=lambda x, R, aux: (float(np.max(np.abs(R))),), verbose=False,
-        label="t", max_step=max_step, prepare=prepare or _Lin, eta_max=1e-2)
+        evaluate,
+        lambda x, aux: np.atleast_2d(jac(x)),
+        np.atleast_1d(np.asarray(x0, float)),
+        step_tol=1e-12,
+        rtol=1e-12,
+        max_iter=max_iter,
+        lambda_min=lambda_min,
+        check_residual=lambda x, R, aux: (float(np.max(np.abs(R))),),
+        verbose=False,
+        label="t",
+        max_step=max_step,
+        prepare=prepare or _Lin,
+        eta_max=1e-2,
+    )
     return out, calls
 
 
@@ -256,20 +265,28 @@ def test_nonfinite_start_residual_is_an_error():
 def test_nonfinite_newton_correction_is_an_error():
     """A linear solve that returns NaN for the Newton correction (as a singular system
     could): SolverError naming it, at iteration 0, with the start as iterate."""
-    with pytest.raises(SolverError, match=r"Newton correction is not finite at iteration 0"
-                       r" \(singular Jacobian\?\)") as info:
-        _newton(lambda x: x - 1.0, lambda x: 1.0, 3.0,
-                prepare=lambda J: _Lin(J, nan_correction=True))
+    with pytest.raises(
+        SolverError,
+        match=r"Newton correction is not finite at iteration 0"
+        r" \(singular Jacobian\?\)",
+    ) as info:
+        _newton(
+            lambda x: x - 1.0, lambda x: 1.0, 3.0, prepare=lambda J: _Lin(J, nan_correction=True)
+        )
     assert info.value.x[0] == 3.0
 
 
 def test_nonfinite_simplified_correction_is_an_error():
     """The correction is finite but the damping trial's simplified correction is NaN:
     SolverError naming the simplified correction, with the iterate before the step."""
-    with pytest.raises(SolverError, match=r"^t: simplified correction is not finite at "
-                       r"iteration 0$") as info:
-        _newton(lambda x: x * x - 4.0, lambda x: 2.0 * x, 3.0,
-                prepare=lambda J: _Lin(J, nan_trial=True))
+    with pytest.raises(
+        SolverError,
+        match=r"^t: simplified correction is not finite at "
+        r"iteration 0$",
+    ) as info:
+        _newton(
+            lambda x: x * x - 4.0, lambda x: 2.0 * x, 3.0, prepare=lambda J: _Lin(J, nan_trial=True)
+        )
     assert info.value.x[0] == 3.0
 
 
@@ -293,10 +310,14 @@ def test_nonfinite_trials_below_lambda_min_raise():
     1/4, 1/16, 1/64, 1/256 are tried (5 evaluations after the start) and 1/1024 < 1e-3 ends
     the solve with a SolverError saying why, carrying the start and an empty history."""
     x0 = 0.7
-    with pytest.raises(SolverError, match=r"^t: damping factor below lambda_min=0.001 at "
-                       r"iteration 0 \(non-finite trial residual\)$") as info:
-        _newton(lambda x: x - 1.0 if np.all(x == x0) else np.nan * x, lambda x: 1.0, x0,
-                lambda_min=1e-3)
+    with pytest.raises(
+        SolverError,
+        match=r"^t: damping factor below lambda_min=0.001 at "
+        r"iteration 0 \(non-finite trial residual\)$",
+    ) as info:
+        _newton(
+            lambda x: x - 1.0 if np.all(x == x0) else np.nan * x, lambda x: 1.0, x0, lambda_min=1e-3
+        )
     assert info.value.x[0] == x0 and info.value.history == []
 
 
@@ -311,7 +332,7 @@ def test_nonfinite_trials_count():
 
     with pytest.raises(SolverError):
         _newton(residual, lambda x: 1.0, x0, lambda_min=1e-3)
-    lams = [(v - x0) / 0.3 for v in seen[1:]]     # dx = 0.3
+    lams = [(v - x0) / 0.3 for v in seen[1:]]  # dx = 0.3
     assert seen[0] == x0
     np.testing.assert_allclose(lams, [1, 1 / 4, 1 / 16, 1 / 64, 1 / 256], rtol=1e-12)
 
@@ -332,8 +353,7 @@ def test_monotonicity_failure_in_a_whole_solve(small_disc, monkeypatch):
     stage of the continuation fails the same way, which only hands its start on); True:
     SolverError with the same message and the nodal (u, s)."""
     orig = solver._System.jacobian
-    monkeypatch.setattr(solver._System, "jacobian",
-                        lambda self, u, s, q=None: -orig(self, u, s, q))
+    monkeypatch.setattr(solver._System, "jacobian", lambda self, u, s, q=None: -orig(self, u, s, q))
     msg = "newton: natural monotonicity test failed with lambda < 1e-06 at iteration 0"
     opt = SolverOptions(linear_solver="direct", raise_on_failure=False)
     with pytest.warns(NonConvergenceWarning, match="natural monotonicity"):
@@ -376,8 +396,9 @@ def test_nonfinite_start_is_refused_whatever_raise_on_failure(small_disc):
     u0, s0 = solver.initial_guess(small_disc)
     s0[3] = np.nan
     with pytest.raises(SolverError, match=r"^the Picard start produced non-finite values$") as info:
-        solver.solve_coupled(small_disc, SolverOptions(picard_sweeps=0, raise_on_failure=False),
-                             x0=(u0, s0))
+        solver.solve_coupled(
+            small_disc, SolverOptions(picard_sweeps=0, raise_on_failure=False), x0=(u0, s0)
+        )
     assert info.value.x is None and info.value.history == []
 
 
@@ -386,14 +407,16 @@ def test_picard_sweeps_that_produce_nan_are_refused(small_disc, monkeypatch):
     Picard sweep's fluidity iteration then stops on a non-finite residual, which the sweep
     records (keeping its last finite iterate) instead of raising, and the start check refuses
     the result: SolverError whose history is the two sweeps' records."""
-    monkeypatch.setattr(solver, "_solve_u",
-                        lambda sysm, u, s, opt, counts=None: np.full_like(u, np.nan))
+    monkeypatch.setattr(
+        solver, "_solve_u", lambda sysm, u, s, opt, counts=None: np.full_like(u, np.nan)
+    )
     with pytest.raises(SolverError, match="Picard start produced non-finite") as info:
         solver.solve_coupled(small_disc, SolverOptions(picard_sweeps=2, raise_on_failure=False))
     assert info.value.x is None
     assert [h["sweep"] for h in info.value.history] == [0, 1]
     assert [h["message"] for h in info.value.history] == [
-        f"picard {k}: residual is not finite at iteration 0" for k in (0, 1)]
+        f"picard {k}: residual is not finite at iteration 0" for k in (0, 1)
+    ]
 
 
 def test_newton_failure_without_an_iterate_is_reraised(small_disc, monkeypatch):
@@ -418,8 +441,9 @@ def test_restart_from_a_converged_solution_stops_at_once(small_disc, capsys):
     verbose line of iteration 0 says converged."""
     opt = SolverOptions(linear_solver="direct")
     first = solver.solve_coupled(small_disc, opt)
-    again = solver.solve_coupled(small_disc, replace(opt, picard_sweeps=0, verbose=True),
-                                 x0=(first.u, first.s))
+    again = solver.solve_coupled(
+        small_disc, replace(opt, picard_sweeps=0, verbose=True), x0=(first.u, first.s)
+    )
     out = capsys.readouterr().out.strip().splitlines()
     assert again.converged and again.iterations == 0
     assert len(again.history) == 1 and again.history[0]["lambda"] == 1.0
@@ -490,14 +514,16 @@ def test_auto_uses_amg_above_40000_unknowns_naturally():
 def newton_matrix(small_disc):
     """The coupled Jacobian and residual of the small cell after two Newton steps."""
     with pytest.warns(NonConvergenceWarning):
-        res = solver.solve_coupled(small_disc, SolverOptions(max_iter=2, raise_on_failure=False,
-                                                             linear_solver="direct"))
+        res = solver.solve_coupled(
+            small_disc, SolverOptions(max_iter=2, raise_on_failure=False, linear_solver="direct")
+        )
     sysm = solver._System(small_disc)
     return sysm.jacobian(res.u, res.s).tocsr(), sysm.residual(res.u, res.s), sysm.nu
 
 
-@pytest.mark.parametrize("exc", [RuntimeError, ValueError, ZeroDivisionError,
-                                 np.linalg.LinAlgError])
+@pytest.mark.parametrize(
+    "exc", [RuntimeError, ValueError, ZeroDivisionError, np.linalg.LinAlgError]
+)
 def test_amg_setup_failure_starts_in_the_lu_fallback(newton_matrix, monkeypatch, exc):
     """pyamg's setup forced to raise (monkeypatch of linear._amg): the solver starts in its LU
     fallback, counted once, makes no Krylov iteration and returns the LU solution (the
@@ -519,6 +545,7 @@ def test_amg_setup_failure_inside_a_whole_solve(monkeypatch):
     """A whole solve with linear_solver="amg" whose AMG setup always fails: every matrix (the
     Picard blocks and each Newton step) falls back to LU, each Newton record counts its one
     fallback, and the answer is the direct solve's (same LU, same arithmetic: 1e-12)."""
+
     def broken(A):
         raise RuntimeError("forced AMG setup failure")
 
@@ -543,8 +570,9 @@ def test_lu_falls_back_to_partial_pivoting():
 
     A = sp.csc_matrix(np.array([[1e-30, 1, 0], [1, 0, 1], [0, 1, 1]], dtype=float))
     b = A @ np.array([1.0, 2.0, 3.0])
-    first = spla.splu(A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
-                      options={"SymmetricMode": True})
+    first = spla.splu(
+        A, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True}
+    )
     assert not np.linalg.norm(A @ first.solve(b) - b) <= 1e-8 * np.linalg.norm(b)
     x = factor(A).solve(b)
     np.testing.assert_allclose(x, [1.0, 2.0, 3.0], rtol=1e-12)

@@ -81,8 +81,10 @@ def test_converged_and_erf_profile(heights, H):
     assert sol.converged, sol.message
     assert sol.success
     fit = sol.fit_erf()
-    print(f"\nH = {H * 1e3:g} mm: R_c = {fit.R_c * 1e3:.3f} mm, W = {fit.W * 1e3:.3f} mm, "
-          f"misfit {fit.max_misfit:.4f}, {sol.iterations} Newton iterations")
+    print(
+        f"\nH = {H * 1e3:g} mm: R_c = {fit.R_c * 1e3:.3f} mm, W = {fit.W * 1e3:.3f} mm, "
+        f"misfit {fit.max_misfit:.4f}, {sol.iterations} Newton iterations"
+    )
     assert fit.max_misfit < 0.01
     # the band is inside the cell, on the inner side of the split
     assert RI < fit.R_c < RS
@@ -144,9 +146,11 @@ def test_torque_is_the_dissipated_power(heights, coarse, H):
         assert T_rot > 0  # the rotating part drives the material
         T_diss = dissipation_torque(sol)
         T_diss_P = dissipation_torque(sol, P=sol.P)
-        print(f"\nH = {H * 1e3:g} mm, h = {sol.params['h_m'] * 1e3:.2g} mm: T_rot = {T_rot:.7g}, "
-              f"dissipation/Omega = {T_diss:.7g} ({T_diss / T_rot - 1:+.1e}), with sol.P "
-              f"{T_diss_P / T_rot - 1:+.1e}")
+        print(
+            f"\nH = {H * 1e3:g} mm, h = {sol.params['h_m'] * 1e3:.2g} mm: T_rot = {T_rot:.7g}, "
+            f"dissipation/Omega = {T_diss:.7g} ({T_diss / T_rot - 1:+.1e}), with sol.P "
+            f"{T_diss_P / T_rot - 1:+.1e}"
+        )
         assert T_diss == pytest.approx(T_rot, rel=5e-4)
         assert T_diss_P == pytest.approx(T_rot, rel=5e-4)
 
@@ -154,8 +158,9 @@ def test_torque_is_the_dissipated_power(heights, coarse, H):
 def _wall_differences(sol):
     """Relative difference of the wall-stress torque to the reaction torque, inner and outer
     wall."""
-    return np.array([wall_torque(sol, name) / sol.torque(name) - 1.0
-                     for name in ("inner", "outer")])
+    return np.array(
+        [wall_torque(sol, name) / sol.torque(name) - 1.0 for name in ("inner", "outer")]
+    )
 
 
 @pytest.mark.parametrize("H", H_LIST, ids=lambda H: f"H={H * 1e3:g}mm")
@@ -176,8 +181,10 @@ def test_wall_torques_from_the_wall_stress(heights, coarse, H):
     to them at a rate. The inner wall (omega = 0) and the outer wall (omega = 1) are 20 mm from
     the split."""
     e_c, e_f = _wall_differences(coarse[H]), _wall_differences(heights[H][0])
-    print(f"\nH = {H * 1e3:g} mm, (T_wall - T_reaction)/T_reaction, inner/outer: h = d {e_c}, "
-          f"h = 0.5 d {e_f}")
+    print(
+        f"\nH = {H * 1e3:g} mm, (T_wall - T_reaction)/T_reaction, inner/outer: h = d {e_c}, "
+        f"h = 0.5 d {e_f}"
+    )
     assert np.all(np.abs(e_f) <= 0.5 * np.abs(e_c)), (e_c, e_f)
     assert np.all(np.abs(e_f) < 0.15), e_f
 
@@ -190,8 +197,10 @@ def test_wall_torques_converge_under_refinement(ref, coarse, fine):
     2e-3 and 5e-4 (inner, outer) from 0.5 d to 0.25 d."""
     e = np.array([_wall_differences(s) for s in (coarse[H_REF], ref, fine)])
     order = np.log2(np.abs(e[:-1]) / np.abs(e[1:]))
-    print(f"\n(T_wall - T_reaction)/T_reaction, rows h = d, 0.5 d, 0.25 d; inner, outer:\n{e}"
-          f"\norder:\n{order}")
+    print(
+        f"\n(T_wall - T_reaction)/T_reaction, rows h = d, 0.5 d, 0.25 d; inner, outer:\n{e}"
+        f"\norder:\n{order}"
+    )
     assert np.all(order >= 1.0), order
     assert np.all(np.abs(e[-1]) < 0.03), e[-1]
     for name in ("inner", "outer"):
@@ -245,8 +254,10 @@ def test_form_difference(ref, fine, record_property, capsys):
     within 0.5% + delta of 3%. Measured dW: -2.08% (h = d), +2.43% (0.5 d), +3.04% (0.25 d),
     +3.11% (0.125 d, not run here); delta = 0.61%. The band centres coincide to within 1% of W:
     measured 0.52% (0.5 d), 0.30% (0.25 d), 0.25% (0.125 d), a margin of 3."""
-    dyn = {0.5: _solve(H_REF, form="dynamic2014"),
-           0.25: _solve(H_REF, h_over_d=0.25, form="dynamic2014")}
+    dyn = {
+        0.5: _solve(H_REF, form="dynamic2014"),
+        0.25: _solve(H_REF, h_over_d=0.25, form="dynamic2014"),
+    }
     pnas = {0.5: ref, 0.25: fine}
     dW, dRc = {}, {}
     for k in (0.5, 0.25):
@@ -257,10 +268,12 @@ def test_form_difference(ref, fine, record_property, capsys):
     delta = abs(dW[0.25] - dW[0.5])
     a, b = fine.fit_erf(), dyn[0.25].fit_erf()
     with capsys.disabled():  # shown in the CI log even when the test passes
-        print(f"\nh = 0.25 d: pnas2013:    R_c = {a.R_c * 1e3:.4f} mm, W = {a.W * 1e3:.4f} mm"
-              f"\n            dynamic2014: R_c = {b.R_c * 1e3:.4f} mm, W = {b.W * 1e3:.4f} mm"
-              f"\n(dynamic - pnas)/pnas W: {dW[0.5]:+.3e} (0.5 d), {dW[0.25]:+.3e} (0.25 d); "
-              f"R_c shift / W: {dRc[0.5]:+.2e}, {dRc[0.25]:+.2e}")
+        print(
+            f"\nh = 0.25 d: pnas2013:    R_c = {a.R_c * 1e3:.4f} mm, W = {a.W * 1e3:.4f} mm"
+            f"\n            dynamic2014: R_c = {b.R_c * 1e3:.4f} mm, W = {b.W * 1e3:.4f} mm"
+            f"\n(dynamic - pnas)/pnas W: {dW[0.5]:+.3e} (0.5 d), {dW[0.25]:+.3e} (0.25 d); "
+            f"R_c shift / W: {dRc[0.5]:+.2e}, {dRc[0.25]:+.2e}"
+        )
     record_property("form_dRc_over_W", dRc[0.25])
     record_property("form_dW_rel", dW[0.25])
     assert abs(abs(dW[0.25]) - 0.03) <= 0.005 + delta, (dW, delta)
@@ -330,8 +343,9 @@ def test_grad_eps_off_by_default_hides_no_dependence(ref, record_property):
     # the rounding has a visible effect at 1e-4 and it vanishes as grad_eps -> 0, so leaving
     # it off hides no dependence on it
     shifts = {eps: _guard_shift(ref, "grad_eps", eps) for eps in (1e-4, 1e-5)}
-    print("\n" + ", ".join(f"grad_eps {e:g}: R_c {a:.2e}, W {b:.2e}"
-                           for e, (a, b) in shifts.items()))
+    print(
+        "\n" + ", ".join(f"grad_eps {e:g}: R_c {a:.2e}, W {b:.2e}" for e, (a, b) in shifts.items())
+    )
     dRc, dW = shifts[1e-5]
     record_property("dRc_rel", dRc)
     record_property("dW_rel", dW)
@@ -343,8 +357,9 @@ def test_grad_eps_off_by_default_hides_no_dependence(ref, record_property):
 # ---------------------------------------------------------------- solver failure path
 def test_unconverged_solve_returns_with_warning():
     with pytest.warns(NonConvergenceWarning):
-        sol = solve_split_bottom(H=10e-3, d=D, h=0.5 * D,
-                                 options=SolverOptions(max_iter=1, raise_on_failure=False))
+        sol = solve_split_bottom(
+            H=10e-3, d=D, h=0.5 * D, options=SolverOptions(max_iter=1, raise_on_failure=False)
+        )
     assert sol.converged is False
     assert sol.success is False
     assert len(sol.history) > 0
@@ -368,14 +383,16 @@ def test_save_vtu_roundtrip(ref, tmp_path):
     np.testing.assert_array_equal(m.points[:, 0], ref.r)
     np.testing.assert_array_equal(m.points[:, 1], ref.z)
     for name in ("omega", "g", "mu", "I", "P", "v_theta"):
-        np.testing.assert_allclose(m.point_data[name], getattr(ref, name), rtol=1e-15, atol=0,
-                                   err_msg=name)
+        np.testing.assert_allclose(
+            m.point_data[name], getattr(ref, name), rtol=1e-15, atol=0, err_msg=name
+        )
     assert sum(len(c.data) for c in m.cells) == ref.mesh.t.shape[1]
 
 
 def _independent_erf_fit(r, om):
     """Least-squares fit of Eq. 5 done here with scipy (not the package's fit_erf): start at
     the split radius and a width of 5 mm, tight tolerances."""
+
     def model(x, Rc, W):
         return 0.5 + 0.5 * erf((x - Rc) / W)
 

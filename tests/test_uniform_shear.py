@@ -32,9 +32,9 @@ from granular_fluidity import (
 )
 
 MAT = GLASS_BEADS
-D = 1e-3            # grain diameter, m
-DEPTH = 20 * D      # column depth, m
-P_TOP = 120.0       # plate pressure, Pa (uniform without gravity)
+D = 1e-3  # grain diameter, m
+DEPTH = 20 * D  # column depth, m
+P_TOP = 120.0  # plate pressure, Pa (uniform without gravity)
 
 
 def _case(mu_target):
@@ -46,8 +46,9 @@ FORM_LIST = ["pnas2013", "dynamic2014"]
 
 
 def _disc(form, V):
-    return discretize.discretize_column(DEPTH, MAT, D, h=0.5 * D, V=V, p_top=P_TOP, G=0.0,
-                                        form=form)
+    return discretize.discretize_column(
+        DEPTH, MAT, D, h=0.5 * D, V=V, p_top=P_TOP, G=0.0, form=form
+    )
 
 
 def _solve_from_off_yield_start(disc, gamma_dot):
@@ -82,8 +83,9 @@ def _check_homogeneous(disc, u, s, gamma_dot, mu_target):
     g_q = np.exp(np.asarray(disc.basis.interpolate(s)))
     np.testing.assert_allclose(g_q, rheology.g_loc(mu, disc.P, MAT, D), rtol=1e-8)
     # ... and at every node
-    np.testing.assert_allclose(np.exp(s), rheology.g_loc(float(np.mean(mu)), P_TOP, MAT, D),
-                               rtol=1e-8)
+    np.testing.assert_allclose(
+        np.exp(s), rheology.g_loc(float(np.mean(mu)), P_TOP, MAT, D), rtol=1e-8
+    )
 
     # mu from the imposed shear rate, independently of the solver
     mu_exact = _mu_exact(gamma_dot)

@@ -54,19 +54,22 @@ def test_value_error_message_gives_value_and_unit():
     assert "-0.002" in msg and "m" in msg
 
 
-@pytest.mark.parametrize("radii, pattern", [
-    (dict(Ri=-1e-3), r"^Ri must"),
-    (dict(Ri=math.nan), r"^Ri must"),
-    (dict(Ri=90e-3), r"Ri < Rs < Ro"),              # Ri > Rs
-    (dict(Ri=85e-3), r"Ri < Rs < Ro"),              # Ri == Rs
-    (dict(Rs=60e-3), r"Ri < Rs < Ro"),              # Rs < Ri
-    (dict(Rs=105e-3), r"Ri < Rs < Ro"),             # Rs == Ro
-    (dict(Rs=110e-3), r"Ri < Rs < Ro"),             # Rs > Ro
-    (dict(Ro=80e-3), r"Ri < Rs < Ro"),              # Ro < Rs
-    (dict(Ri=0.1, Rs=0.05, Ro=0.02), r"Ri < Rs < Ro"),  # all reversed
-    (dict(Rs=math.inf), r"^Rs must"),
-    (dict(Ro=math.nan), r"^Ro must"),
-])
+@pytest.mark.parametrize(
+    "radii, pattern",
+    [
+        (dict(Ri=-1e-3), r"^Ri must"),
+        (dict(Ri=math.nan), r"^Ri must"),
+        (dict(Ri=90e-3), r"Ri < Rs < Ro"),  # Ri > Rs
+        (dict(Ri=85e-3), r"Ri < Rs < Ro"),  # Ri == Rs
+        (dict(Rs=60e-3), r"Ri < Rs < Ro"),  # Rs < Ri
+        (dict(Rs=105e-3), r"Ri < Rs < Ro"),  # Rs == Ro
+        (dict(Rs=110e-3), r"Ri < Rs < Ro"),  # Rs > Ro
+        (dict(Ro=80e-3), r"Ri < Rs < Ro"),  # Ro < Rs
+        (dict(Ri=0.1, Rs=0.05, Ro=0.02), r"Ri < Rs < Ro"),  # all reversed
+        (dict(Rs=math.inf), r"^Rs must"),
+        (dict(Ro=math.nan), r"^Ro must"),
+    ],
+)
 def test_bad_radii(radii, pattern):
     with pytest.raises(ValueError, match=pattern):
         _call(**radii)
@@ -97,11 +100,17 @@ def test_unknown_form(form):
         _call(form=form)
 
 
-@pytest.mark.parametrize("name, value", [
-    ("surcharge", -0.1), ("surcharge", math.nan),
-    ("fluidity_floor", -1e-9), ("fluidity_floor", 0.5),
-    ("grad_eps", -1e-7), ("grad_eps", 1.0),
-])
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("surcharge", -0.1),
+        ("surcharge", math.nan),
+        ("fluidity_floor", -1e-9),
+        ("fluidity_floor", 0.5),
+        ("grad_eps", -1e-7),
+        ("grad_eps", 1.0),
+    ],
+)
 def test_bad_guards(name, value):
     with pytest.raises(ValueError, match=rf"^{name} must"):
         _call(**{name: value})
@@ -109,13 +118,21 @@ def test_bad_guards(name, value):
         Guards(**{name: value})
 
 
-@pytest.mark.parametrize("name, value, exc", [
-    ("max_iter", 0, ValueError), ("max_iter", 2.5, TypeError), ("rtol", 0.0, ValueError),
-    ("step_tol", -1.0, ValueError), ("picard_sweeps", -1, ValueError),
-    ("linear_solver", "amg?", ValueError), ("amg_threshold", -1, ValueError),
-    ("krylov_tol", 0.0, ValueError), ("krylov_tol", 0.9, ValueError),
-    ("krylov_maxiter", 0, ValueError),
-])
+@pytest.mark.parametrize(
+    "name, value, exc",
+    [
+        ("max_iter", 0, ValueError),
+        ("max_iter", 2.5, TypeError),
+        ("rtol", 0.0, ValueError),
+        ("step_tol", -1.0, ValueError),
+        ("picard_sweeps", -1, ValueError),
+        ("linear_solver", "amg?", ValueError),
+        ("amg_threshold", -1, ValueError),
+        ("krylov_tol", 0.0, ValueError),
+        ("krylov_tol", 0.9, ValueError),
+        ("krylov_maxiter", 0, ValueError),
+    ],
+)
 def test_bad_solver_options(name, value, exc):
     with pytest.raises(exc, match=rf"^{name} must"):
         SolverOptions(**{name: value})
@@ -135,26 +152,35 @@ def test_solve_cell_type_checks():
 def test_shallow_layer_warning():
     # H/d = 3.3 < 5; the solve may or may not converge, only the warning is checked
     with pytest.warns(ShallowLayerWarning, match="H/d"):
-        solve_split_bottom(H=4e-3, d=1.2e-3, h=1e-3,
-                           options=SolverOptions(raise_on_failure=False))
+        solve_split_bottom(H=4e-3, d=1.2e-3, h=1e-3, options=SolverOptions(raise_on_failure=False))
 
 
 def test_no_shallow_layer_warning_at_five_grains_and_above():
     with warnings.catch_warnings(record=True) as rec:
         warnings.simplefilter("always")
-        solve_split_bottom(H=8e-3, d=1.2e-3, h=2e-3,
-                           options=SolverOptions(raise_on_failure=False))
+        solve_split_bottom(H=8e-3, d=1.2e-3, h=2e-3, options=SolverOptions(raise_on_failure=False))
     cats = [w.category for w in rec]
     assert ShallowLayerWarning not in cats
 
 
 # ---------------------------------------------------------------- Material
-@pytest.mark.parametrize("name, value", [
-    ("mu_s", 0.0), ("mu_s", -0.38), ("mu_s", 10.0), ("mu_s", math.nan),
-    ("phi", 1.01), ("phi", 0.0), ("phi", -0.6),
-    ("b", 0.0), ("b", -0.9),
-    ("A", 0.0), ("rho_s", -2450.0), ("d", 0.0),
-])
+@pytest.mark.parametrize(
+    "name, value",
+    [
+        ("mu_s", 0.0),
+        ("mu_s", -0.38),
+        ("mu_s", 10.0),
+        ("mu_s", math.nan),
+        ("phi", 1.01),
+        ("phi", 0.0),
+        ("phi", -0.6),
+        ("b", 0.0),
+        ("b", -0.9),
+        ("A", 0.0),
+        ("rho_s", -2450.0),
+        ("d", 0.0),
+    ],
+)
 def test_bad_material(name, value):
     with pytest.raises(ValueError, match=rf"^{name} must"):
         dataclasses.replace(GLASS_BEADS, **{name: value})
@@ -181,26 +207,45 @@ def test_input_error_is_a_value_error_and_exported():
     assert issubclass(granular_fluidity.InputError, ValueError)
     assert "InputError" in granular_fluidity.__all__
     from granular_fluidity._validate import InputError
+
     assert InputError is granular_fluidity.InputError
 
 
-@pytest.mark.parametrize("call", [
-    lambda: _call(d=-1.2e-3),                                    # _validate.check_range
-    lambda: _call(H=math.nan),                                   # check_real: not finite
-    lambda: _call(form="pnas"),                                  # check_choice
-    lambda: _call(Rs=110e-3),                                    # geometry: Ri < Rs < Ro
-    lambda: _call(h=1e-7),                                       # api: too many nodes
-    lambda: SolverOptions(max_iter=0),                           # check_int
-    lambda: dataclasses.replace(GLASS_BEADS, phi=1.5),           # Material
-    lambda: GLASS_BEADS.with_grain_size(0.0),
-    lambda: Guards(surcharge=-1.0),
-    lambda: granular_fluidity.AnnularCell(Ri=0.05, Ro=0.04, H=0.01),
-    lambda: granular_fluidity.solve_linear_shear(G=0.0),         # flows: p_top needed
-    lambda: granular_fluidity.solve_linear_shear(h=0.02),        # flows: h > depth
-    lambda: granular_fluidity.deep_split_bottom_sweep(0.11, [0.05], 1.2e-3),  # Rs > Ro
-    lambda: granular_fluidity.deep_split_bottom_sweep(0.065, [], 1.2e-3),
-], ids=["d", "H-nan", "form", "radii", "max-nodes", "max_iter", "phi", "with_grain_size",
-        "guards", "cell", "linear-p_top", "linear-h", "deep-Rs", "deep-empty"])
+@pytest.mark.parametrize(
+    "call",
+    [
+        lambda: _call(d=-1.2e-3),  # _validate.check_range
+        lambda: _call(H=math.nan),  # check_real: not finite
+        lambda: _call(form="pnas"),  # check_choice
+        lambda: _call(Rs=110e-3),  # geometry: Ri < Rs < Ro
+        lambda: _call(h=1e-7),  # api: too many nodes
+        lambda: SolverOptions(max_iter=0),  # check_int
+        lambda: dataclasses.replace(GLASS_BEADS, phi=1.5),  # Material
+        lambda: GLASS_BEADS.with_grain_size(0.0),
+        lambda: Guards(surcharge=-1.0),
+        lambda: granular_fluidity.AnnularCell(Ri=0.05, Ro=0.04, H=0.01),
+        lambda: granular_fluidity.solve_linear_shear(G=0.0),  # flows: p_top needed
+        lambda: granular_fluidity.solve_linear_shear(h=0.02),  # flows: h > depth
+        lambda: granular_fluidity.deep_split_bottom_sweep(0.11, [0.05], 1.2e-3),  # Rs > Ro
+        lambda: granular_fluidity.deep_split_bottom_sweep(0.065, [], 1.2e-3),
+    ],
+    ids=[
+        "d",
+        "H-nan",
+        "form",
+        "radii",
+        "max-nodes",
+        "max_iter",
+        "phi",
+        "with_grain_size",
+        "guards",
+        "cell",
+        "linear-p_top",
+        "linear-h",
+        "deep-Rs",
+        "deep-empty",
+    ],
+)
 def test_bad_input_raises_input_error(call):
     """Every check of the user's input raises InputError (so pytest.raises(ValueError) and
     `except ValueError` still catch it)."""

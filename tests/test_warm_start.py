@@ -72,6 +72,7 @@ def test_the_mapping_scales_z_and_maps_r_between_breakpoints(pair):
 
     u, s = start_at(Fake)
     from granular_fluidity.mesh import transfer
+
     pts = np.array([[65e-3, 85e-3, 95e-3, 105e-3], [0.0, 13e-3, 6.5e-3, 13e-3]])
     assert np.allclose(u, transfer(a.mesh, a.u, pts), atol=1e-14)
     assert np.allclose(s, transfer(a.mesh, a.s, pts) + np.log(2.0), atol=1e-12)
@@ -104,23 +105,24 @@ def test_bad_starts_are_refused(pair):
     col = solve_linear_shear(depth=10e-3, d=1e-3, h=1e-3).solution
     with pytest.raises(ValueError, match="start"):
         solve_split_bottom(15e-3, **KW, start=col)
-    failed = solve_split_bottom(15e-3, **KW, options=SolverOptions(
-        max_iter=1, coarse_levels=0, raise_on_failure=False))
+    failed = solve_split_bottom(
+        15e-3, **KW, options=SolverOptions(max_iter=1, coarse_levels=0, raise_on_failure=False)
+    )
     assert not failed.converged
     with pytest.raises(ValueError, match="converged"):
         solve_split_bottom(15e-3, **KW, start=failed)
 
 
 # ------------------------------------------------------------------ sweeps
-CASES = ([{"H": H * 1e-3, **KW} for H in (15, 11, 13)]
-         + [{"H": H * 1e-3, **KW, "form": "dynamic2014"} for H in (11, 13)])
+CASES = [{"H": H * 1e-3, **KW} for H in (15, 11, 13)] + [
+    {"H": H * 1e-3, **KW, "form": "dynamic2014"} for H in (11, 13)
+]
 
 
 def _strip(obj):
     """The records without wall-clock times and memory peaks (also those nested per level)."""
     if isinstance(obj, dict):
-        return {k: _strip(v) for k, v in obj.items()
-                if not k.startswith(("wall_time", "peak_rss"))}
+        return {k: _strip(v) for k, v in obj.items() if not k.startswith(("wall_time", "peak_rss"))}
     if isinstance(obj, list):
         return [_strip(v) for v in obj]
     return obj
@@ -137,9 +139,13 @@ def test_warm_sweep_chains_by_increasing_H(warm_serial):
 
     ids = {key(r): r["case_id"] for r in warm_serial}
     start = {key(r): r["start_from"] for r in warm_serial}
-    assert start == {(11, "pnas2013"): None, (13, "pnas2013"): ids[(11, "pnas2013")],
-                     (15, "pnas2013"): ids[(13, "pnas2013")],
-                     (11, "dynamic2014"): None, (13, "dynamic2014"): ids[(11, "dynamic2014")]}
+    assert start == {
+        (11, "pnas2013"): None,
+        (13, "pnas2013"): ids[(11, "pnas2013")],
+        (15, "pnas2013"): ids[(13, "pnas2013")],
+        (11, "dynamic2014"): None,
+        (13, "dynamic2014"): ids[(11, "dynamic2014")],
+    }
     assert [r["case"]["H"] for r in warm_serial] == [c["H"] for c in CASES]  # input order kept
 
 
@@ -156,7 +162,7 @@ def test_warm_sweep_equals_cold_sweep_to_the_newton_tolerance(warm_serial, tmp_p
 
 def test_warm_sweep_on_the_pool_equals_serial(warm_serial, tmp_path):
     pool = sweep(CASES, tmp_path, workers=2, warm_start=True)
-    assert _strip(pool) == _strip(warm_serial)   # exact equality, floats included
+    assert _strip(pool) == _strip(warm_serial)  # exact equality, floats included
 
 
 def test_a_failed_case_breaks_the_chain(tmp_path, monkeypatch):

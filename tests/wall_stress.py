@@ -61,24 +61,27 @@ def boundary_facets(sol, name: str) -> np.ndarray:
         r0, r1, _ = c.floor[int(name[6:-1])]
         return mesh.facets_satisfying(
             lambda x: (np.abs(x[1]) < tol) & (x[0] > r0 - tol) & (x[0] < r1 + tol),
-            boundaries_only=True)
+            boundaries_only=True,
+        )
     raise ValueError(name)
 
 
 def wall_torque(sol, name: str, intorder: int = 6) -> float:
     """``2 pi Omega int_Gamma eta r^3 d_n omega ds`` over the rough boundary ``name`` (N m),
     from the one-sided gradient of omega in the elements next to it."""
-    fb = FacetBasis(sol.mesh, ElementQuad1(), facets=boundary_facets(sol, name),
-                    intorder=intorder)
+    fb = FacetBasis(sol.mesh, ElementQuad1(), facets=boundary_facets(sol, name), intorder=intorder)
     Om = sol.cell.Omega
 
     @Functional
     def flux(w):
         r, z = w.x
-        return _eta(sol, z, w.s) * Om * r ** 3 * dot(w.u.grad, w.n)
+        return _eta(sol, z, w.s) * Om * r**3 * dot(w.u.grad, w.n)
 
-    return 2.0 * math.pi * float(flux.assemble(fb, u=fb.interpolate(sol.omega),
-                                               s=fb.interpolate(sol.s)))
+    return (
+        2.0
+        * math.pi
+        * float(flux.assemble(fb, u=fb.interpolate(sol.omega), s=fb.interpolate(sol.s)))
+    )
 
 
 def cylinder_torques(sol, n_gauss: int = 4) -> tuple[np.ndarray, np.ndarray]:
@@ -96,11 +99,11 @@ def cylinder_torques(sol, n_gauss: int = 4) -> tuple[np.ndarray, np.ndarray]:
     s = basis.interpolate(sol.s)
     r, z = basis.global_coordinates()
     r, z = np.asarray(r), np.asarray(z)
-    p = mesh.p[:, mesh.t]                      # (2, 4, nelems)
-    hr = p[0].max(axis=0) - p[0].min(axis=0)   # element width in r
-    dz = np.asarray(basis.dx) / hr[:, None]    # quadrature weights of int dz along the line
+    p = mesh.p[:, mesh.t]  # (2, 4, nelems)
+    hr = p[0].max(axis=0) - p[0].min(axis=0)  # element width in r
+    dz = np.asarray(basis.dx) / hr[:, None]  # quadrature weights of int dz along the line
     Om = sol.cell.Omega
-    dens = -_eta(sol, z, np.asarray(s)) * Om * r ** 3 * np.asarray(u.grad)[0] * dz
+    dens = -_eta(sol, z, np.asarray(s)) * Om * r**3 * np.asarray(u.grad)[0] * dz
     rc = r[:, 0]
     _, inv = np.unique(np.round(rc / (1e-9 * sol.cell.Ro)), return_inverse=True)
     T = 2.0 * math.pi * np.bincount(inv, weights=dens.sum(axis=1))
