@@ -59,7 +59,7 @@ def _rate(P, mat: Material, d: float):
     return np.sqrt(np.maximum(P, 0.0) / (mat.rho_s * d * d))
 
 
-def g_loc(mu, P, mat: Material, d: float):
+def g_loc(mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float) -> np.ndarray:
     """Local fluidity of Eq. 1 divided by mu, in 1/s.
 
     ``g_loc = sqrt(P / (rho_s d^2)) (mu - mu_s) / (b mu)`` for ``mu > mu_s``, else 0.
@@ -71,7 +71,9 @@ def g_loc(mu, P, mat: Material, d: float):
     return out
 
 
-def dg_loc_dmu(mu, P, mat: Material, d: float):
+def dg_loc_dmu(
+    mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
+) -> np.ndarray:
     """Derivative of :func:`g_loc` with respect to mu at fixed P, in 1/s."""
     mu = np.asarray(mu, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -79,13 +81,15 @@ def dg_loc_dmu(mu, P, mat: Material, d: float):
     return out
 
 
-def xi(mu, mat: Material, d: float):
+def xi(mu: np.ndarray | float, mat: Material, d: float) -> np.ndarray:
     """Cooperativity length of Eq. 4, ``A d / sqrt|mu - mu_s|``, in m (inf at mu = mu_s)."""
     with np.errstate(divide="ignore"):
         return mat.A * d / np.sqrt(np.abs(np.asarray(mu, dtype=float) - mat.mu_s))
 
 
-def inertial_number(gamma_dot, P, mat: Material, d: float):
+def inertial_number(
+    gamma_dot: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
+) -> np.ndarray:
     """Inertial number ``I = gamma_dot sqrt(rho_s d^2 / P)`` (dimensionless; inf where P = 0
     and gamma_dot > 0, nan where both vanish)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -94,7 +98,14 @@ def inertial_number(gamma_dot, P, mat: Material, d: float):
         )
 
 
-def source(form: str, g, mu, P, mat: Material, d: float):
+def source(
+    form: str,
+    g: np.ndarray | float,
+    mu: np.ndarray | float,
+    P: np.ndarray | float,
+    mat: Material,
+    d: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Right-hand side F of ``A^2 d^2 lap(g) = F`` and its derivatives.
 
     Returns ``(F, dF/dg, dF/dmu)`` in units of 1/s, 1 and 1/s (derivatives at fixed P).
@@ -132,7 +143,15 @@ def _capped(gl, g, ratio_cap: float):
     return ratio, w * gl, w
 
 
-def source_over_g(form: str, g, mu, P, mat: Material, d: float, ratio_cap: float | None = None):
+def source_over_g(
+    form: str,
+    g: np.ndarray | float,
+    mu: np.ndarray | float,
+    P: np.ndarray | float,
+    mat: Material,
+    d: float,
+    ratio_cap: float | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Divided source ``f = F/g`` used with the unknown ``s = ln g``, and its derivatives.
 
     Returns ``(f, df/ds, df/dmu)`` where ``df/ds = g * d(F/g)/dg`` at fixed mu and P.
@@ -167,8 +186,14 @@ def source_over_g(form: str, g, mu, P, mat: Material, d: float, ratio_cap: float
 
 
 def source_over_g_magnitude(
-    form: str, g, mu, P, mat: Material, d: float, ratio_cap: float | None = None
-):
+    form: str,
+    g: np.ndarray | float,
+    mu: np.ndarray | float,
+    P: np.ndarray | float,
+    mat: Material,
+    d: float,
+    ratio_cap: float | None = None,
+) -> np.ndarray:
     """Size of the terms that make up ``f = F/g`` (the sum of their absolute values).
 
     ``|mu - mu_s| (1 + g_loc/g)`` for pnas2013 (with the capped ratio for a ``ratio_cap``,
@@ -195,7 +220,9 @@ def source_over_g_magnitude(
 SOURCE_PARAMETERS: tuple[str, ...] = ("mu_s", "b", "rho_s", "d", "P")
 
 
-def g_loc_parameter_derivatives(mu, P, mat: Material, d: float) -> dict:
+def g_loc_parameter_derivatives(
+    mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
+) -> dict[str, np.ndarray]:
     """Partial derivatives of :func:`g_loc` with respect to ``mu_s``, ``b``, ``rho_s``, ``d``
     and ``P``, each at fixed mu and the other arguments.
 
@@ -221,7 +248,14 @@ def g_loc_parameter_derivatives(mu, P, mat: Material, d: float) -> dict:
     }
 
 
-def source_over_g_parameter_derivatives(form: str, g, mu, P, mat: Material, d: float) -> dict:
+def source_over_g_parameter_derivatives(
+    form: str,
+    g: np.ndarray | float,
+    mu: np.ndarray | float,
+    P: np.ndarray | float,
+    mat: Material,
+    d: float,
+) -> dict[str, np.ndarray]:
     """Partial derivatives of the exact divided source ``f = F/g`` (:func:`source_over_g` with
     ``ratio_cap=None``) with respect to ``mu_s``, ``b``, ``rho_s``, ``d`` and ``P``, each at
     fixed g, mu and the other arguments (used for the sensitivities of a converged solution,
