@@ -234,7 +234,9 @@ def _a2(disc: Discretization) -> float:
     return float(np.square(disc.material.A * disc.d))
 
 
-def residual(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None):
+def residual(
+    disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Assemble the residual vectors ``(R_u, R_s)`` (all nodes, Dirichlet rows included)."""
     q = quad_state(disc, u, s) if q is None else q
     dx = disc.basis.dx
@@ -252,7 +254,9 @@ def residual(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | 
     return Ru, Rs
 
 
-def residual_scale(disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None):
+def residual_scale(
+    disc: Discretization, u: np.ndarray, s: np.ndarray, q: QuadState | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Magnitude of the terms each residual row balances: ``(|R_u|, |R_s|)`` assembled from
     the absolute values of the integrands. Used for the relative-residual test."""
     q = quad_state(disc, u, s) if q is None else q
