@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import math
 from itertools import pairwise
+from typing import Any
 
 import numpy as np
-from skfem import MeshLine, MeshQuad
+import scipy.sparse as sp
+from skfem import Basis, MeshLine, MeshQuad, MeshQuad1, MeshTri1
 
 __all__ = [
     "axis_nodes",
@@ -82,7 +84,12 @@ def _lagrange_element(mesh_from, n: int):
     )
 
 
-def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) -> np.ndarray:
+def transfer(
+    mesh_from: Any,
+    values: np.ndarray,
+    points: np.ndarray,
+    element: Any = None,
+) -> np.ndarray:
     """Interpolate a finite-element field on ``mesh_from`` to ``points`` (shape (dim, n), m).
 
     ``values`` are the degrees of freedom of ``element`` on ``mesh_from`` (a skfem element;
@@ -130,7 +137,9 @@ def transfer(mesh_from, values: np.ndarray, points: np.ndarray, element=None) ->
     return probe_matrix(basis, points, what="transfer") @ values
 
 
-def locate(mesh, points: np.ndarray, *, tol: float = 1e-8, what: str = "locate") -> tuple:
+def locate(
+    mesh: MeshTri1 | MeshQuad1, points: np.ndarray, *, tol: float = 1e-8, what: str = "locate"
+) -> tuple[np.ndarray, np.ndarray]:
     """The element containing each of ``points`` (shape (2, n), m) in a triangle or
     quadrilateral mesh, and the reference coordinates there.
 
@@ -178,7 +187,7 @@ def locate(mesh, points: np.ndarray, *, tol: float = 1e-8, what: str = "locate")
     return cells, X
 
 
-def probe_matrix(basis, points: np.ndarray, *, what: str = "probe"):
+def probe_matrix(basis: Basis, points: np.ndarray, *, what: str = "probe") -> sp.csr_matrix:
     """The sparse matrix mapping the degrees of freedom of ``basis`` (a scalar skfem Basis on
     a triangle or quadrilateral mesh) to the field's values at ``points`` (shape (2, n), m),
     the points located by :func:`locate` (skfem's ``Basis.probes`` with a tolerant element
