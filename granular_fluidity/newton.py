@@ -8,10 +8,12 @@ of it; the algorithm and the convergence test are described in that module's doc
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 
-from .linear import LinearCounts, LinearSolverError
+from .linear import LinearCounts, LinearSolver, LinearSolverError
 
 __all__ = ["SolverError", "nmt_newton"]
 
@@ -63,21 +65,21 @@ def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) 
 
 
 def nmt_newton(
-    evaluate,
-    jacobian,
-    x0,
+    evaluate: Callable[[np.ndarray], tuple[np.ndarray, Any]],
+    jacobian: Callable[[np.ndarray, Any], Any],
+    x0: np.ndarray,
     *,
-    step_tol,
-    rtol,
-    max_iter,
-    lambda_min,
-    check_residual,
-    verbose,
-    label,
-    max_step,
-    prepare,
-    eta_max,
-):
+    step_tol: float,
+    rtol: float,
+    max_iter: int,
+    lambda_min: float,
+    check_residual: Callable[[np.ndarray, np.ndarray, Any], tuple[float, ...]],
+    verbose: bool,
+    label: str,
+    max_step: float,
+    prepare: Callable[[Any], LinearSolver],
+    eta_max: float,
+) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
     ``evaluate(x)`` returns ``(R, aux)``, the residual and whatever the state at x (e.g. the
@@ -119,7 +121,7 @@ def nmt_newton(
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
         rel = check_residual(x, R, aux)
         aux = None  # large (a quadrature state): not kept through the damping trials
-        rec = {
+        rec: dict[str, Any] = {
             "iteration": k,
             "step_max": step,
             "step_rms": ndx,
