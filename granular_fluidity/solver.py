@@ -37,6 +37,7 @@ from __future__ import annotations
 
 import time
 import warnings
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import cast
 
@@ -603,8 +604,12 @@ def _linear_stats(res: NewtonResult) -> dict:
 
 
 def solve_sequenced(
-    build, h: float, min_extent: float, options: SolverOptions | None = None, start=None
-):
+    build: Callable[[float], Discretization],
+    h: float,
+    min_extent: float,
+    options: SolverOptions | None = None,
+    start: Callable[[Discretization], tuple[np.ndarray, np.ndarray]] | None = None,
+) -> tuple[Discretization, NewtonResult]:
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (the finest level without Picard sweeps from that start;
     coarse levels keep them, see ``SolverOptions.picard_sweeps``).
@@ -653,6 +658,7 @@ def solve_sequenced(
         levels.append(level_record(disc_k, res_k, hk, start="given", message=res_k.message))
         return None
 
+    disc_k: Discretization | None  # freed (set to None) before the finest solve
     for k in range(opt.coarse_levels, 0, -1):
         hk = h * 2**k
         if min_extent / hk < 4:
