@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 
 import numpy as np
 
 from ._validate import InputError, check_choice, check_instance, check_positive
 from .discretize import Guards, discretize_annular
+from .forms import Discretization
 from .geometry import AnnularCell, split_bottom_cell
 from .materials import GLASS_BEADS, GRAVITY, Material
 from .mesh import axis_count
@@ -76,7 +78,9 @@ def check_cell_args(
     return d, h, guards, options, G
 
 
-def neighbour_start(start: Solution, cell: AnnularCell):
+def neighbour_start(
+    start: Solution, cell: AnnularCell
+) -> Callable[[Discretization], tuple[np.ndarray, np.ndarray]]:
     """A warm start for ``cell`` from the converged solution ``start`` of a neighbouring cell.
 
     Returns ``start_at(disc) -> (u, s)``, the start's fields at ``disc``'s nodes: r is mapped
@@ -104,7 +108,7 @@ def neighbour_start(start: Solution, cell: AnnularCell):
     shift = float(np.log(cell.Omega / old.Omega))
     scale = old.H / cell.H
 
-    def start_at(disc):
+    def start_at(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:
         X = disc.basis.doflocs
         pts = np.vstack([np.interp(X[0], rb_new, rb_old), X[1] * scale])
         return transfer(mesh, u_old, pts), transfer(mesh, s_old, pts) + shift
