@@ -4,8 +4,9 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -16,10 +17,13 @@ from .geometry import AnnularCell
 from .rheology import inertial_number
 from .solver import NewtonResult, SolverError
 
+if TYPE_CHECKING:  # sensitivity is an analysis on top of Solution: no import at run time
+    from .sensitivity import SensitivityResult
+
 __all__ = ["ErfFit", "Solution", "fit_erf", "to_jsonable"]
 
 
-def to_jsonable(obj):
+def to_jsonable(obj: Any) -> Any:
     """A strict-JSON-ready copy of ``obj``: numpy scalars and arrays to Python numbers and
     lists, tuples to lists, non-finite floats to None, mapping keys to str."""
     if isinstance(obj, Mapping):
@@ -220,7 +224,9 @@ class Solution:
     #: The fields :meth:`value_at` interpolates (``g`` through ``s = ln g``).
     FIELDS = ("omega", "g", "s", "mu", "gamma_dot", "I", "P", "v_theta")
 
-    def value_at(self, field: str, r, z):
+    def value_at(
+        self, field: str, r: np.ndarray | float, z: np.ndarray | float
+    ) -> np.ndarray | float:
         """The finite-element field ``field`` at the points ``(r, z)`` (m; x and z in a planar
         cell), from the element containing each point (the solve's own interpolant: linear or
         quadratic). ``field`` is one of :attr:`FIELDS`; ``g`` is ``exp`` of the interpolated
@@ -467,7 +473,13 @@ class Solution:
     def __repr__(self) -> str:
         return f"<Solution {self.disc.form} N={self.disc.N} converged={self.converged}>"
 
-    def sensitivity(self, outputs, params=("A",), *, method: str = "auto"):
+    def sensitivity(
+        self,
+        outputs: Sequence[str | tuple] | str,
+        params: Sequence[str] = ("A",),
+        *,
+        method: str = "auto",
+    ) -> SensitivityResult:
         """Derivatives of ``outputs`` (e.g. ``["R_c", "W"]``) with respect to the material
         parameters ``params`` (e.g. ``("A", "mu_s")``) by the adjoint method; see
         :func:`granular_fluidity.sensitivity.sensitivity`."""
