@@ -60,8 +60,9 @@ Outputs (the ``outputs`` argument of :func:`sensitivity`, a sequence of)
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.special import erf
@@ -72,6 +73,9 @@ from .erf_fit import fit_erf
 from .linear import factor
 from .rheology import FORMS, source_over_g_parameter_derivatives
 from .solver import _System
+
+if TYPE_CHECKING:  # solution.py imports this module (in Solution.sensitivity): no run-time import
+    from .solution import Solution
 
 __all__ = ["PARAMETERS", "SensitivityResult", "sensitivity", "erf_fit_exact", "ErfFitExact"]
 
@@ -112,7 +116,10 @@ class ErfFitExact:
 
 
 def erf_fit_exact(
-    r, omega, start: tuple[float, float] | None = None, max_steps: int = 50
+    r: np.ndarray,
+    omega: np.ndarray,
+    start: tuple[float, float] | None = None,
+    max_steps: int = 50,
 ) -> ErfFitExact:
     """Solve the optimality condition of the erf fit, ``sum_j (m_j - omega_j) dm_j/dtheta = 0``
     with ``m = 1/2 + 1/2 erf((r - R_c)/W)``, by Newton's method with the full Hessian, from
@@ -415,7 +422,13 @@ def residual_parameter_derivative(sol, q, name: str) -> tuple[np.ndarray, np.nda
 
 
 # ------------------------------------------------------------------ the sensitivities
-def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> SensitivityResult:
+def sensitivity(
+    solution: Solution,
+    outputs: Sequence[str | tuple] | str,
+    params: Sequence[str] = ("A",),
+    *,
+    method: str = "auto",
+) -> SensitivityResult:
     """Derivatives of outputs of a converged annular-cell solution with respect to material
     parameters (module docstring: the outputs, the parameters and where they enter).
 
@@ -478,7 +491,7 @@ def sensitivity(solution, outputs, params=("A",), *, method: str = "auto") -> Se
     for i, (kind, _label, arg) in enumerate(items):
         if kind == "erf":
             if fit is None:
-                top = np.flatnonzero(np.abs(sol.z - sol.cell.H) <= 1e-9 * sol.cell.H)
+                top = np.flatnonzero(np.abs(sol.z - solution.cell.H) <= 1e-9 * solution.cell.H)
                 top = top[np.argsort(sol.r[top])]
                 fit = (top, erf_fit_exact(sol.r[top], sol.u[top]))
             top, ef = fit
