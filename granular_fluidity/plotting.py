@@ -70,7 +70,11 @@ _MM = 1e3
 
 # ------------------------------------------------------------------------------ helpers
 def figure_grid(
-    nrows: int = 1, ncols: int = 1, *, figsize: tuple[float, float] | None = None, **kwargs
+    nrows: int = 1,
+    ncols: int = 1,
+    *,
+    figsize: tuple[float, float] | None = None,
+    **kwargs: Any,
 ) -> tuple[Figure, np.ndarray]:
     """A new figure (not registered with pyplot) with an ``nrows x ncols`` array of axes,
     always a 2-D array, in constrained layout."""
