@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import numbers
+from typing import Any
 
 __all__ = [
     "InputError",
@@ -115,7 +116,7 @@ def check_bool(name: str, value: object) -> bool:
     return bool(value)
 
 
-def check_instance(name: str, value: object, cls: type):
+def check_instance(name: str, value: object, cls: type) -> Any:
     """Return ``value`` after checking it is an instance of ``cls``."""
     if not isinstance(value, cls):
         raise TypeError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
