@@ -62,7 +62,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 from scipy.special import erf
@@ -73,9 +73,6 @@ from .erf_fit import fit_erf
 from .linear import factor
 from .rheology import FORMS, source_over_g_parameter_derivatives
 from .solver import _System
-
-if TYPE_CHECKING:  # solution.py imports this module (in Solution.sensitivity): no run-time import
-    from .solution import Solution
 
 __all__ = ["PARAMETERS", "SensitivityResult", "sensitivity", "erf_fit_exact", "ErfFitExact"]
 
@@ -423,7 +420,7 @@ def residual_parameter_derivative(sol, q, name: str) -> tuple[np.ndarray, np.nda
 
 # ------------------------------------------------------------------ the sensitivities
 def sensitivity(
-    solution: Solution,
+    solution: Any,  # a Solution (not imported, not even for typing: solution.py imports this)
     outputs: Sequence[str | tuple] | str,
     params: Sequence[str] = ("A",),
     *,
