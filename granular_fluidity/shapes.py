@@ -198,6 +198,22 @@ _FIX = ("rough", 0.0)
 
 
 # ------------------------------------------------------------------------------ shapes
+def _split_floor_cell(pts: list, Ri: float, h: float, quads: bool, Omega: float) -> MeshCell:
+    """The split-bottom cell on the outline ``pts`` = inner floor end, split point, outer floor
+    end, outer top, inner top: floor ``r < R_s`` and the inner wall fixed, floor ``r > R_s``
+    and the outer wall rotating, the top free; ``R_i = 0`` makes the inner wall the axis."""
+    inner = "axis" if Ri == 0.0 else "inner"
+    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None), (inner, None)]
+    cond = {
+        "floor_in": _FIX,
+        "floor_out": _ROT,
+        "outer": _ROT,
+        "top": "free_surface",
+        inner: "smooth" if Ri == 0.0 else _FIX,
+    }
+    return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
+
+
 def split_bottom(
     H: float,
     *,
@@ -236,17 +252,8 @@ def split_bottom(
     Ri, Rs, Ro = _radii(Ri, Rs, Ro)
     h = element_size(d, h)
     _check_h(h, min(H, Rs - Ri, Ro - Rs), "smallest of H, Rs - Ri, Ro - Rs", (Ro - Ri) * H)
-    inner = "axis" if Ri == 0.0 else "inner"
     pts = [(Ri, 0.0), (Rs, 0.0), (Ro, 0.0), (Ro, H), (Ri, H)]
-    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None), (inner, None)]
-    cond = {
-        "floor_in": _FIX,
-        "floor_out": _ROT,
-        "outer": _ROT,
-        "top": "free_surface",
-        inner: "smooth" if Ri == 0.0 else _FIX,
-    }
-    return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
+    return _split_floor_cell(pts, Ri, h, quads, Omega)
 
 
 def conical_floor(
@@ -302,17 +309,8 @@ def conical_floor(
         "smallest of the depth at the walls, Rs - Ri, Ro - Rs",
         (Ro - Ri) * (H - 0.5 * (z_in + z_out)),
     )
-    inner = "axis" if Ri == 0.0 else "inner"
     pts = [(Ri, z_in), (Rs, 0.0), (Ro, z_out), (Ro, H), (Ri, H)]
-    edges = [("floor_in", None), ("floor_out", None), ("outer", None), ("top", None), (inner, None)]
-    cond = {
-        "floor_in": _FIX,
-        "floor_out": _ROT,
-        "outer": _ROT,
-        "top": "free_surface",
-        inner: "smooth" if Ri == 0.0 else _FIX,
-    }
-    return _cell(pts, edges, cond, h, quads, "axisymmetric", Omega)
+    return _split_floor_cell(pts, Ri, h, quads, Omega)
 
 
 def disk_split_bottom(
