@@ -172,7 +172,7 @@ def solve_cell(
             stacklevel=3,
         )
 
-    def build(hk: float):
+    def build(hk: float) -> Discretization:
         return discretize_annular(cell, material, d, h=hk, form=form, guards=guards, G=G)
 
     start_at = None if start is None else neighbour_start(start, cell)

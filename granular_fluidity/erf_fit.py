@@ -24,7 +24,7 @@ class ErfFit:
     max_misfit: float
 
 
-def _erf_model(r, Rc, W):
+def _erf_model(r: np.ndarray, Rc: float, W: float) -> np.ndarray:
     return 0.5 + 0.5 * erf((r - Rc) / W)
 
 

@@ -54,7 +54,7 @@ def column_mesh(depth: float, h: float) -> MeshLine:
     return MeshLine(axis_nodes([0.0, depth], h))
 
 
-def _lagrange_element(mesh_from, n: int):
+def _lagrange_element(mesh_from: Any, n: int) -> Any:
     """The scalar Lagrange element of ``mesh_from`` with ``n`` degrees of freedom (linear or
     quadratic), or a ValueError."""
     from skfem import (

@@ -39,7 +39,15 @@ def _rms(x: np.ndarray) -> float:
     return float(np.sqrt(np.mean(x * x))) if x.size else 0.0
 
 
-def _solve(lin, b, tol, x0, where: str, history: list, x) -> np.ndarray:
+def _solve(
+    lin: LinearSolver,
+    b: np.ndarray,
+    tol: float,
+    x0: np.ndarray | None,
+    where: str,
+    history: list,
+    x: np.ndarray | None,
+) -> np.ndarray:
     """``lin.solve`` with a failed LU (singular matrix) reported as :class:`SolverError`."""
     try:
         return lin.solve(b, tol=tol, x0=x0)

@@ -625,7 +625,9 @@ def plot_omega_p(points: Any, *, ax: Axes | None = None) -> Figure | SubFigure:
 
 
 # ------------------------------------------------------------------------------ Fig. 4
-def _exp_fit_line(x: np.ndarray, v: np.ndarray, lam: float, window: Sequence[float]):
+def _exp_fit_line(
+    x: np.ndarray, v: np.ndarray, lam: float | None, window: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The fitted ``v = exp(a - x/lam)`` over the window's x range, or None."""
     if lam is None or not math.isfinite(lam) or lam <= 0:
         return None
