@@ -25,7 +25,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -83,7 +85,7 @@ LINEAR_SHEAR_V: float = 1e-3
 
 
 # ---------------------------------------------------------------------------------------------
-def _check_window(window, name: str = "fit_window") -> tuple[float, float]:
+def _check_window(window: Any, name: str = "fit_window") -> tuple[float, float]:
     """A velocity window ``(lo, hi)`` with ``0 < lo < hi``, checked under ``name``."""
     try:
         lo, hi = window
@@ -470,7 +472,7 @@ class DeepSplitBottomPoint:
 
 def deep_split_bottom_sweep(
     Rs: float,
-    H_values,
+    H_values: Sequence[float] | np.ndarray,
     d: float = 1.2e-3,
     *,
     Ro: float = 105e-3,
@@ -610,7 +612,7 @@ def paper_deep_sweeps(
     form: str = "pnas2013",
     options: SolverOptions | None = None,
     on_failure: str = "raise",
-    **kwargs,
+    **kwargs: Any,
 ) -> dict[float, list[DeepSplitBottomPoint]]:
     """Run the paper's two deep sweeps (Fig. 3D): ``Rs = 95 mm`` with H from 48 to 78 mm and
     ``Rs = 65 mm`` with H from 40 to 52 mm (``Ri = 0``, ``Ro = 105 mm``, ``d = 1.2 mm``).
@@ -666,7 +668,7 @@ class TorquePoint:
 
 
 def torque_vs_H(
-    H_values,
+    H_values: Sequence[float] | np.ndarray,
     d: float = 1.2e-3,
     *,
     Ri: float = 65e-3,
@@ -723,7 +725,7 @@ def torque_vs_H(
     return out
 
 
-def _as_list(values) -> list:
+def _as_list(values: Sequence[float] | np.ndarray) -> list:
     """A sequence of heights as a flat list (each element is validated by the caller)."""
     if isinstance(values, (str, bytes)):
         raise TypeError(f"H_values must be a sequence of numbers in m, got {values!r}")

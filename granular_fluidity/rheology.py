@@ -54,7 +54,7 @@ __all__ = [
 FORMS: tuple[str, ...] = ("pnas2013", "dynamic2014")
 
 
-def _rate(P, mat: Material, d: float):
+def _rate(P: np.ndarray | float, mat: Material, d: float) -> np.ndarray:
     """sqrt(P / (rho_s d^2)) in 1/s (P clipped at 0)."""
     return np.sqrt(np.maximum(P, 0.0) / (mat.rho_s * d * d))
 
@@ -128,7 +128,9 @@ def source(
     return F, dF_dg, dF_dmu
 
 
-def _capped(gl, g, ratio_cap: float):
+def _capped(
+    gl: np.ndarray, g: np.ndarray, ratio_cap: float
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The saturated ratio ``rho_K = rho / (1 + rho / K)`` of ``rho = gl / g`` (module
     docstring), written ``K gl / (K g + gl)`` so that it stays finite (= K) where g underflows
     to 0, and its derivatives: returns ``(rho_K, -d rho_K / ds, d rho_K / d gl)``, with

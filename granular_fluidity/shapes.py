@@ -36,13 +36,18 @@ Shapes (``x`` is r in the axisymmetric ones, ``z`` up):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+import types
+from collections.abc import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from ._validate import InputError, check_bool, check_choice, check_positive, check_range
 from .api import MAX_NODES
 from .mesh_cell import MeshCell
+
+if TYPE_CHECKING:
+    from skfem import MeshQuad1, MeshTri1
 
 __all__ = [
     "SHAPES",
@@ -61,7 +66,7 @@ _INSTALL = (
 )
 
 
-def _gmsh():
+def _gmsh() -> types.ModuleType:
     try:
         import gmsh
     except ImportError as err:  # the optional extra is missing
@@ -99,7 +104,7 @@ def _mesh(
     edges: Sequence[tuple[str, tuple | None]],
     h: float,
     quads: bool,
-):
+) -> MeshTri1 | MeshQuad1:
     """Mesh the polygon (or curvilinear polygon) ``points`` (counter-clockwise, closed):
     edge k joins point k to k + 1 and is ``(tag, centre)``, ``centre`` None for a straight
     segment or the centre of a circular arc (less than half a turn). Returns a skfem
@@ -177,7 +182,15 @@ def _mesh(
     return mesh.with_boundaries(tags)
 
 
-def _cell(points, edges, conditions, h, quads, kind, rate) -> MeshCell:
+def _cell(
+    points: Sequence[tuple[float, float]],
+    edges: Sequence[tuple[str, tuple | None]],
+    conditions: Mapping[str, Any],
+    h: float,
+    quads: bool,
+    kind: str,
+    rate: float,
+) -> MeshCell:
     quads = check_bool("quads", quads)
     if kind == "axisymmetric":
         rate = check_positive("Omega", rate, unit="rad/s")
