@@ -17,6 +17,7 @@ forms and hands their coefficients to :class:`Assembly` as lists of terms.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -27,7 +28,7 @@ from skfem.element import ElementH1
 __all__ = ["Assembly", "CoupledPattern", "csr_on_pattern"]
 
 
-def _index_dtype(n: int):
+def _index_dtype(n: int) -> type[np.signedinteger]:
     """int32 when every index (and count) up to ``n`` fits, else int64."""
     return np.int32 if n < np.iinfo(np.int32).max else np.int64
 
@@ -39,7 +40,9 @@ def _readonly(a: np.ndarray) -> np.ndarray:
     return a
 
 
-def csr_on_pattern(data, indices, indptr, n: int) -> sp.csr_matrix:
+def csr_on_pattern(
+    data: np.ndarray, indices: np.ndarray, indptr: np.ndarray, n: int
+) -> sp.csr_matrix:
     """A CSR matrix on a cached pattern (rows sorted, no duplicates)."""
     A = sp.csr_matrix((data, indices, indptr), shape=(n, n))
     A.has_sorted_indices = True
@@ -308,7 +311,7 @@ class Assembly:
     def matrix(self, terms: list) -> sp.csr_matrix:
         return csr_on_pattern(self.matrix_data(terms), self.indices, self.indptr, self.N)
 
-    def _load(self, local) -> np.ndarray:
+    def _load(self, local: Callable[[slice], np.ndarray]) -> np.ndarray:
         """Nodal vector ``sum_e loc[i, e]`` into node ``dofs[i, e]``, with ``local(part)``
         giving ``loc`` (nloc, elements in part) for chunks of ``CHUNK`` elements."""
         out = np.zeros(self.N)
@@ -338,7 +341,7 @@ class Assembly:
         weights ``dx`` already in ``cv`` (nelems, nqp) and ``cg`` (dim, nelems, nqp); either may
         be None. Affine meshes only (the transpose of :meth:`interpolate`)."""
 
-        def local(part):
+        def local(part: slice) -> np.ndarray:
             loc = np.zeros((self.dx[part].shape[0], self.nloc))
             if cv is not None:
                 loc += _matmul_rows(cv[part], self.ref[0].T)
@@ -358,7 +361,7 @@ class Assembly:
     def value_load(self, coef: np.ndarray, absolute: bool = False) -> np.ndarray:
         """``int coef phi_i`` (``int coef |phi_i|`` if ``absolute``) for every node i."""
 
-        def local(part):
+        def local(part: slice) -> np.ndarray:
             wdx = coef[part] * self.dx[part]
             if self.affine:
                 R = np.abs(self.ref[0]) if absolute else self.ref[0]
@@ -375,7 +378,7 @@ class Assembly:
         """``int outer |vec . grad phi_i|`` for every node i; ``vec`` (dim, nelems, nqp),
         ``outer`` (nelems, nqp) or None for 1."""
 
-        def local(part):
+        def local(part: slice) -> np.ndarray:
             dx = self.dx[part]
             wdx = np.ascontiguousarray((dx if outer is None else outer[part] * dx).T)
             loc = np.empty((self.nloc, wdx.shape[1]))

@@ -37,8 +37,10 @@ They agree with ``skfem.asm`` to round-off (tests/test_assembly.py).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import cached_property
+from typing import TYPE_CHECKING, Any, Literal, overload
 
 import numpy as np
 import scipy.sparse as sp
@@ -48,6 +50,9 @@ from skfem.helpers import dot, grad
 from .assembly import Assembly, csr_on_pattern
 from .materials import Material
 from .rheology import source_over_g, source_over_g_magnitude
+
+if TYPE_CHECKING:
+    from skfem.element import DiscreteField
 
 __all__ = [
     "Discretization",
@@ -103,7 +108,7 @@ class Discretization:
         rows = np.arange(nel * nq)
         nloc = b.element_dofs.shape[0]
 
-        def op(get):
+        def op(get: Callable[..., np.ndarray]) -> sp.csr_matrix:
             data = np.concatenate([get(b.basis[i][0]).ravel() for i in range(nloc)])
             cols = np.concatenate([np.repeat(b.element_dofs[i], nq) for i in range(nloc)])
             return sp.csr_matrix((data, (np.tile(rows, nloc), cols)), shape=(nel * nq, b.N))
@@ -182,23 +187,23 @@ def quad_state(
 
 
 @LinearForm
-def _momentum_residual(v, w):
+def _momentum_residual(v: DiscreteField, w: Any) -> np.ndarray:
     return w["c"] * dot(w["gu"], grad(v))
 
 
 @LinearForm
-def _momentum_abs(v, w):
+def _momentum_abs(v: DiscreteField, w: Any) -> np.ndarray:
     return np.abs(w["c"] * dot(w["gu"], grad(v)))
 
 
 @LinearForm
-def _fluidity_residual(v, w):
+def _fluidity_residual(v: DiscreteField, w: Any) -> np.ndarray:
     gs = w["gs"]
     return w["wf"] * (w["a2"] * (dot(gs, grad(v)) - dot(gs, gs) * v) + w["f"] * v)
 
 
 @LinearForm
-def _fluidity_abs(v, w):
+def _fluidity_abs(v: DiscreteField, w: Any) -> np.ndarray:
     gs = w["gs"]
     return w["wf"] * (
         w["a2"] * (np.abs(dot(gs, grad(v))) + dot(gs, gs) * np.abs(v)) + w["fmag"] * np.abs(v)
@@ -206,24 +211,24 @@ def _fluidity_abs(v, w):
 
 
 @BilinearForm
-def _diffusion(u, v, w):
+def _diffusion(u: DiscreteField, v: DiscreteField, w: Any) -> np.ndarray:
     return w["c"] * dot(grad(u), grad(v))
 
 
 @BilinearForm
-def _grad_test_times_value(u, v, w):
+def _grad_test_times_value(u: DiscreteField, v: DiscreteField, w: Any) -> np.ndarray:
     # trial value times (vector . grad test)
     return u * dot(w["vec"], grad(v))
 
 
 @BilinearForm
-def _value_test_times_grad(u, v, w):
+def _value_test_times_grad(u: DiscreteField, v: DiscreteField, w: Any) -> np.ndarray:
     # (vector . grad trial) times test value
     return dot(w["vec"], grad(u)) * v
 
 
 @BilinearForm
-def _fluidity_ss(u, v, w):
+def _fluidity_ss(u: DiscreteField, v: DiscreteField, w: Any) -> np.ndarray:
     gs = w["gs"]
     return w["wf"] * (
         w["a2"] * (dot(grad(u), grad(v)) - 2.0 * dot(gs, grad(u)) * v) + w["c"] * u * v
@@ -271,7 +276,9 @@ def residual_scale(
     return Au, As
 
 
-def _jacobian_terms(disc: Discretization, q: QuadState, blocks: str):
+def _jacobian_terms(
+    disc: Discretization, q: QuadState, blocks: str
+) -> Iterator[tuple[str, list[tuple[np.ndarray, int, int]]]]:
     """The Jacobian blocks as lists of terms ``(coef, a, b)`` (see :meth:`Assembly.
     element_matrices`), yielded one block at a time so that only its coefficients are alive."""
     dim = q.gu.shape[0]
@@ -304,13 +311,57 @@ def _jacobian_terms(disc: Discretization, q: QuadState, blocks: str):
         )
 
 
+@overload
+def jacobian(
+    disc: Discretization,
+    u: np.ndarray,
+    s: np.ndarray,
+    q: QuadState | None = None,
+    blocks: Literal["all"] = "all",
+) -> tuple[sp.csr_matrix, sp.csr_matrix, sp.csr_matrix, sp.csr_matrix]: ...
+
+
+@overload
+def jacobian(
+    disc: Discretization,
+    u: np.ndarray,
+    s: np.ndarray,
+    q: QuadState | None = None,
+    *,
+    blocks: Literal["uu"],
+) -> tuple[sp.csr_matrix, None, None, None]: ...
+
+
+@overload
+def jacobian(
+    disc: Discretization,
+    u: np.ndarray,
+    s: np.ndarray,
+    q: QuadState | None = None,
+    *,
+    blocks: Literal["ss"],
+) -> tuple[None, None, None, sp.csr_matrix]: ...
+
+
+@overload
 def jacobian(
     disc: Discretization,
     u: np.ndarray,
     s: np.ndarray,
     q: QuadState | None = None,
     blocks: str = "all",
-):
+) -> tuple[
+    sp.csr_matrix | None, sp.csr_matrix | None, sp.csr_matrix | None, sp.csr_matrix | None
+]: ...
+
+
+def jacobian(
+    disc: Discretization,
+    u: np.ndarray,
+    s: np.ndarray,
+    q: QuadState | None = None,
+    blocks: str = "all",
+) -> tuple[sp.csr_matrix | None, sp.csr_matrix | None, sp.csr_matrix | None, sp.csr_matrix | None]:
     """Assemble the exact Jacobian blocks of (R_u, R_s) with respect to (u, s).
 
     Returns ``(J_uu, J_us, J_su, J_ss)`` as CSR matrices; with ``blocks="uu"`` or ``"ss"`` only
