@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -37,7 +37,7 @@ def to_jsonable(obj: Any) -> Any:
     return obj
 
 
-def _vertex_projection(disc: Discretization):
+def _vertex_projection(disc: Discretization) -> Callable[[np.ndarray], np.ndarray]:
     """For quadratic elements: the lumped, w_f-weighted L2 projection of quadrature-point
     values onto the linear element of the mesh's vertices (positive weights, so a weighted
     average: no over- or undershoot), interpolated linearly to the element's degrees of
@@ -63,7 +63,7 @@ def _vertex_projection(disc: Discretization):
     for i in range(t.shape[0]):
         np.add.at(mass, t[i], np.sum(wdx * phi[i], axis=1))
 
-    def proj(val):
+    def proj(val: np.ndarray) -> np.ndarray:
         load = np.zeros(nv)
         for i in range(t.shape[0]):
             np.add.at(load, t[i], np.sum(wdx * val * phi[i], axis=1))
@@ -97,8 +97,8 @@ class Solution:
         *,
         cell: AnnularCell | None = None,
         params: dict | None = None,
-        mesh_cell=None,
-    ):
+        mesh_cell: Any = None,  # a MeshCell (not imported: mesh_cell.py imports this module)
+    ) -> None:
         self.disc = disc
         self.cell = cell
         # a granular_fluidity.mesh_cell.MeshCell (duck-typed here: that module imports this
@@ -160,9 +160,10 @@ class Solution:
         q = forms.quad_state(disc, self.u, self.s)
         asmb = disc.assembly  # weighted L2 projection with a lumped mass, int w_f val phi_i
         mass = asmb.value_load(disc.w_f)
+        proj: Callable[[np.ndarray], np.ndarray]
         if np.all(mass > 0) and disc.basis.N == disc.basis.mesh.p.shape[1]:
 
-            def proj(val):
+            def proj(val: np.ndarray) -> np.ndarray:
                 return asmb.value_load(disc.w_f * val) / mass
         else:
             proj = _vertex_projection(disc)
