@@ -86,7 +86,7 @@ _METHODS = ("auto", "adjoint", "forward")
 
 
 # ------------------------------------------------------------------ the erf fit, exactly
-def _erf_parts(r: np.ndarray, Rc: float, W: float):
+def _erf_parts(r: np.ndarray, Rc: float, W: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Model ``m``, its gradient ``(2, n)`` and Hessian ``(2, 2, n)`` in ``(R_c, W)``."""
     t = (r - Rc) / W
     m = 0.5 + 0.5 * erf(t)
@@ -237,7 +237,9 @@ class SensitivityResult:
 
 
 # ------------------------------------------------------------------ parsing
-def check_params(params, allowed: tuple = PARAMETERS) -> tuple:
+def check_params(
+    params: str | Sequence[str], allowed: tuple[str, ...] = PARAMETERS
+) -> tuple[str, ...]:
     """``params`` (a name or a sequence of names) as a tuple, each one of ``allowed``, at least
     one, no duplicates; else :class:`~granular_fluidity.InputError` naming them."""
     if isinstance(params, str):
@@ -255,11 +257,11 @@ def check_params(params, allowed: tuple = PARAMETERS) -> tuple:
     return params
 
 
-def _torque_choices(sol) -> list:
+def _torque_choices(sol: Any) -> list[str]:
     return ["rotating", "fixed", "total", *sorted(sol.disc.boundaries)]
 
 
-def _parse_outputs(sol, outputs) -> list:
+def _parse_outputs(sol: Any, outputs: Sequence[str | tuple] | str) -> list[tuple[str, str, Any]]:
     """``[(kind, label, arg)]`` with kind in erf/point/torque."""
     if isinstance(outputs, str):
         outputs = [outputs]
@@ -325,7 +327,7 @@ def _parse_outputs(sol, outputs) -> list:
 
 
 # ------------------------------------------------------------------ dR/dp
-def _pressure_parts(sol):
+def _pressure_parts(sol: Any) -> tuple[float, float, float]:
     """``(p_top, P_max, gamma)`` of the hydrostatic pressure, checked against the guards."""
     disc, cell = sol.disc, sol.cell
     Pn = np.asarray(disc.P_nodal, dtype=float)
@@ -348,7 +350,7 @@ def _pressure_parts(sol):
     return p_top, P_max, gamma
 
 
-def _directions(sol, q, name: str):
+def _directions(sol: Any, q: forms.QuadState, name: str) -> tuple[float, np.ndarray, float, float]:
     """Quadrature-point derivatives, at fixed (u, s), of what ``name`` changes:
     ``(d a2, d P, d g_floor, d grad_eps)``."""
     disc = sol.disc
@@ -375,7 +377,7 @@ def _directions(sol, q, name: str):
     raise ValueError(name)
 
 
-def _load(disc, cv, cg):
+def _load(disc: forms.Discretization, cv: np.ndarray | None, cg: np.ndarray | None) -> np.ndarray:
     """``int cv phi_i + cg . grad phi_i`` (quadrature weights included), all nodes: as
     :func:`granular_fluidity.forms.residual` assembles its loads."""
     if disc.assembly.affine:
@@ -389,7 +391,9 @@ def _load(disc, cv, cg):
     return out
 
 
-def residual_parameter_derivative(sol, q, name: str) -> tuple[np.ndarray, np.ndarray]:
+def residual_parameter_derivative(
+    sol: Any, q: forms.QuadState, name: str
+) -> tuple[np.ndarray, np.ndarray]:
     """``(dR_u/dp, dR_s/dp)`` at fixed (u, s), all nodes (Dirichlet rows of u included), for
     the parameter ``name``: the integrands of :func:`granular_fluidity.forms.residual`
     differentiated at the quadrature points::
