@@ -57,10 +57,10 @@ import csv
 import math
 import time
 import warnings
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
@@ -71,6 +71,9 @@ from .materials import GLASS_BEADS, Material
 from .rheology import FORMS
 from .sensitivity import check_params, sensitivity
 from .solver import SolverOptions
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = [
     "SurfaceFlow",
@@ -156,7 +159,7 @@ def _cell_key(cell: dict) -> tuple:
     return tuple(sorted(cell.items()))
 
 
-def _sigma(sigma, n: int, where: str):
+def _sigma(sigma: Any, n: int, where: str) -> np.ndarray | None:
     if sigma is None:
         return None
     s = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
@@ -187,7 +190,7 @@ class SurfaceFlow:
     omega: np.ndarray
     sigma: np.ndarray | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         cell = _check_cell(self.cell, "SurfaceFlow")
         r = np.atleast_1d(np.asarray(self.r, dtype=float))
         om = np.atleast_1d(np.asarray(self.omega, dtype=float))
@@ -230,7 +233,7 @@ class ErfObservation:
     sigma_R_c: float | None = None
     sigma_W: float | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "cell", _check_cell(self.cell, "ErfObservation"))
         for k in ("R_c", "W"):
             v = float(getattr(self, k))
@@ -247,7 +250,7 @@ class ErfObservation:
         return np.array([self.R_c, self.W])
 
     @property
-    def sigma(self):
+    def sigma(self) -> np.ndarray | None:
         if self.sigma_R_c is None:
             return None
         return _sigma([self.sigma_R_c, self.sigma_W], 2, "ErfObservation")
@@ -270,7 +273,7 @@ class TorqueObservation:
     sigma: float | None = None
     which: str = "rotating"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         object.__setattr__(self, "cell", _check_cell(self.cell, "TorqueObservation"))
         v = float(self.torque)
         if not math.isfinite(v):
@@ -327,16 +330,31 @@ class CalibrationResult(OptimizeResult):
         return "\n".join(lines)
 
 
-def _vector(name: str, value, params, default) -> np.ndarray:
-    if value is None:
-        return np.array([default(p) for p in params], dtype=float)
-    if isinstance(value, Mapping):
-        bad = [k for k in value if k not in params]
+def _vector(
+    name: str,
+    value: Any,
+    params: Sequence[str],
+    default: Callable[[str], float] | None,
+) -> np.ndarray:
+    if value is None or isinstance(value, Mapping):
+        given: Mapping = {} if value is None else value
+        bad = [k for k in given if k not in params]
         if bad:
             raise InputError(
                 f"{name}: key(s) {', '.join(map(repr, bad))} are not fitted parameters {params}"
             )
-        return np.array([value[p] if p in value else default(p) for p in params], dtype=float)
+        values = []
+        for p in params:
+            if p in given:
+                values.append(given[p])
+            elif default is None:  # the bounds of a (lo, hi) pair have no defaults
+                raise InputError(
+                    f"{name}: no value for the fitted parameter {p!r} (one value per "
+                    f"parameter {params})"
+                )
+            else:
+                values.append(default(p))
+        return np.array(values, dtype=float)
     v = np.atleast_1d(np.asarray(value, dtype=float))
     if v.shape != (len(params),):
         raise InputError(f"{name} must have one value per parameter {params}, got {value!r}")
@@ -347,7 +365,15 @@ class _Model:
     """The residuals and their Jacobian at a parameter vector, solving each cell once per
     new vector (cached), warm-started from the previous solution of the same cell."""
 
-    def __init__(self, observations, params, material, options, warm_start, verbose):
+    def __init__(
+        self,
+        observations: list,
+        params: tuple[str, ...],
+        material: Material,
+        options: SolverOptions,
+        warm_start: bool,
+        verbose: bool,
+    ) -> None:
         self.obs = observations
         self.params = params
         self.material = material
@@ -365,17 +391,17 @@ class _Model:
             np.ones(ob.measured.size) if s is None else 1.0 / s for ob, s in zip(observations, sig)
         ]
         self.prev: dict = {}
-        self.cache = None
+        self.cache: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self.solves = 0
         self.newton = 0
         self.linear_solves = 0
         self.history: list = []
         self.solutions: list = []
 
-    def material_at(self, x):
+    def material_at(self, x: np.ndarray) -> Material:
         return replace(self.material, **{p: float(v) for p, v in zip(self.params, x)})
 
-    def evaluate(self, x):
+    def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         x = np.asarray(x, dtype=float)
         if self.cache is not None and np.array_equal(self.cache[0], x):
             return self.cache[1], self.cache[2]
@@ -437,7 +463,7 @@ class _Model:
         return r, J
 
 
-def _direction_text(params, v) -> str:
+def _direction_text(params: Sequence[str], v: np.ndarray) -> str:
     return " ".join(f"{c:+.3f} d{p}/{p}" for p, c in zip(params, v))
 
 
@@ -450,7 +476,7 @@ def calibrate(
     material: Material = GLASS_BEADS,
     options: SolverOptions | None = None,
     warm_start: bool = True,
-    x_scale=None,
+    x_scale: np.ndarray | Sequence[float] | None = None,
     ftol: float = 1e-10,
     xtol: float = 1e-10,
     gtol: float = 1e-10,
@@ -795,7 +821,11 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
 
 
 # ------------------------------------------------------------------ report and plot
-def _obs_record(ob, res, model_values) -> dict:
+def _obs_record(
+    ob: SurfaceFlow | ErfObservation | TorqueObservation,
+    res: np.ndarray,
+    model_values: np.ndarray,
+) -> dict:
     rec = {
         "kind": type(ob).__name__,
         "cell": dict(ob.cell),
@@ -878,7 +908,9 @@ def _cell_label(cell: Mapping) -> str:
     return ", ".join([text, *extra])
 
 
-def plot_calibration(fit: CalibrationResult, observations: Sequence, *, title: str | None = None):
+def plot_calibration(
+    fit: CalibrationResult, observations: Sequence, *, title: str | None = None
+) -> Figure:
     """The measured surface flows against the fitted model, and the residuals.
 
     Top: each :class:`SurfaceFlow` (points, with 1-sigma error bars when given) and the
