@@ -1,8 +1,9 @@
-"""Parameter sweeps over split-bottom cells, and the scaling of the shear-band width.
+"""Parameter sweeps over split-bottom and mesh cells, and the scaling of the shear-band width.
 
-:func:`sweep` runs a list of :func:`~granular_fluidity.solve_split_bottom` cases, in parallel
-(a local process pool, or a ``dask.distributed`` client), writes each result to its own JSON
-file as soon as it is known and resumes from those files when run again::
+:func:`sweep` runs a list of :func:`~granular_fluidity.solve_split_bottom` cases and mesh-cell
+cases (the tables of a case file, :mod:`granular_fluidity.case_file`), in parallel (a local
+process pool, or a ``dask.distributed`` client), writes each result to its own JSON file as
+soon as it is known and resumes from those files when run again::
 
     from granular_fluidity.analysis import scaling_fit, sweep, table_cases
     records = sweep(table_cases(), "out/table")       # the shallow table, 25 cases
@@ -16,6 +17,19 @@ Files and ids
     ``solve_kwargs``) is normalized to JSON (numbers as floats, ``options`` as its non-default
     fields, ``material`` as all its fields) and its id is the first 16 hex digits of the SHA-256
     of that JSON with sorted keys (:func:`case_id`). The result goes to ``<out_dir>/<id>.json``.
+
+Mesh cases
+    A dict with a ``"mesh"`` table (or any of ``"boundaries"``, ``"solve"``, ``"output"``) is
+    a mesh case: the tables of a case file, e.g. ``{"mesh": {"shape": "disk_split_bottom",
+    "H": 0.02, "Rs": 0.04, "Ro": 0.06, "h": 0.004}, "material": {"d": 0.0022}, "solve":
+    {"element": "P1"}, "output": {"points": [[0.0, 0.02]]}}``, checked by
+    :func:`~granular_fluidity.case_file.case_from_dict` with its errors
+    (:class:`~granular_fluidity.InputError` naming the section and the key) and solved by
+    :func:`~granular_fluidity.case_file.solve_case`. ``[output]`` takes ``erf_fit`` and
+    ``points`` only (the sweep writes the records). Its id hashes
+    :func:`~granular_fluidity.case_file.normalize_case` of the case; a mesh file enters it by
+    the SHA-256 of its bytes, not by its path (an edited file is a new case, a moved or
+    copied one the same case). Relative mesh-file paths are relative to the current directory.
 
 Interruption
     Every file is written atomically (a temporary file in the same directory, ``fsync``,
@@ -44,17 +58,27 @@ import threading
 import time
 import uuid
 import warnings
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
+from typing import Any
 
 import numpy as np
 
-from ._validate import check_bool, check_choice, check_int, check_positive, check_real
+from ._validate import (
+    InputError,
+    check_bool,
+    check_choice,
+    check_int,
+    check_positive,
+    check_real,
+)
 from .api import check_cell_args, solve_split_bottom, split_bottom_args
+from .case_file import Case, _mesh_info, case_from_dict, case_summary, normalize_case, solve_case
 from .materials import GRAVITY, Material
 from .rheology import FORMS
-from .solution import to_jsonable
+from .solution import Solution, to_jsonable
 from .solver import SolverError, SolverOptions
 
 __all__ = ["sweep", "case_id", "table_cases", "fit_power_law", "scaling_fit"]
@@ -68,10 +92,20 @@ _PARAMS = {
 CASE_KEYS: tuple[str, ...] = tuple(_PARAMS)
 _REQUIRED = tuple(k for k, p in _PARAMS.items() if p.default is inspect.Parameter.empty)
 _OPTION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SolverOptions)}
+#: A case dict with any of these keys is a mesh case (the tables of a case file); no
+#: keyword argument of solve_split_bottom has these names.
+MESH_CASE_KEYS: tuple[str, ...] = ("mesh", "boundaries", "solve", "output")
+assert not set(MESH_CASE_KEYS) & set(_PARAMS)
+_MESH_KWARGS = (
+    "solve_kwargs apply to split-bottom cases only; give a mesh case's settings in its own "
+    "tables ([material], [solve], [solve.options], [solve.guards])"
+)
+# a unit of work: (function, arguments, label)
+_Job = tuple[Callable[..., Any], tuple[Any, ...], str]
 
 
 # ------------------------------------------------------------------------- cases and ids
-def _check_case_inputs(kw: dict) -> None:
+def _check_case_inputs(kw: Mapping[str, Any]) -> None:
     """The checks solve_split_bottom makes before solving, so that a bad case is refused
     before any case of the sweep is solved (the solve repeats them)."""
     bound = inspect.signature(solve_split_bottom).bind(**kw)
@@ -91,7 +125,7 @@ def _check_case_inputs(kw: dict) -> None:
     check_cell_args(cell, a["d"], a["material"], a["form"], a["h"], guards, a["options"], GRAVITY)
 
 
-def _as_objects(case: Mapping) -> dict:
+def _as_objects(case: Mapping[str, Any]) -> dict[str, Any]:
     """Keyword arguments for solve_split_bottom: dict-valued options/material become objects."""
     kw = dict(case)
     if isinstance(kw.get("options"), Mapping):
@@ -101,7 +135,7 @@ def _as_objects(case: Mapping) -> dict:
     return kw
 
 
-def _jsonable_number(v, keep_int: bool = False):
+def _jsonable_number(v: Any, keep_int: bool = False) -> Any:
     """Python scalar for JSON: reals become floats (so 1 and 1.0 give the same id), except
     integers when ``keep_int`` (the integer fields of SolverOptions)."""
     if isinstance(v, np.generic):
@@ -115,7 +149,7 @@ def _jsonable_number(v, keep_int: bool = False):
     return v
 
 
-def _normalize(case: Mapping, where: str = "case") -> dict:
+def _normalize(case: Mapping[str, Any], where: str = "case") -> dict[str, Any]:
     """Validate a case and return its JSON form (see the module docstring)."""
     if not isinstance(case, Mapping):
         raise TypeError(
@@ -136,7 +170,7 @@ def _normalize(case: Mapping, where: str = "case") -> dict:
         _check_case_inputs(kw)
     except (ValueError, TypeError) as err:
         raise type(err)(f"{where}: {err}") from None
-    out = {}
+    out: dict[str, Any] = {}
     for k, v in kw.items():
         if k == "options":
             v = (
@@ -156,13 +190,47 @@ def _normalize(case: Mapping, where: str = "case") -> dict:
     return out
 
 
-def _id_of(norm: dict) -> str:
+def _id_of(norm: Mapping[str, Any]) -> str:
     text = json.dumps(norm, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
-def case_id(case: Mapping, solve_kwargs: Mapping | None = None) -> str:
-    """The stable id of ``case`` (merged over ``solve_kwargs``), as used for its file name."""
+def _is_mesh_case(case: Mapping[str, Any]) -> bool:
+    return any(k in case for k in MESH_CASE_KEYS)
+
+
+def _normalize_mesh(case: Mapping[str, Any], where: str = "case") -> dict[str, Any]:
+    """Check a mesh case as far as it can be without meshing, and return its JSON form."""
+    try:
+        return normalize_case(case, Path.cwd(), writes=False)
+    except InputError as err:
+        raise InputError(f"{where}: {err}") from None
+
+
+def _mesh_id(norm: Mapping[str, Any]) -> str:
+    """The id of a normalized mesh case: a mesh file by its content (``sha256``), not its
+    path."""
+    mesh = {k: v for k, v in norm["mesh"].items() if k != "file"}
+    return _id_of({**norm, "mesh": mesh})
+
+
+def _build_mesh(norm: Mapping[str, Any], where: str) -> Case:
+    """The checked case of a normalized mesh case, its cell built (a shape is meshed)."""
+    try:
+        return case_from_dict(norm, Path.cwd(), writes=False)
+    except InputError as err:
+        raise InputError(f"{where}: {err}") from None
+
+
+def case_id(case: Mapping[str, Any], solve_kwargs: Mapping[str, Any] | None = None) -> str:
+    """The stable id of ``case`` (merged over ``solve_kwargs``), as used for its file name.
+
+    A mesh case (see the module docstring) takes no ``solve_kwargs``; a mesh file enters its
+    id by its content."""
+    if isinstance(case, Mapping) and _is_mesh_case(case):
+        if solve_kwargs:
+            raise TypeError(f"case is a mesh case: {_MESH_KWARGS}")
+        return _mesh_id(_normalize_mesh(case))
     merged = {**(solve_kwargs or {}), **case} if isinstance(case, Mapping) else case
     return _id_of(_normalize(merged))  # a case that is not a dict: _normalize's TypeError
 
@@ -194,8 +262,9 @@ def _peak_memory_mib() -> float:
     return peak / 2.0**20 if sys.platform == "darwin" else peak / 1024.0
 
 
-def _solve_case(case: dict, cid: str) -> dict:
-    """Solve one normalized case; a SolverError becomes a record with converged False.
+def _solve_case(case: dict[str, Any], cid: str) -> dict[str, Any]:
+    """Solve one normalized split-bottom case; a SolverError becomes a record with converged
+    False.
 
     The record's ``peak_rss_MiB`` is the solving process's peak resident memory during the
     case where the OS lets the peak be reset (Linux); elsewhere it is the process's peak so
@@ -203,11 +272,12 @@ def _solve_case(case: dict, cid: str) -> dict:
     return _solve_from(case, cid)[0]
 
 
-def _solve_chain(chain: list) -> list:
+def _solve_chain(chain: list[tuple[str, dict[str, Any]]]) -> list[tuple[str, dict[str, Any]]]:
     """Solve the ``[(cid, case), ...]`` of one warm-start chain in order, each case from the
     previous one's converged solution (the first, and any case after a failed one, cold).
     Returns ``[(cid, record), ...]``; each record's ``start_from`` names its start."""
-    out, prev = [], None
+    out: list[tuple[str, dict[str, Any]]] = []
+    prev: tuple[str, Solution] | None = None
     for cid, case in chain:
         rec, sol = _solve_from(case, cid, prev)
         out.append((cid, rec))
@@ -215,46 +285,23 @@ def _solve_chain(chain: list) -> list:
     return out
 
 
-def _solve_from(case: dict, cid: str, prev: tuple | None = None) -> tuple:
-    """``(record, Solution or None)`` of one case, warm-started from ``prev = (cid, Solution)``
-    if given; the record's ``start_from`` is that cid, or None for a cold start."""
+def _recorded(
+    cid: str,
+    case: Mapping[str, Any],
+    solve: Callable[[], tuple[dict[str, Any], Solution | None]],
+    start_from: str | None = None,
+) -> tuple[dict[str, Any], Solution | None]:
+    """``(record, Solution or None)`` of ``solve()``, which returns the record's results:
+    with the case id, the peak memory, the warnings raised (each once, at most 20), the
+    normalized ``case``, ``start_from`` and the package version, as strict JSON values."""
     import granular_fluidity
 
     per_case = _reset_peak_memory()
-    t0 = time.perf_counter()
-    sol = None
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         warnings.filterwarnings("ignore", category=DeprecationWarning)
-        try:
-            sol = solve_split_bottom(**_as_objects(case), start=None if prev is None else prev[1])
-        except SolverError as err:
-            rec = {
-                "converged": False,
-                "message": str(err),
-                "error": "SolverError",
-                "iterations": len(err.history),
-                "wall_time_s": time.perf_counter() - t0,
-                "R_c_m": None,
-                "W_m": None,
-            }
-        else:
-            try:
-                rec = sol.to_dict()
-            except Exception as err:  # the fit of Eq. 5 failed: keep the solve's outcome
-                rec = {
-                    "converged": sol.converged,
-                    "message": sol.message,
-                    "iterations": sol.iterations,
-                    "wall_time_s": sol.wall_time,
-                    "nodes": int(sol.disc.N),
-                    "residual_history": sol.residual_history,
-                    **sol.params,
-                    "R_c_m": None,
-                    "W_m": None,
-                    "fit_error": f"{type(err).__name__}: {err}",
-                }
-    seen = []
+        rec, sol = solve()
+    seen: list[str] = []
     for w in caught:
         text = f"{w.category.__name__}: {w.message}"
         if text not in seen:
@@ -265,14 +312,89 @@ def _solve_from(case: dict, cid: str, prev: tuple | None = None) -> tuple:
         **rec,
         "case": case,
         "warnings": seen[:20],
-        "start_from": None if prev is None else prev[0],
+        "start_from": start_from,
         "granular_fluidity_version": granular_fluidity.__version__,
     }
     return json.loads(json.dumps(to_jsonable(out), allow_nan=False)), sol
 
 
+def _solve_from(
+    case: dict[str, Any], cid: str, prev: tuple[str, Solution] | None = None
+) -> tuple[dict[str, Any], Solution | None]:
+    """``(record, Solution or None)`` of one split-bottom case, warm-started from
+    ``prev = (cid, Solution)`` if given; the record's ``start_from`` is that cid, or None for
+    a cold start."""
+
+    def solve() -> tuple[dict[str, Any], Solution | None]:
+        t0 = time.perf_counter()
+        try:
+            sol = solve_split_bottom(**_as_objects(case), start=None if prev is None else prev[1])
+        except SolverError as err:
+            return {
+                "converged": False,
+                "message": str(err),
+                "error": "SolverError",
+                "iterations": len(err.history),
+                "wall_time_s": time.perf_counter() - t0,
+                "R_c_m": None,
+                "W_m": None,
+            }, None
+        try:
+            rec = sol.to_dict()
+        except Exception as err:  # the fit of Eq. 5 failed: keep the solve's outcome
+            rec = {
+                "converged": sol.converged,
+                "message": sol.message,
+                "iterations": sol.iterations,
+                "wall_time_s": sol.wall_time,
+                "nodes": int(sol.disc.N),
+                "residual_history": sol.residual_history,
+                **sol.params,
+                "R_c_m": None,
+                "W_m": None,
+                "fit_error": f"{type(err).__name__}: {err}",
+            }
+        return rec, sol
+
+    return _recorded(cid, case, solve, None if prev is None else prev[0])
+
+
+def _solve_mesh_case(case: Case, norm: dict[str, Any], cid: str) -> dict[str, Any]:
+    """The record of one mesh case (always a cold start): :func:`case_summary` of its solve;
+    a SolverError becomes a record with converged False, a failed erf fit one with
+    ``R_c_m = W_m = None`` and ``fit_error``."""
+
+    def solve() -> tuple[dict[str, Any], Solution | None]:
+        t0 = time.perf_counter()
+        try:
+            sol = solve_case(case)
+        except SolverError as err:
+            rec: dict[str, Any] = {
+                "converged": False,
+                "message": str(err),
+                "error": "SolverError",
+                "iterations": len(err.history),
+                "wall_time_s": time.perf_counter() - t0,
+                "material": dataclasses.asdict(case.material.with_grain_size(case.d)),
+                "mesh": _mesh_info(case),
+            }
+            if case.erf_fit:
+                rec.update({"R_c_m": None, "W_m": None})
+            return rec, None
+        try:
+            rec = case_summary(case, sol)
+        except Exception as err:  # the erf fit failed: keep the solve's outcome
+            if not case.erf_fit:
+                raise
+            rec = case_summary(dataclasses.replace(case, erf_fit=False), sol)
+            rec.update({"R_c_m": None, "W_m": None, "fit_error": f"{type(err).__name__}: {err}"})
+        return rec, sol
+
+    return _recorded(cid, norm, solve)[0]
+
+
 # ------------------------------------------------------------------------- files
-def _atomic_write_json(path: Path, obj) -> None:
+def _atomic_write_json(path: Path, obj: Any) -> None:
     text = json.dumps(obj, indent=1, allow_nan=False)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
@@ -298,7 +420,7 @@ def _atomic_write_json(path: Path, obj) -> None:
         os.close(dfd)
 
 
-def _load(path: Path, cid: str) -> dict | None:
+def _load(path: Path, cid: str) -> dict[str, Any] | None:
     """The record in ``path`` if it exists, parses and belongs to ``cid``; else None."""
     try:
         with open(path) as fh:
@@ -312,7 +434,7 @@ def _load(path: Path, cid: str) -> dict | None:
 
 # ------------------------------------------------------------------------- back ends
 @contextmanager
-def _sigterm_as_exit():
+def _sigterm_as_exit() -> Iterator[None]:
     """While sweeping, SIGTERM unwinds like Ctrl-C (workers are stopped, temp files removed).
     Only installed from the main thread and when nobody else handles SIGTERM."""
     if (
@@ -322,7 +444,7 @@ def _sigterm_as_exit():
         yield
         return
 
-    def handler(signum, frame):
+    def handler(signum: int, frame: FrameType | None) -> None:
         raise SystemExit(128 + signum)
 
     signal.signal(signal.SIGTERM, handler)
@@ -337,7 +459,7 @@ def _watch_parent(parent_pid: int) -> None:
     solving on as an orphan."""
     ppid = os.getppid()
 
-    def watch():
+    def watch() -> None:
         while True:
             time.sleep(0.5)
             try:
@@ -353,31 +475,50 @@ def _watch_parent(parent_pid: int) -> None:
     threading.Thread(target=watch, name="granular-fluidity-watch-parent", daemon=True).start()
 
 
-def _mp_context():
+def _mp_context() -> multiprocessing.context.BaseContext:
     methods = multiprocessing.get_all_start_methods()
     # not "fork": the sweeping process may run threads (dask, a GUI) that fork would copy
     return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
 
 
-def _chains(todo: list) -> list:
+def _chains(
+    todo: list[tuple[str, dict[str, Any]]],
+) -> list[list[tuple[str, dict[str, Any]]]]:
     """The warm-start chains of ``todo = [(cid, case), ...]``: the cases that differ only in
     ``H`` (all other normalized inputs equal), each chain sorted by increasing ``H``; chains in
     the order of their first case in ``todo``. Depends on the cases only, never on timing."""
-    groups: dict[str, list] = {}
+    groups: dict[str, list[tuple[str, dict[str, Any]]]] = {}
     for cid, case in todo:
         key = json.dumps({k: v for k, v in case.items() if k != "H"}, sort_keys=True)
         groups.setdefault(key, []).append((cid, case))
     return [sorted(g, key=lambda item: item[1]["H"]) for g in groups.values()]
 
 
-def _jobs(todo: list, warm_start: bool) -> list:
-    """``(function, args, label)`` per unit of work: one case, or one warm-start chain."""
+def _jobs(
+    todo: list[tuple[str, dict[str, Any]]],
+    warm_start: bool,
+    built: Mapping[str, Case] | None = None,
+) -> list[_Job]:
+    """``(function, args, label)`` per unit of work: one case, or one warm-start chain.
+    ``built`` holds the built cases of the mesh cases by id (a sweep with mesh cases has no
+    warm start)."""
+    built = built or {}
     if not warm_start:
-        return [(_solve_case, (case, cid), cid) for cid, case in todo]
+        return [
+            (_solve_mesh_case, (built[cid], case, cid), cid)
+            if cid in built
+            else (_solve_case, (case, cid), cid)
+            for cid, case in todo
+        ]
+    if built:
+        raise ValueError("warm_start=True: mesh cases have no warm start")
     return [(_solve_chain, (chain,), f"chain-{chain[0][0]}") for chain in _chains(todo)]
 
 
-def _deliver(result, finish) -> None:
+_Finish = Callable[[str, dict[str, Any]], None]
+
+
+def _deliver(result: Any, finish: _Finish) -> None:
     """Pass a job's result (a record, or a chain's ``[(cid, record), ...]``) to ``finish``."""
     if isinstance(result, list):
         for cid, rec in result:
@@ -386,12 +527,12 @@ def _deliver(result, finish) -> None:
         finish(result["case_id"], result)
 
 
-def _run_serial(jobs, finish):
+def _run_serial(jobs: Sequence[_Job], finish: _Finish) -> None:
     for fn, args, _ in jobs:
         _deliver(fn(*args), finish)
 
 
-def _run_pool(jobs, finish, workers: int):
+def _run_pool(jobs: Sequence[_Job], finish: _Finish, workers: int) -> None:
     ex = cf.ProcessPoolExecutor(
         max_workers=workers,
         mp_context=_mp_context(),
@@ -416,7 +557,7 @@ def _run_pool(jobs, finish, workers: int):
     ex.shutdown(wait=True)
 
 
-def _run_dask(client, jobs, finish):
+def _run_dask(client: Any, jobs: Sequence[_Job], finish: _Finish) -> None:
     try:
         from distributed import as_completed
     except ImportError as err:  # pragma: no cover - depends on the optional extra
@@ -438,33 +579,40 @@ def _run_dask(client, jobs, finish):
 
 # ------------------------------------------------------------------------- sweep
 def sweep(
-    cases: Sequence[Mapping],
-    out_dir: str | os.PathLike,
+    cases: Sequence[Mapping[str, Any]],
+    out_dir: str | os.PathLike[str],
     *,
     workers: int | None = None,
-    client=None,
-    progress: Callable[[int, int, dict], object] | None = None,
-    solve_kwargs: Mapping | None = None,
+    client: Any = None,
+    progress: Callable[[int, int, dict[str, Any]], object] | None = None,
+    solve_kwargs: Mapping[str, Any] | None = None,
     warm_start: bool = False,
-) -> list[dict]:
-    """Solve every case with :func:`~granular_fluidity.solve_split_bottom`, one JSON file each.
+) -> list[dict[str, Any]]:
+    """Solve every case, split-bottom (:func:`~granular_fluidity.solve_split_bottom`) or mesh
+    cell (:func:`~granular_fluidity.case_file.solve_case`), one JSON file each.
 
     Parameters
     ----------
     cases : list of dict
-        Keyword arguments of ``solve_split_bottom`` per case (SI units), e.g.
-        ``{"H": 0.02, "d": 0.0012, "h": 0.0006, "form": "pnas2013"}``. All cases are
-        validated before any is solved (``ValueError``/``TypeError`` naming the case index and
-        the parameter). Identical cases are solved once.
+        Per case (SI units), either the keyword arguments of ``solve_split_bottom``, e.g.
+        ``{"H": 0.02, "d": 0.0012, "h": 0.0006, "form": "pnas2013"}``, or the tables of a
+        case file (a mesh case: a dict with a ``"mesh"`` table, see the module docstring),
+        e.g. ``{"mesh": {"shape": "channel", "H": 0.02, "h": 0.004}, "material": {"d":
+        0.002}}``; both kinds may be mixed. All cases are validated before any is solved
+        (``ValueError``/``TypeError`` naming the case index and the parameter; for a mesh case
+        :class:`~granular_fluidity.InputError` naming the case index, the section and the key,
+        its shape meshed to check it). Identical cases are solved once.
     out_dir : path
         Directory of the result files ``<case_id>.json`` (created if needed). A case whose
-        file exists and parses is not solved again (resume).
+        file exists and parses is not solved again (resume; a mesh case on disk is not meshed
+        again either).
     workers : int, optional
         Number of worker processes of the local pool (default ``os.cpu_count()``, at most
         one per case to solve); 1 solves in this process, one case after another. Ignored
         when ``client`` is given. The pool starts its workers with the "forkserver" method
         ("spawn" where there is none), so a script must call ``sweep`` under
         ``if __name__ == "__main__":``. Workers exit by themselves if this process dies.
+        Mesh cases are meshed in this process and their cells sent to the workers.
     client : dask.distributed.Client, optional
         Submit the cases to this client instead (dask is imported only then). The results
         come back to this process, which writes the files, so ``out_dir`` need not be shared.
@@ -472,8 +620,9 @@ def sweep(
         ``progress(done, total, record)`` after each case is finished or found on disk
         (``total`` counts distinct cases).
     solve_kwargs : dict, optional
-        Keyword arguments common to all cases; a case's own keys take precedence. They are
-        part of each case (and of its id).
+        Keyword arguments common to all split-bottom cases; a case's own keys take
+        precedence. They are part of each case (and of its id). A sweep with mesh cases takes
+        none (TypeError): a mesh case carries its settings in its own tables.
     warm_start : bool
         Start each case from an already solved neighbour (default False: every case cold).
         The cases to solve that differ only in ``H`` form a chain, solved in order of
@@ -485,6 +634,8 @@ def sweep(
         is a cold start's to the Newton tolerance. A case found on disk is not solved again,
         so on a resumed sweep the next case of its chain starts cold. A chain's records are
         written when the whole chain is done, and a chain is the unit of parallel work.
+        Split-bottom cases only: with a mesh case among the cases, ``warm_start=True`` is a
+        ValueError (mesh cases are always solved cold, ``start_from`` None).
 
     Returns
     -------
@@ -492,9 +643,15 @@ def sweep(
         One record per case, in the order of ``cases``: ``case_id``, ``Solution.to_dict()``
         (``converged``, ``message``, ``iterations``, ``R_c_m``, ``W_m``, ...), ``case`` (the
         normalized inputs), ``warnings``, ``start_from`` (see ``warm_start``) and
-        ``granular_fluidity_version``. Non-finite numbers
-        are stored as None. A solve that raises ``SolverError`` gives ``converged`` False,
-        its message, ``"error": "SolverError"`` and ``R_c_m = W_m = None``; other exceptions
+        ``granular_fluidity_version``. A mesh case's record holds what
+        :func:`~granular_fluidity.case_file.run_case` writes
+        (:func:`~granular_fluidity.case_file.case_summary`: the torque or force per rough tag
+        ``boundary_<tag>_Nm`` or ``boundary_<tag>_N_per_m``, ``points``, ``R_c_m`` and ``W_m``
+        when ``erf_fit``, ``material``, ``mesh`` with element counts and conditions, the
+        convergence and linear-solve counts) with its normalized tables as ``case``.
+        Non-finite numbers are stored as None. A solve that raises ``SolverError`` gives
+        ``converged`` False, its message, ``"error": "SolverError"`` and ``R_c_m = W_m =
+        None`` (a mesh case: those two only if it asks for the erf fit); other exceptions
         propagate (the cases already finished stay on disk).
     """
     if isinstance(cases, (Mapping, str, bytes)):
@@ -511,40 +668,59 @@ def sweep(
         raise TypeError(f"client must be a dask.distributed.Client, got {type(client).__name__}")
     common = dict(solve_kwargs or {})
     ids: list[str] = []
-    norm: dict[str, dict] = {}
+    norm: dict[str, dict[str, Any]] = {}
+    first: dict[str, int] = {}  # the index of each distinct mesh case, for its errors
     for i, case in enumerate(cases):
         if not isinstance(case, Mapping):
             raise TypeError(
-                f"cases[{i}] must be a dict of solve_split_bottom keyword arguments, "
-                f"got {type(case).__name__}"
+                f"cases[{i}] must be a dict of solve_split_bottom keyword arguments or of "
+                f"case-file tables, got {type(case).__name__}"
             )
-        nc = _normalize({**common, **case}, f"cases[{i}]")
-        cid = _id_of(nc)
+        if _is_mesh_case(case):
+            if warm_start:
+                raise ValueError(
+                    f"cases[{i}] is a mesh case: warm_start=True applies to split-bottom cases "
+                    "only (mesh cases are solved cold); sweep them with warm_start=False"
+                )
+            if common:
+                raise TypeError(f"cases[{i}] is a mesh case: {_MESH_KWARGS}")
+            nc = _normalize_mesh(case, f"cases[{i}]")
+            cid = _mesh_id(nc)
+            first.setdefault(cid, i)
+        else:
+            nc = _normalize({**common, **case}, f"cases[{i}]")
+            cid = _id_of(nc)
         ids.append(cid)
         norm.setdefault(cid, nc)
 
     out = Path(out_dir)
+    found: dict[str, dict[str, Any]] = {}
+    todo: list[tuple[str, dict[str, Any]]] = []
+    for cid, nc in norm.items():
+        rec = _load(out / f"{cid}.json", cid)
+        if rec is None:
+            todo.append((cid, nc))
+        else:
+            found[cid] = rec
+    # the mesh cases to solve are built (meshed, fully checked) before anything is written
+    built = {cid: _build_mesh(nc, f"cases[{first[cid]}]") for cid, nc in todo if cid in first}
+
     out.mkdir(parents=True, exist_ok=True)
     total = len(norm)
-    records: dict[str, dict] = {}
+    records: dict[str, dict[str, Any]] = {}
 
-    def finish(cid: str, rec: dict, write: bool = True) -> None:
+    def finish(cid: str, rec: dict[str, Any], write: bool = True) -> None:
         if write:
             _atomic_write_json(out / f"{cid}.json", rec)
         records[cid] = rec
         if progress is not None:
             progress(len(records), total, rec)
 
-    todo = []
-    for cid, nc in norm.items():
-        rec = _load(out / f"{cid}.json", cid)
-        if rec is None:
-            todo.append((cid, nc))
-        else:
-            finish(cid, rec, write=False)
+    for cid, rec in found.items():
+        finish(cid, rec, write=False)
 
     if todo:
-        jobs = _jobs(todo, warm_start)
+        jobs = _jobs(todo, warm_start, built)
         nproc = min(workers or os.cpu_count() or 1, len(jobs))
         with _sigterm_as_exit():
             if client is not None:
@@ -578,14 +754,16 @@ def table_cases(
     ]
 
 
-def _seq(name: str, value) -> list:
+def _seq(name: str, value: Any) -> list[Any]:
     if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
         raise TypeError(f"{name} must be a sequence of numbers, got {type(value).__name__}")
     return list(value)
 
 
 # ------------------------------------------------------------------------- scaling
-def fit_power_law(x, y) -> tuple[float, float]:
+def fit_power_law(
+    x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray
+) -> tuple[float, float]:
     """Least-squares fit of ``y = prefactor * x**alpha`` in log-log; returns
     ``(alpha, prefactor)``. ``x`` and ``y`` are positive and finite, of the same length,
     with at least two distinct ``x``."""
@@ -602,7 +780,7 @@ def fit_power_law(x, y) -> tuple[float, float]:
     return float(alpha), float(np.exp(logc))
 
 
-def _fit_group(points: list[tuple[float, float]]) -> dict:
+def _fit_group(points: list[tuple[float, float]]) -> dict[str, Any]:
     x = [p[0] for p in points]
     y = [p[1] for p in points]
     if len(set(x)) < 2:
@@ -611,7 +789,7 @@ def _fit_group(points: list[tuple[float, float]]) -> dict:
     return {"alpha": alpha, "prefactor": pref, "n": len(points)}
 
 
-def scaling_fit(records: Sequence[Mapping]) -> dict:
+def scaling_fit(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
     """Fit ``W/d = prefactor (H/d)^alpha`` over the converged records of :func:`sweep`.
 
     Returns ``{"per_d": {d_m: fit}, "all": fit}`` where each fit is

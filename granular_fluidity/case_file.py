@@ -524,6 +524,13 @@ def case_from_dict(
     erf_fit = shape in _ERF_SHAPES if o.erf_fit is None else o.erf_fit
     if erf_fit and not cell.tags_of("free_surface"):
         raise _err("output", "erf_fit", "needs a free_surface tag")
+    if o.points:  # refused now rather than after the solve (refining keeps the domain)
+        from .mesh import locate
+
+        try:
+            locate(cell.mesh, np.array(o.points, dtype=float).T, what="points")
+        except ValueError as err:  # "points: a point is outside the mesh: (r, z) m ..."
+            raise _err("output", "points", str(err).split(": ", 1)[-1]) from None
     return Case(
         path=None if path is None else Path(path),
         cell=cell,

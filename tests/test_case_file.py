@@ -15,7 +15,14 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, InputError
-from granular_fluidity.case_file import load_case, run_case
+from granular_fluidity.case_file import (
+    case_from_dict,
+    case_summary,
+    load_case,
+    normalize_case,
+    run_case,
+    solve_case,
+)
 from granular_fluidity.cli import main
 
 pytest.importorskip("gmsh")
@@ -292,6 +299,15 @@ BAD = [
     (_case(output="directory = 5"), r"\[output\] directory: must be a path"),
     (_case(output="where = 1"), r"\[output\] where: unknown key"),
     (_case(mesh='file = "m.msh"\nkind = "spherical"'), r"\[mesh\] kind: must be one of"),
+    (
+        _case(mesh='file = "m.msh"\nsha256 = "00ff"', boundaries='top = "free_surface"'),
+        r"\[mesh\] sha256: the file .*m.msh' has SHA-256 [0-9a-f]{64}, not '00ff'",
+    ),
+    (
+        _case(output="points = [[0.02, 0.01], [0.05, 0.01]]"),
+        r"\[output\] points: a point is outside the mesh: \(0.05, 0.01\) m \(1 such points\)",
+    ),
+    (_case(solve="element = 2"), r"\[solve\] element: must be an element name"),
 ]
 
 
@@ -320,3 +336,63 @@ def test_unreadable_mesh_file(tmp_path):
     path = _write(tmp_path, _case(mesh='file = "m.msh"'))
     with pytest.raises(InputError, match=r"\[boundaries\]: a mesh file needs a condition"):
         load_case(path)
+
+
+def test_case_from_dict_is_load_case(tmp_path, monkeypatch):
+    """The tables of a case file as a dict (relative paths relative to base_dir) give the
+    same case as the file; normalize_case's form of them too (the same solve); a case that
+    writes nothing refuses the [output] file keys and writes nothing."""
+    if sys.version_info >= (3, 11):
+        import tomllib
+    else:  # Python < 3.11
+        import tomli as tomllib
+
+    from granular_fluidity import solve_mesh_cell
+
+    path = _write(tmp_path, CHANNEL)
+    tables = tomllib.loads(path.read_text())
+    a = load_case(path)
+    b = case_from_dict(tables, tmp_path, name="case", path=path)
+    assert a.path == b.path == path and a.out_dir == b.out_dir == tmp_path / "results"
+    for c in (a, b):
+        assert (c.d, c.material.A, c.refine, c.element, c.options.max_iter) == (
+            0.0022,
+            0.5,
+            1,
+            "P1",
+            60,
+        )
+        assert c.points == ((0.02, 0.02), (0.03, 0.01)) and c.erf_fit is True
+    np.testing.assert_array_equal(a.cell.mesh.p, b.cell.mesh.p)
+    assert a.cell.conditions == b.cell.conditions
+    del tables["output"]["directory"]
+    norm = normalize_case(tables, tmp_path, writes=False)
+    assert norm["material"] == {
+        **{k: getattr(GLASS_BEADS, k) for k in ("mu_s", "b", "rho_s", "phi")},
+        "A": 0.5,
+        "d": 0.0022,
+    }
+    assert norm["solve"] == {
+        "form": "pnas2013",
+        "refine": 1,
+        "G": 9.81,
+        "element": "P1",
+        "options": {"max_iter": 60},
+    }
+    assert norm["output"] == {"erf_fit": True, "points": [[0.02, 0.02], [0.03, 0.01]]}
+    assert json.loads(json.dumps(norm)) == norm  # JSON as it is
+    monkeypatch.chdir(tmp_path)  # the default base_dir: "."
+    c = case_from_dict(norm, writes=False)
+    assert c.files == () and c.raw == norm
+    sol = solve_case(c)
+    ref = solve_mesh_cell(a.cell, 0.0022, material=a.material, refine=1, element="P1")
+    np.testing.assert_array_equal(sol.u, ref.u)
+    summary = case_summary(c, sol)
+    assert summary["R_c_m"] == pytest.approx(0.02, abs=0.05e-3) and len(summary["points"]) == 2
+    _, _, written = run_case(c)
+    assert written == [] and c.out_dir == tmp_path / "out"
+    assert not c.out_dir.exists()
+    with pytest.raises(InputError, match=r"\[output\] files: not used here"):
+        case_from_dict({**tables, "output": {"files": ["json"]}}, writes=False)
+    with pytest.raises(InputError, match=r"\[output\] name: not used here"):
+        normalize_case({**tables, "output": {"name": "x"}}, writes=False)
