@@ -30,7 +30,15 @@ fastest run of each discretization) and ``elements.png`` (W error against wall t
 tensor rectangle of 1.2 d), with ``SolverOptions(linear_solver=...)`` (``--linear-solver``,
 default "amg" on every level), from about 1e4 to 1e6 unknowns;
 fits time per fine Newton step ~ N^p (N >= 1e4) as bench_scaling.py does, and the whole solve;
-writes ``elements_scaling.json`` and ``elements_scaling.png``. ``--profile`` adds one cProfile
+writes ``elements_scaling.json`` and ``elements_scaling.png`` (``growth_exponents``: fits over
+N >= 1e4; ``growth_exponents_from_5e4``: over N >= 5e4, without the runs small enough to sit in
+the processor's caches). ``--refines`` picks the refinements to run. ``--amg-stats`` adds per
+run (``amg_stats``) the fine level's AMG hierarchies per block (levels, operator and grid
+complexity, stored entries per row of the first two levels), the Krylov iterations per solve and
+per Newton step, the stored entries touched per Krylov iteration (a count that does not depend on
+the machine's load), and the split of the fine steps' time into AMG setup (full / on a kept
+coarsening), Krylov solves and the rest (assembly, residuals); it only observes (it wraps
+private functions of granular_fluidity.linear). ``--profile`` adds one cProfile
 of the largest run of the first element (its top functions by cumulative and by own time in
 ``elements_profile_<element>_<unknowns>.json``).
 
@@ -39,6 +47,7 @@ Usage::
     python benchmarks/bench_elements.py                           # both forms, repeat 2
     python benchmarks/bench_elements.py --forms pnas2013 --repeat 1
     python benchmarks/bench_elements.py --scaling --profile
+    python benchmarks/bench_elements.py --scaling --scaling-elements Q2 P1 --refines 1 2 3 --amg-stats
     python benchmarks/bench_elements.py --replot
 """
 
@@ -67,6 +76,180 @@ ALL_CONFIGS = CONFIGS
 SCALING_BASE = {"P1": ("gmsh", 0.6), "P2": ("gmsh", 1.2), "Q2": ("rect", 1.2)}
 SCALING_REFINE = (1, 2, 3, 4)
 EPS = 1e-9
+
+
+class _AMGProbe:
+    """Counts and times of the AMG work of one run (``--amg-stats``), without changing it.
+
+    Wraps, for the duration of a ``with`` block, the hierarchy builders and the Krylov loop of
+    :mod:`granular_fluidity.linear` (its private ``_amg``, ``_galerkin_hierarchy``,
+    ``AMGSolver._setup``, ``AMGSolver.__init__`` and ``AMGSolver._counted_krylov``; the probe
+    names them so that a change there fails loudly here). Every event is recorded with the
+    size of its matrix; :meth:`summary` keeps those of the finest level's coupled matrices.
+    """
+
+    _NAMES = ("_amg", "_galerkin_hierarchy")
+    _METHODS = ("__init__", "_setup", "_counted_krylov")
+
+    def __init__(self) -> None:
+        self.prepares: list = []  # one per AMGSolver: n, nu, nnz, time, its setups
+        self.solves: list = []  # one per Krylov solve: n, nu, iterations, time
+        self._setups: list | None = None
+        self._saved: list = []
+
+    def __enter__(self):
+        import granular_fluidity.linear as lin
+
+        missing = [n for n in self._NAMES if not hasattr(lin, n)] + [
+            n for n in self._METHODS if not hasattr(lin.AMGSolver, n)
+        ]
+        if missing:
+            raise RuntimeError(f"--amg-stats: granular_fluidity.linear has no {missing}")
+        probe = self
+
+        def hierarchy(orig, kind):
+            def built(A, *args):
+                t = time.perf_counter()
+                ml = orig(A, *args)
+                t = time.perf_counter() - t
+                if probe._setups is not None:
+                    probe._setups.append({"kind": kind, "time": t, **_hierarchy_counts(ml)})
+                return ml
+
+            return built
+
+        def init(orig):
+            def wrapped(self, A, *args, **kw):
+                nu = args[0] if args else kw.get("nu")
+                rec = {"n": A.shape[0], "nu": nu, "nnz": int(A.nnz), "setups": []}
+                probe.prepares.append(rec)
+                self._probe_record = rec  # for a setup repeated by a later solve (a retry)
+                t = time.perf_counter()
+                orig(self, A, *args, **kw)
+                rec["time"] = time.perf_counter() - t
+
+            return wrapped
+
+        def setup(orig):
+            def wrapped(self, *args, **kw):
+                probe._setups = self._probe_record["setups"]
+                try:
+                    return orig(self, *args, **kw)
+                finally:
+                    probe._setups = None
+
+            return wrapped
+
+        def krylov(orig):
+            def wrapped(self, b, tol, x0):
+                t = time.perf_counter()
+                out = orig(self, b, tol, x0)
+                probe.solves.append(
+                    {
+                        "n": self.A.shape[0],
+                        "nu": self.nu,
+                        "its": int(out[2]),
+                        "time": time.perf_counter() - t,
+                    }
+                )
+                return out
+
+            return wrapped
+
+        for name, kind in zip(self._NAMES, ("full", "reuse")):
+            self._saved.append((lin, name, getattr(lin, name)))
+            setattr(lin, name, hierarchy(getattr(lin, name), kind))
+        for name, wrap in zip(self._METHODS, (init, setup, krylov)):
+            self._saved.append((lin.AMGSolver, name, getattr(lin.AMGSolver, name)))
+            setattr(lin.AMGSolver, name, wrap(getattr(lin.AMGSolver, name)))
+        return self
+
+    def __exit__(self, *exc) -> None:
+        for owner, name, orig in reversed(self._saved):
+            setattr(owner, name, orig)
+        self._saved = []
+
+    def summary(self, fine_records: list) -> dict:
+        """The finest level's coupled matrices: hierarchies (levels, operator and grid
+        complexity, entries per row of the first two levels, per block, of the first full
+        setup), Krylov iterations per solve and per Newton step, stored entries touched per
+        Krylov iteration (relative to the coupled matrix's), and the split of the fine Newton
+        steps' time into AMG setup (full / on a kept coarsening), Krylov solves and the rest
+        (residuals, Jacobians, assembly, damping logic)."""
+        import granular_fluidity.linear as lin
+
+        coupled = [p for p in self.prepares if p["nu"] is not None]
+        if not coupled:
+            return {}
+        n = max(p["n"] for p in coupled)
+        fine = [p for p in coupled if p["n"] == n]
+        solves = [s for s in self.solves if s["n"] == n and s["nu"] is not None]
+        setups = [s for p in fine for s in p.get("setups", [])]
+        full = [s for s in setups if s["kind"] == "full"]
+        first = full[:2] if len(full) >= 2 else setups[:2]
+        its = [s["its"] for s in solves]
+        # sweeps over a level's matrix per V-cycle: pre- and post-smoother, 2 if symmetric
+        passes = 2 * (2 if lin._SMOOTHER[1].get("sweep") == "symmetric" else 1)
+        nnz = fine[0]["nnz"]
+        # per Krylov iteration: the coupled matvec, J_su once (counted as half the entries of
+        # the two coupling blocks), and per block hierarchy and level but the coarsest the
+        # smoothing sweeps, one residual, P and R once
+        nnz_coupling = nnz - sum(b["nnz"][0] for b in first)
+        work = (
+            nnz
+            + nnz_coupling / 2
+            + sum((passes + 1) * sum(b["nnz"][:-1]) + b["transfer_nnz"] for b in first)
+        )
+        t_steps = float(sum(r["time"] for r in fine_records))
+        t_setup_full = float(sum(s["time"] for s in full))
+        t_setup_reuse = float(sum(s["time"] for s in setups if s["kind"] == "reuse"))
+        t_prepare = float(sum(p.get("time", 0.0) for p in fine))
+        t_krylov = float(sum(s["time"] for s in solves))
+        return {
+            "fine_matrix_size": int(n),
+            "fine_matrix_nnz": int(nnz),
+            "fine_matrices": len(fine),
+            "fine_full_setups": len(full) // 2,
+            "blocks": [
+                {
+                    "rows": b["rows"][0],
+                    "levels": len(b["rows"]),
+                    "operator_complexity": b["operator_complexity"],
+                    "grid_complexity": b["grid_complexity"],
+                    "entries_per_row": [
+                        round(z / r, 2) for r, z in zip(b["rows"][:2], b["nnz"][:2])
+                    ],
+                }
+                for b in first
+            ],
+            "krylov_solves": len(solves),
+            "krylov_iterations_per_solve": float(np.mean(its)) if its else None,
+            "krylov_iterations_per_step": len(its) and float(sum(its) / max(len(fine_records), 1)),
+            "entries_per_krylov_iteration_over_nnz": float(work / nnz),
+            "time_fine_steps_s": t_steps,
+            "time_setup_full_s": t_setup_full,
+            "time_setup_reuse_s": t_setup_reuse,
+            "time_prepare_s": t_prepare,
+            "time_krylov_s": t_krylov,
+            "time_other_s": t_steps - t_prepare - t_krylov,
+            "time_per_krylov_iteration_s": t_krylov / sum(its) if its and sum(its) else None,
+        }
+
+
+def _hierarchy_counts(ml) -> dict:
+    """Rows and stored entries per level of a pyamg hierarchy, its complexities, and the
+    stored entries of its prolongations and restrictions."""
+    rows = [int(lv.A.shape[0]) for lv in ml.levels]
+    nnz = [int(lv.A.nnz) for lv in ml.levels]
+    transfer = sum(int(lv.P.nnz) + int(lv.R.nnz) for lv in ml.levels[:-1])
+
+    return {
+        "rows": rows,
+        "nnz": nnz,
+        "operator_complexity": round(sum(nnz) / nnz[0], 4),
+        "grid_complexity": round(sum(rows) / rows[0], 4),
+        "transfer_nnz": transfer,
+    }
 
 
 def _rect_cell(h: float):
@@ -139,10 +322,15 @@ def run_one(spec: dict) -> dict:
         import cProfile
 
         prof = cProfile.Profile()
+    probe = _AMGProbe() if spec.get("amg_stats") else None
     t0, c0 = time.perf_counter(), time.process_time()
     if prof is not None:
         prof.enable()
-    sol = solve()
+    if probe is not None:
+        with probe:
+            sol = solve()
+    else:
+        sol = solve()
     if prof is not None:
         prof.disable()
     t_call, c_call = time.perf_counter() - t0, time.process_time() - c0
@@ -185,6 +373,8 @@ def run_one(spec: dict) -> dict:
         "torque_balance_Nm": float(sol.torque("total")),
     }
     row["peak_rss_MiB"] = _peak_rss_mib()
+    if probe is not None:
+        row["amg_stats"] = probe.summary(fine)
     if prof is not None:
         import pstats
 
@@ -428,9 +618,9 @@ def _scaling_base(element: str):
     return shapes.split_bottom(H, Ri=RI, Rs=RS, Ro=RO, Omega=OMEGA, h=hd * D), f"{element}-gmsh"
 
 
-def _scaling_spec(element: str, refine: int, solver: str) -> dict:
+def _scaling_spec(element: str, refine: int, solver: str, amg_stats: bool = False) -> dict:
     hd = SCALING_BASE[element][1]
-    return {
+    spec = {
         "config": _scaling_base(element)[1],
         "base_h_over_d": hd,
         "h_over_d": hd / 2**refine,
@@ -438,12 +628,72 @@ def _scaling_spec(element: str, refine: int, solver: str) -> dict:
         "form": "pnas2013",
         "linear_solver": solver,
     }
+    if amg_stats:
+        spec["amg_stats"] = True
+    return spec
+
+
+def _stats_line(st: dict) -> str:
+    """One line of a run's ``amg_stats``."""
+    if not st:
+        return ""
+    blocks = ", ".join(
+        f"{b['levels']} lev cx {b['operator_complexity']:.2f} ({b['entries_per_row'][0]:.0f}"
+        f"/{b['entries_per_row'][-1]:.0f} per row)"
+        for b in st["blocks"]
+    )
+    return (
+        f"\n    AMG: {blocks}; {st['krylov_iterations_per_solve']:.1f} its/solve, "
+        f"{st['krylov_iterations_per_step']:.1f}/step, "
+        f"{st['entries_per_krylov_iteration_over_nnz']:.2f} nnz(J) per it; fine steps "
+        f"{st['time_fine_steps_s']:.2f} s = setup {st['time_prepare_s']:.2f} (full "
+        f"{st['time_setup_full_s']:.2f}, reuse {st['time_setup_reuse_s']:.2f}) + Krylov "
+        f"{st['time_krylov_s']:.2f} ({1e3 * st['time_per_krylov_iteration_s']:.2f} ms/it) + "
+        f"other {st['time_other_s']:.2f}"
+    )
+
+
+def _growth(rows: list, n_min: float) -> dict:
+    """Growth exponents per element over the runs with at least ``n_min`` unknowns."""
+    from granular_fluidity.analysis import fit_power_law
+
+    fits = {}
+    for element in sorted({r.get("element") for r in rows if "error" not in r}):
+        sel = [
+            r
+            for r in rows
+            if r.get("element") == element and "error" not in r and r["unknowns"] >= n_min
+        ]
+        if len({r["unknowns"] for r in sel}) < 2:
+            continue
+        N = [r["unknowns"] for r in sel]
+        fits[element] = {
+            "time_per_newton_step": fit_power_law(N, [r["time_per_newton_step_s"] for r in sel])[0],
+            "whole_solve": fit_power_law(N, [r["call_time_s"] for r in sel])[0],
+            "whole_solve_cpu": fit_power_law(N, [r["call_cpu_time_s"] for r in sel])[0],
+            "peak_rss": fit_power_law(N, [r["peak_rss_MiB"] for r in sel])[0],
+        }
+        st = [r["amg_stats"] for r in sel if r.get("amg_stats")]
+        if len(st) == len(sel):
+            fits[element]["time_per_krylov_iteration"] = fit_power_law(
+                N, [x["time_per_krylov_iteration_s"] for x in st]
+            )[0]
+            fits[element]["entries_per_krylov_iteration"] = fit_power_law(
+                N, [x["entries_per_krylov_iteration_over_nnz"] * x["fine_matrix_nnz"] for x in st]
+            )[0]
+    return fits
 
 
 def scaling_study(
-    elements: list, solver: str, repeat: int, profile: bool, out: Path, max_unknowns: float
+    elements: list,
+    solver: str,
+    repeat: int,
+    profile: bool,
+    out: Path,
+    max_unknowns: float,
+    amg_stats: bool = False,
+    refines: tuple = SCALING_REFINE,
 ) -> int:
-    from granular_fluidity.analysis import fit_power_law
     from granular_fluidity.mesh_cell import dof_count
 
     path = out / "elements_scaling.json"
@@ -465,11 +715,11 @@ def scaling_study(
     }
     for element in elements:
         base = _scaling_base(element)[0]
-        for refine in SCALING_REFINE:
+        for refine in refines:
             if 2 * dof_count(base, element, refine) > max_unknowns:
                 continue
             for k in range(repeat):
-                row = _child(_scaling_spec(element, refine, solver), 1800)
+                row = _child(_scaling_spec(element, refine, solver, amg_stats), 1800)
                 row["repeat"] = k
                 rows.append(row)
                 print(
@@ -479,36 +729,25 @@ def scaling_study(
                         f"krylov/step {row['krylov_iterations_per_step']:.0f}"
                         if "error" not in row
                         else ""
-                    ),
+                    )
+                    + _stats_line(row.get("amg_stats", {})),
                     flush=True,
                 )
                 path.write_text(json.dumps(res, indent=1))
-    fits = {}
-    for element in sorted({r.get("element") for r in rows if "error" not in r}):
-        sel = [
-            r
-            for r in rows
-            if r.get("element") == element and "error" not in r and r["unknowns"] >= 1e4
-        ]
-        if len({r["unknowns"] for r in sel}) < 2:
-            continue
-        N = [r["unknowns"] for r in sel]
-        fits[element] = {
-            "time_per_newton_step": fit_power_law(N, [r["time_per_newton_step_s"] for r in sel])[0],
-            "whole_solve": fit_power_law(N, [r["call_time_s"] for r in sel])[0],
-            "whole_solve_cpu": fit_power_law(N, [r["call_cpu_time_s"] for r in sel])[0],
-            "peak_rss": fit_power_law(N, [r["peak_rss_MiB"] for r in sel])[0],
-        }
+    fits = _growth(rows, 1e4)
     res["growth_exponents"] = fits
     res["growth_exponent_fit_range"] = "unknowns >= 1e4, every repeat"
+    # the smallest runs sit in the processor's caches: the fit without them
+    res["growth_exponents_from_5e4"] = _growth(rows, 5e4)
     if profile:
         element = elements[0]
         base = _scaling_base(element)[0]
-        refine = max(r for r in SCALING_REFINE if 2 * dof_count(base, element, r) <= max_unknowns)
+        refine = max(r for r in refines if 2 * dof_count(base, element, r) <= max_unknowns)
         res["profile"] = profile_run(_scaling_spec(element, refine, solver), out)
     path.write_text(json.dumps(res, indent=1))
     plot_scaling(res, out)
     print(f"growth exponents (unknowns >= 1e4): {json.dumps(fits, indent=1)}")
+    print(f"growth exponents (unknowns >= 5e4): {json.dumps(res['growth_exponents_from_5e4'])}")
     return 0
 
 
@@ -643,6 +882,19 @@ def main(argv=None) -> int:
         help="largest scaling run, in unknowns (default 1.2e6)",
     )
     ap.add_argument(
+        "--refines",
+        type=int,
+        nargs="+",
+        default=list(SCALING_REFINE),
+        help="with --scaling: refinements of the base mesh to run (default 1 2 3 4)",
+    )
+    ap.add_argument(
+        "--amg-stats",
+        action="store_true",
+        help="with --scaling: per run, the fine level's AMG hierarchies (levels, operator "
+        "complexity), Krylov iterations per solve and the time split (setup / Krylov / rest)",
+    )
+    ap.add_argument(
         "--profile",
         action="store_true",
         help="with --scaling: cProfile of the largest run of the first element",
@@ -667,7 +919,14 @@ def main(argv=None) -> int:
     if args.scaling:
         scaling = [e.upper() for e in args.scaling_elements]
         return scaling_study(
-            scaling, args.linear_solver, args.repeat, args.profile, out, args.max_unknowns
+            scaling,
+            args.linear_solver,
+            args.repeat,
+            args.profile,
+            out,
+            args.max_unknowns,
+            amg_stats=args.amg_stats,
+            refines=tuple(args.refines),
         )
     return accuracy_study(args.forms, args.sizes, args.configs, args.repeat, args.max_seconds, out)
 
