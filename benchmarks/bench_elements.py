@@ -47,7 +47,8 @@ Usage::
     python benchmarks/bench_elements.py                           # both forms, repeat 2
     python benchmarks/bench_elements.py --forms pnas2013 --repeat 1
     python benchmarks/bench_elements.py --scaling --profile
-    python benchmarks/bench_elements.py --scaling --scaling-elements Q2 P1 --refines 1 2 3 --amg-stats
+    python benchmarks/bench_elements.py --scaling --scaling-elements Q2 P1 --refines 1 2 3 \
+        --amg-stats
     python benchmarks/bench_elements.py --replot
 """
 
