@@ -92,6 +92,10 @@ _EXTERNAL = {
         "granular_fluidity.linear.LinearSolver",
         "granular_fluidity.solver._System",
     ],
+    "py:mod": [
+        # the standard library
+        "tomllib",
+    ],
 }
 nitpick_ignore = [(kind, name) for kind, names in _EXTERNAL.items() for name in names]
 

@@ -72,8 +72,8 @@ from .rheology import FORMS
 from .sensitivity import check_params, sensitivity
 from .solver import SolverOptions
 
-if TYPE_CHECKING:
-    from matplotlib.figure import Figure
+if TYPE_CHECKING:  # matplotlib is imported by plot_calibration only, when it draws
+    import matplotlib.figure
 
 __all__ = [
     "SurfaceFlow",
@@ -910,7 +910,7 @@ def _cell_label(cell: Mapping) -> str:
 
 def plot_calibration(
     fit: CalibrationResult, observations: Sequence, *, title: str | None = None
-) -> Figure:
+) -> matplotlib.figure.Figure:
     """The measured surface flows against the fitted model, and the residuals.
 
     Top: each :class:`SurfaceFlow` (points, with 1-sigma error bars when given) and the
