@@ -10,7 +10,7 @@ soon as it is known and resumes from those files when run again::
     print(scaling_fit(records)["all"])                 # W/d ~ (H/d)^alpha
 
 Files and ids
-    Each case is a dict of keyword arguments of ``solve_split_bottom`` (SI units), e.g.
+    A split-bottom case is a dict of keyword arguments of ``solve_split_bottom`` (SI units), e.g.
     ``{"H": 0.02, "d": 0.0012, "h": 0.0006, "form": "pnas2013"}``. ``options`` and
     ``material`` may be given as :class:`~granular_fluidity.SolverOptions` /
     :class:`~granular_fluidity.Material` or as dicts of their fields. The case (merged over
@@ -29,7 +29,10 @@ Mesh cases
     ``points`` only (the sweep writes the records). Its id hashes
     :func:`~granular_fluidity.case_file.normalize_case` of the case; a mesh file enters it by
     the SHA-256 of its bytes, not by its path (an edited file is a new case, a moved or
-    copied one the same case). Relative mesh-file paths are relative to the current directory.
+    copied one the same case; the record's ``case`` holds the absolute path and, as ``[mesh]
+    sha256``, the content it was solved with). Relative mesh-file paths are relative to the
+    current directory. Mesh cases take no ``solve_kwargs`` and no warm start (they are solved
+    cold; ``warm_start=True`` with one among the cases is a ValueError).
 
 Interruption
     Every file is written atomically (a temporary file in the same directory, ``fsync``,

@@ -331,3 +331,34 @@ def test_mesh_cases_refuse_warm_start_and_solve_kwargs(tmp_path):
     with pytest.raises(TypeError, match="solve_kwargs apply"):
         case_id(DISK, {"form": "dynamic2014"})
     assert not (tmp_path / "out").exists()
+
+
+# ------------------------------------------------------------------ failures, dask
+def test_failed_mesh_solve_is_recorded_and_the_sweep_goes_on(serial, tmp_path):
+    failing = copy.deepcopy(CHANNEL)
+    failing["solve"]["options"] = {"coarse_levels": 0, "max_iter": 1}
+    bad, good = sweep([failing, DISK], tmp_path, workers=1)
+    assert bad["converged"] is False and bad["error"] == "SolverError"
+    assert "no convergence" in bad["message"] and bad["iterations"] >= 1
+    assert bad["R_c_m"] is None and bad["W_m"] is None  # the channel asks for the erf fit
+    assert bad["mesh"]["conditions"] == serial[0]["mesh"]["conditions"]
+    assert bad["material"] == serial[0]["material"] and bad["case"]["solve"]["options"] == {
+        "coarse_levels": 0,
+        "max_iter": 1,
+    }
+    assert _strip_times(good) == _strip_times(serial[1])
+    # a failed case is done: it is read back, not solved again
+    assert sweep([failing], tmp_path, workers=1)[0] == bad
+
+
+def test_dask_local_cluster_equals_serial(serial, tmp_path):
+    """Worker processes of a LocalCluster (the built case, mesh included, is pickled)."""
+    distributed = pytest.importorskip("distributed")
+    with (
+        distributed.LocalCluster(
+            n_workers=1, threads_per_worker=1, processes=True, dashboard_address=None
+        ) as cluster,
+        distributed.Client(cluster) as client,
+    ):
+        recs = sweep(CASES, tmp_path, client=client)
+    assert _strip_times(recs) == _strip_times(serial)
