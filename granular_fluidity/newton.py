@@ -72,6 +72,26 @@ def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) 
     return float(min(max(eta, _ETA_MIN), eta_max))
 
 
+def _residual_passes(
+    rel: tuple[float, ...],
+    rtol: float,
+    floor_residual: Callable[[np.ndarray, np.ndarray, Any], tuple[float, ...]] | None,
+    x: np.ndarray,
+    R: np.ndarray,
+    aux: Any,
+    rec: dict[str, Any],
+) -> bool:
+    """The residual test: every relative residual at most ``rtol``, or, failing that, every
+    one measured against the round-off floor (recorded in ``rec``)."""
+    if max(rel) <= rtol:
+        return True
+    if floor_residual is None:
+        return False
+    floored = floor_residual(x, R, aux)
+    rec["rel_residual_floored"] = list(floored)
+    return max(floored) <= rtol
+
+
 def nmt_newton(
     evaluate: Callable[[np.ndarray], tuple[np.ndarray, Any]],
     jacobian: Callable[[np.ndarray, Any], Any],
@@ -87,6 +107,7 @@ def nmt_newton(
     max_step: float,
     prepare: Callable[[Any], LinearSolver],
     eta_max: float,
+    floor_residual: Callable[[np.ndarray, np.ndarray, Any], tuple[float, ...]] | None = None,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -97,6 +118,10 @@ def nmt_newton(
     ``prepare(J)`` returns a linear solver of J
     (see :mod:`granular_fluidity.linear`) used for the correction and the damping trials, with
     the relative tolerance from ``_forcing`` capped by ``eta_max``.
+    ``floor_residual(x, R, aux)``, if given, returns the relative residuals measured against
+    the round-off floor (same shape as ``check_residual``'s); it is evaluated only where the
+    step test passes and a plain relative residual exceeds ``rtol``, is recorded as
+    ``rel_residual_floored``, and then decides the residual test.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -128,7 +153,6 @@ def nmt_newton(
         ndx = _rms(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
         rel = check_residual(x, R, aux)
-        aux = None  # large (a quadrature state): not kept through the damping trials
         rec: dict[str, Any] = {
             "iteration": k,
             "step_max": step,
@@ -138,7 +162,9 @@ def nmt_newton(
             "linear_solver": lin.name,
             "krylov_tol": eta if lin.name != "direct" else None,
         }
-        if step <= step_tol and max(rel) <= rtol:
+        small = step <= step_tol and _residual_passes(rel, rtol, floor_residual, x, R, aux, rec)
+        aux = None  # large (a quadrature state): not kept through the damping trials
+        if small:
             x = x + dx
             rec["lambda"] = 1.0
             rec["time"] = time.perf_counter() - t0
@@ -235,22 +261,21 @@ def nmt_newton(
             sbar = float(np.max(np.abs(dxbar))) if dxbar.size else 0.0
             if sbar <= step_tol:
                 rel_t = check_residual(x, Rt, aux_t)
-                if max(rel_t) <= rtol:
-                    history.append(
-                        {
-                            "iteration": k + 1,
-                            "step_max": sbar,
-                            "step_rms": _rms(dxbar),
-                            "rel_residual": list(rel_t),
-                            "lambda": 1.0,
-                            "linear_solver": lin.name,
-                            "krylov_tol": None,
-                            "simplified_correction": True,
-                            "time": time.perf_counter() - t1,
-                            "krylov_iterations": [],
-                            "fallbacks": 0,
-                        }
+                rec_t: dict[str, Any] = {
+                    "iteration": k + 1,
+                    "step_max": sbar,
+                    "step_rms": _rms(dxbar),
+                    "rel_residual": list(rel_t),
+                    "lambda": 1.0,
+                    "linear_solver": lin.name,
+                    "krylov_tol": None,
+                    "simplified_correction": True,
+                }
+                if _residual_passes(rel_t, rtol, floor_residual, x, Rt, aux_t, rec_t):
+                    rec_t.update(
+                        {"time": time.perf_counter() - t1, "krylov_iterations": [], "fallbacks": 0}
                     )
+                    history.append(rec_t)
                     if verbose:
                         print(
                             f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"

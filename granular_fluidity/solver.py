@@ -21,9 +21,21 @@ Convergence test (both must hold):
   monotonicity test has just computed stands in for ``dx`` (it differs from the next Newton
   correction by ``O(theta |dx_bar|)``), which saves the last Jacobian and factorization; the
   result is then ``x + dx_bar`` (such a record has ``simplified_correction: True``);
-* **residual**: for each block b in (u, s), ``||R_b||_2 <= rtol * ||A_b||_2`` where ``A_b`` is
-  the same residual assembled from the absolute values of its integrands (the size of the
-  terms the residual balances); Dirichlet rows excluded.
+* **residual**: for each block b in (u, s), ``||R_b||_2 <= max(rtol * ||A_b||_2, F_b)`` where
+  ``A_b`` is the same residual assembled from the absolute values of its integrands (the size
+  of the terms the residual balances) and ``F_b = roundoff_ulps * eps * ||(|J| |x|)_b||_2``
+  is the round-off floor: what the residual changes by, to first order, when every unknown
+  (free and Dirichlet) is perturbed by ``roundoff_ulps`` units in its last place (``eps`` the
+  machine epsilon, ``|J|`` the entrywise absolute Jacobian). Dirichlet rows excluded. The
+  floor matters where a region rotating rigidly with a wall has a large viscosity ``P/g``:
+  there the momentum residual of ``omega ~ 1`` cannot be evaluated more accurately than
+  ``eps |K| |u|``, which can exceed ``rtol ||A_u||`` (two cells of the random family
+  stagnated at 1.5e-6 and 1.6e-6 with steps of 1e-13, their residual 0.08 times that floor).
+  On the cells of the paper the floor is far below ``rtol ||A_b||`` and has no effect. The
+  floor costs a Jacobian assembly, so it is evaluated only where the step test passes and a
+  plain relative residual ``||R_b|| / ||A_b||`` (the records' ``rel_residual``) exceeds
+  ``rtol``; the record then also holds ``rel_residual_floored``,
+  ``||R_b|| / max(||A_b||, F_b / rtol)``, at most ``rtol`` exactly when the test holds.
 
 Continuation (pnas2013, ``SolverOptions.ratio_caps``): before the exact problem, each solve
 runs the same damped Newton iteration, to ``stage_tol``, on the problem whose ratio g_loc/g is
@@ -39,7 +51,7 @@ import time
 import warnings
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import cast
+from typing import Any, cast
 
 import numpy as np
 import scipy.sparse as sp
@@ -47,7 +59,14 @@ import scipy.sparse as sp
 from . import forms
 from ._validate import check_bool, check_choice, check_int, check_positive, check_range
 from .forms import Discretization
-from .linear import LINEAR_SOLVERS, AMGReuse, LinearCounts, LinearSolverError, make_solver
+from .linear import (
+    LINEAR_SOLVERS,
+    AMGReuse,
+    LinearCounts,
+    LinearSolver,
+    LinearSolverError,
+    make_solver,
+)
 from .newton import SolverError, _solve
 from .newton import nmt_newton as _nmt_newton
 
@@ -76,6 +95,12 @@ class SolverOptions:
         this, together with ``rtol`` (default 1e-7).
     rtol : float
         Relative residual tolerance per block (default 1e-6), see the module docstring.
+    roundoff_ulps : float
+        The residual test's round-off floor, in units in the last place of the unknowns
+        (default 1.0; 0 turns it off): a block whose residual is within what perturbing every
+        unknown by this many ulps would change passes the residual test, so that a solve whose
+        residual is limited by floating point is not declared unconverged (see the module
+        docstring). Changes no answer on the paper's cells (their floors lie below ``rtol``).
     max_iter : int
         Maximum number of coupled Newton iterations (default 100) of each stage: every
         continuation stage (``ratio_caps``) and the exact problem get this many.
@@ -149,6 +174,7 @@ class SolverOptions:
 
     step_tol: float = 1e-7
     rtol: float = 1e-6
+    roundoff_ulps: float = 1.0
     max_iter: int = 100
     picard_sweeps: int = 3
     coarse_levels: int = 1
@@ -167,6 +193,7 @@ class SolverOptions:
     def __post_init__(self) -> None:
         check_positive("step_tol", self.step_tol)
         check_positive("rtol", self.rtol)
+        check_range("roundoff_ulps", self.roundoff_ulps, 0.0, None)
         check_int("max_iter", self.max_iter, 1)
         check_int("picard_sweeps", self.picard_sweeps, 0)
         check_int("coarse_levels", self.coarse_levels, 0, 6)
@@ -199,7 +226,7 @@ class SolverOptions:
         spd: bool = False,
         counts: LinearCounts | None = None,
         cache: AMGReuse | None = None,
-    ):
+    ) -> LinearSolver:
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
         block), as chosen by ``linear_solver``; its work is added to ``counts`` if given. An
         AMG solver reuses the coarsenings kept in ``cache`` (the nonlinear solve's
@@ -299,20 +326,48 @@ class _System:
     def join(self, u: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.concatenate([u[self.ufree], s])
 
-    def residual(self, u, s, q=None):
+    def residual(
+        self, u: np.ndarray, s: np.ndarray, q: forms.QuadState | None = None
+    ) -> np.ndarray:
         Ru, Rs = forms.residual(self.disc, u, s, q)
         return np.concatenate([Ru[self.ufree], Rs])
 
-    def jacobian(self, u, s, q=None):
+    def jacobian(
+        self, u: np.ndarray, s: np.ndarray, q: forms.QuadState | None = None
+    ) -> sp.csr_matrix:
         q = forms.quad_state(self.disc, u, s) if q is None else q
         return forms.coupled_jacobian(self.disc, q, self.ufree)
 
-    def rel_residuals(self, u, s, R, q=None):
-        Au, As = forms.residual_scale(self.disc, u, s, q)
+    def rel_residuals(
+        self,
+        u: np.ndarray,
+        s: np.ndarray,
+        R: np.ndarray,
+        q: forms.QuadState | None = None,
+        rtol: float = 1.0,
+        ulps: float = 0.0,
+    ) -> tuple[float, float]:
+        """Per block, ``||R_b|| / max(||A_b||, F_b / rtol)`` with ``F_b`` the round-off floor
+        of ``ulps`` units in the last place (see the module docstring); ``ulps = 0``: the
+        plain relative residuals ``||R_b|| / ||A_b||``."""
+        disc = self.disc
+        q = forms.quad_state(disc, u, s) if q is None else q
+        Au, As = forms.residual_scale(disc, u, s, q)
+        scales = [np.linalg.norm(Au[self.ufree]), np.linalg.norm(As)]
+        if ulps > 0.0:
+            Juu, Jus, Jsu, Jss = forms.jacobian(disc, u, s, q)
+            au, as_ = np.abs(u), np.abs(s)
+            Fu = (abs(Juu) @ au + abs(Jus) @ as_)[self.ufree]
+            Fs = abs(Jsu) @ au + abs(Jss) @ as_
+            eps = ulps * np.finfo(float).eps
+            floors = [eps * np.linalg.norm(Fu), eps * np.linalg.norm(Fs)]
+            scales = [max(a, f / rtol) for a, f in zip(scales, floors)]
         Ru, Rs = R[: self.nu], R[self.nu :]
-        ru = np.linalg.norm(Ru) / max(np.linalg.norm(Au[self.ufree]), np.finfo(float).tiny)
-        rs = np.linalg.norm(Rs) / max(np.linalg.norm(As), np.finfo(float).tiny)
-        return float(ru), float(rs)
+        tiny = np.finfo(float).tiny
+        return (
+            float(np.linalg.norm(Ru) / max(scales[0], tiny)),
+            float(np.linalg.norm(Rs) / max(scales[1], tiny)),
+        )
 
 
 def _solve_u(
@@ -404,14 +459,14 @@ def _solve_coupled(
         caps = ()
     cap0 = caps[0] if caps else None
 
-    def eval_s(uf):
-        def evaluate(sv):
+    def eval_s(uf: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, forms.QuadState]]:
+        def evaluate(sv: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
             q = forms.quad_state(disc, uf, sv, ratio_cap=cap0)
             return forms.residual(disc, uf, sv, q)[1], q
 
         return evaluate
 
-    def jac_s(uf):
+    def jac_s(uf: np.ndarray) -> Callable[[np.ndarray, forms.QuadState], sp.csr_matrix]:
         return lambda sv, q: forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
 
     for sweep in range(opt.picard_sweeps):
@@ -451,19 +506,24 @@ def _solve_coupled(
 
     u_base = u.copy()
 
-    def newton(x, cap, label):
-        def evaluate(x):
+    def newton(x: np.ndarray, cap: float | None, label: str) -> tuple[np.ndarray, bool, str, list]:
+        def evaluate(x: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
             uu, ss = sysm.split(u_base, x)
             q = forms.quad_state(disc, uu, ss, ratio_cap=cap)
             return sysm.residual(uu, ss, q), q
 
-        def jacobian(x, q):
+        def jacobian(x: np.ndarray, q: forms.QuadState) -> sp.csr_matrix:
             return sysm.jacobian(*sysm.split(u_base, x), q)
 
-        def check(x, R, q):
+        tol = opt.stage_tol if cap is not None else 0.0
+        rtol = max(opt.rtol, tol)
+
+        def check(x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
             return sysm.rel_residuals(*sysm.split(u_base, x), R, q)
 
-        tol = opt.stage_tol if cap is not None else 0.0
+        def floored(x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
+            return sysm.rel_residuals(*sysm.split(u_base, x), R, q, rtol, opt.roundoff_ulps)
+
         hist: list = []
         try:
             x, ok, msg, hist = _nmt_newton(
@@ -471,7 +531,7 @@ def _solve_coupled(
                 jacobian,
                 x,
                 step_tol=max(opt.step_tol, tol),
-                rtol=max(opt.rtol, tol),
+                rtol=rtol,
                 max_iter=opt.max_iter,
                 lambda_min=opt.lambda_min,
                 check_residual=check,
@@ -480,6 +540,7 @@ def _solve_coupled(
                 max_step=opt.max_step,
                 prepare=lambda J: opt.linear(J, sysm.nu, counts=counts, cache=amg_cache),
                 eta_max=opt.krylov_tol,
+                floor_residual=floored if opt.roundoff_ulps > 0 else None,
             )
         except SolverError as err:
             hist = err.history
@@ -493,10 +554,12 @@ def _solve_coupled(
     done: list = []  # the records of the capped stages
     stages: list = []
     for cap in caps:
+        x_k: np.ndarray | None
         try:
             x_k, ok_k, msg_k, hist_k = newton(x, cap, f"newton cap {cap:g}")
-        except SolverError as err:  # a failed stage is only a worse start
-            x_k, ok_k, msg_k, hist_k = err.x, False, str(err), err.history
+        except SolverError as err:  # a failed stage is only a worse start (flat x here)
+            x_k = err.x if isinstance(err.x, np.ndarray) else None
+            ok_k, msg_k, hist_k = False, str(err), err.history
         if x_k is not None and np.all(np.isfinite(x_k)):
             x = x_k
         done += hist_k
@@ -555,7 +618,9 @@ def _steps(hist: list, ok: bool) -> int:
     return len(hist) - 1 if ok else len(hist)
 
 
-def _start_from(prev, disc: Discretization):
+def _start_from(
+    prev: tuple[Discretization, NewtonResult] | None, disc: Discretization
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The converged coarser solution ``prev = (disc, result)`` interpolated onto ``disc``, or
     None without one."""
     if prev is None:
@@ -569,7 +634,12 @@ def _start_from(prev, disc: Discretization):
     )
 
 
-def _attempt(disc: Discretization, opt: SolverOptions, x0, quiet: bool) -> NewtonResult:
+def _attempt(
+    disc: Discretization,
+    opt: SolverOptions,
+    x0: tuple[np.ndarray, np.ndarray] | None,
+    quiet: bool,
+) -> NewtonResult:
     """One solve whose failure is only recorded (never raised or warned); ``quiet`` turns off
     the per-iteration printing."""
     from dataclasses import replace
@@ -634,7 +704,9 @@ def solve_sequenced(
     levels = []
     total = LinearCounts()
 
-    def level_record(disc_k, res_k, hk, **extra):
+    def level_record(
+        disc_k: Discretization, res_k: NewtonResult, hk: float, **extra: Any
+    ) -> dict[str, Any]:
         return {
             "h": hk,
             "nodes": int(disc_k.N),
@@ -645,7 +717,7 @@ def solve_sequenced(
             **extra,
         }
 
-    def given_start(disc_k, hk):
+    def given_start(disc_k: Discretization, hk: float) -> NewtonResult | None:
         """The first level solved from ``start``; None if there is none or it failed."""
         nonlocal start
         if start is None:
