@@ -63,7 +63,7 @@ Reuse of the coarsening (:class:`AMGReuse`, ``SolverOptions.amg_reuse``)
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 import scipy.sparse as sp
@@ -191,7 +191,7 @@ _MAX_COARSE = 300
 _COARSE_SOLVER = "splu"
 
 
-def _amg(A: sp.csr_matrix):
+def _amg(A: sp.csr_matrix) -> Any:
     """A fresh Ruge-Stuben hierarchy (pyamg ``MultilevelSolver``) of ``A``."""
     import pyamg
 
@@ -204,13 +204,13 @@ def _amg(A: sp.csr_matrix):
     )
 
 
-def _coarsening(ml) -> list:
+def _coarsening(ml: Any) -> list:
     """What a hierarchy keeps for reuse: the prolongation, restriction and C/F splitting of
     every level but the coarsest."""
     return [(lvl.P, lvl.R, getattr(lvl, "splitting", None)) for lvl in ml.levels[:-1]]
 
 
-def _galerkin_hierarchy(A: sp.csr_matrix, coarsening: list):
+def _galerkin_hierarchy(A: sp.csr_matrix, coarsening: list) -> Any:
     """The hierarchy of ``A`` on a kept coarsening: the same P and R on every level, the
     coarse operators ``R A P`` of this A, new smoothers and a new coarsest-level LU."""
     from pyamg.multilevel import MultilevelSolver
@@ -233,7 +233,7 @@ def _galerkin_hierarchy(A: sp.csr_matrix, coarsening: list):
     return ml
 
 
-def _v_cycle(ml):
+def _v_cycle(ml: Any) -> spla.LinearOperator:
     """A hierarchy applied as one V-cycle (a fixed linear operator)."""
     return ml.aspreconditioner(cycle="V")
 
@@ -354,7 +354,7 @@ class AMGSolver(_Stats):
         self.nu = nu
         self.cache = cache
         self._direct: spla.SuperLU | None = None
-        self.M = None
+        self.M: spla.LinearOperator | None = None
         self.reused = False
         self._kept: _Kept | None = None
         self._judged = False
@@ -403,7 +403,7 @@ class AMGSolver(_Stats):
             self.counts.factorizations += 1
         return self._direct
 
-    def _preconditioner(self, cycles: list):
+    def _preconditioner(self, cycles: list) -> spla.LinearOperator:
         n = self.A.shape[0]
         if self.nu is None:
             return cycles[0]
@@ -411,7 +411,7 @@ class AMGSolver(_Stats):
         Pu, Ps = cycles
         Jsu = self.A[nu:, :nu].tocsr()
 
-        def apply(r):
+        def apply(r: np.ndarray) -> np.ndarray:
             r = np.ravel(r)
             xu = Pu @ r[:nu]
             return np.concatenate([xu, Ps @ (r[nu:] - Jsu @ xu)])
@@ -449,10 +449,12 @@ class AMGSolver(_Stats):
         self.counts.direct_solves += 1
         return direct.solve(b)
 
-    def _counted_krylov(self, b, tol, x0):
+    def _counted_krylov(
+        self, b: np.ndarray, tol: float, x0: np.ndarray | None
+    ) -> tuple[np.ndarray, int, int]:
         from threadpoolctl import threadpool_limits
 
-        res: list = []
+        res: list[float] = []
         # The Krylov loop makes many BLAS level-1 calls on vectors of 1e4-1e6 entries; a
         # multithreaded BLAS spends more time waking its threads than computing (measured: the
         # whole step is 2x slower on 2 cores), so the solve runs with one BLAS thread.
@@ -464,7 +466,9 @@ class AMGSolver(_Stats):
         self.counts.krylov_iterations += its
         return x, info, its
 
-    def _krylov(self, b, tol, x0, res):
+    def _krylov(
+        self, b: np.ndarray, tol: float, x0: np.ndarray | None, res: list[float]
+    ) -> tuple[np.ndarray, int]:
         from pyamg.krylov import cg, gmres
 
         if self.spd:

@@ -34,6 +34,7 @@ import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 from skfem import (
@@ -62,6 +63,9 @@ from .rheology import FORMS
 from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
 
+if TYPE_CHECKING:
+    import meshio
+
 __all__ = ["ELEMENTS", "KINDS", "MeshCell", "discretize_mesh_cell", "dof_count", "solve_mesh_cell"]
 
 #: The geometry kinds of a mesh cell.
@@ -76,7 +80,7 @@ _ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1, 
 _TOL = 1e-9
 
 
-def _normalize_condition(tag: str, cond) -> tuple[str, float | None]:
+def _normalize_condition(tag: str, cond: object) -> tuple[str, float | None]:
     """``(kind, value)`` of one condition, or an InputError naming ``tag``."""
     if isinstance(cond, str):
         if cond in ("smooth", "free_surface"):
@@ -102,11 +106,11 @@ def _normalize_condition(tag: str, cond) -> tuple[str, float | None]:
     )
 
 
-def _facet_tags(mesh) -> dict[str, np.ndarray]:
+def _facet_tags(mesh: MeshTri1 | MeshQuad1) -> dict[str, np.ndarray]:
     return {str(k): np.asarray(v, dtype=np.int64) for k, v in (mesh.boundaries or {}).items()}
 
 
-def _check_elements(mesh, scale: float) -> None:
+def _check_elements(mesh: MeshTri1 | MeshQuad1, scale: float) -> None:
     """Refuse degenerate or inverted elements, naming the first one."""
     p, t = mesh.p, mesh.t
     tiny = 1e-12 * scale * scale
@@ -166,7 +170,7 @@ def _check_elements(mesh, scale: float) -> None:
         )
 
 
-def _drop_unused_nodes(mesh):
+def _drop_unused_nodes(mesh: MeshTri1 | MeshQuad1) -> MeshTri1 | MeshQuad1:
     """The mesh without vertices no element uses (gmsh files keep their geometry points),
     facet tags carried over by their vertices."""
     used = np.unique(mesh.t)
@@ -419,7 +423,7 @@ class MeshCell:
     # ------------------------------------------------------------------ construction
     @classmethod
     def from_meshio(
-        cls, m, conditions: Mapping, kind: str = "axisymmetric", rate: float = 1.0
+        cls, m: meshio.Mesh, conditions: Mapping, kind: str = "axisymmetric", rate: float = 1.0
     ) -> MeshCell:
         """A cell from a meshio mesh whose line cells carry the boundary tags (gmsh physical
         groups of curves; both .msh 4 cell sets and .msh 2.2 physical tags). The third
