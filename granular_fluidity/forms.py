@@ -47,6 +47,7 @@ import scipy.sparse as sp
 from skfem import Basis, BilinearForm, LinearForm
 from skfem.helpers import dot, grad
 
+from ._validate import check_choice
 from .assembly import Assembly, csr_on_pattern
 from .materials import Material
 from .rheology import source_over_g, source_over_g_magnitude
@@ -311,6 +312,10 @@ def _jacobian_terms(
         )
 
 
+#: The ``blocks`` that :func:`jacobian` assembles.
+_JACOBIAN_BLOCKS = ("all", "uu", "ss")
+
+
 @overload
 def jacobian(
     disc: Discretization,
@@ -366,8 +371,10 @@ def jacobian(
 
     Returns ``(J_uu, J_us, J_su, J_ss)`` as CSR matrices; with ``blocks="uu"`` or ``"ss"`` only
     that diagonal block is assembled (the others are None). All blocks share one cached,
-    read-only pattern (every pair of nodes of an element, sorted, explicit zeros kept).
+    read-only pattern (every pair of nodes of an element, sorted, explicit zeros kept). Any
+    other ``blocks`` is a ValueError (:class:`~granular_fluidity.InputError`) naming it.
     """
+    check_choice("blocks", blocks, _JACOBIAN_BLOCKS)
     q = quad_state(disc, u, s) if q is None else q
     asmb = disc.assembly
     out = {name: asmb.matrix(terms) for name, terms in _jacobian_terms(disc, q, blocks)}

@@ -91,6 +91,16 @@ def test_jacobian_blocks_option():
     assert abs(ss[3] - full[3]).max() == 0
 
 
+@pytest.mark.parametrize("blocks", ["us", "su", "UU", "", "uu ", None, 3])
+def test_jacobian_unknown_blocks_is_refused(blocks):
+    """Any other ``blocks`` is a ValueError naming ``blocks`` and the allowed values (it used
+    to return four Nones)."""
+    disc = _disc("pnas2013", Guards())
+    u, s = _state(disc, 5.0, 0)
+    with pytest.raises(ValueError, match=r"blocks must be one of 'all', 'uu', 'ss', got "):
+        forms.jacobian(disc, u, s, blocks=blocks)
+
+
 def _check_against_fd(disc, u, s):
     q = forms.quad_state(disc, u, s)
     # away from the kink of |mu - mu_s|, where the finite differences are meaningless
