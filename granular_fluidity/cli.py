@@ -45,11 +45,17 @@ import sys
 import time
 import traceback
 import warnings
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NoReturn, TextIO
 
 from ._validate import InputError
 from .materials import GLASS_BEADS, Material, check_field, field_range_text
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure, SubFigure
+
+    from .solver import SolverOptions
 
 __all__ = ["main", "build_parser", "EXIT_BUG", "ISSUES_URL"]
 
@@ -63,7 +69,7 @@ ISSUES_URL = "https://github.com/OWNER/granular-fluidity/issues"
 
 
 class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, exit status 2, no traceback
+    def error(self, message: str) -> NoReturn:  # one line, exit status 2, no traceback
         self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())}\n")
 
 
@@ -72,8 +78,51 @@ class _UserError(InputError):
     in the command line's units."""
 
 
+#: The ``action`` of a flag: an argparse action name or class.
+_Action = str | type[argparse.Action]
+
+#: What a ``sweep`` flag that builds the table of cases and ``--cases`` say when both are given.
+_CASES_WHOLE = "a cases file gives every case whole; only --workers and --out go with it"
+
+
+class _TableFlag(argparse.Action):
+    """``store`` for a ``sweep`` flag that builds the table of cases (``--d``, ``--H``, the
+    cell, solver and material flags): refused with ``--cases``, in either order, and noted in
+    ``table_flags`` for ``--cases`` to refuse."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        if getattr(namespace, "cases", None) is not None:
+            parser.error(
+                f"argument {option_string}: not allowed with argument --cases ({_CASES_WHOLE})"
+            )
+        setattr(namespace, self.dest, values)
+        namespace.table_flags = (*getattr(namespace, "table_flags", ()), option_string)
+
+
+class _CasesFlag(argparse.Action):
+    """``store`` for ``sweep --cases``: refused after a flag that builds the table."""
+
+    def __call__(
+        self,
+        parser: argparse.ArgumentParser,
+        namespace: argparse.Namespace,
+        values: str | Sequence[Any] | None,
+        option_string: str | None = None,
+    ) -> None:
+        given = getattr(namespace, "table_flags", ())
+        if given:
+            parser.error(f"argument --cases: not allowed with argument {given[0]} ({_CASES_WHOLE})")
+        setattr(namespace, self.dest, values)
+
+
 # ------------------------------------------------------------------------------ flag types
-def _number(unit: str, lo: float | None = 0.0, lo_open: bool = True):
+def _number(unit: str, lo: float | None = 0.0, lo_open: bool = True) -> Callable[[str], float]:
     """An argparse type: a finite float ``> lo`` (``>= lo`` unless ``lo_open``)."""
 
     def parse(text: str) -> float:
@@ -122,7 +171,7 @@ _MATERIAL_HELP = {
 _MATERIAL_FLAGS = tuple(f.name for f in dataclasses.fields(Material) if f.name != "d")
 
 
-def _material_value(name: str):
+def _material_value(name: str) -> Callable[[str], float]:
     """An argparse type: a number checked as the Material field ``name`` is checked."""
 
     def parse(text: str) -> float:
@@ -139,14 +188,15 @@ def _material_value(name: str):
     return parse
 
 
-def _material_flags(p: argparse.ArgumentParser) -> None:
+def _material_flags(p: argparse.ArgumentParser, action: _Action = "store") -> None:
     """One flag per Material field (``--mu-s``, ``--b``, ``--A``, ``--rho-s``, ``--phi``),
-    defaults from GLASS_BEADS."""
+    defaults from GLASS_BEADS; ``action`` stores each (``_TableFlag`` for ``sweep``)."""
     g = p.add_argument_group("material (default: glass beads, Henann & Kamrin 2013)")
     for name in _MATERIAL_FLAGS:
         default = getattr(GLASS_BEADS, name)
         g.add_argument(
             "--" + name.replace("_", "-"),
+            action=action,
             dest=name,
             type=_material_value(name),
             default=default,
@@ -180,21 +230,31 @@ def _solve_flags(
     max_iter: int = 100,
     h_over_d: float | None = 0.25,
     h_help: str = "element size in grain diameters (default 0.25, the paper's)",
+    action: _Action = "store",
 ) -> None:
-    """Fluidity form, mesh size and nonlinear/linear solver flags."""
+    """Fluidity form, mesh size and nonlinear/linear solver flags (stored by ``action``)."""
     from .linear import LINEAR_SOLVERS
     from .rheology import FORMS
     from .solver import SolverOptions
 
     p.add_argument(
         "--form",
+        action=action,
         choices=list(FORMS),
         default="pnas2013",
         help="fluidity equation (default pnas2013, the paper's)",
     )
-    p.add_argument("--h-over-d", type=_number(""), default=h_over_d, metavar="X", help=h_help)
+    p.add_argument(
+        "--h-over-d",
+        action=action,
+        type=_number(""),
+        default=h_over_d,
+        metavar="X",
+        help=h_help,
+    )
     p.add_argument(
         "--max-iter",
+        action=action,
         type=_count,
         default=max_iter,
         metavar="N",
@@ -202,6 +262,7 @@ def _solve_flags(
     )
     p.add_argument(
         "--linear-solver",
+        action=action,
         choices=list(LINEAR_SOLVERS),
         default="auto",
         help="linear solver of the Newton steps: sparse LU (direct), AMG-"
@@ -211,22 +272,33 @@ def _solve_flags(
 
 
 def _split_cell_flags(
-    p: argparse.ArgumentParser, *, inner_wall: bool = True, Rs: float = 85.0
+    p: argparse.ArgumentParser,
+    *,
+    inner_wall: bool = True,
+    Rs: float = 85.0,
+    action: _Action = "store",
 ) -> None:
-    """Geometry and rotation of a split-bottom cell, in mm and rad/s."""
+    """Geometry and rotation of a split-bottom cell, in mm and rad/s (stored by ``action``)."""
     if inner_wall:
         p.add_argument(
             "--Ri",
+            action=action,
             type=_NONNEG_MM,
             default=65.0,
             metavar="MM",
             help="inner wall radius in mm, 0 = none (default 65)",
         )
     p.add_argument(
-        "--Rs", type=_POS_MM, default=Rs, metavar="MM", help=f"split radius in mm (default {Rs:g})"
+        "--Rs",
+        action=action,
+        type=_POS_MM,
+        default=Rs,
+        metavar="MM",
+        help=f"split radius in mm (default {Rs:g})",
     )
     p.add_argument(
         "--Ro",
+        action=action,
         type=_POS_MM,
         default=105.0,
         metavar="MM",
@@ -234,11 +306,47 @@ def _split_cell_flags(
     )
     p.add_argument(
         "--Omega",
+        action=action,
         type=_number("rad/s"),
         default=0.16,
         metavar="RAD_S",
         help="rotation rate in rad/s (default 0.16)",
     )
+
+
+#: The end of ``sweep --help``: the two formats of a ``--cases`` file, by example (the same
+#: two cases; tests/test_cli.py checks that they read as the same cases). Read as
+#: reStructuredText by the docs (sphinx-argparse) and printed as is by ``--help``.
+_CASES_EPILOG = """\
+A cases file (--cases FILE, SI units) as JSON, FILE.json::
+
+  [
+    {"H": 0.02, "d": 0.0012, "h": 0.0003},
+    {"mesh": {"shape": "channel", "H": 0.02, "width": 0.04, "V": 0.001, "h": 0.004},
+     "material": {"d": 0.002, "A": 0.6},
+     "solve": {"element": "P1"}}
+  ]
+
+or as TOML, FILE.toml::
+
+  [[case]]            # a split-bottom cell: keyword arguments of solve_split_bottom
+  H = 0.02            # fill height (m)
+  d = 0.0012          # grain diameter (m)
+  h = 0.0003          # element size (m)
+
+  [[case]]            # a mesh cell: the tables of a case file ([mesh], [boundaries],
+  [case.mesh]         #   [material], [solve], [output]), each as [case.<table>]
+  shape = "channel"   # or file = "cell.msh" (relative to FILE), kind, rate
+  H = 0.02
+  width = 0.04
+  V = 0.001
+  h = 0.004
+  [case.material]
+  d = 0.002
+  A = 0.6
+  [case.solve]
+  element = "P1"
+"""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -365,12 +473,36 @@ def build_parser() -> argparse.ArgumentParser:
 
     sw = sub.add_parser(
         "sweep",
-        help="table of shallow split-bottom cells: R_c and W vs H and d (Fig. 2)",
-        description="Every (d, H) with H/d >= 5 in a shallow split-bottom "
-        "cell; one JSON per case under DIR/cases (a rerun resumes).",
+        help="table of shallow split-bottom cells: R_c and W vs H and d (Fig. 2); or the "
+        "split-bottom and mesh cells of a cases file",
+        description="Every (d, H) with H/d >= 5 in a shallow split-bottom cell (--d, --H and "
+        "the cell, solver and material flags), or the cases of a file (--cases, SI units): "
+        "split-bottom cells and mesh cells, mixed. One JSON per case under DIR/cases (a rerun "
+        "resumes), then the records, the table of R_c and W of the split-bottom cases and "
+        "their W-H plot.",
+        epilog=_CASES_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    sw.set_defaults(table_flags=())
+    sw.add_argument(
+        "--cases",
+        action=_CasesFlag,
+        default=None,
+        metavar="FILE",
+        help="sweep the cases of FILE instead of the --d/--H table: FILE.json, a JSON list of "
+        "objects, or FILE.toml, one [[case]] table per case (examples below). Values in SI "
+        "units, as granular_fluidity.analysis.sweep takes them. A case with a mesh table (or "
+        "boundaries, solve, output) is a mesh cell: the tables of a case file (see run; its "
+        "[output] takes only erf_fit and points; a relative mesh-file path is relative to "
+        "FILE's directory). Any other case is the keyword arguments of solve_split_bottom (H and d "
+        "required, the others default to the paper's cell and glass beads). Every case is "
+        "checked before any is solved; errors name a case as cases[i], counting from 0 in "
+        "the order of FILE. Not allowed with --d, --H or the cell, solver and material flags "
+        "(each case gives its own); --workers and --out apply",
     )
     sw.add_argument(
         "--d",
+        action=_TableFlag,
         type=_POS_MM,
         nargs="+",
         default=[0.35, 0.8, 1.2, 2.2],
@@ -379,15 +511,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sw.add_argument(
         "--H",
+        action=_TableFlag,
         type=_POS_MM,
         nargs="+",
         default=[5, 10, 15, 20, 25, 30, 35],
         metavar="MM",
         help="fill heights in mm (default 5 10 ... 35)",
     )
-    _split_cell_flags(sw)
-    _solve_flags(sw)
-    _material_flags(sw)
+    _split_cell_flags(sw, action=_TableFlag)
+    _solve_flags(sw, action=_TableFlag)
+    _material_flags(sw, action=_TableFlag)
     sw.add_argument(
         "--workers",
         type=_count,
@@ -453,14 +586,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 # ------------------------------------------------------------------------------ helpers
-def _check_out(args) -> None:
+def _check_out(args: argparse.Namespace) -> None:
     """Refuse an unusable --out before any solve (the directory is made after it)."""
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise _UserError(f"--out {str(out)!r} exists and is not a directory")
 
 
-def _outdir(args) -> Path:
+def _outdir(args: argparse.Namespace) -> Path:
     out = Path(args.out)
     try:
         out.mkdir(parents=True, exist_ok=True)
@@ -471,7 +604,7 @@ def _outdir(args) -> Path:
     return out
 
 
-def _options(args, **kw):
+def _options(args: argparse.Namespace, **kw: Any) -> SolverOptions:
     from . import SolverOptions
 
     return SolverOptions(
@@ -482,7 +615,7 @@ def _options(args, **kw):
     )
 
 
-def _material(args) -> Material:
+def _material(args: argparse.Namespace) -> Material:
     """The Material of the material flags (each flag checked when parsed)."""
     return Material(**{name: getattr(args, name) for name in _MATERIAL_FLAGS})
 
@@ -492,14 +625,19 @@ def _material_json(material: Material, d: float | None = None) -> dict:
     return dataclasses.asdict(material if d is None else material.with_grain_size(d))
 
 
-def _write_json(path: Path, obj) -> None:
+def _write_json(path: Path, obj: Any) -> None:
     """Strict JSON (numpy values converted, non-finite values as null)."""
     from .solution import to_jsonable
 
     path.write_text(json.dumps(to_jsonable(obj), indent=2, allow_nan=False))
 
 
-def _save_fig(fig, path: Path) -> None:
+def _save_fig(fig: Figure | SubFigure, path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    # every figure saved here is drawn without ``ax=``, so it is a whole Figure (the plotting
+    # functions return a SubFigure only when they draw into one)
+    assert isinstance(fig, Figure), type(fig)
     fig.savefig(path, dpi=130, bbox_inches="tight")
 
 
@@ -508,7 +646,7 @@ def _wrote(out: Path, names: list[str]) -> None:
 
 
 # ------------------------------------------------------------------------------ subcommands
-def _split_bottom(args) -> int:
+def _split_bottom(args: argparse.Namespace) -> int:
     from . import solve_split_bottom
     from .plotting import plot_omega_rz
 
@@ -537,7 +675,7 @@ def _split_bottom(args) -> int:
     return 0
 
 
-def _deep(args) -> int:
+def _deep(args: argparse.Namespace) -> int:
     from .flows import deep_split_bottom_sweep
     from .plotting import figure_grid, plot_omega_p, plot_omega_rz
 
@@ -624,7 +762,7 @@ def _deep(args) -> int:
     return 0
 
 
-def _annular_shear(args) -> int:
+def _annular_shear(args: argparse.Namespace) -> int:
     from .flows import solve_annular_shear
     from .plotting import plot_annular_shear
 
@@ -679,7 +817,7 @@ def _annular_shear(args) -> int:
     return 0
 
 
-def _linear_shear(args) -> int:
+def _linear_shear(args: argparse.Namespace) -> int:
     from .flows import solve_linear_shear
     from .plotting import plot_linear_shear
 
@@ -734,15 +872,111 @@ def _linear_shear(args) -> int:
     return 0
 
 
-def _sweep(args) -> int:
-    from tqdm import tqdm
+def _read_cases(name: str) -> list[dict[str, Any]]:
+    """The cases of a ``--cases`` file (see ``_CASES_EPILOG``): a JSON list of objects or the
+    ``[[case]]`` tables of a TOML file, each a dict; a relative mesh-file path made relative to
+    the file's directory. Raises :class:`_UserError` (one line naming the file) for a file that
+    cannot be read or is not such a list; the cases themselves are checked by the sweep."""
+    path = Path(name)
+    where = f"--cases {name!r}"
+    suffix = path.suffix.lower()
+    if suffix not in (".json", ".toml"):
+        raise _UserError(
+            f"{where}: the file must be FILE.json (a JSON list of case objects) or FILE.toml "
+            f"(one [[case]] table per case), got the suffix {path.suffix!r}"
+        )
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except OSError as err:
+        raise _UserError(f"{where}: cannot read the file: {err.strerror or err}") from None
+    except UnicodeDecodeError as err:
+        raise _UserError(f"{where}: not UTF-8 text: {err}") from None
+    cases: object
+    if suffix == ".json":
+        try:
+            cases = json.loads(text)
+        except ValueError as err:
+            raise _UserError(f"{where}: not valid JSON: {err}") from None
+        if not isinstance(cases, list):
+            raise _UserError(
+                f"{where}: a JSON cases file holds a list of case objects, [{{...}}, ...], "
+                f"got {_json_kind(cases)}"
+            )
+        kind = "an object"
+    else:
+        if sys.version_info >= (3, 11):
+            import tomllib
+        else:  # Python < 3.11
+            import tomli as tomllib
+        try:
+            doc = tomllib.loads(text)
+        except ValueError as err:  # tomllib.TOMLDecodeError
+            raise _UserError(f"{where}: not valid TOML: {err}") from None
+        other = [k for k in doc if k != "case"]
+        if other:
+            raise _UserError(
+                f"{where}: unknown top-level key(s) {', '.join(map(repr, other))}: a TOML "
+                "cases file holds only [[case]] tables"
+            )
+        cases = doc.get("case")
+        if not isinstance(cases, list):
+            raise _UserError(
+                f"{where}: a TOML cases file holds one [[case]] table per case, got "
+                + (
+                    "none"
+                    if cases is None
+                    else "a single [case] table"
+                    if isinstance(cases, dict)
+                    else f"case = {cases!r}"
+                )
+            )
+        kind = "a [[case]] table"
+    if not cases:
+        raise _UserError(f"{where}: the file holds no cases")
+    base = path.resolve().parent
+    out = []
+    for i, case in enumerate(cases):
+        if not isinstance(case, dict):
+            raise _UserError(f"{where}: cases[{i}] must be {kind}, got {case!r}")
+        mesh = case.get("mesh")
+        if isinstance(mesh, dict) and _relative_path(mesh.get("file")):
+            case = {**case, "mesh": {**mesh, "file": str(base / mesh["file"])}}
+        out.append(case)
+    return out
 
-    from .analysis import scaling_fit, sweep
-    from .plotting import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
 
-    _check_out(args)
-    out = Path(args.out)
-    material = _material(args)
+def _relative_path(value: object) -> bool:
+    return isinstance(value, str) and not Path(value).is_absolute()
+
+
+def _json_kind(value: object) -> str:
+    """What a JSON value is, in JSON's words."""
+    if isinstance(value, dict):
+        return "an object"
+    if isinstance(value, str):
+        return "a string"
+    if isinstance(value, bool) or value is None:
+        return json.dumps(value)
+    return "a number"
+
+
+def _check_cases(name: str, cases: list[dict[str, Any]]) -> None:
+    """Check each case as the sweep will (:func:`~granular_fluidity.analysis.case_id`), so
+    that a bad case, whose error the sweep raises as a TypeError or a ValueError, is the
+    user's mistake (exit status 2, values in SI units), not a bug; a mesh case's shape is
+    meshed, and checked, by the sweep."""
+    from .analysis import case_id
+
+    for i, case in enumerate(cases):
+        try:
+            case_id(case)
+        except (TypeError, ValueError) as err:  # InputError is a ValueError
+            msg = " ".join(str(err).split()).removeprefix("case: ")
+            raise InputError(f"--cases {name!r}: cases[{i}]: {msg}") from None
+
+
+def _table_cases(args: argparse.Namespace, material: Material) -> list[dict[str, Any]]:
+    """The sweep's cases from --d, --H and the cell, solver and material flags, in SI units."""
     # the material is part of each case, hence of its id: a rerun with another material
     # solves again instead of resuming from the first material's files
     cases = [
@@ -771,12 +1005,75 @@ def _sweep(args) -> int:
     if opts:
         for c in cases:
             c["options"] = dict(opts)
+    return cases
+
+
+def _is_mesh_case(case: dict[str, Any]) -> bool:
+    from .analysis import MESH_CASE_KEYS
+
+    return any(k in case for k in MESH_CASE_KEYS)
+
+
+def _progress_line(rec: dict[str, Any]) -> str:
+    """A finished case of a sweep, for its progress line: which case, and its result."""
+    case = rec.get("case") or {}
+    mesh = case.get("mesh")
+    if isinstance(mesh, dict):  # a mesh case: its shape or mesh file, and its grain size
+        what = mesh.get("shape") or Path(str(mesh.get("file", "?"))).name
+        d = (case.get("material") or {}).get("d") or float("nan")
+        label = f"mesh case {what}, d = {d * 1e3:g} mm"
+    else:  # a failed solve's record has no d_m, H_m: its inputs do
+        d_mm = (rec.get("d_m") or case.get("d") or float("nan")) * 1e3
+        H_mm = (rec.get("H_m") or case.get("H") or float("nan")) * 1e3
+        label = f"d = {d_mm:g} mm, H = {H_mm:g} mm"
+    loads = [_load_text(k, v) for k, v in rec.items() if k.startswith("boundary_")]
+    if rec.get("R_c_m") is not None and rec.get("W_m") is not None:
+        res = (
+            f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
+            f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}"
+        )
+    elif rec.get("error") is None and any(loads):  # a mesh case without erf fit: its loads
+        res = ", ".join(t for t in loads if t)
+    else:
+        res = "FAILED: " + " ".join(str(rec.get("message", "")).split())[:120]
+    status = "" if rec.get("converged") else " (not converged)"
+    return f"{label}: {res}{status}, {rec.get('wall_time_s') or 0:.1f} s"
+
+
+def _load_text(key: str, value: Any) -> str:
+    """A mesh case's torque ``boundary_<tag>_Nm`` or force ``boundary_<tag>_N_per_m`` as
+    ``"<tag> <value> <unit>"`` ("" if it is not a number)."""
+    if not isinstance(value, (int, float)):
+        return ""
+    for suffix, unit in (("_N_per_m", "N/m"), ("_Nm", "N m")):
+        if key.endswith(suffix):
+            return f"{key[len('boundary_') : -len(suffix)]} {value:.4g} {unit}"
+    return ""
+
+
+def _sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from .analysis import scaling_fit, sweep
+    from .plotting import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
+
+    _check_out(args)
+    out = Path(args.out)
+    material: Material | None = None
+    if args.cases is not None:
+        cases = _read_cases(args.cases)
+        _check_cases(args.cases, cases)
+        n_mesh = sum(1 for c in cases if _is_mesh_case(c))
+        about = f"from {args.cases} ({len(cases) - n_mesh} split-bottom, {n_mesh} mesh)"
+        stem = f"sweep_{Path(args.cases).stem}"
+    else:
+        material = _material(args)
+        cases = _table_cases(args, material)
+        n_mesh = 0
+        about = f"(H/d >= 5), h = {args.h_over_d:g} d, form {args.form}"
+        stem = f"sweep_{args.form}_h{args.h_over_d:g}d"
     n = len(cases)
-    print(
-        f"sweep: {n} cases (H/d >= 5), h = {args.h_over_d:g} d, form {args.form}; "
-        f"results in {out / 'cases'}",
-        flush=True,
-    )
+    print(f"sweep: {n} cases {about}; results in {out / 'cases'}", flush=True)
     t0 = time.perf_counter()
     # the bar (rate, time left) only on a terminal (disable=None: off when stderr is not a
     # tty, as in CI); the per-case lines go to stdout either way, around the bar
@@ -784,41 +1081,37 @@ def _sweep(args) -> int:
         total=n, desc="sweep", unit="case", file=sys.stderr, disable=None, dynamic_ncols=True
     )
 
-    def progress(done, total, rec):
-        case = rec.get("case") or {}  # a failed solve's record has no d_m, H_m: its inputs do
-        d_mm = (rec.get("d_m") or case.get("d") or float("nan")) * 1e3
-        H_mm = (rec.get("H_m") or case.get("H") or float("nan")) * 1e3
-        if rec.get("R_c_m") is not None and rec.get("W_m") is not None:
-            res = (
-                f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
-                f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}"
-            )
-        else:
-            res = "FAILED: " + " ".join(str(rec.get("message", "")).split())[:120]
-        status = "" if rec.get("converged") else " (not converged)"
+    def progress(done: int, total: int, rec: dict[str, Any]) -> None:
         tqdm.write(
-            f"{done}/{total} d = {d_mm:g} mm, H = {H_mm:g} mm: {res}{status}, "
-            f"{rec.get('wall_time_s') or 0:.1f} s  [{time.perf_counter() - t0:.0f} s "
-            "elapsed]",
+            f"{done}/{total} {_progress_line(rec)}  [{time.perf_counter() - t0:.0f} s elapsed]",
             file=sys.stdout,
         )
         sys.stdout.flush()
         bar.total = total
         bar.update(done - bar.n)
 
-    with bar:
-        records = sweep(cases, out / "cases", workers=args.workers, progress=progress)
+    try:
+        with bar:
+            records = sweep(cases, out / "cases", workers=args.workers, progress=progress)
+    except InputError as err:  # a mesh case that its meshing refuses (before any solve)
+        if args.cases is None:
+            raise
+        raise InputError(f"--cases {args.cases!r}: {err}") from None
     out = _outdir(args)
+    # the table, the fit and the plots are about split-bottom cells: the records with H_m
+    # (a mesh case's record has none, nor has a failed solve's)
+    shallow = [r for r in records if r.get("H_m") is not None]
     Ri = args.Ri * 1e-3
-    for r in records:  # the paper leaves out the cases whose band reaches the inner wall
+    for r in shallow:  # the paper leaves out the cases whose band reaches the inner wall
         if r.get("R_c_m") is not None and r.get("W_m") is not None:
-            r["band_reaches_inner_wall"] = bool(r["R_c_m"] - 2.0 * r["W_m"] < Ri)
-    fit = scaling_fit([r for r in records if not r.get("band_reaches_inner_wall")])
+            r["band_reaches_inner_wall"] = bool(r["R_c_m"] - 2.0 * r["W_m"] < r.get("Ri_m", Ri))
+    fit = scaling_fit([r for r in shallow if not r.get("band_reaches_inner_wall")])
     fits = [{"d_m": d, **f} for d, f in fit["per_d"].items()]
     ok = sum(1 for r in records if r.get("converged"))
     print(f"{ok}/{len(records)} converged")
-    print("   d (mm)  H (mm)   R_c (mm)   W (mm)    W/d    H/d")
-    for r in records:
+    if n_mesh < n:
+        print("   d (mm)  H (mm)   R_c (mm)   W (mm)    W/d    H/d")
+    for r in shallow:
         if r.get("W_m") is None:
             continue
         note = "  band reaches the inner wall: not plotted" if r["band_reaches_inner_wall"] else ""
@@ -831,24 +1124,31 @@ def _sweep(args) -> int:
             f"W/d = {fit['all']['prefactor']:.3f} (H/d)^{fit['all']['alpha']:.3f} "
             f"over the {fit['all']['n']} plotted cases (the paper: roughly 2/3)"
         )
-    stem = f"sweep_{args.form}_h{args.h_over_d:g}d"
+    head: dict[str, Any] = (
+        {"material": _material_json(material)}
+        if material is not None
+        else {"cases_file": str(Path(args.cases).resolve())}
+    )
     _write_json(
         out / f"{stem}.json",
         {
-            "material": _material_json(material),
+            **head,
             "records": records,
             "power_law_W_over_d_vs_H_over_d": {"all": fit["all"], "per_d": fits},
         },
     )
-    fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
-    plot_W_vs_H(records, ax=axes[0, 0])
-    plot_W_over_d_loglog(records, ax=axes[0, 1])
-    _save_fig(fig, out / f"{stem}_W_vs_H.png")
-    _wrote(out, [f"{stem}.json", f"{stem}_W_vs_H.png", "cases/"])
+    written = [f"{stem}.json"]
+    if n_mesh < n:  # the W-H plot of the split-bottom cases (none in a sweep of mesh cases)
+        fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
+        plot_W_vs_H(shallow, ax=axes[0, 0])
+        plot_W_over_d_loglog(shallow, ax=axes[0, 1])
+        _save_fig(fig, out / f"{stem}_W_vs_H.png")
+        written.append(f"{stem}_W_vs_H.png")
+    _wrote(out, [*written, "cases/"])
     return 0 if ok == len(records) else 1
 
 
-def _run(args) -> int:
+def _run(args: argparse.Namespace) -> int:
     import dataclasses as dc
 
     from .case_file import load_case, run_case
@@ -887,7 +1187,7 @@ def _run(args) -> int:
     return 0 if sol.converged else 1
 
 
-def _calibrate(args) -> int:
+def _calibrate(args: argparse.Namespace) -> int:
     from .calibration import calibrate_csv
 
     _check_out(args)
@@ -932,7 +1232,14 @@ def _one_line(err: BaseException) -> str:
     return " ".join(str(err).split()) or type(err).__name__
 
 
-def _show_warning(message, category, filename, lineno, file=None, line=None):
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
     print(
         f"{_PROG}: warning: {_one_line(message) if isinstance(message, Warning) else message}",
         file=sys.stderr if file is None else file,

@@ -877,6 +877,207 @@ def test_sweep_progress_bar_on_a_terminal(tmp_path, capsys, monkeypatch):
     assert [ln.split()[0] for ln in lines] == ["1/2", "2/2"]
 
 
+# ------------------------------------------------------------- sweep --cases FILE
+# a coarse split-bottom case (tests/test_sweep_mesh.py's SPLIT) and a coarse mesh case with an
+# erf fit (R_c_m and W_m but no H_m: the summary must skip it), each solved in < 0.3 s
+CASES_SPLIT = {"H": 0.011, "d": 2.2e-3, "h": 1.1e-3, "options": {"coarse_levels": 0}}
+CASES_CHANNEL = {
+    "mesh": {"shape": "channel", "H": 0.02, "width": 0.04, "V": 0.001, "h": 0.004},
+    "material": {"d": 0.002},
+    "solve": {"element": "P1", "options": {"coarse_levels": 0}},
+}
+CASES_TOML = """
+[[case]]
+H = 0.011
+d = 0.0022
+h = 0.0011
+options = {coarse_levels = 0}
+
+[[case]]
+[case.mesh]
+shape = "channel"
+H = 0.02
+width = 0.04
+V = 0.001
+h = 0.004
+[case.material]
+d = 0.002
+[case.solve]
+element = "P1"
+options = {coarse_levels = 0}
+"""
+
+
+def _no_times(obj):
+    if isinstance(obj, dict):
+        return {
+            k: _no_times(v) for k, v in obj.items() if not k.startswith(("wall_time", "peak_rss"))
+        }
+    if isinstance(obj, list):
+        return [_no_times(v) for v in obj]
+    return obj
+
+
+def test_sweep_cases_file(tmp_path, capsys):
+    """--cases: a TOML file of a split-bottom and a mesh case goes to analysis.sweep as is (the
+    same ids and per-case records as sweep() of the same dicts); the table and the W-H plot
+    have only the split-bottom case (the channel's record has R_c and W but no H); the JSON
+    gives the file, not a material. The same cases as a JSON list are the same cases: a rerun
+    into the same directory resumes from the records."""
+    pytest.importorskip("gmsh")
+    from granular_fluidity.analysis import case_id, sweep
+
+    toml = tmp_path / "cases.toml"
+    toml.write_text(CASES_TOML)
+    out = tmp_path / "out"
+    rc = main(["sweep", "--cases", str(toml), "--workers", "1", "--out", str(out)])
+    cap = capsys.readouterr()
+    assert rc == 0, cap.err
+    assert "2 cases from" in cap.out and "(1 split-bottom, 1 mesh)" in cap.out
+    assert "1/2 d = 2.2 mm, H = 11 mm: R_c = " in cap.out
+    assert "2/2 mesh case channel, d = 2 mm: R_c = " in cap.out
+    assert "2/2 converged" in cap.out
+    rows = [ln for ln in cap.out.splitlines() if ln.split()[:2] == ["2.2", "11"]]
+    assert len(rows) == 1  # the table: the split-bottom case only
+    s = json.loads(_one(out, "sweep_cases.json").read_text())
+    assert s["cases_file"] == str(toml.resolve()) and "material" not in s
+    ids = [case_id(CASES_SPLIT), case_id(CASES_CHANNEL)]
+    assert [r["case_id"] for r in s["records"]] == ids
+    split, channel = s["records"]
+    assert split["H_m"] == pytest.approx(0.011) and split["band_reaches_inner_wall"] is False
+    assert "H_m" not in channel and channel["W_m"] > 0 and "band_reaches_inner_wall" not in channel
+    assert s["power_law_W_over_d_vs_H_over_d"]["all"]["n"] == 1
+    _check_png(_one(out, "sweep_cases_W_vs_H.png"))
+    direct = sweep([CASES_SPLIT, CASES_CHANNEL], tmp_path / "direct", workers=1)
+    for cid, rec in zip(ids, direct):
+        on_disk = json.loads((out / "cases" / f"{cid}.json").read_text())
+        assert _no_times(on_disk) == _no_times(rec)
+    # the same cases as JSON: found on disk, nothing solved again
+    js = tmp_path / "cases.json"
+    js.write_text(json.dumps([CASES_SPLIT, CASES_CHANNEL]))
+    stamps = {f: f.stat().st_mtime_ns for f in (out / "cases").glob("*.json")}
+    assert main(["sweep", "--cases", str(js), "--workers", "1", "--out", str(out)]) == 0
+    assert "2/2 mesh case channel" in capsys.readouterr().out
+    assert {f: f.stat().st_mtime_ns for f in (out / "cases").glob("*.json")} == stamps
+    assert json.loads(_one(out, "sweep_cases.json").read_text())["cases_file"] == str(js)
+
+
+def test_sweep_cases_mesh_file_relative_to_the_cases_file(tmp_path, capsys, monkeypatch):
+    """A relative mesh-file path in a cases file is relative to the file's directory (as in a
+    case file for run), not to the current one; the cases reach analysis.sweep otherwise as
+    read. A sweep of mesh cases only writes no W-H plot."""
+    from granular_fluidity import analysis
+
+    sub = tmp_path / "sub"
+    sub.mkdir()
+    (sub / "cell.msh").write_bytes(b"mesh bytes")  # hashed for the id, never meshed here
+    case = {
+        "mesh": {"file": "cell.msh", "kind": "planar", "rate": 0.001},
+        "boundaries": {"floor": {"rough": 0.0}},
+        "material": {"d": 0.002},
+    }
+    (sub / "c.json").write_text(json.dumps([case, CASES_SPLIT]))
+    seen = []
+
+    def fake_sweep(cases, out_dir, **kw):
+        seen.append(cases)
+        return []
+
+    monkeypatch.setattr(analysis, "sweep", fake_sweep)
+    monkeypatch.chdir(tmp_path)
+    assert main(["sweep", "--cases", "sub/c.json", "--out", "o"]) == 0
+    moved = {**case, "mesh": {**case["mesh"], "file": str((sub / "cell.msh").resolve())}}
+    assert seen == [[moved, CASES_SPLIT]]
+    assert len(list((tmp_path / "o").glob("sweep_c_W_vs_H.png"))) == 1
+    (sub / "m.json").write_text(json.dumps([case]))
+    assert main(["sweep", "--cases", "sub/m.json", "--out", "m"]) == 0
+    assert not list((tmp_path / "m").glob("*.png"))
+    capsys.readouterr()
+
+
+def test_sweep_cases_help_examples_are_the_same_cases(tmp_path):
+    """The JSON and TOML examples of ``sweep --help`` read as the same two valid cases."""
+    import textwrap
+
+    from granular_fluidity.analysis import case_id
+
+    text = cli_module._CASES_EPILOG
+    js = text.split("FILE.json::")[1].split("or as TOML")[0]
+    toml = text.split("FILE.toml::")[1]
+    (tmp_path / "e.json").write_text(textwrap.dedent(js))
+    (tmp_path / "e.toml").write_text(textwrap.dedent(toml))
+    a = cli_module._read_cases(str(tmp_path / "e.json"))
+    b = cli_module._read_cases(str(tmp_path / "e.toml"))
+    assert a == b and len(a) == 2 and "mesh" in a[1] and "mesh" not in a[0]
+    assert len({case_id(c) for c in a}) == 2
+    sweep_help = _subparsers()["sweep"].format_help()
+    assert "FILE.json::" in sweep_help and "[[case]]" in sweep_help
+
+
+BAD_CASES = [
+    ("c.txt", "[]", "must be FILE.json"),
+    ("c.json", "[", "not valid JSON"),
+    ("c.json", '{"H": 0.02}', "holds a list of case objects"),
+    ("c.json", "[]", "no cases"),
+    ("c.json", "[1]", "cases[0] must be an object"),
+    ("c.json", '[{"H": 0.02, "dd": 1}]', "cases[0]: unknown key(s) 'dd'"),  # a TypeError
+    ("c.json", '[{"H": -0.02, "d": 0.001}]', "cases[0]: H must be in (0, inf) m"),
+    ("c.toml", "[[case]\n", "not valid TOML"),
+    ("c.toml", "x = 1\n", "unknown top-level key(s) 'x'"),
+    ("c.toml", "[case]\nH = 0.02\n", "a single [case] table"),
+    ("c.toml", "", "one [[case]] table per case, got none"),
+    ("c.toml", '[[case]]\n[case.mesh]\nshape = "nope"\n[case.material]\nd = 0.001\n', "shape"),
+    ("c.toml", '[[case]]\nmesh = {file = "none.msh"}\nmaterial = {d = 0.001}\n', "no such file"),
+]
+
+
+@pytest.mark.parametrize("name,text,needle", BAD_CASES, ids=[t[2] for t in BAD_CASES])
+def test_sweep_bad_cases_file_exits_2(name, text, needle, tmp_path, capsys):
+    """A cases file that cannot be read, is not a list of cases, or holds a bad case: exit 2,
+    one line naming the file, nothing written."""
+    f = tmp_path / name
+    f.write_text(text)
+    rc = main(["sweep", "--cases", str(f), "--workers", "1", "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 1, err
+    assert err[0].startswith("granular-fluidity: error: --cases ") and needle in err[0], err[0]
+    assert not (tmp_path / "x").exists()
+
+
+def test_sweep_missing_cases_file_exits_2(tmp_path, capsys):
+    rc = main(["sweep", "--cases", str(tmp_path / "no.json"), "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.splitlines()
+    assert rc == 2 and len(err) == 1 and "cannot read the file" in err[0]
+
+
+@pytest.mark.parametrize(
+    "before,after",
+    [
+        ([], ["--d", "2.2"]),
+        (["--H", "12"], []),
+        ([], ["--A", "0.6"]),
+        (["--max-iter", "5"], []),
+        ([], ["--Ri", "0"]),
+        (["--form", "dynamic2014"], []),
+    ],
+)
+def test_sweep_cases_excludes_the_table_flags(before, after, tmp_path, capsys):
+    """--cases with a flag that builds the table (either order): argparse's error, exit 2,
+    one line naming both; --workers and --out go with --cases."""
+    f = tmp_path / "c.json"
+    f.write_text(json.dumps([CASES_SPLIT]))
+    flag = (before or after)[0]
+    with pytest.raises(SystemExit) as exc:
+        main(["sweep", *before, "--cases", str(f), *after, "--out", str(tmp_path / "x")])
+    err = capsys.readouterr().err.splitlines()
+    assert exc.value.code == 2 and len(err) == 1, err
+    assert err[0].startswith("granular-fluidity sweep: error: argument ")
+    assert "not allowed with argument" in err[0] and flag in err[0] and "--cases" in err[0]
+    assert not (tmp_path / "x").exists()
+    args = build_parser().parse_args(["sweep", "--cases", str(f), "--workers", "2", "--out", "o"])
+    assert args.cases == str(f) and args.workers == 2 and args.d == [0.35, 0.8, 1.2, 2.2]
+
+
 # ------------------------------------------------------------- bugs versus input errors
 @pytest.mark.parametrize(
     "exc",
