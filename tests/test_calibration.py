@@ -14,7 +14,7 @@ import warnings
 import numpy as np
 import pytest
 
-from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
+from granular_fluidity import GLASS_BEADS, InputError, SolverOptions, solve_split_bottom
 from granular_fluidity.calibration import (
     CSV_COLUMNS,
     ErfObservation,
@@ -148,6 +148,22 @@ def test_bad_parameter_names_and_inputs(truth):
         SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "Hmax": 1}, r=[0.08], omega=[0.5])
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         SurfaceFlow(cell=cell, r=[0.08], omega=[1.2])
+
+
+def test_bounds_pair_without_a_value_for_a_fitted_parameter():
+    """A (lo, hi) pair whose lo or hi is None, or a dict without a fitted parameter: the
+    InputError naming that bound and the parameter, before any solve (it used to be a
+    TypeError, "'NoneType' object is not callable", from the missing default)."""
+    cell = {"H": 0.02, "d": 1e-3, "h": 5e-4}
+    obs = [SurfaceFlow(cell=cell, r=[0.08, 0.09], omega=[0.3, 0.7])]
+    with pytest.raises(InputError, match=r"bounds\[0\]: no value for the fitted parameter 'A'"):
+        calibrate(obs, "A", bounds=(None, [1.0]))
+    with pytest.raises(InputError, match=r"bounds\[1\]: no value for the fitted parameter 'A'"):
+        calibrate(obs, "A", bounds=([0.1], None))
+    with pytest.raises(InputError, match=r"bounds\[1\]: no value for the fitted parameter 'mu_s'"):
+        calibrate(obs, ("A", "mu_s"), bounds=({"A": 0.1, "mu_s": 0.2}, {"A": 1.0}))
+    with pytest.raises(InputError, match=r"bounds\[0\]: no value for the fitted parameter 'A'"):
+        calibrate(obs, ("A", "mu_s"), bounds=({"mu_s": 0.2}, {"A": 1.0, "mu_s": 0.5}))
 
 
 # ------------------------------------------------------------------ CSV
