@@ -82,6 +82,8 @@ _EXTERNAL = {
         "skfem.mesh.mesh_tri_1.MeshTri1",
         "skfem.mesh.mesh_quad_1.MeshQuad1",
         "skfem.mesh.MeshLine1",
+        # meshio (MeshCell.from_meshio's argument, imported for type checking only)
+        "meshio.Mesh",
         # matplotlib
         "matplotlib.figure.Figure",
         "matplotlib.figure.SubFigure",

@@ -6,7 +6,9 @@ Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its u
 * ``deep``          deep split-bottom cells without inner wall, omega_p against H/R_s (Fig. 3)
 * ``annular-shear`` annular shear, the velocity decay from the rotating wall (Fig. 4A)
 * ``linear-shear``  linear shear with gravity under a moving plate (Fig. 4B)
-* ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2)
+* ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2),
+  or the split-bottom and mesh cells of a cases file (``--cases FILE``: a JSON list or TOML
+  ``[[case]]`` tables, SI units, as :func:`granular_fluidity.analysis.sweep` takes them)
 * ``calibrate``     fit A, mu_s, ... to measured surface flows from a CSV file (issue 12)
 * ``run``           a cell from a TOML case file: a mesh file or a named shape, conditions by
   tag, material, solver and outputs (:mod:`granular_fluidity.case_file`; SI units there)
