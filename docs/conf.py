@@ -58,6 +58,9 @@ root_doc = "index"
 exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
 templates_path = ["_templates"]
 nitpicky = True  # every cross-reference must resolve (the CI build also passes -n)
+# docutils' smart quotes would turn the CLI's "--flag" into an en dash in the generated CLI
+# reference (sphinx-argparse hands the help text to docutils): keep quotes and ellipses only
+smartquotes_action = "qe"
 
 # The build machines reach no documentation sites, so there is no intersphinx: the names of
 # other packages that appear in signatures and docstrings are listed here, one by one, as
