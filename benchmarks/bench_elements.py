@@ -110,11 +110,13 @@ class _AMGProbe:
 
         def hierarchy(orig, kind):
             def built(A, *args):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 ml = orig(A, *args)
-                t = time.perf_counter() - t
+                t, c = time.perf_counter() - t, time.process_time() - c
                 if probe._setups is not None:
-                    probe._setups.append({"kind": kind, "time": t, **_hierarchy_counts(ml)})
+                    probe._setups.append(
+                        {"kind": kind, "time": t, "cpu": c, **_hierarchy_counts(ml)}
+                    )
                 return ml
 
             return built
@@ -128,6 +130,7 @@ class _AMGProbe:
                 t = time.perf_counter()
                 orig(self, A, *args, **kw)
                 rec["time"] = time.perf_counter() - t
+                rec["smoother"] = getattr(self, "smoother", "symmetric")
 
             return wrapped
 
@@ -143,7 +146,7 @@ class _AMGProbe:
 
         def krylov(orig):
             def wrapped(self, b, tol, x0):
-                t = time.perf_counter()
+                t, c = time.perf_counter(), time.process_time()
                 out = orig(self, b, tol, x0)
                 probe.solves.append(
                     {
@@ -151,6 +154,7 @@ class _AMGProbe:
                         "nu": self.nu,
                         "its": int(out[2]),
                         "time": time.perf_counter() - t,
+                        "cpu": time.process_time() - c,
                     }
                 )
                 return out
@@ -189,8 +193,11 @@ class _AMGProbe:
         full = [s for s in setups if s["kind"] == "full"]
         first = full[:2] if len(full) >= 2 else setups[:2]
         its = [s["its"] for s in solves]
-        # sweeps over a level's matrix per V-cycle: pre- and post-smoother, 2 if symmetric
-        passes = 2 * (2 if lin._SMOOTHER[1].get("sweep") == "symmetric" else 1)
+        # sweeps over a level's matrix per V-cycle: pre- and post-smoother, each 2 if
+        # symmetric (the default; a solver with smoother "forward_backward" makes one each)
+        sweep = lin._SMOOTHER[1].get("sweep")
+        per = 1 if fine[0].get("smoother") == "forward_backward" or sweep != "symmetric" else 2
+        passes = 2 * per
         nnz = fine[0]["nnz"]
         # per Krylov iteration: the coupled matvec, J_su once (counted as half the entries of
         # the two coupling blocks), and per block hierarchy and level but the coarsest the
@@ -206,6 +213,7 @@ class _AMGProbe:
         t_setup_reuse = float(sum(s["time"] for s in setups if s["kind"] == "reuse"))
         t_prepare = float(sum(p.get("time", 0.0) for p in fine))
         t_krylov = float(sum(s["time"] for s in solves))
+        c_krylov = float(sum(s["cpu"] for s in solves))
         return {
             "fine_matrix_size": int(n),
             "fine_matrix_nnz": int(nnz),
@@ -234,6 +242,11 @@ class _AMGProbe:
             "time_krylov_s": t_krylov,
             "time_other_s": t_steps - t_prepare - t_krylov,
             "time_per_krylov_iteration_s": t_krylov / sum(its) if its and sum(its) else None,
+            # CPU time: less sensitive than wall time to other processes on the machine
+            "cpu_setup_full_s": float(sum(s["cpu"] for s in full)),
+            "cpu_krylov_s": c_krylov,
+            "cpu_per_krylov_iteration_s": c_krylov / sum(its) if its and sum(its) else None,
+            "smoother": fine[0].get("smoother"),
         }
 
 
@@ -649,7 +662,8 @@ def _stats_line(st: dict) -> str:
         f"{st['entries_per_krylov_iteration_over_nnz']:.2f} nnz(J) per it; fine steps "
         f"{st['time_fine_steps_s']:.2f} s = setup {st['time_prepare_s']:.2f} (full "
         f"{st['time_setup_full_s']:.2f}, reuse {st['time_setup_reuse_s']:.2f}) + Krylov "
-        f"{st['time_krylov_s']:.2f} ({1e3 * st['time_per_krylov_iteration_s']:.2f} ms/it) + "
+        f"{st['time_krylov_s']:.2f} ({1e3 * st['time_per_krylov_iteration_s']:.2f} ms/it, CPU "
+        f"{1e3 * st['cpu_per_krylov_iteration_s']:.2f}) + "
         f"other {st['time_other_s']:.2f}"
     )
 
@@ -678,6 +692,9 @@ def _growth(rows: list, n_min: float) -> dict:
         if len(st) == len(sel):
             fits[element]["time_per_krylov_iteration"] = fit_power_law(
                 N, [x["time_per_krylov_iteration_s"] for x in st]
+            )[0]
+            fits[element]["cpu_per_krylov_iteration"] = fit_power_law(
+                N, [x["cpu_per_krylov_iteration_s"] for x in st]
             )[0]
             fits[element]["entries_per_krylov_iteration"] = fit_power_law(
                 N, [x["entries_per_krylov_iteration_over_nnz"] * x["fine_matrix_nnz"] for x in st]
