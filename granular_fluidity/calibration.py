@@ -11,14 +11,11 @@ no finite differences)::
     fit = calibrate(obs, params=("A", "mu_s"), x0={"A": 0.4, "mu_s": 0.35})
     print(fit.table())
 
-Observations (any mix, from one or many cells; a cell is a dict of keyword arguments of
-:func:`~granular_fluidity.solve_split_bottom` without ``material``, ``options`` and
-``start``: ``H`` and ``d`` required, ``Ri``, ``Rs``, ``Ro``, ``Omega``, ``form``, ``h``, the
-guards optional; SI units)
-
-* :class:`SurfaceFlow`: omega(r_k, H) at radii r_k (m), optional uncertainties sigma_k;
-* :class:`ErfObservation`: the centre R_c and width W (m) of the erf fit of Eq. 5;
-* :class:`TorqueObservation`: the torque (N m) on a boundary (``"rotating"`` by default).
+The observations (:class:`SurfaceFlow`, :class:`ErfObservation`, :class:`TorqueObservation`)
+and the CSV loader (:func:`load_surface_flows`, :data:`CSV_COLUMNS`) are defined in
+:mod:`granular_fluidity.observations` and importable from here. The report, the plot and the
+CSV-to-files work of ``granular-fluidity calibrate`` are in
+:mod:`granular_fluidity.calibration_report`, which imports this module (not the reverse).
 
 Observations of the same cell share one solve per evaluation.
 
@@ -46,21 +43,15 @@ Cost
     (default) every solve after the first starts from the same cell's previous solution,
     on the final mesh only (no nested coarse levels, no Picard sweeps): the same answer to
     the Newton tolerance in fewer Newton steps (measured in tests/test_calibration.py).
-
-CSV files (:func:`load_surface_flows`)
-    See its docstring for the columns.
 """
 
 from __future__ import annotations
 
-import csv
-import math
 import time
 import warnings
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass, replace
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from scipy.optimize import OptimizeResult, least_squares
@@ -68,12 +59,17 @@ from scipy.optimize import OptimizeResult, least_squares
 from ._validate import InputError
 from .api import solve_split_bottom
 from .materials import GLASS_BEADS, Material
-from .rheology import FORMS
+from .observations import (
+    _OBS_TYPES,
+    CSV_COLUMNS,
+    ErfObservation,
+    SurfaceFlow,
+    TorqueObservation,
+    _cell_key,
+    load_surface_flows,
+)
 from .sensitivity import check_params, sensitivity
 from .solver import SolverOptions
-
-if TYPE_CHECKING:  # matplotlib is imported by plot_calibration only, when it draws
-    import matplotlib.figure
 
 __all__ = [
     "SurfaceFlow",
@@ -86,9 +82,6 @@ __all__ = [
     "CALIBRATION_PARAMETERS",
     "COND_BOUND",
     "CSV_COLUMNS",
-    "calibration_report",
-    "plot_calibration",
-    "calibrate_csv",
 ]
 
 #: Material parameters :func:`calibrate` can fit.
@@ -106,196 +99,9 @@ DEFAULT_BOUNDS: dict[str, tuple[float, float]] = {
     "phi": (1e-3, 1.0),
 }
 
-# keyword arguments of solve_split_bottom a cell may have
-_CELL_KEYS = (
-    "H",
-    "d",
-    "Ri",
-    "Rs",
-    "Ro",
-    "Omega",
-    "form",
-    "h",
-    "surcharge",
-    "fluidity_floor",
-    "grad_eps",
-)
-_CELL_DEFAULTS = {"Ri": 65e-3, "Rs": 85e-3, "Ro": 105e-3, "Omega": 0.16}
-
 
 class IdentifiabilityWarning(UserWarning):
     """The data do not determine the fitted parameters (module docstring)."""
-
-
-def _check_cell(cell: Mapping, where: str) -> dict:
-    if not isinstance(cell, Mapping):
-        raise TypeError(f"{where}: cell must be a dict of solve_split_bottom keyword arguments")
-    bad = [k for k in cell if k not in _CELL_KEYS]
-    if bad:
-        raise InputError(
-            f"{where}: unknown cell key(s) {', '.join(map(repr, bad))}; allowed: {_CELL_KEYS}"
-        )
-    for k in ("H", "d"):
-        if k not in cell:
-            raise InputError(f"{where}: the cell needs {k!r} (m)")
-    out = {}
-    for k, v in cell.items():
-        if k == "form":
-            if v not in FORMS:
-                raise InputError(f"{where}: form must be one of {FORMS}, got {v!r}")
-            out[k] = v
-        elif v is not None:
-            v = float(v)
-            if not (
-                math.isfinite(v)
-                and (v > 0 or (k == "Ri" and v == 0.0) or (k == "grad_eps" and v == 0.0))
-            ):
-                raise InputError(f"{where}: cell {k} must be a finite number > 0, got {v!r}")
-            out[k] = v
-    return out
-
-
-def _cell_key(cell: dict) -> tuple:
-    return tuple(sorted(cell.items()))
-
-
-def _sigma(sigma: Any, n: int, where: str) -> np.ndarray | None:
-    if sigma is None:
-        return None
-    s = np.broadcast_to(np.asarray(sigma, dtype=float), (n,)).copy()
-    if not np.all(np.isfinite(s) & (s > 0)):
-        raise InputError(f"{where}: sigma must be finite and > 0")
-    return s
-
-
-@dataclass(frozen=True)
-class SurfaceFlow:
-    """A measured surface flow omega(r_k, z = H) of a split-bottom cell.
-
-    Parameters
-    ----------
-    cell : dict
-        Keyword arguments of :func:`~granular_fluidity.solve_split_bottom` (``H``, ``d`` in m
-        required; ``Ri``, ``Rs``, ``Ro``, ``Omega``, ``form``, ``h``, guards optional).
-    r : array
-        Radii in m, inside [Ri, Ro].
-    omega : array
-        Measured normalized rotation rate, in [0, 1].
-    sigma : float or array, optional
-        1-sigma uncertainty of omega (> 0).
-    """
-
-    cell: dict
-    r: np.ndarray
-    omega: np.ndarray
-    sigma: np.ndarray | None = None
-
-    def __post_init__(self) -> None:
-        cell = _check_cell(self.cell, "SurfaceFlow")
-        r = np.atleast_1d(np.asarray(self.r, dtype=float))
-        om = np.atleast_1d(np.asarray(self.omega, dtype=float))
-        if r.ndim != 1 or r.shape != om.shape or r.size == 0:
-            raise InputError("SurfaceFlow: r and omega must be 1-D arrays of the same length")
-        if not (np.all(np.isfinite(r)) and np.all(np.isfinite(om))):
-            raise InputError("SurfaceFlow: r and omega must be finite")
-        Ri = cell.get("Ri", _CELL_DEFAULTS["Ri"])
-        Ro = cell.get("Ro", _CELL_DEFAULTS["Ro"])
-        if np.any((r < Ri) | (r > Ro)):
-            raise InputError(f"SurfaceFlow: radii must lie in [Ri, Ro] = [{Ri}, {Ro}] m")
-        if np.any((om < 0) | (om > 1)):
-            raise InputError("SurfaceFlow: omega must lie in [0, 1]")
-        object.__setattr__(self, "cell", cell)
-        object.__setattr__(self, "r", r)
-        object.__setattr__(self, "omega", om)
-        object.__setattr__(self, "sigma", _sigma(self.sigma, r.size, "SurfaceFlow"))
-
-    kind = "omega"
-
-    @property
-    def measured(self) -> np.ndarray:
-        return self.omega
-
-    def outputs(self) -> list:
-        return [("surface", self.r)]
-
-    def labels(self) -> list:
-        return [f"omega(r={rk:g} m)" for rk in self.r]
-
-
-@dataclass(frozen=True)
-class ErfObservation:
-    """Measured centre ``R_c`` and width ``W`` (m) of the erf fit (Eq. 5) of a surface flow;
-    ``sigma_R_c``, ``sigma_W`` their 1-sigma uncertainties (m), optional (both or none)."""
-
-    cell: dict
-    R_c: float
-    W: float
-    sigma_R_c: float | None = None
-    sigma_W: float | None = None
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "cell", _check_cell(self.cell, "ErfObservation"))
-        for k in ("R_c", "W"):
-            v = float(getattr(self, k))
-            if not (math.isfinite(v) and v > 0):
-                raise InputError(f"ErfObservation: {k} must be > 0 (m), got {v!r}")
-            object.__setattr__(self, k, v)
-        if (self.sigma_R_c is None) != (self.sigma_W is None):
-            raise InputError("ErfObservation: give both sigma_R_c and sigma_W, or neither")
-
-    kind = "length"
-
-    @property
-    def measured(self) -> np.ndarray:
-        return np.array([self.R_c, self.W])
-
-    @property
-    def sigma(self) -> np.ndarray | None:
-        if self.sigma_R_c is None:
-            return None
-        return _sigma([self.sigma_R_c, self.sigma_W], 2, "ErfObservation")
-
-    def outputs(self) -> list:
-        return ["R_c", "W"]
-
-    def labels(self) -> list:
-        return ["R_c", "W"]
-
-
-@dataclass(frozen=True)
-class TorqueObservation:
-    """A measured torque (N m) on the boundary ``which`` (``"rotating"``, ``"fixed"``,
-    ``"total"`` or a boundary name, see :meth:`Solution.torque`), 1-sigma ``sigma`` (N m)
-    optional."""
-
-    cell: dict
-    torque: float
-    sigma: float | None = None
-    which: str = "rotating"
-
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "cell", _check_cell(self.cell, "TorqueObservation"))
-        v = float(self.torque)
-        if not math.isfinite(v):
-            raise InputError(f"TorqueObservation: torque must be finite, got {v!r}")
-        object.__setattr__(self, "torque", v)
-        if self.sigma is not None:
-            object.__setattr__(self, "sigma", _sigma(self.sigma, 1, "TorqueObservation"))
-
-    kind = "torque"
-
-    @property
-    def measured(self) -> np.ndarray:
-        return np.array([self.torque])
-
-    def outputs(self) -> list:
-        return [f"torque:{self.which}"]
-
-    def labels(self) -> list:
-        return [f"torque:{self.which}"]
-
-
-_OBS_TYPES = (SurfaceFlow, ErfObservation, TorqueObservation)
 
 
 class CalibrationResult(OptimizeResult):
@@ -684,392 +490,12 @@ def calibrate(
     )
 
 
-# ------------------------------------------------------------------ CSV
-#: Columns of a surface-flow CSV file: name -> (required, meaning). SI units.
-CSV_COLUMNS: dict[str, tuple[bool, str]] = {
-    "H": (True, "fill height, m"),
-    "d": (True, "grain diameter, m"),
-    "r": (True, "radius of the measurement on the free surface, m"),
-    "omega": (True, "measured normalized rotation rate, in [0, 1]"),
-    "sigma": (False, "1-sigma uncertainty of omega, > 0 (all rows or none)"),
-    "Ri": (False, "inner wall radius, m (default 0.065)"),
-    "Rs": (False, "split radius, m (default 0.085)"),
-    "Ro": (False, "outer wall radius, m (default 0.105)"),
-    "Omega": (False, "rotation rate, rad/s (default 0.16)"),
-    "h": (False, "element size, m (default 0.25 d)"),
-    "form": (False, "fluidity form, pnas2013 or dynamic2014 (default pnas2013)"),
-}
+def __getattr__(name: str) -> Any:
+    """``calibrate_csv``, moved to :mod:`granular_fluidity.calibration_report`, imported on
+    first use: a transitional alias for ``granular_fluidity/cli.py`` only, which still
+    imports it from here. Delete it once cli.py imports it from calibration_report."""
+    if name == "calibrate_csv":
+        from .calibration_report import calibrate_csv
 
-
-def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
-    """Read measured surface flows from a CSV file.
-
-    The first non-comment line is the header; lines starting with ``#`` and blank lines
-    are skipped. Columns (:data:`CSV_COLUMNS`, any order, SI units): ``H``, ``d`` (m),
-    ``r`` (m), ``omega`` (in [0, 1]) required; ``sigma`` (> 0), ``Ri``, ``Rs``, ``Ro`` (m),
-    ``Omega`` (rad/s), ``h`` (m), ``form`` optional (an empty optional value takes the
-    default). Rows with the same cell columns (all but r, omega, sigma) form one
-    :class:`SurfaceFlow`, in the order of their first row.
-
-    Raises
-    ------
-    InputError
-        (a ``ValueError``) naming the line (of the file, 1-based) and the column: a missing or
-        unknown column,
-        a missing or non-numeric value, omega outside [0, 1], sigma <= 0, a radius outside
-        [Ri, Ro], a bad form; or a file without data rows, or one that cannot be read.
-    """
-    path = Path(path)
-    try:
-        with path.open(newline="", encoding="utf-8") as fh:
-            numbered = [
-                (k + 1, line)
-                for k, line in enumerate(fh)
-                if line.strip() and not line.lstrip().startswith("#")
-            ]
-    except OSError as err:
-        raise InputError(f"{path}: cannot read the file: {err.strerror or err}") from None
-    except UnicodeDecodeError as err:
-        raise InputError(
-            f"{path}: not a text (UTF-8) CSV file: {err.reason} at byte {err.start}"
-        ) from None
-    if not numbered:
-        raise InputError(f"{path}: no header line")
-    reader = csv.reader([line for _, line in numbered])
-    rows = list(reader)
-    header = [h.strip() for h in rows[0]]
-    where = f"{path}, line {numbered[0][0]}"
-    unknown = [h for h in header if h not in CSV_COLUMNS]
-    if unknown:
-        raise InputError(
-            f"{where}: unknown column(s) {', '.join(map(repr, unknown))}; the "
-            f"columns are {list(CSV_COLUMNS)}"
-        )
-    dup = sorted({h for h in header if header.count(h) > 1})
-    if dup:
-        raise InputError(f"{where}: duplicate column(s) {dup}")
-    missing = [c for c, (req, _) in CSV_COLUMNS.items() if req and c not in header]
-    if missing:
-        raise InputError(f"{where}: missing column(s) {', '.join(map(repr, missing))}")
-    if len(rows) < 2:
-        raise InputError(f"{path}: no data rows")
-    groups: dict = {}
-    for (lineno, _), row in zip(numbered[1:], rows[1:]):
-        if len(row) != len(header):
-            raise InputError(
-                f"{path}, line {lineno}: {len(row)} values, the header has {len(header)} columns"
-            )
-        vals: dict[str, Any] = {}  # the form's name or numbers
-        for name, text in zip(header, row):
-            text = text.strip()
-            at = f"{path}, line {lineno}, column {name!r}"
-            if text == "":
-                if CSV_COLUMNS[name][0]:
-                    raise InputError(f"{at}: missing value")
-                continue
-            if name == "form":
-                if text not in FORMS:
-                    raise InputError(f"{at}: form must be one of {FORMS}, got {text!r}")
-                vals[name] = text
-                continue
-            try:
-                v = float(text)
-            except ValueError:
-                raise InputError(f"{at}: {text!r} is not a number") from None
-            if not math.isfinite(v):
-                raise InputError(f"{at}: {text!r} is not finite")
-            if name == "omega" and not (0.0 <= v <= 1.0):
-                raise InputError(f"{at}: omega = {v!r} is outside [0, 1]")
-            if name in ("H", "d", "sigma", "Rs", "Ro", "Omega", "h") and not v > 0:
-                raise InputError(f"{at}: {name} = {v!r} must be > 0")
-            if name == "Ri" and v < 0:
-                raise InputError(f"{at}: Ri = {v!r} must be >= 0")
-            vals[name] = v
-        Ri = vals.get("Ri", _CELL_DEFAULTS["Ri"])
-        Ro = vals.get("Ro", _CELL_DEFAULTS["Ro"])
-        if not (Ri <= vals["r"] <= Ro):
-            raise InputError(
-                f"{path}, line {lineno}, column 'r': r = {vals['r']!r} m is "
-                f"outside the cell [Ri, Ro] = [{Ri!r}, {Ro!r}] m"
-            )
-        cell = {k: v for k, v in vals.items() if k not in ("r", "omega", "sigma")}
-        g = groups.setdefault(
-            _cell_key(cell), {"cell": cell, "r": [], "omega": [], "sigma": [], "lines": []}
-        )
-        g["r"].append(vals["r"])
-        g["omega"].append(vals["omega"])
-        g["sigma"].append(vals.get("sigma"))
-        g["lines"].append(lineno)
-    out = []
-    for g in groups.values():
-        sig = g["sigma"]
-        if any(s is None for s in sig) and not all(s is None for s in sig):
-            k = next(i for i, s in enumerate(sig) if s is None)
-            raise InputError(
-                f"{path}, line {g['lines'][k]}, column 'sigma': missing value "
-                "(sigma must be given on all rows of a cell or on none)"
-            )
-        out.append(
-            SurfaceFlow(
-                cell=g["cell"],
-                r=np.array(g["r"]),
-                omega=np.array(g["omega"]),
-                sigma=None if sig[0] is None else np.array(sig),
-            )
-        )
-    return out
-
-
-# ------------------------------------------------------------------ report and plot
-def _obs_record(
-    ob: SurfaceFlow | ErfObservation | TorqueObservation,
-    res: np.ndarray,
-    model_values: np.ndarray,
-) -> dict:
-    rec = {
-        "kind": type(ob).__name__,
-        "cell": dict(ob.cell),
-        "labels": ob.labels(),
-        "measured": ob.measured,
-        "model": model_values,
-        "sigma": None if ob.sigma is None else np.asarray(ob.sigma, dtype=float),
-        "residual": res,
-    }
-    if isinstance(ob, SurfaceFlow):
-        rec["r_m"] = ob.r
-    return rec
-
-
-def calibration_report(fit: CalibrationResult, observations: Sequence) -> dict:
-    """A JSON-ready summary of a fit (numpy values; write it with
-    :func:`granular_fluidity.solution.to_jsonable` or the CLI).
-
-    Parameters
-    ----------
-    fit : CalibrationResult
-        The result of :func:`calibrate` on ``observations``.
-    observations : sequence
-        The observations the fit was made with, in the same order.
-
-    Returns
-    -------
-    dict
-        ``params``; ``fitted`` and ``stderr`` ({name: value}, SI units), ``relative_stderr``;
-        ``correlation`` and ``covariance`` (lists of rows, in the order of ``params``);
-        ``condition_number``, ``weakest_direction`` ({name: component}), ``identifiable``;
-        ``cost`` (half the sum of squared weighted residuals), ``sigma2``, ``weighted``;
-        ``solves``, ``newton_iterations``, ``linear_solves``, ``evaluations``,
-        ``wall_time_s``, ``success``, ``message``; ``material`` (every field of the fitted
-        material); ``observations`` (one dict per observation: ``kind``, ``cell`` (SI),
-        ``labels``, ``measured``, ``model`` (the fitted model's values), ``sigma``,
-        ``residual`` (as fitted: ``(model - measured) / sigma``, or ``model - measured``
-        without sigma) and, for surface flows, ``r_m``); ``history`` (x and cost per
-        evaluation).
-    """
-    observations = list(observations)
-    if len(observations) != len(fit.residuals):
-        raise InputError(
-            f"observations: {len(observations)} given, the fit was made with {len(fit.residuals)}"
-        )
-    from dataclasses import asdict
-
-    p = list(fit.params)
-    return {
-        "params": p,
-        "fitted": dict(fit.fitted),
-        "stderr": dict(zip(p, map(float, fit.stderr))),
-        "relative_stderr": dict(zip(p, (float(e / abs(v)) for e, v in zip(fit.stderr, fit.x)))),
-        "correlation": np.asarray(fit.corr).tolist(),
-        "covariance": np.asarray(fit.cov).tolist(),
-        "condition_number": fit.condition_number,
-        "weakest_direction": dict(zip(p, map(float, fit.weakest_direction))),
-        "identifiable": fit.identifiable,
-        "cost": fit.cost,
-        "sigma2": fit.sigma2,
-        "weighted": observations[0].sigma is not None,
-        "solves": fit.solves,
-        "newton_iterations": fit.newton_iterations,
-        "linear_solves": fit.linear_solves,
-        "evaluations": fit.evaluations,
-        "wall_time_s": fit.wall_time,
-        "success": fit.success,
-        "message": fit.message,
-        "material": asdict(fit.material),
-        "observations": [
-            _obs_record(ob, r, m) for ob, r, m in zip(observations, fit.residuals, fit.model_values)
-        ],
-        "history": fit.history,
-    }
-
-
-def _cell_label(cell: Mapping) -> str:
-    text = f"H = {cell['H'] * 1e3:g} mm, d = {cell['d'] * 1e3:g} mm"
-    extra = [f"{k} = {cell[k] * 1e3:g} mm" for k in ("Ri", "Rs", "Ro") if k in cell]
-    return ", ".join([text, *extra])
-
-
-def plot_calibration(
-    fit: CalibrationResult, observations: Sequence, *, title: str | None = None
-) -> matplotlib.figure.Figure:
-    """The measured surface flows against the fitted model, and the residuals.
-
-    Top: each :class:`SurfaceFlow` (points, with 1-sigma error bars when given) and the
-    fitted model's surface flow omega(r, H) on the final solution of its cell (line); bottom:
-    model - measured at the data radii. Other observation kinds are not drawn.
-
-    Parameters
-    ----------
-    fit : CalibrationResult
-        The result of :func:`calibrate` on ``observations``.
-    observations : sequence
-        The observations of the fit, in the same order (at least one SurfaceFlow).
-    title : str, optional
-        Title of the top panel (default: the fitted values with their standard errors).
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    from .plotting import figure_grid
-
-    observations = list(observations)
-    if len(observations) != len(fit.residuals):
-        raise InputError(
-            f"observations: {len(observations)} given, the fit was made with {len(fit.residuals)}"
-        )
-    flows = [(k, ob) for k, ob in enumerate(observations) if isinstance(ob, SurfaceFlow)]
-    if not flows:
-        raise InputError("plot_calibration draws surface flows: the observations have none")
-    # the final solutions are in the order of each cell's first appearance
-    keys = list(dict.fromkeys(_cell_key(ob.cell) for ob in observations))
-    sol_of = dict(zip(keys, fit.solutions))
-    fig, axes = figure_grid(
-        2, 1, figsize=(7.0, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]}
-    )
-    top, bottom = axes[0, 0], axes[1, 0]
-    for n, (k, ob) in enumerate(flows):
-        color = f"C{n % 10}"
-        label = _cell_label(ob.cell)
-        sol = sol_of.get(_cell_key(ob.cell))
-        if sol is not None:
-            rs, oms = sol.surface_profile()
-            top.plot(rs * 1e3, oms, "-", color=color, lw=1.4)
-        diff = np.asarray(fit.model_values[k]) - ob.omega
-        if ob.sigma is None:
-            top.plot(ob.r * 1e3, ob.omega, "o", ms=3.5, color=color, label=label)
-            bottom.plot(ob.r * 1e3, diff, "o", ms=3.5, color=color)
-        else:
-            top.errorbar(
-                ob.r * 1e3,
-                ob.omega,
-                yerr=ob.sigma,
-                fmt="o",
-                ms=3.5,
-                color=color,
-                capsize=2,
-                lw=0.8,
-                label=label,
-            )
-            bottom.errorbar(
-                ob.r * 1e3, diff, yerr=ob.sigma, fmt="o", ms=3.5, color=color, capsize=2, lw=0.8
-            )
-    top.plot([], [], "-", color="0.3", label="fitted model")
-    bottom.axhline(0.0, color="0.3", lw=0.8)
-    if title is None:
-        title = "fit: " + ", ".join(
-            f"{p} = {v:.4g} ± {e:.2g}" for p, v, e in zip(fit.params, fit.x, fit.stderr)
-        )
-    top.set_title(title, loc="left", fontsize=10)
-    top.set_ylabel(r"surface flow $\omega(r, H)$")
-    top.legend(fontsize=8, loc="upper left")
-    bottom.set_xlabel("r (mm)")
-    bottom.set_ylabel("model − data")
-    return fig
-
-
-def calibrate_csv(
-    path: str | Path,
-    params: Sequence[str] = ("A",),
-    *,
-    material: Material = GLASS_BEADS,
-    options: SolverOptions | None = None,
-    h_over_d: float | None = None,
-    form: str | None = None,
-    max_nfev: int = 50,
-    out_dir: str | Path | None = None,
-    verbose: bool = True,
-) -> tuple[CalibrationResult, list, list[Path]]:
-    """Load surface flows from a CSV file, fit ``params`` and write the results (the work
-    of ``granular-fluidity calibrate``).
-
-    Parameters
-    ----------
-    path : str or Path
-        CSV file (:func:`load_surface_flows`).
-    params : sequence of str
-        Parameters to fit (:data:`CALIBRATION_PARAMETERS`).
-    material : Material
-        Start values of the fitted parameters and values of the others.
-    options : SolverOptions, optional
-        Solver options of every solve.
-    h_over_d : float, optional
-        Element size in grain diameters for the cells whose rows give no ``h`` (default:
-        the solver's, 0.25 d).
-    form : str, optional
-        Fluidity form for the cells whose rows give no ``form`` (default pnas2013).
-    max_nfev : int
-        Maximum number of evaluations of the residuals (each solves every cell).
-    out_dir : str or Path, optional
-        Write ``calibration_<csv stem>.json`` (:func:`calibration_report`) and
-        ``calibration_<csv stem>.png`` (:func:`plot_calibration`) there.
-    verbose : bool
-        Print one line per evaluation.
-
-    Returns
-    -------
-    (CalibrationResult, list of SurfaceFlow, list of Path)
-        The fit, the observations as fitted (with the defaults applied to their cells) and
-        the files written.
-    """
-    path = Path(path)
-    obs = load_surface_flows(path)
-    if h_over_d is not None and not (math.isfinite(h_over_d) and h_over_d > 0):
-        raise InputError(f"h_over_d must be a finite number > 0, got {h_over_d!r}")
-    if form is not None and form not in FORMS:
-        raise InputError(f"form must be one of {FORMS}, got {form!r}")
-    fixed = []
-    for ob in obs:
-        cell = dict(ob.cell)
-        if h_over_d is not None and "h" not in cell:
-            cell["h"] = h_over_d * cell["d"]
-        if form is not None and "form" not in cell:
-            cell["form"] = form
-        fixed.append(SurfaceFlow(cell=cell, r=ob.r, omega=ob.omega, sigma=ob.sigma))
-    fit = calibrate(
-        fixed, params, material=material, options=options, max_nfev=max_nfev, verbose=verbose
-    )
-    written: list[Path] = []
-    if out_dir is not None:
-        import json
-
-        from .solution import to_jsonable
-
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        stem = f"calibration_{path.stem}"
-        report = calibration_report(fit, fixed)
-        report["data_file"] = str(path)
-        (out / f"{stem}.json").write_text(
-            json.dumps(to_jsonable(report), indent=2, allow_nan=False)
-        )
-        fig = plot_calibration(
-            fit,
-            fixed,
-            title=f"{path.name}: "
-            + ", ".join(
-                f"{p} = {v:.4g} ± {e:.2g}" for p, v, e in zip(fit.params, fit.x, fit.stderr)
-            ),
-        )
-        fig.savefig(out / f"{stem}.png", dpi=130, bbox_inches="tight")
-        written = [out / f"{stem}.json", out / f"{stem}.png"]
-    return fit, fixed, written
+        return calibrate_csv
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
