@@ -488,14 +488,3 @@ def calibrate(
         optimality=float(out.optimality),
         active_mask=out.active_mask,
     )
-
-
-def __getattr__(name: str) -> Any:
-    """``calibrate_csv``, moved to :mod:`granular_fluidity.calibration_report`, imported on
-    first use: a transitional alias for ``granular_fluidity/cli.py`` only, which still
-    imports it from here. Delete it once cli.py imports it from calibration_report."""
-    if name == "calibrate_csv":
-        from .calibration_report import calibrate_csv
-
-        return calibrate_csv
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

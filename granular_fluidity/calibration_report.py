@@ -10,8 +10,7 @@
   written.
 
 This module imports :mod:`granular_fluidity.calibration` (the fit) and
-:mod:`granular_fluidity.observations` (the data); neither imports it (but for a transitional
-alias of :func:`calibrate_csv` in :mod:`granular_fluidity.calibration`, imported on first use).
+:mod:`granular_fluidity.observations` (the data); neither imports it.
 """
 
 from __future__ import annotations

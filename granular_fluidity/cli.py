@@ -1190,7 +1190,7 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _calibrate(args: argparse.Namespace) -> int:
-    from .calibration import calibrate_csv
+    from .calibration_report import calibrate_csv
 
     _check_out(args)
     print(f"calibrate {', '.join(args.params)} to {args.data}", flush=True)
