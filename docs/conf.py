@@ -201,10 +201,12 @@ def write_api_pages(out: Path = DOCS / "api") -> None:
     out.mkdir(exist_ok=True)
     modules = _public_modules()
     pages = {}
+    documented: set[str] = set()  # "module.name" of every generated page
     for modname in modules:
         mod = importlib.import_module(modname)
         names = list(getattr(mod, "__all__", []))
         own = [n for n in names if _home(modname, n) == modname]
+        documented.update(f"{modname}.{n}" for n in own)
         reexported = [(n, _home(modname, n)) for n in names if n not in own]
         title = f"``{modname}``"
         lines = [
@@ -273,6 +275,14 @@ def write_api_pages(out: Path = DOCS / "api") -> None:
         path = out / fname
         if not path.exists() or path.read_text() != text:  # unchanged pages stay unchanged
             path.write_text(text)
+    # pages of modules and names that no longer exist (a rename or a split) would otherwise
+    # stay in a local build and break its cross-references
+    for path in out.glob("*.rst"):
+        if path.name not in files:
+            path.unlink()
+    for path in (out / "generated").glob("*.rst"):
+        if path.stem not in documented:
+            path.unlink()
 
 
 write_api_pages()
