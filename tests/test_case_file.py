@@ -26,6 +26,8 @@ from granular_fluidity.case_file import (
 from granular_fluidity.cli import main
 
 pytest.importorskip("gmsh")
+from _msh import write_disk_msh
+
 from granular_fluidity import shapes
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -146,25 +148,8 @@ def test_boundaries_replace_the_shape_conditions(tmp_path):
 def test_a_mesh_file_case(tmp_path, capsys):
     """A gmsh 2.2 file with physical groups, its conditions in [boundaries]."""
     cell = shapes.disk_split_bottom(0.02, Rs=0.04, Ro=0.06, h=0.004)
-    m = cell.mesh
-    names = list(m.boundaries)
-    lines = np.concatenate([m.facets[:, m.boundaries[n]].T for n in names])
-    ids = np.concatenate([np.full(m.boundaries[n].size, k + 1) for k, n in enumerate(names)])
-    tri = m.t.T.copy()
-    a, b, c = (m.p[:, tri[:, k]] for k in range(3))  # meshio triangles counter-clockwise
-    cw = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0
-    tri[cw] = tri[cw][:, ::-1]
-    phys = [np.full(len(tri), 99), ids]
-    field_data = {n: np.array([k + 1, 1]) for k, n in enumerate(names)}
-    field_data["material"] = np.array([99, 2])
-    mm = meshio.Mesh(
-        np.column_stack([m.p.T, np.zeros(m.nvertices)]),
-        [("triangle", tri), ("line", lines)],
-        cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
-        field_data=field_data,
-    )
     (tmp_path / "mesh").mkdir()
-    meshio.write(str(tmp_path / "mesh" / "disk.msh"), mm, file_format="gmsh22", binary=False)
+    write_disk_msh(tmp_path / "mesh" / "disk.msh")
     case = _write(
         tmp_path,
         """

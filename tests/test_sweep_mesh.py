@@ -25,7 +25,7 @@ from granular_fluidity.analysis import case_id, sweep
 from granular_fluidity.case_file import load_case, run_case
 
 pytest.importorskip("gmsh")
-from granular_fluidity import shapes
+from _msh import write_disk_msh
 
 # coarse cells (h = 2 d, P1, no coarse pre-solve): 128-188 elements, each solves in < 0.3 s
 FAST = {"element": "P1", "options": {"coarse_levels": 0}}
@@ -216,31 +216,6 @@ def test_case_id_is_canonical():
     assert len(ids) == 5
 
 
-def _write_msh(path, h=0.004):
-    """The disk split-bottom cell as a gmsh 2.2 file with physical groups (its tags)."""
-    import meshio
-
-    m = shapes.disk_split_bottom(0.02, Rs=0.04, Ro=0.06, h=h).mesh
-    names = list(m.boundaries)
-    lines = np.concatenate([m.facets[:, m.boundaries[n]].T for n in names])
-    ids = np.concatenate([np.full(m.boundaries[n].size, k + 1) for k, n in enumerate(names)])
-    tri = m.t.T.copy()
-    a, b, c = (m.p[:, tri[:, k]] for k in range(3))  # meshio triangles counter-clockwise
-    cw = (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0]) < 0
-    tri[cw] = tri[cw][:, ::-1]
-    phys = [np.full(len(tri), 99), ids]
-    field_data = {n: np.array([k + 1, 1]) for k, n in enumerate(names)}
-    field_data["material"] = np.array([99, 2])
-    mm = meshio.Mesh(
-        np.column_stack([m.p.T, np.zeros(m.nvertices)]),
-        [("triangle", tri), ("line", lines)],
-        cell_data={"gmsh:physical": phys, "gmsh:geometrical": phys},
-        field_data=field_data,
-    )
-    meshio.write(str(path), mm, file_format="gmsh22", binary=False)
-    return path
-
-
 def _file_case(path):
     return {
         "mesh": {"file": str(path), "kind": "axisymmetric", "rate": 0.16},
@@ -260,7 +235,7 @@ def test_a_mesh_file_enters_the_id_by_its_content(serial, tmp_path, monkeypatch)
     """A mesh file case: its record is the shape's (the same mesh), its id depends on the
     file's bytes (an edited file is a new case), not on its path (a copy is the same case;
     a relative path is relative to the current directory); the record pins the content."""
-    msh = _write_msh(tmp_path / "disk.msh")
+    msh = write_disk_msh(tmp_path / "disk.msh")
     (tmp_path / "elsewhere").mkdir()
     copied = shutil.copy(msh, tmp_path / "elsewhere" / "copy.msh")
     cid = case_id(_file_case(msh))
@@ -274,7 +249,7 @@ def test_a_mesh_file_enters_the_id_by_its_content(serial, tmp_path, monkeypatch)
     assert rec["mesh"]["shape"] is None and rec["mesh"]["elements"] == serial[1]["mesh"]["elements"]
     for k, v in _torques(serial[1]).items():
         assert rec[k] == pytest.approx(v, rel=1e-9)  # the same mesh, through a file
-    _write_msh(msh, h=0.005)  # edited: another case, solved on the next sweep
+    write_disk_msh(msh, h=0.005)  # edited: another case, solved on the next sweep
     assert case_id(_file_case(msh)) != cid
     (rec2,) = sweep([_file_case(msh)], tmp_path / "out", workers=1)
     assert rec2["case_id"] != cid and rec2["mesh"]["elements"] < rec["mesh"]["elements"]
