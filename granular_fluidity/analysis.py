@@ -124,6 +124,7 @@ def _check_case_inputs(kw: Mapping[str, Any]) -> None:
         surcharge=a["surcharge"],
         fluidity_floor=a["fluidity_floor"],
         grad_eps=a["grad_eps"],
+        split_width=a["split_width"],
     )
     check_cell_args(cell, a["d"], a["material"], a["form"], a["h"], guards, a["options"], GRAVITY)
 

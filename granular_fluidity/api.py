@@ -144,7 +144,8 @@ def solve_cell(
         Element size in m (default ``0.25 * d``, the paper's resolution); the mesh may have
         at most :data:`MAX_NODES` nodes.
     guards : Guards, optional
-        Regularizations (top surcharge, fluidity floor, gradient rounding); see :class:`Guards`.
+        Regularizations (top surcharge, fluidity floor, gradient rounding, width of the jump at
+        a split); see :class:`Guards`.
     options : SolverOptions, optional
         Tolerances and iteration limits of the nonlinear solver.
     G : float
@@ -192,6 +193,8 @@ def solve_cell(
         "grad_eps": guards.grad_eps,
         "start_H_m": None if start is None or start.cell is None else start.cell.H,
     }
+    if guards.split_width > 0:  # recorded only when set: the default outputs are unchanged
+        params["split_width"] = guards.split_width
     return Solution(disc, result, cell=cell, params=params)
 
 
@@ -209,6 +212,7 @@ def solve_split_bottom(
     surcharge: float = Guards.surcharge,
     fluidity_floor: float = Guards.fluidity_floor,
     grad_eps: float = Guards.grad_eps,
+    split_width: float = Guards.split_width,
     options: SolverOptions | None = None,
     start: Solution | None = None,
 ) -> Solution:
@@ -235,7 +239,7 @@ def solve_split_bottom(
         Fluidity equation; the paper's is "pnas2013".
     h : float, optional
         Element size in m (default 0.25 d).
-    surcharge, fluidity_floor, grad_eps : float
+    surcharge, fluidity_floor, grad_eps, split_width : float
         The guards, see :class:`~granular_fluidity.discretize.Guards`.
     options : SolverOptions, optional
         Solver tolerances; by default a failed solve raises ``SolverError``.
@@ -258,6 +262,7 @@ def solve_split_bottom(
         surcharge=surcharge,
         fluidity_floor=fluidity_floor,
         grad_eps=grad_eps,
+        split_width=split_width,
     )
     sol = solve_cell(
         cell, d, material=material, form=form, h=h, guards=guards, options=options, start=start
@@ -277,9 +282,15 @@ def split_bottom_args(
     surcharge: float = Guards.surcharge,
     fluidity_floor: float = Guards.fluidity_floor,
     grad_eps: float = Guards.grad_eps,
+    split_width: float = Guards.split_width,
 ) -> tuple[AnnularCell, Guards]:
     """Validate the split-bottom arguments and build ``(cell, guards)`` (SI units)."""
     H = check_positive("H", H, unit="m")
     check_positive("d", d, unit="m")
     cell = split_bottom_cell(H, Ri=Ri, Rs=Rs, Ro=Ro, Omega=Omega)
-    return cell, Guards(surcharge=surcharge, fluidity_floor=fluidity_floor, grad_eps=grad_eps)
+    return cell, Guards(
+        surcharge=surcharge,
+        fluidity_floor=fluidity_floor,
+        grad_eps=grad_eps,
+        split_width=split_width,
+    )

@@ -33,7 +33,7 @@ Every value is SI (m, rad, rad/s, m/s, Pa, kg/m^3). Sections (only ``[mesh]`` an
     [solve.options]             # any SolverOptions field (max_iter, linear_solver, ...)
     max_iter = 100
 
-    [solve.guards]              # any Guards field (surcharge, fluidity_floor, grad_eps)
+    [solve.guards]              # any Guards field (surcharge, fluidity_floor, grad_eps, ...)
 
     [output]
     directory = "out"           # relative to the case file (default "out")

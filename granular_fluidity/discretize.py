@@ -40,25 +40,51 @@ class Guards:
         ``|grad u|`` is evaluated as ``sqrt(|grad u|^2 + (grad_eps/d)^2)``: rounds the cone
         point of the shear rate at zero gradient. Default 0 (off); the floor above already keeps
         the gradient resolved in rigid zones.
+    split_width : float
+        Width ``w = split_width * d`` (m) over which the jump of omega at a junction of two rough
+        boundaries with different rates (the split of a split-bottom floor, a corner between a
+        moving wall and a fixed floor) is spread, >= 0. Within ``w/2`` of the junction node
+        (Euclidean distance to it) a node of a boundary with rate ``v_c`` gets the Dirichlet
+        value ``v_mid + (v_c - v_mid) * s / (w/2)``, ``v_mid`` the average of the rates meeting
+        there; further away it keeps ``v_c``. A real cell has a gap of about a grain at the
+        split, and the paper's FE simulations spread the jump over one element. With the sharp
+        jump the shear stress grows like 1/distance near the split and a floor torque grows
+        like ln(1/h) under refinement; with the ramp it converges. Measured with
+        ``split_width = 1`` (structured cell, d = 2.2 mm, H = 12 mm): the floor torques change
+        by +1.8% from h = d/2 to d/4 (the ramp spans two elements there) and +0.6% from d/4 to
+        d/8, against +4.5% per halving with the sharp jump; paper's cell (d = 1.2 mm,
+        H = 20 mm, h = d/4): R_c -0.006 mm, W +0.15%, rotating torque -0.26% against the sharp
+        jump. Only meshes with nodes well inside the ramp resolve it (h <= w/4). Applied by
+        :func:`discretize_annular`; mesh cells do not pass it to the Dirichlet values yet.
+        Default 0: the paper's sharp jump, bit-for-bit.
     """
 
     surcharge: float = 0.01
     fluidity_floor: float = 1e-9
     grad_eps: float = 0.0
+    split_width: float = 0.0
 
     def __post_init__(self) -> None:
         check_range("surcharge", self.surcharge, 0.0, None, lo_open=True)
         check_range("fluidity_floor", self.fluidity_floor, 0.0, 1e-2)
         check_range("grad_eps", self.grad_eps, 0.0, 1e-2)
+        check_range("split_width", self.split_width, 0.0, None)
 
 
-def _dirichlet(points: np.ndarray, conds: list) -> tuple[np.ndarray, np.ndarray, dict]:
+def _dirichlet(
+    points: np.ndarray, conds: list, width: float = 0.0
+) -> tuple[np.ndarray, np.ndarray, dict]:
     """Collect the prescribed nodes from ``conds`` = [(name, mask, value)].
 
-    Where conditions overlap (a corner, the split node) the value is their average. Returns
-    ``(nodes, values, boundaries)`` with ``boundaries[name] = (nodes, weights, value)``: each
-    overlapping node is shared equally between its boundaries, so boundary reactions add up to
-    the total.
+    Where conditions overlap (a corner, the split node) the value is their average. With
+    ``width`` = w > 0 (m) the jump at every junction (a node shared by conditions with
+    different values) is spread: a node of a condition with value ``v_c`` at Euclidean
+    distance ``s`` from the nearest junction on that condition takes
+    ``v_mid + (v_c - v_mid) * min(1, s / (w/2))``, ``v_mid`` the junction's average (nodes
+    shared by several conditions average their ramped values). ``points`` are the nodes'
+    coordinates, shape ``(dim, N)``. Returns ``(nodes, values, boundaries)`` with
+    ``boundaries[name] = (nodes, weights, value)``: each overlapping node is shared equally
+    between its boundaries, so boundary reactions add up to the total.
     """
     N = points.shape[1]
     acc = np.zeros(N)
@@ -71,7 +97,41 @@ def _dirichlet(points: np.ndarray, conds: list) -> tuple[np.ndarray, np.ndarray,
     for name, mask, val in conds:
         idx = np.flatnonzero(mask)
         boundaries[name] = (idx, 1.0 / cnt[idx], float(val))
+    if width > 0:
+        acc = _ramped_sum(points, conds, acc, cnt, width)
     return nodes, acc[nodes] / cnt[nodes], boundaries
+
+
+def _ramped_sum(
+    points: np.ndarray, conds: list, acc: np.ndarray, cnt: np.ndarray, width: float
+) -> np.ndarray:
+    """The sum over conditions of each node's ramped value (see :func:`_dirichlet`)."""
+    N = points.shape[1]
+    vmin = np.full(N, np.inf)
+    vmax = np.full(N, -np.inf)
+    for _, mask, val in conds:
+        vmin[mask] = np.minimum(vmin[mask], float(val))
+        vmax[mask] = np.maximum(vmax[mask], float(val))
+    junctions = np.flatnonzero((cnt > 1) & (vmax > vmin))
+    if junctions.size == 0:
+        return acc
+    v_mid = np.zeros(N)
+    v_mid[junctions] = acc[junctions] / cnt[junctions]
+    half = 0.5 * width
+    out = np.zeros(N)
+    for _, mask, val in conds:
+        idx = np.flatnonzero(mask)
+        mine = junctions[mask[junctions]]
+        v = np.full(idx.size, float(val))
+        if mine.size:
+            diff = points[:, idx, None] - points[:, None, mine]
+            dist = np.sqrt(np.sum(diff * diff, axis=0))
+            k = np.argmin(dist, axis=1)
+            s = dist[np.arange(idx.size), k]
+            vm = v_mid[mine][k]
+            v = vm + (float(val) - vm) * np.minimum(1.0, s / half)
+        out[idx] += v
+    return out
 
 
 def discretize_annular(
@@ -106,7 +166,7 @@ def discretize_annular(
             conds.append(
                 (f"floor[{k}]", on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol), float(om))
             )
-    nodes, vals, boundaries = _dirichlet(X, conds)
+    nodes, vals, boundaries = _dirichlet(X, conds, guards.split_width * d)
     if nodes.size == 0:
         raise InputError(
             "the cell has no rough boundary: at least one wall or floor segment "
