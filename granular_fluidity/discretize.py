@@ -54,9 +54,11 @@ class Guards:
         by +1.8% from h = d/2 to d/4 (the ramp spans two elements there) and +0.6% from d/4 to
         d/8, against +4.5% per halving with the sharp jump; paper's cell (d = 1.2 mm,
         H = 20 mm, h = d/4): R_c -0.006 mm, W +0.15%, rotating torque -0.26% against the sharp
-        jump. Only meshes with nodes well inside the ramp resolve it (h <= w/4). Applied by
-        :func:`discretize_annular`; mesh cells do not pass it to the Dirichlet values yet.
-        Default 0: the paper's sharp jump, bit-for-bit.
+        jump; disk split-bottom mesh cell: disk and floor torques +0.15% and +0.22% per
+        halving, against +1.6% and +2.9%. Only meshes with nodes well inside the ramp resolve
+        it (h <= w/4). Applied by :func:`discretize_annular` and
+        :func:`~granular_fluidity.mesh_cell.discretize_mesh_cell` alike. Default 0: the
+        paper's sharp jump, bit-for-bit.
     """
 
     surcharge: float = 0.01

@@ -604,7 +604,7 @@ def discretize_mesh_cell(
             mask = np.zeros(basis.N, dtype=bool)
             mask[basis.get_dofs(fine.tags[tag]).all()] = True
             conds.append((tag, mask, value))
-    nodes, vals, boundaries = _dirichlet(X, conds)
+    nodes, vals, boundaries = _dirichlet(X, conds, guards.split_width * d)
     g_floor = guards.fluidity_floor * np.sqrt(float(np.max(P_nodal)) / (material.rho_s * d * d))
     rate = cell.rate
     if cell.kind == "axisymmetric":

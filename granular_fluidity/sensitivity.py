@@ -472,6 +472,13 @@ def sensitivity(
         )
     if not solution.converged:
         raise ValueError("sensitivity needs a converged solution (converged=False)")
+    if "d" in params and float(solution.params.get("split_width", 0.0)) > 0.0:
+        # the ramped boundary values depend on d through w = split_width * d, a term dR/dp
+        # does not carry
+        raise ValueError(
+            "the sensitivity with respect to d is not available with split_width > 0 "
+            f"(split_width={solution.params['split_width']!r}); leave d out of params"
+        )
     if solution.disc.form not in FORMS:
         raise ValueError(f"unknown form {solution.disc.form!r}")
     items = _parse_outputs(solution, outputs)

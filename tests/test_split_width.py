@@ -13,7 +13,6 @@ import math
 import numpy as np
 import pytest
 
-import granular_fluidity.mesh_cell as mesh_cell
 from granular_fluidity import GLASS_BEADS, Guards, solve_split_bottom, split_bottom_cell
 from granular_fluidity.analysis import case_id
 from granular_fluidity.discretize import _dirichlet, discretize_annular
@@ -98,21 +97,7 @@ def test_structured_floor_torque_converges_with_split_width():
     assert all(abs(v) < 0.01 for v in ramp.values()), ramp
 
 
-@pytest.fixture
-def mesh_split_width(monkeypatch):
-    """discretize_mesh_cell does not pass Guards.split_width to _dirichlet yet (mesh_cell.py is
-    not this feature's file): until it does, this hands it the width explicitly."""
-
-    def use(sw: float) -> None:
-        def patched(X: np.ndarray, conds: list, width: float = 0.0) -> tuple:
-            return _dirichlet(X, conds, sw * D)
-
-        monkeypatch.setattr(mesh_cell, "_dirichlet", patched)
-
-    return use
-
-
-def test_disk_split_bottom_torques_converge_with_split_width(mesh_split_width):
+def test_disk_split_bottom_torques_converge_with_split_width():
     """The disk split-bottom mesh cell of test_shapes (the gmsh mesh at h = d refined once and
     twice): the sharp jump's disk and floor torques change by +1.6% and +2.9%; with
     split_width = 1 by +0.15% and +0.22% (outer wall 0.07%), and they still balance."""
@@ -122,8 +107,8 @@ def test_disk_split_bottom_torques_converge_with_split_width(mesh_split_width):
     cell = shapes.disk_split_bottom(20e-3, Rs=40e-3, Ro=60e-3, h=D)
     change = {}
     for sw in (0.0, 1.0):
-        mesh_split_width(sw)
-        a, b = (solve_mesh_cell(cell, D, refine=k) for k in (1, 2))
+        guards = Guards(split_width=sw)
+        a, b = (solve_mesh_cell(cell, D, refine=k, guards=guards) for k in (1, 2))
         assert a.converged and b.converged
         assert abs(b.torque("total")) < 1e-8 * b.torque("rotating")
         ta, tb = a.boundary_torques(), b.boundary_torques()
@@ -132,7 +117,6 @@ def test_disk_split_bottom_torques_converge_with_split_width(mesh_split_width):
     assert all(abs(v) < 0.01 for v in change[1.0].values()), change
 
 
-@pytest.mark.xfail(strict=True, reason="mesh_cell.py does not pass guards.split_width yet")
 def test_mesh_cell_passes_split_width():
     pytest.importorskip("gmsh")
     from granular_fluidity import shapes
@@ -169,3 +153,12 @@ def test_split_width_reaches_records_ids_and_case_files():
         case_from_dict(data, writes=False)
     sol = solve_split_bottom(12e-3, D, h=0.5 * D, split_width=1.0)
     assert sol.params["split_width"] == 1.0
+
+
+def test_sensitivity_to_d_is_refused_with_split_width():
+    """The ramp's width is split_width * d, a dependence on d that the adjoint's dR/dd does
+    not carry: asking for d is refused, the other parameters are available."""
+    sol = solve_split_bottom(12e-3, D, h=D, split_width=1.0)
+    with pytest.raises(ValueError, match="split_width"):
+        sol.sensitivity(["W"], params=["A", "d"])
+    assert np.isfinite(sol.sensitivity(["W"], params=["A"]).jacobian).all()
