@@ -16,6 +16,7 @@ from .mesh import axis_count
 from .rheology import FORMS
 from .solution import Solution
 from .solver import SolverOptions, solve_sequenced
+from .starts import band_start_for
 
 __all__ = [
     "solve_cell",
@@ -156,6 +157,8 @@ def solve_cell(
         replaces the Picard start of the coarsest level (which is solved again from Picard if
         that fails); the answer is the same as a cold start's to the Newton tolerance.
         ``params["start_H_m"]`` records the start's fill height (None for a cold start).
+        Without one, a shallow split-bottom cell starts from the band profile of
+        :func:`~granular_fluidity.starts.band_start` (``SolverOptions.band_start``).
 
     Raises
     ------
@@ -176,7 +179,11 @@ def solve_cell(
     def build(hk: float) -> Discretization:
         return discretize_annular(cell, material, d, h=hk, form=form, guards=guards, G=G)
 
-    start_at = None if start is None else neighbour_start(start, cell)
+    start_at: Callable[[Discretization], tuple[np.ndarray, np.ndarray | None]] | None = None
+    if start is not None:
+        start_at = neighbour_start(start, cell)
+    elif options.band_start:
+        start_at = band_start_for(cell, d)  # None unless a shallow split-bottom cell
     disc, result = solve_sequenced(
         build, h, min(cell.H, cell.Ro - cell.Ri), options, start=start_at
     )

@@ -459,7 +459,13 @@ class AMGSolver(_Stats):
         # multithreaded BLAS spends more time waking its threads than computing (measured: the
         # whole step is 2x slower on 2 cores), so the solve runs with one BLAS thread.
         with threadpool_limits(limits=1, user_api="blas"):
-            x, info = self._krylov(b, tol, x0, res)
+            try:
+                x, info = self._krylov(b, tol, x0, res)
+            except (ValueError, ArithmeticError, np.linalg.LinAlgError):
+                # a breakdown inside the Krylov method (e.g. its small least-squares problem
+                # overflowing to inf/NaN on a huge right-hand side) is a failed solve, which
+                # the caller retries with a full setup or the LU
+                x, info = np.full(b.shape, np.nan), -1
         its = max(len(res) - 1, 0)
         self.krylov_iterations.append(its)
         self.counts.krylov_solves += 1

@@ -146,6 +146,15 @@ class SolverOptions:
         needs too many Krylov iterations or fails. Counted in ``LinearCounts.amg_reuses``.
         Changes the cost, not the answer (the Krylov and Newton tests are the same). Unused
         by ``"direct"``.
+    band_start : bool
+        Start a shallow split-bottom cell's coarsest level from the shear band the experiments
+        describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface
+        flow with R_c from the 5/2 law and W ~ d (H/d)^(2/3), carried down to the split; the
+        solver computes its fluidity, then runs Newton), instead of the Picard sweeps; if that
+        solve fails the level is solved again from Picard. Used by ``solve_cell`` and
+        ``solve_split_bottom`` when no warm start is given; cells that are not shallow
+        split-bottom cells (H > R_s / 2, or a band centre R_c at the inner wall) start from Picard.
+        Changes the path, not the answer.
     ratio_caps : tuple of float
         Continuation of the pnas2013 form (default ``(100.0,)``): on each level Newton first
         solves the problems whose ratio g_loc/g is saturated at each of these caps, in order,
@@ -185,6 +194,7 @@ class SolverOptions:
     krylov_tol: float = 1e-2
     krylov_maxiter: int = 200
     amg_reuse: bool = True
+    band_start: bool = True
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
     raise_on_failure: bool = True
@@ -206,6 +216,7 @@ class SolverOptions:
         check_range("krylov_tol", self.krylov_tol, 0.0, 0.5, lo_open=True)
         check_int("krylov_maxiter", self.krylov_maxiter, 1)
         check_bool("amg_reuse", self.amg_reuse)
+        check_bool("band_start", self.band_start)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -417,8 +428,14 @@ def solve_coupled(
     disc: Discretization,
     options: SolverOptions | None = None,
     x0: tuple[np.ndarray, np.ndarray] | None = None,
+    *,
+    keep_u: bool = False,
 ) -> NewtonResult:
     """Solve the coupled problem; see the module docstring for the algorithm and the test.
+
+    With ``keep_u`` the Picard sweeps keep ``x0``'s velocity: they solve only the fluidity
+    equation at that u (no momentum solves), so that a start that prescribes the flow (a
+    band profile, :func:`~granular_fluidity.starts.band_start`) gets its fluidity from it.
 
     Runs with one BLAS thread: the solve makes many BLAS calls on vectors and thin matrices
     (norms, Krylov updates, SuperLU's level-2 kernels), for which a multithreaded BLAS spends
@@ -431,7 +448,7 @@ def solve_coupled(
     counts = LinearCounts()
     with threadpool_limits(limits=1, user_api="blas"):
         try:
-            return _solve_coupled(disc, options, x0, counts)
+            return _solve_coupled(disc, options, x0, counts, keep_u)
         except SolverError as err:  # what the failed solve cost, for the caller's totals
             err.linear_counts = counts
             raise
@@ -442,6 +459,7 @@ def _solve_coupled(
     options: SolverOptions | None,
     x0: tuple[np.ndarray, np.ndarray] | None,
     counts: LinearCounts,
+    keep_u: bool = False,
 ) -> NewtonResult:
     opt = options or SolverOptions()
     t_start = time.perf_counter()
@@ -470,7 +488,8 @@ def _solve_coupled(
         return lambda sv, q: forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
 
     for sweep in range(opt.picard_sweeps):
-        u = _solve_u(sysm, u, s, opt, counts)
+        if not keep_u:
+            u = _solve_u(sysm, u, s, opt, counts)
         try:
             s_new, ok, msg, h = _nmt_newton(
                 eval_s(u),
@@ -495,10 +514,13 @@ def _solve_coupled(
                 "fluidity_iterations": len(h),
                 "message": msg,
                 "factorizations": sum(1 for r in h if not r.get("simplified_correction")),
+                # the sweep's momentum solve, and the closing one after the last sweep
+                "momentum_solves": (0 if keep_u else 1)
+                + (1 if sweep == opt.picard_sweeps - 1 and not keep_u else 0),
             }
         )
         s = s_new
-    if opt.picard_sweeps:
+    if opt.picard_sweeps and not keep_u:
         u = _solve_u(sysm, u, s, opt, counts)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
         # there is no finite iterate to return, whatever raise_on_failure says
@@ -639,6 +661,7 @@ def _attempt(
     opt: SolverOptions,
     x0: tuple[np.ndarray, np.ndarray] | None,
     quiet: bool,
+    keep_u: bool = False,
 ) -> NewtonResult:
     """One solve whose failure is only recorded (never raised or warned); ``quiet`` turns off
     the per-iteration printing."""
@@ -648,7 +671,10 @@ def _attempt(
         warnings.simplefilter("ignore", NonConvergenceWarning)
         try:
             return solve_coupled(
-                disc, replace(opt, raise_on_failure=False, verbose=opt.verbose and not quiet), x0=x0
+                disc,
+                replace(opt, raise_on_failure=False, verbose=opt.verbose and not quiet),
+                x0=x0,
+                keep_u=keep_u,
             )
         except SolverError as err:
             return NewtonResult(
@@ -678,7 +704,7 @@ def solve_sequenced(
     h: float,
     min_extent: float,
     options: SolverOptions | None = None,
-    start: Callable[[Discretization], tuple[np.ndarray, np.ndarray]] | None = None,
+    start: Callable[[Discretization], tuple[np.ndarray, np.ndarray | None]] | None = None,
 ) -> tuple[Discretization, NewtonResult]:
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (the finest level without Picard sweeps from that start;
@@ -692,9 +718,12 @@ def solve_sequenced(
     attempt); ``result.wall_time`` and ``result.linear_counts`` include them.
 
     ``start(disc)``, if given, returns a start ``(u, s)`` at ``disc``'s nodes (a warm start,
-    e.g. a neighbouring cell's solution mapped onto this one). It replaces the Picard start of
-    the first (coarsest) level solved, whose record then has ``"start": "given"``; if that
-    solve fails, the level is solved again from the Picard start (both attempts recorded).
+    e.g. a neighbouring cell's solution mapped onto this one), or ``(u, None)`` for a start
+    that gives the flow only (a band profile): the level then solves the fluidity at that u
+    once (one Picard sweep without momentum solves) before Newton. It replaces the Picard
+    start of the first (coarsest) level solved, whose record then has ``"start": kind``
+    (``start.kind`` if the callable has one, else ``"given"``); if that solve fails, the level
+    is solved again from the Picard start (both attempts recorded).
     """
     from dataclasses import replace
 
@@ -717,17 +746,24 @@ def solve_sequenced(
             **extra,
         }
 
-    def given_start(disc_k: Discretization, hk: float) -> NewtonResult | None:
-        """The first level solved from ``start``; None if there is none or it failed."""
+    kind = str(getattr(start, "kind", "given"))
+
+    def given_start(disc_k: Discretization, hk: float, quiet: bool = True) -> NewtonResult | None:
+        """The first level solved from ``start``; None if there is none or it failed. Coarse
+        levels are solved quietly, the finest as verbosely as ``opt`` asks."""
         nonlocal start
         if start is None:
             return None
-        x0, start = start(disc_k), None
-        res_k = _attempt(disc_k, replace(opt, picard_sweeps=0), x0, quiet=True)
+        (u0, s0), start = start(disc_k), None
+        if s0 is None:  # the flow only: its fluidity from one Picard sweep at that u
+            x0 = (u0, initial_guess(disc_k)[1])
+            res_k = _attempt(disc_k, replace(opt, picard_sweeps=1), x0, quiet=quiet, keep_u=True)
+        else:
+            res_k = _attempt(disc_k, replace(opt, picard_sweeps=0), (u0, s0), quiet=quiet)
         total.add(res_k.linear_counts)
         if res_k.converged:
             return res_k
-        levels.append(level_record(disc_k, res_k, hk, start="given", message=res_k.message))
+        levels.append(level_record(disc_k, res_k, hk, start=kind, message=res_k.message))
         return None
 
     disc_k: Discretization | None  # freed (set to None) before the finest solve
@@ -737,14 +773,14 @@ def solve_sequenced(
             continue
         disc_k = build(hk)
         res_k = given_start(disc_k, hk)
-        extra = {"start": "given"} if res_k is not None else {}
+        extra = {"start": kind} if res_k is not None else {}
         if res_k is None:
             res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
             total.add(res_k.linear_counts)
         levels.append(level_record(disc_k, res_k, hk, **extra))
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
-    res = given_start(disc, h)
+    res = given_start(disc, h, quiet=False)
     if res is not None:
         res.linear_counts = total
         res.levels = levels

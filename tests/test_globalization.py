@@ -60,12 +60,13 @@ def test_continuation_gives_the_same_answer_in_fewer_steps(deep_pair):
 
 
 def _picard_factorizations(res) -> int:
-    """LUs of the Picard start: per sweep one momentum solve and one per fluidity Newton step
-    that built a Jacobian, then the last momentum solve."""
+    """LUs of the Picard start: per sweep its momentum solves (one, and the closing one after
+    the last sweep; none from a band start, which keeps its velocity) and one per fluidity
+    Newton step that built a Jacobian."""
     ph = res.picard_history
     for p in ph:
         assert p["factorizations"] <= p["fluidity_iterations"]
-    return sum(p["factorizations"] for p in ph) + len(ph) + (1 if ph else 0)
+    return sum(p["factorizations"] + p["momentum_solves"] for p in ph)
 
 
 @pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])

@@ -362,10 +362,11 @@ def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
         res, c = sol.result, sol.result.linear_counts
         ph = res.picard_history
         # AMG-solved matrices: the coupled Newton steps, the Picard fluidity steps and the
-        # momentum solves of the Picard start (one per sweep and a last one)
+        # momentum solves of the Picard start (one per sweep and a last one; none from the
+        # band start, whose single sweep keeps its velocity)
         newton = sum(1 for r in res.history if not r.get("simplified_correction"))
         picard = sum(p["factorizations"] for p in ph)
-        momentum = len(ph) + 1
+        momentum = sum(p["momentum_solves"] for p in ph)
         assert c.amg_setups - c.amg_retries == newton + picard + momentum
         assert c.factorizations == 0 and res.linear_fallbacks == 0
         assert sol.to_dict()["linear_counts"]["amg_reuses"] == c.amg_reuses
@@ -374,7 +375,7 @@ def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
     # with reuse the momentum solves (no cache) and the first matrix of each kind (coupled,
     # Picard fluidity) have full setups; the rest reuse unless a reuse degraded
     full = c_on.amg_setups - c_on.amg_reuses
-    momentum = len(on.result.picard_history) + 1
+    momentum = sum(p["momentum_solves"] for p in on.result.picard_history)
     assert full >= momentum + 2
     assert c_on.amg_reuses >= 0.8 * (c_on.amg_setups - momentum - 2) > 0
 

@@ -61,14 +61,14 @@ def record_calls(monkeypatch):
     state = {"hook": None}
     orig = solver.solve_coupled
 
-    def wrapper(disc, options=None, x0=None):
+    def wrapper(disc, options=None, x0=None, **kw):
         opt = options or SolverOptions()
         calls.append((int(disc.N), x0 is not None, opt.picard_sweeps))
         if state["hook"] is not None:
             out = state["hook"](disc, opt, x0, orig)
             if out is not None:
                 return out
-        return orig(disc, options, x0)
+        return orig(disc, options, x0, **kw)
 
     monkeypatch.setattr(solver, "solve_coupled", wrapper)
     return calls, state, orig

@@ -43,8 +43,8 @@ def test_warm_start_replaces_the_picard_start_of_the_coarsest_level(pair):
     _, cold, warm = pair
     lv_w, lv_c = warm.result.levels, cold.result.levels
     assert [lv.get("start") for lv in lv_w] == ["given"]
-    assert [lv.get("start") for lv in lv_c] == [None]
-    # no Picard sweeps on the warm level: fewer factorizations than the cold level
+    assert [lv.get("start") for lv in lv_c] == ["band"]  # a cold split-bottom cell's start
+    # no Picard sweep on the warm level: fewer factorizations than the cold level
     assert lv_w[0]["factorizations"] < lv_c[0]["factorizations"]
 
 
