@@ -461,10 +461,11 @@ class AMGSolver(_Stats):
         with threadpool_limits(limits=1, user_api="blas"):
             try:
                 x, info = self._krylov(b, tol, x0, res)
-            except (ValueError, ArithmeticError, np.linalg.LinAlgError):
-                # a breakdown inside the Krylov method (e.g. its small least-squares problem
-                # overflowing to inf/NaN on a huge right-hand side) is a failed solve, which
-                # the caller retries with a full setup or the LU
+            except (RuntimeError, ValueError, ArithmeticError, np.linalg.LinAlgError):
+                # a breakdown inside the Krylov method (its small least-squares problem
+                # overflowing to inf/NaN on a huge right-hand side, or pyamg's lazily built
+                # coarsest-level LU found singular) is a failed solve, which the caller
+                # retries with a full setup or the LU
                 x, info = np.full(b.shape, np.nan), -1
         its = max(len(res) - 1, 0)
         self.krylov_iterations.append(its)

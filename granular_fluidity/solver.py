@@ -507,7 +507,7 @@ def _solve_coupled(
                 eta_max=opt.krylov_tol,
             )
         except SolverError as err:  # keep the last finite iterate of the sweep
-            s_new, msg, h = err.x, str(err), err.history
+            s_new, ok, msg, h = err.x, False, str(err), err.history
         picard_hist.append(
             {
                 "sweep": sweep,
@@ -520,6 +520,13 @@ def _solve_coupled(
             }
         )
         s = s_new
+        if keep_u and not ok:
+            # a prescribed flow whose fluidity cannot be found is a start not worth a Newton
+            # iteration (seen: a band start that then crawled at lambda ~ 1e-3 for 200
+            # steps): give it up, so that the caller solves the level from Picard instead
+            raise SolverError(
+                f"the fluidity of the given velocity did not converge ({msg})", picard_hist, None
+            )
     if opt.picard_sweeps and not keep_u:
         u = _solve_u(sysm, u, s, opt, counts)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):

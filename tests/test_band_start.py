@@ -91,6 +91,8 @@ def test_a_failed_band_start_falls_back_to_picard(monkeypatch, pair):
     assert sol.converged
     first = sol.result.levels[0]
     assert first["start"] == "band" and not first["converged"]
+    # given up after the fluidity sweep, before any coupled Newton step
+    assert "fluidity of the given velocity did not converge" in first["message"]
     assert sol.fit_erf().W == pytest.approx(pair[1].fit_erf().W, rel=1e-7)
 
 

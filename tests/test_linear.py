@@ -388,3 +388,24 @@ def test_amg_reuse_option_is_validated():
     for kw in ({"max_growth": 0.5}, {"slack": -1.0}):
         with pytest.raises(ValueError, match=f"^{next(iter(kw))} must"):
             AMGReuse(**kw)
+
+
+@pytest.mark.parametrize("error", [RuntimeError, ValueError])
+def test_a_breakdown_inside_the_krylov_method_falls_back_to_lu(error):
+    """An exception raised inside the Krylov iteration (pyamg builds its coarsest-level LU on
+    the first V-cycle and raises RuntimeError if it is singular; its GMRES raises ValueError
+    when its least-squares problem overflows) is a failed solve: LU, counted as a fallback."""
+    import scipy.sparse.linalg as spla
+
+    n = 400
+    A = sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsr()
+    b = np.linspace(1.0, 2.0, n)
+    amg = AMGSolver(A)
+
+    def broken(r):
+        raise error("breakdown")
+
+    amg.M = spla.LinearOperator((n, n), matvec=broken, dtype=float)
+    x = amg.solve(b, tol=1e-8)
+    assert amg.fallbacks == 1
+    assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
