@@ -26,3 +26,15 @@ def pytest_configure(config):
 def full_resolution() -> bool:
     """Whether slow tests run at full resolution (``GF_TEST_FULL=1``)."""
     return FULL
+
+
+def strip_times(obj):
+    """A record (or a list or dict of them) without its wall-clock times and peak memory, also
+    those nested per coarse level: what must agree between two runs of the same cases."""
+    if isinstance(obj, dict):
+        return {
+            k: strip_times(v) for k, v in obj.items() if not k.startswith(("wall_time", "peak_rss"))
+        }
+    if isinstance(obj, list):
+        return [strip_times(v) for v in obj]
+    return obj

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import strip_times
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.analysis import case_id, fit_power_law, scaling_fit, sweep, table_cases
 
@@ -43,21 +44,9 @@ def scalars(records):
     return [{k: r.get(k) for k in SCALARS} for r in records]
 
 
-def _strip_times(obj):
-    if isinstance(obj, dict):
-        return {
-            k: _strip_times(v)
-            for k, v in obj.items()
-            if not k.startswith(("wall_time", "peak_rss"))
-        }
-    if isinstance(obj, list):
-        return [_strip_times(v) for v in obj]
-    return obj
-
-
 def without_times(records):
     """The records without wall-clock times (also those nested per coarse level)."""
-    return _strip_times(list(records))
+    return strip_times(list(records))
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from conftest import strip_times
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # Python < 3.11
@@ -51,18 +53,6 @@ CASES = [CHANNEL, DISK, ROD_A]
 SPLIT = {"H": 0.011, "d": 2.2e-3, "h": 1.1e-3, "options": {"coarse_levels": 0}}
 # the keys a sweep adds to run_case's summary
 SWEEP_KEYS = ("case_id", "warnings", "start_from", "granular_fluidity_version", "case")
-
-
-def _strip_times(obj):
-    if isinstance(obj, dict):
-        return {
-            k: _strip_times(v)
-            for k, v in obj.items()
-            if not k.startswith(("wall_time", "peak_rss"))
-        }
-    if isinstance(obj, list):
-        return [_strip_times(v) for v in obj]
-    return obj
 
 
 def _torques(rec):
@@ -109,7 +99,7 @@ def test_process_pool_equals_serial(serial, tmp_path):
     pool = sweep(CASES, tmp_path, workers=2)
     assert [r["case_id"] for r in pool] == [r["case_id"] for r in serial]
     assert [_torques(r) for r in pool] == [_torques(r) for r in serial]  # exact
-    assert _strip_times(pool) == _strip_times(serial)
+    assert strip_times(pool) == strip_times(serial)
 
 
 def test_record_is_run_case_on_the_case_file(serial, tmp_path):
@@ -141,7 +131,7 @@ def test_record_is_run_case_on_the_case_file(serial, tmp_path):
     rec = serial[0]
     for k, v in _torques(rec).items():
         assert summary[k] == pytest.approx(v, rel=1e-12, abs=0)
-    assert _strip_times({k: v for k, v in rec.items() if k not in SWEEP_KEYS}) == _strip_times(
+    assert strip_times({k: v for k, v in rec.items() if k not in SWEEP_KEYS}) == strip_times(
         {k: v for k, v in summary.items() if k != "case"}
     )
     # the file's tables, less the output files, are the same case as CHANNEL
@@ -165,7 +155,7 @@ def test_resume_skips_done_cases(serial, tmp_path):
         files
     )
     assert calls == [r["case_id"] for r in again]
-    assert _strip_times(again) == _strip_times(serial)
+    assert strip_times(again) == strip_times(serial)
     assert not list(tmp_path.glob(".*.tmp"))
 
 
@@ -184,8 +174,8 @@ def test_mixed_with_a_split_bottom_case(serial, tmp_path):
     that kind alone."""
     mixed = sweep([SPLIT, DISK], tmp_path / "mixed", workers=1)
     alone = sweep([SPLIT], tmp_path / "alone", workers=1)
-    assert _strip_times(mixed[0]) == _strip_times(alone[0]) and mixed[0]["R_c_m"] > 0
-    assert _strip_times(mixed[1]) == _strip_times(serial[1])
+    assert strip_times(mixed[0]) == strip_times(alone[0]) and mixed[0]["R_c_m"] > 0
+    assert strip_times(mixed[1]) == strip_times(serial[1])
     assert mixed[0]["case_id"] != mixed[1]["case_id"]
 
 
@@ -321,7 +311,7 @@ def test_failed_mesh_solve_is_recorded_and_the_sweep_goes_on(serial, tmp_path):
         "coarse_levels": 0,
         "max_iter": 1,
     }
-    assert _strip_times(good) == _strip_times(serial[1])
+    assert strip_times(good) == strip_times(serial[1])
     # a failed case is done: it is read back, not solved again
     assert sweep([failing], tmp_path, workers=1)[0] == bad
 
@@ -336,4 +326,4 @@ def test_dask_local_cluster_equals_serial(serial, tmp_path):
         distributed.Client(cluster) as client,
     ):
         recs = sweep(CASES, tmp_path, client=client)
-    assert _strip_times(recs) == _strip_times(serial)
+    assert strip_times(recs) == strip_times(serial)
