@@ -11,12 +11,12 @@ iteration. A start changes the path of the solve, not its answer (the convergenc
 same); if the solve from it fails, the level is solved again from the Picard start (see
 :func:`~granular_fluidity.solver.solve_sequenced`).
 
-Measured (pnas2013, one level from the start, CPU s, band start against the Picard start):
-d = 0.35 mm, H = 35 mm, h = d: 40 steps (9.3 s) against 82 (22.9 s); d = 0.8 mm, H = 40 mm,
-h = d/2: 16 (3.3 s) against 28 (6.5 s); d = 0.35 mm, H = 15 mm, h = d: 17 steps (1.5 s), where
-the Picard start failed (the exact stage's monotonicity test below lambda_min); the default
-cell's coarse level (d = 1.2 mm, H = 20 mm, h = d/2): 15 steps and 27 factorizations against
-13 and 45 (0.46 s against 0.52 s).
+Measured with ``solve_split_bottom`` (pnas2013, coarse-level steps, band start against the
+Picard start): the default cell (d = 1.2 mm, H = 20 mm, 0.25 d) 9 against 13, with 30
+factorizations in all against 50 (1.01 against 1.26 s CPU); d = 0.8 mm, H = 40 mm at 0.5 d:
+16 against 37; d = 0.35 mm, H = 35 mm at 0.5 d: 39 against 82; d = 0.35 mm, H = 15 mm at
+0.5 d: 15 + 11 fine steps against 19 + 31 (5.6 against 22.0 s CPU). On the shallow table at
+0.25 d: 310 coarse-level steps against 517, the same R_c and W (benchmarks/README.md).
 """
 
 from __future__ import annotations
@@ -33,8 +33,9 @@ __all__ = ["BAND_WIDTH_PREFACTOR", "band_start", "band_start_for"]
 
 #: ``c`` of the start's surface width ``W = c d (H/d)^(2/3)``: the shallow table at 0.25 d has
 #: W / (d (H/d)^(2/3)) between 0.66 (d = 0.35 mm, H = 35 mm) and 0.79 (d = 1.2 mm, H = 20 mm).
-#: The start is not sensitive to it (0.55 and 0.88 gave 40 steps, 1.65 gave 66 on the
-#: d = 0.35 mm, H = 35 mm cell at h = d).
+#: The start is not sensitive to it: in the prototype of this start (the same profile, one
+#: level at h = d on the d = 0.35 mm, H = 35 mm cell) 0.55 and 0.88 gave 40 steps, 1.1 gave
+#: 43 and 1.65 gave 66.
 BAND_WIDTH_PREFACTOR = 0.75
 
 #: Largest H/R_s at which the 5/2 law is used: deeper cells have a closed dome, not a band
