@@ -55,6 +55,21 @@ def _solve(
         raise SolverError(f"{where}: {err}", history, x) from err
 
 
+def _project(
+    project: Callable[[np.ndarray], np.ndarray],
+    xt: np.ndarray,
+    where: str,
+    history: list,
+    x: np.ndarray | None = None,
+) -> np.ndarray:
+    """``project(xt)`` with a failure reported as :class:`SolverError` carrying the last
+    iterate ``x`` (None at the start: there is no iterate yet)."""
+    try:
+        return project(xt)
+    except SolverError as err:
+        raise SolverError(f"{where}: {err}", history, x) from err
+
+
 #: Smallest Krylov tolerance the forcing term asks for.
 _ETA_MIN = 1e-10
 
@@ -108,6 +123,8 @@ def nmt_newton(
     prepare: Callable[[Any], LinearSolver],
     eta_max: float,
     floor_residual: Callable[[np.ndarray, np.ndarray, Any], tuple[float, ...]] | None = None,
+    project: Callable[[np.ndarray], np.ndarray] | None = None,
+    monitor: slice | None = None,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -122,10 +139,32 @@ def nmt_newton(
     the round-off floor (same shape as ``check_residual``'s); it is evaluated only where the
     step test passes and a plain relative residual exceeds ``rtol``, is recorded as
     ``rel_residual_floored``, and then decides the residual test.
+
+    ``project(x)``, if given, is a nonlinear elimination: it returns x with some components
+    (e.g. the unknowns of an equation that is linear in them) recomputed from the others so
+    that their equations hold. It is applied to the start and to every damping trial
+    ``x + lam dx``, so that the iteration is Newton's method on the reduced problem (the
+    correction is still the coupled Newton correction, whose remaining components are the
+    reduced one's). ``monitor`` (a slice) then names the components the monotonicity test
+    and the damping prediction measure (the reduced unknowns); the step test still sees all.
+    ``project`` returns its argument itself where nothing needed recomputing; each record
+    counts the ``projections`` that did recompute.
+    A growth trial at a damping factor the test has already rejected in the same step is not
+    made: it would repeat that trial and its reductions exactly.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
     history: list = []
+    sel = slice(None) if monitor is None else monitor
+    start_projections = 0
+    if project is not None:  # the start, too, satisfies the eliminated equations
+        xp = _project(project, x, f"{label} at the start", history)
+        start_projections = int(xp is not x)
+        x = xp
+
+    def nrm(v: np.ndarray) -> float:
+        return _rms(v[sel])
+
     lam = 1.0
     prev = None  # (norm dx, dxbar, lam) of the previous accepted step
     theta_prev, eta = None, eta_max
@@ -150,7 +189,7 @@ def nmt_newton(
                 history,
                 x,
             )
-        ndx = _rms(dx)
+        ndx = nrm(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
         rel = check_residual(x, R, aux)
         rec: dict[str, Any] = {
@@ -162,6 +201,8 @@ def nmt_newton(
             "linear_solver": lin.name,
             "krylov_tol": eta if lin.name != "direct" else None,
         }
+        if project is not None:
+            rec["projections"] = start_projections if k == 0 else 0
         small = step <= step_tol and _residual_passes(rel, rtol, floor_residual, x, R, aux, rec)
         aux = None  # large (a quadrature state): not kept through the damping trials
         if small:
@@ -179,16 +220,21 @@ def nmt_newton(
             break
         if prev is not None:
             ndx_p, dxbar_p, lam_p = prev
-            denom = _rms(dxbar_p - dx) * ndx
-            mu = (ndx_p * _rms(dxbar_p)) / denom * lam_p if denom > 0 else 1.0
+            denom = nrm(dxbar_p - dx) * ndx
+            mu = (ndx_p * nrm(dxbar_p)) / denom * lam_p if denom > 0 else 1.0
             lam = min(1.0, mu)
         lam = max(min(lam, max_step / step) if step > 0 else lam, lambda_min)
         reductions = 0
         grew = False
+        rejected: set[float] = set()  # the damping factors this step's test has rejected
         aux_t = None
         while True:
             aux_t = None  # free the previous trial's state before evaluating the next one
             xt = x + lam * dx
+            if project is not None:
+                xp = _project(project, xt, f"{label} at iteration {k}", history, x)
+                rec["projections"] += xp is not xt
+                xt = xp
             Rt, aux_t = evaluate(xt)
             if not np.all(np.isfinite(Rt)):
                 lam *= 0.25
@@ -208,10 +254,11 @@ def nmt_newton(
                 raise SolverError(
                     f"{label}: simplified correction is not finite at iteration {k}", history, x
                 )
-            theta = _rms(dxbar) / ndx if ndx > 0 else 0.0
-            w = _rms(dxbar - (1.0 - lam) * dx)
+            theta = nrm(dxbar) / ndx if ndx > 0 else 0.0
+            w = nrm(dxbar - (1.0 - lam) * dx)
             mu_t = 0.5 * ndx * lam * lam / w if w > 0 else 1.0
             if theta >= 1.0 - lam / 4.0:
+                rejected.add(lam)
                 lam = max(min(mu_t, 0.5 * lam), 0.1 * lam)
                 reductions += 1
                 if lam < lambda_min:
@@ -228,7 +275,9 @@ def nmt_newton(
                     )
                 continue
             lam_new = min(1.0, mu_t)
-            if not grew and lam < 1.0 and lam_new >= 4.0 * lam:
+            if not grew and lam < 1.0 and lam_new >= 4.0 * lam and lam_new not in rejected:
+                # a growth trial, once; one at a factor already rejected in this step would
+                # repeat that trial and its reductions down to the present one exactly
                 grew = True
                 lam = lam_new
                 continue

@@ -13,6 +13,16 @@ The algorithm:
    not matter. The damping factor is predicted from the previous step and corrected from the
    trial (Deuflhard, *Newton Methods for Nonlinear Problems*, 2004, NLEQ-ERR).
 
+3. **Nonlinear elimination** (``SolverOptions.eliminate_u``): on a level solved from the cold
+   start, the iteration is Newton's method on the fluidity alone. The momentum equation is
+   linear in u at fixed g; its solution ``u(s)`` is computed at the start and at every damping
+   trial ``s + lam ds`` (one symmetric positive definite solve each), so every iterate has
+   zero momentum residual and the monotonicity test compares the ln g components of the
+   corrections. The correction itself is the coupled Newton correction (its ln g part is the
+   reduced problem's Newton correction, the Schur complement step). This replaces the Picard
+   sweeps there. Where a rigid region's stress ratio strays across mu_s, the trial velocity
+   is the one its fluidity actually carries, not the linearized one.
+
 Convergence test (both must hold):
 
 * **step**: ``max |dx| <= step_tol`` over all free unknowns. u is dimensionless and s is
@@ -78,6 +88,10 @@ __all__ = [
     "solve_coupled",
     "solve_sequenced",
 ]
+
+
+#: The choices of ``SolverOptions.eliminate_u``.
+ELIMINATE_U: tuple[str, ...] = ("cold", "always", "never")
 
 
 class NonConvergenceWarning(RuntimeWarning):
@@ -146,6 +160,23 @@ class SolverOptions:
         needs too many Krylov iterations or fails. Counted in ``LinearCounts.amg_reuses``.
         Changes the cost, not the answer (the Krylov and Newton tests are the same). Unused
         by ``"direct"``.
+    eliminate_u : {"cold", "always", "never"}
+        Nonlinear elimination of the velocity (default ``"cold"``). The momentum equation is
+        linear in u at fixed g, so Newton's method can be run on the fluidity alone with
+        ``u = u(s)`` the momentum solution at each iterate: every damping trial's velocity is
+        recomputed by one symmetric positive definite solve at the trial's fluidity, and the
+        monotonicity test measures the ln g components (see the module docstring).
+        ``"cold"`` does so on a level solved from the package's own start (no coarser
+        solution, band or warm start given), where it replaces the Picard sweeps;
+        ``"always"`` on every level and stage (after the Picard sweeps where there are any);
+        ``"never"`` not at all. Measured (pnas2013, one level at h = d from the cold start,
+        Newton steps, Picard sweeps against elimination): the deep cells R_s = 95 mm,
+        H = 48 / 78 mm and R_s = 65 mm, H = 52 mm 35 / 57 / 61 against 35 / 26 / 23; the
+        d = 0.35 mm, H = 35 mm shallow cell at 0.5 d 40 against 25. On the finest level,
+        started from the interpolated coarse solution, it does not pay (the deep cell at
+        0.25 d: 21 against 24 fine steps, 36.6 against 52.9 s), nor on the default cell's
+        band-start level (9 steps and 30 LU against 8 and 44), hence ``"cold"``. Changes the
+        path, not the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface
@@ -195,6 +226,7 @@ class SolverOptions:
     krylov_maxiter: int = 200
     amg_reuse: bool = True
     band_start: bool = True
+    eliminate_u: str = "cold"
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
     raise_on_failure: bool = True
@@ -217,6 +249,7 @@ class SolverOptions:
         check_int("krylov_maxiter", self.krylov_maxiter, 1)
         check_bool("amg_reuse", self.amg_reuse)
         check_bool("band_start", self.band_start)
+        check_choice("eliminate_u", self.eliminate_u, ELIMINATE_U)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -387,16 +420,24 @@ def _solve_u(
     s: np.ndarray,
     opt: SolverOptions,
     counts: LinearCounts | None = None,
+    cache: AMGReuse | None = None,
+    skip_below: float = 0.0,
 ) -> np.ndarray:
-    """Momentum at fixed g: one linear solve (the equation is linear in u)."""
+    """Momentum at fixed g: one linear solve (the equation is linear in u). With
+    ``skip_below > 0``, u is returned as it is if its relative momentum residual
+    ``||R_u|| / ||A_u||`` (free rows, see the module docstring) is already at most that."""
     disc = sysm.disc
     q = forms.quad_state(disc, u, s)
-    Juu = forms.jacobian(disc, u, s, q, blocks="uu")[0]
     Ru = forms.residual(disc, u, s, q)[0]
     f = sysm.ufree
+    if skip_below > 0.0:
+        Au = forms.residual_scale(disc, u, s, q)[0]
+        if np.linalg.norm(Ru[f]) <= skip_below * np.linalg.norm(Au[f]):
+            return u
+    Juu = forms.jacobian(disc, u, s, q, blocks="uu")[0]
     K = Juu[f][:, f]
     du = _solve(
-        opt.linear(K, spd=True, counts=counts),
+        opt.linear(K, spd=True, counts=counts, cache=cache),
         -Ru[f],
         1e-10,
         None,
@@ -476,6 +517,11 @@ def _solve_coupled(
         # restart, a warm start from a neighbouring cell) goes straight to the exact problem
         caps = ()
     cap0 = caps[0] if caps else None
+    # nonlinear elimination of the velocity: from a cold start it replaces the Picard sweeps
+    eliminate = opt.eliminate_u == "always" or (
+        opt.eliminate_u == "cold" and x0 is None and not keep_u
+    )
+    sweeps = 0 if eliminate and x0 is None else opt.picard_sweeps
 
     def eval_s(uf: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, forms.QuadState]]:
         def evaluate(sv: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
@@ -487,7 +533,7 @@ def _solve_coupled(
     def jac_s(uf: np.ndarray) -> Callable[[np.ndarray, forms.QuadState], sp.csr_matrix]:
         return lambda sv, q: forms.jacobian(disc, uf, sv, q, blocks="ss")[3]
 
-    for sweep in range(opt.picard_sweeps):
+    for sweep in range(sweeps):
         if not keep_u:
             u = _solve_u(sysm, u, s, opt, counts)
         try:
@@ -516,7 +562,7 @@ def _solve_coupled(
                 "factorizations": sum(1 for r in h if not r.get("simplified_correction")),
                 # the sweep's momentum solve, and the closing one after the last sweep
                 "momentum_solves": (0 if keep_u else 1)
-                + (1 if sweep == opt.picard_sweeps - 1 and not keep_u else 0),
+                + (1 if sweep == sweeps - 1 and not keep_u else 0),
             }
         )
         s = s_new
@@ -527,7 +573,7 @@ def _solve_coupled(
             raise SolverError(
                 f"the fluidity of the given velocity did not converge ({msg})", picard_hist, None
             )
-    if opt.picard_sweeps and not keep_u:
+    if sweeps and not keep_u:
         u = _solve_u(sysm, u, s, opt, counts)
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
         # there is no finite iterate to return, whatever raise_on_failure says
@@ -553,6 +599,19 @@ def _solve_coupled(
         def floored(x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
             return sysm.rel_residuals(*sysm.split(u_base, x), R, q, rtol, opt.roundoff_ulps)
 
+        project = monitor = None
+        if eliminate:
+
+            def project(x: np.ndarray) -> np.ndarray:
+                uu, ss = sysm.split(u_base, x)
+                # a trial whose velocity already passes the exact test's momentum residual
+                # keeps it (near the solution the full steps' trials do): a new solve there
+                # would only add its round-off to the converging iteration
+                u_t = _solve_u(sysm, uu, ss, opt, counts, amg_cache, skip_below=opt.rtol)
+                return x if u_t is uu else sysm.join(u_t, ss)
+
+            monitor = slice(sysm.nu, None)
+
         hist: list = []
         try:
             x, ok, msg, hist = _nmt_newton(
@@ -570,6 +629,8 @@ def _solve_coupled(
                 prepare=lambda J: opt.linear(J, sysm.nu, counts=counts, cache=amg_cache),
                 eta_max=opt.krylov_tol,
                 floor_residual=floored if opt.roundoff_ulps > 0 else None,
+                project=project,
+                monitor=monitor,
             )
         except SolverError as err:
             hist = err.history

@@ -238,7 +238,9 @@ def test_a_raised_failure_carries_the_nodal_iterate(monkeypatch):
 
     disc = discretize_annular(split_bottom_cell(15e-3), GLASS_BEADS, D, h=0.5 * D)
     monkeypatch.setattr(linear, "factor", broken)
-    opt = SolverOptions(linear_solver="amg", krylov_maxiter=1, picard_sweeps=0)
+    # (without elimination: its start projection, a momentum solve, would fail before any
+    # iterate exists, and that failure is raised without one)
+    opt = SolverOptions(linear_solver="amg", krylov_maxiter=1, picard_sweeps=0, eliminate_u="never")
     with pytest.raises(SolverError) as info:
         solve_coupled(disc, opt)
     u, s = info.value.x

@@ -42,10 +42,12 @@ def floored():
 
 @pytest.fixture(scope="module")
 def unfloored():
+    # max_iter 30: enough for the Picard-start retry of the fine level (eliminated, from the
+    # cold start) to reach its stagnation (measured: steps of 5e-9 after 14)
     with pytest.warns(RuntimeWarning):
         return solve_split_bottom(
             **STAGNATING,
-            options=SolverOptions(roundoff_ulps=0.0, max_iter=12, raise_on_failure=False),
+            options=SolverOptions(roundoff_ulps=0.0, max_iter=30, raise_on_failure=False),
         )
 
 

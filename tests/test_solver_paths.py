@@ -407,11 +407,10 @@ def test_picard_sweeps_that_produce_nan_are_refused(small_disc, monkeypatch):
     Picard sweep's fluidity iteration then stops on a non-finite residual, which the sweep
     records (keeping its last finite iterate) instead of raising, and the start check refuses
     the result: SolverError whose history is the two sweeps' records."""
-    monkeypatch.setattr(
-        solver, "_solve_u", lambda sysm, u, s, opt, counts=None: np.full_like(u, np.nan)
-    )
+    monkeypatch.setattr(solver, "_solve_u", lambda sysm, u, s, opt, *a: np.full_like(u, np.nan))
+    opts = SolverOptions(picard_sweeps=2, eliminate_u="never", raise_on_failure=False)
     with pytest.raises(SolverError, match="Picard start produced non-finite") as info:
-        solver.solve_coupled(small_disc, SolverOptions(picard_sweeps=2, raise_on_failure=False))
+        solver.solve_coupled(small_disc, opts)
     assert info.value.x is None
     assert [h["sweep"] for h in info.value.history] == [0, 1]
     assert [h["message"] for h in info.value.history] == [
