@@ -254,7 +254,7 @@ def residual(
         asmb = disc.assembly
         return asmb.load(None, cdx * q.gu), asmb.load(cv_s, (a2 * wdx) * q.gs)
     ops = disc.interpolation  # transposes: quadrature-point loads -> nodal residuals
-    Ru = sum(B.T @ (cdx * gk).ravel() for B, gk in zip(ops[1:], q.gu))
+    Ru = np.add.reduce([B.T @ (cdx * gk).ravel() for B, gk in zip(ops[1:], q.gu)])
     Rs = ops[0].T @ cv_s.ravel()
     Rs += sum(B.T @ (a2 * wdx * gk).ravel() for B, gk in zip(ops[1:], q.gs))
     return Ru, Rs
