@@ -2,9 +2,10 @@
 
 The algorithm:
 
-1. **Picard start** (``picard_sweeps`` sweeps): solve the momentum equation for u at fixed g
-   (linear, symmetric positive definite), then the fluidity equation for s at fixed u (a
-   damped Newton iteration on that block alone).
+1. **Picard start** (``picard_sweeps`` sweeps), where the start is not given and the velocity
+   is not eliminated (item 3): solve the momentum equation for u at fixed g (linear,
+   symmetric positive definite), then the fluidity equation for s at fixed u (a damped Newton
+   iteration on that block alone).
 2. **Newton** on the coupled system with the exact Jacobian (:func:`forms.jacobian`), damped by
    Deuflhard's *natural monotonicity test*: a step ``x + lam dx`` is accepted when the
    simplified Newton correction ``dx_bar = -J(x)^-1 R(x + lam dx)``, computed with the same
@@ -119,8 +120,10 @@ class SolverOptions:
         Maximum number of coupled Newton iterations (default 100) of each stage: every
         continuation stage (``ratio_caps``) and the exact problem get this many.
     picard_sweeps : int
-        Number of Picard sweeps before Newton (default 3). In :func:`solve_sequenced` every
-        coarse level runs them, from the interpolated coarser solution where there is one
+        Number of Picard sweeps before Newton (default 3) where the velocity is not
+        eliminated (``eliminate_u``: by default a level solved from scratch eliminates it and
+        runs none). In :func:`solve_sequenced` every coarse level runs them, from the
+        interpolated coarser solution where there is one
         (measured: dropping them there raises those levels' Newton counts, 4 -> 9 and 3 -> 10);
         the finest level runs none when it starts from a coarser solution.
     coarse_levels : int
