@@ -124,8 +124,9 @@ def test_elimination_gives_the_same_answer(deep_pair):
     assert abs(new.omega_p - old.omega_p) <= 1e-7
     assert np.max(np.abs(new.omega - old.omega)) <= 1e-7
     assert new.torque("rotating") == pytest.approx(old.torque("rotating"), rel=1e-6)
-    # measured: 23 steps against 61 (the Picard start's path crawls at lambda = 0.1)
-    assert new.result.iterations < old.result.iterations
+    # measured: 23 steps against 61 (the Picard start's path crawls at lambda = 0.1); issue
+    # 10's target is at most 30 on a level
+    assert new.result.iterations <= 30 < old.result.iterations
 
 
 def test_elimination_keeps_the_momentum_residual_at_round_off(deep_pair):

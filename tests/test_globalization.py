@@ -47,10 +47,12 @@ def test_continuation_gives_the_same_answer_in_fewer_steps(deep_pair):
     assert np.max(np.abs(new.omega - old.omega)) <= 1e-7
     assert np.max(np.abs(new.s - old.s)) <= 1e-6 * max(1.0, np.max(np.abs(old.s)))
     assert new.torque("rotating") == pytest.approx(old.torque("rotating"), rel=1e-6)
-    # fewer steps. Measured at h = d: 34 (20 capped + 14 exact) against 136, at h = d/2 32
-    # against 136 on the coarse level and 17 against 159 on the fine one. Issue 10's target
-    # of at most 30 steps on a level is not met yet on this cell; the bound here is the
-    # measured count with a margin of about 15%, and a factor 3 on the plain path
+    # fewer steps. Measured at h = d: 34 (20 capped + 14 exact) against 136 from the Picard
+    # start, 38 with the velocity eliminated (the default since; "never" gives the 34); at
+    # h = d/2 32 against 136 on the coarse level and 17 against 159 on the fine one. Issue
+    # 10's target of at most 30 steps on a level is not met on this cell (38 here, 31 on the
+    # coarse level at 0.25 d); the bound here is the first measured count with a margin of
+    # about 15%, and a factor 3 on the plain path
     assert new.iterations <= 40
     assert 3 * new.iterations < old.iterations
     stages = new.result.continuation
