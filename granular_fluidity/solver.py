@@ -174,11 +174,11 @@ class SolverOptions:
         ``"always"`` on every level and stage (after the Picard sweeps where there are any);
         ``"never"`` not at all. Measured (pnas2013, one level at h = d from the cold start,
         Newton steps, Picard sweeps against elimination): the deep cells R_s = 95 mm,
-        H = 48 / 78 mm and R_s = 65 mm, H = 52 mm 35 / 57 / 61 against 35 / 26 / 23; the
+        H = 48 / 78 mm and R_s = 65 mm, H = 52 mm 35 / 57 / 61 against 38 / 26 / 23; the
         d = 0.35 mm, H = 35 mm shallow cell at 0.5 d 40 against 25. On the finest level,
         started from the interpolated coarse solution, it does not pay (the deep cell at
-        0.25 d: 21 against 24 fine steps, 36.6 against 52.9 s), nor on the default cell's
-        band-start level (9 steps and 30 LU against 8 and 44), hence ``"cold"``. Changes the
+        0.25 d: 21 against 23 fine steps, 29.7 against 33.9 s), nor on the default cell's
+        band-start level (9 steps and 30 LU against 8 and 36), hence ``"cold"``. Changes the
         path, not the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
