@@ -17,8 +17,9 @@ The algorithm:
 3. **Nonlinear elimination** (``SolverOptions.eliminate_u``): on a level solved from the cold
    start, the iteration is Newton's method on the fluidity alone. The momentum equation is
    linear in u at fixed g; its solution ``u(s)`` is computed at the start and at every damping
-   trial ``s + lam ds`` (one symmetric positive definite solve each), so every iterate has
-   zero momentum residual and the monotonicity test compares the ln g components of the
+   trial ``s + lam ds`` (one symmetric positive definite solve each; a trial whose linearized
+   velocity already passes the momentum part of the residual test keeps it), so every iterate
+   passes that part of the test and the monotonicity test compares the ln g components of the
    corrections. The correction itself is the coupled Newton correction (its ln g part is the
    reduced problem's Newton correction, the Schur complement step). This replaces the Picard
    sweeps there. Where a rigid region's stress ratio strays across mu_s, the trial velocity
