@@ -99,6 +99,21 @@ def _check_h(h: float, smallest: float, what: str, area: float) -> None:
 
 
 # ------------------------------------------------------------------------------ meshing
+def initialize_gmsh(gmsh: Any) -> None:
+    """``gmsh.initialize`` (no configuration files, no SIGINT handler) that keeps the
+    process's SIGPIPE disposition: gmsh's initialization resets SIGPIPE to the default
+    (terminate the process), while Python ignores it and raises ``BrokenPipeError`` instead.
+    Without the restore, a later write to a closed pipe (e.g. to a pool worker that a sweep has
+    just terminated) killed the whole process with status 141. Restored from the main thread
+    only (``signal.signal`` works nowhere else)."""
+    import signal
+    import threading
+
+    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    if hasattr(signal, "SIGPIPE") and threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGPIPE, signal.getsignal(signal.SIGPIPE))
+
+
 def _mesh(
     points: Sequence[tuple[float, float]],
     edges: Sequence[tuple[str, tuple | None]],
@@ -114,7 +129,7 @@ def _mesh(
     gmsh = _gmsh()
     own = not gmsh.isInitialized()
     if own:
-        gmsh.initialize(readConfigFiles=False, interruptible=False)
+        initialize_gmsh(gmsh)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.model.add("granular_fluidity_shape")

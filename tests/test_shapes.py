@@ -6,6 +6,8 @@ the input checks.
 """
 
 import math
+import os
+import signal
 import sys
 
 import numpy as np
@@ -156,8 +158,25 @@ def test_the_mesh_is_deterministic():
     np.testing.assert_array_equal(a.mesh.t, b.mesh.t)
 
 
+def _sigpipe_ignored() -> bool:
+    """Whether the kernel's view of this process ignores SIGPIPE (Linux /proc)."""
+    with open("/proc/self/status") as f:
+        mask = next(int(line.split()[1], 16) for line in f if line.startswith("SigIgn:"))
+    return bool(mask & (1 << (signal.SIGPIPE - 1)))
+
+
+@pytest.mark.skipif(not os.path.exists("/proc/self/status"), reason="needs Linux /proc")
+def test_meshing_keeps_sigpipe_ignored():
+    """gmsh's initialization resets SIGPIPE to its default (terminate); the shapes restore
+    Python's SIG_IGN, so that a write to a closed pipe stays a BrokenPipeError (the test
+    suite died with status 141 in a sweep-interruption test run after a gmsh mesh)."""
+    assert _sigpipe_ignored()  # Python's own disposition
+    shapes.channel(20e-3, h=4e-3)
+    assert not gmsh.isInitialized() and _sigpipe_ignored()
+
+
 def test_gmsh_already_initialized_is_left_running():
-    gmsh.initialize(readConfigFiles=False, interruptible=False)
+    shapes.initialize_gmsh(gmsh)
     try:
         shapes.channel(20e-3, h=4e-3)
         assert gmsh.isInitialized()
