@@ -171,7 +171,8 @@ class SolverOptions:
         recomputed by one symmetric positive definite solve at the trial's fluidity, and the
         monotonicity test measures the ln g components (see the module docstring).
         ``"cold"`` does so on a level solved from the package's own start (no coarser
-        solution, band or warm start given), where it replaces the Picard sweeps;
+        solution, band or warm start given; the warm start was not measured), where it
+        replaces the Picard sweeps;
         ``"always"`` on every level and stage (after the Picard sweeps where there are any);
         ``"never"`` not at all. Measured (pnas2013, one level at h = d from the cold start,
         Newton steps, Picard sweeps against elimination): the deep cells R_s = 95 mm,
