@@ -114,6 +114,8 @@ def summarize(rec: dict, kind: str) -> dict:
         "continuation_fine": [st.get("iterations") for st in rec.get("continuation") or []],
         "damped_steps_fine": rec.get("damped_steps"),
         "damped_steps_coarse": [lv.get("damped_steps") for lv in levels],
+        "quasi_newton_steps_fine": rec.get("quasi_newton_steps"),
+        "quasi_newton_steps_coarse": [lv.get("quasi_newton_steps") for lv in levels],
         "factorizations": counts.get("factorizations"),
         "amg_setups": counts.get("amg_setups"),
         "krylov_solves": counts.get("krylov_solves"),

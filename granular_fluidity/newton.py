@@ -73,6 +73,46 @@ def _project(
 #: Smallest Krylov tolerance the forcing term asks for.
 _ETA_MIN = 1e-10
 
+#: Contraction ``theta`` of a full Newton step below which the iteration goes on with
+#: quasi-Newton steps (``quasi_newton``): Deuflhard's switch from NLEQ-ERR to QNERR.
+QN_ENTER = 0.25
+#: Contraction ``Theta`` of a quasi-Newton step at or above which the next step is Newton's
+#: again (QNERR's bound 1/2, under which the quasi-Newton iteration provably converges).
+QN_LEAVE = 0.5
+
+
+class _QuasiNewton:
+    """Deuflhard's QNERR: Broyden's "good" rank-one updates of the Jacobian J0 of the step that
+    handed over, applied through J0's factorization, so that a step costs one residual and one
+    back-substitution and no new matrix. With the steps ``dx_0 .. dx_j`` taken so far and
+    ``v = -J0^-1 R(x_(j+1))``, the recursion ``v <- v + (dx_i . v / |dx_i|^2) dx_(i+1)``
+    (i < j) gives ``-J_j^-1 R(x_(j+1))``, and the next step is ``v / (1 - alpha)`` with
+    ``alpha = dx_j . v / |dx_j|^2``: the update satisfies the secant condition
+    ``J_(j+1) dx_j = R(x_(j+1)) - R(x_j)`` (Deuflhard, *Newton Methods for Nonlinear
+    Problems*, 2004, section 2.1.4). ``Theta = |v| / |dx_j|`` is the step's contraction; the
+    iteration is error oriented and affine invariant like the monotonicity test."""
+
+    def __init__(self, lin: LinearSolver, dx: np.ndarray) -> None:
+        self.lin = lin
+        self.steps = [dx]
+        self.sq = [float(dx @ dx)]
+
+    def push(self, dx: np.ndarray) -> None:
+        self.steps.append(dx)
+        self.sq.append(float(dx @ dx))
+
+    def correction(self, v: np.ndarray) -> tuple[np.ndarray, float]:
+        """The next step from ``v = -J0^-1 R`` at the point the last step led to, and that
+        step's contraction ``Theta`` (inf if it is not finite)."""
+        for i in range(len(self.steps) - 1):
+            v = v + (float(self.steps[i] @ v) / self.sq[i]) * self.steps[i + 1]
+        sq = self.sq[-1]
+        theta = float(np.sqrt(v @ v / sq)) if sq > 0 else 0.0
+        if not np.isfinite(theta) or theta >= 1.0:  # then |alpha| <= theta < 1 fails
+            return v, np.inf if not np.isfinite(theta) else theta
+        alpha = float(self.steps[-1] @ v) / sq if sq > 0 else 0.0
+        return v / (1.0 - alpha), theta
+
 
 def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) -> float:
     """Relative tolerance of the linear solve of Newton step ``k``: Eisenstat and Walker's
@@ -125,6 +165,7 @@ def nmt_newton(
     floor_residual: Callable[[np.ndarray, np.ndarray, Any], tuple[float, ...]] | None = None,
     project: Callable[[np.ndarray], np.ndarray] | None = None,
     monitor: slice | None = None,
+    quasi_newton: bool = False,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -151,6 +192,16 @@ def nmt_newton(
     counts the ``projections`` that did recompute.
     A growth trial at a damping factor the test has already rejected in the same step is not
     made: it would repeat that trial and its reductions exactly.
+
+    ``quasi_newton``: after a full step (``lam = 1``) with contraction ``theta < QN_ENTER``
+    whose linear solver is direct, and without ``project``, the iteration goes on with
+    quasi-Newton steps (:class:`_QuasiNewton`) through that step's factorization: each is a
+    full step, accepted when its contraction ``Theta`` (from the back-substitution at the new
+    point) is below ``1 - 1/4``, the monotonicity test's bound at ``lam = 1``. A step with
+    ``Theta >= QN_LEAVE`` hands back to Newton (from the new point if it was accepted, else
+    from the old one, whose evaluation is reused). The convergence test is the same, applied
+    to the quasi-Newton correction. Such records have ``quasi_newton: True``; a Newton record
+    after a rejected one has ``quasi_newton_rejected`` (that step's ``Theta``).
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -169,8 +220,66 @@ def nmt_newton(
     prev = None  # (norm dx, dxbar, lam) of the previous accepted step
     theta_prev, eta = None, eta_max
     state = None  # (R, aux) at x when the accepted trial already evaluated it
+    qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
+    dq = np.zeros(0)  # its correction at x
     for k in range(max_iter + 1):
         t0 = time.perf_counter()
+        rejected_qn = None
+        if qn is not None:
+            assert state is not None  # a quasi-Newton step starts from an evaluated point
+            R, aux = state
+            state = None
+            rel = check_residual(x, R, aux)
+            step = float(np.max(np.abs(dq))) if dq.size else 0.0
+            rec: dict[str, Any] = {
+                "iteration": k,
+                "step_max": step,
+                "step_rms": _rms(dq),
+                "rel_residual": list(rel),
+                "lambda": 1.0,
+                "linear_solver": qn.lin.name,
+                "krylov_tol": None,
+                "quasi_newton": True,
+                "krylov_iterations": [],
+                "fallbacks": 0,
+            }
+            if step <= step_tol and _residual_passes(rel, rtol, floor_residual, x, R, aux, rec):
+                rec["time"] = time.perf_counter() - t0
+                history.append(rec)
+                if verbose:
+                    print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
+                return x + dq, True, f"converged in {k} iterations", history
+            if k == max_iter:
+                rec["lambda"] = None
+                history.append(rec)
+                break
+            xt = x + dq
+            Rt, aux_t = evaluate(xt)
+            theta, dq_next = np.inf, dq
+            if np.all(np.isfinite(Rt)):
+                qn.push(dq)
+                v = -_solve(qn.lin, Rt, _ETA_MIN, None, f"{label} at iteration {k}", history, x)
+                dq_next, theta = qn.correction(v)
+                if not np.all(np.isfinite(dq_next)):
+                    theta = np.inf
+            if theta < 0.75:  # accepted: the monotonicity test's bound at lam = 1
+                x, state, dq = xt, (Rt, aux_t), dq_next
+                rec.update({"theta": theta, "time": time.perf_counter() - t0})
+                history.append(rec)
+                if verbose:
+                    print(
+                        f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  quasi-Newton"
+                        f"  theta {theta:6.3f}"
+                    )
+                theta_prev = theta
+                if theta >= QN_LEAVE:  # the next step is Newton's, from here
+                    qn, prev, lam = None, None, 1.0
+                continue
+            # rejected: a Newton step from x, whose evaluation is reused
+            rejected_qn = theta
+            qn, prev, lam = None, None, 1.0
+            aux_t = None  # the rejected point's state is not needed
+            state = (R, aux)
         lin = J = None  # free the previous step's matrix and solver before building the next
         R, aux = evaluate(x) if state is None else state
         state = None
@@ -192,7 +301,7 @@ def nmt_newton(
         ndx = nrm(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
         rel = check_residual(x, R, aux)
-        rec: dict[str, Any] = {
+        rec = {
             "iteration": k,
             "step_max": step,
             "step_rms": ndx,
@@ -203,6 +312,8 @@ def nmt_newton(
         }
         if project is not None:
             rec["projections"] = start_projections if k == 0 else 0
+        if rejected_qn is not None:
+            rec["quasi_newton_rejected"] = rejected_qn
         small = step <= step_tol and _residual_passes(rel, rtol, floor_residual, x, R, aux, rec)
         aux = None  # large (a quadrature state): not kept through the damping trials
         if small:
@@ -331,4 +442,15 @@ def nmt_newton(
                             "  converged (simplified correction)"
                         )
                     return x + dxbar, True, f"converged in {k + 1} iterations", history
+        if (
+            quasi_newton
+            and project is None
+            and lin.name == "direct"
+            and lam == 1.0
+            and theta < QN_ENTER
+        ):
+            qn = _QuasiNewton(lin, dx)
+            dq, _ = qn.correction(dxbar)  # dxbar = -J^-1 R(x): the first update's v
+            if not np.all(np.isfinite(dq)):
+                qn = None
     return x, False, f"{label}: no convergence in {max_iter} iterations", history

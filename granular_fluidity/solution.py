@@ -317,10 +317,11 @@ class Solution:
     def to_dict(self) -> dict:
         """Scalar results and inputs as a JSON-ready dict (SI units, stated per key).
 
-        ``iterations``, ``krylov_iterations``, ``linear_fallbacks``, ``damped_steps`` and
-        ``residual_history`` are those of the finest level's Newton steps (continuation
-        stages included); ``linear_counts`` counts every linear solve of the whole solve
-        (Picard start and coarse levels too), and ``coarse_levels`` has each coarse level's."""
+        ``iterations``, ``krylov_iterations``, ``linear_fallbacks``, ``damped_steps``,
+        ``quasi_newton_steps`` and ``residual_history`` are those of the finest level's Newton
+        steps (continuation stages included); ``linear_counts`` counts every linear solve of
+        the whole solve (Picard start and coarse levels too), and ``coarse_levels`` has each
+        coarse level's."""
         out = {
             "converged": self.converged,
             "message": self.message,
@@ -333,6 +334,7 @@ class Solution:
             "linear_fallbacks": self.result.linear_fallbacks,
             "linear_counts": self.result.linear_counts.as_dict(),
             "damped_steps": self.result.damped_steps,
+            "quasi_newton_steps": self.result.quasi_newton_steps,
             "continuation": [dict(st) for st in self.result.continuation],
             "coarse_levels": list(getattr(self.result, "levels", [])),
         }

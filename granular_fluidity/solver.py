@@ -232,6 +232,7 @@ class SolverOptions:
     amg_reuse: bool = True
     band_start: bool = True
     eliminate_u: str = "cold"
+    quasi_newton: bool = True
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
     raise_on_failure: bool = True
@@ -255,6 +256,7 @@ class SolverOptions:
         check_bool("amg_reuse", self.amg_reuse)
         check_bool("band_start", self.band_start)
         check_choice("eliminate_u", self.eliminate_u, ELIMINATE_U)
+        check_bool("quasi_newton", self.quasi_newton)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -325,6 +327,13 @@ class NewtonResult:
         return int(
             sum(1 for r in self.history if r.get("lambda") is not None and r["lambda"] < 1.0)
         )
+
+    @property
+    def quasi_newton_steps(self) -> int:
+        """Steps of this level (continuation stages included) taken by the quasi-Newton
+        iteration (``SolverOptions.quasi_newton``): counted in ``iterations``, but without a
+        Jacobian or a factorization of their own."""
+        return int(sum(1 for r in self.history if r.get("quasi_newton")))
 
     @property
     def factorizations(self) -> int:
@@ -556,6 +565,7 @@ def _solve_coupled(
                 max_step=opt.max_step,
                 prepare=lambda J: opt.linear(J, counts=counts, cache=amg_cache),
                 eta_max=opt.krylov_tol,
+                quasi_newton=opt.quasi_newton,
             )
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, ok, msg, h = err.x, False, str(err), err.history
@@ -564,7 +574,9 @@ def _solve_coupled(
                 "sweep": sweep,
                 "fluidity_iterations": len(h),
                 "message": msg,
-                "factorizations": sum(1 for r in h if not r.get("simplified_correction")),
+                "factorizations": sum(
+                    1 for r in h if not (r.get("simplified_correction") or r.get("quasi_newton"))
+                ),
                 # the sweep's momentum solve, and the closing one after the last sweep
                 "momentum_solves": (0 if keep_u else 1)
                 + (1 if sweep == sweeps - 1 and not keep_u else 0),
@@ -636,6 +648,7 @@ def _solve_coupled(
                 floor_residual=floored if opt.roundoff_ulps > 0 else None,
                 project=project,
                 monitor=monitor,
+                quasi_newton=opt.quasi_newton,
             )
         except SolverError as err:
             hist = err.history
@@ -766,6 +779,7 @@ def _linear_stats(res: NewtonResult) -> dict:
         "krylov_iterations": res.krylov_iterations,
         "linear_fallbacks": res.linear_fallbacks,
         "damped_steps": res.damped_steps,
+        "quasi_newton_steps": res.quasi_newton_steps,
         "factorizations": res.linear_counts.factorizations,
         "krylov_solves": res.linear_counts.krylov_solves,
         "continuation": [dict(st) for st in res.continuation],

@@ -143,7 +143,9 @@ def test_elimination_keeps_the_momentum_residual_at_round_off(deep_pair):
 
 def test_factorizations_count_the_projections(deep_pair):
     res = deep_pair[0].result
-    newton = sum(1 for r in res.history if not r.get("simplified_correction"))
+    newton = sum(
+        1 for r in res.history if not (r.get("simplified_correction") or r.get("quasi_newton"))
+    )
     projections = sum(r.get("projections", 0) for r in res.history)
     assert projections > newton  # the start of each stage, and every trial
     assert res.linear_counts.factorizations == newton + projections

@@ -81,7 +81,11 @@ def test_factorization_counts_follow_the_history(form):
         options=SolverOptions(coarse_levels=0, linear_solver="direct"),
     )
     res = sol.result
-    newton = sum(1 for r in res.history if not r.get("simplified_correction"))
+    # one per record that built a Jacobian: not the closing simplified-correction check, not
+    # a quasi-Newton step (which uses the last factorization)
+    newton = sum(
+        1 for r in res.history if not (r.get("simplified_correction") or r.get("quasi_newton"))
+    )
     assert res.linear_counts.factorizations == newton + _picard_factorizations(res)
     assert res.linear_counts.krylov_solves == 0 and res.linear_counts.amg_setups == 0
     assert res.factorizations == res.linear_counts.factorizations
@@ -115,7 +119,9 @@ def test_nested_counts_add_up():
     res = sol.result
     assert len(res.levels) == 1
     lv = res.levels[0]
-    fine = sum(1 for r in res.history if not r.get("simplified_correction"))
+    fine = sum(
+        1 for r in res.history if not (r.get("simplified_correction") or r.get("quasi_newton"))
+    )
     # the fine level starts from the coarse solution: no Picard sweeps there
     assert res.picard_history == []
     assert res.factorizations == lv["factorizations"] + fine

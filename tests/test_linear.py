@@ -189,9 +189,12 @@ def test_singular_lu_in_a_fallback_is_a_solver_error(monkeypatch):
 def test_simplified_correction_closes_the_solve():
     # the last record is the check on the trial's simplified correction: no Jacobian, the
     # result is x + dx_bar, and a full Newton step from the returned state is below the
-    # tolerance
+    # tolerance (without the quasi-Newton steps, which would close the solve instead)
     sol = solve_split_bottom(
-        15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", coarse_levels=0)
+        15e-3,
+        D,
+        h=0.5 * D,
+        options=SolverOptions(linear_solver="direct", coarse_levels=0, quasi_newton=False),
     )
     last = sol.history[-1]
     assert last.get("simplified_correction") is True

@@ -81,7 +81,11 @@ def test_the_floor_is_the_effect_of_one_ulp(floored):
 
 def test_the_stagnating_cell_converges_with_the_floor(floored, unfloored):
     assert floored.converged
-    assert floored.iterations <= 8  # measured: 4 (the coarse level 10)
+    # measured: 1 Newton step and 9 quasi-Newton steps through its factorization (4 Newton
+    # steps without them), the coarse level 12
+    res = floored.result
+    assert res.iterations - res.quasi_newton_steps <= 4
+    assert res.iterations <= 12
     # it was the floor that passed the residual test, at the last step only
     last = floored.result.history[-1]
     assert last["rel_residual"][0] > 1e-6 and max(last["rel_residual_floored"]) <= 1e-6

@@ -543,12 +543,14 @@ def test_amg_setup_failure_starts_in_the_lu_fallback(newton_matrix, monkeypatch,
 def test_amg_setup_failure_inside_a_whole_solve(monkeypatch):
     """A whole solve with linear_solver="amg" whose AMG setup always fails: every matrix (the
     Picard blocks and each Newton step) falls back to LU, each Newton record counts its one
-    fallback, and the answer is the direct solve's (same LU, same arithmetic: 1e-12)."""
+    fallback, and the answer is the direct solve's (same LU, same arithmetic: 1e-12; without
+    the quasi-Newton steps, which only a direct solver's factorization takes)."""
 
     def broken(A):
         raise RuntimeError("forced AMG setup failure")
 
-    kw = {"h": 0.5 * D, "options": SolverOptions(linear_solver="direct", coarse_levels=0)}
+    opt = SolverOptions(linear_solver="direct", coarse_levels=0, quasi_newton=False)
+    kw = {"h": 0.5 * D, "options": opt}
     a = solve_split_bottom(H, D, **kw)
     monkeypatch.setattr(linear, "_amg", broken)
     kw["options"] = replace(kw["options"], linear_solver="amg")

@@ -1,0 +1,180 @@
+"""Quasi-Newton steps through the last factorization (``SolverOptions.quasi_newton``, issue 10).
+
+* The recursion of :class:`granular_fluidity.newton._QuasiNewton` gives the steps of Broyden's
+  "good" method computed with explicit dense matrices (an independent reference).
+* On a toy problem the iteration reaches Newton's root with fewer factorizations; a step whose
+  contraction fails the test is rejected and Newton takes over from the old point.
+* On a cell, the answer is Newton's to the tolerance, the quasi-Newton records cost no
+  factorization, and every accepted one contracts.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+
+from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity.linear import make_solver
+from granular_fluidity.newton import QN_ENTER, QN_LEAVE, _QuasiNewton, nmt_newton
+
+
+def _direct(J):
+    return make_solver("direct", sp.csr_matrix(J), None, amg_threshold=0)
+
+
+# ------------------------------------------------------------------ the recursion
+def _F(x):
+    """A smooth nonlinear map of R^5 with a well-conditioned Jacobian."""
+    A = np.diag([4.0, 3.0, 5.0, 2.0, 6.0]) + 0.5 * np.eye(5, k=1) - 0.3 * np.eye(5, k=-1)
+    return A @ x + 0.8 * np.sin(x) + 0.1 * x**3 - np.arange(1.0, 6.0), A
+
+
+def _J(x):
+    A = _F(x)[1]
+    return A + np.diag(0.8 * np.cos(x) + 0.3 * x**2)
+
+
+def test_recursion_gives_dense_broyden_steps():
+    x = np.full(5, 2.0)
+    J = _J(x)
+    dx = -np.linalg.solve(J, _F(x)[0])
+    lin = _direct(J)
+    qn = _QuasiNewton(lin, dx)
+    x_qn = x + dx
+    dq, _ = qn.correction(-lin.solve(_F(x_qn)[0]))
+    # the reference: J_(j+1) = J_j + R(x_(j+1)) dx_j^T / |dx_j|^2, solved densely
+    B, xb, step = J.copy(), x + dx, dx
+    for _ in range(6):
+        B = B + np.outer(_F(xb)[0], step) / (step @ step)
+        # the secant condition the update is built on
+        np.testing.assert_allclose(B @ step, _F(xb)[0] - _F(xb - step)[0], atol=1e-12)
+        step = -np.linalg.solve(B, _F(xb)[0])
+        np.testing.assert_allclose(dq, step, rtol=1e-9, atol=1e-14)
+        xb = xb + step
+        x_qn = x_qn + dq
+        qn.push(dq)
+        dq, theta = qn.correction(-lin.solve(_F(x_qn)[0]))
+        assert theta < QN_LEAVE  # this start is well inside the quasi-Newton region
+    # and it converged superlinearly to the root
+    assert np.linalg.norm(_F(x_qn)[0]) < 1e-8 * np.linalg.norm(_F(x)[0])
+
+
+def test_correction_reports_a_divergent_step():
+    lin = _direct(np.eye(2))
+    qn = _QuasiNewton(lin, np.array([1.0, 0.0]))
+    _, theta = qn.correction(np.array([0.0, 2.0]))  # |v| = 2 |dx|
+    assert theta == pytest.approx(2.0)
+    _, theta = qn.correction(np.array([np.nan, 0.0]))
+    assert theta == np.inf
+
+
+# ------------------------------------------------------------------ nmt_newton
+def _run(evaluate, jacobian, x0, quasi_newton, prepare=_direct):
+    return nmt_newton(
+        evaluate,
+        jacobian,
+        np.asarray(x0, dtype=float),
+        step_tol=1e-12,
+        rtol=np.inf,
+        max_iter=60,
+        lambda_min=1e-8,
+        check_residual=lambda x, R, a: (0.0,),
+        verbose=False,
+        label="toy",
+        max_step=1e9,
+        prepare=prepare,
+        eta_max=1e-2,
+        quasi_newton=quasi_newton,
+    )
+
+
+def test_quasi_newton_reaches_newtons_root_with_fewer_factorizations():
+    made = []
+
+    def prepare(J):
+        made.append(1)
+        return _direct(J)
+
+    x0 = np.full(5, 2.0)
+    x_n, ok_n, _, h_n = _run(lambda x: (_F(x)[0], None), lambda x, a: _J(x), x0, False, prepare)
+    newton_lu = len(made)
+    made.clear()
+    x_q, ok_q, _, h_q = _run(lambda x: (_F(x)[0], None), lambda x, a: _J(x), x0, True, prepare)
+    assert ok_n and ok_q
+    np.testing.assert_allclose(x_q, x_n, rtol=0, atol=1e-11)
+    assert np.linalg.norm(_F(x_q)[0]) < 1e-10
+    assert any(r.get("quasi_newton") for r in h_q)
+    assert not any(r.get("quasi_newton") for r in h_n)
+    # one factorization per Newton record; the quasi-Newton ones made none
+    assert len(made) == sum(1 for r in h_q if not r.get("quasi_newton"))
+    assert len(made) < newton_lu
+    # it entered after a full step that contracted below QN_ENTER
+    first = next(i for i, r in enumerate(h_q) if r.get("quasi_newton"))
+    assert h_q[first - 1]["lambda"] == 1.0 and h_q[first - 1]["theta"] < QN_ENTER
+    assert all(r["theta"] < 0.75 for r in h_q if r.get("quasi_newton") and "theta" in r)
+
+
+def test_a_rejected_quasi_newton_step_hands_back_to_newton_at_the_old_point():
+    """R(x) = x + 100 max(x - 1, 0): from x = 3 the Newton step lands at 0.990 with
+    contraction 0.005, but the secant model there still has the slope 100 of x > 1, so the
+    quasi-Newton step (to 0.980) contracts by only 0.99 and is rejected; Newton from 0.990
+    (slope 1) then finds the root 0."""
+    seen = []
+
+    def evaluate(x):
+        seen.append(float(x[0]))
+        return np.array([x[0] + 100.0 * max(x[0] - 1.0, 0.0)]), None
+
+    def jacobian(x, a):
+        return np.eye(1) * (101.0 if x[0] > 1.0 else 1.0)
+
+    x, ok, _, hist = _run(evaluate, jacobian, [3.0], True)
+    assert ok and x[0] == pytest.approx(0.0, abs=1e-12)
+    x1 = 3.0 - 203.0 / 101.0
+    assert seen[:4] == pytest.approx([3.0, x1, x1 - x1 / 101.0 / (1 - 0.0048770), 0.0], rel=1e-4)
+    # the second record is Newton's, from x1 (its evaluation reused), after the rejected step
+    assert not hist[1].get("quasi_newton")
+    assert hist[1]["quasi_newton_rejected"] == pytest.approx(0.990, abs=2e-3)
+    assert not any(r.get("quasi_newton") for r in hist)
+
+
+# ------------------------------------------------------------------ a whole solve
+CELL = dict(H=15e-3, d=1.2e-3, h=1.2e-3)
+
+
+@pytest.fixture(scope="module")
+def pair():
+    base = dict(coarse_levels=1, linear_solver="direct")
+    on = solve_split_bottom(**CELL, options=SolverOptions(**base))
+    off = solve_split_bottom(**CELL, options=SolverOptions(**base, quasi_newton=False))
+    tight = solve_split_bottom(
+        **CELL, options=SolverOptions(**base, quasi_newton=False, step_tol=1e-12, rtol=1e-10)
+    )
+    return on, off, tight
+
+
+def test_quasi_newton_gives_newtons_answer(pair):
+    on, off, tight = pair
+    assert on.converged and off.converged
+    # both to the Newton tolerance of the tightly converged solution (step_tol 1e-7)
+    for sol in (on, off):
+        assert np.max(np.abs(sol.omega - tight.omega)) <= 1e-7
+        assert np.max(np.abs(sol.result.s - tight.result.s)) <= 1e-6
+    assert on.fit_erf().W == pytest.approx(tight.fit_erf().W, rel=1e-7)
+    assert on.torque("rotating") == pytest.approx(tight.torque("rotating"), rel=1e-7)
+
+
+def test_quasi_newton_records_cost_no_factorization(pair):
+    on, off, _ = pair
+    res = on.result
+    assert any(r.get("quasi_newton") for r in res.history)
+    assert all(r["theta"] < 0.75 for r in res.history if r.get("quasi_newton") and "theta" in r)
+    # the finest level: its Newton records and its own factorizations (the coarse level's and
+    # the start's are in the total); the same count without quasi-Newton is larger
+    assert res.linear_counts.factorizations < off.result.linear_counts.factorizations
+
+
+def test_quasi_newton_is_checked():
+    with pytest.raises(TypeError, match="quasi_newton"):
+        SolverOptions(quasi_newton="yes")
