@@ -92,10 +92,12 @@ class _QuasiNewton:
     Problems*, 2004, section 2.1.4). ``Theta = |v| / |dx_j|`` is the step's contraction; the
     iteration is error oriented and affine invariant like the monotonicity test."""
 
-    def __init__(self, lin: LinearSolver, dx: np.ndarray) -> None:
+    def __init__(self, lin: LinearSolver, dx: np.ndarray | None = None) -> None:
         self.lin = lin
-        self.steps = [dx]
-        self.sq = [float(dx @ dx)]
+        self.steps: list[np.ndarray] = []
+        self.sq: list[float] = []
+        if dx is not None:
+            self.push(dx)
 
     def push(self, dx: np.ndarray) -> None:
         self.steps.append(dx)
@@ -166,6 +168,8 @@ def nmt_newton(
     project: Callable[[np.ndarray], np.ndarray] | None = None,
     monitor: slice | None = None,
     quasi_newton: bool = False,
+    start_with: LinearSolver | None = None,
+    keep_factorization: list | None = None,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -202,6 +206,11 @@ def nmt_newton(
     from the old one, whose evaluation is reused). The convergence test is the same, applied
     to the quasi-Newton correction. Such records have ``quasi_newton: True``; a Newton record
     after a rejected one has ``quasi_newton_rejected`` (that step's ``Theta``).
+    ``start_with`` (with ``quasi_newton``), a direct solver of a nearby Jacobian (the previous
+    continuation stage's last), makes the first step a quasi-Newton one through it: the
+    chord step ``-J0^-1 R(x0)``, kept only if it passes the same contraction test.
+    ``keep_factorization``, a list, receives the last direct solver of a converged run, for
+    the next stage's ``start_with``.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -222,6 +231,18 @@ def nmt_newton(
     state = None  # (R, aux) at x when the accepted trial already evaluated it
     qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
+
+    def keep(lin: LinearSolver) -> None:
+        if keep_factorization is not None and lin.name == "direct":
+            keep_factorization.append(lin)
+
+    if start_with is not None and quasi_newton and project is None and start_with.name == "direct":
+        state = evaluate(x)
+        if np.all(np.isfinite(state[0])):
+            dq = -_solve(start_with, state[0], _ETA_MIN, None, f"{label} at the start", history, x)
+            if np.all(np.isfinite(dq)):
+                qn = _QuasiNewton(start_with)
+    start_with = None
     for k in range(max_iter + 1):
         t0 = time.perf_counter()
         rejected_qn = None
@@ -248,6 +269,7 @@ def nmt_newton(
                 history.append(rec)
                 if verbose:
                     print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
+                keep(qn.lin)
                 return x + dq, True, f"converged in {k} iterations", history
             if k == max_iter:
                 rec["lambda"] = None
@@ -324,6 +346,7 @@ def nmt_newton(
             history.append(rec)
             if verbose:
                 print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
+            keep(lin)
             return x, True, f"converged in {k} iterations", history
         if k == max_iter:
             rec.update(lin.record())
@@ -441,6 +464,7 @@ def nmt_newton(
                             f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"
                             "  converged (simplified correction)"
                         )
+                    keep(lin)
                     return x + dxbar, True, f"converged in {k + 1} iterations", history
         if (
             quasi_newton

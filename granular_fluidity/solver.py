@@ -598,6 +598,10 @@ def _solve_coupled(
 
     u_base = u.copy()
 
+    # the last factorization of a converged capped stage: the next stage's first quasi-Newton
+    # step goes through it (SolverOptions.quasi_newton)
+    handover: list = []
+
     def newton(x: np.ndarray, cap: float | None, label: str) -> tuple[np.ndarray, bool, str, list]:
         def evaluate(x: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
             uu, ss = sysm.split(u_base, x)
@@ -649,6 +653,8 @@ def _solve_coupled(
                 project=project,
                 monitor=monitor,
                 quasi_newton=opt.quasi_newton,
+                start_with=handover.pop() if handover else None,
+                keep_factorization=handover if cap is not None else None,
             )
         except SolverError as err:
             hist = err.history

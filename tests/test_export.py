@@ -90,6 +90,7 @@ DIMENSIONLESS = {
     "message",
     "iterations",
     "damped_steps",
+    "quasi_newton_steps",
     "linear_counts",
     "continuation",
     "nodes",
