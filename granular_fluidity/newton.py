@@ -243,9 +243,12 @@ def nmt_newton(
             if np.all(np.isfinite(dq)):
                 qn = _QuasiNewton(start_with)
     start_with = None
-    for k in range(max_iter + 1):
+    newton_k = qn_k = 0  # the Newton steps and quasi-Newton steps so far
+    for k in range(2 * max_iter + 2):  # at most max_iter + 1 Newton and max_iter QN records
         t0 = time.perf_counter()
         rejected_qn = None
+        if qn is not None and qn_k == max_iter:  # as many as Newton may make: Newton's turn
+            qn, prev, lam = None, None, 1.0
         if qn is not None:
             assert state is not None  # a quasi-Newton step starts from an evaluated point
             R, aux = state
@@ -271,10 +274,7 @@ def nmt_newton(
                     print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
                 keep(qn.lin)
                 return x + dq, True, f"converged in {k} iterations", history
-            if k == max_iter:
-                rec["lambda"] = None
-                history.append(rec)
-                break
+            qn_k += 1
             xt = x + dq
             Rt, aux_t = evaluate(xt)
             theta, dq_next = np.inf, dq
@@ -348,7 +348,8 @@ def nmt_newton(
                 print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
             keep(lin)
             return x, True, f"converged in {k} iterations", history
-        if k == max_iter:
+        newton_k += 1
+        if newton_k > max_iter:
             rec.update(lin.record())
             history.append(rec)
             break

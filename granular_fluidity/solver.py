@@ -3,7 +3,7 @@
 The algorithm:
 
 1. **Picard start** (``picard_sweeps`` sweeps), where the start is not given and the velocity
-   is not eliminated (item 3): solve the momentum equation for u at fixed g (linear,
+   is not eliminated (item 4): solve the momentum equation for u at fixed g (linear,
    symmetric positive definite), then the fluidity equation for s at fixed u (a damped Newton
    iteration on that block alone).
 2. **Newton** on the coupled system with the exact Jacobian (:func:`forms.jacobian`), damped by
@@ -14,7 +14,12 @@ The algorithm:
    not matter. The damping factor is predicted from the previous step and corrected from the
    trial (Deuflhard, *Newton Methods for Nonlinear Problems*, 2004, NLEQ-ERR).
 
-3. **Nonlinear elimination** (``SolverOptions.eliminate_u``): on a level solved from the cold
+3. **Quasi-Newton steps** (``SolverOptions.quasi_newton``): once a full step contracts below
+   1/4, with a direct solver, the next steps reuse its factorization through Broyden's rank-one
+   updates (Deuflhard's QNERR), as long as each contracts below 1/2; a continuation stage
+   hands its last factorization to the next stage's first step. Each is accepted only if it
+   contracts (``Theta < 3/4``), else Newton resumes from the point before it.
+4. **Nonlinear elimination** (``SolverOptions.eliminate_u``): on a level solved from the cold
    start, the iteration is Newton's method on the fluidity alone. The momentum equation is
    linear in u at fixed g; its solution ``u(s)`` is computed at the start and at every damping
    trial ``s + lam ds`` (one symmetric positive definite solve each; a trial whose linearized
@@ -23,7 +28,8 @@ The algorithm:
    corrections. The correction itself is the coupled Newton correction (its ln g part is the
    reduced problem's Newton correction, the Schur complement step). This replaces the Picard
    sweeps there. Where a rigid region's stress ratio strays across mu_s, the trial velocity
-   is the one its fluidity actually carries, not the linearized one.
+   is the one its fluidity actually carries, not the linearized one. (No quasi-Newton steps
+   there: every trial's velocity is recomputed.)
 
 Convergence test (both must hold):
 
@@ -182,6 +188,19 @@ class SolverOptions:
         0.25 d: 21 against 23 fine steps, 29.7 against 33.9 s), nor on the default cell's
         band-start level (9 steps and 30 LU against 8 and 36), hence ``"cold"``. Changes the
         path, not the answer.
+    quasi_newton : bool
+        Quasi-Newton steps through the last factorization (default True;
+        :func:`~granular_fluidity.newton.nmt_newton`): after a full Newton step whose
+        contraction theta is below 1/4, with the direct solver and without ``eliminate_u``
+        on that level, the iteration goes on with Broyden's "good" update of that Jacobian
+        (Deuflhard's QNERR), one residual and one back-substitution a step, until a step's
+        contraction reaches 1/2 (then Newton again) or the test passes; and the exact stage
+        after a capped one starts with such a step through the capped stage's last
+        factorization. A step that does not contract (``Theta >= 3/4``) is rejected and
+        Newton takes over from the point before it. Measured on the default cell (d = 1.2 mm,
+        H = 20 mm, 0.25 d): 20 LU factorizations and 0.73 s against 30 and 1.20 s. The steps
+        count in ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many). Changes
+        the path, not the answer (the test is the same).
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface

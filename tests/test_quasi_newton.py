@@ -228,3 +228,35 @@ def test_the_exact_stage_starts_through_the_capped_stages_factorization(pair):
     exact = [r for r in res.history if r["ratio_cap"] is None]
     capped = [r for r in res.history if r["ratio_cap"] is not None]
     assert capped and exact[0].get("quasi_newton") is True
+
+
+def test_max_iter_counts_newton_steps_only():
+    """``max_iter`` bounds the Newton steps (Jacobians); the quasi-Newton steps through their
+    factorizations come on top (at most as many again)."""
+
+    def run(quasi_newton, max_iter):
+        return nmt_newton(
+            lambda x: (_F(x)[0], None),
+            lambda x, a: _J(x),
+            np.full(5, 2.0),
+            step_tol=1e-12,
+            rtol=np.inf,
+            max_iter=max_iter,
+            lambda_min=1e-8,
+            check_residual=lambda x, R, a: (0.0,),
+            verbose=False,
+            label="toy",
+            max_step=1e9,
+            prepare=_direct,
+            eta_max=1e-2,
+            quasi_newton=quasi_newton,
+        )
+
+    _, ok, _, hist = run(False, 60)
+    newton = len(hist) - 1  # the Newton steps this start needs (the last record closes)
+    max_iter = newton - 1  # one too few for Newton alone (measured: 4 steps)
+    _, ok, _, _ = run(False, max_iter)
+    _, ok_q, _, hist_q = run(True, max_iter)
+    assert not ok and ok_q
+    n_qn = sum(1 for r in hist_q if r.get("quasi_newton"))
+    assert 0 < n_qn <= max_iter and len(hist_q) - n_qn <= max_iter + 1
