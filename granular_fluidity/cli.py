@@ -713,7 +713,7 @@ def _deep(args: argparse.Namespace) -> int:
         sol = p.solution
         assert sol is not None  # keep_solutions=True
         print(
-            f"  {sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.1f} s, "
+            f"  {sol.message}, {sol.iterations_text}, {sol.wall_time:.1f} s, "
             f"{sol.disc.N} nodes: omega_p = {p.omega_p:.4f}, torque on the rotating part "
             f"{p.torque_rotating:.4g} N m",
             flush=True,
@@ -789,7 +789,7 @@ def _annular_shear(args: argparse.Namespace) -> int:
     print(
         f"annular shear Ri = {args.Ri:g} mm, Ro = {args.Ro:g} mm, H = {args.H:g} mm, "
         f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s: {sol.message}, "
-        f"{sol.iterations} Newton iterations, {sol.wall_time:.2f} s"
+        f"{sol.iterations_text}, {sol.wall_time:.2f} s"
     )
     print(
         f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
@@ -844,7 +844,7 @@ def _linear_shear(args: argparse.Namespace) -> int:
     print(
         f"linear shear depth = {args.depth:g} mm, d = {args.d:g} mm, p_top = "
         f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2: "
-        f"{sol.message}, {sol.iterations} Newton iterations, {sol.wall_time:.2f} s"
+        f"{sol.message}, {sol.iterations_text}, {sol.wall_time:.2f} s"
     )
     print(
         f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "

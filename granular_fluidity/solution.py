@@ -313,6 +313,15 @@ class Solution:
             f"which must be 'rotating', 'fixed', 'total' or one of {sorted(T)}, got {which!r}"
         )
 
+    @property
+    def iterations_text(self) -> str:
+        """The finest level's iterations in words: ``"6 Newton iterations"``, or with
+        quasi-Newton steps ``"9 iterations (2 Newton, 7 quasi-Newton)"``."""
+        qn = self.result.quasi_newton_steps
+        if not qn:
+            return f"{self.iterations} Newton iterations"
+        return f"{self.iterations} iterations ({self.iterations - qn} Newton, {qn} quasi-Newton)"
+
     # ---------------------------------------------------------------- output
     def to_dict(self) -> dict:
         """Scalar results and inputs as a JSON-ready dict (SI units, stated per key).
@@ -448,7 +457,7 @@ class Solution:
             else ""
         )
         lines.append(
-            f"solver: {status} ({self.message}), {self.iterations} Newton iterations"
+            f"solver: {status} ({self.message}), {self.iterations_text}"
             f"{lin}, {self.wall_time:.2f} s"
         )
         if self._is_split_bottom:

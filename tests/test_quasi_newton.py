@@ -260,3 +260,14 @@ def test_max_iter_counts_newton_steps_only():
     assert not ok and ok_q
     n_qn = sum(1 for r in hist_q if r.get("quasi_newton"))
     assert 0 < n_qn <= max_iter and len(hist_q) - n_qn <= max_iter + 1
+
+
+def test_the_summary_tells_newton_from_quasi_newton_steps(pair):
+    on, off, _ = pair
+    qn = on.result.quasi_newton_steps
+    assert 0 < qn < on.iterations
+    text = f"{on.iterations} iterations ({on.iterations - qn} Newton, {qn} quasi-Newton)"
+    assert on.iterations_text == text and text in on.summary()
+    assert on.to_dict()["quasi_newton_steps"] == qn
+    assert off.iterations_text == f"{off.iterations} Newton iterations"
+    assert off.to_dict()["quasi_newton_steps"] == 0
