@@ -76,8 +76,9 @@ _ETA_MIN = 1e-10
 #: Contraction ``theta`` of a full Newton step below which the iteration goes on with
 #: quasi-Newton steps (``quasi_newton``): Deuflhard's switch from NLEQ-ERR to QNERR.
 QN_ENTER = 0.25
-#: Contraction ``Theta`` of a quasi-Newton step at or above which the next step is Newton's
-#: again (QNERR's bound 1/2, under which the quasi-Newton iteration provably converges).
+#: Contraction ``Theta`` a quasi-Newton step must stay below to be kept (QNERR's bound 1/2,
+#: under which the quasi-Newton iteration provably converges); a step that does not is
+#: rejected, and Newton resumes from the point before it.
 QN_LEAVE = 0.5
 
 
@@ -168,8 +169,6 @@ def nmt_newton(
     project: Callable[[np.ndarray], np.ndarray] | None = None,
     monitor: slice | None = None,
     quasi_newton: bool = False,
-    start_with: LinearSolver | None = None,
-    keep_factorization: list | None = None,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -200,17 +199,11 @@ def nmt_newton(
     ``quasi_newton``: after a full step (``lam = 1``) with contraction ``theta < QN_ENTER``
     whose linear solver is direct, and without ``project``, the iteration goes on with
     quasi-Newton steps (:class:`_QuasiNewton`) through that step's factorization: each is a
-    full step, accepted when its contraction ``Theta`` (from the back-substitution at the new
-    point) is below ``1 - 1/4``, the monotonicity test's bound at ``lam = 1``. A step with
-    ``Theta >= QN_LEAVE`` hands back to Newton (from the new point if it was accepted, else
-    from the old one, whose evaluation is reused). The convergence test is the same, applied
-    to the quasi-Newton correction. Such records have ``quasi_newton: True``; a Newton record
+    full step, kept when its contraction ``Theta`` (from the back-substitution at the new
+    point) is below ``QN_LEAVE``; otherwise it is rejected and Newton resumes from the old
+    point, whose evaluation is reused. The convergence test is the same, applied to the
+    quasi-Newton correction. Such records have ``quasi_newton: True``; a Newton record
     after a rejected one has ``quasi_newton_rejected`` (that step's ``Theta``).
-    ``start_with`` (with ``quasi_newton``), a direct solver of a nearby Jacobian (the previous
-    continuation stage's last), makes the first step a quasi-Newton one through it: the
-    chord step ``-J0^-1 R(x0)``, kept only if it passes the same contraction test.
-    ``keep_factorization``, a list, receives the last direct solver of a converged run, for
-    the next stage's ``start_with``.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -231,18 +224,6 @@ def nmt_newton(
     state = None  # (R, aux) at x when the accepted trial already evaluated it
     qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
-
-    def keep(lin: LinearSolver) -> None:
-        if keep_factorization is not None and lin.name == "direct":
-            keep_factorization.append(lin)
-
-    if start_with is not None and quasi_newton and project is None and start_with.name == "direct":
-        state = evaluate(x)
-        if np.all(np.isfinite(state[0])):
-            dq = -_solve(start_with, state[0], _ETA_MIN, None, f"{label} at the start", history, x)
-            if np.all(np.isfinite(dq)):
-                qn = _QuasiNewton(start_with)
-    start_with = None
     newton_k = qn_k = 0  # the Newton steps and quasi-Newton steps so far
     for k in range(2 * max_iter + 2):  # at most max_iter + 1 Newton and max_iter QN records
         t0 = time.perf_counter()
@@ -272,7 +253,6 @@ def nmt_newton(
                 history.append(rec)
                 if verbose:
                     print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
-                keep(qn.lin)
                 return x + dq, True, f"converged in {k} iterations", history
             qn_k += 1
             xt = x + dq
@@ -284,7 +264,7 @@ def nmt_newton(
                 dq_next, theta = qn.correction(v)
                 if not np.all(np.isfinite(dq_next)):
                     theta = np.inf
-            if theta < 0.75:  # accepted: the monotonicity test's bound at lam = 1
+            if theta < QN_LEAVE:  # kept: the quasi-Newton iteration contracts
                 x, state, dq = xt, (Rt, aux_t), dq_next
                 rec.update({"theta": theta, "time": time.perf_counter() - t0})
                 history.append(rec)
@@ -294,8 +274,6 @@ def nmt_newton(
                         f"  theta {theta:6.3f}"
                     )
                 theta_prev = theta
-                if theta >= QN_LEAVE:  # the next step is Newton's, from here
-                    qn, prev, lam = None, None, 1.0
                 continue
             # rejected: a Newton step from x, whose evaluation is reused
             rejected_qn = theta
@@ -346,7 +324,6 @@ def nmt_newton(
             history.append(rec)
             if verbose:
                 print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
-            keep(lin)
             return x, True, f"converged in {k} iterations", history
         newton_k += 1
         if newton_k > max_iter:
@@ -465,7 +442,6 @@ def nmt_newton(
                             f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"
                             "  converged (simplified correction)"
                         )
-                    keep(lin)
                     return x + dxbar, True, f"converged in {k + 1} iterations", history
         if (
             quasi_newton

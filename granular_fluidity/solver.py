@@ -16,9 +16,8 @@ The algorithm:
 
 3. **Quasi-Newton steps** (``SolverOptions.quasi_newton``): once a full step contracts below
    1/4, with a direct solver, the next steps reuse its factorization through Broyden's rank-one
-   updates (Deuflhard's QNERR), as long as each contracts below 1/2; a continuation stage
-   hands its last factorization to the next stage's first step. Each is accepted only if it
-   contracts (``Theta < 3/4``), else Newton resumes from the point before it.
+   updates (Deuflhard's QNERR), as long as each contracts below 1/2 (a step that does not is
+   rejected and Newton resumes from the point before it).
 4. **Nonlinear elimination** (``SolverOptions.eliminate_u``): on a level solved from the cold
    start, the iteration is Newton's method on the fluidity alone. The momentum equation is
    linear in u at fixed g; its solution ``u(s)`` is computed at the start and at every damping
@@ -193,13 +192,12 @@ class SolverOptions:
         :func:`~granular_fluidity.newton.nmt_newton`): after a full Newton step whose
         contraction theta is below 1/4, with the direct solver and without ``eliminate_u``
         on that level, the iteration goes on with Broyden's "good" update of that Jacobian
-        (Deuflhard's QNERR), one residual and one back-substitution a step, until a step's
-        contraction reaches 1/2 (then Newton again) or the test passes; and the exact stage
-        after a capped one starts with such a step through the capped stage's last
-        factorization. A step that does not contract (``Theta >= 3/4``) is rejected and
-        Newton takes over from the point before it. Measured on the default cell (d = 1.2 mm,
-        H = 20 mm, 0.25 d): 20 LU factorizations and 0.73 s against 30 and 1.20 s. The steps
-        count in ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many). Changes
+        (Deuflhard's QNERR), one residual and one back-substitution a step, while each step
+        contracts below 1/2 (a step that does not is rejected, and Newton resumes from the
+        point before it). Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d): 22 LU
+        factorizations and 0.79-0.84 s against 30 and 1.08-1.17 s. The steps count in
+        ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
+        bounds the Newton steps, and the quasi-Newton steps, at most as many again. Changes
         the path, not the answer (the test is the same).
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
@@ -351,8 +349,13 @@ class NewtonResult:
     def quasi_newton_steps(self) -> int:
         """Steps of this level (continuation stages included) taken by the quasi-Newton
         iteration (``SolverOptions.quasi_newton``): counted in ``iterations``, but without a
-        Jacobian or a factorization of their own."""
-        return int(sum(1 for r in self.history if r.get("quasi_newton")))
+        Jacobian or a factorization of their own. Like ``iterations``, it leaves out the
+        closing record of a converged solve (a check, not a step), so that
+        ``iterations - quasi_newton_steps`` counts the Newton steps."""
+        n = sum(1 for r in self.history if r.get("quasi_newton"))
+        if self.converged and self.history and self.history[-1].get("quasi_newton"):
+            n -= 1
+        return int(n)
 
     @property
     def factorizations(self) -> int:
@@ -617,10 +620,6 @@ def _solve_coupled(
 
     u_base = u.copy()
 
-    # the last factorization of a converged capped stage: the next stage's first quasi-Newton
-    # step goes through it (SolverOptions.quasi_newton)
-    handover: list = []
-
     def newton(x: np.ndarray, cap: float | None, label: str) -> tuple[np.ndarray, bool, str, list]:
         def evaluate(x: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
             uu, ss = sysm.split(u_base, x)
@@ -672,8 +671,6 @@ def _solve_coupled(
                 project=project,
                 monitor=monitor,
                 quasi_newton=opt.quasi_newton,
-                start_with=handover.pop() if handover else None,
-                keep_factorization=handover if cap is not None else None,
             )
         except SolverError as err:
             hist = err.history

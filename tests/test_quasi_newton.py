@@ -112,7 +112,7 @@ def test_quasi_newton_reaches_newtons_root_with_fewer_factorizations():
     # it entered after a full step that contracted below QN_ENTER
     first = next(i for i, r in enumerate(h_q) if r.get("quasi_newton"))
     assert h_q[first - 1]["lambda"] == 1.0 and h_q[first - 1]["theta"] < QN_ENTER
-    assert all(r["theta"] < 0.75 for r in h_q if r.get("quasi_newton") and "theta" in r)
+    assert all(r["theta"] < QN_LEAVE for r in h_q if r.get("quasi_newton") and "theta" in r)
 
 
 def test_a_rejected_quasi_newton_step_hands_back_to_newton_at_the_old_point():
@@ -169,7 +169,8 @@ def test_quasi_newton_records_cost_no_factorization(pair):
     on, off, _ = pair
     res = on.result
     assert any(r.get("quasi_newton") for r in res.history)
-    assert all(r["theta"] < 0.75 for r in res.history if r.get("quasi_newton") and "theta" in r)
+    kept = [r for r in res.history if r.get("quasi_newton") and "theta" in r]
+    assert kept and all(r["theta"] < QN_LEAVE for r in kept)
     # the finest level: its Newton records and its own factorizations (the coarse level's and
     # the start's are in the total); the same count without quasi-Newton is larger
     assert res.linear_counts.factorizations < off.result.linear_counts.factorizations
@@ -178,56 +179,6 @@ def test_quasi_newton_records_cost_no_factorization(pair):
 def test_quasi_newton_is_checked():
     with pytest.raises(TypeError, match="quasi_newton"):
         SolverOptions(quasi_newton="yes")
-
-
-def test_a_stage_starts_through_the_previous_stages_factorization():
-    """``start_with``: the first step is the chord step through the given factorization, kept
-    if it contracts. R(x) = x - 1 from x = 3: through the exact Jacobian the chord step is
-    Newton's (kept, and the run closes at once); through 10 J it moves a tenth of the way and
-    contracts by only 0.9, so it is rejected and Newton starts from x = 3."""
-    lin_exact, lin_off = _direct(np.eye(1)), _direct(10.0 * np.eye(1))
-
-    def evaluate(x):
-        return np.array([x[0] - 1.0]), None
-
-    def run(lin, quasi_newton, got):
-        return nmt_newton(
-            evaluate,
-            lambda x, a: np.eye(1),
-            np.array([3.0]),
-            step_tol=1e-12,
-            rtol=np.inf,
-            max_iter=10,
-            lambda_min=1e-8,
-            check_residual=lambda x, R, a: (0.0,),
-            verbose=False,
-            label="toy",
-            max_step=1e9,
-            prepare=_direct,
-            eta_max=1e-2,
-            quasi_newton=quasi_newton,
-            start_with=lin,
-            keep_factorization=got,
-        )
-
-    for lin, kept in ((lin_exact, True), (lin_off, False)):
-        got = []
-        x, ok, _, hist = run(lin, True, got)
-        assert ok and x[0] == pytest.approx(1.0, abs=1e-12)
-        assert bool(hist[0].get("quasi_newton")) is kept
-        if not kept:
-            assert hist[0]["quasi_newton_rejected"] == pytest.approx(0.9)
-        assert len(got) == 1 and got[0].name == "direct"  # the last factorization, handed on
-    # without quasi_newton the start is not used
-    _, ok, _, hist = run(lin_exact, False, None)
-    assert ok and not any(r.get("quasi_newton") or "quasi_newton_rejected" in r for r in hist)
-
-
-def test_the_exact_stage_starts_through_the_capped_stages_factorization(pair):
-    res = pair[0].result
-    exact = [r for r in res.history if r["ratio_cap"] is None]
-    capped = [r for r in res.history if r["ratio_cap"] is not None]
-    assert capped and exact[0].get("quasi_newton") is True
 
 
 def test_max_iter_counts_newton_steps_only():
