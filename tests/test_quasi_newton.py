@@ -222,3 +222,25 @@ def test_the_summary_tells_newton_from_quasi_newton_steps(pair):
     assert on.to_dict()["quasi_newton_steps"] == qn
     assert off.iterations_text == f"{off.iterations} Newton iterations"
     assert off.to_dict()["quasi_newton_steps"] == 0
+
+
+@pytest.mark.parametrize("m, kept, theta", [(1.0, True, 0.4), (2.0, False, 0.6)])
+def test_a_quasi_newton_step_is_kept_only_below_one_half(m, kept, theta):
+    """R(x) = x + m max(x - 1, 0) from x = 2: Newton lands at 2 - (2 + m) / (1 + m) < 1 with
+    a contraction below 1/4, and the quasi-Newton step from there contracts by 0.4 (m = 1:
+    kept) or 0.6 (m = 2: rejected, though the monotonicity test's bound 3/4 would pass it)."""
+
+    def evaluate(x):
+        return np.array([x[0] + m * max(x[0] - 1.0, 0.0)]), None
+
+    def jacobian(x, a):
+        return np.eye(1) * (1.0 + m if x[0] > 1.0 else 1.0)
+
+    x, ok, _, hist = _run(evaluate, jacobian, [2.0], True)
+    assert ok and x[0] == pytest.approx(0.0, abs=1e-12)
+    assert hist[0]["theta"] < QN_ENTER and not hist[0].get("quasi_newton")
+    if kept:
+        assert hist[1].get("quasi_newton") and hist[1]["theta"] == pytest.approx(theta)
+    else:
+        assert not hist[1].get("quasi_newton")
+        assert hist[1]["quasi_newton_rejected"] == pytest.approx(theta)
