@@ -14,38 +14,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from _toy_newton import run
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
 from granular_fluidity.discretize import discretize_annular
 from granular_fluidity.geometry import split_bottom_cell
-from granular_fluidity.linear import make_solver
-from granular_fluidity.newton import nmt_newton
 from granular_fluidity.solver import solve_coupled
 
 
-def _direct(J):
-    return make_solver("direct", sp.csr_matrix(J), None, amg_threshold=0)
-
-
-def _run(evaluate, jacobian, x0, project=None, monitor=None, max_step=1e9):
-    return nmt_newton(
-        evaluate,
-        jacobian,
-        np.asarray(x0, dtype=float),
-        step_tol=1e-12,
-        rtol=np.inf,
-        max_iter=60,
-        lambda_min=1e-8,
-        check_residual=lambda x, R, a: (0.0,),
-        verbose=False,
-        label="toy",
-        max_step=max_step,
-        prepare=_direct,
-        eta_max=1e-2,
-        project=project,
-        monitor=monitor,
-    )
+def _run(evaluate, jacobian, x0, project=None, monitor=None):
+    return run(evaluate, jacobian, x0, project=project, monitor=monitor)
 
 
 # ------------------------------------------------------------------ the projected iteration

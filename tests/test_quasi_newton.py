@@ -12,15 +12,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
+from _toy_newton import direct, run
 
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.linear import make_solver
-from granular_fluidity.newton import QN_ENTER, QN_LEAVE, _QuasiNewton, nmt_newton
-
-
-def _direct(J):
-    return make_solver("direct", sp.csr_matrix(J), None, amg_threshold=0)
+from granular_fluidity.newton import QN_ENTER, QN_LEAVE, _QuasiNewton
 
 
 # ------------------------------------------------------------------ the recursion
@@ -39,7 +34,7 @@ def test_recursion_gives_dense_broyden_steps():
     x = np.full(5, 2.0)
     J = _J(x)
     dx = -np.linalg.solve(J, _F(x)[0])
-    lin = _direct(J)
+    lin = direct(J)
     qn = _QuasiNewton(lin, dx)
     x_qn = x + dx
     dq, _ = qn.correction(-lin.solve(_F(x_qn)[0]))
@@ -61,7 +56,7 @@ def test_recursion_gives_dense_broyden_steps():
 
 
 def test_correction_reports_a_divergent_step():
-    lin = _direct(np.eye(2))
+    lin = direct(np.eye(2))
     qn = _QuasiNewton(lin, np.array([1.0, 0.0]))
     _, theta = qn.correction(np.array([0.0, 2.0]))  # |v| = 2 |dx|
     assert theta == pytest.approx(2.0)
@@ -70,22 +65,9 @@ def test_correction_reports_a_divergent_step():
 
 
 # ------------------------------------------------------------------ nmt_newton
-def _run(evaluate, jacobian, x0, quasi_newton, prepare=_direct):
-    return nmt_newton(
-        evaluate,
-        jacobian,
-        np.asarray(x0, dtype=float),
-        step_tol=1e-12,
-        rtol=np.inf,
-        max_iter=60,
-        lambda_min=1e-8,
-        check_residual=lambda x, R, a: (0.0,),
-        verbose=False,
-        label="toy",
-        max_step=1e9,
-        prepare=prepare,
-        eta_max=1e-2,
-        quasi_newton=quasi_newton,
+def _run(evaluate, jacobian, x0, quasi_newton, prepare=direct, max_iter=60):
+    return run(
+        evaluate, jacobian, x0, quasi_newton=quasi_newton, prepare=prepare, max_iter=max_iter
     )
 
 
@@ -94,7 +76,7 @@ def test_quasi_newton_reaches_newtons_root_with_fewer_factorizations():
 
     def prepare(J):
         made.append(1)
-        return _direct(J)
+        return direct(J)
 
     x0 = np.full(5, 2.0)
     x_n, ok_n, _, h_n = _run(lambda x: (_F(x)[0], None), lambda x, a: _J(x), x0, False, prepare)
@@ -186,21 +168,12 @@ def test_max_iter_counts_newton_steps_only():
     factorizations come on top (at most as many again)."""
 
     def run(quasi_newton, max_iter):
-        return nmt_newton(
+        return _run(
             lambda x: (_F(x)[0], None),
             lambda x, a: _J(x),
             np.full(5, 2.0),
-            step_tol=1e-12,
-            rtol=np.inf,
+            quasi_newton,
             max_iter=max_iter,
-            lambda_min=1e-8,
-            check_residual=lambda x, R, a: (0.0,),
-            verbose=False,
-            label="toy",
-            max_step=1e9,
-            prepare=_direct,
-            eta_max=1e-2,
-            quasi_newton=quasi_newton,
         )
 
     _, ok, _, hist = run(False, 60)
