@@ -198,7 +198,7 @@ def nmt_newton(
 
     ``quasi_newton``: after a full step (``lam = 1``) with contraction ``theta < QN_ENTER``
     whose linear solver is direct, and without ``project``, the iteration goes on with
-    quasi-Newton steps (:class:`_QuasiNewton`) through that step's factorization: each is a
+    quasi-Newton steps (``_QuasiNewton``) through that step's factorization: each is a
     full step, kept when its contraction ``Theta`` (from the back-substitution at the new
     point) is below ``QN_LEAVE``; otherwise it is rejected and Newton resumes from the old
     point, whose evaluation is reused. The convergence test is the same, applied to the
