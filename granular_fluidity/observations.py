@@ -54,6 +54,7 @@ _CELL_KEYS = (
     "surcharge",
     "fluidity_floor",
     "grad_eps",
+    "split_width",
 )
 _CELL_DEFAULTS = {"Ri": 65e-3, "Rs": 85e-3, "Ro": 105e-3, "Omega": 0.16}
 
@@ -77,11 +78,10 @@ def _check_cell(cell: Mapping, where: str) -> dict:
             out[k] = v
         elif v is not None:
             v = float(v)
-            if not (
-                math.isfinite(v)
-                and (v > 0 or (k == "Ri" and v == 0.0) or (k == "grad_eps" and v == 0.0))
-            ):
-                raise InputError(f"{where}: cell {k} must be a finite number > 0, got {v!r}")
+            zero_ok = k in ("Ri", "grad_eps", "split_width")  # 0: none / off
+            if not (math.isfinite(v) and (v > 0 or (zero_ok and v == 0.0))):
+                bound = ">= 0" if zero_ok else "> 0"
+                raise InputError(f"{where}: cell {k} must be a finite number {bound}, got {v!r}")
             out[k] = v
     return out
 

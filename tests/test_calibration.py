@@ -146,6 +146,13 @@ def test_bad_parameter_names_and_inputs(truth):
         calibrate([SurfaceFlow(cell=cell, r=RADII, omega=res.values[3:], sigma=0.01), *obs], "A")
     with pytest.raises(ValueError, match="'Hmax'"):
         SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "Hmax": 1}, r=[0.08], omega=[0.5])
+    # every guard of solve_split_bottom is a cell key, split_width too
+    flow = SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "split_width": 1}, r=[0.08], omega=[0.5])
+    assert flow.cell["split_width"] == 1.0
+    flow = SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "split_width": 0}, r=[0.08], omega=[0.5])
+    assert flow.cell["split_width"] == 0.0
+    with pytest.raises(ValueError, match="split_width must be a finite number >= 0"):
+        SurfaceFlow(cell={"H": 0.02, "d": 1e-3, "split_width": -1}, r=[0.08], omega=[0.5])
     with pytest.raises(ValueError, match=r"\[0, 1\]"):
         SurfaceFlow(cell=cell, r=[0.08], omega=[1.2])
 
