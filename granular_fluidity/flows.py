@@ -483,6 +483,7 @@ def deep_split_bottom_sweep(
     surcharge: float = Guards.surcharge,
     fluidity_floor: float = Guards.fluidity_floor,
     grad_eps: float = Guards.grad_eps,
+    split_width: float = Guards.split_width,
     options: SolverOptions | None = None,
     on_failure: str = "raise",
     keep_solutions: bool = False,
@@ -504,7 +505,7 @@ def deep_split_bottom_sweep(
         Rotation rate in rad/s (default 0.16).
     h : float, optional
         Element size in m (default 0.25 d, the paper's; the sweeps are expensive at that size).
-    form, material, surcharge, fluidity_floor, grad_eps
+    form, material, surcharge, fluidity_floor, grad_eps, split_width
         As in :func:`~granular_fluidity.api.solve_split_bottom`.
     options : SolverOptions, optional
         Solver options. The defaults converge at the default mesh (0.25 d; H = 48 and 78 mm
@@ -557,6 +558,7 @@ def deep_split_bottom_sweep(
                 surcharge=surcharge,
                 fluidity_floor=fluidity_floor,
                 grad_eps=grad_eps,
+                split_width=split_width,
                 options=opt,
                 start=prev,
             )
@@ -681,6 +683,7 @@ def torque_vs_H(
     surcharge: float = Guards.surcharge,
     fluidity_floor: float = Guards.fluidity_floor,
     grad_eps: float = Guards.grad_eps,
+    split_width: float = Guards.split_width,
     options: SolverOptions | None = None,
     keep_solutions: bool = False,
 ) -> list[TorquePoint]:
@@ -690,6 +693,8 @@ def torque_vs_H(
 
     Parameters are those of :func:`~granular_fluidity.api.solve_split_bottom` (SI units);
     ``H_values`` is a sequence of fill heights in m. Returns one :class:`TorquePoint` per H.
+    The floor torques depend on the mesh with the sharp jump of omega at the split
+    (``split_width = 0``, the default) and converge with ``split_width = 1``.
     """
     Hs = [check_positive(f"H_values[{k}]", H, unit="m") for k, H in enumerate(_as_list(H_values))]
     if not Hs:
@@ -710,6 +715,7 @@ def torque_vs_H(
             surcharge=surcharge,
             fluidity_floor=fluidity_floor,
             grad_eps=grad_eps,
+            split_width=split_width,
             options=opt,
         )
         out.append(

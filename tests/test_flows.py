@@ -411,3 +411,22 @@ def test_axis_without_inner_wall_converges():
     sol = solve_split_bottom(H=30e-3, d=d, Ri=0.0, Rs=95e-3, h=2 * d)
     assert sol.converged
     assert abs(sol.omega_p) < 1e-3
+
+
+def test_sweeps_pass_split_width_on():
+    """``split_width`` reaches the solves of ``torque_vs_H`` and ``deep_split_bottom_sweep``:
+    each point is the single solve with the same guard (the same path, so to round-off), and
+    the guard changes the torque and omega_p (so the comparison can fail; at h = d the ramp
+    one grain wide is the sharp jump, hence h = d / 2)."""
+    d, h = 2.2e-3, 1.1e-3
+    (pt,) = torque_vs_H([12e-3], d, h=h, split_width=1.0)
+    ramp = solve_split_bottom(12e-3, d, h=h, split_width=1.0)
+    sharp = solve_split_bottom(12e-3, d, h=h)
+    assert pt.torque_rotating == pytest.approx(ramp.torque("rotating"), rel=1e-12)
+    assert abs(ramp.torque("rotating") / sharp.torque("rotating") - 1.0) > 1e-3  # 2e-3
+    opt = SolverOptions(max_iter=400)
+    (dp,) = deep_split_bottom_sweep(65e-3, [30e-3], d, h=h, split_width=1.0, options=opt)
+    one = solve_split_bottom(30e-3, d, Ri=0.0, Rs=65e-3, h=h, split_width=1.0, options=opt)
+    plain = solve_split_bottom(30e-3, d, Ri=0.0, Rs=65e-3, h=h, options=opt)
+    assert dp.converged and dp.omega_p == pytest.approx(one.omega_p, rel=1e-12, abs=1e-15)
+    assert abs(one.omega_p / plain.omega_p - 1.0) > 1e-4  # measured: 7e-4
