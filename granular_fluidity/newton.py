@@ -204,6 +204,8 @@ def nmt_newton(
     point, whose evaluation is reused. The convergence test is the same, applied to the
     quasi-Newton correction. Such records have ``quasi_newton: True``; a Newton record
     after a rejected one has ``quasi_newton_rejected`` (that step's ``Theta``).
+    ``max_iter`` bounds the Newton steps (records that built a Jacobian, besides the closing
+    one); the quasi-Newton steps come on top, at most ``max_iter`` of them.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
