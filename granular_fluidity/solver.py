@@ -197,8 +197,8 @@ class SolverOptions:
         point before it). Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d): 22 LU
         factorizations and 0.79-0.84 s against 30 and 1.08-1.17 s. The steps count in
         ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
-        bounds the Newton steps, and the quasi-Newton steps, at most as many again. Changes
-        the path, not the answer (the test is the same).
+        bounds the Newton steps, and the quasi-Newton steps come on top, at most as many
+        again. Changes the path, not the answer (the test is the same).
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface
