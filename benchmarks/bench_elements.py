@@ -296,6 +296,7 @@ def run_one(spec: dict) -> dict:
     ``refine`` are given), form, linear_solver, profile (a path for cProfile stats or None)."""
     from granular_fluidity import SolverOptions, shapes, solve_split_bottom
     from granular_fluidity.mesh_cell import solve_mesh_cell
+    from granular_fluidity.newton import builds_jacobian
 
     config, form = spec["config"], spec["form"]
     options = SolverOptions(linear_solver=spec.get("linear_solver", "auto"))
@@ -348,7 +349,7 @@ def run_one(spec: dict) -> dict:
     if prof is not None:
         prof.disable()
     t_call, c_call = time.perf_counter() - t0, time.process_time() - c0
-    fine = [r for r in sol.history if "time" in r and not r.get("simplified_correction")]
+    fine = [r for r in sol.history if "time" in r and builds_jacobian(r)]
     fit = sol.fit_erf()
     counts = sol.result.linear_counts
     T = sol.boundary_torques()

@@ -54,6 +54,7 @@ def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
     """One solve (in this process); returns its row."""
     from granular_fluidity import SolverOptions, forms, solve_split_bottom
     from granular_fluidity.linear import AMGSolver
+    from granular_fluidity.newton import builds_jacobian
 
     t_total, c_total = time.perf_counter(), time.process_time()
     sol = solve_split_bottom(
@@ -62,7 +63,7 @@ def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
     t_total, c_total = time.perf_counter() - t_total, time.process_time() - c_total
     # the Newton steps proper (a closing check on the simplified correction costs no
     # Jacobian or linear solve and is not counted as a step)
-    fine = [r for r in sol.history if "time" in r and not r.get("simplified_correction")]
+    fine = [r for r in sol.history if "time" in r and builds_jacobian(r)]
     fit = sol.fit_erf()
     counts = sol.result.linear_counts
     row = {

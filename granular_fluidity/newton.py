@@ -15,7 +15,7 @@ import numpy as np
 
 from .linear import LinearCounts, LinearSolver, LinearSolverError
 
-__all__ = ["SolverError", "nmt_newton"]
+__all__ = ["SolverError", "builds_jacobian", "nmt_newton"]
 
 
 class SolverError(RuntimeError):
@@ -33,6 +33,13 @@ class SolverError(RuntimeError):
         self.history = history
         self.x = x
         self.linear_counts = LinearCounts()
+
+
+def builds_jacobian(record: dict) -> bool:
+    """Whether a record of :func:`nmt_newton`'s history built a Jacobian and its linear solver
+    (a factorization, or an AMG setup): every Newton step, but not the closing check on a
+    simplified correction nor a quasi-Newton step, which use the previous step's."""
+    return not (record.get("simplified_correction") or record.get("quasi_newton"))
 
 
 def _rms(x: np.ndarray) -> float:
@@ -93,12 +100,11 @@ class _QuasiNewton:
     Problems*, 2004, section 2.1.4). ``Theta = |v| / |dx_j|`` is the step's contraction; the
     iteration is error oriented and affine invariant like the monotonicity test."""
 
-    def __init__(self, lin: LinearSolver, dx: np.ndarray | None = None) -> None:
+    def __init__(self, lin: LinearSolver, dx: np.ndarray) -> None:
         self.lin = lin
         self.steps: list[np.ndarray] = []
         self.sq: list[float] = []
-        if dx is not None:
-            self.push(dx)
+        self.push(dx)
 
     def push(self, dx: np.ndarray) -> None:
         self.steps.append(dx)
@@ -275,7 +281,6 @@ def nmt_newton(
                         f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  quasi-Newton"
                         f"  theta {theta:6.3f}"
                     )
-                theta_prev = theta
                 continue
             # rejected: a Newton step from x, whose evaluation is reused
             rejected_qn = theta

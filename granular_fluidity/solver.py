@@ -84,7 +84,7 @@ from .linear import (
     LinearSolverError,
     make_solver,
 )
-from .newton import SolverError, _solve
+from .newton import SolverError, _solve, builds_jacobian
 from .newton import nmt_newton as _nmt_newton
 
 __all__ = [
@@ -596,9 +596,7 @@ def _solve_coupled(
                 "sweep": sweep,
                 "fluidity_iterations": len(h),
                 "message": msg,
-                "factorizations": sum(
-                    1 for r in h if not (r.get("simplified_correction") or r.get("quasi_newton"))
-                ),
+                "factorizations": sum(1 for r in h if builds_jacobian(r)),
                 # the sweep's momentum solve, and the closing one after the last sweep
                 "momentum_solves": (0 if keep_u else 1)
                 + (1 if sweep == sweeps - 1 and not keep_u else 0),

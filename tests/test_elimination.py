@@ -19,6 +19,7 @@ from _toy_newton import run
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
 from granular_fluidity.discretize import discretize_annular
 from granular_fluidity.geometry import split_bottom_cell
+from granular_fluidity.newton import builds_jacobian
 from granular_fluidity.solver import solve_coupled
 
 
@@ -121,9 +122,7 @@ def test_elimination_keeps_the_momentum_residual_at_round_off(deep_pair):
 
 def test_factorizations_count_the_projections(deep_pair):
     res = deep_pair[0].result
-    newton = sum(
-        1 for r in res.history if not (r.get("simplified_correction") or r.get("quasi_newton"))
-    )
+    newton = sum(1 for r in res.history if builds_jacobian(r))
     projections = sum(r.get("projections", 0) for r in res.history)
     assert projections > newton  # the start of each stage, and every trial
     assert res.linear_counts.factorizations == newton + projections

@@ -15,6 +15,7 @@ import pytest
 
 from conftest import FULL
 from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity.newton import builds_jacobian
 
 warnings_ok = pytest.mark.filterwarnings("ignore::granular_fluidity.api.ShallowLayerWarning")
 
@@ -83,9 +84,7 @@ def test_factorization_counts_follow_the_history(form):
     res = sol.result
     # one per record that built a Jacobian: not the closing simplified-correction check, not
     # a quasi-Newton step (which uses the last factorization)
-    newton = sum(
-        1 for r in res.history if not (r.get("simplified_correction") or r.get("quasi_newton"))
-    )
+    newton = sum(1 for r in res.history if builds_jacobian(r))
     assert res.linear_counts.factorizations == newton + _picard_factorizations(res)
     assert res.linear_counts.krylov_solves == 0 and res.linear_counts.amg_setups == 0
     assert res.factorizations == res.linear_counts.factorizations
@@ -119,9 +118,7 @@ def test_nested_counts_add_up():
     res = sol.result
     assert len(res.levels) == 1
     lv = res.levels[0]
-    fine = sum(
-        1 for r in res.history if not (r.get("simplified_correction") or r.get("quasi_newton"))
-    )
+    fine = sum(1 for r in res.history if builds_jacobian(r))
     # the fine level starts from the coarse solution: no Picard sweeps there
     assert res.picard_history == []
     assert res.factorizations == lv["factorizations"] + fine
