@@ -63,6 +63,8 @@ __all__ = [
     "jacobian",
     "residual_scale",
     "coupled_jacobian",
+    "shear_rate",
+    "rigid_limit_system",
 ]
 
 
@@ -158,6 +160,17 @@ class QuadState:
     ratio_cap: float | None = None
 
 
+def _grad_norm(disc: Discretization, gu: np.ndarray) -> np.ndarray:
+    """``|grad u|`` at the quadrature points, rounded by ``grad_eps``."""
+    return np.sqrt(np.sum(gu * gu, axis=0) + disc.grad_eps**2)
+
+
+def shear_rate(disc: Discretization, u: np.ndarray) -> np.ndarray:
+    """``gamma_dot = c |grad u|`` (1/s) of the nodal velocity ``u`` at the quadrature
+    points."""
+    return disc.speed * _grad_norm(disc, disc.to_quadrature(u)[1])
+
+
 def quad_state(
     disc: Discretization, u: np.ndarray, s: np.ndarray, ratio_cap: float | None = None
 ) -> QuadState:
@@ -169,7 +182,7 @@ def quad_state(
     the state all follow it."""
     gu = disc.to_quadrature(u)[1]
     sv, gs = disc.to_quadrature(s)
-    gnorm = np.sqrt(np.sum(gu * gu, axis=0) + disc.grad_eps**2)
+    gnorm = _grad_norm(disc, gu)
     with np.errstate(over="ignore", under="ignore"):
         g = np.exp(sv)
     ge = g + disc.g_floor
@@ -310,6 +323,30 @@ def _jacobian_terms(
                 + [(disc.w_f * (q.df_ds + q.df_dmu * dmu_ds), 0, 0)]
             ),
         )
+
+
+def rigid_limit_system(disc: Discretization, g_l: np.ndarray) -> tuple[sp.csr_matrix, np.ndarray]:
+    """Matrix and load of the fluidity equation in its rigid limit, for g itself (linear)::
+
+        int  w_f * [ A^2 d^2 grad g . grad psi + mu_s g psi ]  =  int  w_f * mu_s g_l psi
+
+    that is ``A^2 d^2 lap g = mu_s (g - g_l)`` with zero flux: the paper's equation with
+    ``|mu - mu_s|`` frozen at ``mu_s`` (its value where mu -> 0, so ``xi = A d / sqrt(mu_s)``)
+    and ``g_l`` (1/s, at the quadrature points) in place of ``g_loc``. The mass term is
+    lumped (row sums ``int w_f psi_i``) where every row sum is positive (linear and bilinear
+    elements: the matrix is then an M-matrix on the package's meshes, and g > 0 wherever
+    g_l >= 0 is not zero everywhere), else consistent (quadratic elements, whose vertex
+    functions integrate to zero). A uniform ``g_l`` gives ``g = g_l`` exactly either way."""
+    asmb = disc.assembly
+    dim = disc.basis.mesh.p.shape[0]
+    mu_s = disc.material.mu_s
+    K = asmb.matrix([(disc.w_f * _a2(disc), k, k) for k in range(1, dim + 1)])
+    rows = asmb.value_load(disc.w_f)
+    if np.all(rows > 0):
+        A = (K + sp.diags(mu_s * rows)).tocsr()
+    else:
+        A = (K + asmb.matrix([(disc.w_f * mu_s, 0, 0)])).tocsr()
+    return A, asmb.value_load(disc.w_f * mu_s * g_l)
 
 
 #: The ``blocks`` that :func:`jacobian` assembles.

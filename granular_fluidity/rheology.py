@@ -45,6 +45,7 @@ __all__ = [
     "dg_loc_dmu",
     "xi",
     "inertial_number",
+    "local_fluidity",
     "source",
     "source_over_g",
     "source_over_g_magnitude",
@@ -96,6 +97,22 @@ def inertial_number(
         return (
             np.asarray(gamma_dot, dtype=float) * d * np.sqrt(mat.rho_s / np.asarray(P, dtype=float))
         )
+
+
+def local_fluidity(
+    gamma_dot: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
+) -> np.ndarray:
+    """Fluidity ``g = gamma_dot / mu`` of the local law ``mu = mu_s + b I`` at the shear rate
+    ``gamma_dot`` (1/s) and pressure ``P`` (Pa), in 1/s: the homogeneous solution of both
+    forms for that flow (``g = g_loc(gamma_dot / g, P)``).
+
+    ``g = gamma_dot sqrt(P / (rho_s d^2)) / (mu_s sqrt(P / (rho_s d^2)) + b gamma_dot)``,
+    which is 0 where gamma_dot = 0 or P = 0."""
+    gd = np.asarray(gamma_dot, dtype=float)
+    rate = _rate(P, mat, d)
+    den = mat.mu_s * rate + mat.b * gd
+    num = gd * rate
+    return np.divide(num, den, out=np.zeros(np.broadcast(num, den).shape), where=den > 0)
 
 
 def source(

@@ -86,6 +86,7 @@ from .linear import (
 )
 from .newton import SolverError, _solve, builds_jacobian
 from .newton import nmt_newton as _nmt_newton
+from .starts import rigid_limit_start
 
 __all__ = [
     "SolverOptions",
@@ -323,7 +324,9 @@ class NewtonResult:
     check of a converged solve. ``continuation`` lists the capped stages (dicts with
     ``ratio_cap``, ``converged``, ``iterations``, ``message``), ``linear_counts`` the linear
     solves of the whole solve (Picard start and, after :func:`solve_sequenced`, coarse levels
-    included)."""
+    included). ``start_factorizations`` counts the factorizations of the start itself (the
+    rigid-limit fluidity of a given flow, :func:`~granular_fluidity.starts.rigid_limit_start`;
+    in ``linear_counts`` too)."""
 
     u: np.ndarray
     s: np.ndarray
@@ -336,6 +339,7 @@ class NewtonResult:
     levels: list = field(default_factory=list)
     continuation: list = field(default_factory=list)
     linear_counts: LinearCounts = field(default_factory=LinearCounts)
+    start_factorizations: int = 0
 
     @property
     def damped_steps(self) -> int:
@@ -504,12 +508,15 @@ def initial_guess(disc: Discretization) -> tuple[np.ndarray, np.ndarray]:
 def solve_coupled(
     disc: Discretization,
     options: SolverOptions | None = None,
-    x0: tuple[np.ndarray, np.ndarray] | None = None,
+    x0: tuple[np.ndarray, np.ndarray | None] | None = None,
     *,
     keep_u: bool = False,
 ) -> NewtonResult:
     """Solve the coupled problem; see the module docstring for the algorithm and the test.
 
+    ``x0 = (u, s)`` is a start (nodal arrays); ``s`` may be None, for the fluidity of
+    :func:`~granular_fluidity.starts.rigid_limit_start` at u (the uniform start of
+    :func:`initial_guess` where u has no shear).
     With ``keep_u`` the Picard sweeps keep ``x0``'s velocity: they solve only the fluidity
     equation at that u (no momentum solves), so that a start that prescribes the flow (a
     band profile, :func:`~granular_fluidity.starts.band_start`) gets its fluidity from it.
@@ -534,7 +541,7 @@ def solve_coupled(
 def _solve_coupled(
     disc: Discretization,
     options: SolverOptions | None,
-    x0: tuple[np.ndarray, np.ndarray] | None,
+    x0: tuple[np.ndarray, np.ndarray | None] | None,
     counts: LinearCounts,
     keep_u: bool = False,
 ) -> NewtonResult:
@@ -542,8 +549,15 @@ def _solve_coupled(
     t_start = time.perf_counter()
     sysm = _System(disc)
     amg_cache = AMGReuse()  # the AMG coarsenings of this solve's matrices (amg_reuse)
-    u, s = initial_guess(disc) if x0 is None else (x0[0].copy(), x0[1].copy())
-    u[disc.dirichlet] = disc.u_D
+    start_factorizations = 0
+    if x0 is None:
+        u, s = initial_guess(disc)
+    else:
+        u = x0[0].copy()
+        u[disc.dirichlet] = disc.u_D
+        s0 = rigid_limit_start(disc, u, counts) if x0[1] is None else x0[1]
+        start_factorizations = counts.factorizations
+        s = initial_guess(disc)[1] if s0 is None else s0.copy()
     picard_hist: list = []
     # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
     # solution has the same strays above mu_s in rigid regions as a Picard start
@@ -729,6 +743,7 @@ def _solve_coupled(
         wall_time=wall,
         continuation=stages,
         linear_counts=counts,
+        start_factorizations=start_factorizations,
     )
 
 
@@ -765,7 +780,7 @@ def _start_from(
 def _attempt(
     disc: Discretization,
     opt: SolverOptions,
-    x0: tuple[np.ndarray, np.ndarray] | None,
+    x0: tuple[np.ndarray, np.ndarray | None] | None,
     quiet: bool,
     keep_u: bool = False,
 ) -> NewtonResult:
@@ -863,8 +878,9 @@ def solve_sequenced(
             return None
         (u0, s0), start = start(disc_k), None
         if s0 is None:  # the flow only: its fluidity from one Picard sweep at that u
-            x0 = (u0, initial_guess(disc_k)[1])
-            res_k = _attempt(disc_k, replace(opt, picard_sweeps=1), x0, quiet=quiet, keep_u=True)
+            res_k = _attempt(
+                disc_k, replace(opt, picard_sweeps=1), (u0, None), quiet=quiet, keep_u=True
+            )
         else:
             res_k = _attempt(disc_k, replace(opt, picard_sweeps=0), (u0, s0), quiet=quiet)
         total.add(res_k.linear_counts)

@@ -26,10 +26,13 @@ from collections.abc import Callable
 import numpy as np
 from scipy.special import erf
 
+from . import forms
 from .forms import Discretization
 from .geometry import AnnularCell
+from .linear import DirectSolver, LinearCounts, LinearSolverError
+from .rheology import local_fluidity
 
-__all__ = ["BAND_WIDTH_PREFACTOR", "band_start", "band_start_for"]
+__all__ = ["BAND_WIDTH_PREFACTOR", "band_start", "band_start_for", "rigid_limit_start"]
 
 #: ``c`` of the start's surface width ``W = c d (H/d)^(2/3)``: the shallow table at 0.25 d has
 #: W / (d (H/d)^(2/3)) between 0.66 (d = 0.35 mm, H = 35 mm) and 0.79 (d = 1.2 mm, H = 20 mm).
@@ -92,3 +95,38 @@ def band_start_for(
     if not (w0 == 0.0 and w1 == 1.0 and a0 == cell.Ri and b0 == a1 and b1 == cell.Ro):
         return None
     return band_start(cell.H, d, cell.Ri, float(b0), cell.Ro)
+
+
+def rigid_limit_start(
+    disc: Discretization, u: np.ndarray, counts: LinearCounts | None = None
+) -> np.ndarray | None:
+    """A start for ``s = ln g`` at the flow ``u`` (nodal): the solution of the fluidity
+    equation in its rigid limit (:func:`~granular_fluidity.forms.rigid_limit_system`), with
+    ``g_l`` the local-law fluidity of u's shear rate
+    (:func:`~granular_fluidity.rheology.local_fluidity`). It has the local fluidity where the
+    flow is uniform, spread over ``xi = A d / sqrt(mu_s)``, and the exponential decay of g
+    into a rigid region at that rate, so that Newton's method for the fluidity at fixed u
+    starts within a few units of ln g from the answer. From the uniform start, whose
+    linearization has no decay at all, the first corrections are of order 10^2 to 10^3 in
+    ln g and are capped by ``max_step``: on the default cell 13 factorizations against 2 with
+    this start, and on d = 0.35 mm, H = 35 mm (0.25 d) a failure in 30 iterations against
+    convergence in 9.
+
+    Solved by sparse LU (counted in ``counts``): an M-matrix with a positive load loses no
+    relative accuracy in the small values of g deep in a rigid region, which an iterative
+    solve to a relative tolerance would (the d = 0.35 mm cells span 28 decades). Values that
+    are not positive (possible with quadratic elements, whose system is not an M-matrix) take
+    the smallest positive one. Returns None where u has no shear at all (g_l = 0) or the
+    matrix is singular (the caller then starts from a uniform fluidity)."""
+    g_l = local_fluidity(forms.shear_rate(disc, u), disc.P, disc.material, disc.d)
+    A, load = forms.rigid_limit_system(disc, g_l)
+    if not np.any(load > 0):
+        return None
+    try:
+        g = DirectSolver(A, counts).solve(load)
+    except LinearSolverError:  # singular (e.g. mu_s = 0): no start from this problem
+        return None
+    good = np.isfinite(g) & (g > 0)
+    if not np.any(good):
+        return None
+    return np.log(np.where(good, g, np.min(g[good])))

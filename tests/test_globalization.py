@@ -85,7 +85,10 @@ def test_factorization_counts_follow_the_history(form):
     # one per record that built a Jacobian: not the closing simplified-correction check, not
     # a quasi-Newton step (which uses the last factorization)
     newton = sum(1 for r in res.history if builds_jacobian(r))
-    assert res.linear_counts.factorizations == newton + _picard_factorizations(res)
+    # the band start's fluidity starts from the rigid limit: one LU of its own
+    assert res.start_factorizations == 1
+    picard = _picard_factorizations(res)
+    assert res.linear_counts.factorizations == newton + picard + res.start_factorizations
     assert res.linear_counts.krylov_solves == 0 and res.linear_counts.amg_setups == 0
     assert res.factorizations == res.linear_counts.factorizations
     d = sol.to_dict()
@@ -122,4 +125,6 @@ def test_nested_counts_add_up():
     # the fine level starts from the coarse solution: no Picard sweeps there
     assert res.picard_history == []
     assert res.factorizations == lv["factorizations"] + fine
-    assert lv["factorizations"] > lv["iterations"]  # the coarse level's Picard start
+    # the coarse level's start (the rigid-limit fluidity and its Picard sweep) on top of
+    # its Newton steps (those that were not quasi-Newton steps)
+    assert lv["factorizations"] >= lv["iterations"] - lv["quasi_newton_steps"] + 2

@@ -373,7 +373,9 @@ def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
         picard = sum(p["factorizations"] for p in ph)
         momentum = sum(p["momentum_solves"] for p in ph)
         assert c.amg_setups - c.amg_retries == newton + picard + momentum
-        assert c.factorizations == 0 and res.linear_fallbacks == 0
+        # no LU but the band start's rigid-limit fluidity (always direct)
+        assert res.start_factorizations == 1
+        assert c.factorizations == res.start_factorizations and res.linear_fallbacks == 0
         assert sol.to_dict()["linear_counts"]["amg_reuses"] == c.amg_reuses
     c_off, c_on = off.result.linear_counts, on.result.linear_counts
     assert c_off.amg_reuses == 0
