@@ -132,7 +132,8 @@ class SolverOptions:
         runs none). In :func:`solve_sequenced` every coarse level runs them, from the
         interpolated coarser solution where there is one
         (measured: dropping them there raises those levels' Newton counts, 4 -> 9 and 3 -> 10);
-        the finest level runs none when it starts from a coarser solution.
+        the finest level runs none when it starts from a coarser solution (but see
+        ``fine_fluidity_sweep``).
     coarse_levels : int
         Nested iteration (used by :func:`solve_sequenced`): first solve on meshes 2^k times
         coarser, k = coarse_levels..1, each start interpolated from the previous (default 1).
@@ -200,6 +201,16 @@ class SolverOptions:
         ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
         bounds the Newton steps, and the quasi-Newton steps come on top, at most as many
         again. Changes the path, not the answer (the test is the same).
+    fine_fluidity_sweep : bool
+        On the finest level of :func:`solve_sequenced`, started from the interpolated coarser
+        solution: first solve the fluidity equation alone at the interpolated velocity (one
+        Picard sweep without a momentum solve, from the interpolated ln g), then Newton
+        (default True). The interpolated ln g is furthest off deep in the rigid zones, where
+        g decays over tens of decades at a rate the mesh resolves differently; the coupled
+        Newton iteration corrects that with damped steps on the finest mesh, the fluidity
+        solve at fixed velocity in a few cheaper ones. MEASURED. If that solve fails, the
+        level is solved again from scratch, as when its Newton iteration fails. Changes the
+        path, not the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface
@@ -251,6 +262,7 @@ class SolverOptions:
     band_start: bool = True
     eliminate_u: str = "cold"
     quasi_newton: bool = True
+    fine_fluidity_sweep: bool = True
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
     raise_on_failure: bool = True
@@ -275,6 +287,7 @@ class SolverOptions:
         check_bool("band_start", self.band_start)
         check_choice("eliminate_u", self.eliminate_u, ELIMINATE_U)
         check_bool("quasi_newton", self.quasi_newton)
+        check_bool("fine_fluidity_sweep", self.fine_fluidity_sweep)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -829,8 +842,9 @@ def solve_sequenced(
     start: Callable[[Discretization], tuple[np.ndarray, np.ndarray | None]] | None = None,
 ) -> tuple[Discretization, NewtonResult]:
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
-    interpolated coarser solution (the finest level without Picard sweeps from that start;
-    coarse levels keep them, see ``SolverOptions.picard_sweeps``).
+    interpolated coarser solution (the finest level with only a fluidity solve at the
+    interpolated velocity, ``SolverOptions.fine_fluidity_sweep``; coarse levels with
+    ``SolverOptions.picard_sweeps`` Picard sweeps).
 
     ``build(h)`` returns the :class:`Discretization` for element size ``h`` (m);
     ``min_extent`` (m) is the smallest dimension of the domain. A coarse level that fails is
@@ -913,7 +927,10 @@ def solve_sequenced(
     prev = disc_k = res_k = None  # the coarse operators are not needed any more: free them
     if x0 is not None:
         # a start from the coarse solution can be worse than none (seen in deep cells)
-        res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
+        if opt.fine_fluidity_sweep:  # its fluidity re-solved at its velocity first
+            res = _attempt(disc, replace(opt, picard_sweeps=1), x0, quiet=False, keep_u=True)
+        else:
+            res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
         total.add(res.linear_counts)
         if not res.converged:
             levels.append(level_record(disc, res, h, start="coarse solution", message=res.message))

@@ -122,9 +122,68 @@ def test_nested_counts_add_up():
     assert len(res.levels) == 1
     lv = res.levels[0]
     fine = sum(1 for r in res.history if builds_jacobian(r))
-    # the fine level starts from the coarse solution: no Picard sweeps there
-    assert res.picard_history == []
-    assert res.factorizations == lv["factorizations"] + fine
+    # the fine level starts from the coarse solution: no momentum solve there, only the
+    # fluidity at the interpolated velocity (SolverOptions.fine_fluidity_sweep)
+    assert [p["momentum_solves"] for p in res.picard_history] == [0]
+    assert res.start_factorizations == 0  # its fluidity starts from the interpolated one
+    picard = _picard_factorizations(res)
+    assert picard > 0
+    assert res.factorizations == lv["factorizations"] + fine + picard
     # the coarse level's start (the rigid-limit fluidity and its Picard sweep) on top of
     # its Newton steps (those that were not quasi-Newton steps)
     assert lv["factorizations"] >= lv["iterations"] - lv["quasi_newton_steps"] + 2
+
+
+# ------------------------------------------------ the finest level's fluidity sweep
+SWEEP_CELL = dict(H=15e-3, d=0.8e-3, h=0.4e-3)  # coarse level h = d, fine h = 0.5 d
+
+
+@pytest.fixture(scope="module")
+def sweep_pair():
+    on = solve_split_bottom(**SWEEP_CELL)
+    off = solve_split_bottom(**SWEEP_CELL, options=SolverOptions(fine_fluidity_sweep=False))
+    return on, off
+
+
+def _newton_steps(sol) -> int:
+    return sol.iterations - sol.result.quasi_newton_steps
+
+
+def test_fine_fluidity_sweep_changes_the_path_not_the_answer(sweep_pair):
+    """Measured: 4 Newton steps on the fine level (and 5 quasi-Newton) after a 5-iteration
+    fluidity solve at the interpolated velocity, against 8 (and 3) without it."""
+    on, off = sweep_pair
+    assert on.converged and off.converged
+    assert off.result.picard_history == []
+    (sweep,) = on.result.picard_history
+    assert sweep["momentum_solves"] == 0 and sweep["message"].startswith("converged")
+    assert _newton_steps(on) < _newton_steps(off)
+    a, b = on.fit_erf(), off.fit_erf()
+    assert abs(a.R_c - b.R_c) < 1e-9 and abs(a.W / b.W - 1) < 1e-7
+    assert np.max(np.abs(on.omega - off.omega)) < 1e-7
+    assert on.torque("rotating") == pytest.approx(off.torque("rotating"), rel=1e-7)
+
+
+def test_a_failed_fine_fluidity_sweep_is_solved_again_from_scratch(monkeypatch, sweep_pair):
+    import granular_fluidity.solver as solver
+
+    fine_nodes = sweep_pair[0].disc.N
+    orig = solver._nmt_newton
+
+    def failing(evaluate, jacobian, x0, **kw):
+        if kw["label"] == "picard 0" and x0.size == fine_nodes:  # the fine fluidity solve
+            return x0, False, "forced failure", []
+        return orig(evaluate, jacobian, x0, **kw)
+
+    monkeypatch.setattr(solver, "_nmt_newton", failing)
+    sol = solve_split_bottom(**SWEEP_CELL)
+    assert sol.converged
+    failed = sol.result.levels[-1]
+    assert failed["start"] == "coarse solution" and not failed["converged"]
+    assert "fluidity of the given velocity did not converge (forced failure)" in failed["message"]
+    assert sol.fit_erf().W == pytest.approx(sweep_pair[1].fit_erf().W, rel=1e-7)
+
+
+def test_fine_fluidity_sweep_is_validated():
+    with pytest.raises(TypeError, match="fine_fluidity_sweep"):
+        SolverOptions(fine_fluidity_sweep=1)

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import replace
+from functools import partial
 
 import numpy as np
 import pytest
@@ -64,8 +65,8 @@ def record_calls(monkeypatch):
     def wrapper(disc, options=None, x0=None, **kw):
         opt = options or SolverOptions()
         calls.append((int(disc.N), x0 is not None, opt.picard_sweeps))
-        if state["hook"] is not None:
-            out = state["hook"](disc, opt, x0, orig)
+        if state["hook"] is not None:  # orig keeps the call's keywords (keep_u)
+            out = state["hook"](disc, opt, x0, partial(orig, **kw))
             if out is not None:
                 return out
         return orig(disc, options, x0, **kw)
@@ -85,7 +86,8 @@ def test_failed_coarse_level_is_only_a_worse_start(record_calls):
     forced to raise a SolverError (monkeypatch; a natural failure of a 152-node level is not
     cheap to arrange). Documented behaviour: the failure is recorded in ``levels`` with
     converged False, the next level starts from Picard (no x0, the full Picard sweeps), the
-    fine level starts from that level's solution without Picard sweeps, and the answer is the
+    fine level starts from that level's solution with one fluidity sweep at its velocity
+    (``fine_fluidity_sweep``; no momentum solves), and the answer is the
     one without coarse levels to the Newton tolerance. Both solves stop on corrections below
     step_tol = 1e-7 with quadratic contraction, so each is within ~1e-7 of the same discrete
     solution; their omega fields may differ by 1e-6 at most."""
@@ -99,7 +101,7 @@ def test_failed_coarse_level_is_only_a_worse_start(record_calls):
     state["hook"] = hook
     opt = SolverOptions(coarse_levels=2, linear_solver="direct")
     disc, res = solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
-    assert calls == [(n4, False, 3), (n2, False, 3), (n1, True, 0)]
+    assert calls == [(n4, False, 3), (n2, False, 3), (n1, True, 1)]
     assert res.converged and disc.N == n1
     assert len(res.levels) == 2
     first, second = res.levels
@@ -131,7 +133,7 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
     state["hook"] = hook
     opt = SolverOptions(linear_solver="direct")
     _disc, res = solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
-    assert calls == [(n2, False, 3), (n1, True, 0), (n1, False, 3)]
+    assert calls == [(n2, False, 3), (n1, True, 1), (n1, False, 3)]
     assert res.converged
     assert [lv["h"] for lv in res.levels] == pytest.approx([2 * 0.5 * D, 0.5 * D])
     failed = res.levels[-1]
