@@ -205,12 +205,14 @@ class SolverOptions:
         On the finest level of :func:`solve_sequenced`, started from the interpolated coarser
         solution: first solve the fluidity equation alone at the interpolated velocity (one
         Picard sweep without a momentum solve, from the interpolated ln g), then Newton
-        (default True). The interpolated ln g is furthest off deep in the rigid zones, where
-        g decays over tens of decades at a rate the mesh resolves differently; the coupled
-        Newton iteration corrects that with damped steps on the finest mesh, the fluidity
-        solve at fixed velocity in a few cheaper ones. MEASURED. If that solve fails, the
-        level is solved again from scratch, as when its Newton iteration fails. Changes the
-        path, not the answer.
+        (default True): the coupled Newton iteration took damped steps on the finest, most
+        expensive mesh to correct the interpolated ln g, which the fluidity solve at fixed
+        velocity, on an N x N block, does in a few cheaper ones. Measured (finest-level
+        steps and cell time, 0.25 d, without -> with): d = 0.35 mm, H = 35 mm 11 -> 8 (plus 3
+        fluidity iterations), 87.3 -> 52.2 s together with the rigid-limit start; the deep cell
+        R_s = 95 mm, H = 48 mm 21 -> 15, 32.5 -> 26.7 s; the 14 deep pnas2013 cells' median
+        10 -> 8. If that solve fails, the level is solved again from scratch, as when its
+        Newton iteration fails. Changes the path, not the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface
