@@ -530,8 +530,8 @@ def solve_coupled(
     """Solve the coupled problem; see the module docstring for the algorithm and the test.
 
     ``x0 = (u, s)`` is a start (nodal arrays); ``s`` may be None, for the fluidity of
-    :func:`~granular_fluidity.starts.rigid_limit_start` at u (the uniform start of
-    :func:`initial_guess` where u has no shear).
+    :func:`~granular_fluidity.starts.rigid_limit_start` at u (the cold start's uniform
+    fluidity where u has no shear).
     With ``keep_u`` the Picard sweeps keep ``x0``'s velocity: they solve only the fluidity
     equation at that u (no momentum solves), so that a start that prescribes the flow (a
     band profile, :func:`~granular_fluidity.starts.band_start`) gets its fluidity from it.
