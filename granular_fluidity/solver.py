@@ -5,7 +5,9 @@ The algorithm:
 1. **Picard start** (``picard_sweeps`` sweeps), where the start is not given and the velocity
    is not eliminated (item 4): solve the momentum equation for u at fixed g (linear,
    symmetric positive definite), then the fluidity equation for s at fixed u (a damped Newton
-   iteration on that block alone).
+   iteration on that block alone). A start that gives the velocity only (the band start)
+   and the finest level of :func:`solve_sequenced` (``SolverOptions.fine_fluidity_sweep``)
+   run the fluidity half alone, at the given velocity.
 2. **Newton** on the coupled system with the exact Jacobian (:func:`forms.jacobian`), damped by
    Deuflhard's *natural monotonicity test*: a step ``x + lam dx`` is accepted when the
    simplified Newton correction ``dx_bar = -J(x)^-1 R(x + lam dx)``, computed with the same
@@ -132,8 +134,8 @@ class SolverOptions:
         runs none). In :func:`solve_sequenced` every coarse level runs them, from the
         interpolated coarser solution where there is one
         (measured: dropping them there raises those levels' Newton counts, 4 -> 9 and 3 -> 10);
-        the finest level runs none when it starts from a coarser solution (but see
-        ``fine_fluidity_sweep``).
+        the finest level, started from a coarser solution, runs none with a momentum solve:
+        only the fluidity solve of ``fine_fluidity_sweep``.
     coarse_levels : int
         Nested iteration (used by :func:`solve_sequenced`): first solve on meshes 2^k times
         coarser, k = coarse_levels..1, each start interpolated from the previous (default 1).
@@ -197,7 +199,8 @@ class SolverOptions:
         (Deuflhard's QNERR), one residual and one back-substitution a step, while each step
         contracts below 1/2 (a step that does not is rejected, and Newton resumes from the
         point before it). Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d): 22 LU
-        factorizations and 0.79-0.84 s against 30 and 1.08-1.17 s. The steps count in
+        factorizations and 0.79-0.84 s against 30 and 1.08-1.17 s (14 LU since the
+        rigid-limit start and ``fine_fluidity_sweep``). The steps count in
         ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
         bounds the Newton steps, and the quasi-Newton steps come on top, at most as many
         again. Changes the path, not the answer (the test is the same).
@@ -208,11 +211,12 @@ class SolverOptions:
         (default True): the coupled Newton iteration took damped steps on the finest, most
         expensive mesh to correct the interpolated ln g, which the fluidity solve at fixed
         velocity, on an N x N block, does in a few cheaper ones. Measured (finest-level
-        steps and cell time, 0.25 d, without -> with): d = 0.35 mm, H = 35 mm 11 -> 8 (plus 3
-        fluidity iterations), 87.3 -> 52.2 s together with the rigid-limit start; the deep cell
-        R_s = 95 mm, H = 48 mm 21 -> 15, 32.5 -> 26.7 s; the 14 deep pnas2013 cells' median
-        10 -> 8. If that solve fails, the level is solved again from scratch, as when its
-        Newton iteration fails. Changes the path, not the answer.
+        steps and cell time, 0.25 d, without -> with, ``bench_robustness.py``): d = 0.35 mm,
+        H = 35 mm 11 -> 8 (plus 3 fluidity iterations), 87.3 -> 52.2 s together with the
+        rigid-limit start; the deep cell R_s = 95 mm, H = 48 mm 21 -> 15, 32.5 -> 26.7 s; the
+        14 deep pnas2013 cells' (upper) median 10 -> 8. If that solve fails, the level is
+        solved again from scratch, as when its Newton iteration fails. Changes the path, not
+        the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface

@@ -105,19 +105,20 @@ def rigid_limit_start(
     ``g_l`` the local-law fluidity of u's shear rate
     (:func:`~granular_fluidity.rheology.local_fluidity`). It has the local fluidity where the
     flow is uniform, spread over ``xi = A d / sqrt(mu_s)``, and the exponential decay of g
-    into a rigid region at that rate, so that Newton's method for the fluidity at fixed u
-    starts within a few units of ln g from the answer. From the uniform start, whose
-    linearization has no decay at all, the first corrections are of order 10^2 to 10^3 in
-    ln g and are capped by ``max_step``: on the default cell 13 factorizations against 2 with
-    this start, and on d = 0.35 mm, H = 35 mm (0.25 d) a failure in 30 iterations against
-    convergence in 9.
+    into a rigid region at that rate. From the uniform start, whose linearization has no
+    decay at all, the first corrections of Newton's method for the fluidity at fixed u are
+    of order 10^2 to 10^3 in ln g and are capped by ``max_step`` (measured: 120 on the
+    default cell, 1 900 on d = 0.35 mm, H = 35 mm at 0.25 d; from this start 0.3 and 25): on
+    the default cell 13 factorizations against 2 with this start, and on that cell a failure
+    in 30 iterations against convergence in 9.
 
     Solved by sparse LU (counted in ``counts``): an M-matrix with a positive load loses no
     relative accuracy in the small values of g deep in a rigid region, which an iterative
-    solve to a relative tolerance would (the d = 0.35 mm cells span 28 decades). Values that
-    are not positive (possible with quadratic elements, whose system is not an M-matrix) take
-    the smallest positive one. Returns None where u has no shear at all (g_l = 0) or the
-    matrix is singular (the caller then starts from a uniform fluidity)."""
+    solve to a relative tolerance would (on that cell's coarse level the start's g spans 27
+    decades). Values that are not positive (possible with quadratic elements, whose system
+    is not an M-matrix) take the smallest positive one. Returns None where u has no shear
+    at all (g_l = 0) or the matrix is singular (the caller then starts from a uniform
+    fluidity)."""
     g_l = local_fluidity(forms.shear_rate(disc, u), disc.P, disc.material, disc.d)
     A, load = forms.rigid_limit_system(disc, g_l)
     if not np.any(load > 0):
