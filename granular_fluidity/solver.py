@@ -204,14 +204,6 @@ class SolverOptions:
         ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
         bounds the Newton steps, and the quasi-Newton steps come on top, at most as many
         again. Changes the path, not the answer (the test is the same).
-    rigid_limit_start : bool
-        Start the fluidity from the rigid-limit equation
-        (:func:`~granular_fluidity.starts.rigid_limit_start`, default True) instead of a
-        uniform fluidity, at the given velocity of a start that prescribes only the flow
-        (the band start) and, on a level solved from scratch with the velocity eliminated,
-        at the velocity a uniform fluidity carries (one momentum solve and one LU more,
-        counted in ``NewtonResult.start_factorizations``). MEASURED. Changes the path, not the
-        answer.
     fine_fluidity_sweep : bool
         On the finest level of :func:`solve_sequenced`, started from the interpolated coarser
         solution: first solve the fluidity equation alone at the interpolated velocity (one
@@ -276,7 +268,6 @@ class SolverOptions:
     band_start: bool = True
     eliminate_u: str = "cold"
     quasi_newton: bool = True
-    rigid_limit_start: bool = True
     fine_fluidity_sweep: bool = True
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
@@ -303,7 +294,6 @@ class SolverOptions:
         check_choice("eliminate_u", self.eliminate_u, ELIMINATE_U)
         check_bool("quasi_newton", self.quasi_newton)
         check_bool("fine_fluidity_sweep", self.fine_fluidity_sweep)
-        check_bool("rigid_limit_start", self.rigid_limit_start)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -354,8 +344,8 @@ class NewtonResult:
     ``ratio_cap``, ``converged``, ``iterations``, ``message``), ``linear_counts`` the linear
     solves of the whole solve (Picard start and, after :func:`solve_sequenced`, coarse levels
     included). ``start_factorizations`` counts the factorizations of the start itself (the
-    rigid-limit fluidity, :func:`~granular_fluidity.starts.rigid_limit_start`, and on a cold
-    eliminated level the momentum solve before it; in ``linear_counts`` too)."""
+    rigid-limit fluidity of a given flow, :func:`~granular_fluidity.starts.rigid_limit_start`;
+    in ``linear_counts`` too)."""
 
     u: np.ndarray
     s: np.ndarray
@@ -578,14 +568,14 @@ def _solve_coupled(
     t_start = time.perf_counter()
     sysm = _System(disc)
     amg_cache = AMGReuse()  # the AMG coarsenings of this solve's matrices (amg_reuse)
+    start_factorizations = 0
     if x0 is None:
         u, s = initial_guess(disc)
     else:
         u = x0[0].copy()
         u[disc.dirichlet] = disc.u_D
-        s0 = x0[1]
-        if s0 is None and opt.rigid_limit_start:
-            s0 = rigid_limit_start(disc, u, counts)
+        s0 = rigid_limit_start(disc, u, counts) if x0[1] is None else x0[1]
+        start_factorizations = counts.factorizations
         s = initial_guess(disc)[1] if s0 is None else s0.copy()
     picard_hist: list = []
     # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
@@ -601,11 +591,6 @@ def _solve_coupled(
         opt.eliminate_u == "cold" and x0 is None and not keep_u
     )
     sweeps = 0 if eliminate and x0 is None else opt.picard_sweeps
-    if eliminate and x0 is None and opt.rigid_limit_start:
-        # the cold start's fluidity: the rigid limit at the velocity a uniform one carries
-        s_r = rigid_limit_start(disc, _solve_u(sysm, u, s, opt, counts), counts)
-        s = s if s_r is None else s_r
-    start_factorizations = counts.factorizations  # the start's own (nothing else yet)
 
     def eval_s(uf: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, forms.QuadState]]:
         def evaluate(sv: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
