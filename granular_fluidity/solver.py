@@ -208,9 +208,10 @@ class SolverOptions:
         On the finest level of :func:`solve_sequenced`, started from the interpolated coarser
         solution: first solve the fluidity equation alone at the interpolated velocity (one
         Picard sweep without a momentum solve, from the interpolated ln g), then Newton
-        (default True): the coupled Newton iteration took damped steps on the finest, most
-        expensive mesh to correct the interpolated ln g, which the fluidity solve at fixed
-        velocity, on an N x N block, does in a few cheaper ones. Measured (finest-level
+        (default True). Without it the coupled iteration's first steps on the finest, most
+        expensive mesh are damped (d = 0.35 mm, H = 35 mm: four at lambda ~ 0.1); the
+        fluidity solve at fixed velocity takes a few iterations on an N x N block, and fewer
+        coupled steps follow. Measured (finest-level
         steps and cell time, 0.25 d, without -> with, ``bench_robustness.py``): d = 0.35 mm,
         H = 35 mm 11 -> 8 (plus 3 fluidity iterations), 87.3 -> 52.2 s together with the
         rigid-limit start; the deep cell R_s = 95 mm, H = 48 mm 21 -> 15, 32.5 -> 26.7 s; the
