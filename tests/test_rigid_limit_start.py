@@ -8,8 +8,7 @@
   decay lengths (13 decades of g, which the LU of the M-matrix resolves); on the split-bottom
   mesh the matrix is an M-matrix, so g > 0.
 * In the solver: the band start's fluidity solve converges in fewer iterations than from the
-  uniform start, to the same answer; the start's factorization is counted; a flow without
-  shear falls back to the uniform start.
+  uniform start; the start's factorization is counted; a flow without shear gives no start.
 """
 
 from __future__ import annotations
@@ -118,7 +117,8 @@ def test_decay_into_a_rigid_region_is_the_exact_solution():
     )
     assert exact.min() < 1e-12 * exact.max()  # the test spans 13 decades
     assert np.all(g > 0)
-    assert np.max(np.abs(np.log(g) - np.log(exact))) < 0.01  # a 1% longer xi: 0.3
+    # a 1% longer xi moves ln g by about 0.3 at 30 decay lengths (A^2 d^2 x 1.02 fails this)
+    assert np.max(np.abs(np.log(g) - np.log(exact))) < 0.01
 
 
 def test_the_split_bottom_matrix_is_an_m_matrix():
@@ -171,7 +171,9 @@ def test_band_fluidity_converges_faster_from_the_rigid_limit(monkeypatch):
     assert uniform.linear_counts.factorizations == p_u["factorizations"] + coupled_u
 
 
-def test_a_flow_without_shear_falls_back_to_the_uniform_start():
+def test_a_flow_without_shear_gives_no_start():
+    """No shear (grad_eps = 0, u = 0): no rigid-limit start and no factorization spent; the
+    solver then starts from the uniform fluidity."""
     disc = discretize_annular(split_bottom_cell(20e-3), MAT, D, h=2 * D, guards=Guards(grad_eps=0))
     u = np.zeros(disc.N)
     assert rigid_limit_start(disc, u) is None
