@@ -9,13 +9,14 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
 from .linear import LinearCounts, LinearSolver, LinearSolverError
 
-__all__ = ["SolverError", "builds_jacobian", "nmt_newton"]
+__all__ = ["Handover", "SolverError", "builds_jacobian", "nmt_newton"]
 
 
 class SolverError(RuntimeError):
@@ -100,11 +101,12 @@ class _QuasiNewton:
     Problems*, 2004, section 2.1.4). ``Theta = |v| / |dx_j|`` is the step's contraction; the
     iteration is error oriented and affine invariant like the monotonicity test."""
 
-    def __init__(self, lin: LinearSolver, dx: np.ndarray) -> None:
+    def __init__(self, lin: LinearSolver, dx: np.ndarray | None = None) -> None:
         self.lin = lin
         self.steps: list[np.ndarray] = []
         self.sq: list[float] = []
-        self.push(dx)
+        if dx is not None:  # the Newton step that handed over; none for a handed-over J0
+            self.push(dx)
 
     def push(self, dx: np.ndarray) -> None:
         self.steps.append(dx)
@@ -121,6 +123,20 @@ class _QuasiNewton:
             return v, np.inf if not np.isfinite(theta) else theta
         alpha = float(self.steps[-1] @ v) / sq if sq > 0 else 0.0
         return v / (1.0 - alpha), theta
+
+
+@dataclass
+class Handover:
+    """A factorization that one :func:`nmt_newton` run passes to the next one on the same
+    unknowns (a continuation stage to the problem after it). A run given a Handover takes the
+    direct solver it holds, if any, and starts with quasi-Newton steps through it (its first
+    step ``-J0^-1 R(x0)``, with J0 the previous run's last Jacobian, is a chord step, kept
+    like any quasi-Newton step when its contraction is below ``QN_LEAVE``, else Newton takes
+    over at x0); a run that converges leaves its last direct solver in it (None otherwise:
+    an iterative solver, no quasi-Newton, or a failure). The test is unchanged, so the
+    handover changes the path, not the answer."""
+
+    solver: LinearSolver | None = None
 
 
 def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) -> float:
@@ -175,6 +191,7 @@ def nmt_newton(
     project: Callable[[np.ndarray], np.ndarray] | None = None,
     monitor: slice | None = None,
     quasi_newton: bool = False,
+    handover: Handover | None = None,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -212,6 +229,10 @@ def nmt_newton(
     after a rejected one has ``quasi_newton_rejected`` (that step's ``Theta``).
     ``max_iter`` bounds the Newton steps (records that built a Jacobian, besides the closing
     one); the quasi-Newton steps come on top, at most ``max_iter`` of them.
+    ``handover`` (:class:`Handover`): with ``quasi_newton`` and without ``project``, a direct
+    solver it holds starts the iteration in quasi-Newton mode (the first record has
+    ``handed_over: True``; if that step is rejected, the Newton record after it has
+    ``handover_rejected: True``); on convergence it receives this run's last direct solver.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -233,9 +254,28 @@ def nmt_newton(
     qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
     newton_k = qn_k = 0  # the Newton steps and quasi-Newton steps so far
+    lin0 = None
+    if handover is not None:
+        lin0, handover.solver = handover.solver, None
+    if lin0 is not None and quasi_newton and project is None and lin0.name == "direct":
+        # a handed-over factorization: quasi-Newton from x, its first step the chord step
+        R0, aux0 = evaluate(x)
+        if not np.all(np.isfinite(R0)):
+            raise SolverError(f"{label}: residual is not finite at the start", history, x)
+        dq = -_solve(lin0, R0, _ETA_MIN, None, f"{label} at the start", history, x)
+        if np.all(np.isfinite(dq)):
+            qn, state = _QuasiNewton(lin0), (R0, aux0)
+        else:  # Newton from x, whose evaluation is reused
+            state, dq = (R0, aux0), np.zeros(0)
+    lin0 = None
+
+    def handing(lin: LinearSolver) -> None:  # a converged run's last direct solver
+        if handover is not None and quasi_newton and project is None and lin.name == "direct":
+            handover.solver = lin
+
     for k in range(2 * max_iter + 2):  # at most max_iter + 1 Newton and max_iter QN records
         t0 = time.perf_counter()
-        rejected_qn = None
+        rejected_qn, rejected_handover = None, False
         if qn is not None and qn_k == max_iter:  # as many as Newton may make: Newton's turn
             qn, prev, lam = None, None, 1.0
         if qn is not None:
@@ -256,9 +296,12 @@ def nmt_newton(
                 "krylov_iterations": [],
                 "fallbacks": 0,
             }
+            if not qn.steps:
+                rec["handed_over"] = True
             if step <= step_tol and _residual_passes(rel, rtol, floor_residual, x, R, aux, rec):
                 rec["time"] = time.perf_counter() - t0
                 history.append(rec)
+                handing(qn.lin)
                 if verbose:
                     print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
                 return x + dq, True, f"converged in {k} iterations", history
@@ -284,6 +327,7 @@ def nmt_newton(
                 continue
             # rejected: a Newton step from x, whose evaluation is reused
             rejected_qn = theta
+            rejected_handover = bool(rec.get("handed_over"))
             qn, prev, lam = None, None, 1.0
             aux_t = None  # the rejected point's state is not needed
             state = (R, aux)
@@ -321,6 +365,8 @@ def nmt_newton(
             rec["projections"] = start_projections if k == 0 else 0
         if rejected_qn is not None:
             rec["quasi_newton_rejected"] = rejected_qn
+            if rejected_handover:
+                rec["handover_rejected"] = True
         small = step <= step_tol and _residual_passes(rel, rtol, floor_residual, x, R, aux, rec)
         aux = None  # large (a quadrature state): not kept through the damping trials
         if small:
@@ -329,6 +375,7 @@ def nmt_newton(
             rec["time"] = time.perf_counter() - t0
             rec.update(lin.record())
             history.append(rec)
+            handing(lin)
             if verbose:
                 print(f"  {label} {k:3d}  step {step:9.2e}  res {max(rel):9.2e}  converged")
             return x, True, f"converged in {k} iterations", history
@@ -444,6 +491,7 @@ def nmt_newton(
                         {"time": time.perf_counter() - t1, "krylov_iterations": [], "fallbacks": 0}
                     )
                     history.append(rec_t)
+                    handing(lin)
                     if verbose:
                         print(
                             f"  {label} {k + 1:3d}  step {sbar:9.2e}  res {max(rel_t):9.2e}"

@@ -59,7 +59,9 @@ Convergence test (both must hold):
 Continuation (pnas2013, ``SolverOptions.ratio_caps``): before the exact problem, each solve
 runs the same damped Newton iteration, to ``stage_tol``, on the problem whose ratio g_loc/g is
 saturated at each cap in turn (:mod:`granular_fluidity.rheology`); the exact problem then has
-the test above, so the continuation changes the path, not the answer.
+the test above, so the continuation changes the path, not the answer. With the direct solver,
+each problem after a converged stage starts with quasi-Newton steps through that stage's last
+factorization (``SolverOptions.stage_handover``; item 3), its first step a chord step.
 
 Positivity of g is built in (g = exp(s)). Every iterate's residual is checked for NaN/inf.
 """
@@ -86,7 +88,7 @@ from .linear import (
     LinearSolverError,
     make_solver,
 )
-from .newton import SolverError, _solve, builds_jacobian
+from .newton import Handover, SolverError, _solve, builds_jacobian
 from .newton import nmt_newton as _nmt_newton
 from .starts import rigid_limit_start
 
@@ -218,6 +220,18 @@ class SolverOptions:
         14 deep pnas2013 cells' (upper) median 10 -> 8. If that solve fails, the level is
         solved again from scratch, as when its Newton iteration fails. Changes the path, not
         the answer.
+    stage_handover : bool
+        Start the exact problem from the last factorization of the capped stage before it
+        (default True; :class:`~granular_fluidity.newton.Handover`): with ``quasi_newton`` and
+        the direct solver, the exact problem's first step is a chord step through the capped
+        stage's last Jacobian, followed by quasi-Newton steps through it while each contracts
+        below 1/2; a step that does not hands back to Newton at the point before it. The cap
+        changes that Jacobian only where g_loc/g is far from 1, and the capped stage ends
+        near the exact solution, so the chord step contracts (default cell: by 0.06-0.07).
+        Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d, both levels direct):
+        12 LU factorizations against 14, the exact stages in quasi-Newton steps only, and
+        0.72-0.87 s against 0.90-1.06 s (3 x 2 runs, alternating). Levels solved with AMG are
+        unchanged. Changes the path, not the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
         describe (default True; :func:`~granular_fluidity.starts.band_start`: the erf surface
@@ -270,6 +284,7 @@ class SolverOptions:
     eliminate_u: str = "cold"
     quasi_newton: bool = True
     fine_fluidity_sweep: bool = True
+    stage_handover: bool = True
     ratio_caps: tuple = (100.0,)
     stage_tol: float = 1e-2
     raise_on_failure: bool = True
@@ -295,6 +310,7 @@ class SolverOptions:
         check_choice("eliminate_u", self.eliminate_u, ELIMINATE_U)
         check_bool("quasi_newton", self.quasi_newton)
         check_bool("fine_fluidity_sweep", self.fine_fluidity_sweep)
+        check_bool("stage_handover", self.stage_handover)
         try:
             caps = tuple(self.ratio_caps)
         except TypeError:
@@ -652,6 +668,9 @@ def _solve_coupled(
 
     u_base = u.copy()
 
+    # the last factorization of a converged capped stage starts the next problem's iteration
+    handover = Handover() if opt.stage_handover else None
+
     def newton(x: np.ndarray, cap: float | None, label: str) -> tuple[np.ndarray, bool, str, list]:
         def evaluate(x: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
             uu, ss = sysm.split(u_base, x)
@@ -703,6 +722,7 @@ def _solve_coupled(
                 project=project,
                 monitor=monitor,
                 quasi_newton=opt.quasi_newton,
+                handover=handover,
             )
         except SolverError as err:
             hist = err.history
