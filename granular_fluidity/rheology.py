@@ -49,6 +49,7 @@ __all__ = [
     "source",
     "source_over_g",
     "source_over_g_magnitude",
+    "ratio_cap_change",
 ]
 
 #: The fluidity forms the package implements.
@@ -202,6 +203,24 @@ def source_over_g(
     else:
         raise ValueError(f"form must be one of {FORMS}, got {form!r}")
     return f, df_ds, df_dmu
+
+
+def ratio_cap_change(
+    g: np.ndarray | float,
+    mu: np.ndarray | float,
+    P: np.ndarray | float,
+    mat: Material,
+    d: float,
+    ratio_cap: float,
+) -> np.ndarray:
+    """How much the cap ``K = ratio_cap`` changes the ratio ``rho = g_loc/g`` (module
+    docstring): ``1 - rho_K / rho = rho / (K + rho)``, written ``g_loc / (K g + g_loc)`` so
+    that it stays finite where g underflows (-> 1); 0 where g_loc = 0 (at or below mu_s).
+    Between 0 (the cap inactive) and 1. Dimensionless."""
+    gl = g_loc(mu, P, mat, d)
+    den = float(ratio_cap) * np.asarray(g, dtype=float) + gl
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(gl > 0.0, gl / np.where(den > 0.0, den, 1.0), 0.0)
 
 
 def source_over_g_magnitude(

@@ -90,6 +90,7 @@ from .linear import (
 )
 from .newton import Handover, SolverError, _solve, builds_jacobian
 from .newton import nmt_newton as _nmt_newton
+from .rheology import ratio_cap_change
 from .starts import rigid_limit_start
 
 __all__ = [
@@ -225,9 +226,15 @@ class SolverOptions:
         (default True; :class:`~granular_fluidity.newton.Handover`): with ``quasi_newton`` and
         the direct solver, the exact problem's first step is a chord step through the capped
         stage's last Jacobian, followed by quasi-Newton steps through it while each contracts
-        below 1/2; a step that does not hands back to Newton at the point before it. The cap
-        changes that Jacobian only where g_loc/g is far from 1, and the capped stage ends
-        near the exact solution, so the chord step contracts (default cell: by 0.06-0.07).
+        below 1/2; a step that does not hands back to Newton at the point before it. Only a
+        stage whose cap no longer acts hands over: one where the cap changes g_loc/g by at
+        most ``HANDOVER_CAP_CHANGE`` (10%) at every quadrature point of its solution
+        (:func:`~granular_fluidity.rheology.ratio_cap_change`). Where the cap still hides
+        stray points (g_loc/g up to 1e3-1e4 on two axis cells of the random family), the
+        capped Jacobian does not see them, and a chord step that contracted led the exact
+        problem into a crawl (40 fine-level steps against 15); there the exact problem starts
+        with Newton. On the default cell the largest change is 7%, and the chord step
+        contracts by 0.06-0.07.
         Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d, both levels direct):
         12 LU factorizations against 14, the exact stages in quasi-Newton steps only, and
         0.72-0.87 s against 0.90-1.06 s (3 x 2 runs, alternating). Levels solved with AMG are
@@ -744,6 +751,15 @@ def _solve_coupled(
             ok_k, msg_k, hist_k = False, str(err), err.history
         if x_k is not None and np.all(np.isfinite(x_k)):
             x = x_k
+        # a stage whose cap still hides stray points (g_loc/g far above 1, where the capped
+        # Jacobian is insensitive) hands nothing on: measured, a chord step through it
+        # contracted and led the exact problem into a crawl (lambda = 0.1, 30 steps)
+        if (
+            handover is not None
+            and handover.solver is not None
+            and not _cap_inactive(disc, *sysm.split(u_base, x), cap)
+        ):
+            handover.solver = None
         done += hist_k
         # its records (a converged stage's closing check applies its last correction too)
         stages.append(
@@ -785,6 +801,21 @@ def _solve_coupled(
         linear_counts=counts,
         start_factorizations=start_factorizations,
     )
+
+
+#: The largest change the cap may make to g_loc/g at any quadrature point of a capped stage's
+#: solution for that stage to hand its factorization to the next problem
+#: (``SolverOptions.stage_handover``).
+HANDOVER_CAP_CHANGE = 0.1
+
+
+def _cap_inactive(disc: Discretization, u: np.ndarray, s: np.ndarray, cap: float) -> bool:
+    """Whether the cap changes g_loc/g by at most ``HANDOVER_CAP_CHANGE`` (relative) at every
+    quadrature point of (u, s) (:func:`~granular_fluidity.rheology.ratio_cap_change`): then
+    the capped Jacobian is the exact problem's there, to about that accuracy."""
+    q = forms.quad_state(disc, u, s)
+    change = ratio_cap_change(q.g, q.mu, disc.P, disc.material, disc.d, cap)
+    return bool(np.max(change, initial=0.0) <= HANDOVER_CAP_CHANGE)
 
 
 def _meets(sysm: _System, u: np.ndarray, s: np.ndarray, tol: float) -> bool:

@@ -69,6 +69,29 @@ def test_cap_limits():
     assert np.all(mag <= x * 11.0 * (1 + 1e-15))
 
 
+def test_ratio_cap_change_is_the_relative_change_of_the_ratio():
+    """``ratio_cap_change = 1 - rho_K / rho = rho / (K + rho)``: against the capped ratio of
+    the source (its ratio term is |x| rho_K), with hand values, 0 at or below mu_s and 1
+    where g underflows."""
+    g, mu, P, d = _points(6)
+    K = 100.0
+    change = rheology.ratio_cap_change(g, mu, P, MAT, d, K)
+    rho = rheology.g_loc(mu, P, MAT, d) / g
+    above = mu > MAT.mu_s
+    # from the source: f = |x| (1 - rho_K), so rho_K = 1 - f / |x|
+    f = rheology.source_over_g("pnas2013", g, mu, P, MAT, d, ratio_cap=K)[0]
+    rho_K = 1.0 - f[above] / np.abs(mu[above] - MAT.mu_s)
+    np.testing.assert_allclose(change[above], 1.0 - rho_K / rho[above], rtol=1e-9, atol=1e-12)
+    np.testing.assert_array_equal(change[~above], 0.0)
+    assert np.all((change >= 0.0) & (change < 1.0))
+    # hand values: g = g_loc / rho at a point above mu_s
+    mu1, P1 = np.full(3, MAT.mu_s + 0.1), np.full(3, 100.0)
+    gl = rheology.g_loc(mu1, P1, MAT, d)
+    hand = rheology.ratio_cap_change(gl / np.array([1.0, 100.0, 900.0]), mu1, P1, MAT, d, K)
+    np.testing.assert_allclose(hand, [1.0 / 101.0, 0.5, 0.9], rtol=1e-12)
+    assert rheology.ratio_cap_change(0.0, MAT.mu_s + 0.1, 100.0, MAT, d, K) == 1.0
+
+
 def test_cap_has_no_effect_on_dynamic2014():
     g, mu, P, d = _points(5)
     a = rheology.source_over_g("dynamic2014", g, mu, P, MAT, d)

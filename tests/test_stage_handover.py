@@ -8,6 +8,9 @@ issue 10).
 * On a cell: the same answer as without the handover to the Newton tolerance, fewer
   factorizations, and the exact problem of every level that had a capped stage starts from
   the handed-over factorization.
+* The guard: a stage whose cap still changes g_loc/g by more than ``HANDOVER_CAP_CHANGE``
+  somewhere (an axis cell with a small split) hands nothing on, and its path is the one
+  without the handover; the cells above pass the check.
 """
 
 from __future__ import annotations
@@ -146,6 +149,54 @@ def test_the_exact_problem_starts_from_the_capped_stages_factorization(pair):
     # the records still count every factorization: the history's Jacobians, the start's LU
     # and those of the coarse level (kept in the level records)
     assert res.linear_counts.factorizations < off.result.linear_counts.factorizations
+
+
+# An axis cell with a small split (pnas2013, from the random family of bench_robustness.py, at
+# a coarser mesh): its capped stage ends with stray points whose g_loc/g the cap still hides
+# (up to ~1e4), so the stage hands nothing on. Measured at h = d/2 with the factorization
+# handed over regardless: the chord step contracted (by 0.15) and led the exact problem into
+# 30 steps at lambda = 0.1 (40 fine-level steps against 15).
+AXIS = dict(H=17.57e-3, d=0.679e-3, Ri=0.0, Rs=13.73e-3, Omega=0.194, h=0.679e-3)
+
+
+def test_a_stage_whose_cap_still_acts_hands_nothing_on(monkeypatch):
+    import granular_fluidity.solver as solver
+
+    seen = []
+    inactive = solver._cap_inactive
+
+    def spy(disc, u, s, cap):
+        seen.append(inactive(disc, u, s, cap))
+        return seen[-1]
+
+    monkeypatch.setattr(solver, "_cap_inactive", spy)
+    sol = solve_split_bottom(**AXIS)
+    assert sol.converged and seen == [False]
+    assert not any(r.get("handed_over") or r.get("handover_rejected") for r in sol.result.history)
+    # the same problem's Newton path: the records are those of the run without the handover
+    off = solve_split_bottom(**AXIS, options=SolverOptions(stage_handover=False))
+    assert [r["step_max"] for r in sol.result.history] == [
+        r["step_max"] for r in off.result.history
+    ]
+
+
+def test_the_default_cells_capped_stages_hand_over(pair, monkeypatch):
+    """The check itself, on the cell of ``pair``: its capped stages end with the cap
+    inactive, so they hand over (measured on the default cell: g_loc/g at most 7.7 at the
+    capped solutions, a change of 7% by the cap K = 100)."""
+    import granular_fluidity.solver as solver
+
+    seen = []
+    inactive = solver._cap_inactive
+
+    def spy(disc, u, s, cap):
+        seen.append(inactive(disc, u, s, cap))
+        return seen[-1]
+
+    monkeypatch.setattr(solver, "_cap_inactive", spy)
+    sol = solve_split_bottom(**CELL, options=SolverOptions(coarse_levels=1, linear_solver="direct"))
+    assert seen and all(seen)
+    assert sol.result.linear_counts.factorizations == pair[0].result.linear_counts.factorizations
 
 
 def test_stage_handover_is_checked():
