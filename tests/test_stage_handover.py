@@ -159,10 +159,12 @@ def test_the_exact_problem_starts_from_the_capped_stages_factorization(pair):
 AXIS = dict(H=17.57e-3, d=0.679e-3, Ri=0.0, Rs=13.73e-3, Omega=0.194, h=0.679e-3)
 
 
-def test_a_stage_whose_cap_still_acts_hands_nothing_on(monkeypatch):
+@pytest.fixture
+def checks(monkeypatch):
+    """The guard's verdicts (``solver._cap_inactive``) during a test, in order."""
     import granular_fluidity.solver as solver
 
-    seen = []
+    seen: list = []
     inactive = solver._cap_inactive
 
     def spy(disc, u, s, cap):
@@ -170,6 +172,11 @@ def test_a_stage_whose_cap_still_acts_hands_nothing_on(monkeypatch):
         return seen[-1]
 
     monkeypatch.setattr(solver, "_cap_inactive", spy)
+    return seen
+
+
+def test_a_stage_whose_cap_still_acts_hands_nothing_on(checks):
+    seen = checks
     sol = solve_split_bottom(**AXIS)
     assert sol.converged and seen == [False]
     assert not any(r.get("handed_over") or r.get("handover_rejected") for r in sol.result.history)
@@ -180,20 +187,11 @@ def test_a_stage_whose_cap_still_acts_hands_nothing_on(monkeypatch):
     ]
 
 
-def test_the_default_cells_capped_stages_hand_over(pair, monkeypatch):
+def test_the_default_cells_capped_stages_hand_over(pair, checks):
     """The check itself, on the cell of ``pair``: its capped stages end with the cap
     inactive, so they hand over (measured on the default cell: g_loc/g at most 7.7 at the
     capped solutions, a change of 7% by the cap K = 100)."""
-    import granular_fluidity.solver as solver
-
-    seen = []
-    inactive = solver._cap_inactive
-
-    def spy(disc, u, s, cap):
-        seen.append(inactive(disc, u, s, cap))
-        return seen[-1]
-
-    monkeypatch.setattr(solver, "_cap_inactive", spy)
+    seen = checks
     sol = solve_split_bottom(**CELL, options=SolverOptions(coarse_levels=1, linear_solver="direct"))
     assert seen and all(seen)
     assert sol.result.linear_counts.factorizations == pair[0].result.linear_counts.factorizations
