@@ -8,7 +8,8 @@
   decay lengths (13 decades of g, which the LU of the M-matrix resolves); on the split-bottom
   mesh the matrix is an M-matrix, so g > 0.
 * In the solver: the band start's fluidity solve converges in fewer iterations than from the
-  uniform start; the start's factorization is counted; a flow without shear gives no start.
+  uniform start; the start's factorization is counted; a flow without shear gives no start,
+  and without a start the fluidity solve starts from the uniform ln g.
 """
 
 from __future__ import annotations
@@ -179,3 +180,28 @@ def test_a_flow_without_shear_gives_no_start():
     assert rigid_limit_start(disc, u) is None
     counts = LinearCounts()
     assert rigid_limit_start(disc, u, counts) is None and counts.factorizations == 0
+
+
+def test_without_a_rigid_limit_start_the_fluidity_starts_uniform(monkeypatch):
+    """The fluidity solve at a given flow starts from ``rigid_limit_start``'s ln g where there
+    is one, and from ``initial_guess``'s uniform ln g where it returns None."""
+    cell = split_bottom_cell(20e-3)
+    disc = discretize_annular(cell, MAT, 1.2e-3, h=2.4e-3)
+    u, _ = band_start_for(cell, 1.2e-3)(disc)
+    starts = []
+    nmt = solver._nmt_newton
+
+    def spy(evaluate, jacobian, x0, **kw):
+        if kw["label"] == "picard 0":
+            starts.append(np.array(x0, copy=True))
+        return nmt(evaluate, jacobian, x0, **kw)
+
+    monkeypatch.setattr(solver, "_nmt_newton", spy)
+    _fluidity_solve(disc, u, SolverOptions())
+    u_d = u.copy()
+    u_d[disc.dirichlet] = disc.u_D
+    np.testing.assert_array_equal(starts[-1], rigid_limit_start(disc, u_d))
+    monkeypatch.setattr(solver, "rigid_limit_start", lambda *a, **k: None)
+    _fluidity_solve(disc, u, SolverOptions())
+    np.testing.assert_array_equal(starts[-1], solver.initial_guess(disc)[1])
+    assert not np.array_equal(starts[0], starts[1])
