@@ -237,7 +237,9 @@ class SolverOptions:
         contracts by 0.06-0.07.
         Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d, both levels direct):
         12 LU factorizations against 14, the exact stages in quasi-Newton steps only, and
-        0.72-0.87 s against 0.90-1.06 s (3 x 2 runs, alternating). Levels solved with AMG are
+        0.72-0.78 s against 0.89-1.00 s (2 x 3 runs, alternating); the 50 shallow paper cells
+        (``bench_robustness.py``, 2 workers) 156.7 s against 179.2 s, the random family 37.2
+        against 43.6 s, the same day. Levels solved with AMG, or with ``eliminate_u``, are
         unchanged. Changes the path, not the answer.
     band_start : bool
         Start a shallow split-bottom cell's coarsest level from the shear band the experiments
