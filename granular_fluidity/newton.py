@@ -254,23 +254,29 @@ def nmt_newton(
     qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
     newton_k = qn_k = 0  # the Newton steps and quasi-Newton steps so far
-    lin0 = None
+
+    def quasi_newton_through(lin: LinearSolver) -> bool:
+        """Whether quasi-Newton steps may go through ``lin``'s factorization here."""
+        return quasi_newton and project is None and lin.name == "direct"
+
+    lin0 = None if handover is None else handover.solver
     if handover is not None:
-        lin0, handover.solver = handover.solver, None
-    if lin0 is not None and quasi_newton and project is None and lin0.name == "direct":
+        handover.solver = None  # taken: handed on again only by a converged run
+    if lin0 is not None and quasi_newton_through(lin0):
         # a handed-over factorization: quasi-Newton from x, its first step the chord step
         R0, aux0 = evaluate(x)
         if not np.all(np.isfinite(R0)):
             raise SolverError(f"{label}: residual is not finite at the start", history, x)
         dq = -_solve(lin0, R0, _ETA_MIN, None, f"{label} at the start", history, x)
+        state = (R0, aux0)  # reused by the quasi-Newton step, or by Newton from x
         if np.all(np.isfinite(dq)):
-            qn, state = _QuasiNewton(lin0), (R0, aux0)
-        else:  # Newton from x, whose evaluation is reused
-            state, dq = (R0, aux0), np.zeros(0)
-    lin0 = None
+            qn = _QuasiNewton(lin0)
+        else:
+            dq = np.zeros(0)
+    lin0 = None  # the quasi-Newton iteration holds it now, if it runs
 
     def handing(lin: LinearSolver) -> None:  # a converged run's last direct solver
-        if handover is not None and quasi_newton and project is None and lin.name == "direct":
+        if handover is not None and quasi_newton_through(lin):
             handover.solver = lin
 
     for k in range(2 * max_iter + 2):  # at most max_iter + 1 Newton and max_iter QN records
@@ -498,13 +504,7 @@ def nmt_newton(
                             "  converged (simplified correction)"
                         )
                     return x + dxbar, True, f"converged in {k + 1} iterations", history
-        if (
-            quasi_newton
-            and project is None
-            and lin.name == "direct"
-            and lam == 1.0
-            and theta < QN_ENTER
-        ):
+        if quasi_newton_through(lin) and lam == 1.0 and theta < QN_ENTER:
             qn = _QuasiNewton(lin, dx)
             dq, _ = qn.correction(dxbar)  # dxbar = -J^-1 R(x): the first update's v
             if not np.all(np.isfinite(dq)):

@@ -216,11 +216,9 @@ def ratio_cap_change(
     """How much the cap ``K = ratio_cap`` changes the ratio ``rho = g_loc/g`` (module
     docstring): ``1 - rho_K / rho = rho / (K + rho)``, written ``g_loc / (K g + g_loc)`` so
     that it stays finite where g underflows (-> 1); 0 where g_loc = 0 (at or below mu_s).
-    Between 0 (the cap inactive) and 1. Dimensionless."""
-    gl = g_loc(mu, P, mat, d)
-    den = float(ratio_cap) * np.asarray(g, dtype=float) + gl
-    with np.errstate(divide="ignore", invalid="ignore"):
-        return np.where(gl > 0.0, gl / np.where(den > 0.0, den, 1.0), 0.0)
+    Between 0 (the cap inactive) and 1: ``rho_K / K`` of :func:`_capped`. Dimensionless."""
+    K = float(ratio_cap)
+    return _capped(g_loc(mu, P, mat, d), np.asarray(g, dtype=float), K)[0] / K
 
 
 def source_over_g_magnitude(

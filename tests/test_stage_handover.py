@@ -80,12 +80,22 @@ def test_a_chord_step_that_does_not_contract_hands_back_to_newton():
 
 
 def test_the_handover_needs_quasi_newton_and_a_direct_solver():
+    """Without quasi-Newton steps, or with a solver that is not a factorization, the run
+    starts with Newton (a Jacobian at x0) and takes nothing from the Handover."""
     built: list = []
     evaluate, jacobian = _linear(built)
     hand = Handover(direct(np.eye(1) * 1.25))
     _, ok, _, hist = run(evaluate, jacobian, [0.0], quasi_newton=False, handover=hand)
     assert ok and built == [0.0] and not hist[0].get("handed_over")
     assert hand.solver is None  # taken, not used, and nothing passed on without quasi-Newton
+    # an iterative solver's "factorization" is not handed over either: Newton from the start
+    built.clear()
+    amg_like = direct(np.eye(1) * 1.25)
+    amg_like.name = "amg"
+    hand = Handover(amg_like)
+    _, ok, _, hist = run(evaluate, jacobian, [0.0], quasi_newton=True, handover=hand)
+    assert ok and built == [0.0] and not hist[0].get("handed_over")
+    assert hand.solver is not None and hand.solver is not amg_like  # the run's own LU
 
 
 def test_a_failed_run_hands_nothing_on():
@@ -146,8 +156,7 @@ def test_the_exact_problem_starts_from_the_capped_stages_factorization(pair):
     starts = _exact_starts(res.history)
     assert starts and all(r.get("handed_over") or r.get("handover_rejected") for r in starts)
     assert not any(r.get("handed_over") or r.get("handover_rejected") for r in off.result.history)
-    # the records still count every factorization: the history's Jacobians, the start's LU
-    # and those of the coarse level (kept in the level records)
+    # fewer factorizations in the whole solve (both levels, the starts included)
     assert res.linear_counts.factorizations < off.result.linear_counts.factorizations
 
 
@@ -187,14 +196,14 @@ def test_a_stage_whose_cap_still_acts_hands_nothing_on(checks):
     ]
 
 
-def test_the_default_cells_capped_stages_hand_over(pair, checks):
+def test_stages_whose_cap_is_inactive_hand_over(checks):
     """The check itself, on the cell of ``pair``: its capped stages end with the cap
     inactive, so they hand over (measured on the default cell: g_loc/g at most 7.7 at the
     capped solutions, a change of 7% by the cap K = 100)."""
     seen = checks
     sol = solve_split_bottom(**CELL, options=SolverOptions(coarse_levels=1, linear_solver="direct"))
     assert seen and all(seen)
-    assert sol.result.linear_counts.factorizations == pair[0].result.linear_counts.factorizations
+    assert _exact_starts(sol.result.history)[0].get("handed_over")
 
 
 def test_stage_handover_is_checked():
