@@ -216,7 +216,7 @@ def ratio_cap_change(
     """How much the cap ``K = ratio_cap`` changes the ratio ``rho = g_loc/g`` (module
     docstring): ``1 - rho_K / rho = rho / (K + rho)``, written ``g_loc / (K g + g_loc)`` so
     that it stays finite where g underflows (-> 1); 0 where g_loc = 0 (at or below mu_s).
-    Between 0 (the cap inactive) and 1: ``rho_K / K`` of :func:`_capped`. Dimensionless."""
+    Between 0 (the cap inactive) and 1: the capped ratio ``rho_K`` over K. Dimensionless."""
     K = float(ratio_cap)
     return _capped(g_loc(mu, P, mat, d), np.asarray(g, dtype=float), K)[0] / K
 
