@@ -139,16 +139,36 @@ class Handover:
     solver: LinearSolver | None = None
 
 
-def _forcing(k: int, theta_prev: float | None, eta_prev: float, eta_max: float) -> float:
+#: The last correction's error the forcing term's termination floor allows, as a fraction of
+#: ``step_tol`` (``_forcing``).
+TERMINATION_FRACTION = 0.1
+
+
+def _forcing(
+    k: int,
+    theta_prev: float | None,
+    eta_prev: float,
+    eta_max: float,
+    predicted: float | None = None,
+    step_tol: float = 0.0,
+) -> float:
     """Relative tolerance of the linear solve of Newton step ``k``: Eisenstat and Walker's
     choice 2 (gamma = 0.9, exponent 2, with their safeguard), with the contraction
     ``theta = |dx_bar|/|dx|`` of the previous step in place of the residual-norm ratio
-    (the error-oriented analogue: the simplified correction predicts the next correction)."""
+    (the error-oriented analogue: the simplified correction predicts the next correction).
+
+    ``predicted``, the max norm of the previous full step's simplified correction, predicts
+    this step's correction; the tolerance is then at least
+    ``TERMINATION_FRACTION * step_tol / predicted`` (Eisenstat and Walker's safeguard against
+    oversolving, in the error-oriented form): a correction of that size needs no more
+    relative accuracy for its error to stay below that fraction of the step tolerance."""
     if k == 0 or theta_prev is None:
         return eta_max
     eta = 0.9 * theta_prev**2
     if 0.9 * eta_prev**2 > 0.1:
         eta = max(eta, 0.9 * eta_prev**2)
+    if predicted is not None and predicted > 0:
+        eta = max(eta, TERMINATION_FRACTION * step_tol / predicted)
     return float(min(max(eta, _ETA_MIN), eta_max))
 
 
@@ -250,6 +270,7 @@ def nmt_newton(
     lam = 1.0
     prev = None  # (norm dx, dxbar, lam) of the previous accepted step
     theta_prev, eta = None, eta_max
+    predicted: float | None = None  # max |dx_bar| of the previous full step
     state = None  # (R, aux) at x when the accepted trial already evaluated it
     qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
@@ -334,7 +355,7 @@ def nmt_newton(
             # rejected: a Newton step from x, whose evaluation is reused
             rejected_qn = theta
             rejected_handover = bool(rec.get("handed_over"))
-            qn, prev, lam = None, None, 1.0
+            qn, prev, lam, predicted = None, None, 1.0, None
             aux_t = None  # the rejected point's state is not needed
             state = (R, aux)
         lin = J = None  # free the previous step's matrix and solver before building the next
@@ -347,7 +368,7 @@ def nmt_newton(
             lin = prepare(J)
         except SolverError as err:
             raise SolverError(f"{label}: {err} at iteration {k}", history, x) from err
-        eta = _forcing(k, theta_prev, eta, eta_max)
+        eta = _forcing(k, theta_prev, eta, eta_max, predicted, step_tol)
         dx = -_solve(lin, R, eta, None, f"{label} at iteration {k}", history, x)
         if not np.all(np.isfinite(dx)):
             raise SolverError(
@@ -419,8 +440,17 @@ def nmt_newton(
                         x,
                     )
                 continue
+            # at a full step the simplified correction is measured against itself, so the
+            # forcing cap is accurate enough for theta; a damped trial's is measured by its
+            # small difference from (1 - lam) dx and keeps the correction's tolerance
             dxbar = -_solve(
-                lin, Rt, eta, -(1.0 - lam) * dx, f"{label} at iteration {k}", history, x
+                lin,
+                Rt,
+                eta_max if lam == 1.0 else eta,
+                -(1.0 - lam) * dx,
+                f"{label} at iteration {k}",
+                history,
+                x,
             )
             if not np.all(np.isfinite(dxbar)):
                 raise SolverError(
@@ -474,6 +504,7 @@ def nmt_newton(
             )
         prev = (ndx, dxbar, lam)
         theta_prev = theta
+        predicted = float(np.max(np.abs(dxbar))) if lam == 1.0 and dxbar.size else None
         if lam == 1.0 and theta < 0.5:
             # after a full step the trial's simplified correction dx_bar = -J(x_old)^-1 R(x) is
             # the next Newton correction up to O(theta |dx_bar|): if it already passes the

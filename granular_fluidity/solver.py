@@ -165,7 +165,10 @@ class SolverOptions:
         residual. The tolerance of step k is the Eisenstat-Walker-type forcing term
         ``0.9 theta_{k-1}^2`` clipped to [1e-10, krylov_tol], ``theta`` the contraction
         ``|dx_bar|/|dx|`` of the previous step: loose far from the solution, tight near it.
-        Unused by ``"direct"``.
+        After a full step it is at least ``0.1 step_tol / max|dx_bar|`` (the correction that
+        ``dx_bar`` predicts needs no more accuracy for its error to stay below a tenth of the
+        step tolerance), and the simplified corrections of full steps are solved to
+        ``krylov_tol`` itself. Unused by ``"direct"``.
     krylov_maxiter : int
         Most Krylov iterations per linear solve before falling back to LU (default 200).
     amg_reuse : bool
