@@ -61,9 +61,10 @@ from granular_fluidity import (
 from granular_fluidity.cli import main as cli_main
 from granular_fluidity.flows import deep_split_bottom_sweep, solve_annular_shear, solve_linear_shear
 
-# no example database (it would be written into the repository), no per-example deadline
-# flakiness on a loaded machine: an example that is not refused is stopped by the stub anyway
-BAD = dict(database=None, deadline=2000, suppress_health_check=[HealthCheck.too_slow])
+# no example database (it would be written into the repository) and no per-example deadline
+# (a 2 s deadline flaked on a loaded machine): an example that is not refused is stopped by
+# the stub anyway
+BAD = dict(database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 FAST = SolverOptions(coarse_levels=0, max_iter=5, picard_sweeps=1)
 # a valid call on a very coarse mesh (h valid, 8 x 2 elements)
