@@ -709,9 +709,10 @@ def case_summary(case: Case, sol: Solution) -> dict[str, Any]:
     torque or force per rough tag as ``boundary_<tag>_Nm`` or ``boundary_<tag>_N_per_m``,
     the inputs), ``"material"`` with its grain size, ``"mesh"`` (shape, kind, rate, element
     and vertex counts, the conditions by tag), the erf fit of the surface flow if
-    ``case.erf_fit`` (``R_c_m``, ``W_m``, ``erf_max_misfit``, ``surface_r_m``,
-    ``surface_omega``), the fields at ``case.points`` (``"points"``: ``r_m``, ``z_m``,
-    ``omega``, ``g``, ``mu``, ``P``) and ``"case"``, the tables as read. SI units.
+    ``case.erf_fit`` (``R_c_m``, ``W_m``, ``erf_max_misfit``, ``erf_fit_success``,
+    ``erf_fit_message``, ``surface_r_m``, ``surface_omega``), the fields at ``case.points``
+    (``"points"``: ``r_m``, ``z_m``, ``omega``, ``g``, ``mu``, ``P``) and ``"case"``, the
+    tables as read. SI units.
     """
     summary = sol.to_dict()
     summary["material"] = dataclasses.asdict(case.material.with_grain_size(case.d))
@@ -724,6 +725,8 @@ def case_summary(case: Case, sol: Solution) -> dict[str, Any]:
                 "R_c_m": fit.R_c,
                 "W_m": fit.W,
                 "erf_max_misfit": fit.max_misfit,
+                "erf_fit_success": fit.success,
+                "erf_fit_message": fit.message,
                 "surface_r_m": r,
                 "surface_omega": om,
             }

@@ -1033,6 +1033,7 @@ def _progress_line(rec: dict[str, Any]) -> str:
         res = (
             f"R_c = {rec['R_c_m'] * 1e3:.3f} mm, W = {rec['W_m'] * 1e3:.3f} mm, "
             f"misfit {rec.get('erf_max_misfit', float('nan')):.4f}"
+            + (" (not a band)" if rec.get("erf_fit_success") is False else "")
         )
     elif rec.get("error") is None and any(loads):  # a mesh case without erf fit: its loads
         res = ", ".join(t for t in loads if t)
@@ -1178,6 +1179,7 @@ def _run(args: argparse.Namespace) -> int:
         print(
             f"surface flow: R_c = {summary['R_c_m'] * 1e3:.3f} mm, W = "
             f"{summary['W_m'] * 1e3:.3f} mm, erf misfit {summary['erf_max_misfit']:.4f}"
+            + ("" if summary["erf_fit_success"] else f" (not a band: {summary['erf_fit_message']})")
         )
     for p in summary.get("points", []):
         print(

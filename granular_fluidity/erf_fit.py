@@ -17,11 +17,19 @@ class ErfFit:
     """Fit of the surface flow to Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c) / W)``.
 
     ``R_c`` and ``W`` in m; ``max_misfit`` is the largest absolute difference between the nodal
-    surface flow and the fitted curve (dimensionless, the paper's criterion is 0.01)."""
+    surface flow and the fitted curve (dimensionless, the paper's criterion is 0.01).
+
+    ``success`` says whether the surface has the band that Eq. 5 describes: the surface flow
+    crosses 1/2 and the fitted centre lies on the surface. Where it does not (a deep cell whose
+    whole surface turns with the outer wall, omega from 0.94 to 1, say), ``message`` says why,
+    and ``R_c`` and ``W`` are the least-squares parameters of a curve that describes no band:
+    measured, a change of 1e-9 in omega moved such a W by 21%."""
 
     R_c: float
     W: float
     max_misfit: float
+    success: bool = True
+    message: str = "the surface flow crosses 1/2 and the fitted centre lies on the surface"
 
 
 def _erf_model(r: np.ndarray, Rc: float, W: float) -> np.ndarray:
@@ -42,4 +50,22 @@ def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
         p, _ = curve_fit(_erf_model, r, om, p0=[Rc0, W0], maxfev=10000)
     Rc, W = float(p[0]), abs(float(p[1]))
     misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
+    lo, hi = float(np.min(om)), float(np.max(om))
+    if not lo < 0.5 < hi:
+        return ErfFit(
+            Rc,
+            W,
+            misfit,
+            False,
+            f"no band at the surface: omega runs from {lo:.4g} to {hi:.4g} and does not cross 1/2",
+        )
+    if not r[0] <= Rc <= r[-1]:
+        return ErfFit(
+            Rc,
+            W,
+            misfit,
+            False,
+            f"the fitted centre R_c = {Rc * 1e3:.4g} mm lies off the surface "
+            f"(r from {r[0] * 1e3:.4g} to {r[-1] * 1e3:.4g} mm)",
+        )
     return ErfFit(R_c=Rc, W=W, max_misfit=misfit)

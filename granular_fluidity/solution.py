@@ -330,7 +330,9 @@ class Solution:
         ``quasi_newton_steps`` and ``residual_history`` are those of the finest level's Newton
         steps (continuation stages included); ``linear_counts`` counts every linear solve of
         the whole solve (Picard start and coarse levels too), and ``coarse_levels`` has each
-        coarse level's."""
+        coarse level's. A split-bottom cell adds the erf fit (``R_c_m``, ``W_m``,
+        ``erf_max_misfit``, and ``erf_fit_success`` and ``erf_fit_message``: whether the surface
+        has a band, see :class:`ErfFit`) and the surface flow."""
         out = {
             "converged": self.converged,
             "message": self.message,
@@ -366,6 +368,8 @@ class Solution:
                     "R_c_m": fit.R_c,
                     "W_m": fit.W,
                     "erf_max_misfit": fit.max_misfit,
+                    "erf_fit_success": fit.success,
+                    "erf_fit_message": fit.message,
                     "surface_r_m": r.tolist(),
                     "surface_omega": om.tolist(),
                 }
@@ -465,6 +469,7 @@ class Solution:
             lines.append(
                 f"R_c = {fit.R_c * 1e3:.3f} mm   W = {fit.W * 1e3:.3f} mm   "
                 f"erf misfit = {fit.max_misfit:.4f}"
+                + ("" if fit.success else f"   (not a band: {fit.message})")
             )
         if self.cell is not None:
             lines.append(f"torque on rotating part = {self.torque('rotating'):.5g} N m")
