@@ -125,6 +125,7 @@ def summarize(rec: dict, kind: str) -> dict:
         "peak_rss_MiB": rec.get("peak_rss_MiB"),
         "R_c_mm": None if rec.get("R_c_m") is None else rec["R_c_m"] * 1e3,
         "W_mm": None if rec.get("W_m") is None else rec["W_m"] * 1e3,
+        "erf_fit_success": rec.get("erf_fit_success"),
         "omega_p": rec.get("omega_p"),
     }
 
