@@ -610,9 +610,17 @@ def _solve_coupled(
     # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
     # solution has the same strays above mu_s in rigid regions as a Picard start
     caps = tuple(opt.ratio_caps) if disc.form == "pnas2013" else ()
-    if caps and x0 is not None and _meets(sysm, u, s, opt.stage_tol):
+    if (
+        caps
+        and x0 is not None
+        and _meets(sysm, u, s, opt.stage_tol)
+        and _cap_inactive(disc, u, s, min(caps))
+    ):
         # a start that already meets the capped stages' tolerance on the exact problem (a
-        # restart, a warm start from a neighbouring cell) goes straight to the exact problem
+        # restart, a warm start from a neighbouring cell) goes straight to the exact problem,
+        # unless the cap would still change g_loc/g somewhere: meeting the tolerance does not
+        # make a start safe (measured on the d = 0.35 mm, H = 35 mm cell, whose cap acts at
+        # the finest level's start: a start made to meet it took the exact problem 36 steps)
         caps = ()
     cap0 = caps[0] if caps else None
     # nonlinear elimination of the velocity: from a cold start it replaces the Picard sweeps

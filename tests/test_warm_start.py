@@ -207,3 +207,18 @@ def test_deep_sweep_warm_equals_cold():
     assert [p.solution.params["start_H_m"] for p in cold] == [None, None]
     with pytest.raises(TypeError, match="warm_start"):
         deep_split_bottom_sweep(95e-3, [48e-3], **kw, warm_start=1)
+
+
+def test_a_start_meeting_the_tolerance_keeps_the_caps_where_they_act(pair, monkeypatch):
+    """The start from the cell's own solution meets the tolerance and its cap is inactive,
+    so the capped stage is skipped (above). Where the cap would still change g_loc/g (the
+    guard ``solver._cap_inactive`` made to say so), the capped stage runs, with the same
+    answer."""
+    import granular_fluidity.solver as solver
+
+    a, _, _ = pair
+    monkeypatch.setattr(solver, "_cap_inactive", lambda disc, u, s, cap: False)
+    again = solve_split_bottom(13e-3, **KW, start=a, options=SolverOptions(coarse_levels=0))
+    assert again.converged
+    assert [st["ratio_cap"] for st in again.result.continuation] == [100.0]
+    assert np.max(np.abs(again.u - a.u)) < 1e-7
