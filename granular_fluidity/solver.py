@@ -264,9 +264,10 @@ class SolverOptions:
         100). Changes the path, not the answer: the last stage is the exact problem with the
         same test. Applied from the Picard start and from an interpolated coarser solution
         alike, but not from a start whose exact relative residuals already meet
-        ``stage_tol`` (a restart); no effect on dynamic2014. ``()`` turns it off. The Picard
-        sweeps of a level with caps solve their fluidity problems with the first cap. Each
-        cap must exceed 1 and the previous one. The records
+        ``stage_tol`` and where the first cap changes g_loc/g by at most 10% at every
+        quadrature point (a restart, a close warm start); no effect on dynamic2014. ``()``
+        turns it off. The Picard sweeps of a level with caps solve their fluidity problems
+        with the first cap. Each cap must exceed 1 and the previous one. The records
         of the capped stages come first in ``history`` (with their ``ratio_cap``), and
         ``NewtonResult.continuation`` lists the stages.
     stage_tol : float
