@@ -38,7 +38,9 @@ def _erf_model(r: np.ndarray, Rc: float, W: float) -> np.ndarray:
 
 def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
     """Least-squares fit of a surface flow ``omega(r)`` (``r`` in m, increasing) to the paper's
-    Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c)/W)``."""
+    Eq. 5, ``omega = 1/2 + 1/2 erf((r - R_c)/W)``. The result's ``success`` is False, with a
+    ``message``, where the surface has no band (see :class:`ErfFit`); how well a band is an
+    erf is ``max_misfit``, judged separately."""
     r = np.asarray(r, dtype=float)
     om = np.asarray(omega, dtype=float)
     # start: the centre where omega crosses 1/2, the width from the 0.16..0.84 spread
@@ -52,20 +54,12 @@ def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
     misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
     lo, hi = float(np.min(om)), float(np.max(om))
     if not lo < 0.5 < hi:
-        return ErfFit(
-            Rc,
-            W,
-            misfit,
-            False,
-            f"no band at the surface: omega runs from {lo:.4g} to {hi:.4g} and does not cross 1/2",
-        )
-    if not r[0] <= Rc <= r[-1]:
-        return ErfFit(
-            Rc,
-            W,
-            misfit,
-            False,
+        why = f"no band at the surface: omega runs from {lo:.4g} to {hi:.4g} and does not cross 1/2"
+    elif not r[0] <= Rc <= r[-1]:
+        why = (
             f"the fitted centre R_c = {Rc * 1e3:.4g} mm lies off the surface "
-            f"(r from {r[0] * 1e3:.4g} to {r[-1] * 1e3:.4g} mm)",
+            f"(r from {r[0] * 1e3:.4g} to {r[-1] * 1e3:.4g} mm)"
         )
-    return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
+    else:
+        return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
+    return ErfFit(R_c=Rc, W=W, max_misfit=misfit, success=False, message=why)

@@ -160,8 +160,11 @@ def _forcing(
     ``predicted``, the max norm of the previous full step's simplified correction, predicts
     this step's correction; the tolerance is then at least
     ``TERMINATION_FRACTION * step_tol / predicted`` (Eisenstat and Walker's safeguard against
-    oversolving, in the error-oriented form): a correction of that size needs no more
-    relative accuracy for its error to stay below that fraction of the step tolerance."""
+    oversolving, in the error-oriented form), ``step_tol`` that of the problem being solved:
+    a correction of that size then needs no more relative accuracy for its error to stay
+    below about that fraction of the step tolerance. (About: the Krylov test bounds the
+    2-norm of the preconditioned residual, not the max norm of the error; measured on the
+    split-bottom cells, the answers agree with tighter solves to the Newton tolerance.)"""
     if k == 0 or theta_prev is None:
         return eta_max
     eta = 0.9 * theta_prev**2
@@ -304,7 +307,7 @@ def nmt_newton(
         t0 = time.perf_counter()
         rejected_qn, rejected_handover = None, False
         if qn is not None and qn_k == max_iter:  # as many as Newton may make: Newton's turn
-            qn, prev, lam = None, None, 1.0
+            qn, prev, lam, predicted = None, None, 1.0, None
         if qn is not None:
             assert state is not None  # a quasi-Newton step starts from an evaluated point
             R, aux = state
@@ -441,12 +444,13 @@ def nmt_newton(
                     )
                 continue
             # at a full step the simplified correction is measured against itself, so the
-            # forcing cap is accurate enough for theta; a damped trial's is measured by its
-            # small difference from (1 - lam) dx and keeps the correction's tolerance
+            # forcing cap is accurate enough for theta (and, at most TERMINATION_FRACTION,
+            # for the closing step x + dx_bar); a damped trial's is measured by its small
+            # difference from (1 - lam) dx and keeps the correction's tolerance
             dxbar = -_solve(
                 lin,
                 Rt,
-                eta_max if lam == 1.0 else eta,
+                min(eta_max, TERMINATION_FRACTION) if lam == 1.0 else eta,
                 -(1.0 - lam) * dx,
                 f"{label} at iteration {k}",
                 history,

@@ -165,10 +165,11 @@ class SolverOptions:
         residual. The tolerance of step k is the Eisenstat-Walker-type forcing term
         ``0.9 theta_{k-1}^2`` clipped to [1e-10, krylov_tol], ``theta`` the contraction
         ``|dx_bar|/|dx|`` of the previous step: loose far from the solution, tight near it.
-        After a full step it is at least ``0.1 step_tol / max|dx_bar|`` (the correction that
-        ``dx_bar`` predicts needs no more accuracy for its error to stay below a tenth of the
-        step tolerance), and the simplified corrections of full steps are solved to
-        ``krylov_tol`` itself. Unused by ``"direct"``.
+        After a full step it is at least ``0.1 tol / max|dx_bar|``, ``tol`` the step tolerance
+        of the problem being solved (``step_tol``; ``stage_tol`` in a capped stage, 1e-3 in a
+        Picard sweep): the correction that ``dx_bar`` predicts needs no more accuracy for its
+        error to stay below about a tenth of that tolerance. The simplified corrections of
+        full steps are solved to ``min(krylov_tol, 0.1)``. Unused by ``"direct"``.
     krylov_maxiter : int
         Most Krylov iterations per linear solve before falling back to LU (default 200).
     amg_reuse : bool
@@ -819,7 +820,8 @@ def _solve_coupled(
 
 #: The largest change the cap may make to g_loc/g at any quadrature point of a capped stage's
 #: solution for that stage to hand its factorization to the next problem
-#: (``SolverOptions.stage_handover``).
+#: (``SolverOptions.stage_handover``), and of a start that meets ``stage_tol`` for it to skip
+#: the capped stages (``SolverOptions.ratio_caps``).
 HANDOVER_CAP_CHANGE = 0.1
 
 

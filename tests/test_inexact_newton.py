@@ -36,8 +36,9 @@ class _Recording:
         return {"krylov_iterations": [], "fallbacks": 0}
 
 
-@pytest.fixture(scope="module")
-def arctan_run():
+@pytest.fixture(scope="module", params=[ETA_MAX, 0.5])
+def arctan_run(request):
+    """The run and its solves' log, with the forcing cap 1e-2 (the default) and 0.5."""
     log: list = []
     x, ok, _, history = run(
         lambda x: (np.arctan(x), None),
@@ -45,10 +46,10 @@ def arctan_run():
         [3.0, -2.0, 1.5],
         prepare=lambda J: _Recording(J, log),
         step_tol=STEP_TOL,
-        eta_max=ETA_MAX,
+        eta_max=request.param,
     )
     assert ok
-    return x, history, log
+    return x, history, log, request.param
 
 
 def test_forcing_term_termination_floor():
@@ -64,7 +65,7 @@ def test_forcing_term_termination_floor():
 
 
 def test_the_run_has_damped_and_full_steps(arctan_run):
-    x, history, log = arctan_run
+    x, history, log, _ = arctan_run
     assert np.max(np.abs(x)) < 1e-12  # the root
     lams = [r["lambda"] for r in history if "theta" in r]
     assert min(lams) < 0.5 and lams[-1] == 1.0
@@ -73,15 +74,16 @@ def test_the_run_has_damped_and_full_steps(arctan_run):
 
 def test_simplified_corrections_of_full_steps_use_the_cap(arctan_run):
     """A full step's simplified correction (start x0 = -(1 - 1) dx = 0) is solved to the
-    forcing cap; a damped trial's (x0 = -(1 - lam) dx != 0) to its correction's tolerance."""
-    _, _, log = arctan_run
+    forcing cap, at most TERMINATION_FRACTION (it may close the iteration as x + dx_bar); a
+    damped trial's (x0 = -(1 - lam) dx != 0) to its correction's tolerance."""
+    _, _, log, eta_max = arctan_run
     correction = None
     full = damped = 0
     for c in log:
         if c["x0"] is None:
             correction = c["tol"]
         elif np.all(c["x0"] == 0):
-            assert c["tol"] == ETA_MAX
+            assert c["tol"] == min(eta_max, TERMINATION_FRACTION)
             full += 1
         else:
             assert c["tol"] == correction
@@ -90,22 +92,23 @@ def test_simplified_corrections_of_full_steps_use_the_cap(arctan_run):
 
 
 def test_corrections_after_a_full_step_meet_the_termination_floor(arctan_run):
-    """After a full step, the next correction's tolerance is at least TERMINATION_FRACTION *
-    step_tol / max|dx_bar| (capped), and on this run the floor decides at least one of them
-    (above Eisenstat-Walker's 0.9 theta^2)."""
-    _, history, log = arctan_run
+    """Each correction's tolerance is Eisenstat-Walker's 0.9 theta^2 of the step before (its
+    safeguard does not act with these caps), raised after a full step to the floor
+    TERMINATION_FRACTION * step_tol / max|dx_bar| of that step's simplified correction, and
+    clipped to [1e-10, eta_max]; the first is eta_max. On this run the floor decides at least
+    one of them."""
+    _, history, log, eta_max = arctan_run
     steps = [r for r in history if "theta" in r]  # the Newton records with a trial
     corrections = [i for i, c in enumerate(log) if c["x0"] is None]
     assert len(corrections) == len(steps)
+    assert log[corrections[0]]["tol"] == eta_max
     decided = 0
     for k in range(1, len(corrections)):
-        prev_trial = log[corrections[k] - 1]  # the accepted trial of the step before
-        if steps[k - 1]["lambda"] != 1.0:
-            continue
-        predicted = np.max(np.abs(prev_trial["y"]))
-        floor = min(TERMINATION_FRACTION * STEP_TOL / predicted, ETA_MAX)
-        tol = log[corrections[k]]["tol"]
-        assert tol >= floor * (1 - 1e-12)
-        if tol > 0.9 * steps[k - 1]["theta"] ** 2 * 1.5:
-            decided += 1
+        ew = 0.9 * steps[k - 1]["theta"] ** 2
+        want = ew
+        if steps[k - 1]["lambda"] == 1.0:
+            predicted = np.max(np.abs(log[corrections[k] - 1]["y"]))  # its accepted trial
+            want = max(ew, TERMINATION_FRACTION * STEP_TOL / predicted)
+            decided += want > ew and min(want, eta_max) > max(ew, 1e-10)
+        assert log[corrections[k]]["tol"] == pytest.approx(min(max(want, 1e-10), eta_max))
     assert decided >= 1

@@ -217,6 +217,7 @@ def test_a_start_meeting_the_tolerance_keeps_the_caps_where_they_act(pair, monke
     import granular_fluidity.solver as solver
 
     a, _, _ = pair
+    # (the forced verdict also keeps the capped stage from handing over: not tested here)
     monkeypatch.setattr(solver, "_cap_inactive", lambda disc, u, s, cap: False)
     again = solve_split_bottom(13e-3, **KW, start=a, options=SolverOptions(coarse_levels=0))
     assert again.converged
