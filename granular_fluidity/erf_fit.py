@@ -23,7 +23,8 @@ class ErfFit:
     crosses 1/2 and the fitted centre lies on the surface. Where it does not (a deep cell whose
     whole surface turns with the outer wall, omega from 0.94 to 1, say), ``message`` says why,
     and ``R_c`` and ``W`` are the least-squares parameters of a curve that describes no band:
-    measured, a change of 1e-9 in omega moved such a W by 21%."""
+    measured, two solves of such a cell whose omega_p agree to 4e-13 gave W = 0.088 and
+    0.106 mm."""
 
     R_c: float
     W: float
