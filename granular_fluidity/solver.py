@@ -612,11 +612,11 @@ def _solve_coupled(
     # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
     # solution has the same strays above mu_s in rigid regions as a Picard start
     caps = tuple(opt.ratio_caps) if disc.form == "pnas2013" else ()
+    q0 = forms.quad_state(disc, u, s) if caps and x0 is not None else None
     if (
-        caps
-        and x0 is not None
-        and _meets(sysm, u, s, opt.stage_tol)
-        and _cap_inactive(disc, u, s, min(caps))
+        q0 is not None
+        and _meets(sysm, u, s, opt.stage_tol, q0)
+        and _cap_inactive(disc, u, s, caps[0], q0)
     ):
         # a start that already meets the capped stages' tolerance on the exact problem (a
         # restart, a warm start from a neighbouring cell) goes straight to the exact problem,
@@ -624,6 +624,7 @@ def _solve_coupled(
         # make a start safe (measured on the d = 0.35 mm, H = 35 mm cell, whose cap acts at
         # the finest level's start: a start made to meet it took the exact problem 36 steps)
         caps = ()
+    q0 = None  # large (a quadrature state): not kept through the solve
     cap0 = caps[0] if caps else None
     # nonlinear elimination of the velocity: from a cold start it replaces the Picard sweeps
     eliminate = opt.eliminate_u == "always" or (
@@ -825,19 +826,28 @@ def _solve_coupled(
 HANDOVER_CAP_CHANGE = 0.1
 
 
-def _cap_inactive(disc: Discretization, u: np.ndarray, s: np.ndarray, cap: float) -> bool:
+def _cap_inactive(
+    disc: Discretization,
+    u: np.ndarray,
+    s: np.ndarray,
+    cap: float,
+    q: forms.QuadState | None = None,
+) -> bool:
     """Whether the cap changes g_loc/g by at most ``HANDOVER_CAP_CHANGE`` (relative) at every
     quadrature point of (u, s) (:func:`~granular_fluidity.rheology.ratio_cap_change`): then
-    the capped Jacobian is the exact problem's there, to about that accuracy."""
-    q = forms.quad_state(disc, u, s)
+    the capped Jacobian is the exact problem's there, to about that accuracy. ``q`` is the
+    uncapped quadrature state at (u, s), if already evaluated."""
+    q = forms.quad_state(disc, u, s) if q is None else q
     change = ratio_cap_change(q.g, q.mu, disc.P, disc.material, disc.d, cap)
     return bool(np.max(change, initial=0.0) <= HANDOVER_CAP_CHANGE)
 
 
-def _meets(sysm: _System, u: np.ndarray, s: np.ndarray, tol: float) -> bool:
+def _meets(
+    sysm: _System, u: np.ndarray, s: np.ndarray, tol: float, q: forms.QuadState | None = None
+) -> bool:
     """Whether the exact problem's relative residuals at (u, s) are finite and at most
-    ``tol``."""
-    q = forms.quad_state(sysm.disc, u, s)
+    ``tol`` (``q``: the uncapped quadrature state at (u, s), if already evaluated)."""
+    q = forms.quad_state(sysm.disc, u, s) if q is None else q
     R = sysm.residual(u, s, q)
     return bool(np.all(np.isfinite(R)) and max(sysm.rel_residuals(u, s, R, q)) <= tol)
 

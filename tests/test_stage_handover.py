@@ -176,8 +176,8 @@ def checks(monkeypatch):
     seen: list = []
     inactive = solver._cap_inactive
 
-    def spy(disc, u, s, cap):
-        seen.append(inactive(disc, u, s, cap))
+    def spy(disc, u, s, cap, q=None):
+        seen.append(inactive(disc, u, s, cap, q))
         return seen[-1]
 
     monkeypatch.setattr(solver, "_cap_inactive", spy)

@@ -218,7 +218,7 @@ def test_a_start_meeting_the_tolerance_keeps_the_caps_where_they_act(pair, monke
 
     a, _, _ = pair
     # (the forced verdict also keeps the capped stage from handing over: not tested here)
-    monkeypatch.setattr(solver, "_cap_inactive", lambda disc, u, s, cap: False)
+    monkeypatch.setattr(solver, "_cap_inactive", lambda disc, u, s, cap, q=None: False)
     again = solve_split_bottom(13e-3, **KW, start=a, options=SolverOptions(coarse_levels=0))
     assert again.converged
     assert [st["ratio_cap"] for st in again.result.continuation] == [100.0]
