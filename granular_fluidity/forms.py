@@ -63,6 +63,8 @@ __all__ = [
     "jacobian",
     "residual_scale",
     "coupled_jacobian",
+    "SCHUR_MU_WEIGHT",
+    "schur_fluidity_block",
     "shear_rate",
     "rigid_limit_system",
 ]
@@ -291,10 +293,12 @@ def residual_scale(
 
 
 def _jacobian_terms(
-    disc: Discretization, q: QuadState, blocks: str
+    disc: Discretization, q: QuadState, blocks: str, mu_weight: float = 1.0
 ) -> Iterator[tuple[str, list[tuple[np.ndarray, int, int]]]]:
     """The Jacobian blocks as lists of terms ``(coef, a, b)`` (see :meth:`Assembly.
-    element_matrices`), yielded one block at a time so that only its coefficients are alive."""
+    element_matrices`), yielded one block at a time so that only its coefficients are alive.
+    ``mu_weight`` multiplies the ``ss`` block's term through mu (1: the Jacobian; see
+    :func:`schur_fluidity_block`)."""
     dim = q.gu.shape[0]
     grads = range(1, dim + 1)
     a2 = _a2(disc)
@@ -320,7 +324,7 @@ def _jacobian_terms(
             (
                 [(wa, k, k) for k in grads]
                 + [(-2.0 * wa * q.gs[k - 1], k, 0) for k in grads]
-                + [(disc.w_f * (q.df_ds + q.df_dmu * dmu_ds), 0, 0)]
+                + [(disc.w_f * (q.df_ds + mu_weight * q.df_dmu * dmu_ds), 0, 0)]
             ),
         )
 
@@ -433,3 +437,29 @@ def coupled_jacobian(disc: Discretization, q: QuadState, free: np.ndarray) -> sp
     for name, terms in _jacobian_terms(disc, q, "all"):
         buf[pat.maps[name]] = asmb.matrix_data(terms)
     return csr_on_pattern(buf[: pat.nnz], pat.indices, pat.indptr, pat.n)
+
+
+#: The fraction of J_ss's term through mu that :func:`schur_fluidity_block` keeps.
+SCHUR_MU_WEIGHT = 0.5
+
+
+def schur_fluidity_block(disc: Discretization, q: QuadState) -> sp.csr_matrix:
+    """An approximation of the coupled Jacobian's Schur complement
+    ``S = J_ss - J_su J_uu^-1 J_us``, for the fluidity block of the AMG preconditioner: ``J_ss``
+    with its term through the stress ratio, ``w_f (dF/g / d mu) (d mu / d s) psi``, weighted
+    by :data:`SCHUR_MU_WEIGHT` (1/2); a sparse matrix on the pattern of ``J_ss``.
+
+    Why 1/2. ``J_ss`` holds the velocity fixed, so a change ``delta s`` changes
+    ``mu = gamma_dot / g_e`` by ``-mu delta s``. In ``S`` the velocity moves too, keeping the
+    stress divergence-free: the stress change is the divergence-free part of
+    ``-delta s * tau``. For a Fourier mode ``delta s ~ exp(i k . x)`` (coefficients frozen) that
+    part removes the component of ``tau`` along ``k``, so the term through mu keeps the factor
+    ``sin^2`` of the angle between ``k`` and ``grad u``: 1 for a mode constant along
+    ``grad u`` (``J_ss`` is exact for it), 0 for a mode varying along ``grad u`` only (the
+    fixed-stress limit: a shear layer's profile across the band). That factor is nonlocal;
+    1/2 is its mean over directions. It shapes only
+    the preconditioner (the Krylov stopping test is unchanged): on the coarse and fine
+    Jacobians of the d = 0.35 mm, H = 35 mm cell it saves 10-15% of the iterations against
+    ``J_ss``, and the fixed-stress limit (weight 0) doubles them (benchmarks/README.md)."""
+    terms = dict(_jacobian_terms(disc, q, "ss", mu_weight=SCHUR_MU_WEIGHT))["ss"]
+    return disc.assembly.matrix(terms)

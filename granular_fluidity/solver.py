@@ -345,11 +345,14 @@ class SolverOptions:
         spd: bool = False,
         counts: LinearCounts | None = None,
         cache: AMGReuse | None = None,
+        schur: Callable[[], sp.spmatrix] | None = None,
     ) -> LinearSolver:
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
         block), as chosen by ``linear_solver``; its work is added to ``counts`` if given. An
         AMG solver reuses the coarsenings kept in ``cache`` (the nonlinear solve's
-        :class:`~granular_fluidity.linear.AMGReuse`) if given and ``amg_reuse`` is on."""
+        :class:`~granular_fluidity.linear.AMGReuse`) if given and ``amg_reuse`` is on, and
+        preconditions the fluidity block with ``schur()`` if given (an approximate Schur
+        complement, :func:`~granular_fluidity.forms.schur_fluidity_block`)."""
         try:
             return make_solver(
                 self.linear_solver,
@@ -360,6 +363,7 @@ class SolverOptions:
                 spd=spd,
                 counts=counts,
                 cache=cache if self.amg_reuse else None,
+                schur=schur,
             )
         except LinearSolverError as err:
             raise SolverError(str(err), []) from err
@@ -700,8 +704,19 @@ def _solve_coupled(
             q = forms.quad_state(disc, uu, ss, ratio_cap=cap)
             return sysm.residual(uu, ss, q), q
 
-        def jacobian(x: np.ndarray, q: forms.QuadState) -> sp.csr_matrix:
-            return sysm.jacobian(*sysm.split(u_base, x), q)
+        def jacobian(x: np.ndarray, q: forms.QuadState) -> tuple[sp.csr_matrix, forms.QuadState]:
+            # the state goes with the matrix: an AMG solver builds its Schur block from it
+            return sysm.jacobian(*sysm.split(u_base, x), q), q
+
+        def prepare(Jq: tuple[sp.csr_matrix, forms.QuadState]) -> LinearSolver:
+            J, q = Jq
+            return opt.linear(
+                J,
+                sysm.nu,
+                counts=counts,
+                cache=amg_cache,
+                schur=lambda: forms.schur_fluidity_block(disc, q),
+            )
 
         tol = opt.stage_tol if cap is not None else 0.0
         rtol = max(opt.rtol, tol)
@@ -739,7 +754,7 @@ def _solve_coupled(
                 verbose=opt.verbose,
                 label=label,
                 max_step=opt.max_step,
-                prepare=lambda J: opt.linear(J, sysm.nu, counts=counts, cache=amg_cache),
+                prepare=prepare,
                 eta_max=opt.krylov_tol,
                 floor_residual=floored if opt.roundoff_ulps > 0 else None,
                 project=project,
