@@ -62,7 +62,6 @@ Reuse of the coarsening (:class:`AMGReuse`, ``SolverOptions.amg_reuse``)
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -81,6 +80,7 @@ __all__ = [
     "AMGSolver",
     "AMGReuse",
     "make_solver",
+    "uses_amg",
 ]
 
 #: Choices of ``SolverOptions.linear_solver``.
@@ -329,10 +329,10 @@ class AMGSolver(_Stats):
     fails, the solver starts in its LU fallback (counted once). With ``cache`` (an
     :class:`AMGReuse`) the hierarchies are built on the coarsening kept from an earlier matrix
     of the same kind and pattern where there is a usable one (``reused`` says so), and this
-    matrix's full setup is kept otherwise. ``schur`` (coupled only) returns the matrix whose
+    matrix's full setup is kept otherwise. ``schur`` (coupled only) is the matrix whose
     V-cycle stands for the fluidity block's inverse, an approximation of the Schur complement
-    (:func:`granular_fluidity.forms.schur_fluidity_block`) on the pattern of ``J_ss``; called
-    once, at the first setup; without it the V-cycle is on ``J_ss`` itself.
+    (:func:`granular_fluidity.forms.schur_fluidity_block`) on the pattern of ``J_ss``; without
+    it the V-cycle is on ``J_ss`` itself.
     """
 
     name = "amg"
@@ -347,7 +347,7 @@ class AMGSolver(_Stats):
         spd: bool = False,
         counts: LinearCounts | None = None,
         cache: AMGReuse | None = None,
-        schur: Callable[[], sp.spmatrix] | None = None,
+        schur: sp.spmatrix | None = None,
     ):
         super().__init__(counts)
         check_int("restart", restart, 1)
@@ -358,8 +358,7 @@ class AMGSolver(_Stats):
         self.spd = spd
         self.nu = nu
         self.cache = cache
-        self._schur = schur
-        self._ss: sp.csr_matrix | None = None
+        self._ss = None if schur is None else sp.csr_matrix(schur)
         self._direct: spla.SuperLU | None = None
         self.M: spla.LinearOperator | None = None
         self.reused = False
@@ -374,8 +373,6 @@ class AMGSolver(_Stats):
         nu = self.nu
         if nu is None:
             return [self.A]
-        if self._ss is None and self._schur is not None:
-            self._ss = sp.csr_matrix(self._schur())  # once: a retry's full setup reuses it
         ss = self.A[nu:, nu:].tocsr() if self._ss is None else self._ss
         return [self.A[:nu, :nu].tocsr(), ss]
 
@@ -515,6 +512,13 @@ class AMGSolver(_Stats):
         return x, info
 
 
+def uses_amg(choice: str, n: int, amg_threshold: int) -> bool:
+    """Whether ``SolverOptions.linear_solver = choice`` (one of :data:`LINEAR_SOLVERS`) gives
+    a system of ``n`` unknowns to the AMG solver (``"auto"``: above ``amg_threshold``)."""
+    check_choice("linear_solver", choice, LINEAR_SOLVERS)
+    return choice == "amg" or (choice == "auto" and n > amg_threshold)
+
+
 def make_solver(
     choice: str,
     A: sp.spmatrix,
@@ -526,16 +530,13 @@ def make_solver(
     spd: bool = False,
     counts: LinearCounts | None = None,
     cache: AMGReuse | None = None,
-    schur: Callable[[], sp.spmatrix] | None = None,
+    schur: sp.spmatrix | None = None,
 ) -> LinearSolver:
     """The prepared solver for matrix ``A`` under ``SolverOptions.linear_solver = choice``
     (one of :data:`LINEAR_SOLVERS`); its work is added to ``counts`` if given, and an AMG
     solver reuses the coarsenings of ``cache`` (an :class:`AMGReuse`) if given, and builds its
-    fluidity block's V-cycle on ``schur()`` if given (see :class:`AMGSolver`)."""
-    check_choice("linear_solver", choice, LINEAR_SOLVERS)
-    if choice == "auto":
-        choice = "amg" if A.shape[0] > amg_threshold else "direct"
-    if choice == "direct":
+    fluidity block's V-cycle on ``schur`` if given (see :class:`AMGSolver`)."""
+    if not uses_amg(choice, A.shape[0], amg_threshold):
         return DirectSolver(A, counts)
     return AMGSolver(
         A, nu, restart=restart, maxiter=maxiter, spd=spd, counts=counts, cache=cache, schur=schur

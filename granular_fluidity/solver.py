@@ -87,6 +87,7 @@ from .linear import (
     LinearSolver,
     LinearSolverError,
     make_solver,
+    uses_amg,
 )
 from .newton import Handover, SolverError, _solve, builds_jacobian
 from .newton import nmt_newton as _nmt_newton
@@ -345,13 +346,13 @@ class SolverOptions:
         spd: bool = False,
         counts: LinearCounts | None = None,
         cache: AMGReuse | None = None,
-        schur: Callable[[], sp.spmatrix] | None = None,
+        schur: sp.spmatrix | None = None,
     ) -> LinearSolver:
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
         block), as chosen by ``linear_solver``; its work is added to ``counts`` if given. An
         AMG solver reuses the coarsenings kept in ``cache`` (the nonlinear solve's
         :class:`~granular_fluidity.linear.AMGReuse`) if given and ``amg_reuse`` is on, and
-        preconditions the fluidity block with ``schur()`` if given (an approximate Schur
+        preconditions the fluidity block with ``schur`` if given (an approximate Schur
         complement, :func:`~granular_fluidity.forms.schur_fluidity_block`)."""
         try:
             return make_solver(
@@ -704,19 +705,16 @@ def _solve_coupled(
             q = forms.quad_state(disc, uu, ss, ratio_cap=cap)
             return sysm.residual(uu, ss, q), q
 
-        def jacobian(x: np.ndarray, q: forms.QuadState) -> tuple[sp.csr_matrix, forms.QuadState]:
-            # the state goes with the matrix: an AMG solver builds its Schur block from it
-            return sysm.jacobian(*sysm.split(u_base, x), q), q
+        def jacobian(
+            x: np.ndarray, q: forms.QuadState
+        ) -> tuple[sp.csr_matrix, sp.csr_matrix | None]:
+            # the matrix, and the approximate Schur complement if an AMG solver will take it
+            J = sysm.jacobian(*sysm.split(u_base, x), q)
+            amg = uses_amg(opt.linear_solver, J.shape[0], opt.amg_threshold)
+            return J, forms.schur_fluidity_block(disc, q) if amg else None
 
-        def prepare(Jq: tuple[sp.csr_matrix, forms.QuadState]) -> LinearSolver:
-            J, q = Jq
-            return opt.linear(
-                J,
-                sysm.nu,
-                counts=counts,
-                cache=amg_cache,
-                schur=lambda: forms.schur_fluidity_block(disc, q),
-            )
+        def prepare(JS: tuple[sp.csr_matrix, sp.csr_matrix | None]) -> LinearSolver:
+            return opt.linear(JS[0], sysm.nu, counts=counts, cache=amg_cache, schur=JS[1])
 
         tol = opt.stage_tol if cap is not None else 0.0
         rtol = max(opt.rtol, tol)

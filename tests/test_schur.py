@@ -1,0 +1,192 @@
+"""The AMG preconditioner's approximate Schur complement (forms.schur_fluidity_block).
+
+The coupled Jacobian's Schur complement S = J_ss - J_su J_uu^-1 J_us is what the fluidity
+V-cycle of the block preconditioner should invert. The preconditioner uses J_ss with half of
+its term through the stress ratio, M = w_f (dF/g / d mu)(d mu / d s) psi phi. The reasoning
+(the docstring of schur_fluidity_block): the velocity's response keeps the stress
+divergence-free, so S holds M in full for a fluidity change that is constant along grad u,
+and drops it for one that varies along grad u only (the fixed-stress limit). Those two limits
+are checked here on the planar linear-shear column, where grad u is vertical everywhere: a
+change varying across the column's width, and a change varying with depth. Then the block
+itself, against M assembled independently with skfem, and its use by the solver.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
+import skfem
+from skfem import BilinearForm
+
+from granular_fluidity import Guards, SolverOptions, forms, solve_split_bottom
+from granular_fluidity import linear as linear_mod
+from granular_fluidity.flows import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.mesh_cell import MeshCell, solve_mesh_cell
+from granular_fluidity.newton import builds_jacobian
+from granular_fluidity.solver import _System
+
+EPS = 1e-9
+
+
+@BilinearForm
+def _weighted_mass(u, v, w):
+    return w["c"] * u * v
+
+
+@pytest.fixture(scope="module")
+def sheared_rectangle():
+    """The linear-shear column as a planar rectangle 4 mm wide (8 elements), solved: the
+    state, the Jacobian blocks, the exact Schur complement (dense) and M from skfem."""
+    col = solve_linear_shear()
+    z = np.sort(col.solution.z)
+    width = 4e-3
+    m = skfem.MeshQuad.init_tensor(np.linspace(0.0, width, 9), z).with_boundaries(
+        {
+            "bottom": lambda x: np.abs(x[1]) < EPS,
+            "plate": lambda x: np.abs(x[1] - z[-1]) < EPS,
+            "sides": lambda x: (np.abs(x[0]) < EPS) | (np.abs(x[0] - width) < EPS),
+        }
+    )
+    cell = MeshCell(
+        m,
+        {"bottom": ("rough", 0.0), "plate": ("plate", 1.0), "sides": "smooth"},
+        kind="planar",
+        rate=col.V,
+    )
+    sol = solve_mesh_cell(cell, col.d, element="Q1", guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
+    assert sol.converged
+    disc = sol.disc
+    sysm = _System(disc)
+    u, s = np.asarray(sol.u), np.asarray(sol.s)
+    q = forms.quad_state(disc, u, s)
+    J = sysm.jacobian(u, s, q).toarray()
+    nu = sysm.nu
+    Juu, Jus, Jsu, Jss = J[:nu, :nu], J[:nu, nu:], J[nu:, :nu], J[nu:, nu:]
+    S = Jss - Jsu @ np.linalg.solve(Juu, Jus)
+    coef = disc.w_f * q.df_dmu * (-q.mu * q.g / q.ge)
+    M = skfem.asm(_weighted_mass, disc.basis, c=coef).toarray()
+    x, y = disc.basis.doflocs
+    return {
+        "disc": disc,
+        "u": u,
+        "s": s,
+        "q": q,
+        "S": S,
+        "Jss": Jss,
+        "M": M,
+        "x": x,
+        "z": y,
+        "width": width,
+    }
+
+
+def test_the_term_through_mu_matters(sheared_rectangle):
+    """M is a sizeable part of J_ss here (else the limits below would test nothing)."""
+    t = sheared_rectangle
+    ratio = np.diag(t["M"]) / np.diag(t["Jss"])
+    assert np.max(np.abs(ratio)) > 0.05
+
+
+def test_a_change_constant_along_grad_u_keeps_the_whole_term(sheared_rectangle):
+    """delta s = cos(pi x / width), constant with depth: the stress it perturbs is
+    divergence-free, the velocity does not respond, and S acts as J_ss."""
+    t = sheared_rectangle
+    ds = np.cos(np.pi * t["x"] / t["width"])
+    Md = t["M"] @ ds
+    err = np.linalg.norm(t["S"] @ ds - t["Jss"] @ ds) / np.linalg.norm(Md)
+    assert err < 1e-3
+    # the fixed-stress limit is far off for this change
+    assert np.linalg.norm(t["S"] @ ds - (t["Jss"] - t["M"]) @ ds) > 0.5 * np.linalg.norm(Md)
+
+
+def test_a_change_along_grad_u_is_the_fixed_stress_limit(sheared_rectangle):
+    """delta s varying with depth only, with zero shear-rate-weighted mean (so the plate's
+    stress does not change): the velocity keeps the stress fixed, and S acts as J_ss - M, to
+    the discretization error of the depth profile."""
+    t = sheared_rectangle
+    disc, q = t["disc"], t["q"]
+    z = t["z"]
+    H = z.max()
+    ds = np.cos(2.0 * np.pi * z / H)
+    # zero mean with the weight gamma_dot g / g_e: the plate's stress does not change
+    w = skfem.asm(skfem.LinearForm(lambda v, w: w["c"] * v), disc.basis, c=q.gamma_dot * q.g / q.ge)
+    ds -= (w @ ds) / w.sum()
+    Md = t["M"] @ ds
+    err = np.linalg.norm(t["S"] @ ds - (t["Jss"] - t["M"]) @ ds) / np.linalg.norm(Md)
+    assert err < 0.05
+    assert np.linalg.norm(t["S"] @ ds - t["Jss"] @ ds) > 0.5 * np.linalg.norm(Md)
+
+
+def test_the_block_is_j_ss_less_half_the_term(sheared_rectangle):
+    """schur_fluidity_block = J_ss - M/2 (M from skfem, J_ss from the Jacobian), the mean of
+    the two limits above, on J_ss's pattern."""
+    t = sheared_rectangle
+    B = forms.schur_fluidity_block(t["disc"], t["q"])
+    assert forms.SCHUR_MU_WEIGHT == 0.5
+    ref = t["Jss"] - 0.5 * t["M"]
+    np.testing.assert_allclose(B.toarray(), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    Jss = forms.jacobian(t["disc"], t["u"], t["s"], q=t["q"], blocks="ss")[3]
+    assert B.nnz == Jss.nnz
+    np.testing.assert_array_equal(B.indices, Jss.indices)
+
+
+def test_the_coupled_amg_solves_build_their_v_cycle_on_the_block(monkeypatch):
+    """Every coupled Jacobian a solve gives to AMG comes with schur_fluidity_block, and the
+    fluidity V-cycle is built on it; the direct solver's Jacobians come without (it is not
+    assembled); the answers agree."""
+    calls = []
+    real = forms.schur_fluidity_block
+
+    def spy(disc, q):
+        calls.append(real(disc, q))
+        return calls[-1]
+
+    built = []
+    real_amg = linear_mod._amg
+
+    def amg_spy(A):
+        built.append(A)
+        return real_amg(A)
+
+    monkeypatch.setattr(forms, "schur_fluidity_block", spy)
+    monkeypatch.setattr(linear_mod, "_amg", amg_spy)
+    kw = dict(H=20e-3, d=1.2e-3, h=1.2e-3)
+
+    def opts(choice):  # one level, so that the history holds every coupled step
+        return SolverOptions(linear_solver=choice, amg_reuse=False, coarse_levels=0)
+
+    amg = solve_split_bottom(**kw, options=opts("amg"))
+    n_amg = len(calls)
+    coupled = sum(1 for r in amg.history if builds_jacobian(r))
+    assert amg.converged and coupled > 0 and n_amg == coupled
+    # with amg_reuse off every coupled matrix has a full setup; its second hierarchy is the
+    # block's
+    assert all(any(B.shape == S.shape and (B != S).nnz == 0 for B in built) for S in calls)
+    direct = solve_split_bottom(**kw, options=opts("direct"))
+    assert direct.converged and len(calls) == n_amg
+    a, b = amg.fit_erf(), direct.fit_erf()
+    assert abs(a.R_c - b.R_c) < 1e-9 and abs(a.W / b.W - 1) < 1e-6
+
+
+def test_amg_solver_with_the_block_solves_to_its_tolerance():
+    """AMGSolver(schur=...) builds the fluidity V-cycle on that matrix and still meets its
+    tolerance on the error: the preconditioner changes the Krylov method's path, not what
+    it solves."""
+    sol = solve_split_bottom(H=20e-3, d=1.2e-3, h=2.4e-3)
+    disc = sol.disc
+    sysm = _System(disc)
+    u, s = np.asarray(sol.omega), np.asarray(sol.s)
+    q = forms.quad_state(disc, u, s)
+    A = sysm.jacobian(u, s, q)
+    S_block = forms.schur_fluidity_block(disc, q)
+    b = np.random.default_rng(0).standard_normal(A.shape[0]) * np.abs(A).sum(axis=1).A1
+    lin = linear_mod.AMGSolver(A, sysm.nu, schur=S_block)
+    blocks = lin._blocks()
+    assert (blocks[1] != S_block).nnz == 0
+    assert (blocks[1] != A[sysm.nu :, sysm.nu :]).nnz > 0
+    x = lin.solve(b, tol=1e-10)
+    assert lin.fallbacks == 0
+    xt = sp.linalg.spsolve(A.tocsc(), b)
+    assert np.linalg.norm(x - xt) <= 1e-6 * np.linalg.norm(xt)
