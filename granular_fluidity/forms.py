@@ -458,8 +458,10 @@ def schur_fluidity_block(disc: Discretization, q: QuadState) -> sp.csr_matrix:
     ``grad u`` (``J_ss`` is exact for it), 0 for a mode varying along ``grad u`` only (the
     fixed-stress limit: a shear layer's profile across the band). That factor is nonlocal;
     1/2 is its mean over directions. It shapes only
-    the preconditioner (the Krylov stopping test is unchanged): on the coarse and fine
-    Jacobians of the d = 0.35 mm, H = 35 mm cell it saves 10-15% of the iterations against
-    ``J_ss``, and the fixed-stress limit (weight 0) doubles them (benchmarks/README.md)."""
+    the preconditioner (the Krylov stopping test is unchanged). Measured on the coarse and
+    fine Jacobians of the d = 0.35 mm, H = 35 mm cell with their Newton right-hand sides, it
+    needs 10-15% fewer GMRES iterations than ``J_ss``, weights 0.25-0.75 about the same, and
+    the fixed-stress limit (weight 0) up to 3 times as many; over the 25-case table, 2 220
+    Krylov iterations against 2 463 (benchmarks/README.md)."""
     terms = dict(_jacobian_terms(disc, q, "ss", mu_weight=SCHUR_MU_WEIGHT))["ss"]
     return disc.assembly.matrix(terms)

@@ -15,8 +15,12 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
     GMRES (``pyamg.krylov.gmres``, left preconditioned, restarted) with a block lower-triangular
     preconditioner: one classical (Ruge-Stuben) AMG V-cycle on the momentum block ``J_uu`` (a
     diffusion operator whose coefficient, the viscosity ``P/g``, varies over many decades), then
-    one on the fluidity block ``J_ss`` (diffusion-convection-reaction) for the right-hand side
-    corrected by ``J_su``. The coupling ``J_us`` is left to the Krylov method. On the split-bottom
+    one on the fluidity block (diffusion-convection-reaction) for the right-hand side
+    corrected by ``J_su``. The coupling ``J_us`` is left to the Krylov method. The fluidity
+    V-cycle is built on an approximation of the Schur complement ``J_ss - J_su J_uu^-1 J_us``
+    when the caller gives one (the Newton steps give
+    :func:`granular_fluidity.forms.schur_fluidity_block`, ``J_ss`` with half its term through
+    the stress ratio), else on ``J_ss``. On the split-bottom
     cell this needs 7-16 iterations for a relative tolerance of 1e-4 and 18-23 for 1e-8,
     independent of the mesh (measured from 1.8e4 to 7e4 unknowns). The stopping test is on the
     *preconditioned* residual, ``|M r| <= tol |M b|``, which measures the error of the correction
