@@ -9,7 +9,11 @@ import numpy as np
 from scipy.optimize import curve_fit
 from scipy.special import erf
 
-__all__ = ["ErfFit", "fit_erf"]
+__all__ = ["BAND_MESSAGE", "ErfFit", "fit_erf", "no_band"]
+
+
+#: :attr:`ErfFit.message` of a surface that has a band.
+BAND_MESSAGE = "the surface flow crosses 1/2 and the fitted centre lies on the surface"
 
 
 @dataclass(frozen=True)
@@ -30,7 +34,7 @@ class ErfFit:
     W: float
     max_misfit: float
     success: bool = True
-    message: str = "the surface flow crosses 1/2 and the fitted centre lies on the surface"
+    message: str = BAND_MESSAGE
 
 
 def _erf_model(r: np.ndarray, Rc: float, W: float) -> np.ndarray:
@@ -53,14 +57,24 @@ def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
         p, _ = curve_fit(_erf_model, r, om, p0=[Rc0, W0], maxfev=10000)
     Rc, W = float(p[0]), abs(float(p[1]))
     misfit = float(np.max(np.abs(_erf_model(r, Rc, W) - om)))
-    lo, hi = float(np.min(om)), float(np.max(om))
-    if not lo < 0.5 < hi:
-        why = f"no band at the surface: omega runs from {lo:.4g} to {hi:.4g} and does not cross 1/2"
-    elif not r[0] <= Rc <= r[-1]:
-        why = (
-            f"the fitted centre R_c = {Rc * 1e3:.4g} mm lies off the surface "
-            f"(r from {r[0] * 1e3:.4g} to {r[-1] * 1e3:.4g} mm)"
-        )
-    else:
+    why = no_band(r, om, Rc)
+    if why is None:
         return ErfFit(R_c=Rc, W=W, max_misfit=misfit)
     return ErfFit(R_c=Rc, W=W, max_misfit=misfit, success=False, message=why)
+
+
+def no_band(r: np.ndarray, omega: np.ndarray, R_c: float) -> str | None:
+    """Why a surface flow ``omega(r)`` (``r`` in m, increasing) with the erf centre ``R_c`` (m)
+    has no band for Eq. 5 to describe, or None if it has one: omega must cross 1/2, and
+    ``R_c`` lie on the surface (the test behind :attr:`ErfFit.success`)."""
+    lo, hi = float(np.min(omega)), float(np.max(omega))
+    if not lo < 0.5 < hi:
+        return (
+            f"no band at the surface: omega runs from {lo:.4g} to {hi:.4g} and does not cross 1/2"
+        )
+    if not r[0] <= R_c <= r[-1]:
+        return (
+            f"the fitted centre R_c = {R_c * 1e3:.4g} mm lies off the surface "
+            f"(r from {r[0] * 1e3:.4g} to {r[-1] * 1e3:.4g} mm)"
+        )
+    return None

@@ -44,8 +44,10 @@ from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 from matplotlib.tri import Triangulation
 from scipy.special import erf
 
+from ._validate import InputError
+from .erf_fit import BAND_MESSAGE, fit_erf, no_band
 from .geometry import AnnularCell
-from .solution import Solution, fit_erf
+from .solution import Solution
 
 __all__ = [
     "figure_grid",
@@ -352,9 +354,12 @@ def plot_field(
 # ------------------------------------------------------------------------------ Fig. 1D
 def surface_flow_item(item: Any) -> dict:
     """The surface flow of ``item`` as ``{"r_m", "omega", "R_c_m", "W_m", "erf_max_misfit",
-    "H_m"}``. ``item`` is an annular-cell :class:`Solution`, or a dict with ``r_m`` and
-    ``omega`` arrays (optionally ``R_c_m``, ``W_m``, ``H_m``; the erf fit is made when R_c or
-    W is missing) -- a light stand-in to keep instead of a whole solution."""
+    "erf_fit_success", "erf_fit_message", "H_m"}``. ``item`` is an annular-cell
+    :class:`Solution`, or a dict with ``r_m`` and ``omega`` arrays (optionally ``R_c_m``,
+    ``W_m``, ``H_m``; the erf fit is made when R_c or W is missing) -- a light stand-in to
+    keep instead of a whole solution. ``erf_fit_success`` is False where the surface has no
+    band (:attr:`~granular_fluidity.erf_fit.ErfFit.success`; for a given R_c, the same test,
+    :func:`~granular_fluidity.erf_fit.no_band`)."""
     if isinstance(item, Solution):
         cell = _annular_cell(item, "a surface flow")
         r, om = item.surface_profile()
@@ -365,6 +370,8 @@ def surface_flow_item(item: Any) -> dict:
             "R_c_m": f.R_c,
             "W_m": f.W,
             "erf_max_misfit": f.max_misfit,
+            "erf_fit_success": f.success,
+            "erf_fit_message": f.message,
             "H_m": cell.H,
         }
     if isinstance(item, Mapping) and "r_m" in item and "omega" in item:
@@ -377,12 +384,15 @@ def surface_flow_item(item: Any) -> dict:
             f = fit_erf(r, om)
             Rc, W = f.R_c, f.W
         misfit = float(np.max(np.abs(0.5 + 0.5 * erf((r - Rc) / W) - om)))
+        why = no_band(r, om, float(Rc))
         return {
             "r_m": r,
             "omega": om,
             "R_c_m": float(Rc),
             "W_m": float(W),
             "erf_max_misfit": misfit,
+            "erf_fit_success": why is None,
+            "erf_fit_message": BAND_MESSAGE if why is None else why,
             "H_m": item.get("H_m"),
         }
     raise TypeError(
@@ -395,15 +405,19 @@ def plot_surface_flows(
     sols: Sequence[Any], *, ax: Axes | None = None, fit: bool = True
 ) -> Figure | SubFigure:
     """Surface flow omega(r, z = H) of each solution (Fig. 1D), nodal values as markers and
-    the erf fit (Eq. 5) dashed: ``len(sols)`` lines, twice that with ``fit``. Items are
-    Solutions or surface-flow dicts (see :func:`surface_flow_item`)."""
+    the erf fit (Eq. 5) dashed: ``len(sols)`` lines, and with ``fit`` one more for each
+    surface with a band (a band-less one, ``erf_fit_success`` False, gets no curve and "no
+    band" in its label). Items are Solutions or surface-flow dicts (see
+    :func:`surface_flow_item`)."""
     fig, ax = _fig_ax(ax, (6.0, 4.0))
     for item in sols:
         sf = surface_flow_item(item)
         r, om = sf["r_m"], sf["omega"]
         label = f"H = {sf['H_m'] * _MM:g} mm" if sf.get("H_m") is not None else None
+        if fit and not sf["erf_fit_success"]:
+            label = "no band" if label is None else f"{label} (no band)"
         (line,) = ax.plot(r * _MM, om, "o", ms=3, label=label)
-        if fit:
+        if fit and sf["erf_fit_success"]:
             rr = np.linspace(r[0], r[-1], 400)
             ax.plot(
                 rr * _MM,
@@ -434,11 +448,14 @@ def plot_erf_collapse(
     """All surface flows against ``lambda = (r - R_c)/W`` (each with its own erf fit) and
     Eq. 5, ``omega = 1/2 + 1/2 erf(lambda)``, in green (Fig. 2A). Draws ``len(sols) + 1`` lines
     (markers for the simulations, the curve last). The largest misfit is in the legend.
-    Items are Solutions or surface-flow dicts (see :func:`surface_flow_item`)."""
+    Items are Solutions or surface-flow dicts (see :func:`surface_flow_item`); a surface
+    without a band has no lambda, and is a ValueError naming it."""
     fig, ax = _fig_ax(ax, (6.0, 4.5))
     worst = 0.0
-    for item in sols:
+    for i, item in enumerate(sols):
         sf = surface_flow_item(item)
+        if not sf["erf_fit_success"]:
+            raise InputError(f"sols[{i}] cannot be collapsed: {sf['erf_fit_message']}")
         worst = max(worst, sf["erf_max_misfit"])
         lam = (sf["r_m"] - sf["R_c_m"]) / sf["W_m"]
         ax.plot(lam, sf["omega"], ".", ms=3, alpha=0.8, zorder=3)

@@ -262,6 +262,30 @@ def test_linear_shear_and_fig4(linear, annular, tmp_path):
     _save(fig, tmp_path, "fig4.png")
 
 
+def test_a_surface_without_a_band_gets_no_erf_curve(shallow):
+    """A surface flow that does not cross 1/2 (a deep cell's, turning with the outer wall) is
+    flagged by surface_flow_item, drawn without its erf curve (and labelled so) by
+    plot_surface_flows, and refused by plot_erf_collapse, naming the item; with a band, the
+    item carries its fit's verdict."""
+    r = np.linspace(0.0, 0.095, 40)
+    bandless = {"r_m": r, "omega": 0.94 + 0.06 * r / r[-1], "H_m": 0.078}
+    sf = plotting.surface_flow_item(bandless)
+    assert sf["erf_fit_success"] is False and "does not cross 1/2" in sf["erf_fit_message"]
+    # given a centre off the surface, the same test
+    r2, om2 = shallow[0].surface_profile()
+    off = plotting.surface_flow_item({"r_m": r2, "omega": om2, "R_c_m": -1e-3, "W_m": 1e-3})
+    assert off["erf_fit_success"] is False and "off the surface" in off["erf_fit_message"]
+    good = plotting.surface_flow_item(shallow[0])
+    assert good["erf_fit_success"] is True
+    assert good["erf_fit_message"] == shallow[0].fit_erf().message
+    ax = plotting.plot_surface_flows([shallow[0], bandless]).axes[0]
+    assert len(_data_lines(ax)) == 3
+    assert [t.get_text() for t in ax.get_legend().get_texts()][-1] == "H = 78 mm (no band)"
+    assert len(_data_lines(plotting.plot_surface_flows([bandless], fit=False).axes[0])) == 1
+    with pytest.raises(ValueError, match=r"^sols\[1\] cannot be collapsed: no band"):
+        plotting.plot_erf_collapse([shallow[0], bandless])
+
+
 def test_no_pyplot_figures_accumulate(shallow):
     """The functions do not register figures with pyplot (no leak in long sessions)."""
     import matplotlib.pyplot as plt
