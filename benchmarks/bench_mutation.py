@@ -62,6 +62,7 @@ TESTS = (
     "tests/test_mms.py",
     "tests/test_uniform_shear.py",
     "tests/test_forms_properties.py",
+    "tests/test_schur.py::test_the_block_is_j_ss_less_half_the_term",
 )
 
 #: Decorators mutmut skips; in the scratch copy they are re-applied at the end of the module.

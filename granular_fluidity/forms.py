@@ -31,7 +31,8 @@ Guards (named parameters of :class:`Guards`, documented there):
 Assembly: the skfem forms below define the integrands; the Newton loop assembles the same
 integrands, written as lists of terms (``_jacobian_terms``) and loads, with the engine of
 :mod:`granular_fluidity.assembly` on patterns cached per :class:`Discretization`
-(``Discretization.assembly``), and the reduced coupled Jacobian by :func:`coupled_jacobian`.
+(``Discretization.assembly``), and the reduced coupled Jacobian by :func:`coupled_jacobian`;
+:func:`schur_fluidity_block`, from the same terms, is the AMG preconditioner's fluidity block.
 They agree with ``skfem.asm`` to round-off (tests/test_assembly.py).
 """
 
@@ -446,22 +447,22 @@ SCHUR_MU_WEIGHT = 0.5
 def schur_fluidity_block(disc: Discretization, q: QuadState) -> sp.csr_matrix:
     """An approximation of the coupled Jacobian's Schur complement
     ``S = J_ss - J_su J_uu^-1 J_us``, for the fluidity block of the AMG preconditioner: ``J_ss``
-    with its term through the stress ratio, ``w_f (dF/g / d mu) (d mu / d s) psi``, weighted
+    with its term through the stress ratio, ``w_f (d(F/g)/d mu) (d mu/d s) psi phi``, weighted
     by :data:`SCHUR_MU_WEIGHT` (1/2); a sparse matrix on the pattern of ``J_ss``.
 
     Why 1/2. ``J_ss`` holds the velocity fixed, so a change ``delta s`` changes
-    ``mu = gamma_dot / g_e`` by ``-mu delta s``. In ``S`` the velocity moves too, keeping the
-    stress divergence-free: the stress change is the divergence-free part of
-    ``-delta s * tau``. For a Fourier mode ``delta s ~ exp(i k . x)`` (coefficients frozen) that
-    part removes the component of ``tau`` along ``k``, so the term through mu keeps the factor
-    ``sin^2`` of the angle between ``k`` and ``grad u``: 1 for a mode constant along
-    ``grad u`` (``J_ss`` is exact for it), 0 for a mode varying along ``grad u`` only (the
-    fixed-stress limit: a shear layer's profile across the band). That factor is nonlocal;
-    1/2 is its mean over directions. It shapes only
-    the preconditioner (the Krylov stopping test is unchanged). Measured on the coarse and
-    fine Jacobians of the d = 0.35 mm, H = 35 mm cell with their Newton right-hand sides, it
-    needs 10-15% fewer GMRES iterations than ``J_ss``, weights 0.25-0.75 about the same, and
-    the fixed-stress limit (weight 0) up to 3 times as many; over the 25-case table, 2 220
-    Krylov iterations against 2 463 (benchmarks/README.md)."""
-    terms = dict(_jacobian_terms(disc, q, "ss", mu_weight=SCHUR_MU_WEIGHT))["ss"]
+    ``mu = gamma_dot / g_e`` by ``-mu (g/g_e) delta s``. In ``S`` the velocity moves too,
+    keeping the stress divergence-free: the stress change is the divergence-free part of
+    ``-delta s * tau`` (``g/g_e`` aside). For a Fourier mode ``delta s ~ exp(i k . x)``
+    (coefficients frozen) that part removes the component of ``tau`` along ``k``, so the term
+    through mu keeps the factor ``sin^2`` of the angle between ``k`` and ``grad u``: 1 for a
+    mode constant along ``grad u`` (``J_ss`` is exact for it), 0 for a mode varying along
+    ``grad u`` only (the fixed-stress limit: a shear layer's profile across the band). That
+    factor is nonlocal; 1/2 is its mean over directions. It shapes only the preconditioner
+    (the Krylov stopping test is unchanged). Measured on the Jacobians of the d = 0.35 mm,
+    H = 35 mm cell with their Newton right-hand sides, it needs 0-18% fewer GMRES iterations
+    than ``J_ss`` (about 12% in all); on the coarse exact-stage ones, weights 0.25-0.75 need
+    about the same as 1/2 and the fixed-stress limit (weight 0) up to 3 times as many. Over
+    the 25-case table: 2 220 Krylov iterations against 2 463 (benchmarks/README.md)."""
+    _, terms = next(_jacobian_terms(disc, q, "ss", mu_weight=SCHUR_MU_WEIGHT))
     return disc.assembly.matrix(terms)

@@ -20,9 +20,10 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
     V-cycle is built on an approximation of the Schur complement ``J_ss - J_su J_uu^-1 J_us``
     when the caller gives one (the Newton steps give
     :func:`granular_fluidity.forms.schur_fluidity_block`, ``J_ss`` with half its term through
-    the stress ratio), else on ``J_ss``. On the split-bottom
-    cell this needs 7-16 iterations for a relative tolerance of 1e-4 and 18-23 for 1e-8,
-    independent of the mesh (measured from 1.8e4 to 7e4 unknowns). The stopping test is on the
+    the stress ratio), else on ``J_ss``. On the split-bottom cell, with the V-cycle on
+    ``J_ss`` (measured before the Schur block), this needs 7-16 iterations for a relative
+    tolerance of 1e-4 and 18-23 for 1e-8, independent of the mesh (from 1.8e4 to 7e4
+    unknowns). The stopping test is on the
     *preconditioned* residual, ``|M r| <= tol |M b|``, which measures the error of the correction
     rather than a residual whose rows differ in scale by ten orders of magnitude. When GMRES does
     not reach its tolerance in ``maxiter`` iterations (or the AMG setup fails) the matrix falls
@@ -362,7 +363,15 @@ class AMGSolver(_Stats):
         self.spd = spd
         self.nu = nu
         self.cache = cache
-        self._ss = None if schur is None else sp.csr_matrix(schur)
+        self._schur: sp.csr_matrix | None = None
+        if schur is not None:
+            m = None if nu is None else self.A.shape[0] - nu
+            if m is None or schur.shape != (m, m):
+                raise ValueError(
+                    f"schur must be the ({m}, {m}) fluidity block of a coupled matrix, got "
+                    f"shape {schur.shape}" + (" with nu = None" if nu is None else "")
+                )
+            self._schur = sp.csr_matrix(schur)
         self._direct: spla.SuperLU | None = None
         self.M: spla.LinearOperator | None = None
         self.reused = False
@@ -377,14 +386,17 @@ class AMGSolver(_Stats):
         nu = self.nu
         if nu is None:
             return [self.A]
-        ss = self.A[nu:, nu:].tocsr() if self._ss is None else self._ss
+        ss = self.A[nu:, nu:].tocsr() if self._schur is None else self._schur
         return [self.A[:nu, :nu].tocsr(), ss]
 
     def _setup(self, reuse: bool) -> None:
         """Build the preconditioner: on the kept coarsening if ``reuse`` and the cache has a
         usable one for this matrix, else from scratch (kept in the cache if there is one)."""
         blocks = self._blocks()
-        kind = ("single", self.spd) if self.nu is None else ("coupled", self.nu)
+        # a coarsening kept from a J_ss V-cycle does not serve a Schur block's, nor the reverse
+        kind = (
+            ("single", self.spd) if self.nu is None else ("coupled", self.nu, self._schur is None)
+        )
         pattern = _pattern_key(self.A) if self.cache is not None else None
         kept = (
             self.cache.lookup(kind, pattern)

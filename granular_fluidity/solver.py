@@ -444,6 +444,10 @@ class NewtonResult:
         return list(dict.fromkeys(r["linear_solver"] for r in self.history if "linear_solver" in r))
 
 
+#: A coupled Jacobian with the Schur block its AMG preconditioner takes (None for LU).
+_WithSchur = tuple[sp.csr_matrix, sp.csr_matrix | None]
+
+
 class _System:
     """Bookkeeping of free unknowns: x = [u_free, s] (u Dirichlet values are fixed)."""
 
@@ -705,15 +709,13 @@ def _solve_coupled(
             q = forms.quad_state(disc, uu, ss, ratio_cap=cap)
             return sysm.residual(uu, ss, q), q
 
-        def jacobian(
-            x: np.ndarray, q: forms.QuadState
-        ) -> tuple[sp.csr_matrix, sp.csr_matrix | None]:
+        def jacobian(x: np.ndarray, q: forms.QuadState) -> _WithSchur:
             # the matrix, and the approximate Schur complement if an AMG solver will take it
             J = sysm.jacobian(*sysm.split(u_base, x), q)
             amg = uses_amg(opt.linear_solver, J.shape[0], opt.amg_threshold)
             return J, forms.schur_fluidity_block(disc, q) if amg else None
 
-        def prepare(JS: tuple[sp.csr_matrix, sp.csr_matrix | None]) -> LinearSolver:
+        def prepare(JS: _WithSchur) -> LinearSolver:
             return opt.linear(JS[0], sysm.nu, counts=counts, cache=amg_cache, schur=JS[1])
 
         tol = opt.stage_tol if cap is not None else 0.0

@@ -38,3 +38,22 @@ def strip_times(obj):
     if isinstance(obj, list):
         return [strip_times(v) for v in obj]
     return obj
+
+
+@pytest.fixture(scope="session")
+def newton_state():
+    """A split-bottom cell at a state of the Newton path (two coupled iterations after the
+    Picard start; d = 1.2 mm, H = 10 mm, h = d/2): its discretization, the iterate's
+    quadrature state, the system and the solver's result (test_linear, test_schur)."""
+    from granular_fluidity import SolverOptions, forms
+    from granular_fluidity.discretize import discretize_annular
+    from granular_fluidity.geometry import split_bottom_cell
+    from granular_fluidity.materials import GLASS_BEADS
+    from granular_fluidity.solver import NonConvergenceWarning, _System, solve_coupled
+
+    disc = discretize_annular(split_bottom_cell(10e-3), GLASS_BEADS, 1.2e-3, h=0.6e-3)
+    with pytest.warns(NonConvergenceWarning):  # stopped on purpose after two steps
+        res = solve_coupled(
+            disc, SolverOptions(max_iter=2, raise_on_failure=False, linear_solver="direct")
+        )
+    return disc, forms.quad_state(disc, res.u, res.s), _System(disc), res

@@ -12,29 +12,22 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from granular_fluidity import SolverOptions, forms, solve_split_bottom
+from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.discretize import discretize_annular
 from granular_fluidity.flows import solve_linear_shear
 from granular_fluidity.geometry import split_bottom_cell
 from granular_fluidity.linear import AMGSolver, DirectSolver, make_solver
 from granular_fluidity.materials import GLASS_BEADS
 from granular_fluidity.newton import _forcing
-from granular_fluidity.solver import NonConvergenceWarning, _System, solve_coupled
+from granular_fluidity.solver import _System, solve_coupled
 
 D = 1.2e-3
 
 
 @pytest.fixture(scope="module")
-def newton_system():
-    """The coupled Jacobian and residual of a split-bottom cell at a state of the Newton
-    path (two coupled iterations after the Picard start)."""
-    disc = discretize_annular(split_bottom_cell(10e-3), GLASS_BEADS, D, h=0.5 * D)
-    with pytest.warns(NonConvergenceWarning):  # stopped on purpose after two steps
-        res = solve_coupled(
-            disc, SolverOptions(max_iter=2, raise_on_failure=False, linear_solver="direct")
-        )
-    sysm = _System(disc)
-    q = forms.quad_state(disc, res.u, res.s)
+def newton_system(newton_state):
+    """The coupled Jacobian and residual at that state."""
+    _, q, sysm, res = newton_state
     return sysm.jacobian(res.u, res.s, q).tocsr(), sysm.residual(res.u, res.s, q), sysm.nu
 
 

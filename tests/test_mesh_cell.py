@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
 import skfem
+from _planar_column import planar_column_cell
 from scipy.spatial import Delaunay
 from test_assembly import _reference, _rel
 from test_jacobian import TOL as JAC_TOL
@@ -134,20 +135,7 @@ def test_planar_cell_reproduces_the_column():
     ls = solve_linear_shear()
     col = ls.solution
     width = 2e-3
-    z = np.sort(col.z)
-    m = skfem.MeshQuad.init_tensor(np.array([0.0, width]), z).with_boundaries(
-        {
-            "bottom": lambda x: np.abs(x[1]) < EPS,
-            "plate": lambda x: np.abs(x[1] - z[-1]) < EPS,
-            "sides": lambda x: (np.abs(x[0]) < EPS) | (np.abs(x[0] - width) < EPS),
-        }
-    )
-    cell = MeshCell(
-        m,
-        {"bottom": ("rough", 0.0), "plate": ("plate", 1.0), "sides": "smooth"},
-        kind="planar",
-        rate=ls.V,
-    )
+    cell = planar_column_cell(ls, width)
     sol = solve_mesh_cell(cell, ls.d, element="Q1", guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
     assert sol.converged
     for side in (0.0, width):

@@ -15,19 +15,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-import scipy.sparse as sp
-import scipy.sparse.linalg  # noqa: F401  (sp.linalg)
 import skfem
+from _planar_column import planar_column_cell
 from skfem import BilinearForm
+from test_assembly import _rel
 
 from granular_fluidity import Guards, SolverOptions, forms, solve_split_bottom
 from granular_fluidity import linear as linear_mod
 from granular_fluidity.flows import LINEAR_SHEAR_P_TOP, solve_linear_shear
-from granular_fluidity.mesh_cell import MeshCell, solve_mesh_cell
+from granular_fluidity.mesh_cell import solve_mesh_cell
 from granular_fluidity.newton import builds_jacobian
 from granular_fluidity.solver import _System
-
-EPS = 1e-9
 
 
 @BilinearForm
@@ -40,21 +38,8 @@ def sheared_rectangle():
     """The linear-shear column as a planar rectangle 4 mm wide (8 elements), solved: the
     state, the Jacobian blocks, the exact Schur complement (dense) and M from skfem."""
     col = solve_linear_shear()
-    z = np.sort(col.solution.z)
     width = 4e-3
-    m = skfem.MeshQuad.init_tensor(np.linspace(0.0, width, 9), z).with_boundaries(
-        {
-            "bottom": lambda x: np.abs(x[1]) < EPS,
-            "plate": lambda x: np.abs(x[1] - z[-1]) < EPS,
-            "sides": lambda x: (np.abs(x[0]) < EPS) | (np.abs(x[0] - width) < EPS),
-        }
-    )
-    cell = MeshCell(
-        m,
-        {"bottom": ("rough", 0.0), "plate": ("plate", 1.0), "sides": "smooth"},
-        kind="planar",
-        rate=col.V,
-    )
+    cell = planar_column_cell(col, width, nx=8)
     sol = solve_mesh_cell(cell, col.d, element="Q1", guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
     assert sol.converged
     disc = sol.disc
@@ -65,14 +50,13 @@ def sheared_rectangle():
     nu = sysm.nu
     Juu, Jus, Jsu, Jss = J[:nu, :nu], J[:nu, nu:], J[nu:, :nu], J[nu:, nu:]
     S = Jss - Jsu @ np.linalg.solve(Juu, Jus)
-    coef = disc.w_f * q.df_dmu * (-q.mu * q.g / q.ge)
-    M = skfem.asm(_weighted_mass, disc.basis, c=coef).toarray()
+    dmu_ds = -q.mu * q.g / q.ge
+    M = skfem.asm(_weighted_mass, disc.basis, c=disc.w_f * q.df_dmu * dmu_ds).toarray()
     x, y = disc.basis.doflocs
     return {
         "disc": disc,
-        "u": u,
-        "s": s,
         "q": q,
+        "dmu_ds": dmu_ds,
         "S": S,
         "Jss": Jss,
         "M": M,
@@ -96,7 +80,7 @@ def test_a_change_constant_along_grad_u_keeps_the_whole_term(sheared_rectangle):
     ds = np.cos(np.pi * t["x"] / t["width"])
     Md = t["M"] @ ds
     err = np.linalg.norm(t["S"] @ ds - t["Jss"] @ ds) / np.linalg.norm(Md)
-    assert err < 1e-3
+    assert err < 1e-4  # measured 1.9e-5
     # the fixed-stress limit is far off for this change
     assert np.linalg.norm(t["S"] @ ds - (t["Jss"] - t["M"]) @ ds) > 0.5 * np.linalg.norm(Md)
 
@@ -115,20 +99,31 @@ def test_a_change_along_grad_u_is_the_fixed_stress_limit(sheared_rectangle):
     ds -= (w @ ds) / w.sum()
     Md = t["M"] @ ds
     err = np.linalg.norm(t["S"] @ ds - (t["Jss"] - t["M"]) @ ds) / np.linalg.norm(Md)
-    assert err < 0.05
+    assert err < 1e-2  # measured 2.5e-3
     assert np.linalg.norm(t["S"] @ ds - t["Jss"] @ ds) > 0.5 * np.linalg.norm(Md)
 
 
 def test_the_block_is_j_ss_less_half_the_term(sheared_rectangle):
-    """schur_fluidity_block = J_ss - M/2 (M from skfem, J_ss from the Jacobian), the mean of
-    the two limits above, on J_ss's pattern."""
+    """schur_fluidity_block = J_ss - M/2, the mean of the two limits above: against skfem.asm
+    of the fluidity form with the mass coefficient df_ds + df_dmu dmu_ds / 2, and against
+    J_ss less half the skfem M; on J_ss's pattern."""
     t = sheared_rectangle
-    B = forms.schur_fluidity_block(t["disc"], t["q"])
+    disc, q = t["disc"], t["q"]
+    B = forms.schur_fluidity_block(disc, q)
     assert forms.SCHUR_MU_WEIGHT == 0.5
-    ref = t["Jss"] - 0.5 * t["M"]
-    np.testing.assert_allclose(B.toarray(), ref, rtol=0, atol=1e-12 * np.abs(ref).max())
-    Jss = forms.jacobian(t["disc"], t["u"], t["s"], q=t["q"], blocks="ss")[3]
-    assert B.nnz == Jss.nnz
+    ref = skfem.asm(
+        forms._fluidity_ss,
+        disc.basis,
+        gs=q.gs,
+        wf=disc.w_f,
+        a2=forms._a2(disc),
+        c=q.df_ds + 0.5 * q.df_dmu * t["dmu_ds"],
+    )
+    assert _rel(B, ref) < 1e-12
+    dense = t["Jss"] - 0.5 * t["M"]
+    np.testing.assert_allclose(B.toarray(), dense, rtol=0, atol=1e-12 * np.abs(dense).max())
+    Jss = forms.jacobian(disc, np.zeros(disc.N), np.zeros(disc.N), q=q, blocks="ss")[3]
+    np.testing.assert_array_equal(B.indptr, Jss.indptr)
     np.testing.assert_array_equal(B.indices, Jss.indices)
 
 
@@ -170,23 +165,50 @@ def test_the_coupled_amg_solves_build_their_v_cycle_on_the_block(monkeypatch):
     assert abs(a.R_c - b.R_c) < 1e-9 and abs(a.W / b.W - 1) < 1e-6
 
 
-def test_amg_solver_with_the_block_solves_to_its_tolerance():
-    """AMGSolver(schur=...) builds the fluidity V-cycle on that matrix and still meets its
-    tolerance on the error: the preconditioner changes the Krylov method's path, not what
-    it solves."""
-    sol = solve_split_bottom(H=20e-3, d=1.2e-3, h=2.4e-3)
-    disc = sol.disc
-    sysm = _System(disc)
-    u, s = np.asarray(sol.omega), np.asarray(sol.s)
-    q = forms.quad_state(disc, u, s)
-    A = sysm.jacobian(u, s, q)
+def test_auto_solver_with_reuse_builds_on_the_block(monkeypatch):
+    """The default "auto" choice (here with every system above its threshold) gets the block
+    too, and a hierarchy rebuilt on a kept coarsening (amg_reuse) is built on the block."""
+    calls, galerkin = [], []
+    real, real_g = forms.schur_fluidity_block, linear_mod._galerkin_hierarchy
+
+    def spy(disc, q):
+        calls.append(real(disc, q))
+        return calls[-1]
+
+    def galerkin_spy(A, coarsening):
+        galerkin.append(A)
+        return real_g(A, coarsening)
+
+    monkeypatch.setattr(forms, "schur_fluidity_block", spy)
+    monkeypatch.setattr(linear_mod, "_galerkin_hierarchy", galerkin_spy)
+    opt = SolverOptions(linear_solver="auto", amg_threshold=0, amg_reuse=True, coarse_levels=0)
+    sol = solve_split_bottom(H=20e-3, d=1.2e-3, h=1.2e-3, options=opt)
+    assert sol.converged
+    assert len(calls) == sum(1 for r in sol.history if builds_jacobian(r))
+    reused = [S for S in calls if any(B.shape == S.shape and (B != S).nnz == 0 for B in galerkin)]
+    assert sol.result.linear_counts.amg_reuses > 0 and reused
+
+
+def test_amg_solver_with_the_block_solves_to_its_tolerance(newton_state):
+    """AMGSolver(schur=...) builds the fluidity V-cycle on that matrix (a multilevel
+    hierarchy here) and still meets its tolerance on the error, on a Newton step's system:
+    the preconditioner changes the Krylov method's path, not what it solves. A block of the
+    wrong shape, or one given without nu, is refused."""
+    disc, q, sysm, res = newton_state
+    A = sysm.jacobian(res.u, res.s, q).tocsr()
+    b = -sysm.residual(res.u, res.s, q)
     S_block = forms.schur_fluidity_block(disc, q)
-    b = np.random.default_rng(0).standard_normal(A.shape[0]) * np.abs(A).sum(axis=1).A1
     lin = linear_mod.AMGSolver(A, sysm.nu, schur=S_block)
     blocks = lin._blocks()
     assert (blocks[1] != S_block).nnz == 0
     assert (blocks[1] != A[sysm.nu :, sysm.nu :]).nnz > 0
+    assert len(linear_mod._amg(blocks[1]).levels) > 1
     x = lin.solve(b, tol=1e-10)
     assert lin.fallbacks == 0
-    xt = sp.linalg.spsolve(A.tocsc(), b)
-    assert np.linalg.norm(x - xt) <= 1e-6 * np.linalg.norm(xt)
+    exact = linear_mod.DirectSolver(A).solve(b)
+    # as test_linear's check of the J_ss V-cycle: omega is O(1), compare in absolute terms
+    assert np.max(np.abs(x - exact)) <= 1e-7 * np.max(np.abs(exact))
+    with pytest.raises(ValueError, match=r"^schur must be the"):
+        linear_mod.AMGSolver(A, sysm.nu, schur=S_block[:-1, :-1])
+    with pytest.raises(ValueError, match="nu = None"):
+        linear_mod.AMGSolver(A, None, schur=S_block)
