@@ -12,7 +12,7 @@ from scipy.special import erf
 __all__ = ["BAND_MESSAGE", "ErfFit", "fit_erf", "no_band"]
 
 
-#: :attr:`ErfFit.message` of a surface that has a band.
+#: The ``message`` of an :class:`ErfFit` of a surface that has a band.
 BAND_MESSAGE = "the surface flow crosses 1/2 and the fitted centre lies on the surface"
 
 
@@ -66,7 +66,7 @@ def fit_erf(r: np.ndarray, omega: np.ndarray) -> ErfFit:
 def no_band(r: np.ndarray, omega: np.ndarray, R_c: float) -> str | None:
     """Why a surface flow ``omega(r)`` (``r`` in m, increasing) with the erf centre ``R_c`` (m)
     has no band for Eq. 5 to describe, or None if it has one: omega must cross 1/2, and
-    ``R_c`` lie on the surface (the test behind :attr:`ErfFit.success`)."""
+    ``R_c`` lie on the surface (the test behind ``ErfFit.success``)."""
     lo, hi = float(np.min(omega)), float(np.max(omega))
     if not lo < 0.5 < hi:
         return (

@@ -358,8 +358,8 @@ def surface_flow_item(item: Any) -> dict:
     :class:`Solution`, or a dict with ``r_m`` and ``omega`` arrays (optionally ``R_c_m``,
     ``W_m``, ``H_m``; the erf fit is made when R_c or W is missing) -- a light stand-in to
     keep instead of a whole solution. ``erf_fit_success`` is False where the surface has no
-    band (:attr:`~granular_fluidity.erf_fit.ErfFit.success`; for a given R_c, the same test,
-    :func:`~granular_fluidity.erf_fit.no_band`)."""
+    band (the ``success`` of :class:`~granular_fluidity.erf_fit.ErfFit`; for a given R_c,
+    the same test, :func:`~granular_fluidity.erf_fit.no_band`)."""
     if isinstance(item, Solution):
         cell = _annular_cell(item, "a surface flow")
         r, om = item.surface_profile()
