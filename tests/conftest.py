@@ -28,6 +28,23 @@ def full_resolution() -> bool:
     return FULL
 
 
+def solve_small_deep(H: float):
+    """A small cell without inner wall (R_s = 40 mm, R_o = 60 mm, d = 2.2 mm, h = d, one
+    level): a deep-cell stand-in that solves in about a second; H = R_s leaves no band at the
+    surface (test_plotting, test_export, test_erf_fit)."""
+    from granular_fluidity import SolverOptions, solve_split_bottom
+
+    return solve_split_bottom(
+        H=H,
+        d=2.2e-3,
+        Ri=0.0,
+        Rs=40e-3,
+        Ro=60e-3,
+        h=2.2e-3,
+        options=SolverOptions(coarse_levels=0, max_iter=400),
+    )
+
+
 def strip_times(obj):
     """A record (or a list or dict of them) without its wall-clock times and peak memory, also
     those nested per coarse level: what must agree between two runs of the same cases."""

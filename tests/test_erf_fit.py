@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 from scipy.special import erf
 
+from conftest import solve_small_deep
 from granular_fluidity.erf_fit import fit_erf
 
 R = np.linspace(0.0, 0.105, 176)  # the surface of a cell without inner wall, m
@@ -52,17 +53,7 @@ def test_a_centre_off_the_surface_is_not_a_band():
 @pytest.fixture(scope="module")
 def bandless():
     """H = R_s: the whole surface turns with the outer wall (omega_p = 0.97)."""
-    from granular_fluidity import SolverOptions, solve_split_bottom
-
-    return solve_split_bottom(
-        H=40e-3,
-        d=2.2e-3,
-        Ri=0.0,
-        Rs=40e-3,
-        Ro=60e-3,
-        h=2.2e-3,
-        options=SolverOptions(coarse_levels=0, max_iter=400),
-    )
+    return solve_small_deep(40e-3)
 
 
 def test_a_solution_without_a_band_says_so(bandless):

@@ -11,6 +11,7 @@ import meshio
 import numpy as np
 import pytest
 
+from conftest import solve_small_deep
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.flows import solve_linear_shear
 
@@ -25,15 +26,7 @@ def sol():
 
 @pytest.fixture(scope="module")
 def deep():
-    return solve_split_bottom(
-        H=20e-3,
-        d=2.2e-3,
-        Ri=0.0,
-        Rs=40e-3,
-        Ro=60e-3,
-        h=2.2e-3,
-        options=SolverOptions(coarse_levels=0, max_iter=400),
-    )
+    return solve_small_deep(20e-3)
 
 
 def test_vtu_roundtrip_fields_and_points(sol, tmp_path):

@@ -14,6 +14,7 @@ import pytest
 from matplotlib.contour import ContourSet
 from matplotlib.figure import Figure, SubFigure
 
+from conftest import solve_small_deep
 from granular_fluidity import SolverOptions, plotting, solve_split_bottom
 from granular_fluidity.flows import solve_annular_shear, solve_linear_shear
 
@@ -34,11 +35,7 @@ def shallow():
 @pytest.fixture(scope="module")
 def deep():
     """A small cell without inner wall (a deep-cell stand-in that solves in a second)."""
-    opt = SolverOptions(coarse_levels=0, max_iter=400)
-    return [
-        solve_split_bottom(H=H, d=2.2e-3, Ri=0.0, Rs=40e-3, Ro=60e-3, h=2.2e-3, options=opt)
-        for H in (20e-3, 30e-3)
-    ]
+    return [solve_small_deep(H) for H in (20e-3, 30e-3)]
 
 
 @pytest.fixture(scope="module")
