@@ -63,6 +63,15 @@ TESTS = (
     "tests/test_uniform_shear.py",
     "tests/test_forms_properties.py",
     "tests/test_schur.py::test_the_block_is_j_ss_less_half_the_term",
+    # the pointwise tests of the functions added since (the sensitivities' parameter
+    # derivatives, the rigid-limit start's local fluidity and linear system); the cell tests
+    # of those modules take seconds each
+    "tests/test_sensitivity.py::test_source_parameter_derivatives_central_differences",
+    "tests/test_rigid_limit_start.py::test_local_fluidity_is_the_homogeneous_solution",
+    "tests/test_rigid_limit_start.py::test_local_fluidity_limits_are_zero_and_quiet",
+    "tests/test_rigid_limit_start.py::test_uniform_local_fluidity_is_reproduced",
+    "tests/test_rigid_limit_start.py::test_decay_into_a_rigid_region_is_the_exact_solution",
+    "tests/test_rigid_limit_start.py::test_the_split_bottom_matrix_is_an_m_matrix",
 )
 
 #: Decorators mutmut skips; in the scratch copy they are re-applied at the end of the module.
@@ -115,11 +124,24 @@ CLASSIFICATION = [
         ),
     ),
     (
-        "(g_loc|dg_loc_dmu|source|source_over_g|source_over_g_magnitude|xi|inertial_number)",
+        "(g_loc|dg_loc_dmu|source|source_over_g|source_over_g_magnitude|xi|inertial_number"
+        "|ratio_cap_change)",
         r"asarray\(.*dtype=float",
         r"asarray\([^()]*, \)|dtype=None",
         "equivalent here",
         _DTYPE,
+    ),
+    (
+        "_capped",
+        r"np\.where\(pos, (den, 1\.0|K \* K \* g / \(safe \* safe\), 0\.0)\)",
+        r"np\.where\(pos, (den, (?!1\.0)|K \* K \* g / \(safe \* safe\), (?!0\.0))",
+        "equivalent",
+        (
+            "the fill values apply only where K g + g_loc = 0, i.e. g = g_loc = 0: 'safe' is "
+            "then used only inside the where() calls that mask it, and w is multiplied by g_loc "
+            "= 0 (in -d rho_K/ds) or, through the source, by dg_loc/dmu, which is 0 wherever "
+            "g_loc = 0 (mu <= mu_s or P = 0)"
+        ),
     ),
     (
         "dg_loc_dmu",
