@@ -67,6 +67,8 @@ TESTS = (
     # derivatives, the rigid-limit start's local fluidity and linear system); the cell tests
     # of those modules take seconds each
     "tests/test_sensitivity.py::test_source_parameter_derivatives_central_differences",
+    "tests/test_sensitivity.py::test_parameter_derivatives_limits_are_exact_and_quiet",
+    "tests/test_sensitivity.py::test_parameter_derivatives_unknown_form_raises",
     "tests/test_rigid_limit_start.py::test_local_fluidity_is_the_homogeneous_solution",
     "tests/test_rigid_limit_start.py::test_local_fluidity_limits_are_zero_and_quiet",
     "tests/test_rigid_limit_start.py::test_uniform_local_fluidity_is_reproduced",
@@ -125,7 +127,8 @@ CLASSIFICATION = [
     ),
     (
         "(g_loc|dg_loc_dmu|source|source_over_g|source_over_g_magnitude|xi|inertial_number"
-        "|ratio_cap_change)",
+        "|ratio_cap_change|local_fluidity|g_loc_parameter_derivatives"
+        "|source_over_g_parameter_derivatives)",
         r"asarray\(.*dtype=float",
         r"asarray\([^()]*, \)|dtype=None",
         "equivalent here",
@@ -141,6 +144,42 @@ CLASSIFICATION = [
             "then used only inside the where() calls that mask it, and w is multiplied by g_loc "
             "= 0 (in -d rho_K/ds) or, through the source, by dg_loc/dmu, which is 0 wherever "
             "g_loc = 0 (mu <= mu_s or P = 0)"
+        ),
+    ),
+    (
+        "local_fluidity",
+        r"np\.broadcast\(num, den\)",
+        r"np\.broadcast\((None, den|num, None|den|num, )\)",
+        "equivalent",
+        (
+            "num = gamma_dot rate and den = mu_s rate + b gamma_dot are both built from "
+            "gamma_dot and rate, so they have the same shape, which is the broadcast shape of "
+            "either one alone or with None (a 0-d object)"
+        ),
+    ),
+    (
+        "g_loc_parameter_derivatives",
+        r"above & \(P > 0\.0\)",
+        r"above \| \(P > 0\.0\)|above & \(P >= 0\.0\)|np\.where\(P >= 0\.0, P|"
+        r"np\.where\(P > 0\.0, P, 2\.0\)",
+        "equivalent",
+        (
+            "the mask of dg_loc/dP: the points it adds (below mu_s, or P = 0) have g_loc = 0, "
+            "so gl / (2 P') is 0 there whatever P' is; the inner where() only keeps P = 0 out "
+            "of the denominator, and its value there is masked by the outer one (0/0 there "
+            "with P >= 0 is silenced by the errstate)"
+        ),
+    ),
+    (
+        "rigid_limit_system",
+        r"np\.all\(rows > 0\)",
+        r"np\.all\(rows >= 0\)",
+        "equivalent here",
+        (
+            "differs only if no row sum is negative and some is exactly 0. Linear and bilinear "
+            "elements (and Q2) give positive row sums; P2's vertex rows sum to 0 only up to "
+            "round-off on planar cells, and with the weight r of axisymmetric ones to "
+            "(2 r_v - r_j - r_k) A / 60 per element, so both signs occur"
         ),
     ),
     (

@@ -66,11 +66,15 @@ def test_source_parameter_derivatives_central_differences(form):
     n = 200
     mu = mat.mu_s + rng.uniform(-0.1, 0.3, n)
     mu = mu[np.abs(mu - mat.mu_s) > 1e-3]  # away from the kink of pnas2013 and of g_loc
-    P = rng.uniform(5.0, 500.0, mu.size)
+    # down to the free surface's pressures below 1 Pa (0.05 Pa: the default surcharge at
+    # d = 0.35 mm)
+    P = np.exp(rng.uniform(np.log(0.05), np.log(500.0), mu.size))
     g = rng.uniform(0.01, 5.0, mu.size)
     got = source_over_g_parameter_derivatives(form, g, mu, P, mat, d)
     glot = g_loc_parameter_derivatives(mu, P, mat, d)
     assert set(got) == set(SOURCE_PARAMETERS) == set(glot)
+    for name in SOURCE_PARAMETERS:
+        assert np.shape(got[name]) == np.shape(glot[name]) == mu.shape, name
     for name in SOURCE_PARAMETERS:
         base = {"d": d, "P": P}.get(name, getattr(mat, name, None))
         step = 1e-6 * base
@@ -91,6 +95,31 @@ def test_source_parameter_derivatives_central_differences(form):
         assert np.allclose(
             gfd, glot[name], rtol=1e-6, atol=1e-12 * np.max(np.abs(glot[name])) + 1e-300
         ), name
+
+
+def test_parameter_derivatives_limits_are_exact_and_quiet():
+    """Where g_loc vanishes (mu at or below mu_s, mu = 0, P = 0, both) its derivatives are 0,
+    and nothing warns; there the pnas2013 source's only dependence is
+    df/dmu_s = -sign(mu - mu_s) (0 at mu = mu_s)."""
+    mat, d = GLASS_BEADS, 1.2e-3
+    mu = np.array([0.0, 0.0, 0.1, mat.mu_s, mat.mu_s + 0.2, mat.mu_s + 0.2])
+    P = np.array([100.0, 0.0, 100.0, 100.0, 0.0, 100.0])
+    g = np.ones(6)
+    with np.errstate(all="raise"):
+        glot = g_loc_parameter_derivatives(mu, P, mat, d)
+        got = source_over_g_parameter_derivatives("pnas2013", g, mu, P, mat, d)
+    for name in SOURCE_PARAMETERS:
+        np.testing.assert_array_equal(glot[name][:5], 0.0, err_msg=name)
+        assert glot[name][5] != 0.0, name
+    np.testing.assert_array_equal(got["mu_s"][:5], [1.0, 1.0, 1.0, 0.0, -1.0])
+    for name in ("b", "rho_s", "d", "P"):
+        np.testing.assert_array_equal(got[name][:5], 0.0, err_msg=name)
+
+
+@pytest.mark.parametrize("form", ["pnas2014", ""])
+def test_parameter_derivatives_unknown_form_raises(form):
+    with pytest.raises(ValueError, match=f"form must be one of .*got {form!r}"):
+        source_over_g_parameter_derivatives(form, 1.0, 0.5, 100.0, GLASS_BEADS, 1e-3)
 
 
 # ------------------------------------------------------------------ whole solves
