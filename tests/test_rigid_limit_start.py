@@ -44,7 +44,7 @@ D = 1e-3
 @pytest.mark.parametrize("form", ["pnas2013", "dynamic2014"])
 def test_local_fluidity_is_the_homogeneous_solution(form):
     gd = np.logspace(-6, 2, 9)[:, None]
-    # 1e-3 Pa with gamma_dot <= 1e-2: mu_s sqrt(P/(rho_s d^2)) + b gamma_dot < 1
+    # at 1e-3 Pa and gamma_dot <= 0.1 1/s, mu_s sqrt(P/(rho_s d^2)) + b gamma_dot < 1
     P = np.array([1e-3, 1.0, 50.0, 400.0])[None, :]
     with np.errstate(all="raise"):
         g = rheology.local_fluidity(gd, P, MAT, D)

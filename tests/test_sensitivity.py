@@ -75,7 +75,6 @@ def test_source_parameter_derivatives_central_differences(form):
     assert set(got) == set(SOURCE_PARAMETERS) == set(glot)
     for name in SOURCE_PARAMETERS:
         assert np.shape(got[name]) == np.shape(glot[name]) == mu.shape, name
-    for name in SOURCE_PARAMETERS:
         base = {"d": d, "P": P}.get(name, getattr(mat, name, None))
         step = 1e-6 * base
         m1, d1, P1 = _with(mat, d, P, name, base + step)
