@@ -6,11 +6,17 @@ Cells (SI units inside, mm in the labels):
   H/d >= 5) and the 14 deep ones (R_i = 0; R_s = 95 mm with H = 48 ... 78 mm, R_s = 65 mm with
   H = 40 ... 52 mm, 7 heights each, d = 1.2 mm), each with the pnas2013 and the dynamic2014
   form: 78 solves;
-* ``random``: ``--n-random`` split-bottom cells drawn from a fixed seed (``--seed``), wider
-  than the paper's: d log-uniform in [0.3, 3] mm, H/d uniform in [5, 60] (H at most 80 mm),
-  an inner wall at R_i uniform in [20, 75] mm or none (R_i = 0, half of the cells), the split
-  R_s uniform over the floor (at least 3 d from each end), Omega log-uniform in [0.01, 1]
-  rad/s, R_o = 105 mm, the form drawn too.
+* ``random``: ``--n-random`` split-bottom cells drawn from a fixed seed (``--seed``), over the
+  range a user sweeping cells would cover, wider than the paper's: d log-uniform in
+  [0.3, 3] mm, H/d uniform in [6, 60], R_o uniform in [80, 140] mm, no inner wall (R_i = 0)
+  in 30% of the cells and otherwise R_i uniform in [20 mm, R_o - 30 mm], the split R_s
+  uniform over the middle half of the floor, Omega log-uniform in [0.01, 1] rad/s, the form
+  drawn too; solved at 0.25 d like the paper's cells;
+* ``hard``: a deep pnas2013 cell of that range without an inner wall (H = 65.47 mm,
+  d = 1.12 mm, R_s = 76.53 mm, R_o = 138.17 mm, Omega = 0.016 rad/s), with its inputs to
+  full precision and rounded, both at 0.25 d: its coarse level, solved with AMG far from the
+  solution, needs the true-residual check of the Krylov solves (docs/numerics.md, "Linear
+  solvers").
 
 Every cell is solved with the package defaults (no per-case option) through
 :func:`granular_fluidity.analysis.sweep`; a record per cell gives whether it converged, the
@@ -76,19 +82,61 @@ def random_cells(n: int, seed: int, h_over_d: float) -> list[dict]:
     import numpy as np
 
     rng = np.random.default_rng(seed)
-    Ro = 105e-3
     cases = []
     for _ in range(n):
         d = math.exp(rng.uniform(math.log(0.3e-3), math.log(3e-3)))
-        H = min(rng.uniform(5.0, 60.0) * d, 80e-3)
-        Ri = 0.0 if rng.uniform() < 0.5 else rng.uniform(20e-3, 75e-3)
-        Rs = rng.uniform(Ri + 3 * d, Ro - 3 * d)
+        H = rng.uniform(6.0, 60.0) * d
+        Ro = rng.uniform(80e-3, 140e-3)
+        Ri = 0.0 if rng.uniform() < 0.3 else rng.uniform(20e-3, Ro - 30e-3)
+        Rs = rng.uniform(Ri + 0.25 * (Ro - Ri), Ro - 0.25 * (Ro - Ri))
         Omega = math.exp(rng.uniform(math.log(0.01), math.log(1.0)))
         form = FORMS[int(rng.integers(2))]
         cases.append(
-            {"H": H, "d": d, "h": h_over_d * d, "Ri": Ri, "Rs": Rs, "Omega": Omega, "form": form}
+            {
+                "H": H,
+                "d": d,
+                "h": h_over_d * d,
+                "Ri": Ri,
+                "Rs": Rs,
+                "Ro": Ro,
+                "Omega": Omega,
+                "form": form,
+            }
         )
     return cases
+
+
+#: The ``hard`` cells (m, rad/s): full-precision inputs, then the same rounded to 4 digits.
+HARD = (
+    {
+        "H": 0.06546727845792304,
+        "d": 0.0011244270370744426,
+        "Ri": 0.0,
+        "Rs": 0.07653197876216926,
+        "Ro": 0.13817483256945046,
+        "Omega": 0.016086467916616356,
+    },
+    {"H": 65.47e-3, "d": 1.12e-3, "Ri": 0.0, "Rs": 76.53e-3, "Ro": 138.17e-3, "Omega": 0.016},
+)
+
+
+def hard_cells(h_over_d: float) -> list[dict]:
+    """The ``hard`` cells at ``h_over_d`` grain diameters, pnas2013."""
+    return [{**c, "h": h_over_d * c["d"], "form": "pnas2013"} for c in HARD]
+
+
+#: The CI guard (``--quick``): the random family's pnas2013 cells without an inner wall and
+#: the hard cells, at this element size (grain diameters) and with this
+#: linear solver on every level, so that the coarse levels, which start far from the
+#: solution, are solved by AMG as on the finest meshes (by default only systems above
+#: ``amg_threshold`` unknowns are).
+QUICK_RANDOM_H_OVER_D = 0.5
+QUICK_LINEAR_SOLVER = "amg"
+
+
+def guard_subset(cells: list[dict]) -> list[dict]:
+    """The random cells of the CI guard: pnas2013 and R_i = 0."""
+    return [c for c in cells if c["form"] == "pnas2013" and c["Ri"] == 0.0]
 
 
 def summarize(rec: dict, kind: str) -> dict:
@@ -103,6 +151,7 @@ def summarize(rec: dict, kind: str) -> dict:
         "H_mm": case["H"] * 1e3,
         "Ri_mm": case.get("Ri", 65e-3) * 1e3,
         "Rs_mm": case.get("Rs", 85e-3) * 1e3,
+        "Ro_mm": case.get("Ro", 105e-3) * 1e3,
         "Omega_rad_s": case.get("Omega", 0.16),
         "h_mm": case.get("h", 0.0) * 1e3,
         "nodes": rec.get("nodes"),
@@ -155,14 +204,15 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--quick",
         action="store_true",
-        help="a few cells of each kind at h = 1 d (paper) and 1 d (random)",
+        help="CI: a few paper cells at h = 1 d and the guard subset of the random family and "
+        "the hard cells (QUICK_RANDOM_H_OVER_D, QUICK_LINEAR_SOLVER)",
     )
     ap.add_argument(
         "--only",
-        choices=["paper", "shallow", "deep", "random"],
+        choices=["paper", "shallow", "deep", "random", "hard"],
         default=None,
         help="one group: the paper's cells (or only their shallow or deep ones), "
-        "or the random family",
+        "the random family or the hard cells",
     )
     ap.add_argument("--form", choices=FORMS, default=None, help="one form only")
     ap.add_argument(
@@ -175,9 +225,10 @@ def main(argv=None) -> int:
         "--random-h-over-d",
         type=float,
         default=None,
-        help="random cells' element size in grain diameters (default 0.5; 1 with --quick)",
+        help="random and hard cells' element size in grain diameters (default 0.25; "
+        "QUICK_RANDOM_H_OVER_D with --quick)",
     )
-    ap.add_argument("--n-random", type=int, default=None, help="random cells (default 40; 4 quick)")
+    ap.add_argument("--n-random", type=int, default=40, help="random cells (default 40)")
     ap.add_argument("--seed", type=int, default=20261216)
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
@@ -186,8 +237,10 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     hp = args.h_over_d if args.h_over_d is not None else (1.0 if args.quick else 0.25)
-    hr = args.random_h_over_d if args.random_h_over_d is not None else (1.0 if args.quick else 0.5)
-    n_random = args.n_random if args.n_random is not None else (4 if args.quick else 40)
+    if args.random_h_over_d is not None:
+        hr = args.random_h_over_d
+    else:
+        hr = QUICK_RANDOM_H_OVER_D if args.quick else 0.25
     groups = {}
     if args.only in (None, "paper", "shallow", "deep"):
         cells = paper_cells(hp)
@@ -196,8 +249,8 @@ def main(argv=None) -> int:
         elif args.only == "deep":
             cells = [c for c in cells if "Ri" in c]
         if args.quick:
-            # CI: the default cell, a deep fine-grained shallow cell, the issue's deep cell
-            # (R_s = 95 mm, H = 48 mm) and the deepest R_s = 65 mm cell, both forms
+            # CI: the default cell, a deep fine-grained shallow cell, the first deep cell of
+            # Fig. 3 (R_s = 95 mm, H = 48 mm) and the deepest R_s = 65 mm cell, both forms
             # (d = 0.35 mm is left out: at h = 1 d its coarse level has 2 d elements,
             # coarser than the band, and takes minutes)
             cells = [
@@ -215,17 +268,17 @@ def main(argv=None) -> int:
             ]
         groups["paper"] = cells
     if args.only in (None, "random"):
-        groups["random"] = random_cells(n_random, args.seed, hr)
+        cells = random_cells(args.n_random, args.seed, hr)
+        groups["random"] = guard_subset(cells) if args.quick else cells
+    if args.only in (None, "hard"):
+        groups["hard"] = hard_cells(hr)
+    if args.quick:
+        for kind in ("random", "hard"):
+            for c in groups.get(kind, []):
+                c["options"] = {"linear_solver": QUICK_LINEAR_SOLVER}
     if args.form is not None:
         groups = {k: [c for c in v if c["form"] == args.form] for k, v in groups.items()}
-    if args.quick:
-        res = "quick"
-    elif args.only == "random":
-        res = f"h{hr:g}d"
-    elif args.only is None:
-        res = f"h{hp:g}d_random{hr:g}d"
-    else:
-        res = f"h{hp:g}d"
+    res = "quick" if args.quick else f"h{hp:g}d" + (f"_random{hr:g}d" if hr != hp else "")
     tag = res + (f"_{args.only}" if args.only else "") + (f"_{args.form}" if args.form else "")
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)

@@ -88,6 +88,8 @@ LINEAR_SHEAR_V: float = 1e-3
 def _check_window(window: Any, name: str = "fit_window") -> tuple[float, float]:
     """A velocity window ``(lo, hi)`` with ``0 < lo < hi``, checked under ``name``."""
     try:
+        if isinstance(window, (str, bytes)):  # a pair of characters or bytes is no window
+            raise TypeError
         lo, hi = window
     except (TypeError, ValueError):
         raise TypeError(

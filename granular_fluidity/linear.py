@@ -49,7 +49,18 @@ Reuse of the coarsening (:class:`AMGReuse`, ``SolverOptions.amg_reuse``)
       iterations: the hierarchy has degraded, and the next matrix of this kind gets a full
       setup (the current one keeps its preconditioner for its damping trials);
     * the Krylov solve fails: the matrix gets a full setup at once and the solve is repeated
-      (counted in ``amg_retries``), before any LU fallback.
+      (counted in ``amg_retries``), before any LU fallback. A solve fails when the Krylov
+      method does not meet its test in ``maxiter`` iterations, breaks down, or meets it with
+      a true residual that the check below rejects.
+
+    Every Krylov solve that meets its preconditioned test ``|M r| <= tol |M b|`` is checked
+    on its true residual, Jacobi-scaled (``D`` the diagonal of ``A``, so that the blocks'
+    scales, 1e10 apart, do not matter): it is accepted if
+    ``|D^-1 (b - A x)| / |D^-1 b| <= min(VERIFY_CAP, VERIFY_FACTOR * tol)``. A nearly
+    singular preconditioner (a reused hierarchy far from the matrix it came from) can hide
+    part of the residual from the preconditioned test; measured on a deep pnas2013 cell's
+    coarse level (58k unknowns), good solves had 2-7 times ``tol`` and a wrong one, 100 times
+    too large a correction, 19 (docs/numerics.md, "Linear solvers").
 
     The rule compares iterations because an extra iteration is what a degraded hierarchy costs.
     Measured on the split-bottom Jacobians (7.2e4 and 2.9e5 unknowns), a full setup of the two
@@ -143,7 +154,9 @@ class LinearCounts:
     reused preconditioners whose Krylov solve failed and which were replaced by a full setup
     for the same matrix (AMG-solved matrices = ``amg_setups - amg_retries``);
     ``krylov_solves`` Krylov (GMRES/CG) solves and ``krylov_iterations`` their iterations (a
-    retried solve counts twice); ``direct_solves`` triangular solves with an LU."""
+    retried solve counts twice); ``krylov_rejections`` of those solves, the ones that met
+    their preconditioned test but not the true-residual check (``VERIFY_FACTOR``), and were
+    treated as failed; ``direct_solves`` triangular solves with an LU."""
 
     factorizations: int = 0
     amg_setups: int = 0
@@ -151,6 +164,7 @@ class LinearCounts:
     amg_retries: int = 0
     krylov_solves: int = 0
     krylov_iterations: int = 0
+    krylov_rejections: int = 0
     direct_solves: int = 0
 
     def add(self, other: LinearCounts) -> None:
@@ -195,6 +209,11 @@ class DirectSolver(_Stats):
 _SMOOTHER = ("gauss_seidel", {"sweep": "symmetric"})
 _MAX_COARSE = 300
 _COARSE_SOLVER = "splu"
+
+#: A Krylov solve that met its preconditioned test is accepted only if it also reduced the
+#: Jacobi-scaled residual to at most ``min(VERIFY_CAP, VERIFY_FACTOR * tol)``.
+VERIFY_FACTOR = 100.0
+VERIFY_CAP = 0.5
 
 
 def _amg(A: sp.csr_matrix) -> Any:
@@ -373,6 +392,7 @@ class AMGSolver(_Stats):
                 )
             self._schur = sp.csr_matrix(schur)
         self._direct: spla.SuperLU | None = None
+        self._jacobi: np.ndarray | None = None
         self.M: spla.LinearOperator | None = None
         self.reused = False
         self._kept: _Kept | None = None
@@ -494,7 +514,23 @@ class AMGSolver(_Stats):
         self.krylov_iterations.append(its)
         self.counts.krylov_solves += 1
         self.counts.krylov_iterations += its
+        if info == 0 and not self._verified(b, x, tol):
+            self.counts.krylov_rejections += 1
+            info = -2
         return x, info, its
+
+    def _verified(self, b: np.ndarray, x: np.ndarray, tol: float) -> bool:
+        """Whether a solve that met the preconditioned test also reduced the Jacobi-scaled
+        residual ``|D^-1 (b - A x)| / |D^-1 b|`` (D the diagonal of A) below
+        ``min(VERIFY_CAP, VERIFY_FACTOR * tol)``."""
+        if self._jacobi is None:
+            d = np.abs(self.A.diagonal())
+            self._jacobi = 1.0 / np.where(d > 0, d, 1.0)
+        sb = np.linalg.norm(self._jacobi * b)
+        if not np.isfinite(sb) or sb == 0.0:
+            return True
+        rho = float(np.linalg.norm(self._jacobi * (b - self.A @ x)) / sb)
+        return bool(np.isfinite(rho) and rho <= min(VERIFY_CAP, VERIFY_FACTOR * tol))
 
     def _krylov(
         self, b: np.ndarray, tol: float, x0: np.ndarray | None, res: list[float]

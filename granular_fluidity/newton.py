@@ -16,7 +16,14 @@ import numpy as np
 
 from .linear import LinearCounts, LinearSolver, LinearSolverError
 
-__all__ = ["Handover", "SolverError", "builds_jacobian", "nmt_newton"]
+__all__ = [
+    "STALL_REDUCTION",
+    "STALL_WINDOW",
+    "Handover",
+    "SolverError",
+    "builds_jacobian",
+    "nmt_newton",
+]
 
 
 class SolverError(RuntimeError):
@@ -77,6 +84,15 @@ def _project(
     except SolverError as err:
         raise SolverError(f"{where}: {err}", history, x) from err
 
+
+#: The stall test of :func:`nmt_newton`: the iteration has stalled when the product of the
+#: contractions ``theta`` of its last ``STALL_WINDOW`` damped Newton steps is at least
+#: ``STALL_REDUCTION``, i.e. when those steps together reduced the natural level function
+#: ``|J^-1 R|`` by less than 10% (with damping factors lam, theta is about 1 - lam: a mean
+#: lam below about 0.005 over 20 steps). The iteration then stops with ``stalled: True`` in
+#: its last record instead of running on to ``max_iter``.
+STALL_WINDOW = 20
+STALL_REDUCTION = 0.9
 
 #: Smallest Krylov tolerance the forcing term asks for.
 _ETA_MIN = 1e-10
@@ -215,6 +231,8 @@ def nmt_newton(
     monitor: slice | None = None,
     quasi_newton: bool = False,
     handover: Handover | None = None,
+    stall_window: int | None = None,
+    describe: Callable[[np.ndarray], str] | None = None,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -257,6 +275,12 @@ def nmt_newton(
     solver it holds starts the iteration in quasi-Newton mode (the first record has
     ``handed_over: True``; if that step is rejected, the Newton record after it has
     ``handover_rejected: True``); on convergence it receives this run's last direct solver.
+    ``stall_window`` (default None: ``STALL_WINDOW``; 0 turns it off): the stall test (see
+    ``STALL_WINDOW`` and ``STALL_REDUCTION``);
+    a stalled run returns unconverged with a message that says so, its last record has
+    ``stalled: True``, and ``describe(dx)``, if given, adds where the last Newton correction
+    ``dx`` is largest (a text for a user). Every damped record has ``step_argmax``, the index
+    of that correction's largest component.
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -279,6 +303,9 @@ def nmt_newton(
     qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
     newton_k = qn_k = 0  # the Newton steps and quasi-Newton steps so far
+    window_len = STALL_WINDOW if stall_window is None else stall_window
+    damped: list[tuple[float, float]] = []  # (theta, lam) of the Newton steps since the
+    # last kept quasi-Newton step (which contracted: progress)
 
     def quasi_newton_through(lin: LinearSolver) -> bool:
         """Whether quasi-Newton steps may go through ``lin``'s factorization here."""
@@ -348,6 +375,7 @@ def nmt_newton(
                     theta = np.inf
             if theta < QN_LEAVE:  # kept: the quasi-Newton iteration contracts
                 x, state, dq = xt, (Rt, aux_t), dq_next
+                damped.clear()
                 rec.update({"theta": theta, "time": time.perf_counter() - t0})
                 history.append(rec)
                 if verbose:
@@ -386,6 +414,7 @@ def nmt_newton(
         rec = {
             "iteration": k,
             "step_max": step,
+            "step_argmax": int(np.argmax(np.abs(dx))) if dx.size else 0,
             "step_rms": ndx,
             "rel_residual": list(rel),
             "lambda": None,
@@ -509,6 +538,20 @@ def nmt_newton(
             )
         prev = (ndx, dxbar, lam)
         theta_prev = theta
+        damped.append((theta, lam))
+        if window_len > 0 and len(damped) >= window_len:
+            window = damped[-window_len:]
+            reduction = float(np.prod([t for t, _ in window]))
+            if reduction >= STALL_REDUCTION:
+                rec["stalled"] = True
+                lams = [la for _, la in window]
+                where = f"; {describe(dx)}" if describe is not None else ""
+                msg = (
+                    f"{label}: stalled at iteration {k}: its last {window_len} Newton steps "
+                    f"(lambda {min(lams):.2g} to {max(lams):.2g}) left the Newton correction "
+                    f"at {reduction:.3f} of its size{where}"
+                )
+                return x, False, msg, history
         predicted = float(np.max(np.abs(dxbar))) if lam == 1.0 and dxbar.size else None
         if lam == 1.0 and theta < 0.5:
             # after a full step the trial's simplified correction dx_bar = -J(x_old)^-1 R(x) is

@@ -148,8 +148,11 @@ class SolverOptions:
     lambda_min : float
         Smallest damping factor before the solve is declared failed (default 1e-6).
     max_step : float
-        Largest change of any unknown (omega, or ln g) in one damped step (default 2); caps
-        the damping factor before the monotonicity test. Changes the path, not the answer.
+        Largest change of any unknown (omega, or ln g) in the first damping trial of a step
+        (default 2): caps the predicted damping factor before the monotonicity test. A growth
+        trial after an accepted one (the monotonicity test predicting a factor four times
+        larger) is not capped, so an accepted step can change an unknown by more. Changes the
+        path, not the answer.
     linear_solver : {"auto", "direct", "amg"}
         How each Newton step's linear system is solved (see :mod:`granular_fluidity.linear`):
         ``"direct"`` sparse LU; ``"amg"`` GMRES preconditioned by block-triangular algebraic
@@ -469,6 +472,27 @@ class _System:
     def join(self, u: np.ndarray, s: np.ndarray) -> np.ndarray:
         return np.concatenate([u[self.ufree], s])
 
+    def describe(self, dx: np.ndarray) -> str:
+        """Where a correction ``dx = [du_free, ds]`` is largest, for a user: the unknown, the
+        node's coordinates (the cell's first coordinate, r or x, then z; mm) and the box of
+        the nodes whose correction exceeds a tenth of the largest."""
+        a = np.abs(dx)
+        i = int(np.argmax(a))
+        nodes = np.where(
+            np.arange(a.size) < self.nu,
+            self.ufree[np.minimum(np.arange(a.size), self.nu - 1)],
+            np.arange(a.size) - self.nu,
+        )
+        X = self.disc.basis.doflocs * 1e3
+        what = "omega" if i < self.nu else "ln g"
+        box = X[:, nodes[a >= 0.1 * a[i]]]
+        lo, hi = box.min(axis=1), box.max(axis=1)
+        return (
+            f"the largest correction, {a[i]:.3g} in {what}, is at ({X[0, nodes[i]]:.4g}, "
+            f"{X[1, nodes[i]]:.4g}) mm, and the corrections above a tenth of it lie in "
+            f"[{lo[0]:.4g}, {hi[0]:.4g}] x [{lo[1]:.4g}, {hi[1]:.4g}] mm"
+        )
+
     def residual(
         self, u: np.ndarray, s: np.ndarray, q: forms.QuadState | None = None
     ) -> np.ndarray:
@@ -591,7 +615,15 @@ def solve_coupled(
     counts = LinearCounts()
     with threadpool_limits(limits=1, user_api="blas"):
         try:
-            return _solve_coupled(disc, options, x0, counts, keep_u)
+            try:
+                return _solve_coupled(disc, options, x0, counts, keep_u)
+            except (ArithmeticError, ValueError, np.linalg.LinAlgError) as err:
+                # a numerical failure below the solver (say a non-finite value reaching a
+                # factorization or an AMG setup): a failed solve like any other. The inputs
+                # were validated when the discretization was built.
+                raise SolverError(
+                    f"numerical failure in the solve: {type(err).__name__}: {err}", []
+                ) from err
         except SolverError as err:  # what the failed solve cost, for the caller's totals
             err.linear_counts = counts
             raise
@@ -761,6 +793,7 @@ def _solve_coupled(
                 monitor=monitor,
                 quasi_newton=opt.quasi_newton,
                 handover=handover,
+                describe=sysm.describe,
             )
         except SolverError as err:
             hist = err.history
@@ -815,6 +848,8 @@ def _solve_coupled(
         )
     u, s = sysm.split(u_base, x)
     wall = time.perf_counter() - t_start
+    if not ok and hist and hist[-1].get("stalled"):
+        msg = f"{msg}. {_stall_advice(opt, hist[-1], disc)}"
     if not ok:
         if opt.raise_on_failure:
             raise SolverError(msg, hist, (u, s))
@@ -832,6 +867,18 @@ def _solve_coupled(
         linear_counts=counts,
         start_factorizations=start_factorizations,
     )
+
+
+def _stall_advice(opt: SolverOptions, rec: dict, disc: Discretization) -> str:
+    """What a user can try after a stalled Newton iteration whose last record is ``rec``."""
+    tips = []
+    if rec.get("linear_solver") != "direct":
+        tips.append('linear_solver="direct" (LU instead of AMG-preconditioned GMRES)')
+    tips.append(f"coarse_levels={opt.coarse_levels + 1} (a coarser first level)")
+    tips.append("a start from a converged neighbouring cell (start=...)")
+    if disc.form == "pnas2013":
+        tips.append('form="dynamic2014", whose iteration is easier far from the solution')
+    return "What to try: " + "; ".join(tips) + "."
 
 
 #: The largest change the cap may make to g_loc/g at any quadrature point of a capped stage's
@@ -1009,10 +1056,12 @@ def solve_sequenced(
             continue
         disc_k = build(hk)
         res_k = given_start(disc_k, hk)
-        extra = {"start": kind} if res_k is not None else {}
+        extra: dict[str, Any] = {"start": kind} if res_k is not None else {}
         if res_k is None:
             res_k = _attempt(disc_k, opt, _start_from(prev, disc_k), quiet=True)
             total.add(res_k.linear_counts)
+            if not res_k.converged:
+                extra["message"] = res_k.message
         levels.append(level_record(disc_k, res_k, hk, **extra))
         prev = (disc_k, res_k) if res_k.converged else None
     disc = build(h)
@@ -1039,8 +1088,26 @@ def solve_sequenced(
             res = solve_coupled(disc, opt, x0=None)
         except SolverError as err:
             total.add(err.linear_counts)
-            err.linear_counts = total
-            raise
+            earlier = "; ".join(
+                f"h = {lv['h'] * 1e3:.3g} mm"
+                + (f" from the {lv['start']}" if "start" in lv else "")
+                + (
+                    ": converged"
+                    if lv["converged"]
+                    else f": {lv.get('message', 'failed').rstrip('.')}"
+                )
+                for lv in levels
+            )
+            head, dot, advice = str(err).partition(". ")
+            where = SolverError(
+                f"{head.rstrip('.')} (finest level, h = {h * 1e3:.3g} mm, {disc.N} nodes, from "
+                f"the package's start){dot}{advice}"
+                + (f"{'' if dot else '.'} Before it: {earlier}." if earlier else ""),
+                err.history,
+                err.x,
+            )
+            where.linear_counts = total
+            raise where from err
         total.add(res.linear_counts)
     res.linear_counts = total
     res.levels = levels

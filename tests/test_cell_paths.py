@@ -398,7 +398,9 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
     assert seen == [(1, 3), (2, 3), (3, 3)]
     bad, good, wide = recs
     assert bad["converged"] is False and bad["error"] == "SolverError"
-    assert bad["message"] == "newton: no convergence in 1 iterations"
+    # the failure, then the level (the finest, from the package's start)
+    assert bad["message"].startswith("newton: no convergence in 1 iterations (finest level, h")
+    assert "from the package's start)" in bad["message"]
     # max_iter = 1: two records (a step and the failed check) in the capped stage of the
     # continuation (SolverOptions.ratio_caps) and two in the exact one
     assert bad["iterations"] == 4 and bad["R_c_m"] is None and bad["W_m"] is None

@@ -29,11 +29,17 @@ H_DEEP = 0.5 * 1.2e-3 if FULL else 1.2e-3
 
 @pytest.fixture(scope="module")
 def deep_pair():
-    """The deep cell solved with the default continuation and without it (today's path)."""
+    """The deep cell solved with the default continuation and without it. Without it the
+    damped Newton crawls (lambda ~ 1e-3 to 1e-2 for a hundred steps), which the stall test
+    would stop (tests/test_stall.py): it is turned off for that reference solve."""
+    import granular_fluidity.newton as newton
+
     new = solve_split_bottom(**DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0))
-    old = solve_split_bottom(
-        **DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0, ratio_caps=(), max_iter=400)
-    )
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(newton, "STALL_WINDOW", 0)
+        old = solve_split_bottom(
+            **DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0, ratio_caps=(), max_iter=400)
+        )
     return new, old
 
 

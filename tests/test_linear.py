@@ -409,3 +409,44 @@ def test_a_breakdown_inside_the_krylov_method_falls_back_to_lu(error):
     x = amg.solve(b, tol=1e-8)
     assert amg.fallbacks == 1
     assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+
+
+def _blind_preconditioner(n: int, blind: np.ndarray):
+    """A preconditioner that cannot see the residual on the entries ``blind``: GMRES on
+    ``M A`` then meets ``|M r| <= tol |M b|`` with a solution that is wrong there (as a nearly
+    singular AMG hierarchy does)."""
+    import scipy.sparse.linalg as spla
+
+    mask = np.ones(n)
+    mask[blind] = 0.0
+    return spla.LinearOperator((n, n), matvec=lambda r: mask * np.ravel(r) / 2.5, dtype=float)
+
+
+def test_a_krylov_solve_blind_to_part_of_the_residual_is_rejected():
+    """A solve that met the preconditioned test but left the Jacobi-scaled true residual
+    large is not returned: it is counted as rejected and the LU solves the system."""
+    n = 400
+    A = sp.diags([-np.ones(n - 1), 2.5 * np.ones(n), -np.ones(n - 1)], [-1, 0, 1]).tocsr()
+    b = np.linspace(1.0, 2.0, n)
+    amg = AMGSolver(A)
+    amg.M = _blind_preconditioner(n, np.arange(n // 2, n))
+    x = amg.solve(b, tol=1e-2)
+    assert amg.counts.krylov_rejections == 1
+    assert amg.fallbacks == 1
+    assert np.linalg.norm(A @ x - b) <= 1e-10 * np.linalg.norm(b)
+
+
+@pytest.mark.parametrize("tol", [1e-2, 1e-4, 1e-6])
+def test_good_krylov_solves_pass_the_true_residual_check(newton_system, tol):
+    """The check accepts what the block-AMG GMRES normally returns: on a Newton system of the
+    split-bottom cell the Jacobi-scaled residual of a converged solve is a few times ``tol``
+    (a hundred times is the bound), so no solve is rejected and none falls back."""
+    from granular_fluidity.linear import VERIFY_FACTOR
+
+    J, R, nu = newton_system
+    amg = AMGSolver(J, nu)
+    x = amg.solve(-R, tol=tol)
+    assert amg.counts.krylov_rejections == 0 and amg.fallbacks == 0
+    jac = 1.0 / np.abs(J.diagonal())
+    rho = np.linalg.norm(jac * (-R - J @ x)) / np.linalg.norm(jac * R)
+    assert rho <= 0.1 * VERIFY_FACTOR * tol

@@ -277,3 +277,10 @@ def test_material_ranges_are_stated_once():
             else:
                 assert check_field(name, edge) == edge
                 assert getattr(dataclasses.replace(GLASS_BEADS, **{name: edge}), name) == edge
+
+
+@pytest.mark.parametrize("window", [b"\x01\x02", "ab"])
+def test_a_fit_window_of_bytes_or_characters_is_refused(window):
+    # a pair of bytes unpacks into two integers, which would pass as a window
+    with pytest.raises(TypeError, match="fit_window must be a pair"):
+        granular_fluidity.solve_annular_shear(h=0.002, fit_window=window)
