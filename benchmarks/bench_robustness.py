@@ -179,6 +179,69 @@ def summarize(rec: dict, kind: str) -> dict:
     }
 
 
+def provenance(argv: list[str] | None) -> dict:
+    """What makes a run reproducible: the date (UTC), the commit of the checkout (with
+    ``+dirty`` if it has uncommitted changes; None outside git), the machine and the
+    command."""
+    import datetime
+    import os
+    import platform
+    import subprocess
+
+    here = Path(__file__).resolve().parent
+
+    def git(*args: str) -> str | None:
+        try:
+            out = subprocess.run(
+                ["git", *args], cwd=here, capture_output=True, text=True, check=True
+            )
+        except (OSError, subprocess.CalledProcessError):
+            return None
+        return out.stdout.strip()
+
+    commit = git("rev-parse", "--short", "HEAD")
+    if commit is not None and git("status", "--porcelain", "--untracked-files=no"):
+        commit += "+dirty"
+    args = sys.argv[1:] if argv is None else list(argv)
+    return {
+        "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d"),
+        "commit": commit,
+        "machine": f"{platform.machine()}, {os.cpu_count()} cores, Python "
+        f"{platform.python_version()}",
+        "command": " ".join(["python benchmarks/bench_robustness.py", *args]),
+    }
+
+
+def markdown_table(doc: dict) -> str:
+    """The table of a results file: one row per cell, then its provenance."""
+    head = (
+        "| form | d (mm) | H (mm) | R_i | R_s | R_o (mm) | Ω (rad/s) | nodes | steps (coarse + "
+        "fine) | LU | Krylov solves / its | time (s) | converged |\n"
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+    )
+    lines = [head]
+    for r in doc["cells"]:
+        coarse = " + ".join(str(s) for s in r["steps_coarse"])
+        steps = f"{coarse} + {r['steps_fine']}" if coarse else str(r["steps_fine"])
+        lines.append(
+            f"| {r['form']} | {r['d_mm']:.3g} | {r['H_mm']:.3g} | {r['Ri_mm']:.3g} | "
+            f"{r['Rs_mm']:.3g} | {r['Ro_mm']:.3g} | {r['Omega_rad_s']:.3g} | {r['nodes']} | "
+            f"{steps} | {r['factorizations']} | {r['krylov_solves']} / "
+            f"{r['krylov_iterations']} | {r['wall_time_s']:.1f} | "
+            f"{'yes' if r['converged'] else 'NO'} |"
+        )
+    s = doc["summary"]
+    lines.append("")
+    lines.append(
+        f"{s['all']['converged']} of {s['all']['cells']} converged; median fine-level steps "
+        f"{s['all']['median_steps_fine']}, most steps on a level "
+        f"{s['all']['max_steps_any_level']}; {s['all']['solve_time_s']:.0f} s of solve time, "
+        f"{s['wall_time_s']:.0f} s of wall time. Run on {doc.get('date')} at commit "
+        f"{doc.get('commit')} ({doc.get('machine')}): `{doc.get('command')}`."
+    )
+    return "\n".join(lines)
+
+
 def plot(rows: list[dict], path: Path, title: str) -> None:
     """Histogram of the Newton steps per level (finest, and every coarse level)."""
     from matplotlib.figure import Figure
@@ -234,7 +297,16 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="output directory (default benchmarks/results)")
     ap.add_argument("--resume", action="store_true", help="keep the per-case records already there")
     ap.add_argument("--check", action="store_true", help="exit 1 if any cell did not converge")
+    ap.add_argument(
+        "--table",
+        metavar="JSON",
+        default=None,
+        help="print the markdown table of a results file and exit (solves nothing)",
+    )
     args = ap.parse_args(argv)
+    if args.table is not None:
+        print(markdown_table(json.loads(Path(args.table).read_text())))
+        return 0
 
     hp = args.h_over_d if args.h_over_d is not None else (1.0 if args.quick else 0.25)
     if args.random_h_over_d is not None:
@@ -335,6 +407,7 @@ def main(argv=None) -> int:
     doc = {
         "benchmark": "robustness",
         "version": granular_fluidity.__version__,
+        **provenance(argv),
         "summary": summary,
         "cells": rows,
     }
