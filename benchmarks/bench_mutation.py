@@ -1,4 +1,4 @@
-"""Mutation check of the pointwise rheology and the weak forms (issue 14), with mutmut 3.
+"""Mutation check of the pointwise rheology and the weak forms, with mutmut 3.
 
 Mutates ``granular_fluidity/rheology.py`` and ``granular_fluidity/forms.py`` one change at a
 time (an operator swapped, a constant changed, an argument dropped, ...) and runs a fast,

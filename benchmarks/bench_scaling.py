@@ -187,7 +187,7 @@ def plot_reuse(rows: list, out: Path) -> None:
     axes[0, 0].set_xlabel("unknowns")
     axes[0, 0].set_ylabel("CPU time (s)")
     axes[0, 0].legend(fontsize="small")
-    axes[0, 1].axhline(20, color="k", lw=0.8, ls=":", label="issue 10 target (20)")
+    axes[0, 1].axhline(20, color="k", lw=0.8, ls=":", label="target (20)")
     axes[0, 1].set_ylim(0, None)
     axes[0, 1].set_xlabel("unknowns")
     axes[0, 1].set_ylabel("whole solve / one omega-block AMG solve (CPU)")

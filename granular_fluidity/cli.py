@@ -9,7 +9,7 @@ Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its u
 * ``sweep``         a table of shallow split-bottom cells, R_c and W against H and d (Fig. 2),
   or the split-bottom and mesh cells of a cases file (``--cases FILE``: a JSON list or TOML
   ``[[case]]`` tables, SI units, as :func:`granular_fluidity.analysis.sweep` takes them)
-* ``calibrate``     fit A, mu_s, ... to measured surface flows from a CSV file (issue 12)
+* ``calibrate``     fit A, mu_s, ... to measured surface flows from a CSV file
 * ``run``           a cell from a TOML case file: a mesh file or a named shape, conditions by
   tag, material, solver and outputs (:mod:`granular_fluidity.case_file`; SI units there)
 
@@ -66,8 +66,9 @@ _PROG = "granular-fluidity"
 #: Exit status of an unexpected exception, a bug in the package (sysexits.h EX_SOFTWARE).
 EXIT_BUG = 70
 
-#: Where to report a bug (placeholder: the project's issue tracker once it is public).
-ISSUES_URL = "https://github.com/OWNER/granular-fluidity/issues"
+#: Where to report a bug: the project's issue tracker, empty while pyproject.toml names no
+#: project URL (the message then names none).
+ISSUES_URL = ""
 
 
 class _Parser(argparse.ArgumentParser):
@@ -1281,7 +1282,7 @@ def main(argv: list[str] | None = None) -> int:
             print(
                 f"{_PROG}: internal error: this is a bug in granular-fluidity {__version__}, "
                 f"not a mistake in the input; please report it, with the command line and "
-                f"the traceback above, at {ISSUES_URL}",
+                f"the traceback above" + (f", at {ISSUES_URL}" if ISSUES_URL else ""),
                 file=sys.stderr,
             )
             return EXIT_BUG

@@ -691,7 +691,7 @@ def torque_vs_H(
 ) -> list[TorquePoint]:
     """Torque (N m) on the rotating part (outer wall and outer floor) of the shallow
     split-bottom cell against the fill height, from ``Solution.torque("rotating")`` (the
-    reaction of the momentum equation, MODEL.md §2).
+    reaction of the momentum equation, docs/model.md).
 
     Parameters are those of :func:`~granular_fluidity.api.solve_split_bottom` (SI units);
     ``H_values`` is a sequence of fill heights in m. Returns one :class:`TorquePoint` per H.

@@ -24,7 +24,7 @@ The ratio cap (a continuation device of the solver, never part of the answer)
 Divided by g, the pnas2013 source is ``|mu - mu_s| (1 - rho)`` with ``rho = g_loc / g``. Far
 from the solution, where a point of a nearly rigid region (g many decades below g_loc)
 strays above mu_s, rho reaches 1e10 and more: one such point dominates a Newton step's
-residual, and the damped Newton iteration crawls (trap 9 of the model notes). With
+residual, and the damped Newton iteration crawls. With
 ``ratio_cap = K`` the ratio is replaced by the saturating ``rho_K = rho / (1 + rho / K)``,
 which equals rho to O(rho / K) where rho << K and stays below K (K > 1, so that the capped
 source still has the root rho_K = 1 above mu_s). The solver solves the capped problems, for

@@ -281,7 +281,7 @@ class Solution:
     def boundary_torques(self) -> dict[str, float]:
         """Torque (N m) that each rough boundary (``"inner"``, ``"outer"``, ``"floor[k]"``, or
         the rough tags of a mesh cell) exerts on the material, from the nodal reactions
-        (MODEL.md §2). A node shared by two boundaries (a corner, the split node) counts half
+        (docs/model.md). A node shared by two boundaries (a corner, the split node) counts half
         in each. In a planar mesh cell: the force per unit length along the flow (N/m)."""
         if self.mesh_cell is None:
             self._need_cell("boundary_torques")

@@ -1,6 +1,7 @@
 """Independent 1-D references for the CLI and property tests: linear shear with gravity and
 radial annular shear, solved with ``scipy.integrate.solve_bvp`` on ODEs written from the paper
-(Henann & Kamrin, PNAS 2013, Eqs. 1-4) and /work/shared/MODEL.md §1-2.
+(Henann & Kamrin, PNAS 2013, Eqs. 1-4) and docs/model.md ("Stress, stress ratio and fluidity",
+"Boundary conditions").
 
 Nothing here imports the package: the glass-bead parameters are typed in from the paper, and the
 fluidity sources are written out again. Used by tests/test_flows.py, tests/test_cli.py and
@@ -19,7 +20,7 @@ MU_S, B, A, RHO_S, PHI, G = 0.3819, 0.9377, 0.48, 2450.0, 0.62, 9.81
 
 
 def source_over_g(form: str, s, mu, P, d):
-    """F/g of the fluidity equation ``A^2 d^2 lap g = F`` (MODEL.md §1), with ``g = exp(s)``."""
+    """F/g of the fluidity equation ``A^2 d^2 lap g = F`` (docs/model.md), with ``g = exp(s)``."""
     g = np.exp(s)
     if form == "pnas2013":
         # Eq. 1 solved for the local fluidity g_loc = gamma_dot_loc / mu, zero for mu <= mu_s

@@ -1,13 +1,13 @@
-"""An independent reference discretization of the 2-D split-bottom cell (issue 14).
+"""An independent reference discretization of the 2-D split-bottom cell.
 
-This test helper solves the same continuum problem as the package (``/work/shared/MODEL.md``
-section 2, the package's default guards) with a *different* discretization, written separately
+This test helper solves the same continuum problem as the package (``docs/model.md``,
+the package's default guards) with a *different* discretization, written separately
 from the package's fast path:
 
 * **quadratic quadrilaterals** (``skfem.ElementQuad2``) instead of bilinear ones, 4 x 4 Gauss
   points per element (``intorder=6``) instead of 2 x 2;
 * every residual and Jacobian block assembled with plain ``skfem.asm`` of the forms below;
-* its own pointwise rheology (written from MODEL.md, algebraically rearranged: the pnas2013
+* its own pointwise rheology (written from docs/model.md, algebraically rearranged: the pnas2013
   source over g is ``x - rate x^2 / (b mu g)`` for ``x = mu - mu_s > 0``, not the package's
   ``|x| (1 - g_loc/g)``), its own Dirichlet data, its own damped Newton iteration with a sparse
   LU (``scipy.sparse.linalg.splu``) and its own erf fit.
@@ -100,7 +100,7 @@ def pointwise(prob: Problem, r, z, grad_om, s):
     derivatives ``deta_ds``, ``f_s`` (d f/d s at fixed mu), ``f_mu`` (d f/d mu at fixed s),
     ``dmu_ds`` and ``dmu_dgrad`` (a vector, d mu / d grad omega; 0 where the gradient is 0).
 
-    ``f = F/g``. Written from MODEL.md, without the package's helpers."""
+    ``f = F/g``. Written from docs/model.md, without the package's helpers."""
     P = prob.weight * (prob.H - z) + prob.p_top
     with np.errstate(over="ignore", under="ignore"):
         g = np.exp(s)

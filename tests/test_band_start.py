@@ -1,4 +1,4 @@
-"""The band start of shallow split-bottom cells (``granular_fluidity.starts``, issue 10).
+"""The band start of shallow split-bottom cells (``granular_fluidity.starts``).
 
 * It changes the path, not the answer: with and without it the same R_c, W, torque and
   fields to the Newton tolerance, and the coarse level records its start.

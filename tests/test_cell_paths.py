@@ -1,4 +1,4 @@
-"""Cells, materials, flows and sweeps on paths no other test takes (issue 14).
+"""Cells, materials, flows and sweeps on paths no other test takes.
 
 * dynamic2014 where only pnas2013 ran: annular shear, a cell with a rotating inner wall (the
   mirror of the split-bottom cell, an exact symmetry), the paper's deep sweeps (R_s = 65 and
@@ -203,7 +203,7 @@ def test_deep_sweep_records_a_failed_point(deep_sweeps, monkeypatch):
 def test_mesh_convergence_dynamic2014():
     """Shallow cell, d = 1.2 mm, H = 15 mm, dynamic2014, three meshes halving h: 2 d, d, 0.5 d
     (d, 0.5 d, 0.25 d full). R_c and W are fits of the surface flow, away from the split
-    singularity (MODEL.md trap 6), and bilinear elements converge at second order for smooth
+    singularity (docs/model.md), and bilinear elements converge at second order for smooth
     fields: the observed order p = log2(|X(h) - X(h/2)| / |X(h/2) - X(h/4)|) of each must be
     at least 1.25 (measured 1.5 for W and 1.4 for R_c on the coarse sequence, 1.9 on the
     full one; an error of first order in h would give p ~ 1), and the last change of W must

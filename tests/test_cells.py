@@ -1,6 +1,6 @@
 """General annular cells: cells the paper never ran, and torques per boundary.
 
-The torques the package reports (from the nodal reactions, MODEL.md §2) are checked against
+The torques the package reports (from the nodal reactions, docs/model.md) are checked against
 torques computed from the fields with the test's own pressure and weights
 (tests/wall_stress.py): the torque of each wall's shear stress, which converges to the wall's
 reaction under refinement, and the dissipated power, which the moving boundaries put in:

@@ -1,5 +1,5 @@
 """Nonlinear elimination of the velocity (``SolverOptions.eliminate_u``) and the growth
-trial that is never repeated (issue 10).
+trial that is never repeated.
 
 * On a toy problem with one equation linear in its unknown, the projected iteration keeps that
   equation satisfied at every point it evaluates and reaches the same root.

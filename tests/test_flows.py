@@ -2,7 +2,7 @@
 split-bottom sweeps and torques.
 
 The references are computed here, independently of the package: the 1-D problems are solved
-with ``scipy.integrate.solve_bvp`` on ODEs written from the paper (Eqs. 1-4) and MODEL.md §1,
+with ``scipy.integrate.solve_bvp`` on ODEs written from the paper (Eqs. 1-4) and docs/model.md,
 with the glass-bead parameters typed in from the paper (not imported from the package's
 rheology). Torques are checked against torques computed from the fields, with the test's own
 pressure and weights (tests/wall_stress.py): the wall shear stress, the torque carried across
@@ -30,7 +30,7 @@ from granular_fluidity.flows import (
 )
 from wall_stress import cylinder_torques, dissipation_torque, wall_torque
 
-# Glass beads, from the paper's text (and MODEL.md §1); G in m/s^2 (typed in there).
+# Glass beads, from the paper's text (and docs/model.md); G in m/s^2 (typed in there).
 MU_S, B, A, RHO_S, PHI, G = _bvp.MU_S, _bvp.B, _bvp.A, _bvp.RHO_S, _bvp.PHI, _bvp.G
 
 

@@ -1,4 +1,4 @@
-"""The globalization of the nonlinear solve (issue 10): the ratio-cap continuation and the
+"""The globalization of the nonlinear solve: the ratio-cap continuation and the
 counts of linear solves.
 
 * The cap is pointwise: tests/test_rheology_cap.py.

@@ -1,9 +1,9 @@
-"""Issue 14: an independent check of the 2-D split-bottom solve (d = 1.2 mm, H = 20 mm).
+"""An independent check of the 2-D split-bottom solve (d = 1.2 mm, H = 20 mm).
 
 Two checks that do not rely on the package agreeing with itself:
 
 1. **A second discretization** (``tests/reference_q2.py``): quadratic quadrilaterals, plain
-   ``skfem.asm`` of forms written from MODEL.md, its own rheology, Dirichlet data, Newton and
+   ``skfem.asm`` of forms written from docs/model.md, its own rheology, Dirichlet data, Newton and
    erf fit; it imports nothing from ``granular_fluidity``. Its Newton starts from the package's
    solution interpolated onto its nodes (a start, not the answer: a test below shows the
    converged Q2 answer is the same from the other form's solution on a coarser mesh).
@@ -179,7 +179,7 @@ def test_reference_jacobian_matches_finite_differences(form):
 
 
 def test_reference_pointwise_rheology_limits():
-    """The reference's own rheology, against exact statements of MODEL.md: in uniform flow
+    """The reference's own rheology, against exact statements of docs/model.md: in uniform flow
     both forms vanish at ``g = g_loc`` (mu > mu_s) with g_loc from Eq. 1; for mu < mu_s the
     pnas2013 source over g is ``mu_s - mu``, the dynamic2014 one ``mu_s - mu + b mu g /
     rate``; and the derivatives in the dict are those of the returned f (central
@@ -364,7 +364,7 @@ def test_q2_reference_agrees_with_q1(q1, q2, form, what):
 @pytest.mark.slow
 @pytest.mark.parametrize("form", FORMS)
 def test_torque_q2_against_q1_and_its_log_divergence(q1, q2, form):
-    """Torque on the rotating part (2 pi times the momentum reaction, MODEL.md section 2).
+    """Torque on the rotating part (2 pi times the momentum reaction, docs/model.md).
 
     It is **not** a mesh-converged quantity of this problem: omega jumps at the split, so
     ``gamma_dot ~ 1/(pi rho)`` at a distance rho from it, while the fluidity stays bounded

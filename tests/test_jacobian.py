@@ -121,7 +121,7 @@ def test_jacobian_where_the_shear_rate_vanishes(form):
     """A rigid block (u = 0 on the elements with r <= 70 mm, so grad u = 0 exactly there and,
     with the default grad_eps = 0, gamma_dot = mu = 0) next to a shearing region. (u = 0
     rather than another constant: a nonzero constant gives a gradient of round-off size,
-    ~1e-15, whose direction is noise, trap 5 of MODEL.md.) The
+    ~1e-15, whose direction is noise.) The
     shear rate c |grad u| has a cone point at grad u = 0: a perturbation of u by +e or -e gives
     the same |grad u| there, so the central difference of the residual sees slope 0, which is
     the subgradient the Jacobian uses. Every entry must be finite and match."""

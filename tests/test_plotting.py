@@ -176,7 +176,7 @@ def test_scaling_panels_take_benchmark_json_records(tmp_path):
         },
     ]
     files = sorted(BENCH.glob("table_*.json"))
-    if files:  # the committed benchmark output, whatever it holds today
+    if files:  # the committed benchmark output, whatever it holds
         rows += json.loads(files[0].read_text())
     groups = plotting.records_by_d(rows[:5])
     assert groups[0.35e-3][0]["W_m"] == pytest.approx(1.69e-3)

@@ -1,4 +1,4 @@
-"""Quasi-Newton steps through the last factorization (``SolverOptions.quasi_newton``, issue 10).
+"""Quasi-Newton steps through the last factorization (``SolverOptions.quasi_newton``).
 
 * The recursion of :class:`granular_fluidity.newton._QuasiNewton` gives the steps of Broyden's
   "good" method computed with explicit dense matrices (an independent reference).

@@ -1,4 +1,4 @@
-"""The round-off floor of the residual test (``SolverOptions.roundoff_ulps``, issue 10).
+"""The round-off floor of the residual test (``SolverOptions.roundoff_ulps``).
 
 Two cells of the seeded random family of benchmarks/bench_robustness.py stagnated at a
 momentum residual of 1.5e-6 and 1.6e-6 relative (rtol = 1e-6) with Newton corrections of

@@ -1,4 +1,4 @@
-"""Branches of the nonlinear and linear solvers that ordinary solves never take (issue 14).
+"""Branches of the nonlinear and linear solvers that ordinary solves never take.
 
 * :func:`solver.solve_sequenced`: a coarse level that fails (the next level starts from
   Picard), a fine solve that fails from the coarse start and is repeated from Picard (its

@@ -174,7 +174,7 @@ def test_wall_torques_from_the_wall_stress(heights, coarse, H):
     20 mm; -6.0% -> -0.94%, +20% -> +5.9% at 30 mm). A wrong momentum weight (r^2) is off by
     a factor r ~ 0.1 on the walls.
 
-    The walls only: the floor segments meet at the split, where omega jumps (trap 6), the
+    The walls only: the floor segments meet at the split, where omega jumps (docs/model.md), the
     fluidity stays bounded and the shear stress grows like 1/distance, so each floor torque
     grows like ln(1/h) in the continuum (the reactions of floor[0] and floor[1] grow by
     7e-4 N m per halving of h down to 0.125 d) and their wall-stress torques do not converge
@@ -246,7 +246,7 @@ def test_mesh_convergence(ref, coarse, fine, record_property):
 # ---------------------------------------------------------------- the two forms
 def test_form_difference(ref, fine, record_property, capsys):
     """The two fluidity forms share the local limit and differ in how the fluidity decays
-    where the flow is slower than local. MODEL.md: mesh-converged, at d = 1.2 mm and H = 20 mm,
+    where the flow is slower than local. docs/model.md: mesh-converged, at d = 1.2 mm and H = 20 mm,
     W differs by about 3% between them (one significant digit: 2.5% to 3.5%).
 
     The discretization error of dW = (W_dyn - W_pnas)/W_pnas at 0.25 d is bounded by its

@@ -33,7 +33,7 @@ def test_default_is_the_sharp_jump_bit_for_bit():
     a = discretize_annular(cell, GLASS_BEADS, D, h=0.25 * D)
     b = discretize_annular(cell, GLASS_BEADS, D, h=0.25 * D, guards=Guards(split_width=0.0))
     assert np.array_equal(a.dirichlet, b.dirichlet) and np.array_equal(a.u_D, b.u_D)
-    # and the old code path itself: the plain average at shared nodes
+    # and the sharp jump itself: the plain average at shared nodes
     X = a.basis.doflocs
     on_floor = np.abs(X[1]) < 1e-12
     conds = [

@@ -1,5 +1,4 @@
-"""The factorization a capped stage hands to the exact problem (``SolverOptions.stage_handover``,
-issue 10).
+"""The factorization a capped stage hands to the exact problem (``SolverOptions.stage_handover``).
 
 * On toy problems with hand-computed steps: a handed-over factorization starts the iteration
   with a chord step that is kept when it contracts below ``QN_LEAVE`` (then no Jacobian need

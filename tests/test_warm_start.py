@@ -1,4 +1,4 @@
-"""Warm starts (issue 10): a case started from a solved neighbour gives the cold start's answer,
+"""Warm starts: a case started from a solved neighbour gives the cold start's answer,
 and a warm sweep's records do not depend on how the cases were scheduled."""
 
 from __future__ import annotations

@@ -1,21 +1,21 @@
 """Torques of an annular-cell solution computed from its fields, independently of the package's
 nodal reactions (test helper).
 
-MODEL.md §2: with ``v_theta = Omega r omega``, the shear stresses are
+docs/model.md ("Boundary conditions"): with ``v_theta = Omega r omega``, the shear stresses are
 ``sigma_rtheta = eta Omega r d_r omega`` and ``sigma_ztheta = eta Omega r d_z omega``, the
 viscosity ``eta = P / g_e``, and a rough boundary Gamma exerts on the material the torque
 
     T = 2 pi Omega int_Gamma eta r^3 d_n omega ds          (n the outward normal).
 
-Everything here is retyped from the paper and MODEL.md, not imported from the package: the
+Everything here is retyped from the paper and docs/model.md, not imported from the package: the
 glass-bead constants, the hydrostatic pressure ``P = phi rho_s G (H - z) + p_top`` with
 ``p_top = surcharge phi rho_s G d`` and the fluidity floor ``g_e = g + fluidity_floor
 sqrt(P_max / (rho_s d^2))`` (the two guards as documented in ``Guards``; their factors are read
 from ``sol.params``). Only the solution's nodal fields ``omega`` and ``s = ln g`` and its mesh
 are used. The gradient of omega on a wall is the one-sided gradient of the bilinear field in the
 element next to the wall (``skfem.FacetBasis``), a first-order approximation of ``d_n omega``,
-so the wall torque converges to the reaction torque (which is second-order accurate, MODEL.md
-§2) at first order in h.
+so the wall torque converges to the reaction torque (which is second-order accurate,
+docs/model.md) at first order in h.
 """
 
 from __future__ import annotations
