@@ -21,7 +21,7 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
     when the caller gives one (the Newton steps give
     :func:`granular_fluidity.forms.schur_fluidity_block`, ``J_ss`` with half its term through
     the stress ratio), else on ``J_ss``. On the split-bottom cell, with the V-cycle on
-    ``J_ss`` (measured before the Schur block), this needs 7-16 iterations for a relative
+    ``J_ss``, this needs 7-16 iterations for a relative
     tolerance of 1e-4 and 18-23 for 1e-8, independent of the mesh (from 1.8e4 to 7e4
     unknowns). The stopping test is on the
     *preconditioned* residual, ``|M r| <= tol |M b|``, which measures the error of the correction

@@ -210,8 +210,8 @@ class SolverOptions:
         (Deuflhard's QNERR), one residual and one back-substitution a step, while each step
         contracts below 1/2 (a step that does not is rejected, and Newton resumes from the
         point before it). Measured on the default cell (d = 1.2 mm, H = 20 mm, 0.25 d): 22 LU
-        factorizations and 0.79-0.84 s against 30 and 1.08-1.17 s (14 LU since the
-        rigid-limit start and ``fine_fluidity_sweep``). The steps count in
+        factorizations and 0.79-0.84 s against 30 and 1.08-1.17 s without it (commit 5a50c81,
+        2026-12-19; 12 LU with the package defaults). The steps count in
         ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
         bounds the Newton steps, and the quasi-Newton steps come on top, at most as many
         again. Changes the path, not the answer (the test is the same).

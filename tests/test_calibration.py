@@ -159,8 +159,8 @@ def test_bad_parameter_names_and_inputs(truth):
 
 def test_bounds_pair_without_a_value_for_a_fitted_parameter():
     """A (lo, hi) pair whose lo or hi is None, or a dict without a fitted parameter: the
-    InputError naming that bound and the parameter, before any solve (it used to be a
-    TypeError, "'NoneType' object is not callable", from the missing default)."""
+    InputError naming that bound and the parameter, before any solve (not a TypeError,
+    "'NoneType' object is not callable", from the missing default)."""
     cell = {"H": 0.02, "d": 1e-3, "h": 5e-4}
     obs = [SurfaceFlow(cell=cell, r=[0.08, 0.09], omega=[0.3, 0.7])]
     with pytest.raises(InputError, match=r"bounds\[0\]: no value for the fitted parameter 'A'"):

@@ -284,7 +284,7 @@ def test_a_surface_without_a_band_gets_no_erf_curve(shallow):
 
 
 def test_no_pyplot_figures_accumulate(shallow):
-    """The functions do not register figures with pyplot (no leak in long sessions)."""
+    """The functions do not register figures with pyplot (no leak in a long-running process)."""
     import matplotlib.pyplot as plt
 
     before = len(plt.get_fignums())
