@@ -55,7 +55,7 @@ extensions = [
 ]
 source_suffix = {".rst": "restructuredtext", ".md": "myst-nb", ".ipynb": "myst-nb"}
 root_doc = "index"
-exclude_patterns = ["_build", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
+exclude_patterns = ["_build", "_static", "Thumbs.db", ".DS_Store", "**.ipynb_checkpoints"]
 templates_path = ["_templates"]
 nitpicky = True  # every cross-reference must resolve (the CI build also passes -n)
 # docutils' smart quotes would turn the CLI's "--flag" into an en dash in the generated CLI
@@ -143,7 +143,12 @@ def _set_notebook_resolution(app, docname, source):
 html_theme = "pydata_sphinx_theme"
 html_title = f"granular-fluidity {release}"
 html_theme_options = {"show_toc_level": 2, "navigation_with_keys": False}
-html_static_path: list[str] = []
+
+# MathJax ships with the site (docs/_static/mathjax: MathJax 3's full TeX-to-SVG build, one
+# file), so that formulas render without a network; no page loads anything from another host
+# (docs/check_offline.py, run by CI on the built site)
+html_static_path = ["_static"]
+mathjax_path = "mathjax/tex-svg-full.js"
 
 
 # -- the API pages, written from __all__ -----------------------------------------------------
