@@ -5,10 +5,10 @@ discretizations, at element size h = 2 d, d, 0.5 d, 0.25 d, 0.125 d (``--sizes``
 
 * ``Q1-structured``: :func:`~granular_fluidity.solve_split_bottom` (Q1 on the tensor mesh, the
   fast affine assembly; nested iteration from 2 h);
-* ``Q1-rect``, ``Q2-rect``: the same rectangle as a :class:`~granular_fluidity.mesh_cell.MeshCell`
+* ``Q1-rect``, ``Q2-rect``: the same rectangle as a :class:`~granular_fluidity.cells.mesh_cell.MeshCell`
   (tensor quadrilaterals of size 2 h with tagged facets, refined once: the coarse level is the
   cell's own mesh, as in the structured solver);
-* ``P1-gmsh``, ``P2-gmsh``: :func:`granular_fluidity.shapes.split_bottom` triangles (gmsh,
+* ``P1-gmsh``, ``P2-gmsh``: :func:`granular_fluidity.cells.shapes.split_bottom` triangles (gmsh,
   frontal-Delaunay) of size 2 h, refined once;
 * ``Q2-gmshquad``: gmsh's recombined (unstructured) quadrilaterals of size 2 h, refined once.
 
@@ -38,7 +38,7 @@ complexity, stored entries per row of the first two levels), the Krylov iteratio
 per Newton step, the stored entries touched per Krylov iteration (a count that does not depend on
 the machine's load), and the split of the fine steps' time into AMG setup (full / on a kept
 coarsening), Krylov solves and the rest (assembly, residuals); it only observes (it wraps
-private functions of granular_fluidity.linear). ``--profile`` adds one cProfile
+private functions of granular_fluidity.numerics.linear). ``--profile`` adds one cProfile
 of the largest run of the first element (its top functions by cumulative and by own time in
 ``elements_profile_<element>_<unknowns>.json``).
 
@@ -83,7 +83,7 @@ class _AMGProbe:
     """Counts and times of the AMG work of one run (``--amg-stats``), without changing it.
 
     Wraps, for the duration of a ``with`` block, the hierarchy builders and the Krylov loop of
-    :mod:`granular_fluidity.linear` (its private ``_amg``, ``_galerkin_hierarchy``,
+    :mod:`granular_fluidity.numerics.linear` (its private ``_amg``, ``_galerkin_hierarchy``,
     ``AMGSolver._setup``, ``AMGSolver.__init__`` and ``AMGSolver._counted_krylov``; the probe
     names them so that a change there fails loudly here). Every event is recorded with the
     size of its matrix; :meth:`summary` keeps those of the finest level's coupled matrices.
@@ -99,13 +99,13 @@ class _AMGProbe:
         self._saved: list = []
 
     def __enter__(self):
-        import granular_fluidity.linear as lin
+        import granular_fluidity.numerics.linear as lin
 
         missing = [n for n in self._NAMES if not hasattr(lin, n)] + [
             n for n in self._METHODS if not hasattr(lin.AMGSolver, n)
         ]
         if missing:
-            raise RuntimeError(f"--amg-stats: granular_fluidity.linear has no {missing}")
+            raise RuntimeError(f"--amg-stats: granular_fluidity.numerics.linear has no {missing}")
         probe = self
 
         def hierarchy(orig, kind):
@@ -181,7 +181,7 @@ class _AMGProbe:
         Krylov iteration (relative to the coupled matrix's), and the split of the fine Newton
         steps' time into AMG setup (full / on a kept coarsening), Krylov solves and the rest
         (residuals, Jacobians, assembly, damping logic)."""
-        import granular_fluidity.linear as lin
+        import granular_fluidity.numerics.linear as lin
 
         coupled = [p for p in self.prepares if p["nu"] is not None]
         if not coupled:
@@ -268,8 +268,8 @@ def _hierarchy_counts(ml) -> dict:
 
 def _rect_cell(h: float):
     """The split-bottom rectangle as a MeshCell on tensor quadrilaterals of size h."""
-    from granular_fluidity.mesh import rz_mesh
-    from granular_fluidity.mesh_cell import MeshCell
+    from granular_fluidity.cells.mesh_cell import MeshCell
+    from granular_fluidity.fem.mesh import rz_mesh
 
     m = rz_mesh([RI, RS, RO], H, h).with_boundaries(
         {
@@ -294,9 +294,10 @@ def run_one(spec: dict) -> dict:
     """One solve in this process; its row. ``spec``: config, h_over_d (the fine element
     size; mesh cells are built at 2 h and refined once, unless ``base_h_over_d`` and
     ``refine`` are given), form, linear_solver, profile (a path for cProfile stats or None)."""
-    from granular_fluidity import SolverOptions, shapes, solve_split_bottom
-    from granular_fluidity.mesh_cell import solve_mesh_cell
-    from granular_fluidity.newton import builds_jacobian
+    from granular_fluidity import SolverOptions, solve_split_bottom
+    from granular_fluidity.cells import shapes
+    from granular_fluidity.cells.mesh_cell import solve_mesh_cell
+    from granular_fluidity.numerics.newton import builds_jacobian
 
     config, form = spec["config"], spec["form"]
     options = SolverOptions(linear_solver=spec.get("linear_solver", "auto"))
@@ -579,7 +580,7 @@ def summarize(res: dict) -> dict:
 def plot_accuracy(res: dict, out: Path) -> None:
     """elements.png: |W error| against the solve's wall time (fastest repeat), per form
     (columns), against the Q1 0.0625 d run (top) and the extrapolated W (bottom)."""
-    from granular_fluidity.plotting import figure_grid
+    from granular_fluidity.plotting.fields import figure_grid
 
     forms = sorted({r["form"] for r in res["rows"]})
     fig, axes = figure_grid(2, len(forms), figsize=(6.0 * len(forms), 9.0))
@@ -625,7 +626,7 @@ def plot_accuracy(res: dict, out: Path) -> None:
 # ------------------------------------------------------------------ scaling of the general path
 def _scaling_base(element: str):
     """The unrefined mesh cell of the scaling study for ``element``, and its config name."""
-    from granular_fluidity import shapes
+    from granular_fluidity.cells import shapes
 
     kind, hd = SCALING_BASE[element]
     if kind == "rect":
@@ -671,7 +672,7 @@ def _stats_line(st: dict) -> str:
 
 def _growth(rows: list, n_min: float) -> dict:
     """Growth exponents per element over the runs with at least ``n_min`` unknowns."""
-    from granular_fluidity.analysis import fit_power_law
+    from granular_fluidity.workflows.sweep import fit_power_law
 
     fits = {}
     for element in sorted({r.get("element") for r in rows if "error" not in r}):
@@ -713,7 +714,7 @@ def scaling_study(
     amg_stats: bool = False,
     refines: tuple = SCALING_REFINE,
 ) -> int:
-    from granular_fluidity.mesh_cell import dof_count
+    from granular_fluidity.cells.mesh_cell import dof_count
 
     path = out / "elements_scaling.json"
     old = json.loads(path.read_text()) if path.exists() else {}
@@ -829,7 +830,7 @@ def profile_summary(stats_path: Path, row: dict, out: Path) -> dict:
 
 
 def plot_scaling(res: dict, out: Path) -> None:
-    from granular_fluidity.plotting import figure_grid
+    from granular_fluidity.plotting.fields import figure_grid
 
     fig, axes = figure_grid(1, 2, figsize=(10, 4))
     for element, mk in (("P1", "^"), ("Q2", "D"), ("P2", "v")):

@@ -435,7 +435,7 @@ def _diffs(work: Path, mutants: dict[str, str]) -> dict[str, str]:
 
 
 def _parse_name(mutant: str) -> tuple[str, str]:
-    """``granular_fluidity.forms.xǁDiscretizationǁN__mutmut_1`` -> (file, "Discretization.N")."""
+    """``granular_fluidity.fem.forms.xǁDiscretizationǁN__mutmut_1`` -> (file, "Discretization.N")."""
     module, _, key = mutant.rpartition(".")
     key = key.rsplit("__mutmut_", 1)[0]
     func = ".".join(p for p in key.split("ǁ")[1:] if p) if "ǁ" in key else key[2:]
@@ -493,7 +493,12 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
         # 1. generate the mutants and record which tests reach which function (mutmut needs
         #    some mutants to run: the first of each function of rheology.py, run again below)
         proc = _mutmut(
-            work, "run", "--max-children", "1", "granular_fluidity.rheology.*__mutmut_1", log=log
+            work,
+            "run",
+            "--max-children",
+            "1",
+            "granular_fluidity.model.rheology.*__mutmut_1",
+            log=log,
         )
         if proc.returncode == 0:
             _widen_stats(work)
@@ -559,7 +564,7 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
 
 
 def plot(res: dict, path: Path) -> None:
-    from granular_fluidity.plotting import figure_grid
+    from granular_fluidity.plotting.fields import figure_grid
 
     fig, axes = figure_grid(1, 1, figsize=(6, 3.5))
     ax = axes[0, 0]

@@ -19,7 +19,7 @@ Cells (SI units inside, mm in the labels):
   solvers").
 
 Every cell is solved with the package defaults (no per-case option) through
-:func:`granular_fluidity.analysis.sweep`; a record per cell gives whether it converged, the
+:func:`granular_fluidity.workflows.sweep.sweep`; a record per cell gives whether it converged, the
 Newton steps of each level (coarse levels, then the finest) and of its continuation stages,
 the damped steps, the LU factorizations and Krylov solves (iterations), the wall time and the
 solving process's peak memory. Writes ``<out>/robustness_<tag>.json`` and a histogram of the
@@ -198,7 +198,7 @@ def plot(rows: list[dict], path: Path, title: str) -> None:
 
 
 def main(argv=None) -> int:
-    from granular_fluidity.analysis import sweep
+    from granular_fluidity.workflows.sweep import sweep
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(

@@ -52,9 +52,10 @@ def _peak_rss_mib() -> float:
 
 def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
     """One solve (in this process); returns its row."""
-    from granular_fluidity import SolverOptions, forms, solve_split_bottom
-    from granular_fluidity.linear import AMGSolver
-    from granular_fluidity.newton import builds_jacobian
+    from granular_fluidity import SolverOptions, solve_split_bottom
+    from granular_fluidity.fem import forms
+    from granular_fluidity.numerics.linear import AMGSolver
+    from granular_fluidity.numerics.newton import builds_jacobian
 
     t_total, c_total = time.perf_counter(), time.process_time()
     sol = solve_split_bottom(
@@ -166,7 +167,7 @@ def plot_reuse(rows: list, out: Path) -> None:
     """scaling_reuse.png: CPU time of the whole solve (the runs are single-threaded, so CPU
     time is what other load on the machine changes least) and whole solve / one omega-block
     solve, both in CPU time, reuse off and on."""
-    from granular_fluidity.plotting import figure_grid
+    from granular_fluidity.plotting.fields import figure_grid
 
     fig, axes = figure_grid(1, 2, figsize=(10, 4))
     for reuse, mk in ((False, "o"), (True, "s")):
@@ -248,8 +249,8 @@ def main(argv=None) -> int:
         print(json.dumps(run_one(float(args.one[0]) * D, args.one[1], args.one[2] == "on")))
         return 0
 
-    from granular_fluidity.analysis import fit_power_law
-    from granular_fluidity.plotting import figure_grid
+    from granular_fluidity.plotting.fields import figure_grid
+    from granular_fluidity.workflows.sweep import fit_power_law
 
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)

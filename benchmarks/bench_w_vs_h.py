@@ -5,7 +5,7 @@ Runs every (d, H) with H/d >= 5 for d in {0.35, 0.8, 1.2, 2.2} mm and H in {5, .
 CI. Records per case R_c, W, the erf misfit, Newton iterations (fine and coarse levels), the
 linear solvers used and their Krylov iterations, wall time and the solving process's peak
 memory; fits alpha per d and over all cases.
-Cases are solved with :func:`granular_fluidity.analysis.sweep`, one JSON file per case in
+Cases are solved with :func:`granular_fluidity.workflows.sweep.sweep`, one JSON file per case in
 ``<tag>_cases/``. A run starts from an empty folder, so that it measures the code as it is;
 ``--resume`` keeps the records already there (e.g. after an interruption).
 
@@ -35,8 +35,8 @@ QUICK_H_MM = (15, 25, 35)
 
 
 def main(argv=None) -> int:
-    from granular_fluidity.analysis import scaling_fit, sweep, table_cases
-    from granular_fluidity.plotting import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
+    from granular_fluidity.plotting.fields import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
+    from granular_fluidity.workflows.sweep import scaling_fit, sweep, table_cases
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument(

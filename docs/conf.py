@@ -92,10 +92,10 @@ _EXTERNAL = {
         "matplotlib.figure.SubFigure",
         "matplotlib.axes._axes.Axes",
         # private helpers of this package that appear in type hints of public functions
-        "granular_fluidity.linear._Kept",
-        "granular_fluidity.linear._Stats",
-        "granular_fluidity.linear.LinearSolver",
-        "granular_fluidity.solver._System",
+        "granular_fluidity.numerics.linear._Kept",
+        "granular_fluidity.numerics.linear._Stats",
+        "granular_fluidity.numerics.linear.LinearSolver",
+        "granular_fluidity.solve.system.System",
     ],
     "py:mod": [
         # the standard library

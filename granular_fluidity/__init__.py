@@ -8,8 +8,7 @@ Quick start::
 """
 
 from ._validate import InputError
-from .api import ShallowLayerWarning, solve_cell, solve_split_bottom
-from .calibration import (
+from .calibration.calibrate import (
     CalibrationResult,
     ErfObservation,
     IdentifiabilityWarning,
@@ -18,23 +17,25 @@ from .calibration import (
     calibrate,
     load_surface_flows,
 )
-from .discretize import Guards
-from .flows import (
+from .cells.annular import AnnularCell, split_bottom_cell
+from .cells.mesh_cell import MeshCell, solve_mesh_cell
+from .fem.discretize import Guards
+from .flows.deep_split_bottom import (
     deep_split_bottom_sweep,
     paper_deep_sweeps,
     solve_annular_shear,
     solve_linear_shear,
     torque_vs_H,
 )
-from .geometry import AnnularCell, split_bottom_cell
-from .materials import GLASS_BEADS, GRAVITY, Material
-from .mesh_cell import MeshCell, solve_mesh_cell
+from .flows.split_bottom import ShallowLayerWarning, solve_cell, solve_split_bottom
+from .model.materials import GLASS_BEADS, GRAVITY, Material
+from .numerics.newton import SolverError
 
 # the function sensitivity is not imported here: it would shadow its module
-# granular_fluidity.sensitivity (use Solution.sensitivity or import it from the module)
-from .sensitivity import SensitivityResult
-from .solution import ErfFit, Solution
-from .solver import NonConvergenceWarning, SolverError, SolverOptions
+# granular_fluidity.results.sensitivity (use Solution.sensitivity or import it from the module)
+from .results.sensitivity import SensitivityResult
+from .results.solution import ErfFit, Solution
+from .solve.options import NonConvergenceWarning, SolverOptions
 
 __version__ = "0.1.0"
 

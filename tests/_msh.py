@@ -8,7 +8,7 @@ from pathlib import Path
 import meshio
 import numpy as np
 
-from granular_fluidity import shapes
+from granular_fluidity.cells import shapes
 
 
 def write_disk_msh(path: Path, h: float = 0.004) -> Path:

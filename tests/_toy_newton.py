@@ -1,4 +1,4 @@
-"""Shared driver of :func:`granular_fluidity.newton.nmt_newton` on toy problems (no mesh):
+"""Shared driver of :func:`granular_fluidity.numerics.newton.nmt_newton` on toy problems (no mesh):
 a dense direct solver and the run with tight tolerances and the residual test off."""
 
 from __future__ import annotations
@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 
-from granular_fluidity.linear import make_solver
-from granular_fluidity.newton import nmt_newton
+from granular_fluidity.numerics.linear import make_solver
+from granular_fluidity.numerics.newton import nmt_newton
 
 
 def direct(J):

@@ -62,15 +62,18 @@ def newton_state():
     """A split-bottom cell at a state of the Newton path (two coupled iterations after the
     Picard start; d = 1.2 mm, H = 10 mm, h = d/2): its discretization, the iterate's
     quadrature state, the system and the solver's result (test_linear, test_schur)."""
-    from granular_fluidity import SolverOptions, forms
-    from granular_fluidity.discretize import discretize_annular
-    from granular_fluidity.geometry import split_bottom_cell
-    from granular_fluidity.materials import GLASS_BEADS
-    from granular_fluidity.solver import NonConvergenceWarning, _System, solve_coupled
+    from granular_fluidity import SolverOptions
+    from granular_fluidity.cells.annular import split_bottom_cell
+    from granular_fluidity.fem import forms
+    from granular_fluidity.fem.discretize import discretize_annular
+    from granular_fluidity.model.materials import GLASS_BEADS
+    from granular_fluidity.solve.coupled import solve_coupled
+    from granular_fluidity.solve.options import NonConvergenceWarning
+    from granular_fluidity.solve.system import System
 
     disc = discretize_annular(split_bottom_cell(10e-3), GLASS_BEADS, 1.2e-3, h=0.6e-3)
     with pytest.warns(NonConvergenceWarning):  # stopped on purpose after two steps
         res = solve_coupled(
             disc, SolverOptions(max_iter=2, raise_on_failure=False, linear_solver="direct")
         )
-    return disc, forms.quad_state(disc, res.u, res.s), _System(disc), res
+    return disc, forms.quad_state(disc, res.u, res.s), System(disc), res

@@ -15,8 +15,10 @@ import pytest
 import scipy.sparse as sp
 import skfem
 
-from granular_fluidity import GLASS_BEADS, discretize, forms, geometry
-from granular_fluidity.rheology import source_over_g_magnitude
+from granular_fluidity import GLASS_BEADS
+from granular_fluidity.cells import annular as geometry
+from granular_fluidity.fem import discretize, forms
+from granular_fluidity.model.rheology import source_over_g_magnitude
 
 TOL = 1e-12
 

@@ -1,4 +1,4 @@
-"""The band start of shallow split-bottom cells (``granular_fluidity.starts``, issue 10).
+"""The band start of shallow split-bottom cells (``granular_fluidity.solve.starts``, issue 10).
 
 * It changes the path, not the answer: with and without it the same R_c, W, torque and
   fields to the Newton tolerance, and the coarse level records its start.
@@ -14,10 +14,10 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom, split_bottom_cell
-from granular_fluidity import starts as starts_mod
-from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.geometry import AnnularCell
-from granular_fluidity.starts import band_start, band_start_for
+from granular_fluidity.cells.annular import AnnularCell
+from granular_fluidity.fem.discretize import discretize_annular
+from granular_fluidity.solve import starts as starts_mod
+from granular_fluidity.solve.starts import band_start, band_start_for
 
 D = 0.8e-3
 CELL = dict(H=20e-3, d=D, h=0.5 * D)  # coarse level h = d: 1 d -> 0.5 d

@@ -1,4 +1,4 @@
-"""calibrate() and the CSV loader (granular_fluidity.calibration).
+"""calibrate() and the CSV loader (granular_fluidity.calibration.calibrate).
 
 Synthetic data are the model's own outputs at known parameters on the same coarse mesh
 (d = 2.2 mm, h = d/2, two fill heights), noise-free, so the fit must return the parameters
@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, InputError, SolverOptions, solve_split_bottom
-from granular_fluidity.calibration import (
+from granular_fluidity.calibration.calibrate import (
     CSV_COLUMNS,
     ErfObservation,
     IdentifiabilityWarning,
@@ -83,7 +83,7 @@ def test_recovers_A_from_erf_and_torque_data_with_sigma(truth):
     # the Jacobian of the weighted residuals against central differences of whole solves
     from dataclasses import replace
 
-    from granular_fluidity.sensitivity import erf_fit_exact
+    from granular_fluidity.results.sensitivity import erf_fit_exact
 
     def weighted(A):
         out = []
@@ -329,7 +329,7 @@ def _cli_csv(tmp_path, truth):
 def test_cli_calibrate_end_to_end(tmp_path, truth, capsys):
     import json
 
-    from granular_fluidity.cli import main
+    from granular_fluidity.cli.commands import main
 
     path = _cli_csv(tmp_path, truth)
     out = tmp_path / "out"
@@ -357,7 +357,7 @@ def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth,
     not exact (cost > 0), so the flag reached the solves."""
     import json
 
-    from granular_fluidity.cli import main
+    from granular_fluidity.cli.commands import main
 
     path = _cli_csv(tmp_path, truth)
     out = tmp_path / "out"
@@ -378,7 +378,7 @@ def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth,
     ],
 )
 def test_cli_calibrate_bad_csv_exits_2_with_one_line(tmp_path, capsys, text):
-    from granular_fluidity.cli import main
+    from granular_fluidity.cli.commands import main
 
     rc = main(["calibrate", str(_write(tmp_path, text)), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
@@ -387,7 +387,7 @@ def test_cli_calibrate_bad_csv_exits_2_with_one_line(tmp_path, capsys, text):
 
 
 def test_cli_calibrate_missing_file_and_unknown_param_exit_2(tmp_path, capsys):
-    from granular_fluidity.cli import main
+    from granular_fluidity.cli.commands import main
 
     rc = main(["calibrate", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err

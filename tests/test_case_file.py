@@ -1,4 +1,4 @@
-"""Case files (granular_fluidity.case_file) and ``granular-fluidity run case.toml``: a named
+"""Case files (granular_fluidity.workflows.case_file) and ``granular-fluidity run case.toml``: a named
 shape and a mesh file end to end through the command line (JSON with the material, VTU with the
 tags, PNG), the conditions by tag, every section's options reaching the solve, and every bad
 section, key or value an InputError naming them (exit status 2, one line)."""
@@ -15,7 +15,8 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, InputError
-from granular_fluidity.case_file import (
+from granular_fluidity.cli.commands import main
+from granular_fluidity.workflows.case_file import (
     case_from_dict,
     case_summary,
     load_case,
@@ -23,12 +24,11 @@ from granular_fluidity.case_file import (
     run_case,
     solve_case,
 )
-from granular_fluidity.cli import main
 
 pytest.importorskip("gmsh")
 from _msh import write_disk_msh
 
-from granular_fluidity import shapes
+from granular_fluidity.cells import shapes
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -192,7 +192,7 @@ def test_cli_subprocess_exit_status(tmp_path):
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     bad = _write(tmp_path, CHANNEL.replace("H = 0.02", "H = -0.02"), "bad.toml")
     p = subprocess.run(
-        [sys.executable, "-m", "granular_fluidity.cli", "run", str(bad)],
+        [sys.executable, "-m", "granular_fluidity.cli.commands", "run", str(bad)],
         capture_output=True,
         text=True,
         env=env,
@@ -207,7 +207,7 @@ def test_cli_subprocess_exit_status(tmp_path):
         "good.toml",
     )
     p = subprocess.run(
-        [sys.executable, "-m", "granular_fluidity.cli", "run", str(good), "--quiet"],
+        [sys.executable, "-m", "granular_fluidity.cli.commands", "run", str(good), "--quiet"],
         capture_output=True,
         text=True,
         env=env,

@@ -38,13 +38,13 @@ from granular_fluidity import (
     AnnularCell,
     Material,
     SolverError,
-    analysis,
-    flows,
     solve_cell,
     solve_split_bottom,
 )
-from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.flows import (
+from granular_fluidity.fem.discretize import discretize_annular
+from granular_fluidity.fem.mesh import column_mesh, rz_mesh, transfer
+from granular_fluidity.flows import deep_split_bottom as flows
+from granular_fluidity.flows.deep_split_bottom import (
     PAPER_DEEP_SWEEPS,
     deep_split_bottom_sweep,
     fit_decay_length,
@@ -53,7 +53,7 @@ from granular_fluidity.flows import (
     solve_linear_shear,
     torque_vs_H,
 )
-from granular_fluidity.mesh import column_mesh, rz_mesh, transfer
+from granular_fluidity.workflows import sweep as analysis
 
 D = 1.2e-3
 RI, RS, RO = 65e-3, 85e-3, 105e-3
@@ -435,7 +435,7 @@ def test_sweep_keeps_the_solve_when_the_fit_fails_and_lists_warnings(tmp_path, m
     also warns ShallowLayerWarning. The record lists each distinct warning once."""
     import warnings
 
-    from granular_fluidity import solution
+    from granular_fluidity.results import solution
 
     def no_fit(r, omega):
         for _ in range(2):
@@ -528,7 +528,7 @@ def test_pool_worker_watchdog_exits_when_the_sweeper_dies():
 
     def child(pid, then):
         code = (
-            "import time; from granular_fluidity.analysis import _watch_parent; "
+            "import time; from granular_fluidity.workflows.sweep import _watch_parent; "
             f"_watch_parent({pid}); time.sleep({then})"
         )
         return subprocess.Popen([sys.executable, "-c", code])

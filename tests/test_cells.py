@@ -151,6 +151,6 @@ def test_torque_does_not_scale_with_the_prescribed_rate_value():
 )
 def test_axis_count_is_the_number_of_axis_nodes(bp, h):
     # the mesh-size cap of the solve functions counts nodes without building the mesh
-    from granular_fluidity.mesh import axis_count, axis_nodes
+    from granular_fluidity.fem.mesh import axis_count, axis_nodes
 
     assert axis_count(bp, h) == axis_nodes(bp, h).size

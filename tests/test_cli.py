@@ -5,7 +5,7 @@ JSON; the sweep's progress (tqdm bar on a terminal, one line per case always); a
 exception but an input error) gives its traceback and exit status EXIT_BUG.
 
 Most runs call ``main()`` in this process (fast); a few go through ``python -m
-granular_fluidity.cli`` in a subprocess to check the real exit status and stderr.
+granular_fluidity.cli.commands`` in a subprocess to check the real exit status and stderr.
 """
 
 import functools
@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 import _bvp_reference as bvp
-from granular_fluidity.cli import build_parser, main
+from granular_fluidity.cli.commands import build_parser, main
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -31,7 +31,7 @@ def _run(args, cwd=None):
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run(
-        [sys.executable, "-m", "granular_fluidity.cli", *args],
+        [sys.executable, "-m", "granular_fluidity.cli.commands", *args],
         capture_output=True,
         text=True,
         env=env,
@@ -369,7 +369,7 @@ def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
     plot, names the failed case in its progress line (with its d and H), and exits 1. The
     H = 13 mm case gets one Newton step (a genuine non-converged solve), the H = 11 mm case
     the defaults."""
-    import granular_fluidity.analysis as analysis
+    import granular_fluidity.workflows.sweep as analysis
 
     real = analysis.solve_split_bottom
 
@@ -435,7 +435,7 @@ def test_interrupt_split_bottom_exits_130(tmp_path, capsys, monkeypatch):
 def test_interrupt_deep_keeps_the_finished_heights(tmp_path, capsys, monkeypatch):
     """Ctrl-C during the second height: exit 130; the first height's .vtu is complete, no
     summary JSON/PNG (they need every height)."""
-    import granular_fluidity.flows as flows
+    import granular_fluidity.flows.deep_split_bottom as flows
 
     _interrupt_on_call(monkeypatch, flows, "solve_split_bottom", 2)
     out = tmp_path / "o"
@@ -469,7 +469,7 @@ def test_interrupt_sweep_keeps_finished_cases_and_resumes(tmp_path, capsys, monk
     """Ctrl-C during the second of three cases (in this process, --workers 1): exit 130, the
     first case's file is complete and converged, no temporary files, no summary; a rerun
     takes the first case from its file (not rewritten) and solves the other two."""
-    import granular_fluidity.analysis as analysis
+    import granular_fluidity.workflows.sweep as analysis
 
     calls = _interrupt_on_call(monkeypatch, analysis, "solve_split_bottom", 2)
     out = tmp_path / "sw"
@@ -583,8 +583,8 @@ def test_linear_solver_flag(tmp_path, capsys):
 import dataclasses
 
 from granular_fluidity import GLASS_BEADS, Material
-from granular_fluidity import cli as cli_module
-from granular_fluidity.materials import field_range_text
+from granular_fluidity.cli import commands as cli_module
+from granular_fluidity.model.materials import field_range_text
 
 SUBCOMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep")
 #: every Material field but d has its own flag; d is the --d flag (mm) every subcommand has
@@ -925,7 +925,7 @@ def test_sweep_cases_file(tmp_path, capsys):
     gives the file, not a material. The same cases as a JSON list are the same cases: a rerun
     into the same directory resumes from the records."""
     pytest.importorskip("gmsh")
-    from granular_fluidity.analysis import case_id, sweep
+    from granular_fluidity.workflows.sweep import case_id, sweep
 
     toml = tmp_path / "cases.toml"
     toml.write_text(CASES_TOML)
@@ -966,7 +966,7 @@ def test_sweep_cases_mesh_file_relative_to_the_cases_file(tmp_path, capsys, monk
     """A relative mesh-file path in a cases file is relative to the file's directory (as in a
     case file for run), not to the current one; the cases reach analysis.sweep otherwise as
     read. A sweep of mesh cases only writes no W-H plot."""
-    from granular_fluidity import analysis
+    from granular_fluidity.workflows import sweep as analysis
 
     sub = tmp_path / "sub"
     sub.mkdir()
@@ -999,7 +999,7 @@ def test_sweep_cases_help_examples_are_the_same_cases(tmp_path):
     """The JSON and TOML examples of ``sweep --help`` read as the same two valid cases."""
     import textwrap
 
-    from granular_fluidity.analysis import case_id
+    from granular_fluidity.workflows.sweep import case_id
 
     text = cli_module._CASES_EPILOG
     js = text.split("FILE.json::")[1].split("or as TOML")[0]
@@ -1128,7 +1128,7 @@ def test_internal_error_subprocess(tmp_path):
         "import sys, granular_fluidity as g\n"
         "def broken(*a, **kw):\n    raise RuntimeError('boom')\n"
         "g.solve_split_bottom = broken\n"
-        "from granular_fluidity.cli import main\n"
+        "from granular_fluidity.cli.commands import main\n"
         f"sys.exit(main(['split-bottom', '--out', {str(tmp_path / 'o')!r}]))\n"
     )
     env = dict(os.environ)

@@ -17,10 +17,10 @@ import pytest
 from _toy_newton import run
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.geometry import split_bottom_cell
-from granular_fluidity.newton import builds_jacobian
-from granular_fluidity.solver import solve_coupled
+from granular_fluidity.cells.annular import split_bottom_cell
+from granular_fluidity.fem.discretize import discretize_annular
+from granular_fluidity.numerics.newton import builds_jacobian
+from granular_fluidity.solve.coupled import solve_coupled
 
 
 def _run(evaluate, jacobian, x0, project=None, monitor=None):

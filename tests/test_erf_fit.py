@@ -8,7 +8,7 @@ import pytest
 from scipy.special import erf
 
 from conftest import solve_small_deep
-from granular_fluidity.erf_fit import fit_erf
+from granular_fluidity.results.erf_fit import fit_erf
 
 R = np.linspace(0.0, 0.105, 176)  # the surface of a cell without inner wall, m
 

@@ -1,4 +1,4 @@
-"""Tests of granular_fluidity.flows: linear shear, plane Couette, annular shear, deep
+"""Tests of granular_fluidity.flows.deep_split_bottom: linear shear, plane Couette, annular shear, deep
 split-bottom sweeps and torques.
 
 The references are computed here, independently of the package: the 1-D problems are solved
@@ -19,7 +19,7 @@ import pytest
 
 import _bvp_reference as _bvp
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.flows import (
+from granular_fluidity.flows.deep_split_bottom import (
     ANNULAR_SHEAR_OMEGA,
     deep_split_bottom_sweep,
     fit_decay_length,

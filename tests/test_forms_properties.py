@@ -13,7 +13,9 @@ row by the triangle inequality, ``|R_i| = |int sum_k t_k phi_i| <= int sum_k |t_
 import numpy as np
 import pytest
 
-from granular_fluidity import GLASS_BEADS, Guards, discretize, forms, geometry
+from granular_fluidity import GLASS_BEADS, Guards
+from granular_fluidity.cells import annular as geometry
+from granular_fluidity.fem import discretize, forms
 
 MAT = GLASS_BEADS
 D = 2.2e-3

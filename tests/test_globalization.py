@@ -15,9 +15,11 @@ import pytest
 
 from conftest import FULL
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.newton import builds_jacobian
+from granular_fluidity.numerics.newton import builds_jacobian
 
-warnings_ok = pytest.mark.filterwarnings("ignore::granular_fluidity.api.ShallowLayerWarning")
+warnings_ok = pytest.mark.filterwarnings(
+    "ignore::granular_fluidity.flows.split_bottom.ShallowLayerWarning"
+)
 
 
 # ------------------------------------------------------------------ whole solves
@@ -32,7 +34,7 @@ def deep_pair():
     """The deep cell solved with the default continuation and without it. Without it the
     damped Newton crawls (lambda ~ 1e-3 to 1e-2 for a hundred steps), which the stall test
     would stop (tests/test_stall.py): it is turned off for that reference solve."""
-    import granular_fluidity.newton as newton
+    import granular_fluidity.numerics.newton as newton
 
     new = solve_split_bottom(**DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0))
     with pytest.MonkeyPatch.context() as mp:
@@ -171,7 +173,7 @@ def test_fine_fluidity_sweep_changes_the_path_not_the_answer(sweep_pair):
 
 
 def test_a_failed_fine_fluidity_sweep_is_solved_again_from_scratch(monkeypatch, sweep_pair):
-    import granular_fluidity.solver as solver
+    import granular_fluidity.solve.coupled as solver
 
     fine_nodes = sweep_pair[0].disc.N
     orig = solver._nmt_newton

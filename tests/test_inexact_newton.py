@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from _toy_newton import direct, run
 
-from granular_fluidity.newton import TERMINATION_FRACTION, _forcing
+from granular_fluidity.numerics.newton import TERMINATION_FRACTION, _forcing
 
 STEP_TOL = 1e-6
 ETA_MAX = 1e-2

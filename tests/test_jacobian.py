@@ -8,7 +8,9 @@ fluidity-floor and gradient-rounding terms of the derivatives are exercised too)
 import numpy as np
 import pytest
 
-from granular_fluidity import GLASS_BEADS, Guards, discretize, forms, geometry
+from granular_fluidity import GLASS_BEADS, Guards
+from granular_fluidity.cells import annular as geometry
+from granular_fluidity.fem import discretize, forms
 
 EPS = 1e-7
 TOL = 1e-5

@@ -13,13 +13,14 @@ import pytest
 import scipy.sparse as sp
 
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.flows import solve_linear_shear
-from granular_fluidity.geometry import split_bottom_cell
-from granular_fluidity.linear import AMGSolver, DirectSolver, make_solver
-from granular_fluidity.materials import GLASS_BEADS
-from granular_fluidity.newton import _forcing
-from granular_fluidity.solver import _System, solve_coupled
+from granular_fluidity.cells.annular import split_bottom_cell
+from granular_fluidity.fem.discretize import discretize_annular
+from granular_fluidity.flows.deep_split_bottom import solve_linear_shear
+from granular_fluidity.model.materials import GLASS_BEADS
+from granular_fluidity.numerics.linear import AMGSolver, DirectSolver, make_solver
+from granular_fluidity.numerics.newton import _forcing
+from granular_fluidity.solve.coupled import solve_coupled
+from granular_fluidity.solve.system import System
 
 D = 1.2e-3
 
@@ -165,8 +166,8 @@ def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
 
 
 def test_singular_lu_in_a_fallback_is_a_solver_error(monkeypatch):
-    import granular_fluidity.linear as linear
-    from granular_fluidity.solver import SolverError
+    import granular_fluidity.numerics.linear as linear
+    from granular_fluidity.numerics.newton import SolverError
 
     def broken(A):
         raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
@@ -194,7 +195,7 @@ def test_simplified_correction_closes_the_solve():
     exact = [r for r in sol.history if r["ratio_cap"] is None]  # after the capped stages
     assert last["iteration"] == len(exact) - 1 and sol.iterations == len(sol.history) - 1
     assert last["step_max"] <= SolverOptions().step_tol
-    sysm = _System(sol.disc)
+    sysm = System(sol.disc)
     R = sysm.residual(sol.u, sol.s)
     dx = DirectSolver(sysm.jacobian(sol.u, sol.s)).solve(-R)
     # converging fast, the returned x + dx_bar is much closer than x (whose Newton step would be
@@ -202,11 +203,11 @@ def test_simplified_correction_closes_the_solve():
     assert np.max(np.abs(dx)) <= 0.1 * last["step_max"]
 
 
-@pytest.mark.filterwarnings("ignore::granular_fluidity.api.ShallowLayerWarning")
+@pytest.mark.filterwarnings("ignore::granular_fluidity.flows.split_bottom.ShallowLayerWarning")
 def test_amg_on_a_deep_cell_equals_direct():
     # Ri = 0: the momentum weight Omega r^3 vanishes on the axis; whatever AMG does there
     # (fallbacks are allowed and counted), the answer is the direct solver's
-    from granular_fluidity.flows import deep_split_bottom_sweep
+    from granular_fluidity.flows.deep_split_bottom import deep_split_bottom_sweep
 
     pts = {
         ls: deep_split_bottom_sweep(
@@ -226,8 +227,8 @@ def test_amg_on_a_deep_cell_equals_direct():
 def test_a_raised_failure_carries_the_nodal_iterate(monkeypatch):
     # a failure inside the Newton loop (here a singular LU in the fallback) reaches the caller
     # with the documented (u, s) at the nodes, not the solver's internal [u_free, s] vector
-    import granular_fluidity.linear as linear
-    from granular_fluidity.solver import SolverError
+    import granular_fluidity.numerics.linear as linear
+    from granular_fluidity.numerics.newton import SolverError
 
     def broken(A):
         raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
@@ -259,7 +260,7 @@ def test_reused_hierarchy_rebuilds_the_galerkin_operators(newton_system):
     # hierarchy of 1e3 J on the coarsening kept from J is the fresh one of 1e3 J: its V-cycles
     # agree to round-off. Keeping J's coarse operators (no Galerkin rebuild) would be off by
     # the factor 1e3 on every coarse correction.
-    from granular_fluidity.linear import AMGReuse, LinearCounts
+    from granular_fluidity.numerics.linear import AMGReuse, LinearCounts
 
     J, R, nu = newton_system
     cache, counts = AMGReuse(), LinearCounts()
@@ -278,7 +279,7 @@ def test_reused_hierarchy_rebuilds_the_galerkin_operators(newton_system):
 
 
 def test_other_pattern_or_kind_gets_a_full_setup(newton_system):
-    from granular_fluidity.linear import AMGReuse
+    from granular_fluidity.numerics.linear import AMGReuse
 
     J, _, nu = newton_system
     cache = AMGReuse()
@@ -298,7 +299,7 @@ def test_degraded_reuse_triggers_a_full_setup():
     # a coarsening made for strong x couplings (semi-coarsening along x) is poor for strong y
     # couplings on the same pattern: the reused hierarchy needs many more iterations than its
     # full setup did, so the next matrix of the kind gets a full setup again
-    from granular_fluidity.linear import AMGReuse, LinearCounts
+    from granular_fluidity.numerics.linear import AMGReuse, LinearCounts
 
     Ax, Ay = _anisotropic(1.0, 1e-3), _anisotropic(1e-3, 1.0)
     b = np.ones(Ax.shape[0])
@@ -324,7 +325,7 @@ def test_degraded_reuse_triggers_a_full_setup():
 def test_failed_reused_solve_is_retried_with_a_full_setup():
     # a Krylov budget that a full setup meets but the degraded reused hierarchy does not:
     # the matrix gets a full setup and the solve is repeated, without an LU fallback
-    from granular_fluidity.linear import AMGReuse, LinearCounts
+    from granular_fluidity.numerics.linear import AMGReuse, LinearCounts
 
     Ax, Ay = _anisotropic(1.0, 1e-3), _anisotropic(1e-3, 1.0)
     b = np.ones(Ax.shape[0])
@@ -381,7 +382,7 @@ def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
 
 
 def test_amg_reuse_option_is_validated():
-    from granular_fluidity.linear import AMGReuse
+    from granular_fluidity.numerics.linear import AMGReuse
 
     with pytest.raises(TypeError, match=r"^amg_reuse must"):
         SolverOptions(amg_reuse="yes")
@@ -441,7 +442,7 @@ def test_good_krylov_solves_pass_the_true_residual_check(newton_system, tol):
     """The check accepts what the block-AMG GMRES normally returns: on a Newton system of the
     split-bottom cell the Jacobi-scaled residual of a converged solve is a few times ``tol``
     (a hundred times is the bound), so no solve is rejected and none falls back."""
-    from granular_fluidity.linear import VERIFY_FACTOR
+    from granular_fluidity.numerics.linear import VERIFY_FACTOR
 
     J, R, nu = newton_system
     amg = AMGSolver(J, nu)

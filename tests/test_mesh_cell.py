@@ -1,4 +1,4 @@
-"""Cells from meshes (granular_fluidity.mesh_cell): against the structured solvers, manufactured
+"""Cells from meshes (granular_fluidity.cells.mesh_cell): against the structured solvers, manufactured
 solutions on unstructured triangles and distorted quadrilaterals (axisymmetric and planar, linear
 and quadratic elements), the Jacobian of quadratic elements against finite differences, the
 assembly engine against skfem.asm on every element, and every validation error.
@@ -14,11 +14,17 @@ from test_assembly import _reference, _rel
 from test_jacobian import TOL as JAC_TOL
 from test_jacobian import _fd_jacobian
 
-from granular_fluidity import GLASS_BEADS, Guards, forms, solve_split_bottom
-from granular_fluidity.flows import LINEAR_SHEAR_P_TOP, solve_linear_shear
-from granular_fluidity.mesh import rz_mesh, transfer
-from granular_fluidity.mesh_cell import MeshCell, discretize_mesh_cell, dof_count, solve_mesh_cell
-from granular_fluidity.solution import _vertex_projection
+from granular_fluidity import GLASS_BEADS, Guards, solve_split_bottom
+from granular_fluidity.cells.mesh_cell import (
+    MeshCell,
+    discretize_mesh_cell,
+    dof_count,
+    solve_mesh_cell,
+)
+from granular_fluidity.fem import forms
+from granular_fluidity.fem.mesh import rz_mesh, transfer
+from granular_fluidity.flows.deep_split_bottom import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.results.solution import _vertex_projection
 
 RI, RS, RO, H, D, OMEGA = 65e-3, 85e-3, 105e-3, 20e-3, 1.2e-3, 0.16
 EPS = 1e-9

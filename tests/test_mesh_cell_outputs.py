@@ -7,8 +7,9 @@ import pytest
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 
-from granular_fluidity import MeshCell, plotting, solve_mesh_cell, solve_split_bottom
-from granular_fluidity.mesh import rz_mesh
+from granular_fluidity import MeshCell, solve_mesh_cell, solve_split_bottom
+from granular_fluidity.fem.mesh import rz_mesh
+from granular_fluidity.plotting import fields as plotting
 
 EPS = 1e-9
 RI, RS, RO, H, D = 65e-3, 75e-3, 85e-3, 10e-3, 2.2e-3

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import skfem
 
-from granular_fluidity.mesh import locate, probe_matrix, transfer
+from granular_fluidity.fem.mesh import locate, probe_matrix, transfer
 
 
 def _slanted(quad: bool):

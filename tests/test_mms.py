@@ -22,7 +22,7 @@ import pytest
 import scipy.sparse.linalg as spla
 import skfem
 
-from granular_fluidity import forms, mesh
+from granular_fluidity.fem import forms, mesh
 
 A2 = 1e-4  # m^2: a2 (pi/L)^2 ~ 0.6 and a2 (pi/H)^2 ~ 1.1, comparable with k
 K = 1.0

@@ -15,8 +15,9 @@ from matplotlib.contour import ContourSet
 from matplotlib.figure import Figure, SubFigure
 
 from conftest import solve_small_deep
-from granular_fluidity import SolverOptions, plotting, solve_split_bottom
-from granular_fluidity.flows import solve_annular_shear, solve_linear_shear
+from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity.flows.deep_split_bottom import solve_annular_shear, solve_linear_shear
+from granular_fluidity.plotting import fields as plotting
 
 OPT = SolverOptions(coarse_levels=0)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

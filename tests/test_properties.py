@@ -43,9 +43,9 @@ if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
     set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "granular_fluidity_hypothesis")
 from hypothesis import strategies as st
 
-import granular_fluidity.analysis as analysis
-import granular_fluidity.api as api
-import granular_fluidity.flows as flows
+import granular_fluidity.flows.deep_split_bottom as flows
+import granular_fluidity.flows.split_bottom as api
+import granular_fluidity.workflows.sweep as analysis
 from granular_fluidity import (
     GLASS_BEADS,
     AnnularCell,
@@ -58,8 +58,12 @@ from granular_fluidity import (
     solve_split_bottom,
     split_bottom_cell,
 )
-from granular_fluidity.cli import main as cli_main
-from granular_fluidity.flows import deep_split_bottom_sweep, solve_annular_shear, solve_linear_shear
+from granular_fluidity.cli.commands import main as cli_main
+from granular_fluidity.flows.deep_split_bottom import (
+    deep_split_bottom_sweep,
+    solve_annular_shear,
+    solve_linear_shear,
+)
 
 # no example database (it would be written into the repository) and no per-example deadline
 # (a 2 s deadline flaked on a loaded machine): an example that is not refused is stopped by

@@ -1,6 +1,6 @@
 """Quasi-Newton steps through the last factorization (``SolverOptions.quasi_newton``, issue 10).
 
-* The recursion of :class:`granular_fluidity.newton._QuasiNewton` gives the steps of Broyden's
+* The recursion of :class:`granular_fluidity.numerics.newton._QuasiNewton` gives the steps of Broyden's
   "good" method computed with explicit dense matrices (an independent reference).
 * On a toy problem the iteration reaches Newton's root with fewer factorizations; a step whose
   contraction fails the test is rejected and Newton takes over from the old point.
@@ -15,7 +15,7 @@ import pytest
 from _toy_newton import direct, run
 
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.newton import QN_ENTER, QN_LEAVE, _QuasiNewton
+from granular_fluidity.numerics.newton import QN_ENTER, QN_LEAVE, _QuasiNewton
 
 
 # ------------------------------------------------------------------ the recursion

@@ -10,7 +10,8 @@ import warnings
 import numpy as np
 import pytest
 
-from granular_fluidity import GLASS_BEADS, rheology
+from granular_fluidity import GLASS_BEADS
+from granular_fluidity.model import rheology
 
 MAT = GLASS_BEADS
 FORMS = ("pnas2013", "dynamic2014")

@@ -1,5 +1,5 @@
 """The ratio cap of the pnas2013 source (the solver's continuation, see
-:mod:`granular_fluidity.rheology`), pointwise: its derivatives against central differences,
+:mod:`granular_fluidity.model.rheology`), pointwise: its derivatives against central differences,
 its limits (exact for ``ratio_cap=None``, |f - f_exact| = |x| rho^2 / (K + rho) exactly,
 bounded by K, finite where g underflows to 0), its residual scale, and no effect on
 dynamic2014."""
@@ -9,8 +9,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granular_fluidity import SolverOptions, rheology
-from granular_fluidity.materials import GLASS_BEADS as MAT
+from granular_fluidity import SolverOptions
+from granular_fluidity.model import rheology
+from granular_fluidity.model.materials import GLASS_BEADS as MAT
 
 
 def _points(seed, n=400):
@@ -119,8 +120,8 @@ def test_ratio_caps_are_checked():
 def _small_state():
     """A split-bottom cell on a coarse mesh at a state far from the solution: u linear in r,
     g = 1e-6 1/s everywhere, so that g_loc / g reaches 1e6 and more where mu > mu_s."""
-    from granular_fluidity.discretize import discretize_annular
-    from granular_fluidity.geometry import split_bottom_cell
+    from granular_fluidity.cells.annular import split_bottom_cell
+    from granular_fluidity.fem.discretize import discretize_annular
 
     disc = discretize_annular(split_bottom_cell(10e-3), MAT, 1.2e-3, h=2.4e-3)
     r = disc.basis.doflocs[0]
@@ -131,7 +132,7 @@ def _small_state():
 
 
 def test_quad_state_and_residual_scale_follow_the_cap():
-    from granular_fluidity import forms
+    from granular_fluidity.fem import forms
 
     disc, u, s = _small_state()
     K = 100.0

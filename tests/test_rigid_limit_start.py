@@ -21,20 +21,15 @@ import numpy as np
 import pytest
 import scipy.sparse.linalg as spla
 
-from granular_fluidity import (
-    GLASS_BEADS,
-    Guards,
-    SolverOptions,
-    forms,
-    rheology,
-    solver,
-    split_bottom_cell,
-)
-from granular_fluidity.discretize import discretize_annular, discretize_column
-from granular_fluidity.linear import LinearCounts
-from granular_fluidity.mesh import rz_mesh
-from granular_fluidity.mesh_cell import MeshCell, discretize_mesh_cell
-from granular_fluidity.starts import band_start_for, rigid_limit_start
+from granular_fluidity import GLASS_BEADS, Guards, SolverOptions, split_bottom_cell
+from granular_fluidity.cells.mesh_cell import MeshCell, discretize_mesh_cell
+from granular_fluidity.fem import forms
+from granular_fluidity.fem.discretize import discretize_annular, discretize_column
+from granular_fluidity.fem.mesh import rz_mesh
+from granular_fluidity.model import rheology
+from granular_fluidity.numerics.linear import LinearCounts
+from granular_fluidity.solve import coupled as solver
+from granular_fluidity.solve.starts import band_start_for, rigid_limit_start
 
 MAT = GLASS_BEADS
 D = 1e-3

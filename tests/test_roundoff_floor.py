@@ -19,8 +19,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granular_fluidity import SolverOptions, forms, solve_split_bottom
-from granular_fluidity.solver import _System
+from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity.fem import forms
+from granular_fluidity.solve.system import System
 
 #: The dynamic2014 cell of the random family (seed 20261216) that stagnated at 0.5 d.
 D = 2.553711310494691e-3
@@ -54,7 +55,7 @@ def unfloored():
 def test_the_floor_is_the_effect_of_one_ulp(floored):
     sol = floored
     disc = sol.disc
-    sysm = _System(disc)
+    sysm = System(disc)
     u, s = sol.result.u, sol.result.s
     q = forms.quad_state(disc, u, s)
     R = sysm.residual(u, s, q)

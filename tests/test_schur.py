@@ -20,12 +20,13 @@ from _planar_column import planar_column_cell
 from skfem import BilinearForm
 from test_assembly import _rel
 
-from granular_fluidity import Guards, SolverOptions, forms, solve_split_bottom
-from granular_fluidity import linear as linear_mod
-from granular_fluidity.flows import LINEAR_SHEAR_P_TOP, solve_linear_shear
-from granular_fluidity.mesh_cell import solve_mesh_cell
-from granular_fluidity.newton import builds_jacobian
-from granular_fluidity.solver import _System
+from granular_fluidity import Guards, SolverOptions, solve_split_bottom
+from granular_fluidity.cells.mesh_cell import solve_mesh_cell
+from granular_fluidity.fem import forms
+from granular_fluidity.flows.deep_split_bottom import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.numerics import linear as linear_mod
+from granular_fluidity.numerics.newton import builds_jacobian
+from granular_fluidity.solve.system import System
 
 
 @BilinearForm
@@ -43,7 +44,7 @@ def sheared_rectangle():
     sol = solve_mesh_cell(cell, col.d, element="Q1", guards=Guards(surcharge=LINEAR_SHEAR_P_TOP))
     assert sol.converged
     disc = sol.disc
-    sysm = _System(disc)
+    sysm = System(disc)
     u, s = np.asarray(sol.u), np.asarray(sol.s)
     q = forms.quad_state(disc, u, s)
     J = sysm.jacobian(u, s, q).toarray()

@@ -1,4 +1,4 @@
-"""Adjoint sensitivities (granular_fluidity.sensitivity) against central finite differences.
+"""Adjoint sensitivities (granular_fluidity.results.sensitivity) against central finite differences.
 
 Whole converged solves are differenced: each parameter p is moved by +-1e-4 p (relative step)
 and the cell solved again on the same mesh, with Newton tolerances far below what the step
@@ -26,14 +26,14 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.rheology import (
+from granular_fluidity.model.rheology import (
     SOURCE_PARAMETERS,
     g_loc,
     g_loc_parameter_derivatives,
     source_over_g,
     source_over_g_parameter_derivatives,
 )
-from granular_fluidity.sensitivity import PARAMETERS, erf_fit_exact, sensitivity
+from granular_fluidity.results.sensitivity import PARAMETERS, erf_fit_exact, sensitivity
 
 FORMS = ("pnas2013", "dynamic2014")
 TIGHT = SolverOptions(coarse_levels=0, step_tol=1e-11, rtol=1e-10)

@@ -1,4 +1,4 @@
-"""The gmsh shapes (granular_fluidity.shapes): tags and conditions, areas and volumes against the
+"""The gmsh shapes (granular_fluidity.cells.shapes): tags and conditions, areas and volumes against the
 geometry's formulas, the rectangle against the structured solver, the disk split-bottom against
 the omega -> 1 - omega image of the structured deep cell, torque convergence of the disk and
 conical-floor cells, the planar channel as the large-radius limit of an axisymmetric cell, and
@@ -15,10 +15,10 @@ import pytest
 import skfem
 
 from granular_fluidity import InputError, MeshCell, solve_mesh_cell, solve_split_bottom
-from granular_fluidity.solution import fit_erf
+from granular_fluidity.results.solution import fit_erf
 
 gmsh = pytest.importorskip("gmsh")
-from granular_fluidity import shapes
+from granular_fluidity.cells import shapes
 
 D = 2.2e-3
 

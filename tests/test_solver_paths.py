@@ -1,6 +1,6 @@
 """Branches of the nonlinear and linear solvers that ordinary solves never take (issue 14).
 
-* :func:`solver.solve_sequenced`: a coarse level that fails (the next level starts from
+* :func:`sequenced.solve_sequenced`: a coarse level that fails (the next level starts from
   Picard), a fine solve that fails from the coarse start and is repeated from Picard (its
   ``levels`` record), more than one coarse level;
 * :func:`solver._nmt_newton`: the natural monotonicity test failing below ``lambda_min``, and
@@ -26,12 +26,16 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from granular_fluidity import SolverOptions, linear, solve_split_bottom, solver
-from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.geometry import split_bottom_cell
-from granular_fluidity.linear import AMGSolver, DirectSolver, factor
-from granular_fluidity.materials import GLASS_BEADS
-from granular_fluidity.solver import NonConvergenceWarning, SolverError
+from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity.cells.annular import split_bottom_cell
+from granular_fluidity.fem.discretize import discretize_annular
+from granular_fluidity.model.materials import GLASS_BEADS
+from granular_fluidity.numerics import linear
+from granular_fluidity.numerics.linear import AMGSolver, DirectSolver, factor
+from granular_fluidity.numerics.newton import SolverError
+from granular_fluidity.solve import coupled as solver
+from granular_fluidity.solve import sequenced
+from granular_fluidity.solve.options import NonConvergenceWarning
 
 D = 1.2e-3
 H = 15e-3
@@ -41,7 +45,7 @@ MIN_EXTENT = min(H, CELL.Ro - CELL.Ri)
 
 def build(hk: float):
     """The discretization of the shallow cell at element size ``hk`` (the ``build`` of
-    :func:`solver.solve_sequenced`)."""
+    :func:`sequenced.solve_sequenced`)."""
     return discretize_annular(CELL, GLASS_BEADS, D, h=hk)
 
 
@@ -55,12 +59,12 @@ def nodes_of(hk: float) -> int:
 
 @pytest.fixture
 def record_calls(monkeypatch):
-    """Wrap ``solver.solve_coupled`` (which solve_sequenced looks up at call time): record
+    """Wrap ``sequenced.solve_coupled`` (which solve_sequenced looks up at call time): record
     ``(nodes, started from a given x0?, picard_sweeps)`` of each call, and let a test replace
     the behaviour of chosen calls through ``hook(disc, opt, x0, orig)`` (None: normal)."""
     calls = []
     state = {"hook": None}
-    orig = solver.solve_coupled
+    orig = sequenced.solve_coupled
 
     def wrapper(disc, options=None, x0=None, **kw):
         opt = options or SolverOptions()
@@ -71,13 +75,13 @@ def record_calls(monkeypatch):
                 return out
         return orig(disc, options, x0, **kw)
 
-    monkeypatch.setattr(solver, "solve_coupled", wrapper)
+    monkeypatch.setattr(sequenced, "solve_coupled", wrapper)
     return calls, state, orig
 
 
 def _reference(opt: SolverOptions):
     """The same fine solve without coarse levels (straight from Picard)."""
-    return solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, replace(opt, coarse_levels=0))
+    return sequenced.solve_sequenced(build, 0.5 * D, MIN_EXTENT, replace(opt, coarse_levels=0))
 
 
 # ============================================================== solve_sequenced fallbacks
@@ -100,7 +104,7 @@ def test_failed_coarse_level_is_only_a_worse_start(record_calls):
 
     state["hook"] = hook
     opt = SolverOptions(coarse_levels=2, linear_solver="direct")
-    disc, res = solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
+    disc, res = sequenced.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
     assert calls == [(n4, False, 3), (n2, False, 3), (n1, True, 1)]
     assert res.converged and disc.N == n1
     assert len(res.levels) == 2
@@ -132,7 +136,7 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
 
     state["hook"] = hook
     opt = SolverOptions(linear_solver="direct")
-    _disc, res = solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
+    _disc, res = sequenced.solve_sequenced(build, 0.5 * D, MIN_EXTENT, opt)
     assert calls == [(n2, False, 3), (n1, True, 1), (n1, False, 3)]
     assert res.converged
     assert [lv["h"] for lv in res.levels] == pytest.approx([2 * 0.5 * D, 0.5 * D])
@@ -164,7 +168,7 @@ def test_fine_failure_is_raised_from_the_picard_retry(record_calls):
 
     state["hook"] = hook
     with pytest.raises(SolverError, match="no convergence in 1 iterations"):
-        solver.solve_sequenced(build, 0.5 * D, MIN_EXTENT, SolverOptions(linear_solver="direct"))
+        sequenced.solve_sequenced(build, 0.5 * D, MIN_EXTENT, SolverOptions(linear_solver="direct"))
     assert [c[:2] for c in calls] == [(nodes_of(D), False), (n1, True), (n1, False)]
 
 
@@ -178,7 +182,7 @@ def test_three_coarse_levels_record_each_solve(record_calls):
     levels to the Newton tolerance (1e-6, see the first test)."""
     calls, _, orig = record_calls
     opt = SolverOptions(coarse_levels=3, linear_solver="direct")
-    _disc, res = solver.solve_sequenced(build, 0.6e-3, MIN_EXTENT, opt)
+    _disc, res = sequenced.solve_sequenced(build, 0.6e-3, MIN_EXTENT, opt)
     n4, n2, n1 = nodes_of(2.4e-3), nodes_of(1.2e-3), nodes_of(0.6e-3)
     assert [c[:2] for c in calls] == [(n4, False), (n2, True), (n1, True)]
     assert [lv["h"] for lv in res.levels] == pytest.approx([2.4e-3, 1.2e-3])
@@ -347,15 +351,15 @@ def small_disc():
 
 
 def test_monotonicity_failure_in_a_whole_solve(small_disc, monkeypatch):
-    """The coupled Jacobian negated (monkeypatch of _System.jacobian; the Picard start, which
+    """The coupled Jacobian negated (monkeypatch of System.jacobian; the Picard start, which
     uses the block Jacobians, is unaffected): every Newton direction points uphill to first
     order, R(x + lam dx) ~ (1 + lam) R(x), so the test fails for every lam and the solve ends
     below the default lambda_min = 1e-6 at iteration 0. raise_on_failure False: converged
     False with the message, a NonConvergenceWarning and one record per stage (the capped
     stage of the continuation fails the same way, which only hands its start on); True:
     SolverError with the same message and the nodal (u, s)."""
-    orig = solver._System.jacobian
-    monkeypatch.setattr(solver._System, "jacobian", lambda self, u, s, q=None: -orig(self, u, s, q))
+    orig = solver.System.jacobian
+    monkeypatch.setattr(solver.System, "jacobian", lambda self, u, s, q=None: -orig(self, u, s, q))
     msg = "newton: natural monotonicity test failed with lambda < 1e-06 at iteration 0"
     opt = SolverOptions(linear_solver="direct", raise_on_failure=False)
     with pytest.warns(NonConvergenceWarning, match="natural monotonicity"):
@@ -518,7 +522,7 @@ def newton_matrix(small_disc):
         res = solver.solve_coupled(
             small_disc, SolverOptions(max_iter=2, raise_on_failure=False, linear_solver="direct")
         )
-    sysm = solver._System(small_disc)
+    sysm = solver.System(small_disc)
     return sysm.jacobian(res.u, res.s).tocsr(), sysm.residual(res.u, res.s), sysm.nu
 
 

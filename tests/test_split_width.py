@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, Guards, solve_split_bottom, split_bottom_cell
-from granular_fluidity.analysis import case_id
-from granular_fluidity.discretize import _dirichlet, discretize_annular
-from granular_fluidity.mesh_cell import discretize_mesh_cell, solve_mesh_cell
+from granular_fluidity.cells.mesh_cell import discretize_mesh_cell, solve_mesh_cell
+from granular_fluidity.fem.discretize import _dirichlet, discretize_annular
+from granular_fluidity.workflows.sweep import case_id
 
 D = 2.2e-3
 RS = 85e-3
@@ -102,7 +102,7 @@ def test_disk_split_bottom_torques_converge_with_split_width():
     twice): the sharp jump's disk and floor torques change by +1.6% and +2.9%; with
     split_width = 1 by +0.15% and +0.22% (outer wall 0.07%), and they still balance."""
     pytest.importorskip("gmsh")
-    from granular_fluidity import shapes
+    from granular_fluidity.cells import shapes
 
     cell = shapes.disk_split_bottom(20e-3, Rs=40e-3, Ro=60e-3, h=D)
     change = {}
@@ -119,7 +119,7 @@ def test_disk_split_bottom_torques_converge_with_split_width():
 
 def test_mesh_cell_passes_split_width():
     pytest.importorskip("gmsh")
-    from granular_fluidity import shapes
+    from granular_fluidity.cells import shapes
 
     cell = shapes.disk_split_bottom(20e-3, Rs=40e-3, Ro=60e-3, h=D)
     a = discretize_mesh_cell(cell, GLASS_BEADS, D)
@@ -139,7 +139,7 @@ def test_bad_split_width_is_refused(bad):
 
 def test_split_width_reaches_records_ids_and_case_files():
     assert case_id({"H": 12e-3, "d": D}) != case_id({"H": 12e-3, "d": D, "split_width": 1.0})
-    from granular_fluidity.case_file import case_from_dict
+    from granular_fluidity.workflows.case_file import case_from_dict
 
     pytest.importorskip("gmsh")
     data = {

@@ -22,7 +22,7 @@ import pytest
 from _toy_newton import direct, run
 
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.newton import QN_LEAVE, Handover, builds_jacobian
+from granular_fluidity.numerics.newton import QN_LEAVE, Handover, builds_jacobian
 
 
 def _linear(jacobians: list):
@@ -171,7 +171,7 @@ AXIS = dict(H=17.57e-3, d=0.679e-3, Ri=0.0, Rs=13.73e-3, Omega=0.194, h=0.679e-3
 @pytest.fixture
 def checks(monkeypatch):
     """The guard's verdicts (``solver._cap_inactive``) during a test, in order."""
-    import granular_fluidity.solver as solver
+    import granular_fluidity.solve.coupled as solver
 
     seen: list = []
     inactive = solver._cap_inactive

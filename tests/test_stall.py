@@ -1,6 +1,6 @@
 """A Newton iteration that cannot converge stops early and says why.
 
-* The stall test of :func:`granular_fluidity.newton.nmt_newton` on toy problems (no mesh): an
+* The stall test of :func:`granular_fluidity.numerics.newton.nmt_newton` on toy problems (no mesh): an
   iterate pushed against the edge of the residual's domain, with the root behind it, crawls
   with damping factors shrinking towards zero; the test stops it after ``STALL_WINDOW`` steps,
   long before ``lambda_min`` or ``max_iter`` would, and a converging iteration is unchanged.
@@ -15,11 +15,12 @@ import numpy as np
 import pytest
 from _toy_newton import run
 
-from granular_fluidity import SolverOptions, solver
-from granular_fluidity.discretize import discretize_annular
-from granular_fluidity.geometry import split_bottom_cell
-from granular_fluidity.materials import GLASS_BEADS
-from granular_fluidity.newton import STALL_REDUCTION, STALL_WINDOW
+from granular_fluidity import SolverOptions
+from granular_fluidity.cells.annular import split_bottom_cell
+from granular_fluidity.fem.discretize import discretize_annular
+from granular_fluidity.model.materials import GLASS_BEADS
+from granular_fluidity.numerics.newton import STALL_REDUCTION, STALL_WINDOW
+from granular_fluidity.solve import coupled as solver
 
 
 def walled(x):
@@ -107,7 +108,7 @@ def test_a_whole_solve_that_stalls_raises_with_a_diagnosis():
     assert "largest correction" in msg and "in ln g" in msg and " mm" in msg
     assert "What to try" in msg and 'form="dynamic2014"' in msg
     # the reported place is that of the last correction's largest component
-    k = hist[-1]["step_argmax"] - solver._System(disc).nu
+    k = hist[-1]["step_argmax"] - solver.System(disc).nu
     assert k >= 0  # an ln g component
     x, z = disc.basis.doflocs[:, k] * 1e3
     assert f"({x:.4g}, {z:.4g}) mm" in msg

@@ -1,4 +1,4 @@
-"""granular_fluidity.analysis: sweeps (serial, process pool, dask), resume after a kill, fits."""
+"""granular_fluidity.workflows.sweep: sweeps (serial, process pool, dask), resume after a kill, fits."""
 
 from __future__ import annotations
 
@@ -17,7 +17,13 @@ import pytest
 
 from conftest import strip_times
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.analysis import case_id, fit_power_law, scaling_fit, sweep, table_cases
+from granular_fluidity.workflows.sweep import (
+    case_id,
+    fit_power_law,
+    scaling_fit,
+    sweep,
+    table_cases,
+)
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -159,7 +165,7 @@ KILL_CASES = [{"H": H * 1e-3, "d": D, "h": D / 2} for H in (11, 12, 13, 14, 15, 
 
 _CHILD = """
 import sys
-from granular_fluidity.analysis import sweep
+from granular_fluidity.workflows.sweep import sweep
 sweep({cases!r}, sys.argv[1], workers=1, solve_kwargs={fast!r})
 """
 

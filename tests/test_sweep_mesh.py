@@ -1,4 +1,4 @@
-"""granular_fluidity.analysis.sweep over mesh cells (the tables of a case file): serial and
+"""granular_fluidity.workflows.sweep.sweep over mesh cells (the tables of a case file): serial and
 process pool agree, a record is run_case's summary, resume, ids (a mesh file by its content),
 bad cases refused before any solve, mixed with split-bottom cases."""
 
@@ -22,9 +22,9 @@ else:  # Python < 3.11
     import tomli as tomllib
 
 from granular_fluidity import InputError
-from granular_fluidity import analysis as analysis_mod
-from granular_fluidity.analysis import case_id, sweep
-from granular_fluidity.case_file import load_case, run_case
+from granular_fluidity.workflows import sweep as analysis_mod
+from granular_fluidity.workflows.case_file import load_case, run_case
+from granular_fluidity.workflows.sweep import case_id, sweep
 
 pytest.importorskip("gmsh")
 from _msh import write_disk_msh

@@ -19,17 +19,11 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from granular_fluidity import (
-    GLASS_BEADS,
-    Guards,
-    NonConvergenceWarning,
-    SolverOptions,
-    discretize,
-    forms,
-    linear,
-    rheology,
-    solver,
-)
+from granular_fluidity import GLASS_BEADS, Guards, NonConvergenceWarning, SolverOptions
+from granular_fluidity.fem import discretize, forms
+from granular_fluidity.model import rheology
+from granular_fluidity.numerics import linear
+from granular_fluidity.solve import coupled as solver
 
 MAT = GLASS_BEADS
 D = 1e-3  # grain diameter, m
@@ -106,7 +100,7 @@ def test_uniform_shear_is_homogeneous_local_flow(form, mu_target):
     # converged well below the tolerances the checks use: a Newton step from the returned
     # state (which already includes the last correction, so its error is of the order of that
     # correction squared) is below 1e-10
-    sysm = solver._System(disc)
+    sysm = solver.System(disc)
     R = sysm.residual(res.u, res.s)
     dx = linear.DirectSolver(sysm.jacobian(res.u, res.s)).solve(-R)
     assert np.max(np.abs(dx)) < 1e-10

@@ -262,7 +262,7 @@ def test_a_non_number_stays_a_type_error():
 def test_material_ranges_are_stated_once():
     """The dataclass and the command line read the same table: each field's edge values are
     accepted or refused as FIELD_RANGES says."""
-    from granular_fluidity.materials import FIELD_RANGES, check_field
+    from granular_fluidity.model.materials import FIELD_RANGES, check_field
 
     assert set(FIELD_RANGES) == {f.name for f in dataclasses.fields(Material)}
     for name, (lo, hi, lo_open, hi_open, _) in FIELD_RANGES.items():

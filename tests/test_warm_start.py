@@ -6,12 +6,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from granular_fluidity import SolverOptions, analysis, solve_split_bottom
-from granular_fluidity.analysis import sweep
-from granular_fluidity.api import neighbour_start
-from granular_fluidity.flows import solve_linear_shear
-from granular_fluidity.geometry import split_bottom_cell
-from granular_fluidity.solver import SolverError
+from granular_fluidity import SolverOptions, solve_split_bottom
+from granular_fluidity.cells.annular import split_bottom_cell
+from granular_fluidity.flows.deep_split_bottom import solve_linear_shear
+from granular_fluidity.flows.split_bottom import neighbour_start
+from granular_fluidity.numerics.newton import SolverError
+from granular_fluidity.workflows import sweep as analysis
+from granular_fluidity.workflows.sweep import sweep
 
 # coarse shallow cells: d = 2.2 mm, h = d/2 (a coarse level at h = d, then the fine one)
 D = 2.2e-3
@@ -71,7 +72,7 @@ def test_the_mapping_scales_z_and_maps_r_between_breakpoints(pair):
             doflocs = np.array([[60e-3, 90e-3, 105e-3, 120e-3], [0.0, 26e-3, 13e-3, 26e-3]])
 
     u, s = start_at(Fake)
-    from granular_fluidity.mesh import transfer
+    from granular_fluidity.fem.mesh import transfer
 
     pts = np.array([[65e-3, 85e-3, 95e-3, 105e-3], [0.0, 13e-3, 6.5e-3, 13e-3]])
     assert np.allclose(u, transfer(a.mesh, a.u, pts), atol=1e-14)
@@ -82,7 +83,7 @@ def test_a_start_that_fails_is_followed_by_the_picard_start(pair, monkeypatch):
     """A hopeless start (ln g = +40 everywhere: g ~ 1e17 1/s) makes the coarsest level fail
     within a few steps; that level is solved again from Picard and both are recorded."""
     a, cold, _ = pair
-    import granular_fluidity.api as api
+    import granular_fluidity.flows.split_bottom as api
 
     real = api.neighbour_start
 
@@ -195,7 +196,7 @@ def test_warm_start_must_be_a_bool(tmp_path):
 def test_deep_sweep_warm_equals_cold():
     """The deep sweep (R_i = 0, dynamic2014, coarse h = 2 d): warm and cold give the same
     omega_p, and the second height of the warm sweep starts from the first."""
-    from granular_fluidity.flows import deep_split_bottom_sweep
+    from granular_fluidity.flows.deep_split_bottom import deep_split_bottom_sweep
 
     kw = dict(d=1.2e-3, h=2.4e-3, form="dynamic2014", keep_solutions=True)
     cold = deep_split_bottom_sweep(95e-3, [48e-3, 53e-3], **kw)
@@ -214,7 +215,7 @@ def test_a_start_meeting_the_tolerance_keeps_the_caps_where_they_act(pair, monke
     so the capped stage is skipped (above). Where the cap would still change g_loc/g (the
     guard ``solver._cap_inactive`` made to say so), the capped stage runs, with the same
     answer."""
-    import granular_fluidity.solver as solver
+    import granular_fluidity.solve.coupled as solver
 
     a, _, _ = pair
     # (the forced verdict also keeps the capped stage from handing over: not tested here)

@@ -1,0 +1,3 @@
+"""The command-line interface (``granular-fluidity``)."""
+
+__all__: list[str] = []

@@ -1,0 +1,3 @@
+"""Figures (matplotlib, imported lazily)."""
+
+__all__: list[str] = []

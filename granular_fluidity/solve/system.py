@@ -1,0 +1,103 @@
+"""The free unknowns of the coupled problem (:class:`System`): the momentum unknowns off the
+Dirichlet nodes, then ln g at every node, and the residual and Jacobian on them."""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..fem import forms
+from ..fem.forms import Discretization
+
+__all__ = ["System"]
+
+
+class System:
+    """Bookkeeping of free unknowns: x = [u_free, s] (u Dirichlet values are fixed).
+
+    ``split`` and ``join`` convert between the vector of free unknowns and the nodal arrays
+    (u, s); ``residual``, ``jacobian`` and ``rel_residuals`` evaluate the coupled problem of
+    ``disc`` on the free unknowns. Used by the coupled solve and by the sensitivities, which
+    solve with the same Jacobian."""
+
+    def __init__(self, disc: Discretization):
+        self.disc = disc
+        N = disc.N
+        self.N = N
+        mask = np.ones(N, dtype=bool)
+        mask[disc.dirichlet] = False
+        self.ufree = np.flatnonzero(mask)
+        self.nu = self.ufree.size
+        self.idx = np.concatenate([self.ufree, N + np.arange(N)])
+
+    def split(self, u_base: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        u = u_base.copy()
+        u[self.ufree] = x[: self.nu]
+        return u, x[self.nu :]
+
+    def join(self, u: np.ndarray, s: np.ndarray) -> np.ndarray:
+        return np.concatenate([u[self.ufree], s])
+
+    def describe(self, dx: np.ndarray) -> str:
+        """Where a correction ``dx = [du_free, ds]`` is largest, for a user: the unknown, the
+        node's coordinates (the cell's first coordinate, r or x, then z; mm) and the box of
+        the nodes whose correction exceeds a tenth of the largest."""
+        a = np.abs(dx)
+        i = int(np.argmax(a))
+        nodes = np.where(
+            np.arange(a.size) < self.nu,
+            self.ufree[np.minimum(np.arange(a.size), self.nu - 1)],
+            np.arange(a.size) - self.nu,
+        )
+        X = self.disc.basis.doflocs * 1e3
+        what = "omega" if i < self.nu else "ln g"
+        box = X[:, nodes[a >= 0.1 * a[i]]]
+        lo, hi = box.min(axis=1), box.max(axis=1)
+        return (
+            f"the largest correction, {a[i]:.3g} in {what}, is at ({X[0, nodes[i]]:.4g}, "
+            f"{X[1, nodes[i]]:.4g}) mm, and the corrections above a tenth of it lie in "
+            f"[{lo[0]:.4g}, {hi[0]:.4g}] x [{lo[1]:.4g}, {hi[1]:.4g}] mm"
+        )
+
+    def residual(
+        self, u: np.ndarray, s: np.ndarray, q: forms.QuadState | None = None
+    ) -> np.ndarray:
+        Ru, Rs = forms.residual(self.disc, u, s, q)
+        return np.concatenate([Ru[self.ufree], Rs])
+
+    def jacobian(
+        self, u: np.ndarray, s: np.ndarray, q: forms.QuadState | None = None
+    ) -> sp.csr_matrix:
+        q = forms.quad_state(self.disc, u, s) if q is None else q
+        return forms.coupled_jacobian(self.disc, q, self.ufree)
+
+    def rel_residuals(
+        self,
+        u: np.ndarray,
+        s: np.ndarray,
+        R: np.ndarray,
+        q: forms.QuadState | None = None,
+        rtol: float = 1.0,
+        ulps: float = 0.0,
+    ) -> tuple[float, float]:
+        """Per block, ``||R_b|| / max(||A_b||, F_b / rtol)`` with ``F_b`` the round-off floor
+        of ``ulps`` units in the last place (see the module docstring); ``ulps = 0``: the
+        plain relative residuals ``||R_b|| / ||A_b||``."""
+        disc = self.disc
+        q = forms.quad_state(disc, u, s) if q is None else q
+        Au, As = forms.residual_scale(disc, u, s, q)
+        scales = [np.linalg.norm(Au[self.ufree]), np.linalg.norm(As)]
+        if ulps > 0.0:
+            Juu, Jus, Jsu, Jss = forms.jacobian(disc, u, s, q)
+            au, as_ = np.abs(u), np.abs(s)
+            Fu = (abs(Juu) @ au + abs(Jus) @ as_)[self.ufree]
+            Fs = abs(Jsu) @ au + abs(Jss) @ as_
+            eps = ulps * np.finfo(float).eps
+            floors = [eps * np.linalg.norm(Fu), eps * np.linalg.norm(Fs)]
+            scales = [max(a, f / rtol) for a, f in zip(scales, floors)]
+        Ru, Rs = R[: self.nu], R[self.nu :]
+        tiny = np.finfo(float).tiny
+        return (
+            float(np.linalg.norm(Ru) / max(scales[0], tiny)),
+            float(np.linalg.norm(Rs) / max(scales[1], tiny)),
+        )

@@ -1,0 +1,776 @@
+"""Case files: one TOML file describes a mesh cell, its conditions, material, solver and
+outputs; ``granular-fluidity run case.toml`` solves it.
+
+Every value is SI (m, rad, rad/s, m/s, Pa, kg/m^3). Sections (only ``[mesh]`` and
+``material.d`` are required)::
+
+    [mesh]                      # a named shape (granular_fluidity.cells.shapes) and its numbers ...
+    shape = "disk_split_bottom" # split_bottom, conical_floor, disk_split_bottom, rod, sphere,
+    H = 0.02                    #   channel; any keyword of that function (H, Rs, Ro, angle,
+    Rs = 0.04                   #   a, z_c, width, x_s, Omega, V, h, quads, floor, walls ...)
+    Ro = 0.06
+    h = 0.0011                  # element size (default d)
+    # file = "cell.msh"         # ... or a mesh file (meshio: gmsh .msh, ...), relative to the
+    # kind = "axisymmetric"     #   case file; then kind and rate (Omega in rad/s, or V in m/s
+    # rate = 0.16               #   for a planar cell), and a condition for every tag;
+    # sha256 = "9f2c..."        #   optional: the SHA-256 of the file's bytes (refused if the
+                                #   file's differ)
+
+    [boundaries]                # conditions by tag: "smooth", "free_surface",
+    outer = "smooth"            #   {rough = rate}, {plate = rate} (or ["rough", rate]); with a
+                                #   shape these replace the shape's own conditions
+
+    [material]                  # any Material field (default glass beads) and the grain size
+    d = 0.0022
+    A = 0.48
+
+    [solve]
+    form = "pnas2013"           # or "dynamic2014"
+    element = "P1"              # P1/P2 on triangles, Q1/Q2 on quadrilaterals
+    refine = 1                  # uniform refinements of the mesh (nested iteration)
+    G = 9.81
+
+    [solve.options]             # any SolverOptions field (max_iter, linear_solver, ...)
+    max_iter = 100
+
+    [solve.guards]              # any Guards field (surcharge, fluidity_floor, grad_eps, ...)
+
+    [output]
+    directory = "out"           # relative to the case file (default "out")
+    name = "disk"               # file stem (default the case file's stem)
+    files = ["json", "vtu", "png"]
+    erf_fit = true              # the surface flow's erf fit in the JSON (default: split-bottom
+                                #   shapes and channels)
+    points = [[0.0, 0.02]]      # omega (and g, mu, P) at these (r, z) points in the JSON
+
+:func:`load_case` reads and checks the whole file before anything is solved: an unknown
+section or key, a value of the wrong type or out of range is an
+:class:`~granular_fluidity.InputError` naming the section and the key.
+:func:`run_case` solves and writes the outputs.
+
+The same tables as a dict (``{"mesh": {"shape": "channel", "H": 0.02}, "material": {"d":
+0.002}}``, as :mod:`tomllib` reads them) make a case without a file: :func:`case_from_dict`
+checks and builds it with the same errors (``load_case`` is ``tomllib`` and
+``case_from_dict``), :func:`solve_case` and :func:`case_summary` solve it and give the summary
+``run_case`` writes, without writing anything, and :func:`normalize_case` gives its canonical
+JSON form without meshing (what :func:`~granular_fluidity.workflows.sweep.sweep` hashes for its ids).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import inspect
+import json
+import math
+import os
+import sys
+from collections.abc import Callable, Collection, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # Python < 3.11
+    import tomli as tomllib
+
+from .._validate import InputError
+from ..cells.mesh_cell import ELEMENTS, KINDS, MeshCell
+from ..fem.discretize import Guards
+from ..model.materials import GLASS_BEADS, GRAVITY, Material, check_field
+from ..model.rheology import FORMS
+from ..results.solution import Solution, to_jsonable
+from ..solve.options import SolverOptions
+
+__all__ = [
+    "OUTPUT_FILES",
+    "SECTIONS",
+    "Case",
+    "case_from_dict",
+    "case_summary",
+    "load_case",
+    "normalize_case",
+    "run_case",
+    "solve_case",
+]
+
+#: The sections of a case file and their keys (None: any key, checked by its section).
+SECTIONS = {"mesh": None, "boundaries": None, "material": None, "solve": None, "output": None}
+
+#: The output files a case can ask for.
+OUTPUT_FILES = ("json", "vtu", "png")
+
+_SOLVE_KEYS = ("form", "element", "refine", "G", "options", "guards")
+_OUTPUT_KEYS = ("directory", "name", "files", "erf_fit", "points")
+# the [output] keys about written files: refused when the case writes none (writes=False)
+_WRITE_KEYS = ("directory", "name", "files")
+_FILE_KEYS = ("file", "kind", "rate", "sha256")
+_ERF_SHAPES = ("split_bottom", "conical_floor", "channel")
+# options the case file sets itself (the CLI's --quiet) or that make no sense in a file
+_FIXED_OPTIONS = ("verbose",)
+
+
+@dataclass(frozen=True)
+class Case:
+    """A checked case. ``cell`` is built; the rest are the solve's arguments. ``path`` is the
+    case file (None for a case from a dict); ``raw`` the tables as read."""
+
+    path: Path | None
+    cell: MeshCell
+    d: float
+    material: Material
+    form: str = "pnas2013"
+    element: str | None = None
+    refine: int = 0
+    G: float = GRAVITY
+    options: SolverOptions = field(default_factory=SolverOptions)
+    guards: Guards = field(default_factory=Guards)
+    out_dir: Path = Path("out")
+    name: str = "case"
+    files: tuple[str, ...] = OUTPUT_FILES
+    erf_fit: bool = False
+    points: tuple[tuple[float, float], ...] = ()
+    shape: str | None = None
+    raw: dict[str, Any] = field(default_factory=dict, repr=False)
+
+
+def _err(section: str, key: str | None, message: str) -> InputError:
+    where = f"[{section}]" + (f" {key}" if key else "")
+    return InputError(f"{where}: {message}")
+
+
+def _table(data: Mapping[str, Any], section: str, required: bool = False) -> dict[str, Any]:
+    val = data.get(section)
+    if val is None:
+        if required:
+            raise _err(section, None, "this section is required")
+        return {}
+    if not isinstance(val, Mapping):
+        raise _err(section, None, f"must be a table ([{section}]), got {type(val).__name__}")
+    return dict(val)
+
+
+def _unknown(section: str, table: Mapping[str, Any], allowed: Collection[str]) -> None:
+    for key in table:
+        if key not in allowed:
+            raise _err(
+                section,
+                key,
+                f"unknown key; the keys of [{section}] are {', '.join(sorted(allowed))}",
+            )
+
+
+def _number(section: str, key: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise _err(section, key, f"must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise _err(section, key, f"must be finite, got {value!r}")
+    return float(value)
+
+
+def _condition(tag: str, value: object) -> str | tuple[str, float]:
+    """A TOML condition as MeshCell takes it."""
+    if isinstance(value, str):
+        return value
+    if isinstance(value, Mapping) and len(value) == 1:
+        ((kind, rate),) = value.items()
+        if kind in ("rough", "plate"):
+            return (kind, _number("boundaries", tag, rate))
+    if isinstance(value, (list, tuple)) and len(value) == 2 and value[0] in ("rough", "plate"):
+        return (value[0], _number("boundaries", tag, value[1]))
+    raise _err(
+        "boundaries",
+        tag,
+        'a condition is "smooth", "free_surface", {rough = rate} '
+        f"or {{plate = rate}}, got {value!r}",
+    )
+
+
+def _checked(
+    section: str, key: str | None, fn: Callable[..., Any], *args: Any, **kwargs: Any
+) -> Any:
+    """Call ``fn``; its InputError or TypeError becomes an InputError naming the section."""
+    try:
+        return fn(*args, **kwargs)
+    except (InputError, TypeError) as err:
+        raise _err(section, key, str(err)) from None
+
+
+def _plain(value: Any) -> Any:
+    """``value`` with dicts for mappings, lists for tuples and arrays, Python scalars for
+    numpy ones (a case dict built in Python may hold them; TOML gives these already)."""
+    if isinstance(value, Mapping):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, np.ndarray):
+        return _plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _check_sections(data: object) -> dict[str, Any]:
+    if not isinstance(data, Mapping):
+        raise InputError(f"a case must be a dict of tables (sections), got {type(data).__name__}")
+    for sec in data:
+        if sec not in SECTIONS:
+            raise _err(
+                sec,
+                None,
+                f"unknown section; the sections are {', '.join(f'[{s}]' for s in SECTIONS)}",
+            )
+    return dict(data)
+
+
+def _material_of(data: Mapping[str, Any]) -> tuple[float, Material]:
+    """The grain size and the material of ``[material]`` (glass beads for what it omits)."""
+    mat = _table(data, "material")
+    _unknown("material", mat, [f.name for f in dataclasses.fields(Material)])
+    if "d" not in mat:
+        raise _err("material", "d", "the grain diameter d (m) is required")
+    values = {}
+    for k, v in mat.items():
+        values[k] = _checked("material", k, check_field, k, _number("material", k, v))
+    d = values.pop("d")
+    return d, dataclasses.replace(GLASS_BEADS, **values)
+
+
+def _mesh_source(mesh: Mapping[str, Any]) -> bool:
+    """True for a mesh file, False for a named shape (exactly one must be given)."""
+    from ..cells import shapes as shapes_mod  # imports gmsh lazily, only when a shape is built
+
+    has_shape, has_file = "shape" in mesh, "file" in mesh
+    if has_shape == has_file:
+        raise _err(
+            "mesh",
+            None,
+            'give either shape = "<name>" (one of '
+            f'{", ".join(shapes_mod.SHAPES)}) or file = "<path>"',
+        )
+    return has_file
+
+
+def _file_sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _mesh_file(mesh: Mapping[str, Any], base: Path) -> tuple[Path, str, float, str]:
+    """``(path, kind, rate, sha256)`` of a ``[mesh]`` table with ``file``, checked."""
+    _unknown("mesh", mesh, _FILE_KEYS)
+    f = mesh["file"]
+    if not isinstance(f, str):
+        raise _err("mesh", "file", f"must be a path (a string), got {f!r}")
+    path = (base / f) if not Path(f).is_absolute() else Path(f)
+    if not path.is_file():
+        raise _err("mesh", "file", f"no such file: {str(path)!r}")
+    kind = mesh.get("kind", "axisymmetric")
+    if kind not in KINDS:
+        raise _err("mesh", "kind", f"must be one of {', '.join(map(repr, KINDS))}, got {kind!r}")
+    rate = _number("mesh", "rate", mesh.get("rate", 1.0))
+    try:
+        sha = _file_sha256(path)
+    except OSError as err:
+        raise _err("mesh", "file", f"cannot read {str(path)!r}: {err.strerror}") from None
+    want = mesh.get("sha256")
+    if want is not None and (not isinstance(want, str) or want.lower() != sha):
+        raise _err(
+            "mesh",
+            "sha256",
+            f"the file {str(path)!r} has SHA-256 {sha}, not {want!r} (was it edited?)",
+        )
+    return path, kind, rate, sha
+
+
+def _shape_args(mesh: Mapping[str, Any]) -> tuple[str, Callable[..., MeshCell], dict[str, Any]]:
+    """``(name, function, keyword arguments)`` of a ``[mesh]`` table with ``shape``, checked
+    for names (the values are checked by the shape function when it meshes)."""
+    from ..cells import shapes as shapes_mod
+
+    name = mesh["shape"]
+    if name not in shapes_mod.SHAPES:
+        raise _err(
+            "mesh",
+            "shape",
+            f"must be one of {', '.join(map(repr, shapes_mod.SHAPES))}, got {name!r}",
+        )
+    fn = shapes_mod.SHAPES[name]
+    params = inspect.signature(fn).parameters
+    kwargs = {k: v for k, v in mesh.items() if k != "shape"}
+    _unknown("mesh", kwargs, [p for p in params if p != "d"])
+    missing = [
+        p
+        for p, spec in params.items()
+        if spec.default is inspect.Parameter.empty and p not in kwargs
+    ]
+    if missing:
+        raise _err("mesh", missing[0], f"shape {name!r} needs {', '.join(missing)}")
+    return name, fn, kwargs
+
+
+def _conditions(boundaries: Mapping[str, Any]) -> dict[str, str | tuple[str, float]]:
+    return {tag: _condition(tag, v) for tag, v in boundaries.items()}
+
+
+def _mesh(
+    data: Mapping[str, Any], base: Path, boundaries: Mapping[str, Any], d: float | None
+) -> tuple[MeshCell, str | None]:
+    mesh = _table(data, "mesh", required=True)
+    is_file = _mesh_source(mesh)
+    conds = _conditions(boundaries)
+    if is_file:
+        path, kind, rate, _ = _mesh_file(mesh, base)
+        if not conds:
+            raise _err("boundaries", None, "a mesh file needs a condition for each of its tags")
+        try:
+            import meshio
+
+            m = meshio.read(str(path))
+        except (Exception, SystemExit) as err:  # meshio exits on a file no reader takes
+            raise _err(
+                "mesh",
+                "file",
+                f"cannot read {str(path)!r}: {err if str(err) else type(err).__name__}",
+            ) from None
+        try:
+            return MeshCell.from_meshio(m, conds, kind=kind, rate=rate), None
+        except (InputError, TypeError) as err:  # a tag or condition, or the mesh itself
+            about_tags = "condition" in str(err) or "tag" in str(err)
+            raise (
+                _err("boundaries", None, str(err)) if about_tags else _err("mesh", "file", str(err))
+            ) from None
+    name, fn, kwargs = _shape_args(mesh)
+    if d is not None:
+        kwargs["d"] = d
+    try:
+        cell = fn(**kwargs)
+    except (InputError, TypeError) as err:
+        key = next((k for k in kwargs if str(err).startswith(k + " ")), None)
+        raise _err("mesh", key, str(err)) from None
+    if conds:
+        for tag in conds:
+            if tag not in cell.conditions:
+                raise _err(
+                    "boundaries",
+                    tag,
+                    f"shape {name!r} has no tag {tag!r}; its tags are {', '.join(cell.conditions)}",
+                )
+        merged = {**cell.conditions, **conds}
+        cell = _checked(
+            "boundaries", None, MeshCell, cell.mesh, merged, kind=cell.kind, rate=cell.rate
+        )
+    return cell, name
+
+
+def _dataclass_from(
+    section: str,
+    table: Mapping[str, Any],
+    cls: type[Any],
+    base: Any = None,
+    skip: Collection[str] = (),
+) -> Any:
+    names = [f.name for f in dataclasses.fields(cls) if f.name not in skip]
+    _unknown(section, table, names)
+    kwargs = dict(table)
+    for k, v in kwargs.items():
+        if isinstance(v, list):
+            kwargs[k] = tuple(v)
+    try:
+        return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
+    except (InputError, TypeError, ValueError) as err:
+        key = next((k for k in kwargs if k in str(err)), None)
+        raise _err(section, key, str(err)) from None
+
+
+@dataclass(frozen=True)
+class _Solve:
+    form: str
+    element: str | None
+    refine: int
+    G: float
+    options: SolverOptions
+    guards: Guards
+
+
+def _solve_of(data: Mapping[str, Any]) -> _Solve:
+    """The checked ``[solve]`` table (the element is checked against the mesh later)."""
+    solve = _table(data, "solve")
+    _unknown("solve", solve, _SOLVE_KEYS)
+    form = solve.get("form", "pnas2013")
+    if form not in FORMS:
+        raise _err("solve", "form", f"must be one of {', '.join(map(repr, FORMS))}, got {form!r}")
+    element = solve.get("element")
+    if element is not None and not isinstance(element, str):
+        raise _err("solve", "element", f"must be an element name (a string), got {element!r}")
+    refine = solve.get("refine", 0)
+    if isinstance(refine, bool) or not isinstance(refine, int) or not 0 <= refine <= 8:
+        raise _err("solve", "refine", f"must be an integer in [0, 8], got {refine!r}")
+    G = _number("solve", "G", solve.get("G", GRAVITY))
+    if G <= 0:
+        raise _err("solve", "G", f"must be in (0, inf) m/s^2, got {G!r}")
+    options = _dataclass_from(
+        "solve.options", _table(solve, "options"), SolverOptions, skip=_FIXED_OPTIONS
+    )
+    guards = _dataclass_from("solve.guards", _table(solve, "guards"), Guards)
+    return _Solve(form, element, refine, G, options, guards)
+
+
+@dataclass(frozen=True)
+class _Output:
+    out_dir: Path
+    name: str
+    files: tuple[str, ...]
+    erf_fit: bool | None  # None: the default (by the shape)
+    points: tuple[tuple[float, float], ...]
+
+
+def _output_of(data: Mapping[str, Any], base: Path, stem: str, writes: bool) -> _Output:
+    """The checked ``[output]`` table; with ``writes`` False, a case that writes no files."""
+    out = _table(data, "output")
+    _unknown("output", out, _OUTPUT_KEYS)
+    if not writes:
+        for key in _WRITE_KEYS:
+            if key in out:
+                raise _err(
+                    "output",
+                    key,
+                    "not used here: this case writes no files of its own (a sweep writes one "
+                    "JSON record per case into its out_dir); give only erf_fit and points",
+                )
+    directory = out.get("directory", "out")
+    if not isinstance(directory, str) or not directory:
+        raise _err("output", "directory", f"must be a path (a string), got {directory!r}")
+    out_dir = Path(directory) if Path(directory).is_absolute() else base / directory
+    if writes and out_dir.exists() and not out_dir.is_dir():
+        raise _err("output", "directory", f"{str(out_dir)!r} exists and is not a directory")
+    name = out.get("name", stem)
+    if not isinstance(name, str) or not name or "/" in name or "\\" in name:
+        raise _err("output", "name", f"must be a file stem (no directory), got {name!r}")
+    files = out.get("files", list(OUTPUT_FILES) if writes else [])
+    if not isinstance(files, list) or any(f not in OUTPUT_FILES for f in files):
+        raise _err(
+            "output",
+            "files",
+            f"must be a list of {', '.join(map(repr, OUTPUT_FILES))}, got {files!r}",
+        )
+    erf_fit = out.get("erf_fit")
+    if erf_fit is not None and not isinstance(erf_fit, bool):
+        raise _err("output", "erf_fit", f"must be true or false, got {erf_fit!r}")
+    points = out.get("points", [])
+    if not isinstance(points, list) or any(
+        not isinstance(p, (list, tuple)) or len(p) != 2 for p in points
+    ):
+        raise _err("output", "points", f"must be a list of [r, z] pairs (m), got {points!r}")
+    pts = tuple(
+        (_number("output", "points", p[0]), _number("output", "points", p[1])) for p in points
+    )
+    return _Output(out_dir, name, tuple(dict.fromkeys(files)), erf_fit, pts)
+
+
+def case_from_dict(
+    data: Mapping[str, Any],
+    base_dir: str | os.PathLike[str] = ".",
+    *,
+    name: str = "case",
+    path: str | os.PathLike[str] | None = None,
+    writes: bool = True,
+) -> Case:
+    """Check the tables of a case (as a case file's, see the module docstring) and build its
+    cell (meshing a shape).
+
+    Parameters
+    ----------
+    data : dict
+        The sections (``"mesh"``, ``"boundaries"``, ``"material"``, ``"solve"``,
+        ``"output"``) as dicts; tuples and numpy scalars are taken for lists and numbers.
+    base_dir : path
+        What a relative mesh file and output directory are relative to (a case file's
+        directory in :func:`load_case`).
+    name : str
+        The default file stem of the outputs (``[output] name``).
+    path : path, optional
+        The case file the tables come from, if any (``Case.path``).
+    writes : bool
+        False for a case that writes no files (a sweep's): ``[output]`` then refuses
+        ``directory``, ``name`` and ``files``, and ``Case.files`` is empty.
+
+    Raises
+    ------
+    InputError
+        Naming the section and key, as :func:`load_case`.
+    """
+    tables: dict[str, Any] = _plain(_check_sections(data))
+    base = Path(base_dir).resolve()
+    # material first: the grain size sets the shape's default element size
+    d, material = _material_of(tables)
+    cell, shape = _mesh(tables, base, _table(tables, "boundaries"), d)
+    s = _solve_of(tables)
+    allowed = ELEMENTS[type(cell.mesh)]
+    if s.element is not None and s.element not in allowed:
+        raise _err(
+            "solve",
+            "element",
+            f"must be one of {', '.join(map(repr, allowed))} on "
+            f"this {type(cell.mesh).__name__} mesh, got {s.element!r}",
+        )
+    o = _output_of(tables, base, name, writes)
+    erf_fit = shape in _ERF_SHAPES if o.erf_fit is None else o.erf_fit
+    if erf_fit and not cell.tags_of("free_surface"):
+        raise _err("output", "erf_fit", "needs a free_surface tag")
+    if o.points:  # refused now rather than after the solve (refining keeps the domain)
+        from ..fem.mesh import locate
+
+        try:
+            locate(cell.mesh, np.array(o.points, dtype=float).T, what="points")
+        except ValueError as err:  # "points: a point is outside the mesh: (r, z) m ..."
+            raise _err("output", "points", str(err).split(": ", 1)[-1]) from None
+    return Case(
+        path=None if path is None else Path(path),
+        cell=cell,
+        d=d,
+        material=material,
+        form=s.form,
+        element=s.element,
+        refine=s.refine,
+        G=s.G,
+        options=s.options,
+        guards=s.guards,
+        out_dir=o.out_dir,
+        name=o.name,
+        files=o.files,
+        erf_fit=erf_fit,
+        points=o.points,
+        shape=shape,
+        raw=tables,
+    )
+
+
+def load_case(path: str | os.PathLike[str]) -> Case:
+    """Read and check the case file ``path`` (TOML) and build its cell (meshing a shape):
+    :func:`case_from_dict` of its tables, relative paths relative to the file's directory.
+
+    Raises
+    ------
+    InputError
+        Naming the section and key: a file that is not TOML, an unknown section or key, a
+        value of the wrong type or out of range, a mesh file that cannot be read, a tag
+        without condition (see :class:`~granular_fluidity.cells.mesh_cell.MeshCell`).
+    """
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as err:
+        raise InputError(f"cannot read the case file {str(path)!r}: {err.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as err:
+        raise InputError(f"the case file {str(path)!r} is not valid TOML: {err}") from None
+    return case_from_dict(data, path.resolve().parent, name=path.stem, path=path)
+
+
+def _canonical(value: Any) -> Any:
+    """Numbers as floats (so 1 and 1.0 are the same case), other values as they are."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return value
+    return float(value)
+
+
+def normalize_case(
+    data: Mapping[str, Any], base_dir: str | os.PathLike[str] = ".", *, writes: bool = True
+) -> dict[str, Any]:
+    """The canonical JSON form of a case's tables, checked as far as it can be without
+    meshing (:func:`case_from_dict` of it builds the same case; the shape's own numbers are
+    checked when it meshes).
+
+    Defaults are filled in where they do not depend on the mesh (``[solve]`` form, refine and
+    G; ``[output]`` erf_fit; a mesh file's kind and rate), numbers are floats but for
+    ``refine`` and the integer fields of ``[solve.options]``, ``[material]`` holds every field
+    of the material, ``[solve.options]`` and ``[solve.guards]`` only the fields that differ
+    from the defaults, and conditions are ``"smooth"``, ``"free_surface"`` or ``[kind,
+    rate]``. A mesh file's path is made absolute (relative to ``base_dir``) and its
+    content's SHA-256 is added as ``[mesh] sha256``. Empty sections are left out.
+
+    Raises
+    ------
+    InputError
+        Naming the section and key, as :func:`load_case`.
+    """
+    tables: dict[str, Any] = _plain(_check_sections(data))
+    base = Path(base_dir).resolve()
+    d, material = _material_of(tables)
+    mesh = _table(tables, "mesh", required=True)
+    boundaries = _table(tables, "boundaries")
+    conds = _conditions(boundaries)
+    shape: str | None = None
+    if _mesh_source(mesh):
+        path, kind, rate, sha = _mesh_file(mesh, base)
+        if not conds:
+            raise _err("boundaries", None, "a mesh file needs a condition for each of its tags")
+        norm_mesh: dict[str, Any] = {"file": str(path), "sha256": sha, "kind": kind, "rate": rate}
+    else:
+        shape, _, kwargs = _shape_args(mesh)
+        norm_mesh = {"shape": shape, **{k: _canonical(v) for k, v in kwargs.items()}}
+    s = _solve_of(tables)
+    o = _output_of(tables, base, "case", writes)
+    out: dict[str, Any] = {
+        "mesh": norm_mesh,
+        "boundaries": {t: c if isinstance(c, str) else list(c) for t, c in conds.items()},
+        "material": {**dataclasses.asdict(material), "d": d},
+    }
+    solve: dict[str, Any] = {"form": s.form, "refine": s.refine, "G": s.G}
+    if s.element is not None:
+        solve["element"] = s.element
+    for key, obj in (("options", s.options), ("guards", s.guards)):
+        changed = _non_default(obj)
+        if changed:
+            solve[key] = changed
+    out["solve"] = solve
+    output: dict[str, Any] = {
+        "erf_fit": shape in _ERF_SHAPES if o.erf_fit is None else o.erf_fit,
+    }
+    if o.points:
+        output["points"] = [list(p) for p in o.points]
+    if writes:
+        raw_out = _table(tables, "output")
+        if "directory" in raw_out:
+            output["directory"] = str(o.out_dir)
+        if "name" in raw_out:
+            output["name"] = o.name
+        if "files" in raw_out:
+            output["files"] = list(o.files)
+    out["output"] = output
+    return {k: v for k, v in out.items() if v != {}}
+
+
+def _non_default(obj: Any) -> dict[str, Any]:
+    """The fields of the dataclass ``obj`` that differ from their defaults, as JSON values
+    (tuples as lists; integers of integer fields kept, other numbers as floats)."""
+    out: dict[str, Any] = {}
+    for f in dataclasses.fields(obj):
+        v = getattr(obj, f.name)
+        if v == f.default:
+            continue
+        if isinstance(v, tuple):
+            out[f.name] = [_canonical(x) for x in v]
+        elif isinstance(f.default, int) and not isinstance(f.default, bool) and isinstance(v, int):
+            out[f.name] = int(v)
+        else:
+            out[f.name] = _canonical(v)
+    return out
+
+
+def solve_case(case: Case, *, verbose: bool = False) -> Solution:
+    """Solve ``case`` (:func:`~granular_fluidity.cells.mesh_cell.solve_mesh_cell` with its
+    arguments); writes nothing. ``verbose`` prints the Newton iterations."""
+    from ..cells.mesh_cell import solve_mesh_cell
+
+    options = dataclasses.replace(case.options, verbose=verbose)
+    return solve_mesh_cell(
+        case.cell,
+        case.d,
+        material=case.material,
+        form=case.form,
+        element=case.element,
+        refine=case.refine,
+        guards=case.guards,
+        options=options,
+        G=case.G,
+    )
+
+
+def _mesh_info(case: Case, sol: Solution | None = None) -> dict[str, Any]:
+    """The summary's ``"mesh"``: shape, kind, rate, conditions and (given the solution) the
+    element and vertex counts of the mesh solved on."""
+    cell = case.cell
+    info: dict[str, Any] = {
+        "shape": case.shape,
+        "kind": cell.kind,
+        "rate": cell.rate,
+        "rate_unit": "rad/s" if cell.kind == "axisymmetric" else "m/s",
+    }
+    if sol is not None:
+        info["elements"] = int(sol.mesh.nelements)
+        info["vertices"] = int(sol.mesh.nvertices)
+    info["conditions"] = {k: list(v) for k, v in cell.conditions.items()}
+    return info
+
+
+def case_summary(case: Case, sol: Solution) -> dict[str, Any]:
+    """The JSON summary of ``case`` solved as ``sol`` (what :func:`run_case` writes).
+
+    It holds :meth:`Solution.to_dict` (convergence, iteration and linear-solve counts, the
+    torque or force per rough tag as ``boundary_<tag>_Nm`` or ``boundary_<tag>_N_per_m``,
+    the inputs), ``"material"`` with its grain size, ``"mesh"`` (shape, kind, rate, element
+    and vertex counts, the conditions by tag), the erf fit of the surface flow if
+    ``case.erf_fit`` (``R_c_m``, ``W_m``, ``erf_max_misfit``, ``erf_fit_success``,
+    ``erf_fit_message``, ``surface_r_m``, ``surface_omega``), the fields at ``case.points``
+    (``"points"``: ``r_m``, ``z_m``, ``omega``, ``g``, ``mu``, ``P``) and ``"case"``, the
+    tables as read. SI units.
+    """
+    summary = sol.to_dict()
+    summary["material"] = dataclasses.asdict(case.material.with_grain_size(case.d))
+    summary["mesh"] = _mesh_info(case, sol)
+    if case.erf_fit:
+        fit = sol.fit_erf()
+        r, om = sol.surface_profile()
+        summary.update(
+            {
+                "R_c_m": fit.R_c,
+                "W_m": fit.W,
+                "erf_max_misfit": fit.max_misfit,
+                "erf_fit_success": fit.success,
+                "erf_fit_message": fit.message,
+                "surface_r_m": r,
+                "surface_omega": om,
+            }
+        )
+    if case.points:
+        summary["points"] = [
+            {
+                "r_m": ri,
+                "z_m": zi,
+                **{f: sol.value_at(f, ri, zi) for f in ("omega", "g", "mu", "P")},
+            }
+            for ri, zi in case.points
+        ]
+    summary["case"] = case.raw
+    return summary
+
+
+def run_case(case: Case, *, verbose: bool = False) -> tuple[Solution, dict[str, Any], list[Path]]:
+    """Solve ``case`` and write its outputs into ``case.out_dir``.
+
+    Returns ``(solution, summary, written)``: the :class:`~granular_fluidity.Solution`, the
+    JSON summary dict (:func:`case_summary`; written if ``"json"`` is among the files) and
+    the list of paths written.
+    """
+    sol = solve_case(case, verbose=verbose)
+    summary = case_summary(case, sol)
+    written: list[Path] = []
+    if not case.files:
+        return sol, summary, written
+    case.out_dir.mkdir(parents=True, exist_ok=True)
+    stem = case.out_dir / case.name
+    if "json" in case.files:
+        p = stem.with_suffix(".json")
+        p.write_text(json.dumps(to_jsonable(summary), indent=2, allow_nan=False))
+        written.append(p)
+    if "vtu" in case.files:
+        written.append(sol.save(stem.with_suffix(".vtu")))
+    if "png" in case.files:
+        from ..plotting.fields import figure_grid, plot_field, plot_omega_rz
+
+        fig, axes = figure_grid(1, 2, figsize=(12, 4.8))
+        plot_omega_rz(sol, ax=axes[0, 0])
+        plot_field(sol, "g", ax=axes[0, 1])
+        p = stem.with_suffix(".png")
+        fig.savefig(p, dpi=130, bbox_inches="tight")
+        written.append(p)
+    return sol, summary, written
