@@ -296,7 +296,7 @@ def run_one(spec: dict) -> dict:
     ``refine`` are given), form, linear_solver, profile (a path for cProfile stats or None)."""
     from granular_fluidity import SolverOptions, solve_split_bottom
     from granular_fluidity.cells import shapes
-    from granular_fluidity.cells.mesh_cell import solve_mesh_cell
+    from granular_fluidity.flows.mesh_cells import solve_mesh_cell
     from granular_fluidity.numerics.newton import builds_jacobian
 
     config, form = spec["config"], spec["form"]
@@ -714,7 +714,7 @@ def scaling_study(
     amg_stats: bool = False,
     refines: tuple = SCALING_REFINE,
 ) -> int:
-    from granular_fluidity.cells.mesh_cell import dof_count
+    from granular_fluidity.fem.discretize_mesh import dof_count
 
     path = out / "elements_scaling.json"
     old = json.loads(path.read_text()) if path.exists() else {}

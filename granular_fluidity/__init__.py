@@ -18,8 +18,7 @@ from .calibration.calibrate import (
     load_surface_flows,
 )
 from .cells.annular import AnnularCell, split_bottom_cell
-from .cells.mesh_cell import MeshCell, solve_mesh_cell
-from .fem.discretize import Guards
+from .cells.mesh_cell import MeshCell
 from .flows.deep_split_bottom import (
     deep_split_bottom_sweep,
     paper_deep_sweeps,
@@ -27,7 +26,9 @@ from .flows.deep_split_bottom import (
     solve_linear_shear,
     torque_vs_H,
 )
+from .flows.mesh_cells import solve_mesh_cell
 from .flows.split_bottom import ShallowLayerWarning, solve_cell, solve_split_bottom
+from .model.guards import Guards
 from .model.materials import GLASS_BEADS, GRAVITY, Material
 from .numerics.newton import SolverError
 

@@ -13,6 +13,7 @@ import numbers
 from typing import Any
 
 __all__ = [
+    "MAX_NODES",
     "InputError",
     "range_text",
     "check_real",
@@ -23,6 +24,10 @@ __all__ = [
     "check_bool",
     "check_instance",
 ]
+
+
+#: Largest mesh the solve functions accept (nodes); a larger one is refused as a likely mistake.
+MAX_NODES = 1_000_000
 
 
 class InputError(ValueError):

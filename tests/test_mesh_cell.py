@@ -15,15 +15,12 @@ from test_jacobian import TOL as JAC_TOL
 from test_jacobian import _fd_jacobian
 
 from granular_fluidity import GLASS_BEADS, Guards, solve_split_bottom
-from granular_fluidity.cells.mesh_cell import (
-    MeshCell,
-    discretize_mesh_cell,
-    dof_count,
-    solve_mesh_cell,
-)
+from granular_fluidity.cells.mesh_cell import MeshCell
 from granular_fluidity.fem import forms
+from granular_fluidity.fem.discretize_mesh import discretize_mesh_cell, dof_count
 from granular_fluidity.fem.mesh import rz_mesh, transfer
 from granular_fluidity.flows.deep_split_bottom import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.flows.mesh_cells import solve_mesh_cell
 from granular_fluidity.results.solution import _vertex_projection
 
 RI, RS, RO, H, D, OMEGA = 65e-3, 85e-3, 105e-3, 20e-3, 1.2e-3, 0.16

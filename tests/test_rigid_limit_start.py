@@ -22,9 +22,10 @@ import pytest
 import scipy.sparse.linalg as spla
 
 from granular_fluidity import GLASS_BEADS, Guards, SolverOptions, split_bottom_cell
-from granular_fluidity.cells.mesh_cell import MeshCell, discretize_mesh_cell
+from granular_fluidity.cells.mesh_cell import MeshCell
 from granular_fluidity.fem import forms
 from granular_fluidity.fem.discretize import discretize_annular, discretize_column
+from granular_fluidity.fem.discretize_mesh import discretize_mesh_cell
 from granular_fluidity.fem.mesh import rz_mesh
 from granular_fluidity.model import rheology
 from granular_fluidity.numerics.linear import LinearCounts

@@ -21,9 +21,9 @@ from skfem import BilinearForm
 from test_assembly import _rel
 
 from granular_fluidity import Guards, SolverOptions, solve_split_bottom
-from granular_fluidity.cells.mesh_cell import solve_mesh_cell
 from granular_fluidity.fem import forms
 from granular_fluidity.flows.deep_split_bottom import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.flows.mesh_cells import solve_mesh_cell
 from granular_fluidity.numerics import linear as linear_mod
 from granular_fluidity.numerics.newton import builds_jacobian
 from granular_fluidity.solve.system import System

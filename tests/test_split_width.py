@@ -14,8 +14,9 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, Guards, solve_split_bottom, split_bottom_cell
-from granular_fluidity.cells.mesh_cell import discretize_mesh_cell, solve_mesh_cell
-from granular_fluidity.fem.discretize import _dirichlet, discretize_annular
+from granular_fluidity.fem.discretize import dirichlet_values, discretize_annular
+from granular_fluidity.fem.discretize_mesh import discretize_mesh_cell
+from granular_fluidity.flows.mesh_cells import solve_mesh_cell
 from granular_fluidity.workflows.sweep import case_id
 
 D = 2.2e-3
@@ -40,8 +41,8 @@ def test_default_is_the_sharp_jump_bit_for_bit():
         ("left", on_floor & (X[0] <= RS + 1e-12), 0.0),
         ("right", on_floor & (X[0] >= RS - 1e-12), 1.0),
     ]
-    _, vals, _ = _dirichlet(X, conds)
-    assert np.array_equal(_dirichlet(X, conds, 0.0)[1], vals)
+    _, vals, _ = dirichlet_values(X, conds)
+    assert np.array_equal(dirichlet_values(X, conds, 0.0)[1], vals)
     assert set(np.unique(vals)) == {0.0, 0.5, 1.0}
     s0 = solve_split_bottom(12e-3, D, h=0.5 * D)
     s1 = solve_split_bottom(12e-3, D, h=0.5 * D, split_width=0.0)
@@ -79,11 +80,11 @@ def test_ramp_at_a_corner():
     floor = np.array([1, 1, 1, 1, 0, 0, 0], dtype=bool)
     wall = np.array([1, 0, 0, 0, 1, 1, 1], dtype=bool)
     conds = [("floor", floor, 0.0), ("wall", wall, 1.0)]
-    nodes, vals, bnd = _dirichlet(pts, conds, 0.4)  # w/2 = 0.2
+    nodes, vals, bnd = dirichlet_values(pts, conds, 0.4)  # w/2 = 0.2
     np.testing.assert_allclose(vals, [0.5, 0.25, 0.0, 0.0, 0.75, 1.0, 1.0], atol=1e-15)
     assert np.array_equal(bnd["floor"][1], [0.5, 1, 1, 1]) and np.array_equal(nodes, np.arange(7))
     same = [("floor", floor, 1.0), ("wall", wall, 1.0)]
-    assert np.array_equal(_dirichlet(pts, same, 0.4)[1], np.ones(7))
+    assert np.array_equal(dirichlet_values(pts, same, 0.4)[1], np.ones(7))
 
 
 def test_structured_floor_torque_converges_with_split_width():

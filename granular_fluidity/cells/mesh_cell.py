@@ -11,7 +11,7 @@ straight-sided), whose boundary facets all carry a tag (``mesh.boundaries``; fro
 * ``"free_surface"``: traction free (natural for u) and the pressure reference:
   ``P = phi rho_s G (z_top(x) - z) + p_top``, ``z_top(x)`` the height of the free surface above
   the point (piecewise linear over the free-surface facets), ``p_top = surcharge phi rho_s G d``
-  (:class:`~granular_fluidity.fem.discretize.Guards`);
+  (:class:`~granular_fluidity.model.guards.Guards`);
 * ``("plate", value)``: a rough lid moving at ``value`` that carries the pressure reference as
   a free surface does, its load given by the surcharge (the planar column of
   :func:`~granular_fluidity.fem.discretize.discretize_column` with ``surcharge = p_top / (phi
@@ -23,51 +23,36 @@ how the cross-section is read: ``"axisymmetric"`` (x = r >= 0, y = z; the swirl
 ``"planar"`` (x, y = z; the flow ``v(x, z) = V u`` out of the plane; weights ``V`` and 1). The
 two differ only in these weights and the shear-rate factor (``Discretization.speed``).
 
-:func:`discretize_mesh_cell` gives the :class:`~granular_fluidity.fem.forms.Discretization` with P1,
-P2 (triangles), Q1 or Q2 (quadrilaterals) elements for both unknowns; :func:`solve_mesh_cell`
-solves by nested iteration on uniformly refined meshes (``mesh.refined()``).
+:func:`~granular_fluidity.fem.discretize_mesh.discretize_mesh_cell` gives its
+:class:`~granular_fluidity.fem.forms.Discretization` with P1, P2 (triangles), Q1 or Q2
+(quadrilaterals) elements for both unknowns;
+:func:`~granular_fluidity.flows.mesh_cells.solve_mesh_cell` solves by nested iteration on
+uniformly refined meshes (``mesh.refined()``).
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
-from skfem import (
-    Basis,
-    ElementQuad1,
-    ElementQuad2,
-    ElementTriP1,
-    ElementTriP2,
-    MeshQuad1,
-    MeshTri1,
-)
+from skfem import MeshQuad1, MeshTri1
 
 from .._validate import (
     InputError,
     check_choice,
-    check_instance,
     check_int,
     check_positive,
     check_real,
 )
-from ..fem.discretize import Guards, _dirichlet
-from ..fem.forms import Discretization
-from ..flows.split_bottom import MAX_NODES
-from ..model.materials import GLASS_BEADS, GRAVITY, Material
-from ..model.rheology import FORMS
-from ..results.solution import Solution
-from ..solve.options import SolverOptions
-from ..solve.sequenced import solve_sequenced
 
 if TYPE_CHECKING:
     import meshio
 
-__all__ = ["ELEMENTS", "KINDS", "MeshCell", "discretize_mesh_cell", "dof_count", "solve_mesh_cell"]
+__all__ = ["ELEMENTS", "KINDS", "MeshCell"]
+
 
 #: The geometry kinds of a mesh cell.
 KINDS = ("axisymmetric", "planar")
@@ -75,7 +60,6 @@ KINDS = ("axisymmetric", "planar")
 #: Element names by mesh type, (linear, quadratic); the quadratic one is the default
 #: (benchmarks/bench_elements.py: fastest for a given accuracy in W).
 ELEMENTS = {MeshTri1: ("P1", "P2"), MeshQuad1: ("Q1", "Q2")}
-_ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1, "Q2": ElementQuad2}
 
 # relative tolerance (times the domain size) for geometric comparisons
 _TOL = 1e-9
@@ -502,207 +486,3 @@ class MeshCell:
         if n == 4:
             edges += [np.hypot(*(p[:, t[2]] - p[:, t[0]])), np.hypot(*(p[:, t[3]] - p[:, t[1]]))]
         return float(np.mean(np.max(edges, axis=0)))
-
-
-def _element(cell: MeshCell, element: str | None) -> str:
-    allowed = ELEMENTS[type(cell.mesh)]
-    if element is None:
-        return allowed[1]
-    if element not in allowed:
-        raise InputError(
-            f"element must be one of {', '.join(map(repr, allowed))} on a "
-            f"{type(cell.mesh).__name__} mesh, got {element!r}"
-        )
-    return element
-
-
-def dof_count(cell: MeshCell, element: str, refine: int = 0) -> int:
-    """Degrees of freedom per unknown of ``element`` on the cell's mesh refined ``refine`` times
-    (counted, nothing built)."""
-    m = cell.mesh
-    nv, nf, ne = m.nvertices, m.nfacets, m.nelements
-    tri = isinstance(m, MeshTri1)
-    for _ in range(refine):  # each facet split in two; new facets inside each element
-        nv, nf, ne = nv + nf + (0 if tri else ne), 2 * nf + (3 if tri else 4) * ne, 4 * ne
-    return {"P1": nv, "Q1": nv, "P2": nv + nf, "Q2": nv + nf + ne}[element]
-
-
-def discretize_mesh_cell(
-    cell: MeshCell,
-    material: Material,
-    d: float,
-    *,
-    element: str | None = None,
-    form: str = "pnas2013",
-    guards: Guards = Guards(),
-    G: float = GRAVITY,
-    refine: int = 0,
-    intorder: int | None = None,
-) -> Discretization:
-    """Discretize ``cell`` (its mesh uniformly refined ``refine`` times).
-
-    Parameters
-    ----------
-    cell : MeshCell
-    material : Material
-    d : float
-        Grain diameter in m, > 0.
-    element : {"P1", "P2"} on triangles, {"Q1", "Q2"} on quadrilaterals, optional
-        The same Lagrange element for u and s = ln g (default the quadratic one, P2 or Q2:
-        for a given accuracy in W it is the fastest; in the paper's shallow cell, d = 1.2 mm,
-        H = 20 mm, pnas2013, P2 at h = 2 d is within 0.1% of the converged W in 0.2 s, P1
-        needs h = 0.25 d and 4 s, benchmarks/bench_elements.py).
-    form : {"pnas2013", "dynamic2014"}
-    guards : Guards
-        ``surcharge`` sets the pressure at the free surface, ``p_top = surcharge phi rho_s G
-        d``; the fluidity floor and gradient rounding as in
-        :func:`~granular_fluidity.fem.discretize.discretize_annular`.
-    G : float
-        Gravity in m/s^2, > 0.
-    refine : int
-        Uniform refinements of the mesh, >= 0.
-    intorder : int, optional
-        Quadrature order (default 3 for linear, 5 for quadratic elements; 3 is what
-        ``discretize_annular`` uses).
-
-    Returns
-    -------
-    Discretization
-        Rough and plate tags are Dirichlet on the element's degrees of freedom on their facets
-        (``basis.get_dofs``), averaged where two tags share a node (as
-        :func:`~granular_fluidity.fem.discretize.discretize_annular`); ``boundaries`` is keyed by
-        tag.
-    """
-    check_instance("cell", cell, MeshCell)
-    check_instance("material", material, Material)
-    d = check_positive("d", d, unit="m")
-    check_choice("form", form, FORMS)
-    check_instance("guards", guards, Guards)
-    G = check_positive("G", G, unit="m/s^2")
-    name = _element(cell, element)
-    refine = check_int("refine", refine, 0, 8)
-    quadratic = name.endswith("2")
-    intorder = (5 if quadratic else 3) if intorder is None else check_int("intorder", intorder, 1)
-    n = dof_count(cell, name, refine)
-    if n > MAX_NODES:
-        raise InputError(
-            f"the mesh would have {n:.3g} degrees of freedom per unknown, more "
-            f"than {MAX_NODES}: refine = {refine} is too many refinements of this "
-            f"{cell.mesh.nelements}-element mesh with {name} elements"
-        )
-    fine = cell.refined(refine)
-    mesh = fine.mesh
-    basis = Basis(mesh, _ELEMENT_CLASSES[name](), intorder=intorder)
-    x, z = np.asarray(basis.global_coordinates())
-    X = basis.doflocs
-    gamma = material.bulk_weight(G)
-    p_top = guards.surcharge * gamma * d
-    P = gamma * (cell.surface.z_top(x, "quadrature point") - z) + p_top
-    P_nodal = gamma * (cell.surface.z_top(X[0], "degree of freedom") - X[1]) + p_top
-    conds = []
-    for tag, (kind, value) in cell.conditions.items():
-        if kind in ("rough", "plate"):
-            mask = np.zeros(basis.N, dtype=bool)
-            mask[basis.get_dofs(fine.tags[tag]).all()] = True
-            conds.append((tag, mask, value))
-    nodes, vals, boundaries = _dirichlet(X, conds, guards.split_width * d)
-    g_floor = guards.fluidity_floor * np.sqrt(float(np.max(P_nodal)) / (material.rho_s * d * d))
-    rate = cell.rate
-    if cell.kind == "axisymmetric":
-        speed, w_m, w_f = rate * x, rate * x**3, x
-    else:
-        ones = np.ones_like(x)
-        speed, w_m, w_f = rate * ones, rate * ones, ones
-    return Discretization(
-        basis=basis,
-        P=P,
-        speed=speed,
-        w_m=w_m,
-        w_f=w_f,
-        dirichlet=nodes,
-        u_D=vals,
-        material=material,
-        d=d,
-        form=form,
-        P_nodal=P_nodal,
-        boundaries=boundaries,
-        g_floor=float(g_floor),
-        grad_eps=guards.grad_eps / d,
-    )
-
-
-def solve_mesh_cell(
-    cell: MeshCell,
-    d: float,
-    *,
-    material: Material = GLASS_BEADS,
-    form: str = "pnas2013",
-    element: str | None = None,
-    refine: int = 0,
-    guards: Guards | None = None,
-    options: SolverOptions | None = None,
-    G: float = GRAVITY,
-) -> Solution:
-    """Steady flow in a :class:`MeshCell`.
-
-    The finest mesh is ``cell.mesh`` refined ``refine`` times. Nested iteration
-    (:func:`~granular_fluidity.solve.sequenced.solve_sequenced`): ``options.coarse_levels`` coarser
-    levels are solved first, each the cell's mesh refined fewer times (the cell's own mesh is
-    the coarsest available, so at most ``refine`` coarse levels run), and each finer solve
-    starts from the coarser solution interpolated by :func:`~granular_fluidity.fem.mesh.transfer`.
-
-    Parameters
-    ----------
-    cell : MeshCell
-    d : float
-        Grain diameter in m, > 0.
-    material, form, element, guards, G
-        As :func:`discretize_mesh_cell`.
-    refine : int
-        Uniform refinements of the cell's mesh for the final solve, in [0, 8].
-    options : SolverOptions, optional
-
-    Returns
-    -------
-    Solution
-        With ``mesh_cell`` set: fields, ``boundary_torques()`` per rough tag (N m for
-        axisymmetric cells, N/m for planar ones), ``surface_profile()`` along the free surface,
-        ``fit_erf()``.
-    """
-    check_instance("cell", cell, MeshCell)
-    d = check_positive("d", d, unit="m")
-    check_instance("material", material, Material)
-    check_choice("form", form, FORMS)
-    name = _element(cell, element)
-    refine = check_int("refine", refine, 0, 8)
-    guards = Guards() if guards is None else check_instance("guards", guards, Guards)
-    options = (
-        SolverOptions() if options is None else check_instance("options", options, SolverOptions)
-    )
-    G = check_positive("G", G, unit="m/s^2")
-    h0 = cell.h
-    h = h0 / 2**refine
-
-    def build(hk: float) -> Discretization:
-        level = refine - round(math.log2(hk / h))
-        return discretize_mesh_cell(
-            cell, material, d, element=name, form=form, guards=guards, G=G, refine=level
-        )
-
-    # solve_sequenced skips a coarse level k when min_extent / (h 2^k) < 4: this extent admits
-    # exactly the levels k <= refine (the cell's own mesh and finer)
-    min_extent = 4.0 * h0 * (1.0 + 1e-9)
-    disc, result = solve_sequenced(build, h, min_extent, options)
-    params = {
-        "d_m": d,
-        "h_m": h,
-        "form": form,
-        "element": name,
-        "kind": cell.kind,
-        "rate": cell.rate,
-        "refine": refine,
-        "surcharge": guards.surcharge,
-        "fluidity_floor": guards.fluidity_floor,
-        "grad_eps": guards.grad_eps,
-    }
-    return Solution(disc, result, mesh_cell=cell, params=params)

@@ -8,7 +8,7 @@ boundary tags named and their conditions set (normalized rate 1 on the moving pa
 fixed ones), meshed with straight-sided triangles (default) or quadrilaterals
 (``quads=True``, gmsh's recombination) of size ``h`` (default ``d`` when the grain diameter
 ``d`` is given; one of the two is required). That default suits the quadratic elements that
-:func:`~granular_fluidity.cells.mesh_cell.solve_mesh_cell` uses by default: on the paper's shallow
+:func:`~granular_fluidity.flows.mesh_cells.solve_mesh_cell` uses by default: on the paper's shallow
 cell P2 at h = d gives W within 0.035% of the converged value in 0.6 s, where P1 needs
 h = 0.25 d for 0.08% (4 s) (``benchmarks/bench_elements.py``); with linear elements pass
 ``h = 0.25 * d``, the paper's resolution.
@@ -42,8 +42,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .._validate import InputError, check_bool, check_choice, check_positive, check_range
-from ..flows.split_bottom import MAX_NODES
+from .._validate import MAX_NODES, InputError, check_bool, check_choice, check_positive, check_range
 from .mesh_cell import MeshCell
 
 if TYPE_CHECKING:

@@ -2,78 +2,20 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from skfem import Basis, ElementLineP1, ElementQuad1
 
-from .._validate import InputError, check_range
+from .._validate import InputError
 from ..cells.annular import AnnularCell
+from ..model.guards import Guards
 from ..model.materials import GRAVITY, Material
 from .forms import Discretization
 from .mesh import column_mesh, rz_mesh
 
-__all__ = ["Guards", "discretize_annular", "discretize_column"]
+__all__ = ["dirichlet_values", "discretize_annular", "discretize_column"]
 
 
-@dataclass(frozen=True)
-class Guards:
-    """The regularizations of the model, each a named parameter with its effect.
-
-    Parameters
-    ----------
-    surcharge : float
-        Top pressure in units of ``phi rho_s G d``: ``p_top = surcharge * phi * rho_s * G * d``
-        (Pa), > 0. Keeps P, g_loc, the viscosity and the inertial number finite at the free
-        surface. It is equivalent
-        to adding ``surcharge`` grain diameters of material on top. Default 0.01: halving or
-        doubling it moves R_c and W by less than 0.1% (tested). The authors' code uses 0.1,
-        which widens W by about 0.3% (d = 1.2 mm, H = 20 mm). Planar problems with their own
-        plate load do not use it.
-    fluidity_floor : float
-        The viscosity and stress ratio use ``g + g_floor`` with
-        ``g_floor = fluidity_floor * sqrt(P_max / (rho_s d^2))`` (1/s), P_max the largest
-        pressure in the cell. Rigid zones then creep at a rate of order g_floor instead of one
-        buried in round-off, so their stress ratio (and the fluidity decay it drives) is
-        resolved. Default 1e-9.
-    grad_eps : float
-        ``|grad u|`` is evaluated as ``sqrt(|grad u|^2 + (grad_eps/d)^2)``: rounds the cone
-        point of the shear rate at zero gradient. Default 0 (off); the floor above already keeps
-        the gradient resolved in rigid zones.
-    split_width : float
-        Width ``w = split_width * d`` (m) over which the jump of omega at a junction of two rough
-        boundaries with different rates (the split of a split-bottom floor, a corner between a
-        moving wall and a fixed floor) is spread, >= 0. Within ``w/2`` of the junction node
-        (Euclidean distance to it) a node of a boundary with rate ``v_c`` gets the Dirichlet
-        value ``v_mid + (v_c - v_mid) * s / (w/2)``, ``v_mid`` the average of the rates meeting
-        there; further away it keeps ``v_c``. A real cell has a gap of about a grain at the
-        split, and the paper's FE simulations spread the jump over one element. With the sharp
-        jump the shear stress grows like 1/distance near the split and a floor torque grows
-        like ln(1/h) under refinement; with the ramp it converges. Measured with
-        ``split_width = 1`` (structured cell, d = 2.2 mm, H = 12 mm): the floor torques change
-        by +1.8% from h = d/2 to d/4 (the ramp spans two elements there) and +0.6% from d/4 to
-        d/8, against +4.5% per halving with the sharp jump; paper's cell (d = 1.2 mm,
-        H = 20 mm, h = d/4): R_c -0.006 mm, W +0.15%, rotating torque -0.26% against the sharp
-        jump; disk split-bottom mesh cell: disk and floor torques +0.15% and +0.22% per
-        halving, against +1.6% and +2.9%. Only meshes with nodes well inside the ramp resolve
-        it (h <= w/4). Applied by :func:`discretize_annular` and
-        :func:`~granular_fluidity.cells.mesh_cell.discretize_mesh_cell` alike. Default 0: the
-        paper's sharp jump, bit-for-bit.
-    """
-
-    surcharge: float = 0.01
-    fluidity_floor: float = 1e-9
-    grad_eps: float = 0.0
-    split_width: float = 0.0
-
-    def __post_init__(self) -> None:
-        check_range("surcharge", self.surcharge, 0.0, None, lo_open=True)
-        check_range("fluidity_floor", self.fluidity_floor, 0.0, 1e-2)
-        check_range("grad_eps", self.grad_eps, 0.0, 1e-2)
-        check_range("split_width", self.split_width, 0.0, None)
-
-
-def _dirichlet(
+def dirichlet_values(
     points: np.ndarray, conds: list, width: float = 0.0
 ) -> tuple[np.ndarray, np.ndarray, dict]:
     """Collect the prescribed nodes from ``conds`` = [(name, mask, value)].
@@ -107,7 +49,7 @@ def _dirichlet(
 def _ramped_sum(
     points: np.ndarray, conds: list, acc: np.ndarray, cnt: np.ndarray, width: float
 ) -> np.ndarray:
-    """The sum over conditions of each node's ramped value (see :func:`_dirichlet`)."""
+    """The sum over conditions of each node's ramped value (see :func:`dirichlet_values`)."""
     N = points.shape[1]
     vmin = np.full(N, np.inf)
     vmax = np.full(N, -np.inf)
@@ -168,7 +110,7 @@ def discretize_annular(
             conds.append(
                 (f"floor[{k}]", on_floor & (X[0] >= r0 - tol) & (X[0] <= r1 + tol), float(om))
             )
-    nodes, vals, boundaries = _dirichlet(X, conds, guards.split_width * d)
+    nodes, vals, boundaries = dirichlet_values(X, conds, guards.split_width * d)
     if nodes.size == 0:
         raise InputError(
             "the cell has no rough boundary: at least one wall or floor segment "

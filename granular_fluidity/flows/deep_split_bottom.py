@@ -17,7 +17,7 @@ length of a few grain diameters. :func:`fit_decay_length` fits ``ln v = a - x / 
 least squares over the nodes where the normalized velocity lies in a window, by default
 ``1e-3 <= v <= 0.5``: above 0.5 the profile is still bending (the band next to the wall, where
 mu is near or above mu_s, is not exponential), below 1e-3 the fixed opposite boundary (which
-forces v = 0) and the fluidity floor of :class:`~granular_fluidity.fem.discretize.Guards` start to
+forces v = 0) and the fluidity floor of :class:`~granular_fluidity.model.guards.Guards` start to
 show. The result is in grain diameters.
 """
 
@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from .._validate import (
+    MAX_NODES,
     InputError,
     check_bool,
     check_choice,
@@ -40,14 +41,15 @@ from .._validate import (
     check_range,
 )
 from ..cells.annular import AnnularCell
-from ..fem.discretize import Guards, discretize_column
+from ..fem.discretize import discretize_column
+from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, GRAVITY, Material
 from ..model.rheology import FORMS
 from ..numerics.newton import SolverError
 from ..results.solution import Solution
 from ..solve.coupled import solve_coupled
 from ..solve.options import SolverOptions
-from .split_bottom import MAX_NODES, resolve_h, resolve_options, solve_cell, solve_split_bottom
+from .split_bottom import resolve_h, resolve_options, solve_cell, solve_split_bottom
 
 __all__ = [
     "ANNULAR_SHEAR_OMEGA",
@@ -218,7 +220,7 @@ def solve_annular_shear(
         ``H / n_z`` with ``n_z`` the smallest *even* number of layers with ``H / n_z <= h``, so
         that mid-height ``z = H/2`` is a mesh line; radial spacing is ``<= H / n_z`` as well.
     surcharge, fluidity_floor, grad_eps : float
-        The guards, see :class:`~granular_fluidity.fem.discretize.Guards`.
+        The guards, see :class:`~granular_fluidity.model.guards.Guards`.
     G : float
         Gravitational acceleration in m/s^2, >= 0 (default 9.81).
     options : SolverOptions, optional
@@ -361,9 +363,9 @@ def solve_linear_shear(
     h : float, optional
         Element size in m. Default ``min(depth / 100, 0.25 d)``: the paper's 100 elements, or
         the paper's 0.25 d resolution for columns deeper than 25 d. At most
-        :data:`~granular_fluidity.flows.split_bottom.MAX_NODES` nodes (as the r-z solves).
+        :data:`~granular_fluidity._validate.MAX_NODES` nodes (as the r-z solves).
     fluidity_floor, grad_eps : float
-        Guards, see :class:`~granular_fluidity.fem.discretize.Guards` (the surcharge does not apply:
+        Guards, see :class:`~granular_fluidity.model.guards.Guards` (the surcharge does not apply:
         the plate carries its own load).
     options : SolverOptions, optional
         Solver options.

@@ -7,11 +7,12 @@ from collections.abc import Callable
 
 import numpy as np
 
-from .._validate import InputError, check_choice, check_instance, check_positive
+from .._validate import MAX_NODES, InputError, check_choice, check_instance, check_positive
 from ..cells.annular import AnnularCell, split_bottom_cell
-from ..fem.discretize import Guards, discretize_annular
+from ..fem.discretize import discretize_annular
 from ..fem.forms import Discretization
 from ..fem.mesh import axis_count
+from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, GRAVITY, Material
 from ..model.rheology import FORMS
 from ..results.solution import Solution
@@ -25,17 +26,12 @@ __all__ = [
     "split_bottom_args",
     "check_cell_args",
     "ShallowLayerWarning",
-    "MAX_NODES",
     "neighbour_start",
 ]
 
 
 class ShallowLayerWarning(UserWarning):
     """The layer is thinner than five grain diameters, outside the paper's range."""
-
-
-#: Largest mesh the solve functions accept (nodes); a larger one is refused as a likely mistake.
-MAX_NODES = 1_000_000
 
 
 def resolve_h(h: float | None, d: float) -> float:
@@ -248,7 +244,7 @@ def solve_split_bottom(
     h : float, optional
         Element size in m (default 0.25 d).
     surcharge, fluidity_floor, grad_eps, split_width : float
-        The guards, see :class:`~granular_fluidity.fem.discretize.Guards`.
+        The guards, see :class:`~granular_fluidity.model.guards.Guards`.
     options : SolverOptions, optional
         Solver tolerances; by default a failed solve raises ``SolverError``.
     start : Solution, optional

@@ -79,7 +79,7 @@ else:  # Python < 3.11
 
 from .._validate import InputError
 from ..cells.mesh_cell import ELEMENTS, KINDS, MeshCell
-from ..fem.discretize import Guards
+from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, GRAVITY, Material, check_field
 from ..model.rheology import FORMS
 from ..results.solution import Solution, to_jsonable
@@ -667,9 +667,9 @@ def _non_default(obj: Any) -> dict[str, Any]:
 
 
 def solve_case(case: Case, *, verbose: bool = False) -> Solution:
-    """Solve ``case`` (:func:`~granular_fluidity.cells.mesh_cell.solve_mesh_cell` with its
+    """Solve ``case`` (:func:`~granular_fluidity.flows.mesh_cells.solve_mesh_cell` with its
     arguments); writes nothing. ``verbose`` prints the Newton iterations."""
-    from ..cells.mesh_cell import solve_mesh_cell
+    from ..flows.mesh_cells import solve_mesh_cell
 
     options = dataclasses.replace(case.options, verbose=verbose)
     return solve_mesh_cell(
