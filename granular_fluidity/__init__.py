@@ -19,13 +19,9 @@ from .calibration.calibrate import (
 )
 from .cells.annular import AnnularCell, split_bottom_cell
 from .cells.mesh_cell import MeshCell
-from .flows.deep_split_bottom import (
-    deep_split_bottom_sweep,
-    paper_deep_sweeps,
-    solve_annular_shear,
-    solve_linear_shear,
-    torque_vs_H,
-)
+from .flows.annular_shear import solve_annular_shear
+from .flows.height_sweeps import deep_split_bottom_sweep, paper_deep_sweeps, torque_vs_H
+from .flows.linear_shear import solve_linear_shear
 from .flows.mesh_cells import solve_mesh_cell
 from .flows.split_bottom import ShallowLayerWarning, solve_cell, solve_split_bottom
 from .model.guards import Guards

@@ -43,16 +43,16 @@ from granular_fluidity import (
 )
 from granular_fluidity.fem.discretize import discretize_annular
 from granular_fluidity.fem.mesh import column_mesh, rz_mesh, transfer
-from granular_fluidity.flows import deep_split_bottom as flows
-from granular_fluidity.flows.deep_split_bottom import (
+from granular_fluidity.flows import height_sweeps as flows
+from granular_fluidity.flows.annular_shear import solve_annular_shear
+from granular_fluidity.flows.height_sweeps import (
     PAPER_DEEP_SWEEPS,
     deep_split_bottom_sweep,
-    fit_decay_length,
     paper_deep_sweeps,
-    solve_annular_shear,
-    solve_linear_shear,
     torque_vs_H,
 )
+from granular_fluidity.flows.linear_shear import solve_linear_shear
+from granular_fluidity.results.decay_length import fit_decay_length
 from granular_fluidity.workflows import sweep as analysis
 
 D = 1.2e-3

@@ -435,7 +435,7 @@ def test_interrupt_split_bottom_exits_130(tmp_path, capsys, monkeypatch):
 def test_interrupt_deep_keeps_the_finished_heights(tmp_path, capsys, monkeypatch):
     """Ctrl-C during the second height: exit 130; the first height's .vtu is complete, no
     summary JSON/PNG (they need every height)."""
-    import granular_fluidity.flows.deep_split_bottom as flows
+    import granular_fluidity.flows.height_sweeps as flows
 
     _interrupt_on_call(monkeypatch, flows, "solve_split_bottom", 2)
     out = tmp_path / "o"

@@ -13,7 +13,7 @@ import pytest
 
 from conftest import solve_small_deep
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.flows.deep_split_bottom import solve_linear_shear
+from granular_fluidity.flows.linear_shear import solve_linear_shear
 
 FIELDS = ("omega", "v_theta", "g", "mu", "I", "P")
 OPT = SolverOptions(coarse_levels=0)

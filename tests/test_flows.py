@@ -1,4 +1,4 @@
-"""Tests of granular_fluidity.flows.deep_split_bottom: linear shear, plane Couette, annular shear, deep
+"""Tests of the flows of granular_fluidity.flows: linear shear, plane Couette, annular shear, deep
 split-bottom sweeps and torques.
 
 The references are computed here, independently of the package: the 1-D problems are solved
@@ -19,15 +19,14 @@ import pytest
 
 import _bvp_reference as _bvp
 from granular_fluidity import GLASS_BEADS, SolverOptions, solve_split_bottom
-from granular_fluidity.flows.deep_split_bottom import (
-    ANNULAR_SHEAR_OMEGA,
+from granular_fluidity.flows.annular_shear import ANNULAR_SHEAR_OMEGA, solve_annular_shear
+from granular_fluidity.flows.height_sweeps import (
     deep_split_bottom_sweep,
-    fit_decay_length,
     paper_deep_sweeps,
-    solve_annular_shear,
-    solve_linear_shear,
     torque_vs_H,
 )
+from granular_fluidity.flows.linear_shear import solve_linear_shear
+from granular_fluidity.results.decay_length import fit_decay_length
 from wall_stress import cylinder_torques, dissipation_torque, wall_torque
 
 # Glass beads, from the paper's text (and MODEL.md §1); G in m/s^2 (typed in there).

@@ -15,7 +15,7 @@ import scipy.sparse as sp
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.cells.annular import split_bottom_cell
 from granular_fluidity.fem.discretize import discretize_annular
-from granular_fluidity.flows.deep_split_bottom import solve_linear_shear
+from granular_fluidity.flows.linear_shear import solve_linear_shear
 from granular_fluidity.model.materials import GLASS_BEADS
 from granular_fluidity.numerics.linear import AMGSolver, DirectSolver, make_solver
 from granular_fluidity.numerics.newton import _forcing
@@ -207,7 +207,7 @@ def test_simplified_correction_closes_the_solve():
 def test_amg_on_a_deep_cell_equals_direct():
     # Ri = 0: the momentum weight Omega r^3 vanishes on the axis; whatever AMG does there
     # (fallbacks are allowed and counted), the answer is the direct solver's
-    from granular_fluidity.flows.deep_split_bottom import deep_split_bottom_sweep
+    from granular_fluidity.flows.height_sweeps import deep_split_bottom_sweep
 
     pts = {
         ls: deep_split_bottom_sweep(

@@ -19,7 +19,7 @@ from granular_fluidity.cells.mesh_cell import MeshCell
 from granular_fluidity.fem import forms
 from granular_fluidity.fem.discretize_mesh import discretize_mesh_cell, dof_count
 from granular_fluidity.fem.mesh import rz_mesh, transfer
-from granular_fluidity.flows.deep_split_bottom import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.flows.linear_shear import LINEAR_SHEAR_P_TOP, solve_linear_shear
 from granular_fluidity.flows.mesh_cells import solve_mesh_cell
 from granular_fluidity.results.solution import _vertex_projection
 

@@ -16,7 +16,8 @@ from matplotlib.figure import Figure, SubFigure
 
 from conftest import solve_small_deep
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.flows.deep_split_bottom import solve_annular_shear, solve_linear_shear
+from granular_fluidity.flows.annular_shear import solve_annular_shear
+from granular_fluidity.flows.linear_shear import solve_linear_shear
 from granular_fluidity.plotting import fields as plotting
 
 OPT = SolverOptions(coarse_levels=0)

@@ -43,7 +43,7 @@ if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
     set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "granular_fluidity_hypothesis")
 from hypothesis import strategies as st
 
-import granular_fluidity.flows.deep_split_bottom as flows
+import granular_fluidity.flows.height_sweeps as flows
 import granular_fluidity.flows.split_bottom as api
 import granular_fluidity.workflows.sweep as analysis
 from granular_fluidity import (
@@ -59,11 +59,9 @@ from granular_fluidity import (
     split_bottom_cell,
 )
 from granular_fluidity.cli.commands import main as cli_main
-from granular_fluidity.flows.deep_split_bottom import (
-    deep_split_bottom_sweep,
-    solve_annular_shear,
-    solve_linear_shear,
-)
+from granular_fluidity.flows.annular_shear import solve_annular_shear
+from granular_fluidity.flows.height_sweeps import deep_split_bottom_sweep
+from granular_fluidity.flows.linear_shear import solve_linear_shear
 
 # no example database (it would be written into the repository) and no per-example deadline
 # (a 2 s deadline flaked on a loaded machine): an example that is not refused is stopped by

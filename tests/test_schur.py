@@ -22,7 +22,7 @@ from test_assembly import _rel
 
 from granular_fluidity import Guards, SolverOptions, solve_split_bottom
 from granular_fluidity.fem import forms
-from granular_fluidity.flows.deep_split_bottom import LINEAR_SHEAR_P_TOP, solve_linear_shear
+from granular_fluidity.flows.linear_shear import LINEAR_SHEAR_P_TOP, solve_linear_shear
 from granular_fluidity.flows.mesh_cells import solve_mesh_cell
 from granular_fluidity.numerics import linear as linear_mod
 from granular_fluidity.numerics.newton import builds_jacobian

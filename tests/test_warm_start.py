@@ -8,7 +8,7 @@ import pytest
 
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.cells.annular import split_bottom_cell
-from granular_fluidity.flows.deep_split_bottom import solve_linear_shear
+from granular_fluidity.flows.linear_shear import solve_linear_shear
 from granular_fluidity.flows.split_bottom import neighbour_start
 from granular_fluidity.numerics.newton import SolverError
 from granular_fluidity.workflows import sweep as analysis
@@ -196,7 +196,7 @@ def test_warm_start_must_be_a_bool(tmp_path):
 def test_deep_sweep_warm_equals_cold():
     """The deep sweep (R_i = 0, dynamic2014, coarse h = 2 d): warm and cold give the same
     omega_p, and the second height of the warm sweep starts from the first."""
-    from granular_fluidity.flows.deep_split_bottom import deep_split_bottom_sweep
+    from granular_fluidity.flows.height_sweeps import deep_split_bottom_sweep
 
     kw = dict(d=1.2e-3, h=2.4e-3, form="dynamic2014", keep_solutions=True)
     cold = deep_split_bottom_sweep(95e-3, [48e-3, 53e-3], **kw)

@@ -678,7 +678,7 @@ def _split_bottom(args: argparse.Namespace) -> int:
 
 
 def _deep(args: argparse.Namespace) -> int:
-    from ..flows.deep_split_bottom import deep_split_bottom_sweep
+    from ..flows.height_sweeps import deep_split_bottom_sweep
     from ..plotting.fields import figure_grid, plot_omega_p, plot_omega_rz
 
     if not args.Rs < args.Ro:
@@ -765,7 +765,7 @@ def _deep(args: argparse.Namespace) -> int:
 
 
 def _annular_shear(args: argparse.Namespace) -> int:
-    from ..flows.deep_split_bottom import solve_annular_shear
+    from ..flows.annular_shear import solve_annular_shear
     from ..plotting.fields import plot_annular_shear
 
     if not args.Ri < args.Ro:
@@ -820,7 +820,7 @@ def _annular_shear(args: argparse.Namespace) -> int:
 
 
 def _linear_shear(args: argparse.Namespace) -> int:
-    from ..flows.deep_split_bottom import solve_linear_shear
+    from ..flows.linear_shear import solve_linear_shear
     from ..plotting.fields import plot_linear_shear
 
     _check_out(args)
