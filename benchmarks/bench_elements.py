@@ -672,7 +672,7 @@ def _stats_line(st: dict) -> str:
 
 def _growth(rows: list, n_min: float) -> dict:
     """Growth exponents per element over the runs with at least ``n_min`` unknowns."""
-    from granular_fluidity.workflows.sweep import fit_power_law
+    from granular_fluidity.workflows.fits import fit_power_law
 
     fits = {}
     for element in sorted({r.get("element") for r in rows if "error" not in r}):

@@ -250,7 +250,7 @@ def main(argv=None) -> int:
         return 0
 
     from granular_fluidity.plotting.fields import figure_grid
-    from granular_fluidity.workflows.sweep import fit_power_law
+    from granular_fluidity.workflows.fits import fit_power_law
 
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"
     out.mkdir(parents=True, exist_ok=True)

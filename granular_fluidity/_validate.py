@@ -10,7 +10,10 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Sequence
 from typing import Any
+
+import numpy as np
 
 __all__ = [
     "MAX_NODES",
@@ -23,6 +26,7 @@ __all__ = [
     "check_int",
     "check_bool",
     "check_instance",
+    "check_sequence",
 ]
 
 
@@ -126,3 +130,10 @@ def check_instance(name: str, value: object, cls: type) -> Any:
     if not isinstance(value, cls):
         raise TypeError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
     return value
+
+
+def check_sequence(name: str, value: Any) -> list[Any]:
+    """``value`` as a list, after checking it is a sequence (or an array), not a string."""
+    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
+        raise TypeError(f"{name} must be a sequence of numbers, got {type(value).__name__}")
+    return list(value)

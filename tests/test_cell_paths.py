@@ -53,6 +53,9 @@ from granular_fluidity.flows.height_sweeps import (
 )
 from granular_fluidity.flows.linear_shear import solve_linear_shear
 from granular_fluidity.results.decay_length import fit_decay_length
+from granular_fluidity.workflows import backends, records
+from granular_fluidity.workflows import cases as cases_mod
+from granular_fluidity.workflows import fits as fits_mod
 from granular_fluidity.workflows import sweep as analysis
 
 D = 1.2e-3
@@ -409,15 +412,15 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
     assert wide["W_m"] > good["W_m"] > 0
     assert wide["case"]["material"] == {f.name: getattr(mat, f.name) for f in fields(mat)}
     ids = [r["case_id"] for r in recs]
-    assert ids == [analysis.case_id(c) for c in cases]
+    assert ids == [cases_mod.case_id(c) for c in cases]
     assert sorted(p.name for p in tmp_path.iterdir()) == sorted(f"{i}.json" for i in ids)
     for r in recs:
         assert json.loads((tmp_path / f"{r['case_id']}.json").read_text()) == r
 
     solved = []
-    orig = analysis._solve_case
+    orig = analysis.solve_case_record
     monkeypatch.setattr(
-        analysis, "_solve_case", lambda case, cid: solved.append(cid) or orig(case, cid)
+        analysis, "solve_case_record", lambda case, cid: solved.append(cid) or orig(case, cid)
     )
     assert analysis.sweep(cases, tmp_path, workers=1) == recs
     assert solved == []
@@ -518,7 +521,7 @@ def test_sweep_pool_interrupted_terminates_the_workers(tmp_path):
 
 
 def test_pool_worker_watchdog_exits_when_the_sweeper_dies():
-    """The pool workers' initializer (_watch_parent) starts a thread that polls, every 0.5 s,
+    """The pool workers' initializer (watch_parent) starts a thread that polls, every 0.5 s,
     whether the sweeping process is alive, and ends the worker (exit code 70) when it is not.
     Run in child interpreters with a stand-in 'sweeper' (a sleeping process): while it lives
     the child runs on and exits normally (after 1.5 s, three polls); once it is killed and
@@ -528,8 +531,8 @@ def test_pool_worker_watchdog_exits_when_the_sweeper_dies():
 
     def child(pid, then):
         code = (
-            "import time; from granular_fluidity.workflows.sweep import _watch_parent; "
-            f"_watch_parent({pid}); time.sleep({then})"
+            "import time; from granular_fluidity.workflows.backends import watch_parent; "
+            f"watch_parent({pid}); time.sleep({then})"
         )
         return subprocess.Popen([sys.executable, "-c", code])
 
@@ -561,13 +564,13 @@ def test_peak_memory_without_proc(monkeypatch):
     def no_proc(path, *a, **kw):
         raise OSError(f"forced: no {path}")
 
-    monkeypatch.setattr(analysis, "open", no_proc, raising=False)
-    assert analysis._reset_peak_memory() is False
+    monkeypatch.setattr(records, "open", no_proc, raising=False)
+    assert records._reset_peak_memory() is False
     status_without_peak = io.StringIO("Name:\tpython\nVmRSS:\t  1000 kB\n")
     for opener in (no_proc, lambda path, *a, **kw: status_without_peak):
-        monkeypatch.setattr(analysis, "open", opener, raising=False)
+        monkeypatch.setattr(records, "open", opener, raising=False)
         before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-        peak = analysis._peak_memory_mib()
+        peak = records._peak_memory_mib()
         after = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
         assert before <= peak <= after
 
@@ -579,7 +582,7 @@ def test_sigterm_handler_is_installed_only_when_free():
     (The handler is called directly: no signal is sent.)"""
     old = signal.signal(signal.SIGTERM, signal.SIG_DFL)
     try:
-        with analysis._sigterm_as_exit():
+        with backends.sigterm_as_exit():
             handler = signal.getsignal(signal.SIGTERM)
             assert callable(handler)
             with pytest.raises(SystemExit) as info:
@@ -591,14 +594,14 @@ def test_sigterm_handler_is_installed_only_when_free():
             pass
 
         signal.signal(signal.SIGTERM, mine)
-        with analysis._sigterm_as_exit():
+        with backends.sigterm_as_exit():
             assert signal.getsignal(signal.SIGTERM) is mine
         signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
         seen = []
 
         def in_thread():
-            with analysis._sigterm_as_exit():
+            with backends.sigterm_as_exit():
                 seen.append(signal.getsignal(signal.SIGTERM))
 
         t = threading.Thread(target=in_thread)
@@ -623,7 +626,7 @@ def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, m
 
     monkeypatch.setattr(os, "replace", bad_replace)
     with pytest.raises(OSError, match="forced rename failure"):
-        analysis._atomic_write_json(path, {"a": 1})
+        records.atomic_write_json(path, {"a": 1})
     assert list(tmp_path.iterdir()) == []
 
     def vanish_then_fail(src, dst):  # the temporary file already gone: still the rename error
@@ -632,7 +635,7 @@ def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, m
 
     monkeypatch.setattr(os, "replace", vanish_then_fail)
     with pytest.raises(OSError, match="after the file vanished"):
-        analysis._atomic_write_json(path, {"a": 1})
+        records.atomic_write_json(path, {"a": 1})
     assert list(tmp_path.iterdir()) == []
     monkeypatch.setattr(os, "replace", real_replace)
 
@@ -642,7 +645,7 @@ def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, m
         return real_open(p, flags, *a, **kw)
 
     monkeypatch.setattr(os, "open", no_dir_open)
-    analysis._atomic_write_json(path, {"a": 1})
+    records.atomic_write_json(path, {"a": 1})
     assert json.loads(path.read_text()) == {"a": 1}
     monkeypatch.setattr(os, "open", real_open)
 
@@ -661,7 +664,7 @@ def test_atomic_write_cleans_up_and_tolerates_directory_fsync_errors(tmp_path, m
 
     monkeypatch.setattr(os, "open", open_recording)
     monkeypatch.setattr(os, "fsync", fsync_no_dirs)
-    analysis._atomic_write_json(path, {"b": 2})
+    records.atomic_write_json(path, {"b": 2})
     assert json.loads(path.read_text()) == {"b": 2}
     assert len(dir_fds) == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["abc.json"]
@@ -680,16 +683,16 @@ def test_case_ids_and_scaling_fit_inputs():
         "h": 2.2e-3,
         "options": {"max_iter": np.int64(7)},
     }
-    assert analysis.case_id(as_numpy) == analysis.case_id(base)
-    assert analysis.case_id({"H": 0.015, "d": 0.0022, "h": 0.0022}) == analysis.case_id(
+    assert cases_mod.case_id(as_numpy) == cases_mod.case_id(base)
+    assert cases_mod.case_id({"H": 0.015, "d": 0.0022, "h": 0.0022}) == cases_mod.case_id(
         {"H": np.float64(0.015), "d": 0.0022, "h": 0.0022}
     )
     with pytest.raises(TypeError, match=r"^case must be a dict"):
-        analysis.case_id([("H", 0.01)])
+        cases_mod.case_id([("H", 0.01)])
     with pytest.raises(TypeError, match=r"^cases must be a list of dicts"):
         analysis.sweep({"H": 0.01, "d": 0.001}, "unused")
     with pytest.raises(TypeError, match=r"^records must be dicts"):
-        analysis.scaling_fit([("d_m", 1e-3)])
+        fits_mod.scaling_fit([("d_m", 1e-3)])
     d = 1e-3
     good = [
         {"converged": True, "d_m": d, "H_m": x * d, "W_m": 2 * math.sqrt(x) * d}
@@ -702,7 +705,7 @@ def test_case_ids_and_scaling_fit_inputs():
         {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": -1.0},
         {"converged": True, "d_m": d, "H_m": 7 * d, "W_m": float("nan")},
     ]
-    fit = analysis.scaling_fit(junk[:2] + good + junk[2:])
+    fit = fits_mod.scaling_fit(junk[:2] + good + junk[2:])
     assert fit["all"]["n"] == 4 and fit["per_d"][d]["n"] == 4
     assert fit["all"]["alpha"] == pytest.approx(0.5, rel=1e-12)
     assert fit["all"]["prefactor"] == pytest.approx(2.0, rel=1e-12)

@@ -369,17 +369,18 @@ def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
     plot, names the failed case in its progress line (with its d and H), and exits 1. The
     H = 13 mm case gets one Newton step (a genuine non-converged solve), the H = 11 mm case
     the defaults."""
-    import granular_fluidity.workflows.sweep as analysis
+    import granular_fluidity.workflows.records as records
+    from granular_fluidity import SolverOptions
 
-    real = analysis.solve_split_bottom
+    real = records.solve_split_bottom
 
     @functools.wraps(real)  # the sweep checks cases against the signature
     def one_step_at_13mm(**kw):
         if abs(kw["H"] - 13e-3) < 1e-12:
-            kw["options"] = analysis.SolverOptions(max_iter=1, coarse_levels=0)
+            kw["options"] = SolverOptions(max_iter=1, coarse_levels=0)
         return real(**kw)
 
-    monkeypatch.setattr(analysis, "solve_split_bottom", one_step_at_13mm)
+    monkeypatch.setattr(records, "solve_split_bottom", one_step_at_13mm)
     out = tmp_path / "sw"
     rc = main(["sweep", "--H", "11", "13", *COARSE, "--workers", "1", "--out", str(out)])
     cap = capsys.readouterr()
@@ -469,9 +470,9 @@ def test_interrupt_sweep_keeps_finished_cases_and_resumes(tmp_path, capsys, monk
     """Ctrl-C during the second of three cases (in this process, --workers 1): exit 130, the
     first case's file is complete and converged, no temporary files, no summary; a rerun
     takes the first case from its file (not rewritten) and solves the other two."""
-    import granular_fluidity.workflows.sweep as analysis
+    import granular_fluidity.workflows.records as records
 
-    calls = _interrupt_on_call(monkeypatch, analysis, "solve_split_bottom", 2)
+    calls = _interrupt_on_call(monkeypatch, records, "solve_split_bottom", 2)
     out = tmp_path / "sw"
     args = ["sweep", "--H", "11", "13", "15", *COARSE, "--workers", "1", "--out", str(out)]
     assert main(args) == 130
@@ -925,7 +926,8 @@ def test_sweep_cases_file(tmp_path, capsys):
     gives the file, not a material. The same cases as a JSON list are the same cases: a rerun
     into the same directory resumes from the records."""
     pytest.importorskip("gmsh")
-    from granular_fluidity.workflows.sweep import case_id, sweep
+    from granular_fluidity.workflows.cases import case_id
+    from granular_fluidity.workflows.sweep import sweep
 
     toml = tmp_path / "cases.toml"
     toml.write_text(CASES_TOML)
@@ -999,7 +1001,7 @@ def test_sweep_cases_help_examples_are_the_same_cases(tmp_path):
     """The JSON and TOML examples of ``sweep --help`` read as the same two valid cases."""
     import textwrap
 
-    from granular_fluidity.workflows.sweep import case_id
+    from granular_fluidity.workflows.cases import case_id
 
     text = cli_module._CASES_EPILOG
     js = text.split("FILE.json::")[1].split("or as TOML")[0]

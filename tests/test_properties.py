@@ -43,9 +43,11 @@ if not os.environ.get("HYPOTHESIS_STORAGE_DIRECTORY"):
     set_hypothesis_home_dir(Path(tempfile.gettempdir()) / "granular_fluidity_hypothesis")
 from hypothesis import strategies as st
 
-import granular_fluidity.flows.height_sweeps as flows
+import granular_fluidity.flows.linear_shear as linear_shear
 import granular_fluidity.flows.split_bottom as api
+import granular_fluidity.workflows.fits as fits
 import granular_fluidity.workflows.sweep as analysis
+import granular_fluidity.workflows.table as table
 from granular_fluidity import (
     GLASS_BEADS,
     AnnularCell,
@@ -103,9 +105,9 @@ def _stub(*args, **kwargs):
 def no_solve():
     with (
         mock.patch.object(api, "solve_sequenced", _stub),
-        mock.patch.object(analysis, "_solve_case", _stub),
-        mock.patch.object(flows, "discretize_column", _stub),
-        mock.patch.object(flows, "solve_coupled", _stub),
+        mock.patch.object(analysis, "solve_case_record", _stub),
+        mock.patch.object(linear_shear, "discretize_column", _stub),
+        mock.patch.object(linear_shear, "solve_coupled", _stub),
         warnings.catch_warnings(),
     ):
         warnings.simplefilter("ignore")
@@ -402,11 +404,11 @@ def test_helpers_refuse_bad_inputs(data):
             )
         )
         assume(not isinstance(bad, list) or bad)
-        refused("helpers", which, analysis.table_cases, **{which: bad})
+        refused("helpers", which, table.table_cases, **{which: bad})
     elif which == "h_over_d":
-        refused("helpers", which, analysis.table_cases, h_over_d=data.draw(not_positive_real()))
+        refused("helpers", which, table.table_cases, h_over_d=data.draw(not_positive_real()))
     elif which == "form":
-        refused("helpers", which, analysis.table_cases, form=data.draw(BAD_FORM))
+        refused("helpers", which, table.table_cases, form=data.draw(BAD_FORM))
     else:
         bad = data.draw(
             st.lists(st.one_of(NONPOSITIVE, NONFINITE, NOT_NUMBER), min_size=1, max_size=3)
@@ -415,7 +417,7 @@ def test_helpers_refuse_bad_inputs(data):
         bad = bad + [5.0] * (len(good) - len(bad))
         kw = {"x": good, "y": good}
         kw[which] = bad
-        refused("helpers", which, analysis.fit_power_law, **kw)
+        refused("helpers", which, fits.fit_power_law, **kw)
 
 
 # ---------------------------------------------------------------------------- flows

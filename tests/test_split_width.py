@@ -17,7 +17,7 @@ from granular_fluidity import GLASS_BEADS, Guards, solve_split_bottom, split_bot
 from granular_fluidity.fem.discretize import dirichlet_values, discretize_annular
 from granular_fluidity.fem.discretize_mesh import discretize_mesh_cell
 from granular_fluidity.flows.mesh_cells import solve_mesh_cell
-from granular_fluidity.workflows.sweep import case_id
+from granular_fluidity.workflows.cases import case_id
 
 D = 2.2e-3
 RS = 85e-3

@@ -17,13 +17,10 @@ import pytest
 
 from conftest import strip_times
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.workflows.sweep import (
-    case_id,
-    fit_power_law,
-    scaling_fit,
-    sweep,
-    table_cases,
-)
+from granular_fluidity.workflows.cases import case_id
+from granular_fluidity.workflows.fits import fit_power_law, scaling_fit
+from granular_fluidity.workflows.sweep import sweep
+from granular_fluidity.workflows.table import table_cases
 
 ROOT = Path(__file__).resolve().parents[1]
 

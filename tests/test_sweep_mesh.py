@@ -22,9 +22,11 @@ else:  # Python < 3.11
     import tomli as tomllib
 
 from granular_fluidity import InputError
-from granular_fluidity.workflows import sweep as analysis_mod
+from granular_fluidity.workflows import cases as cases_mod
+from granular_fluidity.workflows import records as records_mod
 from granular_fluidity.workflows.case_file import load_case, run_case
-from granular_fluidity.workflows.sweep import case_id, sweep
+from granular_fluidity.workflows.cases import case_id
+from granular_fluidity.workflows.sweep import sweep
 
 pytest.importorskip("gmsh")
 from _msh import write_disk_msh
@@ -165,7 +167,7 @@ def test_done_cases_are_not_meshed_again(tmp_path, monkeypatch):
     def refuse(*args, **kwargs):
         raise AssertionError("a done case was built again")
 
-    monkeypatch.setattr(analysis_mod, "case_from_dict", refuse)
+    monkeypatch.setattr(cases_mod, "case_from_dict", refuse)
     assert sweep([DISK], tmp_path, workers=1)[0]["converged"] is True
 
 
@@ -282,7 +284,7 @@ BAD = [
 @pytest.mark.parametrize("bad, match", BAD, ids=[m[:40] for _, m in BAD])
 def test_bad_mesh_cases_are_refused_before_any_solve(bad, match, tmp_path, monkeypatch):
     solved = []
-    monkeypatch.setattr(analysis_mod, "solve_case", lambda *a, **k: solved.append(a))
+    monkeypatch.setattr(records_mod, "solve_case", lambda *a, **k: solved.append(a))
     with pytest.raises(InputError, match=r"^cases\[1\]: " + match):
         sweep([DISK, bad], tmp_path / "out", workers=1)
     assert solved == [] and not (tmp_path / "out").exists()

@@ -11,7 +11,7 @@ from granular_fluidity.cells.annular import split_bottom_cell
 from granular_fluidity.flows.linear_shear import solve_linear_shear
 from granular_fluidity.flows.split_bottom import neighbour_start
 from granular_fluidity.numerics.newton import SolverError
-from granular_fluidity.workflows import sweep as analysis
+from granular_fluidity.workflows import records
 from granular_fluidity.workflows.sweep import sweep
 
 # coarse shallow cells: d = 2.2 mm, h = d/2 (a coarse level at h = d, then the fine one)
@@ -170,7 +170,7 @@ def test_a_failed_case_breaks_the_chain(tmp_path, monkeypatch):
     """The case after a failed one starts cold."""
     import functools
 
-    real = analysis.solve_split_bottom
+    real = records.solve_split_bottom
 
     @functools.wraps(real)  # the sweep validates cases against this signature
     def flaky(**kw):
@@ -178,7 +178,7 @@ def test_a_failed_case_breaks_the_chain(tmp_path, monkeypatch):
             raise SolverError("forced failure", [])
         return real(**kw)
 
-    monkeypatch.setattr(analysis, "solve_split_bottom", flaky)
+    monkeypatch.setattr(records, "solve_split_bottom", flaky)
     recs = sweep(CASES[:3], tmp_path, workers=1, warm_start=True)
     by_H = {round(r["case"]["H"] * 1e3): r for r in recs}
     assert by_H[13]["converged"] is False

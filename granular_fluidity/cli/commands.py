@@ -963,11 +963,11 @@ def _json_kind(value: object) -> str:
 
 
 def _check_cases(name: str, cases: list[dict[str, Any]]) -> None:
-    """Check each case as the sweep will (:func:`~granular_fluidity.workflows.sweep.case_id`), so
+    """Check each case as the sweep will (:func:`~granular_fluidity.workflows.cases.case_id`), so
     that a bad case, whose error the sweep raises as a TypeError or a ValueError, is the
     user's mistake (exit status 2, values in SI units), not a bug; a mesh case's shape is
     meshed, and checked, by the sweep."""
-    from ..workflows.sweep import case_id
+    from ..workflows.cases import case_id
 
     for i, case in enumerate(cases):
         try:
@@ -1011,7 +1011,7 @@ def _table_cases(args: argparse.Namespace, material: Material) -> list[dict[str,
 
 
 def _is_mesh_case(case: dict[str, Any]) -> bool:
-    from ..workflows.sweep import MESH_CASE_KEYS
+    from ..workflows.cases import MESH_CASE_KEYS
 
     return any(k in case for k in MESH_CASE_KEYS)
 
@@ -1058,7 +1058,8 @@ def _sweep(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from ..plotting.fields import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
-    from ..workflows.sweep import scaling_fit, sweep
+    from ..workflows.fits import scaling_fit
+    from ..workflows.sweep import sweep
 
     _check_out(args)
     out = Path(args.out)

@@ -685,7 +685,7 @@ def solve_case(case: Case, *, verbose: bool = False) -> Solution:
     )
 
 
-def _mesh_info(case: Case, sol: Solution | None = None) -> dict[str, Any]:
+def mesh_info(case: Case, sol: Solution | None = None) -> dict[str, Any]:
     """The summary's ``"mesh"``: shape, kind, rate, conditions and (given the solution) the
     element and vertex counts of the mesh solved on."""
     cell = case.cell
@@ -716,7 +716,7 @@ def case_summary(case: Case, sol: Solution) -> dict[str, Any]:
     """
     summary = sol.to_dict()
     summary["material"] = dataclasses.asdict(case.material.with_grain_size(case.d))
-    summary["mesh"] = _mesh_info(case, sol)
+    summary["mesh"] = mesh_info(case, sol)
     if case.erf_fit:
         fit = sol.fit_erf()
         r, om = sol.surface_profile()

@@ -1,11 +1,13 @@
-"""Parameter sweeps over split-bottom and mesh cells, and the scaling of the shear-band width.
+"""Parameter sweeps over split-bottom and mesh cells (:func:`sweep`).
 
 :func:`sweep` runs a list of :func:`~granular_fluidity.solve_split_bottom` cases and mesh-cell
 cases (the tables of a case file, :mod:`granular_fluidity.workflows.case_file`), in parallel (a local
 process pool, or a ``dask.distributed`` client), writes each result to its own JSON file as
 soon as it is known and resumes from those files when run again::
 
-    from granular_fluidity.workflows.sweep import scaling_fit, sweep, table_cases
+    from granular_fluidity.workflows.fits import scaling_fit
+    from granular_fluidity.workflows.sweep import sweep
+    from granular_fluidity.workflows.table import table_cases
     records = sweep(table_cases(), "out/table")       # the shallow table, 25 cases
     print(scaling_fit(records)["all"])                 # W/d ~ (H/d)^alpha
 
@@ -44,446 +46,36 @@ Interruption
 
 from __future__ import annotations
 
-import concurrent.futures as cf
-import contextlib
-import dataclasses
-import hashlib
-import inspect
 import json
-import math
-import multiprocessing
-import numbers
 import os
-import signal
-import sys
-import tempfile
-import threading
-import time
-import uuid
-import warnings
-from collections.abc import Callable, Iterator, Mapping, Sequence
-from contextlib import contextmanager
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
-from types import FrameType
 from typing import Any
 
-import numpy as np
-
 from .._validate import (
-    InputError,
     check_bool,
-    check_choice,
     check_int,
-    check_positive,
-    check_real,
 )
-from ..flows.split_bottom import check_cell_args, solve_split_bottom, split_bottom_args
-from ..model.materials import GRAVITY, Material
-from ..model.rheology import FORMS
-from ..numerics.newton import SolverError
-from ..results.solution import Solution, to_jsonable
-from ..solve.options import SolverOptions
-from .case_file import Case, _mesh_info, case_from_dict, case_summary, normalize_case, solve_case
-
-__all__ = ["sweep", "case_id", "table_cases", "fit_power_law", "scaling_fit"]
-
-# a case is solve_split_bottom's keyword arguments, less the warm start (a Solution, which the
-# sweep itself passes between neighbouring cases: see ``warm_start``)
-_PARAMS = {
-    k: p for k, p in inspect.signature(solve_split_bottom).parameters.items() if k != "start"
-}
-#: Keys of a case dict: the keyword arguments of solve_split_bottom (but ``start``).
-CASE_KEYS: tuple[str, ...] = tuple(_PARAMS)
-_REQUIRED = tuple(k for k, p in _PARAMS.items() if p.default is inspect.Parameter.empty)
-_OPTION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SolverOptions)}
-#: A case dict with any of these keys is a mesh case (the tables of a case file); no
-#: keyword argument of solve_split_bottom has these names.
-MESH_CASE_KEYS: tuple[str, ...] = ("mesh", "boundaries", "solve", "output")
-assert not set(MESH_CASE_KEYS) & set(_PARAMS)
-_MESH_KWARGS = (
-    "solve_kwargs apply to split-bottom cases only; give a mesh case's settings in its own "
-    "tables ([material], [solve], [solve.options], [solve.guards])"
+from .backends import Job, run_dask, run_pool, run_serial, sigterm_as_exit
+from .case_file import Case
+from .cases import (
+    MESH_KWARGS_MESSAGE,
+    build_mesh_case,
+    id_of_normalized,
+    is_mesh_case,
+    mesh_case_id,
+    normalize_mesh_case,
+    normalize_split_bottom,
 )
-# a unit of work: (function, arguments, label)
-_Job = tuple[Callable[..., Any], tuple[Any, ...], str]
+from .records import (
+    atomic_write_json,
+    load_record,
+    solve_case_record,
+    solve_chain_records,
+    solve_mesh_case_record,
+)
 
-
-# ------------------------------------------------------------------------- cases and ids
-def _check_case_inputs(kw: Mapping[str, Any]) -> None:
-    """The checks solve_split_bottom makes before solving, so that a bad case is refused
-    before any case of the sweep is solved (the solve repeats them)."""
-    bound = inspect.signature(solve_split_bottom).bind(**kw)
-    bound.apply_defaults()
-    a = bound.arguments
-    cell, guards = split_bottom_args(
-        a["H"],
-        a["d"],
-        Ri=a["Ri"],
-        Rs=a["Rs"],
-        Ro=a["Ro"],
-        Omega=a["Omega"],
-        surcharge=a["surcharge"],
-        fluidity_floor=a["fluidity_floor"],
-        grad_eps=a["grad_eps"],
-        split_width=a["split_width"],
-    )
-    check_cell_args(cell, a["d"], a["material"], a["form"], a["h"], guards, a["options"], GRAVITY)
-
-
-def _as_objects(case: Mapping[str, Any]) -> dict[str, Any]:
-    """Keyword arguments for solve_split_bottom: dict-valued options/material become objects."""
-    kw = dict(case)
-    if isinstance(kw.get("options"), Mapping):
-        kw["options"] = SolverOptions(**kw["options"])
-    if isinstance(kw.get("material"), Mapping):
-        kw["material"] = Material(**kw["material"])
-    return kw
-
-
-def _jsonable_number(v: Any, keep_int: bool = False) -> Any:
-    """Python scalar for JSON: reals become floats (so 1 and 1.0 give the same id), except
-    integers when ``keep_int`` (the integer fields of SolverOptions)."""
-    if isinstance(v, np.generic):
-        v = v.item()
-    if isinstance(v, (bool, str)) or v is None:
-        return v
-    if isinstance(v, numbers.Integral) and keep_int:
-        return int(v)
-    if isinstance(v, numbers.Real):
-        return float(v)
-    return v
-
-
-def _normalize(case: Mapping[str, Any], where: str = "case") -> dict[str, Any]:
-    """Validate a case and return its JSON form (see the module docstring)."""
-    if not isinstance(case, Mapping):
-        raise TypeError(
-            f"{where} must be a dict of solve_split_bottom keyword arguments, got "
-            f"{type(case).__name__}"
-        )
-    unknown = [k for k in case if k not in _PARAMS]
-    if unknown:
-        raise TypeError(
-            f"{where}: unknown key(s) {', '.join(map(repr, unknown))}; a case takes "
-            f"the keyword arguments of solve_split_bottom: {', '.join(CASE_KEYS)}"
-        )
-    missing = [k for k in _REQUIRED if k not in case]
-    if missing:
-        raise TypeError(f"{where}: missing key(s) {', '.join(map(repr, missing))}")
-    try:
-        kw = _as_objects(case)
-        _check_case_inputs(kw)
-    except (ValueError, TypeError) as err:
-        raise type(err)(f"{where}: {err}") from None
-    out: dict[str, Any] = {}
-    for k, v in kw.items():
-        if k == "options":
-            v = (
-                None
-                if v is None
-                else {
-                    f: _jsonable_number(getattr(v, f), keep_int=True)
-                    for f, dflt in _OPTION_DEFAULTS.items()
-                    if getattr(v, f) != dflt
-                }
-            )
-        elif k == "material":
-            v = {f.name: _jsonable_number(getattr(v, f.name)) for f in dataclasses.fields(v)}
-        else:
-            v = _jsonable_number(v)
-        out[k] = v
-    return out
-
-
-def _id_of(norm: Mapping[str, Any]) -> str:
-    text = json.dumps(norm, sort_keys=True, separators=(",", ":"), allow_nan=False)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
-
-
-def _is_mesh_case(case: Mapping[str, Any]) -> bool:
-    return any(k in case for k in MESH_CASE_KEYS)
-
-
-def _normalize_mesh(case: Mapping[str, Any], where: str = "case") -> dict[str, Any]:
-    """Check a mesh case as far as it can be without meshing, and return its JSON form."""
-    try:
-        return normalize_case(case, Path.cwd(), writes=False)
-    except InputError as err:
-        raise InputError(f"{where}: {err}") from None
-
-
-def _mesh_id(norm: Mapping[str, Any]) -> str:
-    """The id of a normalized mesh case: a mesh file by its content (``sha256``), not its
-    path."""
-    mesh = {k: v for k, v in norm["mesh"].items() if k != "file"}
-    return _id_of({**norm, "mesh": mesh})
-
-
-def _build_mesh(norm: Mapping[str, Any], where: str) -> Case:
-    """The checked case of a normalized mesh case, its cell built (a shape is meshed)."""
-    try:
-        return case_from_dict(norm, Path.cwd(), writes=False)
-    except InputError as err:
-        raise InputError(f"{where}: {err}") from None
-
-
-def case_id(case: Mapping[str, Any], solve_kwargs: Mapping[str, Any] | None = None) -> str:
-    """The stable id of ``case`` (merged over ``solve_kwargs``), as used for its file name.
-
-    A mesh case (see the module docstring) takes no ``solve_kwargs``; a mesh file enters its
-    id by its content."""
-    if isinstance(case, Mapping) and _is_mesh_case(case):
-        if solve_kwargs:
-            raise TypeError(f"case is a mesh case: {_MESH_KWARGS}")
-        return _mesh_id(_normalize_mesh(case))
-    merged = {**(solve_kwargs or {}), **case} if isinstance(case, Mapping) else case
-    return _id_of(_normalize(merged))  # a case that is not a dict: _normalize's TypeError
-
-
-# ------------------------------------------------------------------------- one case
-def _reset_peak_memory() -> bool:
-    """Reset this process's peak resident memory (Linux: ``/proc/self/clear_refs``, "5"), so
-    the next reading is the peak of one case. False where that is not possible."""
-    try:
-        with open("/proc/self/clear_refs", "w") as fh:
-            fh.write("5")
-        return True
-    except OSError:
-        return False
-
-
-def _peak_memory_mib() -> float:
-    """Peak resident memory of this process in MiB (``VmHWM`` on Linux, else ``ru_maxrss``)."""
-    try:
-        with open("/proc/self/status") as fh:
-            for line in fh:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    import resource
-
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-    return peak / 2.0**20 if sys.platform == "darwin" else peak / 1024.0
-
-
-def _solve_case(case: dict[str, Any], cid: str) -> dict[str, Any]:
-    """Solve one normalized split-bottom case; a SolverError becomes a record with converged
-    False.
-
-    The record's ``peak_rss_MiB`` is the solving process's peak resident memory during the
-    case where the OS lets the peak be reset (Linux); elsewhere it is the process's peak so
-    far, an upper bound (``peak_rss_is_per_case`` says which)."""
-    return _solve_from(case, cid)[0]
-
-
-def _solve_chain(chain: list[tuple[str, dict[str, Any]]]) -> list[tuple[str, dict[str, Any]]]:
-    """Solve the ``[(cid, case), ...]`` of one warm-start chain in order, each case from the
-    previous one's converged solution (the first, and any case after a failed one, cold).
-    Returns ``[(cid, record), ...]``; each record's ``start_from`` names its start."""
-    out: list[tuple[str, dict[str, Any]]] = []
-    prev: tuple[str, Solution] | None = None
-    for cid, case in chain:
-        rec, sol = _solve_from(case, cid, prev)
-        out.append((cid, rec))
-        prev = (cid, sol) if sol is not None and sol.converged else None
-    return out
-
-
-def _recorded(
-    cid: str,
-    case: Mapping[str, Any],
-    solve: Callable[[], tuple[dict[str, Any], Solution | None]],
-    start_from: str | None = None,
-) -> tuple[dict[str, Any], Solution | None]:
-    """``(record, Solution or None)`` of ``solve()``, which returns the record's results:
-    with the case id, the peak memory, the warnings raised (each once, at most 20), the
-    normalized ``case``, ``start_from`` and the package version, as strict JSON values."""
-    import granular_fluidity
-
-    per_case = _reset_peak_memory()
-    with warnings.catch_warnings(record=True) as caught:
-        warnings.simplefilter("always")
-        warnings.filterwarnings("ignore", category=DeprecationWarning)
-        rec, sol = solve()
-    seen: list[str] = []
-    for w in caught:
-        text = f"{w.category.__name__}: {w.message}"
-        if text not in seen:
-            seen.append(text)
-    rec.update({"peak_rss_MiB": _peak_memory_mib(), "peak_rss_is_per_case": per_case})
-    out = {
-        "case_id": cid,
-        **rec,
-        "case": case,
-        "warnings": seen[:20],
-        "start_from": start_from,
-        "granular_fluidity_version": granular_fluidity.__version__,
-    }
-    return json.loads(json.dumps(to_jsonable(out), allow_nan=False)), sol
-
-
-def _solve_from(
-    case: dict[str, Any], cid: str, prev: tuple[str, Solution] | None = None
-) -> tuple[dict[str, Any], Solution | None]:
-    """``(record, Solution or None)`` of one split-bottom case, warm-started from
-    ``prev = (cid, Solution)`` if given; the record's ``start_from`` is that cid, or None for
-    a cold start."""
-
-    def solve() -> tuple[dict[str, Any], Solution | None]:
-        t0 = time.perf_counter()
-        try:
-            sol = solve_split_bottom(**_as_objects(case), start=None if prev is None else prev[1])
-        except SolverError as err:
-            return {
-                "converged": False,
-                "message": str(err),
-                "error": "SolverError",
-                "iterations": len(err.history),
-                "wall_time_s": time.perf_counter() - t0,
-                "R_c_m": None,
-                "W_m": None,
-            }, None
-        try:
-            rec = sol.to_dict()
-        except Exception as err:  # the fit of Eq. 5 failed: keep the solve's outcome
-            rec = {
-                "converged": sol.converged,
-                "message": sol.message,
-                "iterations": sol.iterations,
-                "wall_time_s": sol.wall_time,
-                "nodes": int(sol.disc.N),
-                "residual_history": sol.residual_history,
-                **sol.params,
-                "R_c_m": None,
-                "W_m": None,
-                "fit_error": f"{type(err).__name__}: {err}",
-            }
-        return rec, sol
-
-    return _recorded(cid, case, solve, None if prev is None else prev[0])
-
-
-def _solve_mesh_case(case: Case, norm: dict[str, Any], cid: str) -> dict[str, Any]:
-    """The record of one mesh case (always a cold start): :func:`case_summary` of its solve;
-    a SolverError becomes a record with converged False, a failed erf fit one with
-    ``R_c_m = W_m = None`` and ``fit_error``."""
-
-    def solve() -> tuple[dict[str, Any], Solution | None]:
-        t0 = time.perf_counter()
-        try:
-            sol = solve_case(case)
-        except SolverError as err:
-            rec: dict[str, Any] = {
-                "converged": False,
-                "message": str(err),
-                "error": "SolverError",
-                "iterations": len(err.history),
-                "wall_time_s": time.perf_counter() - t0,
-                "material": dataclasses.asdict(case.material.with_grain_size(case.d)),
-                "mesh": _mesh_info(case),
-            }
-            if case.erf_fit:
-                rec.update({"R_c_m": None, "W_m": None})
-            return rec, None
-        try:
-            rec = case_summary(case, sol)
-        except Exception as err:  # the erf fit failed: keep the solve's outcome
-            if not case.erf_fit:
-                raise
-            rec = case_summary(dataclasses.replace(case, erf_fit=False), sol)
-            rec.update({"R_c_m": None, "W_m": None, "fit_error": f"{type(err).__name__}: {err}"})
-        return rec, sol
-
-    return _recorded(cid, norm, solve)[0]
-
-
-# ------------------------------------------------------------------------- files
-def _atomic_write_json(path: Path, obj: Any) -> None:
-    text = json.dumps(obj, indent=1, allow_nan=False)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, 0o644)
-        os.replace(tmp, path)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
-            os.unlink(tmp)
-        raise
-    try:  # make the rename itself durable
-        dfd = os.open(path.parent, os.O_RDONLY)
-    except OSError:
-        return
-    try:
-        os.fsync(dfd)
-    except OSError:
-        pass
-    finally:
-        os.close(dfd)
-
-
-def _load(path: Path, cid: str) -> dict[str, Any] | None:
-    """The record in ``path`` if it exists, parses and belongs to ``cid``; else None."""
-    try:
-        with open(path) as fh:
-            rec = json.load(fh)
-    except (OSError, ValueError):
-        return None
-    if not isinstance(rec, dict) or rec.get("case_id") != cid or "converged" not in rec:
-        return None
-    return rec
-
-
-# ------------------------------------------------------------------------- back ends
-@contextmanager
-def _sigterm_as_exit() -> Iterator[None]:
-    """While sweeping, SIGTERM unwinds like Ctrl-C (workers are stopped, temp files removed).
-    Only installed from the main thread and when nobody else handles SIGTERM."""
-    if (
-        threading.current_thread() is not threading.main_thread()
-        or signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
-    ):
-        yield
-        return
-
-    def handler(signum: int, frame: FrameType | None) -> None:
-        raise SystemExit(128 + signum)
-
-    signal.signal(signal.SIGTERM, handler)
-    try:
-        yield
-    finally:
-        signal.signal(signal.SIGTERM, signal.SIG_DFL)
-
-
-def _watch_parent(parent_pid: int) -> None:
-    """Pool worker initializer: exit when the sweeping process dies (e.g. SIGKILL), instead of
-    solving on as an orphan."""
-    ppid = os.getppid()
-
-    def watch() -> None:
-        while True:
-            time.sleep(0.5)
-            try:
-                os.kill(parent_pid, 0)
-                alive = os.getppid() == ppid
-            except ProcessLookupError:
-                alive = False
-            except PermissionError:
-                alive = True
-            if not alive:
-                os._exit(70)
-
-    threading.Thread(target=watch, name="granular-fluidity-watch-parent", daemon=True).start()
-
-
-def _mp_context() -> multiprocessing.context.BaseContext:
-    methods = multiprocessing.get_all_start_methods()
-    # not "fork": the sweeping process may run threads (dask, a GUI) that fork would copy
-    return multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+__all__ = ["sweep"]
 
 
 def _chains(
@@ -503,83 +95,21 @@ def _jobs(
     todo: list[tuple[str, dict[str, Any]]],
     warm_start: bool,
     built: Mapping[str, Case] | None = None,
-) -> list[_Job]:
+) -> list[Job]:
     """``(function, args, label)`` per unit of work: one case, or one warm-start chain.
     ``built`` holds the built cases of the mesh cases by id (a sweep with mesh cases has no
     warm start)."""
     built = built or {}
     if not warm_start:
         return [
-            (_solve_mesh_case, (built[cid], case, cid), cid)
+            (solve_mesh_case_record, (built[cid], case, cid), cid)
             if cid in built
-            else (_solve_case, (case, cid), cid)
+            else (solve_case_record, (case, cid), cid)
             for cid, case in todo
         ]
     if built:
         raise ValueError("warm_start=True: mesh cases have no warm start")
-    return [(_solve_chain, (chain,), f"chain-{chain[0][0]}") for chain in _chains(todo)]
-
-
-_Finish = Callable[[str, dict[str, Any]], None]
-
-
-def _deliver(result: Any, finish: _Finish) -> None:
-    """Pass a job's result (a record, or a chain's ``[(cid, record), ...]``) to ``finish``."""
-    if isinstance(result, list):
-        for cid, rec in result:
-            finish(cid, rec)
-    else:
-        finish(result["case_id"], result)
-
-
-def _run_serial(jobs: Sequence[_Job], finish: _Finish) -> None:
-    for fn, args, _ in jobs:
-        _deliver(fn(*args), finish)
-
-
-def _run_pool(jobs: Sequence[_Job], finish: _Finish, workers: int) -> None:
-    ex = cf.ProcessPoolExecutor(
-        max_workers=workers,
-        mp_context=_mp_context(),
-        initializer=_watch_parent,
-        initargs=(os.getpid(),),
-    )
-    try:
-        futs = [ex.submit(fn, *args) for fn, args, _ in jobs]
-        for fut in cf.as_completed(futs):
-            _deliver(fut.result(), finish)
-    except BaseException as err:
-        procs = list((getattr(ex, "_processes", None) or {}).values())
-        ex.shutdown(wait=False, cancel_futures=True)
-        if not isinstance(err, Exception):  # interrupted: do not wait for the cases in flight
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.terminate()
-            for p in procs:
-                with contextlib.suppress(Exception):
-                    p.join(timeout=5)
-        raise
-    ex.shutdown(wait=True)
-
-
-def _run_dask(client: Any, jobs: Sequence[_Job], finish: _Finish) -> None:
-    try:
-        from distributed import as_completed
-    except ImportError as err:  # pragma: no cover - depends on the optional extra
-        raise ImportError(
-            "sweep(client=...) needs dask.distributed; install the 'dask' extra "
-            "(pip install 'granular-fluidity[dask]')"
-        ) from err
-    tag = uuid.uuid4().hex[:8]
-    futs = [
-        client.submit(fn, *args, key=f"granular-fluidity-{label}-{tag}") for fn, args, label in jobs
-    ]
-    try:
-        for fut in as_completed(futs):
-            _deliver(fut.result(), finish)
-    except BaseException:
-        client.cancel(futs)
-        raise
+    return [(solve_chain_records, (chain,), f"chain-{chain[0][0]}") for chain in _chains(todo)]
 
 
 # ------------------------------------------------------------------------- sweep
@@ -681,20 +211,20 @@ def sweep(
                 f"cases[{i}] must be a dict of solve_split_bottom keyword arguments or of "
                 f"case-file tables, got {type(case).__name__}"
             )
-        if _is_mesh_case(case):
+        if is_mesh_case(case):
             if warm_start:
                 raise ValueError(
                     f"cases[{i}] is a mesh case: warm_start=True applies to split-bottom cases "
                     "only (mesh cases are solved cold); sweep them with warm_start=False"
                 )
             if common:
-                raise TypeError(f"cases[{i}] is a mesh case: {_MESH_KWARGS}")
-            nc = _normalize_mesh(case, f"cases[{i}]")
-            cid = _mesh_id(nc)
+                raise TypeError(f"cases[{i}] is a mesh case: {MESH_KWARGS_MESSAGE}")
+            nc = normalize_mesh_case(case, f"cases[{i}]")
+            cid = mesh_case_id(nc)
             first.setdefault(cid, i)
         else:
-            nc = _normalize({**common, **case}, f"cases[{i}]")
-            cid = _id_of(nc)
+            nc = normalize_split_bottom({**common, **case}, f"cases[{i}]")
+            cid = id_of_normalized(nc)
         ids.append(cid)
         norm.setdefault(cid, nc)
 
@@ -702,13 +232,13 @@ def sweep(
     found: dict[str, dict[str, Any]] = {}
     todo: list[tuple[str, dict[str, Any]]] = []
     for cid, nc in norm.items():
-        rec = _load(out / f"{cid}.json", cid)
+        rec = load_record(out / f"{cid}.json", cid)
         if rec is None:
             todo.append((cid, nc))
         else:
             found[cid] = rec
     # the mesh cases to solve are built (meshed, fully checked) before anything is written
-    built = {cid: _build_mesh(nc, f"cases[{first[cid]}]") for cid, nc in todo if cid in first}
+    built = {cid: build_mesh_case(nc, f"cases[{first[cid]}]") for cid, nc in todo if cid in first}
 
     out.mkdir(parents=True, exist_ok=True)
     total = len(norm)
@@ -716,7 +246,7 @@ def sweep(
 
     def finish(cid: str, rec: dict[str, Any], write: bool = True) -> None:
         if write:
-            _atomic_write_json(out / f"{cid}.json", rec)
+            atomic_write_json(out / f"{cid}.json", rec)
         records[cid] = rec
         if progress is not None:
             progress(len(records), total, rec)
@@ -727,96 +257,11 @@ def sweep(
     if todo:
         jobs = _jobs(todo, warm_start, built)
         nproc = min(workers or os.cpu_count() or 1, len(jobs))
-        with _sigterm_as_exit():
+        with sigterm_as_exit():
             if client is not None:
-                _run_dask(client, jobs, finish)
+                run_dask(client, jobs, finish)
             elif nproc == 1:
-                _run_serial(jobs, finish)
+                run_serial(jobs, finish)
             else:
-                _run_pool(jobs, finish, nproc)
+                run_pool(jobs, finish, nproc)
     return [records[cid] for cid in ids]
-
-
-# ------------------------------------------------------------------------- the table
-def table_cases(
-    d_mm: Sequence[float] = (0.35, 0.8, 1.2, 2.2),
-    H_mm: Sequence[float] = (5, 10, 15, 20, 25, 30, 35),
-    h_over_d: float = 0.5,
-    form: str = "pnas2013",
-) -> list[dict]:
-    """The shallow split-bottom table as :func:`sweep` cases (SI units): every
-    ``(d, H)`` with ``H/d >= 5``, element size ``h = h_over_d * d``. The defaults give the
-    25 cases of ``benchmarks/run_table.py``."""
-    ds = [check_positive("d_mm", v, unit="mm") for v in _seq("d_mm", d_mm)]
-    Hs = [check_positive("H_mm", v, unit="mm") for v in _seq("H_mm", H_mm)]
-    h_over_d = check_positive("h_over_d", h_over_d)
-    check_choice("form", form, FORMS)
-    return [
-        {"H": H / 1000.0, "d": d / 1000.0, "h": h_over_d * d / 1000.0, "form": form}
-        for d in ds
-        for H in Hs
-        if H >= 5.0 * d * (1.0 - 1e-12)
-    ]
-
-
-def _seq(name: str, value: Any) -> list[Any]:
-    if isinstance(value, (str, bytes)) or not isinstance(value, (Sequence, np.ndarray)):
-        raise TypeError(f"{name} must be a sequence of numbers, got {type(value).__name__}")
-    return list(value)
-
-
-# ------------------------------------------------------------------------- scaling
-def fit_power_law(
-    x: Sequence[float] | np.ndarray, y: Sequence[float] | np.ndarray
-) -> tuple[float, float]:
-    """Least-squares fit of ``y = prefactor * x**alpha`` in log-log; returns
-    ``(alpha, prefactor)``. ``x`` and ``y`` are positive and finite, of the same length,
-    with at least two distinct ``x``."""
-    xa = np.asarray([check_real("x", v) for v in _seq("x", x)], dtype=float)
-    ya = np.asarray([check_real("y", v) for v in _seq("y", y)], dtype=float)
-    if xa.size != ya.size:
-        raise ValueError(f"x and y must have the same length, got {xa.size} and {ya.size}")
-    for name, a in (("x", xa), ("y", ya)):
-        if np.any(a <= 0):
-            raise ValueError(f"{name} must be > 0 for a log-log fit, got {a[a <= 0][0]!r}")
-    if np.unique(xa).size < 2:
-        raise ValueError(f"x must have at least two distinct values, got {xa.tolist()!r}")
-    alpha, logc = np.polyfit(np.log(xa), np.log(ya), 1)
-    return float(alpha), float(np.exp(logc))
-
-
-def _fit_group(points: list[tuple[float, float]]) -> dict[str, Any]:
-    x = [p[0] for p in points]
-    y = [p[1] for p in points]
-    if len(set(x)) < 2:
-        return {"alpha": None, "prefactor": None, "n": len(points)}
-    alpha, pref = fit_power_law(x, y)
-    return {"alpha": alpha, "prefactor": pref, "n": len(points)}
-
-
-def scaling_fit(records: Sequence[Mapping[str, Any]]) -> dict[str, Any]:
-    """Fit ``W/d = prefactor (H/d)^alpha`` over the converged records of :func:`sweep`.
-
-    Returns ``{"per_d": {d_m: fit}, "all": fit}`` where each fit is
-    ``{"alpha", "prefactor", "n"}`` (``alpha`` and ``prefactor`` None when fewer than two
-    distinct H/d are available). Records that did not converge, or lack a positive finite
-    ``W_m``, ``H_m`` or ``d_m``, are left out."""
-    groups: dict[float, list] = {}
-    pooled = []
-    for rec in records:
-        if not isinstance(rec, Mapping):
-            raise TypeError(f"records must be dicts, got {type(rec).__name__}")
-        if rec.get("converged") is not True:
-            continue
-        try:
-            d, H, W = (float(rec[k]) for k in ("d_m", "H_m", "W_m"))
-        except (KeyError, TypeError, ValueError):
-            continue
-        if not all(math.isfinite(v) and v > 0 for v in (d, H, W)):
-            continue
-        groups.setdefault(d, []).append((H / d, W / d))
-        pooled.append((H / d, W / d))
-    return {
-        "per_d": {d: _fit_group(pts) for d, pts in sorted(groups.items())},
-        "all": _fit_group(pooled),
-    }
