@@ -62,12 +62,12 @@ from ..model.materials import GLASS_BEADS, Material
 from ..results.sensitivity import check_params, sensitivity
 from ..solve.options import SolverOptions
 from .observations import (
-    _OBS_TYPES,
     CSV_COLUMNS,
+    OBSERVATION_TYPES,
     ErfObservation,
     SurfaceFlow,
     TorqueObservation,
-    _cell_key,
+    cell_key,
     load_surface_flows,
 )
 
@@ -189,7 +189,7 @@ class _Model:
         self.verbose = verbose
         cells: dict = {}
         for k, ob in enumerate(observations):
-            cells.setdefault(_cell_key(ob.cell), (ob.cell, []))[1].append(k)
+            cells.setdefault(cell_key(ob.cell), (ob.cell, []))[1].append(k)
         self.cells = list(cells.values())
         sig = [ob.sigma for ob in observations]
         self.weighted = sig[0] is not None
@@ -220,7 +220,7 @@ class _Model:
         sols = []
         for cell, members in self.cells:
             kw = dict(cell)
-            key = _cell_key(cell)
+            key = cell_key(cell)
             start = self.prev.get(key) if self.warm_start else None
             sol = solve_split_bottom(
                 kw.pop("H"),
@@ -347,7 +347,7 @@ def calibrate(
     if not observations:
         raise InputError("observations is empty")
     for k, ob in enumerate(observations):
-        if not isinstance(ob, _OBS_TYPES):
+        if not isinstance(ob, OBSERVATION_TYPES):
             raise TypeError(
                 f"observations[{k}] must be a SurfaceFlow, ErfObservation or "
                 f"TorqueObservation, got {type(ob).__name__}"
@@ -394,7 +394,7 @@ def calibrate(
             )
         for (cell, _), sol in zip(model.cells, start):
             if sol is not None:
-                model.prev[_cell_key(cell)] = sol
+                model.prev[cell_key(cell)] = sol
 
     out = least_squares(
         lambda x: model.evaluate(x)[0],

@@ -39,6 +39,8 @@ __all__ = [
     "TorqueObservation",
     "load_surface_flows",
     "CSV_COLUMNS",
+    "OBSERVATION_TYPES",
+    "cell_key",
 ]
 
 # keyword arguments of solve_split_bottom a cell may have
@@ -86,7 +88,8 @@ def _check_cell(cell: Mapping, where: str) -> dict:
     return out
 
 
-def _cell_key(cell: dict) -> tuple:
+def cell_key(cell: dict) -> tuple:
+    """A hashable key of a cell dict (its items, sorted): the observations of one cell share it."""
     return tuple(sorted(cell.items()))
 
 
@@ -226,7 +229,8 @@ class TorqueObservation:
         return [f"torque:{self.which}"]
 
 
-_OBS_TYPES = (SurfaceFlow, ErfObservation, TorqueObservation)
+#: The observation classes a calibration takes.
+OBSERVATION_TYPES = (SurfaceFlow, ErfObservation, TorqueObservation)
 
 
 # ------------------------------------------------------------------ CSV
@@ -339,7 +343,7 @@ def load_surface_flows(path: str | Path) -> list[SurfaceFlow]:
             )
         cell = {k: v for k, v in vals.items() if k not in ("r", "omega", "sigma")}
         g = groups.setdefault(
-            _cell_key(cell), {"cell": cell, "r": [], "omega": [], "sigma": [], "lines": []}
+            cell_key(cell), {"cell": cell, "r": [], "omega": [], "sigma": [], "lines": []}
         )
         g["r"].append(vals["r"])
         g["omega"].append(vals["omega"])

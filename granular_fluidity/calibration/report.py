@@ -31,7 +31,7 @@ from .observations import (
     ErfObservation,
     SurfaceFlow,
     TorqueObservation,
-    _cell_key,
+    cell_key,
     load_surface_flows,
 )
 
@@ -165,7 +165,7 @@ def plot_calibration(
     if not flows:
         raise InputError("plot_calibration draws surface flows: the observations have none")
     # the final solutions are in the order of each cell's first appearance
-    keys = list(dict.fromkeys(_cell_key(ob.cell) for ob in observations))
+    keys = list(dict.fromkeys(cell_key(ob.cell) for ob in observations))
     sol_of = dict(zip(keys, fit.solutions))
     fig, axes = figure_grid(
         2, 1, figsize=(7.0, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1.3]}
@@ -174,7 +174,7 @@ def plot_calibration(
     for n, (k, ob) in enumerate(flows):
         color = f"C{n % 10}"
         label = _cell_label(ob.cell)
-        sol = sol_of.get(_cell_key(ob.cell))
+        sol = sol_of.get(cell_key(ob.cell))
         if sol is not None:
             rs, oms = sol.surface_profile()
             top.plot(rs * 1e3, oms, "-", color=color, lw=1.4)
