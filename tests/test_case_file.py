@@ -16,14 +16,8 @@ import pytest
 
 from granular_fluidity import GLASS_BEADS, InputError
 from granular_fluidity.cli.commands import main
-from granular_fluidity.workflows.case_file import (
-    case_from_dict,
-    case_summary,
-    load_case,
-    normalize_case,
-    run_case,
-    solve_case,
-)
+from granular_fluidity.workflows.case_file import case_from_dict, load_case, normalize_case
+from granular_fluidity.workflows.case_run import case_summary, run_case, solve_case
 
 pytest.importorskip("gmsh")
 from _msh import write_disk_msh

@@ -24,7 +24,8 @@ else:  # Python < 3.11
 from granular_fluidity import InputError
 from granular_fluidity.workflows import cases as cases_mod
 from granular_fluidity.workflows import records as records_mod
-from granular_fluidity.workflows.case_file import load_case, run_case
+from granular_fluidity.workflows.case_file import load_case
+from granular_fluidity.workflows.case_run import run_case
 from granular_fluidity.workflows.cases import case_id
 from granular_fluidity.workflows.sweep import sweep
 

@@ -1155,7 +1155,8 @@ def _sweep(args: argparse.Namespace) -> int:
 def _run(args: argparse.Namespace) -> int:
     import dataclasses as dc
 
-    from ..workflows.case_file import load_case, run_case
+    from ..workflows.case_file import load_case
+    from ..workflows.case_run import run_case
 
     case = load_case(args.case)
     if args.out is not None:

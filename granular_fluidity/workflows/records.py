@@ -21,7 +21,8 @@ from typing import Any
 from ..flows.split_bottom import solve_split_bottom
 from ..numerics.newton import SolverError
 from ..results.solution import Solution, to_jsonable
-from .case_file import Case, case_summary, mesh_info, solve_case
+from .case_file import Case
+from .case_run import case_summary, mesh_info, solve_case
 from .cases import as_solve_kwargs
 
 __all__ = [

@@ -27,7 +27,7 @@ Mesh cases
     {"element": "P1"}, "output": {"points": [[0.0, 0.02]]}}``, checked by
     :func:`~granular_fluidity.workflows.case_file.case_from_dict` with its errors
     (:class:`~granular_fluidity.InputError` naming the section and the key) and solved by
-    :func:`~granular_fluidity.workflows.case_file.solve_case`. ``[output]`` takes ``erf_fit`` and
+    :func:`~granular_fluidity.workflows.case_run.solve_case`. ``[output]`` takes ``erf_fit`` and
     ``points`` only (the sweep writes the records). Its id hashes
     :func:`~granular_fluidity.workflows.case_file.normalize_case` of the case; a mesh file enters it by
     the SHA-256 of its bytes, not by its path (an edited file is a new case, a moved or
@@ -124,7 +124,7 @@ def sweep(
     warm_start: bool = False,
 ) -> list[dict[str, Any]]:
     """Solve every case, split-bottom (:func:`~granular_fluidity.solve_split_bottom`) or mesh
-    cell (:func:`~granular_fluidity.workflows.case_file.solve_case`), one JSON file each.
+    cell (:func:`~granular_fluidity.workflows.case_run.solve_case`), one JSON file each.
 
     Parameters
     ----------
@@ -179,8 +179,8 @@ def sweep(
         (``converged``, ``message``, ``iterations``, ``R_c_m``, ``W_m``, ...), ``case`` (the
         normalized inputs), ``warnings``, ``start_from`` (see ``warm_start``) and
         ``granular_fluidity_version``. A mesh case's record holds what
-        :func:`~granular_fluidity.workflows.case_file.run_case` writes
-        (:func:`~granular_fluidity.workflows.case_file.case_summary`: the torque or force per rough tag
+        :func:`~granular_fluidity.workflows.case_run.run_case` writes
+        (:func:`~granular_fluidity.workflows.case_run.case_summary`: the torque or force per rough tag
         ``boundary_<tag>_Nm`` or ``boundary_<tag>_N_per_m``, ``points``, ``R_c_m`` and ``W_m``
         when ``erf_fit``, ``material``, ``mesh`` with element counts and conditions, the
         convergence and linear-solve counts) with its normalized tables as ``case``.
