@@ -580,7 +580,7 @@ def summarize(res: dict) -> dict:
 def plot_accuracy(res: dict, out: Path) -> None:
     """elements.png: |W error| against the solve's wall time (fastest repeat), per form
     (columns), against the Q1 0.0625 d run (top) and the extrapolated W (bottom)."""
-    from granular_fluidity.plotting.fields import figure_grid
+    from granular_fluidity.plotting.axes import figure_grid
 
     forms = sorted({r["form"] for r in res["rows"]})
     fig, axes = figure_grid(2, len(forms), figsize=(6.0 * len(forms), 9.0))
@@ -830,7 +830,7 @@ def profile_summary(stats_path: Path, row: dict, out: Path) -> dict:
 
 
 def plot_scaling(res: dict, out: Path) -> None:
-    from granular_fluidity.plotting.fields import figure_grid
+    from granular_fluidity.plotting.axes import figure_grid
 
     fig, axes = figure_grid(1, 2, figsize=(10, 4))
     for element, mk in (("P1", "^"), ("Q2", "D"), ("P2", "v")):

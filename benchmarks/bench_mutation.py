@@ -564,7 +564,7 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
 
 
 def plot(res: dict, path: Path) -> None:
-    from granular_fluidity.plotting.fields import figure_grid
+    from granular_fluidity.plotting.axes import figure_grid
 
     fig, axes = figure_grid(1, 1, figsize=(6, 3.5))
     ax = axes[0, 0]

@@ -167,7 +167,7 @@ def plot_reuse(rows: list, out: Path) -> None:
     """scaling_reuse.png: CPU time of the whole solve (the runs are single-threaded, so CPU
     time is what other load on the machine changes least) and whole solve / one omega-block
     solve, both in CPU time, reuse off and on."""
-    from granular_fluidity.plotting.fields import figure_grid
+    from granular_fluidity.plotting.axes import figure_grid
 
     fig, axes = figure_grid(1, 2, figsize=(10, 4))
     for reuse, mk in ((False, "o"), (True, "s")):
@@ -249,7 +249,7 @@ def main(argv=None) -> int:
         print(json.dumps(run_one(float(args.one[0]) * D, args.one[1], args.one[2] == "on")))
         return 0
 
-    from granular_fluidity.plotting.fields import figure_grid
+    from granular_fluidity.plotting.axes import figure_grid
     from granular_fluidity.workflows.fits import fit_power_law
 
     out = Path(args.out) if args.out else Path(__file__).resolve().parent / "results"

@@ -35,7 +35,8 @@ QUICK_H_MM = (15, 25, 35)
 
 
 def main(argv=None) -> int:
-    from granular_fluidity.plotting.fields import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
+    from granular_fluidity.plotting.axes import figure_grid
+    from granular_fluidity.plotting.surface import plot_W_over_d_loglog, plot_W_vs_H
     from granular_fluidity.workflows.fits import scaling_fit
     from granular_fluidity.workflows.sweep import sweep
     from granular_fluidity.workflows.table import table_cases

@@ -9,7 +9,8 @@ from matplotlib.figure import Figure
 
 from granular_fluidity import MeshCell, solve_mesh_cell, solve_split_bottom
 from granular_fluidity.fem.mesh import rz_mesh
-from granular_fluidity.plotting import fields as plotting
+from granular_fluidity.plotting.axes import figure_grid
+from granular_fluidity.plotting.fields import plot_field, plot_omega_rz
 
 EPS = 1e-9
 RI, RS, RO, H, D = 65e-3, 75e-3, 85e-3, 10e-3, 2.2e-3
@@ -46,7 +47,7 @@ def sol(request):
 
 
 def test_plot_omega_rz_on_a_mesh_cell(sol):
-    fig = plotting.plot_omega_rz(sol)
+    fig = plot_omega_rz(sol)
     assert isinstance(fig, Figure)
     ax = fig.axes[0]
     assert ax.get_xlim() == pytest.approx((RI * 1e3, RO * 1e3))
@@ -59,14 +60,14 @@ def test_plot_omega_rz_on_a_mesh_cell(sol):
     assert len(reds) == 2
     assert sol.params["element"] in ax.get_title()
     # drawn into a given axes, without colour bar
-    f2, axes = plotting.figure_grid(1, 2)
-    assert plotting.plot_omega_rz(sol, ax=axes[0, 1], colorbar=False) is f2
+    f2, axes = figure_grid(1, 2)
+    assert plot_omega_rz(sol, ax=axes[0, 1], colorbar=False) is f2
 
 
 @pytest.mark.parametrize("field", ["omega", "g", "mu", "gamma_dot", "I", "P", "v_theta"])
 def test_plot_field(field):
     s = solve_mesh_cell(_cell(True), D)
-    fig = plotting.plot_field(s, field)
+    fig = plot_field(s, field)
     ax = fig.axes[0]
     pc = [c for c in ax.collections if not isinstance(c, LineCollection)]
     assert len(pc) == 1
@@ -83,14 +84,14 @@ def test_plot_field(field):
 def test_plot_field_bad_input():
     s = solve_mesh_cell(_cell(True), D)
     with pytest.raises(ValueError, match="field must be one of"):
-        plotting.plot_field(s, "temperature")
+        plot_field(s, "temperature")
     with pytest.raises(TypeError, match="needs the Solution of an annular cell or a mesh cell"):
-        plotting.plot_omega_rz("not a solution")
+        plot_omega_rz("not a solution")
 
 
 def test_planar_plot_labels():
     s = solve_mesh_cell(_cell(True, kind="planar"), D)
-    fig = plotting.plot_omega_rz(s)
+    fig = plot_omega_rz(s)
     assert fig.axes[0].get_xlabel() == "x (mm)"
     assert "v/V" in fig.axes[1].get_ylabel()
     with pytest.raises(ValueError, match="v_theta is defined for axisymmetric"):

@@ -18,7 +18,24 @@ from conftest import solve_small_deep
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.flows.annular_shear import solve_annular_shear
 from granular_fluidity.flows.linear_shear import solve_linear_shear
-from granular_fluidity.plotting import fields as plotting
+from granular_fluidity.plotting.axes import figure_grid
+from granular_fluidity.plotting.fields import plot_omega_rz
+from granular_fluidity.plotting.shear import (
+    plot_annular_shear,
+    plot_linear_shear,
+    plot_shear_profiles,
+)
+from granular_fluidity.plotting.surface import (
+    plot_erf_collapse,
+    plot_omega_p,
+    plot_Rc_vs_H,
+    plot_shallow_scaling,
+    plot_surface_flows,
+    plot_W_over_d_loglog,
+    plot_W_vs_H,
+    records_by_d,
+    surface_flow_item,
+)
 
 OPT = SolverOptions(coarse_levels=0)
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -68,7 +85,7 @@ def _data_lines(ax):
 
 def test_omega_rz(shallow, deep, tmp_path):
     for k, sol in enumerate([shallow[1], deep[1]]):
-        fig = plotting.plot_omega_rz(sol)
+        fig = plot_omega_rz(sol)
         assert isinstance(fig, Figure)
         ax = fig.axes[0]
         assert len(_contour_sets(ax)) == 2  # filled field + band contour lines
@@ -82,25 +99,25 @@ def test_omega_rz(shallow, deep, tmp_path):
 
 
 def test_omega_rz_into_given_axes(shallow):
-    fig, axes = plotting.figure_grid(1, 2)
+    fig, axes = figure_grid(1, 2)
     for ax, sol in zip(axes[0], shallow[:2]):
-        out = plotting.plot_omega_rz(sol, ax=ax, colorbar=False)
+        out = plot_omega_rz(sol, ax=ax, colorbar=False)
         assert out is fig
     assert [len(_contour_sets(a)) for a in axes[0]] == [2, 2]
 
 
 def test_surface_flows(shallow, tmp_path):
-    fig = plotting.plot_surface_flows(shallow)
+    fig = plot_surface_flows(shallow)
     ax = fig.axes[0]
     assert len(_data_lines(ax)) == 2 * len(shallow)  # data + erf fit each
     assert len(ax.get_legend().get_texts()) == len(shallow)
     _save(fig, tmp_path, "surface.png")
-    fig = plotting.plot_surface_flows(shallow, fit=False)
+    fig = plot_surface_flows(shallow, fit=False)
     assert len(_data_lines(fig.axes[0])) == len(shallow)
 
 
 def test_erf_collapse_takes_solutions_or_profiles(shallow, tmp_path):
-    fig = plotting.plot_erf_collapse(shallow)
+    fig = plot_erf_collapse(shallow)
     lines = _data_lines(fig.axes[0])
     assert len(lines) == len(shallow) + 1
     # the last line is Eq. 5
@@ -118,13 +135,13 @@ def test_erf_collapse_takes_solutions_or_profiles(shallow, tmp_path):
         items.append({"r_m": r, "omega": om, "H_m": s.cell.H})
     f = shallow[0].fit_erf()
     items[0].update(R_c_m=f.R_c, W_m=f.W)
-    fig = plotting.plot_erf_collapse(items)
+    fig = plot_erf_collapse(items)
     assert len(_data_lines(fig.axes[0])) == len(items) + 1
-    sf = plotting.surface_flow_item(items[1])
+    sf = surface_flow_item(items[1])
     ref = shallow[1].fit_erf()
     assert sf["R_c_m"] == pytest.approx(ref.R_c, rel=1e-6)
     assert sf["W_m"] == pytest.approx(ref.W, rel=1e-4)
-    assert len(_data_lines(plotting.plot_surface_flows(items).axes[0])) == 2 * len(items)
+    assert len(_data_lines(plot_surface_flows(items).axes[0])) == 2 * len(items)
 
 
 def _records(shallow):
@@ -134,7 +151,7 @@ def _records(shallow):
 
 
 def test_Rc_vs_H(shallow, tmp_path):
-    fig = plotting.plot_Rc_vs_H(_records(shallow))
+    fig = plot_Rc_vs_H(_records(shallow))
     ax = fig.axes[0]
     lines = _data_lines(ax)
     assert len(lines) == 2 + 1  # two grain sizes (failed record skipped) + the 5/2 law
@@ -146,12 +163,12 @@ def test_Rc_vs_H(shallow, tmp_path):
 
 def test_W_vs_H_and_loglog(shallow, tmp_path):
     recs = _records(shallow)
-    fig = plotting.plot_W_vs_H(recs)
+    fig = plot_W_vs_H(recs)
     lines = _data_lines(fig.axes[0])
     assert len(lines) == 2
     assert sorted(len(ln.get_xdata()) for ln in lines) == [1, 2]
     _save(fig, tmp_path, "w.png")
-    fig = plotting.plot_W_over_d_loglog(recs)
+    fig = plot_W_over_d_loglog(recs)
     ax = fig.axes[0]
     assert ax.get_xscale() == "log" and ax.get_yscale() == "log"
     lines = _data_lines(ax)
@@ -180,23 +197,23 @@ def test_scaling_panels_take_benchmark_json_records(tmp_path):
     files = sorted(BENCH.glob("table_*.json"))
     if files:  # the committed benchmark output, whatever it holds today
         rows += json.loads(files[0].read_text())
-    groups = plotting.records_by_d(rows[:5])
+    groups = records_by_d(rows[:5])
     assert groups[0.35e-3][0]["W_m"] == pytest.approx(1.69e-3)
     assert [r["H_m"] for r in groups[1.2e-3]] == [pytest.approx(10e-3)]  # failed, flagged out
-    kept = plotting.records_by_d(rows[:5], drop_flagged=False)
+    kept = records_by_d(rows[:5], drop_flagged=False)
     assert [r["H_m"] for r in kept[1.2e-3]] == pytest.approx([10e-3, 35e-3])
-    lines = _data_lines(plotting.plot_W_vs_H(rows[:5], drop_flagged=False).axes[0])
+    lines = _data_lines(plot_W_vs_H(rows[:5], drop_flagged=False).axes[0])
     assert sorted(len(ln.get_xdata()) for ln in lines) == [2, 2]
-    groups = plotting.records_by_d(rows)
-    fig = plotting.plot_W_vs_H(rows)
+    groups = records_by_d(rows)
+    fig = plot_W_vs_H(rows)
     assert len(_data_lines(fig.axes[0])) == len(groups)
-    fig = plotting.plot_shallow_scaling([], rows)
+    fig = plot_shallow_scaling([], rows)
     assert len(fig.axes) == 4
     _save(fig, tmp_path, "fig2.png")
 
 
 def test_shallow_scaling_composite(shallow, tmp_path):
-    fig = plotting.plot_shallow_scaling(shallow)
+    fig = plot_shallow_scaling(shallow)
     a = fig.axes
     assert len(a) == 4
     assert [len(_data_lines(x)) for x in a] == [len(shallow) + 1, 3, 2, 3]
@@ -211,7 +228,7 @@ def test_omega_p(deep, tmp_path):
     ]
     pts.append(SimpleNamespace(Rs=65e-3, H=49e-3, omega_p=float("nan"), converged=False))
     recs = [{"Rs_m": 95e-3, "H_m": H, "omega_p": om} for H, om in ((68e-3, 0.3), (78e-3, 0.88))]
-    fig = plotting.plot_omega_p(pts + recs + list(deep))
+    fig = plot_omega_p(pts + recs + list(deep))
     lines = _data_lines(fig.axes[0])
     assert len(lines) == 3  # Rs = 40 (solutions), 65 (points), 95 mm (records)
     n = sorted(len(ln.get_xdata()) for ln in lines)
@@ -219,16 +236,16 @@ def test_omega_p(deep, tmp_path):
     x65 = next(ln for ln in lines if len(ln.get_xdata()) == 3).get_xdata()
     np.testing.assert_allclose(x65, [40 / 65, 46 / 65, 52 / 65])
     _save(fig, tmp_path, "omega_p.png")
-    fig = plotting.plot_omega_p({65e-3: pts[:3], 95e-3: recs})
+    fig = plot_omega_p({65e-3: pts[:3], 95e-3: recs})
     assert len(_data_lines(fig.axes[0])) == 2
 
 
 def test_annular_shear(annular, tmp_path):
-    fig = plotting.plot_annular_shear(annular)
+    fig = plot_annular_shear(annular)
     ax = fig.axes[0]
     assert ax.get_yscale() == "log"
     assert len(_data_lines(ax)) == 3  # surface, mid-height, exponential fit
-    assert len(_data_lines(plotting.plot_annular_shear(annular, fit=False).axes[0])) == 2
+    assert len(_data_lines(plot_annular_shear(annular, fit=False).axes[0])) == 2
     _save(fig, tmp_path, "annular.png")
     # a stand-in with an exact exponential: the fitted line reproduces it
     x = np.linspace(0, 16, 17)
@@ -243,19 +260,19 @@ def test_annular_shear(annular, tmp_path):
         d=0.75e-3,
         fit_window=(1e-3, 0.5),
     )
-    fit = _data_lines(plotting.plot_annular_shear(fake).axes[0])[-1]
+    fit = _data_lines(plot_annular_shear(fake).axes[0])[-1]
     np.testing.assert_allclose(
         fit.get_ydata(), np.exp(-np.asarray(fit.get_xdata()) / 1.7), rtol=1e-10
     )
 
 
 def test_linear_shear_and_fig4(linear, annular, tmp_path):
-    fig = plotting.plot_linear_shear(linear)
+    fig = plot_linear_shear(linear)
     ax = fig.axes[0]
     assert ax.get_yscale() == "log"
     assert len(_data_lines(ax)) == 2
     _save(fig, tmp_path, "linear.png")
-    fig = plotting.plot_shear_profiles(annular, linear)
+    fig = plot_shear_profiles(annular, linear)
     assert len(fig.axes) == 2
     assert [len(_data_lines(a)) for a in fig.axes] == [3, 2]
     _save(fig, tmp_path, "fig4.png")
@@ -268,21 +285,21 @@ def test_a_surface_without_a_band_gets_no_erf_curve(shallow):
     item carries its fit's verdict."""
     r = np.linspace(0.0, 0.095, 40)
     bandless = {"r_m": r, "omega": 0.94 + 0.06 * r / r[-1], "H_m": 0.078}
-    sf = plotting.surface_flow_item(bandless)
+    sf = surface_flow_item(bandless)
     assert sf["erf_fit_success"] is False and "does not cross 1/2" in sf["erf_fit_message"]
     # given a centre off the surface, the same test
     r2, om2 = shallow[0].surface_profile()
-    off = plotting.surface_flow_item({"r_m": r2, "omega": om2, "R_c_m": -1e-3, "W_m": 1e-3})
+    off = surface_flow_item({"r_m": r2, "omega": om2, "R_c_m": -1e-3, "W_m": 1e-3})
     assert off["erf_fit_success"] is False and "off the surface" in off["erf_fit_message"]
-    good = plotting.surface_flow_item(shallow[0])
+    good = surface_flow_item(shallow[0])
     assert good["erf_fit_success"] is True
     assert good["erf_fit_message"] == shallow[0].fit_erf().message
-    ax = plotting.plot_surface_flows([shallow[0], bandless]).axes[0]
+    ax = plot_surface_flows([shallow[0], bandless]).axes[0]
     assert len(_data_lines(ax)) == 3
     assert [t.get_text() for t in ax.get_legend().get_texts()][-1] == "H = 78 mm (no band)"
-    assert len(_data_lines(plotting.plot_surface_flows([bandless], fit=False).axes[0])) == 1
+    assert len(_data_lines(plot_surface_flows([bandless], fit=False).axes[0])) == 1
     with pytest.raises(ValueError, match=r"^sols\[1\] cannot be collapsed: no band"):
-        plotting.plot_erf_collapse([shallow[0], bandless])
+        plot_erf_collapse([shallow[0], bandless])
 
 
 def test_no_pyplot_figures_accumulate(shallow):
@@ -291,16 +308,16 @@ def test_no_pyplot_figures_accumulate(shallow):
 
     before = len(plt.get_fignums())
     for _ in range(3):
-        plotting.plot_omega_rz(shallow[0])
-        plotting.plot_surface_flows(shallow)
+        plot_omega_rz(shallow[0])
+        plot_surface_flows(shallow)
     assert len(plt.get_fignums()) == before
 
 
 def test_bad_inputs_raise_type_error():
     with pytest.raises(TypeError):
-        plotting.plot_surface_flows([object()])
+        plot_surface_flows([object()])
     with pytest.raises(TypeError):
-        plotting.plot_W_vs_H([1.0])
+        plot_W_vs_H([1.0])
 
 
 def test_column_solution_is_not_a_surface_flow_or_record(linear):
@@ -309,9 +326,9 @@ def test_column_solution_is_not_a_surface_flow_or_record(linear):
     col = linear.solution
     assert col.cell is None and col.mesh_cell is None
     for call in (
-        lambda: plotting.plot_surface_flows([col]),
-        lambda: plotting.records_by_d([col]),
-        lambda: plotting.plot_omega_p([col]),
+        lambda: plot_surface_flows([col]),
+        lambda: records_by_d([col]),
+        lambda: plot_omega_p([col]),
     ):
         with pytest.raises(TypeError, match="annular-cell Solutions, got the Solution of a column"):
             call()
@@ -323,6 +340,6 @@ def test_axes_in_a_subfigure_return_the_subfigure(shallow):
     fig = Figure(layout="constrained")
     sub = fig.subfigures(1, 2)[1]
     ax = sub.subplots()
-    out = plotting.plot_omega_rz(shallow[0], ax=ax)
+    out = plot_omega_rz(shallow[0], ax=ax)
     assert isinstance(out, SubFigure) and out is sub and out.figure is fig
-    assert plotting.plot_W_vs_H(shallow, ax=sub.subplots()) is sub
+    assert plot_W_vs_H(shallow, ax=sub.subplots()) is sub

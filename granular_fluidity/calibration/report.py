@@ -154,7 +154,7 @@ def plot_calibration(
     -------
     matplotlib.figure.Figure
     """
-    from ..plotting.fields import figure_grid
+    from ..plotting.axes import figure_grid
 
     observations = list(observations)
     if len(observations) != len(fit.residuals):

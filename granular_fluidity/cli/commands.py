@@ -679,7 +679,9 @@ def _split_bottom(args: argparse.Namespace) -> int:
 
 def _deep(args: argparse.Namespace) -> int:
     from ..flows.height_sweeps import deep_split_bottom_sweep
-    from ..plotting.fields import figure_grid, plot_omega_p, plot_omega_rz
+    from ..plotting.axes import figure_grid
+    from ..plotting.fields import plot_omega_rz
+    from ..plotting.surface import plot_omega_p
 
     if not args.Rs < args.Ro:
         raise _UserError(f"--Rs must be below --Ro = {args.Ro:g} mm, got {args.Rs:g}")
@@ -766,7 +768,7 @@ def _deep(args: argparse.Namespace) -> int:
 
 def _annular_shear(args: argparse.Namespace) -> int:
     from ..flows.annular_shear import solve_annular_shear
-    from ..plotting.fields import plot_annular_shear
+    from ..plotting.shear import plot_annular_shear
 
     if not args.Ri < args.Ro:
         raise _UserError(f"--Ro must be above --Ri = {args.Ri:g} mm, got {args.Ro:g}")
@@ -821,7 +823,7 @@ def _annular_shear(args: argparse.Namespace) -> int:
 
 def _linear_shear(args: argparse.Namespace) -> int:
     from ..flows.linear_shear import solve_linear_shear
-    from ..plotting.fields import plot_linear_shear
+    from ..plotting.shear import plot_linear_shear
 
     _check_out(args)
     d = args.d * 1e-3
@@ -1057,7 +1059,8 @@ def _load_text(key: str, value: Any) -> str:
 def _sweep(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from ..plotting.fields import figure_grid, plot_W_over_d_loglog, plot_W_vs_H
+    from ..plotting.axes import figure_grid
+    from ..plotting.surface import plot_W_over_d_loglog, plot_W_vs_H
     from ..workflows.fits import scaling_fit
     from ..workflows.sweep import sweep
 

@@ -120,7 +120,8 @@ def run_case(case: Case, *, verbose: bool = False) -> tuple[Solution, dict[str, 
     if "vtu" in case.files:
         written.append(sol.save(stem.with_suffix(".vtu")))
     if "png" in case.files:
-        from ..plotting.fields import figure_grid, plot_field, plot_omega_rz
+        from ..plotting.axes import figure_grid
+        from ..plotting.fields import plot_field, plot_omega_rz
 
         fig, axes = figure_grid(1, 2, figsize=(12, 4.8))
         plot_omega_rz(sol, ax=axes[0, 0])

@@ -1,0 +1,113 @@
+"""Velocity profiles of annular shear and linear shear (Fig. 4), on a log scale with their
+exponential fits. They take :class:`~granular_fluidity.flows.annular_shear.AnnularShearResult`
+and :class:`~granular_fluidity.flows.linear_shear.LinearShearResult` (or anything with the
+same attributes).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from matplotlib.axes import Axes
+from matplotlib.figure import Figure, SubFigure
+
+from .axes import MM, fig_ax, figure_grid
+
+__all__ = ["plot_annular_shear", "plot_linear_shear", "plot_shear_profiles"]
+
+
+def _exp_fit_line(
+    x: np.ndarray, v: np.ndarray, lam: float | None, window: Sequence[float]
+) -> tuple[np.ndarray, np.ndarray] | None:
+    """The fitted ``v = exp(a - x/lam)`` over the window's x range, or None."""
+    if lam is None or not math.isfinite(lam) or lam <= 0:
+        return None
+    m = (v >= window[0]) & (v <= window[1])
+    if np.count_nonzero(m) < 2:
+        return None
+    a = float(np.mean(np.log(v[m]) + x[m] / lam))
+    xx = np.linspace(x[m].min(), x[m].max(), 50)
+    return xx, np.exp(a - xx / lam)
+
+
+def _semilog(ax: Axes, vmin: float) -> None:
+    ax.set_yscale("log")
+    ax.set_ylim(vmin, 1.5)
+    ax.set_xlim(left=0)
+
+
+def plot_annular_shear(
+    res: Any,
+    *,
+    ax: Axes | None = None,
+    fit: bool = True,
+    vmin: float = 1e-5,
+    title: str | None = None,
+) -> Figure | SubFigure:
+    """Annular shear (Fig. 4A): ``v_theta/(Omega R_i)`` against ``(r - R_i)/d`` on semi-log
+    axes, at the free surface and at mid-height; with ``fit`` the exponential fitted to the
+    mid-height profile dashed, its decay length in the legend. Draws 2 lines (+1 with fit)."""
+    fig, ax = fig_ax(ax, (5.0, 4.0))
+    window = getattr(res, "fit_window", (1e-3, 0.5))
+    surface_style: dict[str, Any] = {"ls": "none", "marker": "o", "ms": 6, "mfc": "none"}
+    mid_style: dict[str, Any] = {"ls": "-", "marker": ".", "ms": 4, "lw": 1}
+    for x, v, lab, style in (
+        (res.x_surface, res.v_surface, "surface z = H", surface_style),
+        (res.x_mid, res.v_mid, "mid-height z = H/2", mid_style),
+    ):
+        x, v = np.asarray(x), np.asarray(v)
+        ax.plot(x, np.where(v > 0, v, np.nan), label=lab, **style)
+    if fit:
+        line = _exp_fit_line(np.asarray(res.x_mid), np.asarray(res.v_mid), res.decay_length, window)
+        if line is not None:
+            ax.plot(*line, "k--", lw=1, label=f"exp. fit, decay length {res.decay_length:.2f} d")
+    _semilog(ax, vmin)
+    ax.set_xlabel(r"$(r - R_i)/d$")
+    ax.set_ylabel(r"$v_\theta / (\Omega R_i)$")
+    ax.set_title(title or f"annular shear, d = {res.d * MM:g} mm", fontsize="medium")
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_linear_shear(
+    res: Any,
+    *,
+    ax: Axes | None = None,
+    fit: bool = True,
+    vmin: float = 1e-5,
+    title: str | None = None,
+) -> Figure | SubFigure:
+    """Linear shear with gravity (Fig. 4B): ``v/V`` against depth below the plate in grain
+    diameters on semi-log axes; with ``fit`` the fitted exponential dashed. Draws 1 line
+    (+1 with fit)."""
+    fig, ax = fig_ax(ax, (5.0, 4.0))
+    y, v = np.asarray(res.y), np.asarray(res.v)
+    ax.plot(y, np.where(v > 0, v, np.nan), "o-", ms=3, lw=1, label="model")
+    if fit:
+        line = _exp_fit_line(y, v, res.decay_length, getattr(res, "fit_window", (1e-3, 0.5)))
+        if line is not None:
+            ax.plot(*line, "k--", lw=1, label=f"exp. fit, decay length {res.decay_length:.2f} d")
+    _semilog(ax, vmin)
+    ax.set_xlabel("depth below the plate / d")
+    ax.set_ylabel(r"$v / V$")
+    ax.set_title(title or f"linear shear with gravity, d = {res.d * MM:g} mm", fontsize="medium")
+    ax.legend(fontsize="small")
+    return fig
+
+
+def plot_shear_profiles(annular: Any, linear: Any, *, vmin: float = 1e-5) -> Figure:
+    """Fig. 4 as two panels: annular shear and linear shear, semi-log."""
+    fig, axes = figure_grid(1, 2, figsize=(10.5, 4.2))
+    plot_annular_shear(
+        annular, ax=axes[0, 0], vmin=vmin, title=f"(A) annular shear, d = {annular.d * MM:g} mm"
+    )
+    plot_linear_shear(
+        linear,
+        ax=axes[0, 1],
+        vmin=vmin,
+        title=f"(B) linear shear with gravity, d = {linear.d * MM:g} mm",
+    )
+    return fig
