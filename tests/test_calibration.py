@@ -329,7 +329,7 @@ def _cli_csv(tmp_path, truth):
 def test_cli_calibrate_end_to_end(tmp_path, truth, capsys):
     import json
 
-    from granular_fluidity.cli.commands import main
+    from granular_fluidity.cli.main import main
 
     path = _cli_csv(tmp_path, truth)
     out = tmp_path / "out"
@@ -357,7 +357,7 @@ def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth,
     not exact (cost > 0), so the flag reached the solves."""
     import json
 
-    from granular_fluidity.cli.commands import main
+    from granular_fluidity.cli.main import main
 
     path = _cli_csv(tmp_path, truth)
     out = tmp_path / "out"
@@ -378,7 +378,7 @@ def test_cli_calibrate_material_flags_hold_the_other_parameters(tmp_path, truth,
     ],
 )
 def test_cli_calibrate_bad_csv_exits_2_with_one_line(tmp_path, capsys, text):
-    from granular_fluidity.cli.commands import main
+    from granular_fluidity.cli.main import main
 
     rc = main(["calibrate", str(_write(tmp_path, text)), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err
@@ -387,7 +387,7 @@ def test_cli_calibrate_bad_csv_exits_2_with_one_line(tmp_path, capsys, text):
 
 
 def test_cli_calibrate_missing_file_and_unknown_param_exit_2(tmp_path, capsys):
-    from granular_fluidity.cli.commands import main
+    from granular_fluidity.cli.main import main
 
     rc = main(["calibrate", str(tmp_path / "nope.csv"), "--out", str(tmp_path / "out")])
     err = capsys.readouterr().err

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, InputError
-from granular_fluidity.cli.commands import main
+from granular_fluidity.cli.main import main
 from granular_fluidity.workflows.case_file import case_from_dict, load_case, normalize_case
 from granular_fluidity.workflows.case_run import case_summary, run_case, solve_case
 
@@ -186,7 +186,7 @@ def test_cli_subprocess_exit_status(tmp_path):
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     bad = _write(tmp_path, CHANNEL.replace("H = 0.02", "H = -0.02"), "bad.toml")
     p = subprocess.run(
-        [sys.executable, "-m", "granular_fluidity.cli.commands", "run", str(bad)],
+        [sys.executable, "-m", "granular_fluidity.cli", "run", str(bad)],
         capture_output=True,
         text=True,
         env=env,
@@ -201,7 +201,7 @@ def test_cli_subprocess_exit_status(tmp_path):
         "good.toml",
     )
     p = subprocess.run(
-        [sys.executable, "-m", "granular_fluidity.cli.commands", "run", str(good), "--quiet"],
+        [sys.executable, "-m", "granular_fluidity.cli", "run", str(good), "--quiet"],
         capture_output=True,
         text=True,
         env=env,

@@ -5,7 +5,7 @@ JSON; the sweep's progress (tqdm bar on a terminal, one line per case always); a
 exception but an input error) gives its traceback and exit status EXIT_BUG.
 
 Most runs call ``main()`` in this process (fast); a few go through ``python -m
-granular_fluidity.cli.commands`` in a subprocess to check the real exit status and stderr.
+granular_fluidity.cli`` in a subprocess to check the real exit status and stderr.
 """
 
 import functools
@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 import _bvp_reference as bvp
-from granular_fluidity.cli.commands import build_parser, main
+from granular_fluidity.cli.main import main
+from granular_fluidity.cli.parser import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -31,7 +32,7 @@ def _run(args, cwd=None):
     env = dict(os.environ)
     env["PYTHONPATH"] = str(ROOT) + os.pathsep + env.get("PYTHONPATH", "")
     return subprocess.run(
-        [sys.executable, "-m", "granular_fluidity.cli.commands", *args],
+        [sys.executable, "-m", "granular_fluidity.cli", *args],
         capture_output=True,
         text=True,
         env=env,
@@ -584,7 +585,10 @@ def test_linear_solver_flag(tmp_path, capsys):
 import dataclasses
 
 from granular_fluidity import GLASS_BEADS, Material
-from granular_fluidity.cli import commands as cli_module
+from granular_fluidity.cli import common as cli_common
+from granular_fluidity.cli import main as cli_main_module
+from granular_fluidity.cli import parser as cli_parser
+from granular_fluidity.cli import sweep_command as cli_sweep
 from granular_fluidity.model.materials import field_range_text
 
 SUBCOMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep")
@@ -624,10 +628,10 @@ def test_material_flags_make_the_material():
     argv = ["--mu-s", "0.5", "--b", "1.1", "--A", "0.6", "--rho-s", "2500", "--phi", "0.58"]
     for name in SUBCOMMANDS:
         args = build_parser().parse_args([name, *argv])
-        assert cli_module._material(args) == Material(
+        assert cli_common.material_of(args) == Material(
             mu_s=0.5, b=1.1, A=0.6, rho_s=2500.0, phi=0.58
         ), name
-        assert cli_module._material(build_parser().parse_args([name])) == GLASS_BEADS
+        assert cli_common.material_of(build_parser().parse_args([name])) == GLASS_BEADS
 
 
 BAD_MATERIAL = [
@@ -1003,13 +1007,13 @@ def test_sweep_cases_help_examples_are_the_same_cases(tmp_path):
 
     from granular_fluidity.workflows.cases import case_id
 
-    text = cli_module._CASES_EPILOG
+    text = cli_parser.CASES_EPILOG
     js = text.split("FILE.json::")[1].split("or as TOML")[0]
     toml = text.split("FILE.toml::")[1]
     (tmp_path / "e.json").write_text(textwrap.dedent(js))
     (tmp_path / "e.toml").write_text(textwrap.dedent(toml))
-    a = cli_module._read_cases(str(tmp_path / "e.json"))
-    b = cli_module._read_cases(str(tmp_path / "e.toml"))
+    a = cli_sweep._read_cases(str(tmp_path / "e.json"))
+    b = cli_sweep._read_cases(str(tmp_path / "e.toml"))
     assert a == b and len(a) == 2 and "mesh" in a[1] and "mesh" not in a[0]
     assert len({case_id(c) for c in a}) == 2
     sweep_help = _subparsers()["sweep"].format_help()
@@ -1102,12 +1106,12 @@ def test_internal_error_is_a_bug_with_traceback(exc, tmp_path, capsys, monkeypat
     monkeypatch.setattr(granular_fluidity, "solve_split_bottom", broken)
     rc = main(["split-bottom", *COARSE, "--quiet", "--out", str(tmp_path / "o")])
     cap = capsys.readouterr()
-    assert rc == cli_module.EXIT_BUG and rc not in (0, 1, 2)
+    assert rc == cli_main_module.EXIT_BUG and rc not in (0, 1, 2)
     assert "Traceback (most recent call last)" in cap.err
     assert f"{type(exc).__name__}: {exc}" in cap.err
     last = cap.err.splitlines()[-1]
     assert last.startswith("granular-fluidity: internal error") and "report" in last
-    assert cli_module.ISSUES_URL in last
+    assert cli_main_module.ISSUES_URL in last
 
 
 def test_input_error_from_inside_exits_2(tmp_path, capsys, monkeypatch):
@@ -1130,7 +1134,7 @@ def test_internal_error_subprocess(tmp_path):
         "import sys, granular_fluidity as g\n"
         "def broken(*a, **kw):\n    raise RuntimeError('boom')\n"
         "g.solve_split_bottom = broken\n"
-        "from granular_fluidity.cli.commands import main\n"
+        "from granular_fluidity.cli.main import main\n"
         f"sys.exit(main(['split-bottom', '--out', {str(tmp_path / 'o')!r}]))\n"
     )
     env = dict(os.environ)
@@ -1143,6 +1147,6 @@ def test_internal_error_subprocess(tmp_path):
         timeout=120,
         check=False,
     )
-    assert p.returncode not in (0, 2) and p.returncode == cli_module.EXIT_BUG
+    assert p.returncode not in (0, 2) and p.returncode == cli_main_module.EXIT_BUG
     assert "Traceback" in p.stderr and "RuntimeError: boom" in p.stderr
     assert "please report it" in p.stderr

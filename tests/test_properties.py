@@ -60,7 +60,7 @@ from granular_fluidity import (
     solve_split_bottom,
     split_bottom_cell,
 )
-from granular_fluidity.cli.commands import main as cli_main
+from granular_fluidity.cli.main import main as cli_main
 from granular_fluidity.flows.annular_shear import solve_annular_shear
 from granular_fluidity.flows.height_sweeps import deep_split_bottom_sweep
 from granular_fluidity.flows.linear_shear import solve_linear_shear

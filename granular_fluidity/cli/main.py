@@ -1,0 +1,99 @@
+"""The entry point of the ``granular-fluidity`` console script (:func:`main`): the
+subcommand chosen, its errors turned into messages and exit statuses."""
+
+from __future__ import annotations
+
+import sys
+import traceback
+import warnings
+from typing import TextIO
+
+from .._validate import InputError
+from .case_commands import calibrate_command, run_command
+from .flow_commands import (
+    annular_shear_command,
+    deep_command,
+    linear_shear_command,
+    split_bottom_command,
+)
+from .parser import PROG, UserError, build_parser
+from .sweep_command import sweep_command
+
+__all__ = ["EXIT_BUG", "ISSUES_URL", "main"]
+
+
+#: Exit status of an unexpected exception, a bug in the package (sysexits.h EX_SOFTWARE).
+EXIT_BUG = 70
+
+#: Where to report a bug (placeholder: the project's issue tracker once it is public).
+ISSUES_URL = "https://github.com/OWNER/granular-fluidity/issues"
+
+
+_COMMANDS = {
+    "split-bottom": split_bottom_command,
+    "deep": deep_command,
+    "annular-shear": annular_shear_command,
+    "linear-shear": linear_shear_command,
+    "sweep": sweep_command,
+    "run": run_command,
+    "calibrate": calibrate_command,
+}
+
+
+def _one_line(err: BaseException) -> str:
+    return " ".join(str(err).split()) or type(err).__name__
+
+
+def _show_warning(
+    message: Warning | str,
+    category: type[Warning],
+    filename: str,
+    lineno: int,
+    file: TextIO | None = None,
+    line: str | None = None,
+) -> None:
+    print(
+        f"{PROG}: warning: {_one_line(message) if isinstance(message, Warning) else message}",
+        file=sys.stderr if file is None else file,
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``granular-fluidity`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    from ..numerics.newton import SolverError
+
+    with warnings.catch_warnings():
+        warnings.showwarning = _show_warning
+        try:
+            return _COMMANDS[args.command](args)
+        except UserError as err:
+            print(f"{PROG}: error: {_one_line(err)}", file=sys.stderr)
+            return 2
+        except InputError as err:  # the package's validation, whose values are SI
+            print(
+                f"{PROG}: error: {_one_line(err)} (values in SI units: lengths in m)",
+                file=sys.stderr,
+            )
+            return 2
+        except SolverError as err:
+            print(f"{PROG}: the solve did not converge: {_one_line(err)}", file=sys.stderr)
+            return 1
+        except KeyboardInterrupt:
+            print(f"{PROG}: interrupted", file=sys.stderr)
+            return 130
+        except Exception:  # anything else is the package's fault, not the user's
+            from .. import __version__
+
+            traceback.print_exc()
+            print(
+                f"{PROG}: internal error: this is a bug in granular-fluidity {__version__}, "
+                f"not a mistake in the input; please report it, with the command line and "
+                f"the traceback above, at {ISSUES_URL}",
+                file=sys.stderr,
+            )
+            return EXIT_BUG
+
+
+if __name__ == "__main__":
+    sys.exit(main())
