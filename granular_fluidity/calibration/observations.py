@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from .._validate import InputError
+from ..cells.annular import PAPER_OMEGA, PAPER_RI, PAPER_RO, PAPER_RS
 from ..model.rheology import FORMS
 
 __all__ = [
@@ -58,7 +59,7 @@ _CELL_KEYS = (
     "grad_eps",
     "split_width",
 )
-_CELL_DEFAULTS = {"Ri": 65e-3, "Rs": 85e-3, "Ro": 105e-3, "Omega": 0.16}
+_CELL_DEFAULTS = {"Ri": PAPER_RI, "Rs": PAPER_RS, "Ro": PAPER_RO, "Omega": PAPER_OMEGA}
 
 
 def _check_cell(cell: Mapping, where: str) -> dict:

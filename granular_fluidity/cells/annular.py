@@ -13,7 +13,17 @@ from dataclasses import dataclass, field
 
 from .._validate import InputError, check_positive, check_range, check_real
 
-__all__ = ["AnnularCell", "split_bottom_cell"]
+__all__ = ["PAPER_OMEGA", "PAPER_RI", "PAPER_RO", "PAPER_RS", "AnnularCell", "split_bottom_cell"]
+
+#: Inner wall radius of the paper's split-bottom cell (Henann & Kamrin 2013, Fig. 1), m.
+PAPER_RI = 65e-3
+#: Split radius of the paper's split-bottom cell, m: the floor rotates with the outer wall
+#: beyond it.
+PAPER_RS = 85e-3
+#: Outer wall radius of the paper's split-bottom cell, m.
+PAPER_RO = 105e-3
+#: Rotation rate of the paper's split-bottom cell (its outer wall and outer floor), rad/s.
+PAPER_OMEGA = 0.16
 
 
 @dataclass(frozen=True)
@@ -39,7 +49,7 @@ class AnnularCell:
     Ri: float
     Ro: float
     H: float
-    Omega: float = 0.16
+    Omega: float = PAPER_OMEGA
     inner: float | None = 0.0
     outer: float | None = 1.0
     floor: tuple = field(default_factory=tuple)
@@ -87,7 +97,12 @@ class AnnularCell:
 
 
 def split_bottom_cell(
-    H: float, *, Ri: float = 65e-3, Rs: float = 85e-3, Ro: float = 105e-3, Omega: float = 0.16
+    H: float,
+    *,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
 ) -> AnnularCell:
     """The split-bottom cell of Fenistein & van Hecke: fixed inner wall and inner floor
     (``r < Rs``), outer wall and outer floor rotating at ``Omega`` (rad/s). Lengths in m."""

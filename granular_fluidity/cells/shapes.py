@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from .._validate import MAX_NODES, InputError, check_bool, check_choice, check_positive, check_range
+from .annular import PAPER_OMEGA, PAPER_RI, PAPER_RO, PAPER_RS
 from .mesh_cell import MeshCell
 
 if TYPE_CHECKING:
@@ -244,10 +245,10 @@ def _split_floor_cell(pts: list, Ri: float, h: float, quads: bool, Omega: float)
 def split_bottom(
     H: float,
     *,
-    Ri: float = 65e-3,
-    Rs: float = 85e-3,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     d: float | None = None,
     h: float | None = None,
     quads: bool = False,
@@ -287,10 +288,10 @@ def conical_floor(
     H: float,
     *,
     angle: float,
-    Ri: float = 65e-3,
-    Rs: float = 85e-3,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     d: float | None = None,
     h: float | None = None,
     quads: bool = False,
@@ -344,8 +345,8 @@ def disk_split_bottom(
     H: float,
     *,
     Rs: float = 65e-3,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     d: float | None = None,
     h: float | None = None,
     quads: bool = False,
@@ -385,7 +386,7 @@ def rod_cell(
     *,
     a: float = 5e-3,
     Ro: float = 50e-3,
-    Omega: float = 0.16,
+    Omega: float = PAPER_OMEGA,
     floor: str = "rough",
     d: float | None = None,
     h: float | None = None,
@@ -434,7 +435,7 @@ def sphere_cell(
     a: float = 10e-3,
     z_c: float | None = None,
     Ro: float = 50e-3,
-    Omega: float = 0.16,
+    Omega: float = PAPER_OMEGA,
     d: float | None = None,
     h: float | None = None,
     quads: bool = False,

@@ -46,6 +46,7 @@ from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
 from .._validate import InputError
+from ..cells.annular import PAPER_OMEGA, PAPER_RI, PAPER_RO, PAPER_RS
 from ..model.materials import GLASS_BEADS, Material, check_field, field_range_text
 
 __all__ = ["CASES_EPILOG", "MATERIAL_FLAGS", "PROG", "UserError", "build_parser"]
@@ -261,7 +262,7 @@ def _split_cell_flags(
     p: argparse.ArgumentParser,
     *,
     inner_wall: bool = True,
-    Rs: float = 85.0,
+    Rs: float = PAPER_RS * 1e3,
     action: _Action = "store",
 ) -> None:
     """Geometry and rotation of a split-bottom cell, in mm and rad/s (stored by ``action``)."""
@@ -270,7 +271,7 @@ def _split_cell_flags(
             "--Ri",
             action=action,
             type=_NONNEG_MM,
-            default=65.0,
+            default=PAPER_RI * 1e3,
             metavar="MM",
             help="inner wall radius in mm, 0 = none (default 65)",
         )
@@ -286,7 +287,7 @@ def _split_cell_flags(
         "--Ro",
         action=action,
         type=_POS_MM,
-        default=105.0,
+        default=PAPER_RO * 1e3,
         metavar="MM",
         help="outer wall radius in mm (default 105)",
     )
@@ -294,7 +295,7 @@ def _split_cell_flags(
         "--Omega",
         action=action,
         type=_number("rad/s"),
-        default=0.16,
+        default=PAPER_OMEGA,
         metavar="RAD_S",
         help="rotation rate in rad/s (default 0.16)",
     )

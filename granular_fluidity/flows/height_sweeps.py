@@ -20,6 +20,7 @@ from .._validate import (
     check_choice,
     check_positive,
 )
+from ..cells.annular import PAPER_OMEGA, PAPER_RI, PAPER_RO, PAPER_RS
 from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, Material
 from ..numerics.newton import SolverError
@@ -66,8 +67,8 @@ def deep_split_bottom_sweep(
     H_values: Sequence[float] | np.ndarray,
     d: float = 1.2e-3,
     *,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     h: float | None = None,
     form: str = "pnas2013",
     material: Material = GLASS_BEADS,
@@ -264,10 +265,10 @@ def torque_vs_H(
     H_values: Sequence[float] | np.ndarray,
     d: float = 1.2e-3,
     *,
-    Ri: float = 65e-3,
-    Rs: float = 85e-3,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     form: str = "pnas2013",
     material: Material = GLASS_BEADS,
     h: float | None = None,

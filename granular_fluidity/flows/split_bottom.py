@@ -8,7 +8,14 @@ from collections.abc import Callable
 import numpy as np
 
 from .._validate import MAX_NODES, InputError, check_choice, check_instance, check_positive
-from ..cells.annular import AnnularCell, split_bottom_cell
+from ..cells.annular import (
+    PAPER_OMEGA,
+    PAPER_RI,
+    PAPER_RO,
+    PAPER_RS,
+    AnnularCell,
+    split_bottom_cell,
+)
 from ..fem.discretize import discretize_annular
 from ..fem.forms import Discretization
 from ..fem.mesh import axis_count
@@ -206,10 +213,10 @@ def solve_split_bottom(
     H: float,
     d: float,
     *,
-    Ri: float = 65e-3,
-    Rs: float = 85e-3,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     material: Material = GLASS_BEADS,
     form: str = "pnas2013",
     h: float | None = None,
@@ -279,10 +286,10 @@ def split_bottom_args(
     H: float,
     d: float,
     *,
-    Ri: float = 65e-3,
-    Rs: float = 85e-3,
-    Ro: float = 105e-3,
-    Omega: float = 0.16,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
     surcharge: float = Guards.surcharge,
     fluidity_floor: float = Guards.fluidity_floor,
     grad_eps: float = Guards.grad_eps,

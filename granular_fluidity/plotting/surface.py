@@ -29,6 +29,7 @@ from matplotlib.ticker import LogLocator, NullFormatter, ScalarFormatter
 from scipy.special import erf
 
 from .._validate import InputError
+from ..cells.annular import PAPER_RS
 from ..results.erf_fit import BAND_MESSAGE, fit_erf, no_band
 from ..results.solution import Solution
 from .axes import MM, annular_cell_of, fig_ax, figure_grid
@@ -252,7 +253,7 @@ def plot_Rc_vs_H(
     groups = records_by_d(records, drop_flagged=drop_flagged)
     if Rs is None:
         found = [r["Rs_m"] for g in groups.values() for r in g if "Rs_m" in r]
-        Rs = found[0] if found else 85e-3
+        Rs = found[0] if found else PAPER_RS
     fig, ax = fig_ax(ax, (5.0, 4.0))
     Hmax = 0.0
     for d, recs in groups.items():
