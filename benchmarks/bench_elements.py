@@ -5,7 +5,8 @@ discretizations, at element size h = 2 d, d, 0.5 d, 0.25 d, 0.125 d (``--sizes``
 
 * ``Q1-structured``: :func:`~granular_fluidity.solve_split_bottom` (Q1 on the tensor mesh, the
   fast affine assembly; nested iteration from 2 h);
-* ``Q1-rect``, ``Q2-rect``: the same rectangle as a :class:`~granular_fluidity.cells.mesh_cell.MeshCell`
+* ``Q1-rect``, ``Q2-rect``: the same rectangle as a
+  :class:`~granular_fluidity.cells.mesh_cell.MeshCell`
   (tensor quadrilaterals of size 2 h with tagged facets, refined once: the coarse level is the
   cell's own mesh, as in the structured solver);
 * ``P1-gmsh``, ``P2-gmsh``: :func:`granular_fluidity.cells.shapes.split_bottom` triangles (gmsh,

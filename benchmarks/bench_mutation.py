@@ -435,7 +435,8 @@ def _diffs(work: Path, mutants: dict[str, str]) -> dict[str, str]:
 
 
 def _parse_name(mutant: str) -> tuple[str, str]:
-    """``granular_fluidity.fem.forms.xǁDiscretizationǁN__mutmut_1`` -> (file, "Discretization.N")."""
+    """``granular_fluidity.fem.forms.xǁDiscretizationǁN__mutmut_1`` -> (file,
+    "Discretization.N")."""
     module, _, key = mutant.rpartition(".")
     key = key.rsplit("__mutmut_", 1)[0]
     func = ".".join(p for p in key.split("ǁ")[1:] if p) if "ǁ" in key else key[2:]

@@ -13,8 +13,9 @@ EPS = 1e-9
 
 
 def planar_column_cell(ls: LinearShearResult, width: float, nx: int = 1) -> MeshCell:
-    """The cell of the column ``ls`` (a :func:`~granular_fluidity.flows.linear_shear.solve_linear_shear`
-    result), ``width`` (m) wide in ``nx`` elements, Q1 on the column's own z nodes."""
+    """The cell of the column ``ls`` (a
+    :func:`~granular_fluidity.flows.linear_shear.solve_linear_shear` result), ``width`` (m) wide
+    in ``nx`` elements, Q1 on the column's own z nodes."""
     z = np.sort(ls.solution.z)
     m = skfem.MeshQuad.init_tensor(np.linspace(0.0, width, nx + 1), z).with_boundaries(
         {

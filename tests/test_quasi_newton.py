@@ -1,6 +1,7 @@
 """Quasi-Newton steps through the last factorization (``SolverOptions.quasi_newton``, issue 10).
 
-* The recursion of :class:`granular_fluidity.numerics.newton._QuasiNewton` gives the steps of Broyden's
+* The recursion of :class:`granular_fluidity.numerics.newton._QuasiNewton` gives the steps of
+  Broyden's
   "good" method computed with explicit dense matrices (an independent reference).
 * On a toy problem the iteration reaches Newton's root with fewer factorizations; a step whose
   contraction fails the test is rejected and Newton takes over from the old point.

@@ -1,6 +1,7 @@
 """A Newton iteration that cannot converge stops early and says why.
 
-* The stall test of :func:`granular_fluidity.numerics.newton.nmt_newton` on toy problems (no mesh): an
+* The stall test of :func:`granular_fluidity.numerics.newton.nmt_newton` on toy problems (no mesh):
+  an
   iterate pushed against the edge of the residual's domain, with the root behind it, crawls
   with damping factors shrinking towards zero; the test stops it after ``STALL_WINDOW`` steps,
   long before ``lambda_min`` or ``max_iter`` would, and a converging iteration is unchanged.

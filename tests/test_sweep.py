@@ -1,4 +1,4 @@
-"""granular_fluidity.workflows.sweep: sweeps (serial, process pool, dask), resume after a kill, fits."""
+"""granular_fluidity.workflows: sweeps (serial, process pool, dask), resume after a kill, fits."""
 
 from __future__ import annotations
 

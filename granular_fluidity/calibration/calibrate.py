@@ -13,7 +13,8 @@ no finite differences)::
 
 The observations (:class:`SurfaceFlow`, :class:`ErfObservation`, :class:`TorqueObservation`)
 and the CSV loader (:func:`load_surface_flows`, :data:`CSV_COLUMNS`) are defined in
-:mod:`granular_fluidity.calibration.observations` and importable from here. The report, the plot and the
+:mod:`granular_fluidity.calibration.observations` and importable from here. The report, the plot
+and the
 CSV-to-files work of ``granular-fluidity calibrate`` are in
 :mod:`granular_fluidity.calibration.report`, which imports this module (not the reverse).
 

@@ -1,5 +1,5 @@
-"""Observations of split-bottom cells, the data :mod:`granular_fluidity.calibration.calibrate` fits, and
-their CSV loader.
+"""Observations of split-bottom cells, the data
+:mod:`granular_fluidity.calibration.calibrate` fits, and their CSV loader.
 
 Observations (any mix, from one or many cells; a cell is a dict of keyword arguments of
 :func:`~granular_fluidity.solve_split_bottom` without ``material``, ``options`` and
@@ -11,7 +11,8 @@ guards optional; SI units)
 * :class:`TorqueObservation`: the torque (N m) on a boundary (``"rotating"`` by default).
 
 Each observation checks its data on construction (an :class:`~granular_fluidity.InputError`
-naming the field) and says which outputs of :func:`granular_fluidity.results.sensitivity.sensitivity`
+naming the field) and says which outputs of
+:func:`granular_fluidity.results.sensitivity.sensitivity`
 it is compared with (``outputs()``), its ``measured`` values, ``sigma`` and ``labels()``.
 Nothing here solves; the fit, its report and plot import this module, not the reverse.
 

@@ -6,7 +6,8 @@
 * :func:`plot_calibration`: the measured surface flows against the fitted model, and the
   residuals (matplotlib is imported only when it draws);
 * :func:`calibrate_csv`: surface flows from a CSV file
-  (:func:`~granular_fluidity.calibration.observations.load_surface_flows`) fitted, and the report and plot
+  (:func:`~granular_fluidity.calibration.observations.load_surface_flows`) fitted, and the report
+  and plot
   written.
 
 This module imports :mod:`granular_fluidity.calibration.calibrate` (the fit) and

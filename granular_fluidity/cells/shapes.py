@@ -1,5 +1,5 @@
-"""Common cell shapes as tagged :class:`~granular_fluidity.cells.mesh_cell.MeshCell` objects, meshed by
-gmsh from a few numbers.
+"""Common cell shapes as tagged :class:`~granular_fluidity.cells.mesh_cell.MeshCell` objects,
+meshed by gmsh from a few numbers.
 
 Needs the optional ``gmsh`` Python package (``pip install "granular-fluidity[gmsh]"``); it is
 imported when a shape is built, not when this module is imported. All lengths in m, angles in

@@ -479,7 +479,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="FILE",
         help="sweep the cases of FILE instead of the --d/--H table: FILE.json, a JSON list of "
         "objects, or FILE.toml, one [[case]] table per case (examples below). Values in SI "
-        "units, as granular_fluidity.workflows.sweep.sweep takes them. A case with a mesh table (or "
+        "units, as granular_fluidity.workflows.sweep.sweep takes them. A case with a mesh table "
+        "(or "
         "boundaries, solve, output) is a mesh cell: the tables of a case file (see run; its "
         "[output] takes only erf_fit and points; a relative mesh-file path is relative to "
         "FILE's directory). Any other case is the keyword arguments of solve_split_bottom (H and d "

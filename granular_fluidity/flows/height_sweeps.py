@@ -283,7 +283,8 @@ def torque_vs_H(
     split-bottom cell against the fill height, from ``Solution.torque("rotating")`` (the
     reaction of the momentum equation, MODEL.md §2).
 
-    Parameters are those of :func:`~granular_fluidity.flows.split_bottom.solve_split_bottom` (SI units);
+    Parameters are those of :func:`~granular_fluidity.flows.split_bottom.solve_split_bottom` (SI
+    units);
     ``H_values`` is a sequence of fill heights in m. Returns one :class:`TorquePoint` per H.
     The floor torques depend on the mesh with the sharp jump of omega at the split
     (``split_width = 0``, the default) and converge with ``split_width = 1``.

@@ -245,7 +245,8 @@ def nmt_newton(
     twice. ``check_residual`` returns a tuple of relative residuals (all must be <= rtol);
     ``prepare(J)`` returns a linear solver of the Jacobian, ``J`` being whatever ``jacobian``
     returns, passed on unchanged (a matrix, or a matrix with what its solver needs besides;
-    see :mod:`granular_fluidity.numerics.linear`) used for the correction and the damping trials, with
+    see :mod:`granular_fluidity.numerics.linear`) used for the correction and the damping trials,
+    with
     the relative tolerance from ``_forcing`` capped by ``eta_max``.
     ``floor_residual(x, R, aux)``, if given, returns the relative residuals measured against
     the round-off floor (same shape as ``check_residual``'s); it is evaluated only where the

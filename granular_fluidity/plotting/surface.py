@@ -10,7 +10,8 @@ Inputs
   ``converged``) or the benchmark JSON rows (``d_mm``, ``H_mm``, ``R_c_mm``, ``W_mm``).
   Solutions are accepted too. Records that did not converge, lack R_c/W or are flagged
   ``band_reaches_inner_wall`` are skipped (see :func:`records_by_d`).
-* omega_p takes deep split-bottom points (:class:`~granular_fluidity.flows.height_sweeps.DeepSplitBottomPoint`,
+* omega_p takes deep split-bottom points
+  (:class:`~granular_fluidity.flows.height_sweeps.DeepSplitBottomPoint`,
   anything with ``Rs``, ``H``, ``omega_p`` in m), records with ``Rs_m``, ``H_m``, ``omega_p``,
   deep-cell Solutions, or a dict ``{Rs: [points]}`` as
   :func:`~granular_fluidity.flows.height_sweeps.paper_deep_sweeps` returns.

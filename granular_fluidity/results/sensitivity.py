@@ -13,7 +13,8 @@ One sparse LU of K (:func:`granular_fluidity.numerics.linear.factor`) serves eve
 one transposed solve per output (adjoint) or one solve per parameter (forward), whichever is
 fewer. The LU is that of the solver's direct path, whatever linear solver the solve used (on
 the default cell, d = 1.2 mm at 0.25 d, 1.8e4 unknowns: 0.3 s against 2.9 s for the solve; an
-LU needs much more memory than AMG on the finest meshes, see :mod:`granular_fluidity.numerics.linear`).
+LU needs much more memory than AMG on the finest meshes, see
+:mod:`granular_fluidity.numerics.linear`).
 ``dR/dp`` is assembled analytically with the integrands of :mod:`granular_fluidity.fem.forms`
 differentiated at the quadrature points (no finite differences); the pointwise derivatives of
 the source are

@@ -75,7 +75,8 @@ class SolverOptions:
         larger) is not capped, so an accepted step can change an unknown by more. Changes the
         path, not the answer.
     linear_solver : {"auto", "direct", "amg"}
-        How each Newton step's linear system is solved (see :mod:`granular_fluidity.numerics.linear`):
+        How each Newton step's linear system is solved (see
+        :mod:`granular_fluidity.numerics.linear`):
         ``"direct"`` sparse LU; ``"amg"`` GMRES preconditioned by block-triangular algebraic
         multigrid, falling back to LU if GMRES fails; ``"auto"`` (default) LU up to
         ``amg_threshold`` unknowns, AMG above. Changes the cost, not the answer (the Newton
@@ -99,7 +100,8 @@ class SolverOptions:
         Most Krylov iterations per linear solve before falling back to LU (default 200).
     amg_reuse : bool
         Reuse the AMG coarsening across the Newton matrices of one nonlinear solve (default
-        True; see :mod:`granular_fluidity.numerics.linear`, "Reuse of the coarsening"): a matrix of the
+        True; see :mod:`granular_fluidity.numerics.linear`, "Reuse of the coarsening"): a matrix of
+        the
         same pattern as an earlier one gets its hierarchies from the kept prolongations (new
         Galerkin operators and smoothers only), and a full setup again when the reused one
         needs too many Krylov iterations or fails. Counted in ``LinearCounts.amg_reuses``.
@@ -152,7 +154,8 @@ class SolverOptions:
         the answer.
     stage_handover : bool
         Start the exact problem from the last factorization of the capped stage before it
-        (default True; :class:`~granular_fluidity.numerics.newton.Handover`): with ``quasi_newton`` and
+        (default True; :class:`~granular_fluidity.numerics.newton.Handover`): with ``quasi_newton``
+        and
         the direct solver, the exact problem's first step is a chord step through the capped
         stage's last Jacobian, followed by quasi-Newton steps through it while each contracts
         below 1/2; a step that does not hands back to Newton at the point before it. Only a

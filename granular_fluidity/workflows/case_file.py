@@ -53,7 +53,8 @@ The same tables as a dict (``{"mesh": {"shape": "channel", "H": 0.02}, "material
 checks and builds it with the same errors (``load_case`` is ``tomllib`` and
 ``case_from_dict``), :func:`solve_case` and :func:`case_summary` solve it and give the summary
 ``run_case`` writes, without writing anything, and :func:`normalize_case` gives its canonical
-JSON form without meshing (what :func:`~granular_fluidity.workflows.sweep.sweep` hashes for its ids).
+JSON form without meshing (what :func:`~granular_fluidity.workflows.sweep.sweep` hashes for its
+ids).
 """
 
 from __future__ import annotations

@@ -1,7 +1,8 @@
 """Parameter sweeps over split-bottom and mesh cells (:func:`sweep`).
 
 :func:`sweep` runs a list of :func:`~granular_fluidity.solve_split_bottom` cases and mesh-cell
-cases (the tables of a case file, :mod:`granular_fluidity.workflows.case_file`), in parallel (a local
+cases (the tables of a case file, :mod:`granular_fluidity.workflows.case_file`), in parallel (a
+local
 process pool, or a ``dask.distributed`` client), writes each result to its own JSON file as
 soon as it is known and resumes from those files when run again::
 
@@ -29,7 +30,8 @@ Mesh cases
     (:class:`~granular_fluidity.InputError` naming the section and the key) and solved by
     :func:`~granular_fluidity.workflows.case_run.solve_case`. ``[output]`` takes ``erf_fit`` and
     ``points`` only (the sweep writes the records). Its id hashes
-    :func:`~granular_fluidity.workflows.case_file.normalize_case` of the case; a mesh file enters it by
+    :func:`~granular_fluidity.workflows.case_file.normalize_case` of the case; a mesh file enters
+    it by
     the SHA-256 of its bytes, not by its path (an edited file is a new case, a moved or
     copied one the same case; the record's ``case`` holds the absolute path and, as ``[mesh]
     sha256``, the content it was solved with). Relative mesh-file paths are relative to the
@@ -162,7 +164,8 @@ def sweep(
         Start each case from an already solved neighbour (default False: every case cold).
         The cases to solve that differ only in ``H`` form a chain, solved in order of
         increasing ``H`` by one worker, each case from the previous one's converged solution
-        (:func:`~granular_fluidity.flows.split_bottom.neighbour_start`); the first case of a chain, and a case
+        (:func:`~granular_fluidity.flows.split_bottom.neighbour_start`); the first case of a chain,
+        and a case
         after a failed one, start cold. Chains depend only on the cases (never on which worker
         finishes first), so a serial and a parallel sweep give identical records; each
         record's ``start_from`` is the id of the case it started from (None: cold). The answer
@@ -180,7 +183,8 @@ def sweep(
         normalized inputs), ``warnings``, ``start_from`` (see ``warm_start``) and
         ``granular_fluidity_version``. A mesh case's record holds what
         :func:`~granular_fluidity.workflows.case_run.run_case` writes
-        (:func:`~granular_fluidity.workflows.case_run.case_summary`: the torque or force per rough tag
+        (:func:`~granular_fluidity.workflows.case_run.case_summary`: the torque or force per rough
+        tag
         ``boundary_<tag>_Nm`` or ``boundary_<tag>_N_per_m``, ``points``, ``R_c_m`` and ``W_m``
         when ``erf_fit``, ``material``, ``mesh`` with element counts and conditions, the
         convergence and linear-solve counts) with its normalized tables as ``case``.
