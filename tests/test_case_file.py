@@ -1,7 +1,7 @@
-"""Case files (granular_fluidity.workflows.case_file) and ``granular-fluidity run case.toml``:
-a named shape and a mesh file end to end through the command line (JSON with the material,
-VTU with the tags, PNG), the conditions by tag, every section's options reaching the solve, and
-every bad section, key or value an InputError naming them (exit status 2, one line)."""
+"""Case files (granular_fluidity.workflows.case_file) and ``granular-fluidity run case.toml``: a
+named shape and a mesh file end to end through the command line (JSON with the material, VTU with
+the tags, PNG), the conditions by tag, every section's options reaching the solve, and every bad
+section, key or value an InputError naming them (exit status 2, one line)."""
 
 import json
 import os

@@ -1,8 +1,7 @@
 """Cells from meshes (granular_fluidity.cells.mesh_cell): against the structured solvers,
-manufactured solutions on unstructured triangles and distorted quadrilaterals (axisymmetric and planar, linear
-and quadratic elements), the Jacobian of quadratic elements against finite differences, the
-assembly engine against skfem.asm on every element, and every validation error.
-"""
+manufactured solutions on unstructured triangles and distorted quadrilaterals (axisymmetric and
+planar, linear and quadratic elements), the Jacobian of quadratic elements against finite
+differences, the assembly engine against skfem.asm on every element, and every validation error."""
 
 import numpy as np
 import pytest

@@ -1,9 +1,8 @@
-"""The gmsh shapes (granular_fluidity.cells.shapes): tags and conditions, areas and volumes
-against the geometry's formulas, the rectangle against the structured solver, the disk split-bottom against
+"""The gmsh shapes (granular_fluidity.cells.shapes): tags and conditions, areas and volumes against
+the geometry's formulas, the rectangle against the structured solver, the disk split-bottom against
 the omega -> 1 - omega image of the structured deep cell, torque convergence of the disk and
-conical-floor cells, the planar channel as the large-radius limit of an axisymmetric cell, and
-the input checks.
-"""
+conical-floor cells, the planar channel as the large-radius limit of an axisymmetric cell, and the
+input checks."""
 
 import math
 import os
