@@ -28,11 +28,12 @@ from .model.guards import Guards
 from .model.materials import GLASS_BEADS, GRAVITY, Material
 from .numerics.newton import SolverError
 
-# the function sensitivity is not imported here: it would shadow its module
-# granular_fluidity.results.sensitivity (use Solution.sensitivity or import it from the module)
+# the function sensitivity is not exported here: use Solution.sensitivity, or import it from
+# granular_fluidity.results.sensitivity
 from .results.sensitivity import SensitivityResult
 from .results.solution import ErfFit, Solution
 from .solve.options import NonConvergenceWarning, SolverOptions
+from .workflows.sweep import sweep
 
 __version__ = "0.1.0"
 
@@ -68,4 +69,5 @@ __all__ = [
     "TorqueObservation",
     "IdentifiabilityWarning",
     "load_surface_flows",
+    "sweep",
 ]

@@ -1,0 +1,90 @@
+"""The names of the package namespace: every one is importable from ``granular_fluidity``, and
+``granular_fluidity.__all__`` lists exactly these."""
+
+import granular_fluidity
+from granular_fluidity import (
+    GLASS_BEADS,
+    GRAVITY,
+    AnnularCell,
+    CalibrationResult,
+    ErfFit,
+    ErfObservation,
+    Guards,
+    IdentifiabilityWarning,
+    InputError,
+    Material,
+    MeshCell,
+    NonConvergenceWarning,
+    SensitivityResult,
+    ShallowLayerWarning,
+    Solution,
+    SolverError,
+    SolverOptions,
+    SurfaceFlow,
+    TorqueObservation,
+    __version__,
+    calibrate,
+    deep_split_bottom_sweep,
+    load_surface_flows,
+    paper_deep_sweeps,
+    solve_annular_shear,
+    solve_cell,
+    solve_linear_shear,
+    solve_mesh_cell,
+    solve_split_bottom,
+    split_bottom_cell,
+    sweep,
+    torque_vs_H,
+)
+
+NAMES = {
+    "solve_split_bottom": solve_split_bottom,
+    "solve_cell": solve_cell,
+    "solve_annular_shear": solve_annular_shear,
+    "solve_linear_shear": solve_linear_shear,
+    "deep_split_bottom_sweep": deep_split_bottom_sweep,
+    "paper_deep_sweeps": paper_deep_sweeps,
+    "torque_vs_H": torque_vs_H,
+    "Solution": Solution,
+    "ErfFit": ErfFit,
+    "Material": Material,
+    "GLASS_BEADS": GLASS_BEADS,
+    "GRAVITY": GRAVITY,
+    "AnnularCell": AnnularCell,
+    "split_bottom_cell": split_bottom_cell,
+    "Guards": Guards,
+    "SolverOptions": SolverOptions,
+    "SolverError": SolverError,
+    "NonConvergenceWarning": NonConvergenceWarning,
+    "ShallowLayerWarning": ShallowLayerWarning,
+    "InputError": InputError,
+    "MeshCell": MeshCell,
+    "solve_mesh_cell": solve_mesh_cell,
+    "__version__": __version__,
+    "SensitivityResult": SensitivityResult,
+    "calibrate": calibrate,
+    "CalibrationResult": CalibrationResult,
+    "SurfaceFlow": SurfaceFlow,
+    "ErfObservation": ErfObservation,
+    "TorqueObservation": TorqueObservation,
+    "IdentifiabilityWarning": IdentifiabilityWarning,
+    "load_surface_flows": load_surface_flows,
+    "sweep": sweep,
+}
+
+
+def test_all_lists_exactly_the_public_names():
+    assert sorted(granular_fluidity.__all__) == sorted(NAMES)
+    assert len(granular_fluidity.__all__) == len(set(granular_fluidity.__all__))
+
+
+def test_each_name_is_the_object_of_the_namespace():
+    for name, obj in NAMES.items():
+        assert getattr(granular_fluidity, name) is obj, name
+
+
+def test_sweep_is_the_sweep_function():
+    from granular_fluidity.workflows.sweep import sweep as sweep_function
+
+    assert "sweep" in granular_fluidity.__all__
+    assert sweep is sweep_function and callable(sweep)
