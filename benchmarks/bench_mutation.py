@@ -1,7 +1,7 @@
 """Mutation check of the pointwise rheology and the weak forms (issue 14), with mutmut 3.
 
-Mutates ``granular_fluidity/rheology.py`` and ``granular_fluidity/forms.py`` one change at a
-time (an operator swapped, a constant changed, an argument dropped, ...) and runs a fast,
+Mutates ``granular_fluidity/model/rheology.py`` and ``granular_fluidity/fem/forms.py`` one change
+at a time (an operator swapped, a constant changed, an argument dropped, ...) and runs a fast,
 targeted test selection against each mutant. A mutant the tests do not notice "survives".
 Every survivor is listed with its location, the mutation and its classification (the rules
 in :data:`CLASSIFICATION` explain why it is equivalent or cannot matter; one no rule matches
@@ -50,7 +50,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-FILES = ("granular_fluidity/rheology.py", "granular_fluidity/forms.py")
+FILES = ("granular_fluidity/model/rheology.py", "granular_fluidity/fem/forms.py")
 
 #: The default test selection: the tests of the rheology and of the forms, all fast (about
 #: 5 s together). tests/test_forms_properties.py is used when it exists.

@@ -73,6 +73,8 @@ _EXTERNAL = {
         "collections.abc.Mapping",
         "collections.abc.Sequence",
         "argparse.ArgumentParser",
+        "argparse.Namespace",
+        "collections.abc.Iterator",
         "os.PathLike",
         "pathlib.Path",
         # numpy, scipy and scikit-fem, under the module paths where they define these classes
@@ -91,11 +93,15 @@ _EXTERNAL = {
         "matplotlib.figure.Figure",
         "matplotlib.figure.SubFigure",
         "matplotlib.axes._axes.Axes",
+        # the figure types and the path of cli.common.save_fig, whose module imports matplotlib
+        # for type checking only (the command line imports it when it draws)
+        "Figure",
+        "SubFigure",
+        "Path",
         # private helpers of this package that appear in type hints of public functions
         "granular_fluidity.numerics.linear._Kept",
         "granular_fluidity.numerics.linear._Stats",
         "granular_fluidity.numerics.linear.LinearSolver",
-        "granular_fluidity.solve.system.System",
     ],
     "py:mod": [
         # the standard library
@@ -148,9 +154,11 @@ html_static_path: list[str] = []
 
 # -- the API pages, written from __all__ -----------------------------------------------------
 def _public_modules() -> list[str]:
+    """Every module and subpackage of the package (not ``__main__``, which runs the CLI)."""
     names = []
-    for m in pkgutil.iter_modules(granular_fluidity.__path__):
-        names.append(f"granular_fluidity.{m.name}")
+    for m in pkgutil.walk_packages(granular_fluidity.__path__, "granular_fluidity."):
+        if m.name.rpartition(".")[2] != "__main__":
+            names.append(m.name)
     return sorted(names)
 
 

@@ -9,7 +9,7 @@ grain diameter. Only the velocity is prescribed; the solver computes the fluidit
 (one Picard sweep of the fluidity equation at that velocity) and then runs its Newton
 iteration. A start changes the path of the solve, not its answer (the convergence test is the
 same); if the solve from it fails, the level is solved again from the Picard start (see
-:func:`~granular_fluidity.solve.coupled.solve_sequenced`).
+:func:`~granular_fluidity.solve.sequenced.solve_sequenced`).
 
 Measured with ``solve_split_bottom`` (pnas2013, coarse-level steps, band start against the
 Picard start): the default cell (d = 1.2 mm, H = 20 mm, 0.25 d) 9 against 13, with 30

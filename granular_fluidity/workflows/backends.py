@@ -1,7 +1,7 @@
 """Where the jobs of a sweep run: in this process, in a local process pool, or on a
 ``dask.distributed`` client; and SIGTERM handled like Ctrl-C while they run.
 
-A job is ``(function, arguments, label)`` (:data:`Job`); its result, a record or a chain's
+A job is ``(function, arguments, label)`` (the type ``Job``); its result, a record or a chain's
 ``[(cid, record), ...]``, goes to ``finish(cid, record)`` as soon as it is known.
 """
 
@@ -18,7 +18,7 @@ from contextlib import contextmanager
 from types import FrameType
 from typing import Any
 
-__all__ = ["Finish", "Job", "run_dask", "run_pool", "run_serial", "sigterm_as_exit", "watch_parent"]
+__all__ = ["run_dask", "run_pool", "run_serial", "sigterm_as_exit", "watch_parent"]
 
 #: A unit of work: (function, arguments, label).
 Job = tuple[Callable[..., Any], tuple[Any, ...], str]
