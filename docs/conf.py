@@ -257,7 +257,7 @@ def write_api_pages(out: Path = DOCS / "api") -> None:
             top += [
                 "   * - ``__version__``",
                 f'     - the package version, ``"{granular_fluidity.__version__}"`` '
-                "(set once, in ``granular_fluidity/__init__.py``)",
+                "(set once, in ``granular_fluidity/_version.py``)",
             ]
             continue
         home = _home("granular_fluidity", n)

@@ -8,6 +8,7 @@ Quick start::
 """
 
 from ._validate import InputError
+from ._version import __version__
 from .calibration.calibrate import (
     CalibrationResult,
     ErfObservation,
@@ -34,8 +35,6 @@ from .results.sensitivity import SensitivityResult
 from .results.solution import ErfFit, Solution
 from .solve.options import NonConvergenceWarning, SolverOptions
 from .workflows.sweep import sweep
-
-__version__ = "0.1.0"
 
 __all__ = [
     "solve_split_bottom",

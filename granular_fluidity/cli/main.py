@@ -9,6 +9,7 @@ import warnings
 from typing import TextIO
 
 from .._validate import InputError
+from .._version import __version__
 from .case_commands import calibrate_command, run_command
 from .flow_commands import (
     annular_shear_command,
@@ -83,8 +84,6 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{PROG}: interrupted", file=sys.stderr)
             return 130
         except Exception:  # anything else is the package's fault, not the user's
-            from .. import __version__
-
             traceback.print_exc()
             print(
                 f"{PROG}: internal error: this is a bug in granular-fluidity {__version__}, "

@@ -18,6 +18,7 @@ from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
+from .._version import __version__
 from ..flows.split_bottom import solve_split_bottom
 from ..numerics.newton import SolverError
 from ..results.solution import Solution, to_jsonable
@@ -95,8 +96,6 @@ def _recorded(
     """``(record, Solution or None)`` of ``solve()``, which returns the record's results:
     with the case id, the peak memory, the warnings raised (each once, at most 20), the
     normalized ``case``, ``start_from`` and the package version, as strict JSON values."""
-    import granular_fluidity
-
     per_case = _reset_peak_memory()
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
@@ -114,7 +113,7 @@ def _recorded(
         "case": case,
         "warnings": seen[:20],
         "start_from": start_from,
-        "granular_fluidity_version": granular_fluidity.__version__,
+        "granular_fluidity_version": __version__,
     }
     return json.loads(json.dumps(to_jsonable(out), allow_nan=False)), sol
 
