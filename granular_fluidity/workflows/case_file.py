@@ -62,10 +62,9 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import inspect
-import math
 import os
 import sys
-from collections.abc import Callable, Collection, Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -83,6 +82,16 @@ from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, GRAVITY, Material, check_field
 from ..model.rheology import FORMS
 from ..solve.options import SolverOptions
+from .case_tables import (
+    check_keys,
+    checked_in,
+    dataclass_from,
+    plain,
+    table_condition,
+    table_error,
+    table_number,
+    table_of,
+)
 
 __all__ = [
     "OUTPUT_FILES",
@@ -133,88 +142,12 @@ class Case:
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
 
 
-def _err(section: str, key: str | None, message: str) -> InputError:
-    where = f"[{section}]" + (f" {key}" if key else "")
-    return InputError(f"{where}: {message}")
-
-
-def _table(data: Mapping[str, Any], section: str, required: bool = False) -> dict[str, Any]:
-    val = data.get(section)
-    if val is None:
-        if required:
-            raise _err(section, None, "this section is required")
-        return {}
-    if not isinstance(val, Mapping):
-        raise _err(section, None, f"must be a table ([{section}]), got {type(val).__name__}")
-    return dict(val)
-
-
-def _unknown(section: str, table: Mapping[str, Any], allowed: Collection[str]) -> None:
-    for key in table:
-        if key not in allowed:
-            raise _err(
-                section,
-                key,
-                f"unknown key; the keys of [{section}] are {', '.join(sorted(allowed))}",
-            )
-
-
-def _number(section: str, key: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise _err(section, key, f"must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise _err(section, key, f"must be finite, got {value!r}")
-    return float(value)
-
-
-def _condition(tag: str, value: object) -> str | tuple[str, float]:
-    """A TOML condition as MeshCell takes it."""
-    if isinstance(value, str):
-        return value
-    if isinstance(value, Mapping) and len(value) == 1:
-        ((kind, rate),) = value.items()
-        if kind in ("rough", "plate"):
-            return (kind, _number("boundaries", tag, rate))
-    if isinstance(value, (list, tuple)) and len(value) == 2 and value[0] in ("rough", "plate"):
-        return (value[0], _number("boundaries", tag, value[1]))
-    raise _err(
-        "boundaries",
-        tag,
-        'a condition is "smooth", "free_surface", {rough = rate} '
-        f"or {{plate = rate}}, got {value!r}",
-    )
-
-
-def _checked(
-    section: str, key: str | None, fn: Callable[..., Any], *args: Any, **kwargs: Any
-) -> Any:
-    """Call ``fn``; its InputError or TypeError becomes an InputError naming the section."""
-    try:
-        return fn(*args, **kwargs)
-    except (InputError, TypeError) as err:
-        raise _err(section, key, str(err)) from None
-
-
-def _plain(value: Any) -> Any:
-    """``value`` with dicts for mappings, lists for tuples and arrays, Python scalars for
-    numpy ones (a case dict built in Python may hold them; TOML gives these already)."""
-    if isinstance(value, Mapping):
-        return {k: _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
-
-
 def _check_sections(data: object) -> dict[str, Any]:
     if not isinstance(data, Mapping):
         raise InputError(f"a case must be a dict of tables (sections), got {type(data).__name__}")
     for sec in data:
         if sec not in SECTIONS:
-            raise _err(
+            raise table_error(
                 sec,
                 None,
                 f"unknown section; the sections are {', '.join(f'[{s}]' for s in SECTIONS)}",
@@ -224,13 +157,13 @@ def _check_sections(data: object) -> dict[str, Any]:
 
 def _material_of(data: Mapping[str, Any]) -> tuple[float, Material]:
     """The grain size and the material of ``[material]`` (glass beads for what it omits)."""
-    mat = _table(data, "material")
-    _unknown("material", mat, [f.name for f in dataclasses.fields(Material)])
+    mat = table_of(data, "material")
+    check_keys("material", mat, [f.name for f in dataclasses.fields(Material)])
     if "d" not in mat:
-        raise _err("material", "d", "the grain diameter d (m) is required")
+        raise table_error("material", "d", "the grain diameter d (m) is required")
     values = {}
     for k, v in mat.items():
-        values[k] = _checked("material", k, check_field, k, _number("material", k, v))
+        values[k] = checked_in("material", k, check_field, k, table_number("material", k, v))
     d = values.pop("d")
     return d, dataclasses.replace(GLASS_BEADS, **values)
 
@@ -241,7 +174,7 @@ def _mesh_source(mesh: Mapping[str, Any]) -> bool:
 
     has_shape, has_file = "shape" in mesh, "file" in mesh
     if has_shape == has_file:
-        raise _err(
+        raise table_error(
             "mesh",
             None,
             'give either shape = "<name>" (one of '
@@ -260,24 +193,26 @@ def _file_sha256(path: Path) -> str:
 
 def _mesh_file(mesh: Mapping[str, Any], base: Path) -> tuple[Path, str, float, str]:
     """``(path, kind, rate, sha256)`` of a ``[mesh]`` table with ``file``, checked."""
-    _unknown("mesh", mesh, _FILE_KEYS)
+    check_keys("mesh", mesh, _FILE_KEYS)
     f = mesh["file"]
     if not isinstance(f, str):
-        raise _err("mesh", "file", f"must be a path (a string), got {f!r}")
+        raise table_error("mesh", "file", f"must be a path (a string), got {f!r}")
     path = (base / f) if not Path(f).is_absolute() else Path(f)
     if not path.is_file():
-        raise _err("mesh", "file", f"no such file: {str(path)!r}")
+        raise table_error("mesh", "file", f"no such file: {str(path)!r}")
     kind = mesh.get("kind", "axisymmetric")
     if kind not in KINDS:
-        raise _err("mesh", "kind", f"must be one of {', '.join(map(repr, KINDS))}, got {kind!r}")
-    rate = _number("mesh", "rate", mesh.get("rate", 1.0))
+        raise table_error(
+            "mesh", "kind", f"must be one of {', '.join(map(repr, KINDS))}, got {kind!r}"
+        )
+    rate = table_number("mesh", "rate", mesh.get("rate", 1.0))
     try:
         sha = _file_sha256(path)
     except OSError as err:
-        raise _err("mesh", "file", f"cannot read {str(path)!r}: {err.strerror}") from None
+        raise table_error("mesh", "file", f"cannot read {str(path)!r}: {err.strerror}") from None
     want = mesh.get("sha256")
     if want is not None and (not isinstance(want, str) or want.lower() != sha):
-        raise _err(
+        raise table_error(
             "mesh",
             "sha256",
             f"the file {str(path)!r} has SHA-256 {sha}, not {want!r} (was it edited?)",
@@ -292,7 +227,7 @@ def _shape_args(mesh: Mapping[str, Any]) -> tuple[str, Callable[..., MeshCell], 
 
     name = mesh["shape"]
     if name not in shapes_mod.SHAPES:
-        raise _err(
+        raise table_error(
             "mesh",
             "shape",
             f"must be one of {', '.join(map(repr, shapes_mod.SHAPES))}, got {name!r}",
@@ -300,37 +235,39 @@ def _shape_args(mesh: Mapping[str, Any]) -> tuple[str, Callable[..., MeshCell], 
     fn = shapes_mod.SHAPES[name]
     params = inspect.signature(fn).parameters
     kwargs = {k: v for k, v in mesh.items() if k != "shape"}
-    _unknown("mesh", kwargs, [p for p in params if p != "d"])
+    check_keys("mesh", kwargs, [p for p in params if p != "d"])
     missing = [
         p
         for p, spec in params.items()
         if spec.default is inspect.Parameter.empty and p not in kwargs
     ]
     if missing:
-        raise _err("mesh", missing[0], f"shape {name!r} needs {', '.join(missing)}")
+        raise table_error("mesh", missing[0], f"shape {name!r} needs {', '.join(missing)}")
     return name, fn, kwargs
 
 
 def _conditions(boundaries: Mapping[str, Any]) -> dict[str, str | tuple[str, float]]:
-    return {tag: _condition(tag, v) for tag, v in boundaries.items()}
+    return {tag: table_condition(tag, v) for tag, v in boundaries.items()}
 
 
 def _mesh(
     data: Mapping[str, Any], base: Path, boundaries: Mapping[str, Any], d: float | None
 ) -> tuple[MeshCell, str | None]:
-    mesh = _table(data, "mesh", required=True)
+    mesh = table_of(data, "mesh", required=True)
     is_file = _mesh_source(mesh)
     conds = _conditions(boundaries)
     if is_file:
         path, kind, rate, _ = _mesh_file(mesh, base)
         if not conds:
-            raise _err("boundaries", None, "a mesh file needs a condition for each of its tags")
+            raise table_error(
+                "boundaries", None, "a mesh file needs a condition for each of its tags"
+            )
         try:
             import meshio
 
             m = meshio.read(str(path))
         except (Exception, SystemExit) as err:  # meshio exits on a file no reader takes
-            raise _err(
+            raise table_error(
                 "mesh",
                 "file",
                 f"cannot read {str(path)!r}: {err if str(err) else type(err).__name__}",
@@ -340,7 +277,9 @@ def _mesh(
         except (InputError, TypeError) as err:  # a tag or condition, or the mesh itself
             about_tags = "condition" in str(err) or "tag" in str(err)
             raise (
-                _err("boundaries", None, str(err)) if about_tags else _err("mesh", "file", str(err))
+                table_error("boundaries", None, str(err))
+                if about_tags
+                else table_error("mesh", "file", str(err))
             ) from None
     name, fn, kwargs = _shape_args(mesh)
     if d is not None:
@@ -349,40 +288,20 @@ def _mesh(
         cell = fn(**kwargs)
     except (InputError, TypeError) as err:
         key = next((k for k in kwargs if str(err).startswith(k + " ")), None)
-        raise _err("mesh", key, str(err)) from None
+        raise table_error("mesh", key, str(err)) from None
     if conds:
         for tag in conds:
             if tag not in cell.conditions:
-                raise _err(
+                raise table_error(
                     "boundaries",
                     tag,
                     f"shape {name!r} has no tag {tag!r}; its tags are {', '.join(cell.conditions)}",
                 )
         merged = {**cell.conditions, **conds}
-        cell = _checked(
+        cell = checked_in(
             "boundaries", None, MeshCell, cell.mesh, merged, kind=cell.kind, rate=cell.rate
         )
     return cell, name
-
-
-def _dataclass_from(
-    section: str,
-    table: Mapping[str, Any],
-    cls: type[Any],
-    base: Any = None,
-    skip: Collection[str] = (),
-) -> Any:
-    names = [f.name for f in dataclasses.fields(cls) if f.name not in skip]
-    _unknown(section, table, names)
-    kwargs = dict(table)
-    for k, v in kwargs.items():
-        if isinstance(v, list):
-            kwargs[k] = tuple(v)
-    try:
-        return dataclasses.replace(base, **kwargs) if base is not None else cls(**kwargs)
-    except (InputError, TypeError, ValueError) as err:
-        key = next((k for k in kwargs if k in str(err)), None)
-        raise _err(section, key, str(err)) from None
 
 
 @dataclass(frozen=True)
@@ -397,24 +316,28 @@ class _Solve:
 
 def _solve_of(data: Mapping[str, Any]) -> _Solve:
     """The checked ``[solve]`` table (the element is checked against the mesh later)."""
-    solve = _table(data, "solve")
-    _unknown("solve", solve, _SOLVE_KEYS)
+    solve = table_of(data, "solve")
+    check_keys("solve", solve, _SOLVE_KEYS)
     form = solve.get("form", "pnas2013")
     if form not in FORMS:
-        raise _err("solve", "form", f"must be one of {', '.join(map(repr, FORMS))}, got {form!r}")
+        raise table_error(
+            "solve", "form", f"must be one of {', '.join(map(repr, FORMS))}, got {form!r}"
+        )
     element = solve.get("element")
     if element is not None and not isinstance(element, str):
-        raise _err("solve", "element", f"must be an element name (a string), got {element!r}")
+        raise table_error(
+            "solve", "element", f"must be an element name (a string), got {element!r}"
+        )
     refine = solve.get("refine", 0)
     if isinstance(refine, bool) or not isinstance(refine, int) or not 0 <= refine <= 8:
-        raise _err("solve", "refine", f"must be an integer in [0, 8], got {refine!r}")
-    G = _number("solve", "G", solve.get("G", GRAVITY))
+        raise table_error("solve", "refine", f"must be an integer in [0, 8], got {refine!r}")
+    G = table_number("solve", "G", solve.get("G", GRAVITY))
     if G <= 0:
-        raise _err("solve", "G", f"must be in (0, inf) m/s^2, got {G!r}")
-    options = _dataclass_from(
-        "solve.options", _table(solve, "options"), SolverOptions, skip=_FIXED_OPTIONS
+        raise table_error("solve", "G", f"must be in (0, inf) m/s^2, got {G!r}")
+    options = dataclass_from(
+        "solve.options", table_of(solve, "options"), SolverOptions, skip=_FIXED_OPTIONS
     )
-    guards = _dataclass_from("solve.guards", _table(solve, "guards"), Guards)
+    guards = dataclass_from("solve.guards", table_of(solve, "guards"), Guards)
     return _Solve(form, element, refine, G, options, guards)
 
 
@@ -429,12 +352,12 @@ class _Output:
 
 def _output_of(data: Mapping[str, Any], base: Path, stem: str, writes: bool) -> _Output:
     """The checked ``[output]`` table; with ``writes`` False, a case that writes no files."""
-    out = _table(data, "output")
-    _unknown("output", out, _OUTPUT_KEYS)
+    out = table_of(data, "output")
+    check_keys("output", out, _OUTPUT_KEYS)
     if not writes:
         for key in _WRITE_KEYS:
             if key in out:
-                raise _err(
+                raise table_error(
                     "output",
                     key,
                     "not used here: this case writes no files of its own (a sweep writes one "
@@ -442,30 +365,31 @@ def _output_of(data: Mapping[str, Any], base: Path, stem: str, writes: bool) -> 
                 )
     directory = out.get("directory", "out")
     if not isinstance(directory, str) or not directory:
-        raise _err("output", "directory", f"must be a path (a string), got {directory!r}")
+        raise table_error("output", "directory", f"must be a path (a string), got {directory!r}")
     out_dir = Path(directory) if Path(directory).is_absolute() else base / directory
     if writes and out_dir.exists() and not out_dir.is_dir():
-        raise _err("output", "directory", f"{str(out_dir)!r} exists and is not a directory")
+        raise table_error("output", "directory", f"{str(out_dir)!r} exists and is not a directory")
     name = out.get("name", stem)
     if not isinstance(name, str) or not name or "/" in name or "\\" in name:
-        raise _err("output", "name", f"must be a file stem (no directory), got {name!r}")
+        raise table_error("output", "name", f"must be a file stem (no directory), got {name!r}")
     files = out.get("files", list(OUTPUT_FILES) if writes else [])
     if not isinstance(files, list) or any(f not in OUTPUT_FILES for f in files):
-        raise _err(
+        raise table_error(
             "output",
             "files",
             f"must be a list of {', '.join(map(repr, OUTPUT_FILES))}, got {files!r}",
         )
     erf_fit = out.get("erf_fit")
     if erf_fit is not None and not isinstance(erf_fit, bool):
-        raise _err("output", "erf_fit", f"must be true or false, got {erf_fit!r}")
+        raise table_error("output", "erf_fit", f"must be true or false, got {erf_fit!r}")
     points = out.get("points", [])
     if not isinstance(points, list) or any(
         not isinstance(p, (list, tuple)) or len(p) != 2 for p in points
     ):
-        raise _err("output", "points", f"must be a list of [r, z] pairs (m), got {points!r}")
+        raise table_error("output", "points", f"must be a list of [r, z] pairs (m), got {points!r}")
     pts = tuple(
-        (_number("output", "points", p[0]), _number("output", "points", p[1])) for p in points
+        (table_number("output", "points", p[0]), table_number("output", "points", p[1]))
+        for p in points
     )
     return _Output(out_dir, name, tuple(dict.fromkeys(files)), erf_fit, pts)
 
@@ -502,15 +426,15 @@ def case_from_dict(
     InputError
         Naming the section and key, as :func:`load_case`.
     """
-    tables: dict[str, Any] = _plain(_check_sections(data))
+    tables: dict[str, Any] = plain(_check_sections(data))
     base = Path(base_dir).resolve()
     # material first: the grain size sets the shape's default element size
     d, material = _material_of(tables)
-    cell, shape = _mesh(tables, base, _table(tables, "boundaries"), d)
+    cell, shape = _mesh(tables, base, table_of(tables, "boundaries"), d)
     s = _solve_of(tables)
     allowed = ELEMENTS[type(cell.mesh)]
     if s.element is not None and s.element not in allowed:
-        raise _err(
+        raise table_error(
             "solve",
             "element",
             f"must be one of {', '.join(map(repr, allowed))} on "
@@ -519,14 +443,14 @@ def case_from_dict(
     o = _output_of(tables, base, name, writes)
     erf_fit = shape in _ERF_SHAPES if o.erf_fit is None else o.erf_fit
     if erf_fit and not cell.tags_of("free_surface"):
-        raise _err("output", "erf_fit", "needs a free_surface tag")
+        raise table_error("output", "erf_fit", "needs a free_surface tag")
     if o.points:  # refused now rather than after the solve (refining keeps the domain)
         from ..fem.mesh import locate
 
         try:
             locate(cell.mesh, np.array(o.points, dtype=float).T, what="points")
         except ValueError as err:  # "points: a point is outside the mesh: (r, z) m ..."
-            raise _err("output", "points", str(err).split(": ", 1)[-1]) from None
+            raise table_error("output", "points", str(err).split(": ", 1)[-1]) from None
     return Case(
         path=None if path is None else Path(path),
         cell=cell,
@@ -598,17 +522,19 @@ def normalize_case(
     InputError
         Naming the section and key, as :func:`load_case`.
     """
-    tables: dict[str, Any] = _plain(_check_sections(data))
+    tables: dict[str, Any] = plain(_check_sections(data))
     base = Path(base_dir).resolve()
     d, material = _material_of(tables)
-    mesh = _table(tables, "mesh", required=True)
-    boundaries = _table(tables, "boundaries")
+    mesh = table_of(tables, "mesh", required=True)
+    boundaries = table_of(tables, "boundaries")
     conds = _conditions(boundaries)
     shape: str | None = None
     if _mesh_source(mesh):
         path, kind, rate, sha = _mesh_file(mesh, base)
         if not conds:
-            raise _err("boundaries", None, "a mesh file needs a condition for each of its tags")
+            raise table_error(
+                "boundaries", None, "a mesh file needs a condition for each of its tags"
+            )
         norm_mesh: dict[str, Any] = {"file": str(path), "sha256": sha, "kind": kind, "rate": rate}
     else:
         shape, _, kwargs = _shape_args(mesh)
@@ -634,7 +560,7 @@ def normalize_case(
     if o.points:
         output["points"] = [list(p) for p in o.points]
     if writes:
-        raw_out = _table(tables, "output")
+        raw_out = table_of(tables, "output")
         if "directory" in raw_out:
             output["directory"] = str(o.out_dir)
         if "name" in raw_out:
