@@ -69,6 +69,7 @@ _EXTERNAL = {
     "py:class": [
         # the standard library
         "collections.abc.Callable",
+        "collections.abc.Collection",
         "collections.abc.Iterable",
         "collections.abc.Mapping",
         "collections.abc.Sequence",

@@ -26,7 +26,7 @@ __all__ = [
 
 
 def table_error(section: str, key: str | None, message: str) -> InputError:
-    """An InputError whose message starts with the section and the key, ``[section] key: ``."""
+    """An InputError whose message starts with the section and the key (``[section] key``)."""
     where = f"[{section}]" + (f" {key}" if key else "")
     return InputError(f"{where}: {message}")
 
