@@ -1,7 +1,7 @@
 """Mutation check of the pointwise rheology and the weak forms, with mutmut 3.
 
-Mutates ``granular_fluidity/rheology.py`` and ``granular_fluidity/forms.py`` one change at a
-time (an operator swapped, a constant changed, an argument dropped, ...) and runs a fast,
+Mutates ``granular_fluidity/model/rheology.py`` and ``granular_fluidity/fem/forms.py`` one change
+at a time (an operator swapped, a constant changed, an argument dropped, ...) and runs a fast,
 targeted test selection against each mutant. A mutant the tests do not notice "survives".
 Every survivor is listed with its location, the mutation and its classification (the rules
 in :data:`CLASSIFICATION` explain why it is equivalent or cannot matter; one no rule matches
@@ -50,7 +50,7 @@ import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
-FILES = ("granular_fluidity/rheology.py", "granular_fluidity/forms.py")
+FILES = ("granular_fluidity/model/rheology.py", "granular_fluidity/fem/forms.py")
 
 #: The default test selection: the tests of the rheology and of the forms, all fast (about
 #: 5 s together). tests/test_forms_properties.py is used when it exists.
@@ -435,7 +435,8 @@ def _diffs(work: Path, mutants: dict[str, str]) -> dict[str, str]:
 
 
 def _parse_name(mutant: str) -> tuple[str, str]:
-    """``granular_fluidity.forms.xǁDiscretizationǁN__mutmut_1`` -> (file, "Discretization.N")."""
+    """``granular_fluidity.fem.forms.xǁDiscretizationǁN__mutmut_1`` -> (file,
+    "Discretization.N")."""
     module, _, key = mutant.rpartition(".")
     key = key.rsplit("__mutmut_", 1)[0]
     func = ".".join(p for p in key.split("ǁ")[1:] if p) if "ǁ" in key else key[2:]
@@ -493,7 +494,12 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
         # 1. generate the mutants and record which tests reach which function (mutmut needs
         #    some mutants to run: the first of each function of rheology.py, run again below)
         proc = _mutmut(
-            work, "run", "--max-children", "1", "granular_fluidity.rheology.*__mutmut_1", log=log
+            work,
+            "run",
+            "--max-children",
+            "1",
+            "granular_fluidity.model.rheology.*__mutmut_1",
+            log=log,
         )
         if proc.returncode == 0:
             _widen_stats(work)
@@ -559,7 +565,7 @@ def run(tests: list[str], work: Path, keep: bool) -> dict:
 
 
 def plot(res: dict, path: Path) -> None:
-    from granular_fluidity.plotting import figure_grid
+    from granular_fluidity.plotting.axes import figure_grid
 
     fig, axes = figure_grid(1, 1, figsize=(6, 3.5))
     ax = axes[0, 0]

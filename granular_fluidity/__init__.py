@@ -8,8 +8,8 @@ Quick start::
 """
 
 from ._validate import InputError
-from .api import ShallowLayerWarning, solve_cell, solve_split_bottom
-from .calibration import (
+from ._version import __version__
+from .calibration.calibrate import (
     CalibrationResult,
     ErfObservation,
     IdentifiabilityWarning,
@@ -18,25 +18,23 @@ from .calibration import (
     calibrate,
     load_surface_flows,
 )
-from .discretize import Guards
-from .flows import (
-    deep_split_bottom_sweep,
-    paper_deep_sweeps,
-    solve_annular_shear,
-    solve_linear_shear,
-    torque_vs_H,
-)
-from .geometry import AnnularCell, split_bottom_cell
-from .materials import GLASS_BEADS, GRAVITY, Material
-from .mesh_cell import MeshCell, solve_mesh_cell
+from .cells.annular import AnnularCell, split_bottom_cell
+from .cells.mesh_cell import MeshCell
+from .flows.annular_shear import solve_annular_shear
+from .flows.height_sweeps import deep_split_bottom_sweep, paper_deep_sweeps, torque_vs_H
+from .flows.linear_shear import solve_linear_shear
+from .flows.mesh_cells import solve_mesh_cell
+from .flows.split_bottom import ShallowLayerWarning, solve_cell, solve_split_bottom
+from .model.guards import Guards
+from .model.materials import GLASS_BEADS, GRAVITY, Material
+from .numerics.newton import SolverError
 
-# the function sensitivity is not imported here: it would shadow its module
-# granular_fluidity.sensitivity (use Solution.sensitivity or import it from the module)
-from .sensitivity import SensitivityResult
-from .solution import ErfFit, Solution
-from .solver import NonConvergenceWarning, SolverError, SolverOptions
-
-__version__ = "0.1.0"
+# the function sensitivity is not exported here: use Solution.sensitivity, or import it from
+# granular_fluidity.results.sensitivity
+from .results.sensitivity import SensitivityResult
+from .results.solution import ErfFit, Solution
+from .solve.options import NonConvergenceWarning, SolverOptions
+from .workflows.sweep import sweep
 
 __all__ = [
     "solve_split_bottom",
@@ -70,4 +68,5 @@ __all__ = [
     "TorqueObservation",
     "IdentifiabilityWarning",
     "load_surface_flows",
+    "sweep",
 ]

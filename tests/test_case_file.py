@@ -1,6 +1,6 @@
-"""Case files (granular_fluidity.case_file) and ``granular-fluidity run case.toml``: a named
-shape and a mesh file end to end through the command line (JSON with the material, VTU with the
-tags, PNG), the conditions by tag, every section's options reaching the solve, and every bad
+"""Case files (granular_fluidity.workflows.case_file) and ``granular-fluidity run case.toml``: a
+named shape and a mesh file end to end through the command line (JSON with the material, VTU with
+the tags, PNG), the conditions by tag, every section's options reaching the solve, and every bad
 section, key or value an InputError naming them (exit status 2, one line)."""
 
 import json
@@ -15,20 +15,14 @@ import numpy as np
 import pytest
 
 from granular_fluidity import GLASS_BEADS, InputError
-from granular_fluidity.case_file import (
-    case_from_dict,
-    case_summary,
-    load_case,
-    normalize_case,
-    run_case,
-    solve_case,
-)
-from granular_fluidity.cli import main
+from granular_fluidity.cli.main import main
+from granular_fluidity.workflows.case_file import case_from_dict, load_case, normalize_case
+from granular_fluidity.workflows.case_run import case_summary, run_case, solve_case
 
 pytest.importorskip("gmsh")
 from _msh import write_disk_msh
 
-from granular_fluidity import shapes
+from granular_fluidity.cells import shapes
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"

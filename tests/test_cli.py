@@ -21,7 +21,8 @@ import numpy as np
 import pytest
 
 import _bvp_reference as bvp
-from granular_fluidity.cli import build_parser, main
+from granular_fluidity.cli.main import main
+from granular_fluidity.cli.parser import build_parser
 
 ROOT = Path(__file__).resolve().parents[1]
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
@@ -369,17 +370,18 @@ def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):
     plot, names the failed case in its progress line (with its d and H), and exits 1. The
     H = 13 mm case gets one Newton step (a genuine non-converged solve), the H = 11 mm case
     the defaults."""
-    import granular_fluidity.analysis as analysis
+    import granular_fluidity.workflows.records as records
+    from granular_fluidity import SolverOptions
 
-    real = analysis.solve_split_bottom
+    real = records.solve_split_bottom
 
     @functools.wraps(real)  # the sweep checks cases against the signature
     def one_step_at_13mm(**kw):
         if abs(kw["H"] - 13e-3) < 1e-12:
-            kw["options"] = analysis.SolverOptions(max_iter=1, coarse_levels=0)
+            kw["options"] = SolverOptions(max_iter=1, coarse_levels=0)
         return real(**kw)
 
-    monkeypatch.setattr(analysis, "solve_split_bottom", one_step_at_13mm)
+    monkeypatch.setattr(records, "solve_split_bottom", one_step_at_13mm)
     out = tmp_path / "sw"
     rc = main(["sweep", "--H", "11", "13", *COARSE, "--workers", "1", "--out", str(out)])
     cap = capsys.readouterr()
@@ -435,7 +437,7 @@ def test_interrupt_split_bottom_exits_130(tmp_path, capsys, monkeypatch):
 def test_interrupt_deep_keeps_the_finished_heights(tmp_path, capsys, monkeypatch):
     """Ctrl-C during the second height: exit 130; the first height's .vtu is complete, no
     summary JSON/PNG (they need every height)."""
-    import granular_fluidity.flows as flows
+    import granular_fluidity.flows.height_sweeps as flows
 
     _interrupt_on_call(monkeypatch, flows, "solve_split_bottom", 2)
     out = tmp_path / "o"
@@ -469,9 +471,9 @@ def test_interrupt_sweep_keeps_finished_cases_and_resumes(tmp_path, capsys, monk
     """Ctrl-C during the second of three cases (in this process, --workers 1): exit 130, the
     first case's file is complete and converged, no temporary files, no summary; a rerun
     takes the first case from its file (not rewritten) and solves the other two."""
-    import granular_fluidity.analysis as analysis
+    import granular_fluidity.workflows.records as records
 
-    calls = _interrupt_on_call(monkeypatch, analysis, "solve_split_bottom", 2)
+    calls = _interrupt_on_call(monkeypatch, records, "solve_split_bottom", 2)
     out = tmp_path / "sw"
     args = ["sweep", "--H", "11", "13", "15", *COARSE, "--workers", "1", "--out", str(out)]
     assert main(args) == 130
@@ -583,8 +585,11 @@ def test_linear_solver_flag(tmp_path, capsys):
 import dataclasses
 
 from granular_fluidity import GLASS_BEADS, Material
-from granular_fluidity import cli as cli_module
-from granular_fluidity.materials import field_range_text
+from granular_fluidity.cli import common as cli_common
+from granular_fluidity.cli import main as cli_main_module
+from granular_fluidity.cli import parser as cli_parser
+from granular_fluidity.cli import sweep_command as cli_sweep
+from granular_fluidity.model.materials import field_range_text
 
 SUBCOMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep")
 #: every Material field but d has its own flag; d is the --d flag (mm) every subcommand has
@@ -623,10 +628,10 @@ def test_material_flags_make_the_material():
     argv = ["--mu-s", "0.5", "--b", "1.1", "--A", "0.6", "--rho-s", "2500", "--phi", "0.58"]
     for name in SUBCOMMANDS:
         args = build_parser().parse_args([name, *argv])
-        assert cli_module._material(args) == Material(
+        assert cli_common.material_of(args) == Material(
             mu_s=0.5, b=1.1, A=0.6, rho_s=2500.0, phi=0.58
         ), name
-        assert cli_module._material(build_parser().parse_args([name])) == GLASS_BEADS
+        assert cli_common.material_of(build_parser().parse_args([name])) == GLASS_BEADS
 
 
 BAD_MATERIAL = [
@@ -925,7 +930,8 @@ def test_sweep_cases_file(tmp_path, capsys):
     gives the file, not a material. The same cases as a JSON list are the same cases: a rerun
     into the same directory resumes from the records."""
     pytest.importorskip("gmsh")
-    from granular_fluidity.analysis import case_id, sweep
+    from granular_fluidity.workflows.cases import case_id
+    from granular_fluidity.workflows.sweep import sweep
 
     toml = tmp_path / "cases.toml"
     toml.write_text(CASES_TOML)
@@ -966,7 +972,7 @@ def test_sweep_cases_mesh_file_relative_to_the_cases_file(tmp_path, capsys, monk
     """A relative mesh-file path in a cases file is relative to the file's directory (as in a
     case file for run), not to the current one; the cases reach analysis.sweep otherwise as
     read. A sweep of mesh cases only writes no W-H plot."""
-    from granular_fluidity import analysis
+    from granular_fluidity.workflows import sweep as analysis
 
     sub = tmp_path / "sub"
     sub.mkdir()
@@ -999,15 +1005,15 @@ def test_sweep_cases_help_examples_are_the_same_cases(tmp_path):
     """The JSON and TOML examples of ``sweep --help`` read as the same two valid cases."""
     import textwrap
 
-    from granular_fluidity.analysis import case_id
+    from granular_fluidity.workflows.cases import case_id
 
-    text = cli_module._CASES_EPILOG
+    text = cli_parser.CASES_EPILOG
     js = text.split("FILE.json::")[1].split("or as TOML")[0]
     toml = text.split("FILE.toml::")[1]
     (tmp_path / "e.json").write_text(textwrap.dedent(js))
     (tmp_path / "e.toml").write_text(textwrap.dedent(toml))
-    a = cli_module._read_cases(str(tmp_path / "e.json"))
-    b = cli_module._read_cases(str(tmp_path / "e.toml"))
+    a = cli_sweep._read_cases(str(tmp_path / "e.json"))
+    b = cli_sweep._read_cases(str(tmp_path / "e.toml"))
     assert a == b and len(a) == 2 and "mesh" in a[1] and "mesh" not in a[0]
     assert len({case_id(c) for c in a}) == 2
     sweep_help = _subparsers()["sweep"].format_help()
@@ -1100,12 +1106,12 @@ def test_internal_error_is_a_bug_with_traceback(exc, tmp_path, capsys, monkeypat
     monkeypatch.setattr(granular_fluidity, "solve_split_bottom", broken)
     rc = main(["split-bottom", *COARSE, "--quiet", "--out", str(tmp_path / "o")])
     cap = capsys.readouterr()
-    assert rc == cli_module.EXIT_BUG and rc not in (0, 1, 2)
+    assert rc == cli_main_module.EXIT_BUG and rc not in (0, 1, 2)
     assert "Traceback (most recent call last)" in cap.err
     assert f"{type(exc).__name__}: {exc}" in cap.err
     last = cap.err.splitlines()[-1]
     assert last.startswith("granular-fluidity: internal error") and "report" in last
-    assert cli_module.ISSUES_URL in last
+    assert cli_main_module.ISSUES_URL in last
 
 
 def test_input_error_from_inside_exits_2(tmp_path, capsys, monkeypatch):
@@ -1128,7 +1134,7 @@ def test_internal_error_subprocess(tmp_path):
         "import sys, granular_fluidity as g\n"
         "def broken(*a, **kw):\n    raise RuntimeError('boom')\n"
         "g.solve_split_bottom = broken\n"
-        "from granular_fluidity.cli import main\n"
+        "from granular_fluidity.cli.main import main\n"
         f"sys.exit(main(['split-bottom', '--out', {str(tmp_path / 'o')!r}]))\n"
     )
     env = dict(os.environ)
@@ -1141,6 +1147,6 @@ def test_internal_error_subprocess(tmp_path):
         timeout=120,
         check=False,
     )
-    assert p.returncode not in (0, 2) and p.returncode == cli_module.EXIT_BUG
+    assert p.returncode not in (0, 2) and p.returncode == cli_main_module.EXIT_BUG
     assert "Traceback" in p.stderr and "RuntimeError: boom" in p.stderr
     assert "please report it" in p.stderr
