@@ -10,7 +10,7 @@ solve of the omega block alone at the converged fluidity (the momentum equation 
 conjugate gradients to 1e-8), so the ratio "whole nonlinear solve / one linear solve" can be
 read off. Fits time per step ~ N^p for N >= 1e4 per solver. Every row also has the linear
 solves' counts (``LinearCounts``: LU factorizations, AMG setups and reuses, Krylov solves and
-iterations) of the whole solve, and ``SolverOptions.amg_reuse`` (``--amg-reuse``). Writes
+iterations) of the whole solve, and ``Strategy.amg_reuse`` (``--amg-reuse``). Writes
 ``scaling.json`` and ``scaling.png`` to benchmarks/results/.
 
 ``--reuse-study`` instead runs the AMG path only, on the meshes ``--sizes`` (h/d), with the
@@ -37,6 +37,8 @@ from pathlib import Path
 
 import numpy as np
 
+from granular_fluidity.solve.strategy import Strategy
+
 D, H, WIDTH = 1.2e-3, 20e-3, 40e-3
 
 
@@ -59,7 +61,10 @@ def run_one(h: float, solver: str, amg_reuse: bool = True) -> dict:
 
     t_total, c_total = time.perf_counter(), time.process_time()
     sol = solve_split_bottom(
-        H, D, h=h, options=SolverOptions(linear_solver=solver, amg_reuse=amg_reuse)
+        H,
+        D,
+        h=h,
+        options=SolverOptions(linear_solver=solver, strategy=Strategy(amg_reuse=amg_reuse)),
     )
     t_total, c_total = time.perf_counter() - t_total, time.process_time() - c_total
     # the Newton steps proper (a closing check on the simplified correction costs no
@@ -215,7 +220,7 @@ def main(argv=None) -> int:
         "--amg-reuse",
         choices=("on", "off"),
         default="on",
-        help="SolverOptions.amg_reuse of the runs (default on)",
+        help="Strategy.amg_reuse of the runs (default on)",
     )
     ap.add_argument(
         "--reuse-study",

@@ -18,6 +18,7 @@ from granular_fluidity.cells.annular import AnnularCell
 from granular_fluidity.fem.discretize import discretize_annular
 from granular_fluidity.solve import starts as starts_mod
 from granular_fluidity.solve.starts import band_start, band_start_for
+from granular_fluidity.solve.strategy import Strategy
 
 D = 0.8e-3
 CELL = dict(H=20e-3, d=D, h=0.5 * D)  # coarse level h = d: 1 d -> 0.5 d
@@ -26,7 +27,7 @@ CELL = dict(H=20e-3, d=D, h=0.5 * D)  # coarse level h = d: 1 d -> 0.5 d
 @pytest.fixture(scope="module")
 def pair():
     band = solve_split_bottom(**CELL)
-    picard = solve_split_bottom(**CELL, options=SolverOptions(band_start=False))
+    picard = solve_split_bottom(**CELL, options=SolverOptions(strategy=Strategy(band_start=False)))
     return band, picard
 
 
@@ -98,4 +99,4 @@ def test_a_failed_band_start_falls_back_to_picard(monkeypatch, pair):
 
 def test_band_start_is_validated():
     with pytest.raises(TypeError, match="band_start"):
-        SolverOptions(band_start=1)
+        SolverOptions(strategy=Strategy(band_start=1))

@@ -261,6 +261,12 @@ BAD = [
     (_case(solve="tolerance = 1"), r"\[solve\] tolerance: unknown key"),
     (_case(solve="[solve.options]\nmaxiter = 3"), r"\[solve.options\] maxiter: unknown key"),
     (_case(solve="[solve.options]\nverbose = true"), r"\[solve.options\] verbose: unknown key"),
+    # the solver's strategy is not a case setting
+    (_case(solve="[solve.options]\nratio_caps = []"), r"\[solve.options\] ratio_caps: unknown key"),
+    (
+        _case(solve="[solve.options]\nstrategy = {quasi_newton = false}"),
+        r"\[solve.options\] strategy: unknown key",
+    ),
     (_case(solve="[solve.options]\nmax_iter = 0"), r"\[solve.options\] max_iter: max_iter must"),
     (
         _case(solve='[solve.options]\nlinear_solver = "magic"'),

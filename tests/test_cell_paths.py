@@ -405,7 +405,7 @@ def test_sweep_records_a_failed_case_and_solves_the_others(tmp_path, monkeypatch
     assert bad["message"].startswith("newton: no convergence in 1 iterations (finest level, h")
     assert "from the package's start)" in bad["message"]
     # max_iter = 1: two records (a step and the failed check) in the capped stage of the
-    # continuation (SolverOptions.ratio_caps) and two in the exact one
+    # continuation (Strategy.ratio_caps) and two in the exact one
     assert bad["iterations"] == 4 and bad["R_c_m"] is None and bad["W_m"] is None
     assert bad["case"]["options"] == {"max_iter": 1}
     assert good["converged"] and wide["converged"]

@@ -1,4 +1,4 @@
-"""Nonlinear elimination of the velocity (``SolverOptions.eliminate_u``) and the growth
+"""Nonlinear elimination of the velocity (``Strategy.eliminate_u``) and the growth
 trial that is never repeated.
 
 * On a toy problem with one equation linear in its unknown, the projected iteration keeps that
@@ -21,6 +21,7 @@ from granular_fluidity.cells.annular import split_bottom_cell
 from granular_fluidity.fem.discretize import discretize_annular
 from granular_fluidity.numerics.newton import builds_jacobian
 from granular_fluidity.solve.coupled import solve_coupled
+from granular_fluidity.solve.strategy import Strategy
 
 
 def _run(evaluate, jacobian, x0, project=None, monitor=None):
@@ -93,7 +94,9 @@ def deep_pair():
     elimination (the default) and with the Picard start and the coupled iteration."""
     base = dict(coarse_levels=0, linear_solver="direct")
     new = solve_split_bottom(**DEEP, options=SolverOptions(**base))
-    old = solve_split_bottom(**DEEP, options=SolverOptions(**base, eliminate_u="never"))
+    old = solve_split_bottom(
+        **DEEP, options=SolverOptions(**base, strategy=Strategy(eliminate_u="never"))
+    )
     return new, old
 
 
@@ -139,7 +142,7 @@ def small_disc():
     [("cold", False, True), ("cold", True, False), ("always", True, True), ("never", False, False)],
 )
 def test_which_solves_eliminate(small_disc, mode, start, projected):
-    opt = SolverOptions(eliminate_u=mode)
+    opt = SolverOptions(strategy=Strategy(eliminate_u=mode))
     x0 = None
     if start:  # a start near the answer, but not one that meets the capped stage's test
         ref = solve_coupled(small_disc, opt)
@@ -151,4 +154,4 @@ def test_which_solves_eliminate(small_disc, mode, start, projected):
 
 def test_eliminate_u_is_checked():
     with pytest.raises(ValueError, match="eliminate_u"):
-        SolverOptions(eliminate_u="sometimes")
+        SolverOptions(strategy=Strategy(eliminate_u="sometimes"))

@@ -16,6 +16,7 @@ import pytest
 from conftest import FULL
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.numerics.newton import builds_jacobian
+from granular_fluidity.solve.strategy import Strategy
 
 warnings_ok = pytest.mark.filterwarnings(
     "ignore::granular_fluidity.flows.split_bottom.ShallowLayerWarning"
@@ -40,7 +41,9 @@ def deep_pair():
     with pytest.MonkeyPatch.context() as mp:
         mp.setattr(newton, "STALL_WINDOW", 0)
         old = solve_split_bottom(
-            **DEEP, h=H_DEEP, options=SolverOptions(coarse_levels=0, ratio_caps=(), max_iter=400)
+            **DEEP,
+            h=H_DEEP,
+            options=SolverOptions(coarse_levels=0, max_iter=400, strategy=Strategy(ratio_caps=())),
         )
     return new, old
 
@@ -131,7 +134,7 @@ def test_nested_counts_add_up():
     lv = res.levels[0]
     fine = sum(1 for r in res.history if builds_jacobian(r))
     # the fine level starts from the coarse solution: no momentum solve there, only the
-    # fluidity at the interpolated velocity (SolverOptions.fine_fluidity_sweep)
+    # fluidity at the interpolated velocity (Strategy.fine_fluidity_sweep)
     assert [p["momentum_solves"] for p in res.picard_history] == [0]
     assert res.start_factorizations == 0  # its fluidity starts from the interpolated one
     picard = _picard_factorizations(res)
@@ -149,7 +152,9 @@ SWEEP_CELL = dict(H=15e-3, d=0.8e-3, h=0.4e-3)  # coarse level h = d, fine h = 0
 @pytest.fixture(scope="module")
 def sweep_pair():
     on = solve_split_bottom(**SWEEP_CELL)
-    off = solve_split_bottom(**SWEEP_CELL, options=SolverOptions(fine_fluidity_sweep=False))
+    off = solve_split_bottom(
+        **SWEEP_CELL, options=SolverOptions(strategy=Strategy(fine_fluidity_sweep=False))
+    )
     return on, off
 
 
@@ -194,4 +199,4 @@ def test_a_failed_fine_fluidity_sweep_is_solved_again_from_scratch(monkeypatch, 
 
 def test_fine_fluidity_sweep_is_validated():
     with pytest.raises(TypeError, match="fine_fluidity_sweep"):
-        SolverOptions(fine_fluidity_sweep=1)
+        SolverOptions(strategy=Strategy(fine_fluidity_sweep=1))

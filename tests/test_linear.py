@@ -20,6 +20,7 @@ from granular_fluidity.model.materials import GLASS_BEADS
 from granular_fluidity.numerics.linear import AMGSolver, DirectSolver, make_solver
 from granular_fluidity.numerics.newton import _forcing
 from granular_fluidity.solve.coupled import solve_coupled
+from granular_fluidity.solve.strategy import Strategy
 from granular_fluidity.solve.system import System
 
 D = 1.2e-3
@@ -153,7 +154,10 @@ def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
         15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="direct", **opt)
     )
     b = solve_split_bottom(
-        15e-3, D, h=0.5 * D, options=SolverOptions(linear_solver="amg", krylov_maxiter=1, **opt)
+        15e-3,
+        D,
+        h=0.5 * D,
+        options=SolverOptions(linear_solver="amg", **opt, strategy=Strategy(krylov_maxiter=1)),
     )
     # one fallback per Newton matrix (every record but a closing simplified-correction check,
     # which builds none)
@@ -174,7 +178,10 @@ def test_singular_lu_in_a_fallback_is_a_solver_error(monkeypatch):
 
     monkeypatch.setattr(linear, "factor", broken)
     opt = SolverOptions(
-        linear_solver="amg", krylov_maxiter=1, coarse_levels=0, raise_on_failure=False
+        linear_solver="amg",
+        coarse_levels=0,
+        raise_on_failure=False,
+        strategy=Strategy(krylov_maxiter=1),
     )
     with pytest.raises(SolverError, match="singular"):
         solve_split_bottom(15e-3, D, h=0.5 * D, options=opt)
@@ -188,7 +195,9 @@ def test_simplified_correction_closes_the_solve():
         15e-3,
         D,
         h=0.5 * D,
-        options=SolverOptions(linear_solver="direct", coarse_levels=0, quasi_newton=False),
+        options=SolverOptions(
+            linear_solver="direct", coarse_levels=0, strategy=Strategy(quasi_newton=False)
+        ),
     )
     last = sol.history[-1]
     assert last.get("simplified_correction") is True
@@ -237,14 +246,17 @@ def test_a_raised_failure_carries_the_nodal_iterate(monkeypatch):
     monkeypatch.setattr(linear, "factor", broken)
     # (without elimination: its start projection, a momentum solve, would fail before any
     # iterate exists, and that failure is raised without one)
-    opt = SolverOptions(linear_solver="amg", krylov_maxiter=1, picard_sweeps=0, eliminate_u="never")
+    opt = SolverOptions(
+        linear_solver="amg",
+        strategy=Strategy(krylov_maxiter=1, picard_sweeps=0, eliminate_u="never"),
+    )
     with pytest.raises(SolverError) as info:
         solve_coupled(disc, opt)
     u, s = info.value.x
     assert u.shape == s.shape == (disc.N,)
 
 
-# --- reuse of the AMG coarsening (SolverOptions.amg_reuse, linear.AMGReuse) ---------------
+# --- reuse of the AMG coarsening (Strategy.amg_reuse, linear.AMGReuse) ---------------
 
 
 def _anisotropic(eps_x: float, eps_y: float, n: int = 40) -> sp.csr_matrix:
@@ -347,7 +359,7 @@ def test_amg_reuse_gives_the_same_solution_and_consistent_counts():
     opt = {"linear_solver": "amg", "coarse_levels": 0}
     sols = {
         reuse: solve_split_bottom(
-            15e-3, D, h=0.5 * D, options=SolverOptions(amg_reuse=reuse, **opt)
+            15e-3, D, h=0.5 * D, options=SolverOptions(**opt, strategy=Strategy(amg_reuse=reuse))
         )
         for reuse in (False, True)
     }
@@ -385,7 +397,7 @@ def test_amg_reuse_option_is_validated():
     from granular_fluidity.numerics.linear import AMGReuse
 
     with pytest.raises(TypeError, match=r"^amg_reuse must"):
-        SolverOptions(amg_reuse="yes")
+        SolverOptions(strategy=Strategy(amg_reuse="yes"))
     for kw in ({"max_growth": 0.5}, {"slack": -1.0}):
         with pytest.raises(ValueError, match=f"^{next(iter(kw))} must"):
             AMGReuse(**kw)

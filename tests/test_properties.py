@@ -64,13 +64,14 @@ from granular_fluidity.cli.main import main as cli_main
 from granular_fluidity.flows.annular_shear import solve_annular_shear
 from granular_fluidity.flows.height_sweeps import deep_split_bottom_sweep
 from granular_fluidity.flows.linear_shear import solve_linear_shear
+from granular_fluidity.solve.strategy import Strategy
 
 # no example database (it would be written into the repository) and no per-example deadline
 # (a 2 s deadline flaked on a loaded machine): an example that is not refused is stopped by
 # the stub anyway
 BAD = dict(database=None, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
-FAST = SolverOptions(coarse_levels=0, max_iter=5, picard_sweeps=1)
+FAST = SolverOptions(coarse_levels=0, max_iter=5, strategy=Strategy(picard_sweeps=1))
 # a valid call on a very coarse mesh (h valid, 8 x 2 elements)
 BASE = dict(H=10e-3, d=1.2e-3, h=5e-3, options=FAST)
 
@@ -336,7 +337,8 @@ OPTIONS_BAD = {
 def test_solver_options_refuse_bad_fields(data):
     name = data.draw(st.sampled_from(sorted(OPTIONS_BAD)), label="field")
     value = data.draw(OPTIONS_BAD[name], label="value")
-    refused("options", name, SolverOptions, **{name: value})
+    cls = Strategy if name in {f.name for f in dataclasses.fields(Strategy)} else SolverOptions
+    refused("options", name, cls, **{name: value})
 
 
 GUARDS_BAD = {k: SPLIT_BOTTOM_BAD[k] for k in ("surcharge", "fluidity_floor", "grad_eps")}
@@ -944,7 +946,8 @@ def test_gap_non_iterable_floor_message_does_not_name_floor(floor):
     ],
 )
 def test_gap_solver_options_unchecked_fields(name, value):
-    refused("gaps", name, SolverOptions, **{name: value})
+    cls = Strategy if name in {f.name for f in dataclasses.fields(Strategy)} else SolverOptions
+    refused("gaps", name, cls, **{name: value})
 
 
 @pytest.mark.parametrize("kw", [dict(h=1e-12), dict(d=1e-9, h=None), dict(H=1e3)])

@@ -88,3 +88,34 @@ def test_sweep_is_the_sweep_function():
 
     assert "sweep" in granular_fluidity.__all__
     assert sweep is sweep_function and callable(sweep)
+
+
+def test_solver_options_hold_what_a_user_sets():
+    """SolverOptions: the convergence test, the limits and levels, the linear solver, what a
+    failure does, and the strategy (the path's settings, with their own defaults)."""
+    import dataclasses
+
+    from granular_fluidity.solve.strategy import Strategy
+
+    names = [f.name for f in dataclasses.fields(SolverOptions)]
+    assert names == [
+        "step_tol",
+        "rtol",
+        "max_iter",
+        "coarse_levels",
+        "linear_solver",
+        "raise_on_failure",
+        "verbose",
+        "strategy",
+    ]
+    assert SolverOptions().strategy == Strategy()
+    opt = SolverOptions(max_iter=7).with_strategy(quasi_newton=False)
+    assert opt.max_iter == 7 and opt.strategy == Strategy(quasi_newton=False)
+
+
+def test_results_speak_scipy_optimize_s_vocabulary():
+    # success / message / nit, as scipy.optimize.OptimizeResult (CalibrationResult is one)
+    sol = solve_split_bottom(H=10e-3, d=2.2e-3, h=2.2e-3)
+    assert sol.success is sol.converged is True
+    assert sol.nit == sol.iterations > 0 and sol.message == sol.result.message
+    assert sol.result.success is True and sol.result.nit == sol.result.iterations

@@ -1,4 +1,4 @@
-"""Quasi-Newton steps through the last factorization (``SolverOptions.quasi_newton``).
+"""Quasi-Newton steps through the last factorization (``Strategy.quasi_newton``).
 
 * The recursion of :class:`granular_fluidity.numerics.newton._QuasiNewton` gives the steps of
   Broyden's
@@ -17,6 +17,7 @@ from _toy_newton import direct, run
 
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.numerics.newton import QN_ENTER, QN_LEAVE, _QuasiNewton
+from granular_fluidity.solve.strategy import Strategy
 
 
 # ------------------------------------------------------------------ the recursion
@@ -130,9 +131,14 @@ CELL = dict(H=15e-3, d=1.2e-3, h=1.2e-3)
 def pair():
     base = dict(coarse_levels=1, linear_solver="direct")
     on = solve_split_bottom(**CELL, options=SolverOptions(**base))
-    off = solve_split_bottom(**CELL, options=SolverOptions(**base, quasi_newton=False))
+    off = solve_split_bottom(
+        **CELL, options=SolverOptions(**base, strategy=Strategy(quasi_newton=False))
+    )
     tight = solve_split_bottom(
-        **CELL, options=SolverOptions(**base, quasi_newton=False, step_tol=1e-12, rtol=1e-10)
+        **CELL,
+        options=SolverOptions(
+            **base, step_tol=1e-12, rtol=1e-10, strategy=Strategy(quasi_newton=False)
+        ),
     )
     return on, off, tight
 
@@ -161,7 +167,7 @@ def test_quasi_newton_records_cost_no_factorization(pair):
 
 def test_quasi_newton_is_checked():
     with pytest.raises(TypeError, match="quasi_newton"):
-        SolverOptions(quasi_newton="yes")
+        SolverOptions(strategy=Strategy(quasi_newton="yes"))
 
 
 def test_max_iter_counts_newton_steps_only():

@@ -12,6 +12,7 @@ import pytest
 from granular_fluidity import SolverOptions
 from granular_fluidity.model import rheology
 from granular_fluidity.model.materials import GLASS_BEADS as MAT
+from granular_fluidity.solve.strategy import Strategy
 
 
 def _points(seed, n=400):
@@ -103,18 +104,18 @@ def test_cap_has_no_effect_on_dynamic2014():
 
 def test_ratio_caps_are_checked():
     with pytest.raises(ValueError, match=r"ratio_caps\[1\]"):
-        SolverOptions(ratio_caps=(100.0, -1.0))
+        SolverOptions(strategy=Strategy(ratio_caps=(100.0, -1.0)))
     with pytest.raises(TypeError, match="ratio_caps"):
-        SolverOptions(ratio_caps=5.0)
+        SolverOptions(strategy=Strategy(ratio_caps=5.0))
     with pytest.raises(ValueError, match="stage_tol"):
-        SolverOptions(stage_tol=0.0)
+        SolverOptions(strategy=Strategy(stage_tol=0.0))
     # a cap at or below 1 leaves the capped source without a root above mu_s (rho_K < 1);
     # the caps grow towards the exact problem
     with pytest.raises(ValueError, match=r"ratio_caps\[0\]"):
-        SolverOptions(ratio_caps=(1.0,))
+        SolverOptions(strategy=Strategy(ratio_caps=(1.0,)))
     with pytest.raises(ValueError, match=r"ratio_caps\[1\]"):
-        SolverOptions(ratio_caps=(100.0, 10.0))
-    assert SolverOptions(ratio_caps=[10, 1e3]).ratio_caps == (10.0, 1000.0)
+        SolverOptions(strategy=Strategy(ratio_caps=(100.0, 10.0)))
+    assert Strategy(ratio_caps=[10, 1e3]).ratio_caps == (10.0, 1000.0)
 
 
 def _small_state():

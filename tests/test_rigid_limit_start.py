@@ -138,7 +138,7 @@ def test_the_split_bottom_matrix_is_an_m_matrix():
 def _fluidity_solve(disc, u, options):
     """The band start's fluidity solve at fixed u, then one coupled step (whose failure to
     converge is expected and ignored): the Picard record and the counts."""
-    opt = replace(options, picard_sweeps=1, max_iter=1, raise_on_failure=False)
+    opt = replace(options.with_strategy(picard_sweeps=1), max_iter=1, raise_on_failure=False)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", solver.NonConvergenceWarning)
         res = solver.solve_coupled(disc, opt, x0=(u, None), keep_u=True)

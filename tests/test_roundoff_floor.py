@@ -1,4 +1,4 @@
-"""The round-off floor of the residual test (``SolverOptions.roundoff_ulps``).
+"""The round-off floor of the residual test (``Strategy.roundoff_ulps``).
 
 Two cells of the seeded random family of benchmarks/bench_robustness.py stagnated at a
 momentum residual of 1.5e-6 and 1.6e-6 relative (rtol = 1e-6) with Newton corrections of
@@ -21,6 +21,7 @@ import pytest
 
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.fem import forms
+from granular_fluidity.solve.strategy import Strategy
 from granular_fluidity.solve.system import System
 
 #: The dynamic2014 cell of the random family (seed 20261216) that stagnated at 0.5 d.
@@ -48,7 +49,9 @@ def unfloored():
     with pytest.warns(RuntimeWarning):
         return solve_split_bottom(
             **STAGNATING,
-            options=SolverOptions(roundoff_ulps=0.0, max_iter=30, raise_on_failure=False),
+            options=SolverOptions(
+                max_iter=30, raise_on_failure=False, strategy=Strategy(roundoff_ulps=0.0)
+            ),
         )
 
 
@@ -110,7 +113,7 @@ def test_the_stagnating_cell_converges_with_the_floor(floored, unfloored):
 def test_the_floor_does_not_bind_on_a_paper_cell():
     kw = dict(H=20e-3, d=2.2e-3, h=1.1e-3)
     a = solve_split_bottom(**kw)
-    b = solve_split_bottom(**kw, options=SolverOptions(roundoff_ulps=0.0))
+    b = solve_split_bottom(**kw, options=SolverOptions(strategy=Strategy(roundoff_ulps=0.0)))
     assert a.iterations == b.iterations
     assert np.array_equal(a.omega, b.omega) and np.array_equal(a.s, b.s)
     assert [r["rel_residual"] for r in a.result.history] == [
@@ -122,4 +125,4 @@ def test_the_floor_does_not_bind_on_a_paper_cell():
 @pytest.mark.parametrize("bad", [-1.0, float("nan")])
 def test_roundoff_ulps_is_validated(bad):
     with pytest.raises(ValueError, match="roundoff_ulps"):
-        SolverOptions(roundoff_ulps=bad)
+        SolverOptions(strategy=Strategy(roundoff_ulps=bad))

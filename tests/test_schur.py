@@ -26,6 +26,7 @@ from granular_fluidity.flows.linear_shear import LINEAR_SHEAR_P_TOP, solve_linea
 from granular_fluidity.flows.mesh_cells import solve_mesh_cell
 from granular_fluidity.numerics import linear as linear_mod
 from granular_fluidity.numerics.newton import builds_jacobian
+from granular_fluidity.solve.strategy import Strategy
 from granular_fluidity.solve.system import System
 
 
@@ -151,7 +152,9 @@ def test_the_coupled_amg_solves_build_their_v_cycle_on_the_block(monkeypatch):
     kw = dict(H=20e-3, d=1.2e-3, h=1.2e-3)
 
     def opts(choice):  # one level, so that the history holds every coupled step
-        return SolverOptions(linear_solver=choice, amg_reuse=False, coarse_levels=0)
+        return SolverOptions(
+            linear_solver=choice, coarse_levels=0, strategy=Strategy(amg_reuse=False)
+        )
 
     amg = solve_split_bottom(**kw, options=opts("amg"))
     n_amg = len(calls)
@@ -182,7 +185,9 @@ def test_auto_solver_with_reuse_builds_on_the_block(monkeypatch):
 
     monkeypatch.setattr(forms, "schur_fluidity_block", spy)
     monkeypatch.setattr(linear_mod, "_galerkin_hierarchy", galerkin_spy)
-    opt = SolverOptions(linear_solver="auto", amg_threshold=0, amg_reuse=True, coarse_levels=0)
+    opt = SolverOptions(
+        linear_solver="auto", coarse_levels=0, strategy=Strategy(amg_threshold=0, amg_reuse=True)
+    )
     sol = solve_split_bottom(H=20e-3, d=1.2e-3, h=1.2e-3, options=opt)
     assert sol.converged
     assert len(calls) == sum(1 for r in sol.history if builds_jacobian(r))

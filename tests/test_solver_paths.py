@@ -36,6 +36,7 @@ from granular_fluidity.numerics.newton import SolverError
 from granular_fluidity.solve import coupled as solver
 from granular_fluidity.solve import sequenced
 from granular_fluidity.solve.options import NonConvergenceWarning
+from granular_fluidity.solve.strategy import Strategy
 
 D = 1.2e-3
 H = 15e-3
@@ -68,7 +69,7 @@ def record_calls(monkeypatch):
 
     def wrapper(disc, options=None, x0=None, **kw):
         opt = options or SolverOptions()
-        calls.append((int(disc.N), x0 is not None, opt.picard_sweeps))
+        calls.append((int(disc.N), x0 is not None, opt.strategy.picard_sweeps))
         if state["hook"] is not None:  # orig keeps the call's keywords (keep_u)
             out = state["hook"](disc, opt, x0, partial(orig, **kw))
             if out is not None:
@@ -145,7 +146,7 @@ def test_fine_failure_from_the_coarse_start_is_repeated_from_picard(record_calls
     assert failed["converged"] is False and failed["nodes"] == n1
     assert failed["message"] == "newton: no convergence in 1 iterations"
     # two records (the step and the check at max_iter) in the capped stage of the
-    # continuation (SolverOptions.ratio_caps), two in the exact one
+    # continuation (Strategy.ratio_caps), two in the exact one
     assert failed["iterations"] == 4 and failed["continuation"][0]["iterations"] == 2
     assert failed["linear_solvers"] == ["direct"] and failed["linear_fallbacks"] == 0
     assert res.wall_time >= sum(lv["wall_time"] for lv in res.levels)
@@ -382,10 +383,10 @@ def test_start_with_vanishing_fluidity_has_nonfinite_residual(small_disc):
     the fluidity rows (tested with psi/g) and the viscosity P/g become inf/NaN. The Newton
     loop stops at iteration 0; with raise_on_failure False the result says so and keeps the
     start, with True a SolverError carries it at the nodes. (Without the continuation: the
-    capped source of SolverOptions.ratio_caps stays finite at g = 0 by design.)"""
+    capped source of Strategy.ratio_caps stays finite at g = 0 by design.)"""
     u0, _ = solver.initial_guess(small_disc)
     s0 = np.full(small_disc.N, -800.0)
-    opt = SolverOptions(picard_sweeps=0, raise_on_failure=False, ratio_caps=())
+    opt = SolverOptions(raise_on_failure=False, strategy=Strategy(picard_sweeps=0, ratio_caps=()))
     with np.errstate(all="ignore"), pytest.warns(NonConvergenceWarning):
         res = solver.solve_coupled(small_disc, opt, x0=(u0, s0))
     assert res.converged is False
@@ -403,7 +404,9 @@ def test_nonfinite_start_is_refused_whatever_raise_on_failure(small_disc):
     s0[3] = np.nan
     with pytest.raises(SolverError, match=r"^the Picard start produced non-finite values$") as info:
         solver.solve_coupled(
-            small_disc, SolverOptions(picard_sweeps=0, raise_on_failure=False), x0=(u0, s0)
+            small_disc,
+            SolverOptions(raise_on_failure=False, strategy=Strategy(picard_sweeps=0)),
+            x0=(u0, s0),
         )
     assert info.value.x is None and info.value.history == []
 
@@ -414,7 +417,9 @@ def test_picard_sweeps_that_produce_nan_are_refused(small_disc, monkeypatch):
     records (keeping its last finite iterate) instead of raising, and the start check refuses
     the result: SolverError whose history is the two sweeps' records."""
     monkeypatch.setattr(solver, "_solve_u", lambda sysm, u, s, opt, *a: np.full_like(u, np.nan))
-    opts = SolverOptions(picard_sweeps=2, eliminate_u="never", raise_on_failure=False)
+    opts = SolverOptions(
+        raise_on_failure=False, strategy=Strategy(picard_sweeps=2, eliminate_u="never")
+    )
     with pytest.raises(SolverError, match="Picard start produced non-finite") as info:
         solver.solve_coupled(small_disc, opts)
     assert info.value.x is None
@@ -447,7 +452,7 @@ def test_restart_from_a_converged_solution_stops_at_once(small_disc, capsys):
     opt = SolverOptions(linear_solver="direct")
     first = solver.solve_coupled(small_disc, opt)
     again = solver.solve_coupled(
-        small_disc, replace(opt, picard_sweeps=0, verbose=True), x0=(first.u, first.s)
+        small_disc, replace(opt.with_strategy(picard_sweeps=0), verbose=True), x0=(first.u, first.s)
     )
     out = capsys.readouterr().out.strip().splitlines()
     assert again.converged and again.iterations == 0
@@ -481,7 +486,9 @@ def test_auto_switches_to_amg_above_a_lowered_threshold(direct_15):
     path at 1e5 times the tolerances moves W by 5e-7, which this bound catches.)"""
     n = _unknowns(direct_15.disc)
     fd = direct_15.fit_erf()
-    amg = solve_split_bottom(H, D, h=0.5 * D, options=SolverOptions(amg_threshold=n - 1))
+    amg = solve_split_bottom(
+        H, D, h=0.5 * D, options=SolverOptions(strategy=Strategy(amg_threshold=n - 1))
+    )
     assert amg.converged
     assert amg.result.linear_solvers == ["amg"]
     assert amg.result.levels[0]["linear_solvers"] == ["direct"]
@@ -489,7 +496,9 @@ def test_auto_switches_to_amg_above_a_lowered_threshold(direct_15):
     fa = amg.fit_erf()
     assert fa.R_c == pytest.approx(fd.R_c, rel=1e-8)
     assert fa.W == pytest.approx(fd.W, rel=1e-8)
-    at = solve_split_bottom(H, D, h=0.5 * D, options=SolverOptions(amg_threshold=n))
+    at = solve_split_bottom(
+        H, D, h=0.5 * D, options=SolverOptions(strategy=Strategy(amg_threshold=n))
+    )
     assert at.result.linear_solvers == ["direct"]
 
 
@@ -505,7 +514,7 @@ def test_auto_uses_amg_above_40000_unknowns_naturally():
     a = solve_split_bottom(10e-3, D, h=h)
     n = _unknowns(a.disc)
     assert 40_000 < n < 45_000
-    assert SolverOptions().amg_threshold == 40_000
+    assert SolverOptions().strategy.amg_threshold == 40_000
     assert a.converged and a.result.linear_solvers == ["amg"]
     assert a.result.levels[0]["linear_solvers"] == ["direct"]
     b = solve_split_bottom(10e-3, D, h=h, options=SolverOptions(linear_solver="direct"))
@@ -555,7 +564,9 @@ def test_amg_setup_failure_inside_a_whole_solve(monkeypatch):
     def broken(A):
         raise RuntimeError("forced AMG setup failure")
 
-    opt = SolverOptions(linear_solver="direct", coarse_levels=0, quasi_newton=False)
+    opt = SolverOptions(
+        linear_solver="direct", coarse_levels=0, strategy=Strategy(quasi_newton=False)
+    )
     kw = {"h": 0.5 * D, "options": opt}
     a = solve_split_bottom(H, D, **kw)
     monkeypatch.setattr(linear, "_amg", broken)

@@ -1,4 +1,4 @@
-"""The factorization a capped stage hands to the exact problem (``SolverOptions.stage_handover``).
+"""The factorization a capped stage hands to the exact problem (``Strategy.stage_handover``).
 
 * On toy problems with hand-computed steps: a handed-over factorization starts the iteration
   with a chord step that is kept when it contracts below ``QN_LEAVE`` (then no Jacobian need
@@ -22,6 +22,7 @@ from _toy_newton import direct, run
 
 from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.numerics.newton import QN_LEAVE, Handover, builds_jacobian
+from granular_fluidity.solve.strategy import Strategy
 
 
 def _linear(jacobians: list):
@@ -122,10 +123,14 @@ CELL = dict(H=15e-3, d=1.2e-3, h=1.2e-3)
 def pair():
     base = dict(coarse_levels=1, linear_solver="direct")
     on = solve_split_bottom(**CELL, options=SolverOptions(**base))
-    off = solve_split_bottom(**CELL, options=SolverOptions(**base, stage_handover=False))
+    off = solve_split_bottom(
+        **CELL, options=SolverOptions(**base, strategy=Strategy(stage_handover=False))
+    )
     tight = solve_split_bottom(
         **CELL,
-        options=SolverOptions(**base, stage_handover=False, step_tol=1e-12, rtol=1e-10),
+        options=SolverOptions(
+            **base, step_tol=1e-12, rtol=1e-10, strategy=Strategy(stage_handover=False)
+        ),
     )
     return on, off, tight
 
@@ -189,7 +194,7 @@ def test_a_stage_whose_cap_still_acts_hands_nothing_on(checks):
     assert sol.converged and seen == [False]
     assert not any(r.get("handed_over") or r.get("handover_rejected") for r in sol.result.history)
     # the same problem's Newton path: the records are those of the run without the handover
-    off = solve_split_bottom(**AXIS, options=SolverOptions(stage_handover=False))
+    off = solve_split_bottom(**AXIS, options=SolverOptions(strategy=Strategy(stage_handover=False)))
     assert [r["step_max"] for r in sol.result.history] == [
         r["step_max"] for r in off.result.history
     ]
@@ -207,4 +212,4 @@ def test_stages_whose_cap_is_inactive_hand_over(checks):
 
 def test_stage_handover_is_checked():
     with pytest.raises(TypeError, match="stage_handover"):
-        SolverOptions(stage_handover="yes")
+        SolverOptions(strategy=Strategy(stage_handover="yes"))

@@ -22,6 +22,7 @@ from granular_fluidity.fem.discretize import discretize_annular
 from granular_fluidity.model.materials import GLASS_BEADS
 from granular_fluidity.numerics.newton import STALL_REDUCTION, STALL_WINDOW
 from granular_fluidity.solve import coupled as solver
+from granular_fluidity.solve.strategy import Strategy
 
 
 def walled(x):
@@ -100,7 +101,9 @@ def test_a_whole_solve_that_stalls_raises_with_a_diagnosis():
     r = disc.basis.doflocs[0]
     with pytest.raises(solver.SolverError) as err:
         solver.solve_coupled(
-            disc, SolverOptions(max_iter=2000, ratio_caps=()), x0=(u0, s0 + 200.0 * (r - 0.08))
+            disc,
+            SolverOptions(max_iter=2000, strategy=Strategy(ratio_caps=())),
+            x0=(u0, s0 + 200.0 * (r - 0.08)),
         )
     msg = str(err.value)
     hist = err.value.history

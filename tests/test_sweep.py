@@ -97,7 +97,7 @@ def test_serial_records(serial):
     Bounds that are not tolerances: the peak memory is above 20 MiB (a Python process with
     numpy and scipy loaded) and below 1 GiB (these cases have < 700 nodes); the linear solver
     is "direct" with no Krylov iterations because ``"auto"`` uses LU below
-    ``SolverOptions.amg_threshold`` = 40 000 unknowns.
+    ``Strategy.amg_threshold`` = 40 000 unknowns.
     """
     assert len(serial) == len(CASES)
     for case, rec in zip(CASES, serial):
@@ -479,3 +479,18 @@ def test_scaling_fit_on_a_sweep(serial):
         assert f["prefactor"] == pytest.approx(math.exp(icpt), rel=1e-12)
     assert abs(fit["per_d"][D]["alpha"] - ALPHA_H_D2) <= ALPHA_TOL
     assert abs(ALPHA_H_D2 - ALPHA_INF) > 5 * ALPHA_TOL  # the mesh error is resolved
+
+
+def test_a_case_with_a_strategy_of_its_own_is_refused(tmp_path):
+    """A sweep case sets SolverOptions' public fields only: its id and record hold what a user
+    sets, not the solver's strategy."""
+    from granular_fluidity import SolverOptions, sweep
+    from granular_fluidity.solve.strategy import Strategy
+
+    case = {"H": 10e-3, "d": 2.2e-3, "h": 2.2e-3}
+    for options in (
+        SolverOptions(strategy=Strategy(quasi_newton=False)),
+        {"strategy": {"quasi_newton": False}},
+    ):
+        with pytest.raises(TypeError, match="strategy is not a case setting"):
+            sweep([{**case, "options": options}], tmp_path)

@@ -17,6 +17,7 @@ from granular_fluidity import (
     solve_cell,
     solve_split_bottom,
 )
+from granular_fluidity.solve.strategy import Strategy
 
 # a coarse mesh so that a validation that wrongly lets the input through still ends quickly
 OK = dict(H=10e-3, d=1.2e-3, h=2e-3)
@@ -134,8 +135,10 @@ def test_bad_guards(name, value):
     ],
 )
 def test_bad_solver_options(name, value, exc):
+    # the solver's settings are SolverOptions' fields or, for its strategy, Strategy's
+    cls = Strategy if name in {f.name for f in dataclasses.fields(Strategy)} else SolverOptions
     with pytest.raises(exc, match=rf"^{name} must"):
-        SolverOptions(**{name: value})
+        cls(**{name: value})
 
 
 def test_solve_cell_type_checks():

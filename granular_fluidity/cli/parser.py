@@ -222,7 +222,7 @@ def _solve_flags(
     """Fluidity form, mesh size and nonlinear/linear solver flags (stored by ``action``)."""
     from ..model.rheology import FORMS
     from ..numerics.linear import LINEAR_SOLVERS
-    from ..solve.options import SolverOptions
+    from ..solve.strategy import Strategy
 
     p.add_argument(
         "--form",
@@ -254,7 +254,7 @@ def _solve_flags(
         default="auto",
         help="linear solver of the Newton steps: sparse LU (direct), AMG-"
         "preconditioned GMRES (amg), or auto (LU up to "
-        f"{SolverOptions.amg_threshold:,} unknowns, AMG above; default)",
+        f"{Strategy.amg_threshold:,} unknowns, AMG above; default)",
     )
 
 

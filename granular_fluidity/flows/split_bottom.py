@@ -162,7 +162,7 @@ def solve_cell(
         that fails); the answer is the same as a cold start's to the Newton tolerance.
         ``params["start_H_m"]`` records the start's fill height (None for a cold start).
         Without one, a shallow split-bottom cell starts from the band profile of
-        :func:`~granular_fluidity.solve.starts.band_start` (``SolverOptions.band_start``).
+        :func:`~granular_fluidity.solve.starts.band_start` (``Strategy.band_start``).
 
     Raises
     ------
@@ -186,7 +186,7 @@ def solve_cell(
     start_at: Callable[[Discretization], tuple[np.ndarray, np.ndarray | None]] | None = None
     if start is not None:
         start_at = neighbour_start(start, cell)
-    elif options.band_start:
+    elif options.strategy.band_start:
         start_at = band_start_for(cell, d)  # None unless a shallow split-bottom cell
     disc, result = solve_sequenced(
         build, h, min(cell.H, cell.Ro - cell.Ri), options, start=start_at

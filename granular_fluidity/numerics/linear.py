@@ -33,7 +33,7 @@ test), so each solver is *prepared* once per matrix and *applied* to several rig
 ``"auto"``
     ``"direct"`` for systems up to ``amg_threshold`` unknowns, ``"amg"`` above.
 
-Reuse of the coarsening (:class:`AMGReuse`, ``SolverOptions.amg_reuse``)
+Reuse of the coarsening (:class:`AMGReuse`, ``Strategy.amg_reuse``)
     The Newton matrices of one nonlinear solve share their sparsity pattern (the assembly's
     fixed pattern) and differ only in values. A Ruge-Stuben setup is mostly the coarsening:
     strength of connection, C/F splitting and the classical interpolation ``P`` of every level.

@@ -15,7 +15,7 @@ from ..fem import forms
 from ..fem.forms import Discretization
 from ..model.rheology import inertial_number
 from ..numerics.newton import SolverError
-from ..solve.result import NewtonResult
+from ..solve.result import NewtonResult, OptimizeVocabulary
 from .erf_fit import ErfFit, fit_erf
 
 if TYPE_CHECKING:  # sensitivity is an analysis on top of Solution: no import at run time
@@ -77,7 +77,7 @@ def _vertex_projection(disc: Discretization) -> Callable[[np.ndarray], np.ndarra
     return proj
 
 
-class Solution:
+class Solution(OptimizeVocabulary):
     """Steady flow in an annular cell (``cell`` set), a mesh cell (``mesh_cell`` set, a
     :class:`~granular_fluidity.cells.mesh_cell.MeshCell`) or a planar column.
 
@@ -125,11 +125,6 @@ class Solution:
         self._project()
 
     # ---------------------------------------------------------------- fields
-    @property
-    def success(self) -> bool:
-        """Same as ``converged``."""
-        return self.converged
-
     @property
     def residual_history(self) -> list[float]:
         """Largest block relative residual at each Newton iteration."""

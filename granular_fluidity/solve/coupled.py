@@ -6,7 +6,7 @@ The algorithm:
    is not eliminated (item 4): solve the momentum equation for u at fixed g (linear,
    symmetric positive definite), then the fluidity equation for s at fixed u (a damped Newton
    iteration on that block alone). A start that gives the velocity only (the band start)
-   and the finest level of :func:`solve_sequenced` (``SolverOptions.fine_fluidity_sweep``)
+   and the finest level of :func:`solve_sequenced` (``Strategy.fine_fluidity_sweep``)
    run the fluidity half alone, at the given velocity.
 2. **Newton** on the coupled system with the exact Jacobian (:func:`forms.jacobian`), damped by
    Deuflhard's *natural monotonicity test*: a step ``x + lam dx`` is accepted when the
@@ -16,11 +16,11 @@ The algorithm:
    not matter. The damping factor is predicted from the previous step and corrected from the
    trial (Deuflhard, *Newton Methods for Nonlinear Problems*, 2004, NLEQ-ERR).
 
-3. **Quasi-Newton steps** (``SolverOptions.quasi_newton``): once a full step contracts below
+3. **Quasi-Newton steps** (``Strategy.quasi_newton``): once a full step contracts below
    1/4, with a direct solver, the next steps reuse its factorization through Broyden's rank-one
    updates (Deuflhard's QNERR), as long as each contracts below 1/2 (a step that does not is
    rejected and Newton resumes from the point before it).
-4. **Nonlinear elimination** (``SolverOptions.eliminate_u``): on a level solved from the cold
+4. **Nonlinear elimination** (``Strategy.eliminate_u``): on a level solved from the cold
    start, the iteration is Newton's method on the fluidity alone. The momentum equation is
    linear in u at fixed g; its solution ``u(s)`` is computed at the start and at every damping
    trial ``s + lam ds`` (one symmetric positive definite solve each; a trial whose linearized
@@ -56,12 +56,12 @@ Convergence test (both must hold):
   ``rtol``; the record then also holds ``rel_residual_floored``,
   ``||R_b|| / max(||A_b||, F_b / rtol)``, at most ``rtol`` exactly when the test holds.
 
-Continuation (pnas2013, ``SolverOptions.ratio_caps``): before the exact problem, each solve
+Continuation (pnas2013, ``Strategy.ratio_caps``): before the exact problem, each solve
 runs the same damped Newton iteration, to ``stage_tol``, on the problem whose ratio g_loc/g is
 saturated at each cap in turn (:mod:`granular_fluidity.model.rheology`); the exact problem then has
 the test above, so the continuation changes the path, not the answer. With the direct solver,
 each problem after a converged stage starts with quasi-Newton steps through that stage's last
-factorization (``SolverOptions.stage_handover``; item 3), its first step a chord step.
+factorization (``Strategy.stage_handover``; item 3), its first step a chord step.
 
 Positivity of g is built in (g = exp(s)). Every iterate's residual is checked for NaN/inf.
 """
@@ -209,11 +209,11 @@ def _solve_coupled(
     picard_hist: list = []
     # continuation in the ratio cap (pnas2013), from any start: an interpolated coarser
     # solution has the same strays above mu_s in rigid regions as a Picard start
-    caps = tuple(opt.ratio_caps) if disc.form == "pnas2013" else ()
+    caps = tuple(opt.strategy.ratio_caps) if disc.form == "pnas2013" else ()
     q0 = forms.quad_state(disc, u, s) if caps and x0 is not None else None
     if (
         q0 is not None
-        and _meets(sysm, u, s, opt.stage_tol, q0)
+        and _meets(sysm, u, s, opt.strategy.stage_tol, q0)
         and _cap_inactive(disc, u, s, caps[0], q0)
     ):
         # a start that already meets the capped stages' tolerance on the exact problem (a
@@ -225,10 +225,10 @@ def _solve_coupled(
     q0 = None  # large (a quadrature state): not kept through the solve
     cap0 = caps[0] if caps else None
     # nonlinear elimination of the velocity: from a cold start it replaces the Picard sweeps
-    eliminate = opt.eliminate_u == "always" or (
-        opt.eliminate_u == "cold" and x0 is None and not keep_u
+    eliminate = opt.strategy.eliminate_u == "always" or (
+        opt.strategy.eliminate_u == "cold" and x0 is None and not keep_u
     )
-    sweeps = 0 if eliminate and x0 is None else opt.picard_sweeps
+    sweeps = 0 if eliminate and x0 is None else opt.strategy.picard_sweeps
 
     def eval_s(uf: np.ndarray) -> Callable[[np.ndarray], tuple[np.ndarray, forms.QuadState]]:
         def evaluate(sv: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
@@ -251,14 +251,14 @@ def _solve_coupled(
                 step_tol=1e-3,
                 rtol=np.inf,
                 max_iter=30,
-                lambda_min=opt.lambda_min,
+                lambda_min=opt.strategy.lambda_min,
                 check_residual=lambda x, R, q: (0.0,),
                 verbose=False,
                 label=f"picard {sweep}",
-                max_step=opt.max_step,
+                max_step=opt.strategy.max_step,
                 prepare=lambda J: opt.linear(J, counts=counts, cache=amg_cache),
-                eta_max=opt.krylov_tol,
-                quasi_newton=opt.quasi_newton,
+                eta_max=opt.strategy.krylov_tol,
+                quasi_newton=opt.strategy.quasi_newton,
             )
         except SolverError as err:  # keep the last finite iterate of the sweep
             s_new, ok, msg, h = err.x, False, str(err), err.history
@@ -290,7 +290,7 @@ def _solve_coupled(
     u_base = u.copy()
 
     # the last factorization of a converged capped stage starts the next problem's iteration
-    handover = Handover() if opt.stage_handover else None
+    handover = Handover() if opt.strategy.stage_handover else None
 
     def newton(x: np.ndarray, cap: float | None, label: str) -> tuple[np.ndarray, bool, str, list]:
         def evaluate(x: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
@@ -301,20 +301,22 @@ def _solve_coupled(
         def jacobian(x: np.ndarray, q: forms.QuadState) -> _WithSchur:
             # the matrix, and the approximate Schur complement if an AMG solver will take it
             J = sysm.jacobian(*sysm.split(u_base, x), q)
-            amg = uses_amg(opt.linear_solver, J.shape[0], opt.amg_threshold)
+            amg = uses_amg(opt.linear_solver, J.shape[0], opt.strategy.amg_threshold)
             return J, forms.schur_fluidity_block(disc, q) if amg else None
 
         def prepare(JS: _WithSchur) -> LinearSolver:
             return opt.linear(JS[0], sysm.nu, counts=counts, cache=amg_cache, schur=JS[1])
 
-        tol = opt.stage_tol if cap is not None else 0.0
+        tol = opt.strategy.stage_tol if cap is not None else 0.0
         rtol = max(opt.rtol, tol)
 
         def check(x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
             return sysm.rel_residuals(*sysm.split(u_base, x), R, q)
 
         def floored(x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
-            return sysm.rel_residuals(*sysm.split(u_base, x), R, q, rtol, opt.roundoff_ulps)
+            return sysm.rel_residuals(
+                *sysm.split(u_base, x), R, q, rtol, opt.strategy.roundoff_ulps
+            )
 
         project = monitor = None
         if eliminate:
@@ -338,17 +340,17 @@ def _solve_coupled(
                 step_tol=max(opt.step_tol, tol),
                 rtol=rtol,
                 max_iter=opt.max_iter,
-                lambda_min=opt.lambda_min,
+                lambda_min=opt.strategy.lambda_min,
                 check_residual=check,
                 verbose=opt.verbose,
                 label=label,
-                max_step=opt.max_step,
+                max_step=opt.strategy.max_step,
                 prepare=prepare,
-                eta_max=opt.krylov_tol,
-                floor_residual=floored if opt.roundoff_ulps > 0 else None,
+                eta_max=opt.strategy.krylov_tol,
+                floor_residual=floored if opt.strategy.roundoff_ulps > 0 else None,
                 project=project,
                 monitor=monitor,
-                quasi_newton=opt.quasi_newton,
+                quasi_newton=opt.strategy.quasi_newton,
                 handover=handover,
                 describe=sysm.describe,
             )
@@ -440,8 +442,8 @@ def _stall_advice(opt: SolverOptions, rec: dict, disc: Discretization) -> str:
 
 #: The largest change the cap may make to g_loc/g at any quadrature point of a capped stage's
 #: solution for that stage to hand its factorization to the next problem
-#: (``SolverOptions.stage_handover``), and of a start that meets ``stage_tol`` for it to skip
-#: the capped stages (``SolverOptions.ratio_caps``).
+#: (``Strategy.stage_handover``), and of a start that meets ``stage_tol`` for it to skip
+#: the capped stages (``Strategy.ratio_caps``).
 HANDOVER_CAP_CHANGE = 0.1
 
 

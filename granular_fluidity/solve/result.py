@@ -9,11 +9,29 @@ import numpy as np
 
 from ..numerics.linear import LinearCounts
 
-__all__ = ["NewtonResult"]
+__all__ = ["NewtonResult", "OptimizeVocabulary"]
+
+
+class OptimizeVocabulary:
+    """``success`` and ``nit``, the names of ``scipy.optimize.OptimizeResult``, for a result
+    that has ``converged`` and ``iterations`` (and ``message``)."""
+
+    converged: bool
+    iterations: int
+
+    @property
+    def success(self) -> bool:
+        """Same as ``converged``."""
+        return self.converged
+
+    @property
+    def nit(self) -> int:
+        """Same as ``iterations``."""
+        return self.iterations
 
 
 @dataclass
-class NewtonResult:
+class NewtonResult(OptimizeVocabulary):
     """Outcome of :func:`solve_coupled`.
 
     ``history`` has one record per Newton step, the continuation stages' first (each with its
@@ -49,7 +67,7 @@ class NewtonResult:
     @property
     def quasi_newton_steps(self) -> int:
         """Steps of this level (continuation stages included) taken by the quasi-Newton
-        iteration (``SolverOptions.quasi_newton``): counted in ``iterations``, but without a
+        iteration (``Strategy.quasi_newton``): counted in ``iterations``, but without a
         Jacobian or a factorization of their own. Like ``iterations``, it leaves out the
         closing record of a converged solve (a check, not a step), so that
         ``iterations - quasi_newton_steps`` counts the Newton steps."""

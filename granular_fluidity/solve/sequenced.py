@@ -89,8 +89,8 @@ def solve_sequenced(
 ) -> tuple[Discretization, NewtonResult]:
     """Nested iteration: solve on coarser meshes first and start each finer solve from the
     interpolated coarser solution (the finest level with only a fluidity solve at the
-    interpolated velocity, ``SolverOptions.fine_fluidity_sweep``; coarse levels with
-    ``SolverOptions.picard_sweeps`` Picard sweeps).
+    interpolated velocity, ``Strategy.fine_fluidity_sweep``; coarse levels with
+    ``Strategy.picard_sweeps`` Picard sweeps).
 
     ``build(h)`` returns the :class:`Discretization` for element size ``h`` (m);
     ``min_extent`` (m) is the smallest dimension of the domain. A coarse level that fails is
@@ -107,7 +107,6 @@ def solve_sequenced(
     (``start.kind`` if the callable has one, else ``"given"``); if that solve fails, the level
     is solved again from the Picard start (both attempts recorded).
     """
-    from dataclasses import replace
 
     opt = options or SolverOptions()
     t0 = time.perf_counter()
@@ -139,10 +138,10 @@ def solve_sequenced(
         (u0, s0), start = start(disc_k), None
         if s0 is None:  # the flow only: its fluidity from one Picard sweep at that u
             res_k = _attempt(
-                disc_k, replace(opt, picard_sweeps=1), (u0, None), quiet=quiet, keep_u=True
+                disc_k, opt.with_strategy(picard_sweeps=1), (u0, None), quiet=quiet, keep_u=True
             )
         else:
-            res_k = _attempt(disc_k, replace(opt, picard_sweeps=0), (u0, s0), quiet=quiet)
+            res_k = _attempt(disc_k, opt.with_strategy(picard_sweeps=0), (u0, s0), quiet=quiet)
         total.add(res_k.linear_counts)
         if res_k.converged:
             return res_k
@@ -175,10 +174,10 @@ def solve_sequenced(
     prev = disc_k = res_k = None  # the coarse operators are not needed any more: free them
     if x0 is not None:
         # a start from the coarse solution can be worse than none (seen in deep cells)
-        if opt.fine_fluidity_sweep:  # its fluidity re-solved at its velocity first
-            res = _attempt(disc, replace(opt, picard_sweeps=1), x0, quiet=False, keep_u=True)
+        if opt.strategy.fine_fluidity_sweep:  # its fluidity re-solved at its velocity first
+            res = _attempt(disc, opt.with_strategy(picard_sweeps=1), x0, quiet=False, keep_u=True)
         else:
-            res = _attempt(disc, replace(opt, picard_sweeps=0), x0, quiet=False)
+            res = _attempt(disc, opt.with_strategy(picard_sweeps=0), x0, quiet=False)
         total.add(res.linear_counts)
         if not res.converged:
             levels.append(level_record(disc, res, h, start="coarse solution", message=res.message))

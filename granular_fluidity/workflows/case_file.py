@@ -114,8 +114,9 @@ _OUTPUT_KEYS = ("directory", "name", "files", "erf_fit", "points")
 _WRITE_KEYS = ("directory", "name", "files")
 _FILE_KEYS = ("file", "kind", "rate", "sha256")
 _ERF_SHAPES = ("split_bottom", "conical_floor", "channel")
-# options the case file sets itself (the CLI's --quiet) or that make no sense in a file
-_FIXED_OPTIONS = ("verbose",)
+# options the case file sets itself (the CLI's --quiet), or that make no sense in a file (the
+# solver's strategy is not a case setting)
+_FIXED_OPTIONS = ("verbose", "strategy")
 
 
 @dataclass(frozen=True)
@@ -577,7 +578,9 @@ def _non_default(obj: Any) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for f in dataclasses.fields(obj):
         v = getattr(obj, f.name)
-        if v == f.default:
+        factory = f.default_factory
+        default = f.default if factory is dataclasses.MISSING else factory()
+        if v == default:  # (a case never has a strategy of its own: case files refuse one)
             continue
         if isinstance(v, tuple):
             out[f.name] = [_canonical(x) for x in v]

@@ -24,6 +24,7 @@ from .._validate import (
 from ..flows.split_bottom import check_cell_args, solve_split_bottom, split_bottom_args
 from ..model.materials import GRAVITY, Material
 from ..solve.options import SolverOptions
+from ..solve.strategy import Strategy
 from .case_file import Case, case_from_dict, normalize_case
 
 __all__ = [
@@ -48,7 +49,16 @@ _PARAMS = {
 #: Keys of a case dict: the keyword arguments of solve_split_bottom (but ``start``).
 CASE_KEYS: tuple[str, ...] = tuple(_PARAMS)
 _REQUIRED = tuple(k for k, p in _PARAMS.items() if p.default is inspect.Parameter.empty)
-_OPTION_DEFAULTS = {f.name: f.default for f in dataclasses.fields(SolverOptions)}
+#: The fields of SolverOptions a case sets, with their defaults: all but its strategy, which
+#: is not a case setting (a case's record and id hold what a user sets).
+_OPTION_DEFAULTS = {
+    f.name: f.default for f in dataclasses.fields(SolverOptions) if f.name != "strategy"
+}
+_NO_STRATEGY = (
+    "a case's options are SolverOptions' public fields ("
+    + ", ".join(_OPTION_DEFAULTS)
+    + "); the solver's strategy is not a case setting"
+)
 #: A case dict with any of these keys is a mesh case (the tables of a case file); no
 #: keyword argument of solve_split_bottom has these names.
 MESH_CASE_KEYS: tuple[str, ...] = ("mesh", "boundaries", "solve", "output")
@@ -86,6 +96,8 @@ def as_solve_kwargs(case: Mapping[str, Any]) -> dict[str, Any]:
     """Keyword arguments for solve_split_bottom: dict-valued options/material become objects."""
     kw = dict(case)
     if isinstance(kw.get("options"), Mapping):
+        if "strategy" in kw["options"]:
+            raise TypeError(_NO_STRATEGY)
         kw["options"] = SolverOptions(**kw["options"])
     if isinstance(kw.get("material"), Mapping):
         kw["material"] = Material(**kw["material"])
@@ -129,6 +141,8 @@ def normalize_split_bottom(case: Mapping[str, Any], where: str = "case") -> dict
         raise type(err)(f"{where}: {err}") from None
     out: dict[str, Any] = {}
     for k, v in kw.items():
+        if k == "options" and v is not None and v.strategy != Strategy():
+            raise TypeError(f"{where}: {_NO_STRATEGY}")
         if k == "options":
             v = (
                 None
