@@ -287,3 +287,26 @@ def test_a_fit_window_of_bytes_or_characters_is_refused(window):
     # a pair of bytes unpacks into two integers, which would pass as a window
     with pytest.raises(TypeError, match="fit_window must be a pair"):
         granular_fluidity.solve_annular_shear(h=0.002, fit_window=window)
+
+
+@pytest.mark.parametrize(
+    "kw",
+    [
+        dict(H=20.0, d=1.2),  # millimetres typed as metres: a 1.2 m grain in a 40 mm gap
+        dict(H=20e-3, d=15e-3),  # a grain of three quarters of the fill height
+        dict(H=20e-3, d=2.5e-3, Ri=100e-3, Rs=102e-3, Ro=104e-3),  # of the gap
+    ],
+)
+def test_a_grain_that_does_not_fit_the_cell_is_refused(kw):
+    with pytest.raises(granular_fluidity.InputError, match=r"does not fit the cell.*metres"):
+        granular_fluidity.solve_split_bottom(**kw)
+
+
+def test_a_grain_of_half_the_depth_still_fits():
+    from granular_fluidity.flows.split_bottom import GRAIN_FIT, check_cell_args
+
+    cell = granular_fluidity.split_bottom_cell(4e-3)
+    d = GRAIN_FIT * 4e-3
+    assert check_cell_args(cell, d, GLASS_BEADS, "pnas2013", d, None, None, 9.81)[0] == d
+    with pytest.raises(granular_fluidity.InputError, match="does not fit"):
+        check_cell_args(cell, d * 1.02, GLASS_BEADS, "pnas2013", d, None, None, 9.81)

@@ -32,6 +32,7 @@ __all__ = [
     "solve_split_bottom",
     "split_bottom_args",
     "check_cell_args",
+    "GRAIN_FIT",
     "ShallowLayerWarning",
     "neighbour_start",
 ]
@@ -51,6 +52,13 @@ def resolve_h(h: float | None, d: float) -> float:
 def resolve_options(options: SolverOptions | None) -> SolverOptions:
     """``options`` checked to be :class:`SolverOptions`, or the defaults when None."""
     return SolverOptions() if options is None else check_instance("options", options, SolverOptions)
+
+
+#: A grain must fit its cell: ``d`` at most this fraction of the fill height H and of the gap
+#: ``Ro - Ri`` (the continuum model needs many grains across both; the paper's cells have
+#: H/d >= 5 and gaps of 17 grains or more). It catches lengths typed in millimetres where
+#: the package takes metres.
+GRAIN_FIT = 0.5
 
 
 def check_cell_args(
@@ -73,6 +81,13 @@ def check_cell_args(
     G = check_positive("G", G, unit="m/s^2")
     guards = Guards() if guards is None else check_instance("guards", guards, Guards)
     options = resolve_options(options)
+    room = min(cell.H, cell.Ro - cell.Ri)
+    if d > GRAIN_FIT * room:
+        raise InputError(
+            f"d = {d!r} m does not fit the cell: it must be at most {GRAIN_FIT:g} of the fill "
+            f"height H = {cell.H!r} m and of the gap Ro - Ri = {cell.Ro - cell.Ri!r} m, so at "
+            f"most {GRAIN_FIT * room!r} m (all lengths in metres: d = 1.2 mm is 1.2e-3)"
+        )
     nodes = axis_count(cell.breakpoints, h) * axis_count([0.0, cell.H], h)
     if nodes > MAX_NODES:
         raise InputError(
