@@ -331,8 +331,9 @@ COARSE = ["--d", "2.2", "--h-over-d", "1"]
 )
 def test_non_converged_solve_exits_1(argv, tmp_path, capsys):
     """One Newton step cannot meet the tolerance from the Picard start (the first correction
-    of ln g is O(1)): ``--max-iter 1`` fails, exit status 1, one line on stderr; split-bottom
-    writes nothing (the output directory is made after the solve)."""
+    of ln g is O(1)): ``--max-iter 1`` fails, exit status 1, one line on stderr that says
+    what to try; split-bottom writes the failed solve's record (success false, its iteration
+    history) where the result would have gone, deep writes nothing."""
     out = tmp_path / "o"
     rc = main([*argv, *COARSE, "--max-iter", "1", "--quiet", "--out", str(out)])
     cap = capsys.readouterr()
@@ -340,8 +341,15 @@ def test_non_converged_solve_exits_1(argv, tmp_path, capsys):
     err = cap.err.splitlines()
     assert len(err) == 1 and err[0].startswith("granular-fluidity: the solve did not converge")
     assert "1 iterations" in err[0] and "Traceback" not in cap.err
+    assert "What to try: a larger --max-iter (it was 1)" in err[0]
     if argv[0] == "split-bottom":
-        assert not out.exists()
+        (path,) = out.glob("*.json")
+        rec = json.loads(path.read_text())
+        assert rec["success"] is False and rec["converged"] is False
+        assert "no convergence in 1 iterations" in rec["message"]
+        assert rec["iterations"] == len(rec["history"]) > 0
+        assert rec["case_SI"]["H"] == pytest.approx(11e-3) and rec["material"]["d"] == 2.2e-3
+        assert f"wrote {path} (the record of the failed solve)" in cap.out
     else:
         assert not list(out.glob("*"))  # made before the loop, nothing written in it
 
@@ -362,7 +370,7 @@ def test_non_converged_subprocess_exits_1(tmp_path):
     )
     assert p.returncode == 1
     assert len(p.stderr.splitlines()) == 1 and "did not converge" in p.stderr, p.stderr
-    assert not (tmp_path / "o").exists()
+    assert len(list((tmp_path / "o").glob("*.json"))) == 1  # the failed solve's record
 
 
 def test_sweep_with_a_failed_case_exits_1(tmp_path, capsys, monkeypatch):

@@ -24,26 +24,43 @@ __all__ = ["annular_shear_command", "deep_command", "linear_shear_command", "spl
 def split_bottom_command(args: argparse.Namespace) -> int:
     """The ``split-bottom`` subcommand on the parsed ``args``; returns the exit status."""
     from .. import solve_split_bottom
+    from ..numerics.newton import SolverError
     from ..plotting.fields import plot_omega_rz
 
     check_out(args)
     d = args.d * 1e-3
     material = material_of(args)
-    sol = solve_split_bottom(
-        H=args.H * 1e-3,
-        d=d,
-        Ri=args.Ri * 1e-3,
-        Rs=args.Rs * 1e-3,
-        Ro=args.Ro * 1e-3,
-        Omega=args.Omega,
-        material=material,
-        form=args.form,
-        h=args.h_over_d * d,
-        options=solver_options(args),
-    )
+    stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
+    cell = {
+        "H": args.H * 1e-3,
+        "d": d,
+        "Ri": args.Ri * 1e-3,
+        "Rs": args.Rs * 1e-3,
+        "Ro": args.Ro * 1e-3,
+        "Omega": args.Omega,
+        "form": args.form,
+        "h": args.h_over_d * d,
+    }
+    try:
+        sol = solve_split_bottom(**cell, material=material, options=solver_options(args))
+    except SolverError as err:
+        # the failed solve's record, where the result would have gone: what was asked, what
+        # happened, and each Newton step's record
+        path = outdir(args) / f"{stem}.json"
+        record = {
+            "success": False,
+            "converged": False,
+            "message": str(err),
+            "iterations": len(err.history),
+            "case_SI": cell,
+            "material": material_json(material, d),
+            "history": err.history,
+        }
+        write_json(path, record)
+        print(f"wrote {path} (the record of the failed solve)")
+        raise
     print(sol.summary())
     out = outdir(args)
-    stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
     write_json(out / f"{stem}.json", {**sol.to_dict(), "material": material_json(material, d)})
     save_fig(plot_omega_rz(sol), out / f"{stem}.png")
     sol.save(out / f"{stem}.vtu")

@@ -6,7 +6,7 @@ from __future__ import annotations
 import sys
 import traceback
 import warnings
-from typing import TextIO
+from typing import Any, TextIO
 
 from .._validate import InputError
 from .._version import __version__
@@ -60,6 +60,18 @@ def _show_warning(
     )
 
 
+def _what_to_try(args: Any) -> str:
+    """The solver flags to try after a solve that did not converge, from those ``args`` has."""
+    tips = []
+    if getattr(args, "max_iter", None) is not None:
+        tips.append(f"a larger --max-iter (it was {args.max_iter})")
+    if getattr(args, "linear_solver", None) not in (None, "direct"):
+        tips.append("--linear-solver direct")
+    if getattr(args, "form", None) == "pnas2013":
+        tips.append("--form dynamic2014")
+    return ("What to try: " + ", ".join(tips) + ".") if tips else ""
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``granular-fluidity`` console script; returns the exit status."""
     args = build_parser().parse_args(argv)
@@ -79,7 +91,10 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 2
         except SolverError as err:
-            print(f"{PROG}: the solve did not converge: {_one_line(err)}", file=sys.stderr)
+            said = _one_line(err)
+            if "What to try" not in said:
+                said += " " + _what_to_try(args)
+            print(f"{PROG}: the solve did not converge: {said}", file=sys.stderr)
             return 1
         except KeyboardInterrupt:
             print(f"{PROG}: interrupted", file=sys.stderr)
