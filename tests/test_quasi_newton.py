@@ -198,7 +198,11 @@ def test_the_summary_tells_newton_from_quasi_newton_steps(pair):
     qn = on.result.quasi_newton_steps
     assert 0 < qn < on.iterations
     text = f"{on.iterations} iterations ({on.iterations - qn} Newton, {qn} quasi-Newton)"
-    assert on.iterations_text == text and text in on.summary()
+    assert on.iterations_text == text
+    (line,) = [ln for ln in on.summary().splitlines() if ln.startswith("solver: ")]
+    assert line.startswith(f"solver: converged in {on.iterations} iterations")
+    assert f"({on.iterations - qn} Newton, {qn} quasi-Newton)" in line
+    assert line.count("converged") == 1
     assert on.to_dict()["quasi_newton_steps"] == qn
     assert off.iterations_text == f"{off.iterations} Newton iterations"
     assert off.to_dict()["quasi_newton_steps"] == 0

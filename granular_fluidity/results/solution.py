@@ -446,7 +446,12 @@ class Solution(OptimizeVocabulary):
                 f"form={self.disc.form}"
             )
         lines.append(f"mesh: {self.disc.N} nodes, h={p.get('h_m', float('nan')) * 1e3:.4g} mm")
-        status = "converged" if self.converged else "NOT CONVERGED"
+        qn = self.result.quasi_newton_steps
+        if self.converged:  # the message says "converged in N iterations[: the stages]"
+            split = f" ({self.iterations - qn} Newton, {qn} quasi-Newton)" if qn else ""
+            status = f"{self.message}{split}"
+        else:
+            status = f"NOT CONVERGED ({self.message}), {self.iterations_text}"
         solvers = self.result.linear_solvers
         fb = self.result.linear_fallbacks
         lin = (
@@ -456,10 +461,7 @@ class Solution(OptimizeVocabulary):
             if solvers and solvers != ["direct"]
             else ""
         )
-        lines.append(
-            f"solver: {status} ({self.message}), {self.iterations_text}"
-            f"{lin}, {self.wall_time:.2f} s"
-        )
+        lines.append(f"solver: {status}{lin}, {self.wall_time:.2f} s")
         if self._is_split_bottom:
             fit = self.fit_erf()
             lines.append(
