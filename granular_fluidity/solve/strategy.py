@@ -62,7 +62,7 @@ class Strategy:
         After a full step it is at least ``0.1 tol / max|dx_bar|``, ``tol`` the step tolerance
         of the problem being solved (``step_tol``; ``stage_tol`` in a capped stage, 1e-3 in a
         Picard sweep): the correction that ``dx_bar`` predicts needs no more accuracy for its
-        error to stay below about a tenth of that tolerance. The simplified corrections of
+        error to stay below about 10% of that tolerance. The simplified corrections of
         full steps are solved to ``min(krylov_tol, 0.1)``. Unused by ``"direct"``.
     krylov_maxiter : int
         Most Krylov iterations per linear solve before falling back to LU (default 200).

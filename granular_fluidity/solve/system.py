@@ -41,7 +41,7 @@ class System:
     def describe(self, dx: np.ndarray) -> str:
         """Where a correction ``dx = [du_free, ds]`` is largest, for a user: the unknown, the
         node's coordinates (the cell's first coordinate, r or x, then z; mm) and the box of
-        the nodes whose correction exceeds a tenth of the largest."""
+        the nodes whose correction exceeds 10% of the largest."""
         a = np.abs(dx)
         i = int(np.argmax(a))
         nodes = np.where(
@@ -55,7 +55,7 @@ class System:
         lo, hi = box.min(axis=1), box.max(axis=1)
         return (
             f"the largest correction, {a[i]:.3g} in {what}, is at ({X[0, nodes[i]]:.4g}, "
-            f"{X[1, nodes[i]]:.4g}) mm, and the corrections above a tenth of it lie in "
+            f"{X[1, nodes[i]]:.4g}) mm, and the corrections above 10% of it lie in "
             f"[{lo[0]:.4g}, {hi[0]:.4g}] x [{lo[1]:.4g}, {hi[1]:.4g}] mm"
         )
 
