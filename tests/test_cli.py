@@ -594,6 +594,7 @@ import dataclasses
 
 from granular_fluidity import GLASS_BEADS, Material
 from granular_fluidity.cli import common as cli_common
+from granular_fluidity.cli import flow_commands as cli_flows
 from granular_fluidity.cli import main as cli_main_module
 from granular_fluidity.cli import parser as cli_parser
 from granular_fluidity.cli import sweep_command as cli_sweep
@@ -1158,3 +1159,24 @@ def test_internal_error_subprocess(tmp_path):
     assert p.returncode not in (0, 2) and p.returncode == cli_main_module.EXIT_BUG
     assert "Traceback" in p.stderr and "RuntimeError: boom" in p.stderr
     assert "please report it" in p.stderr
+
+
+def test_split_bottom_runs_of_different_cells_keep_their_files(tmp_path, capsys):
+    """Two runs into one directory that differ in a flag that changes the answer (here the
+    material's A) write files of different names; the paper's cell keeps its plain name."""
+    out = tmp_path / "o"
+    base = ["split-bottom", "--H", "11", *COARSE, "--quiet", "--out", str(out)]
+    assert main(base) == 0
+    assert main([*base, "--A", "0.96"]) == 0
+    assert main([*base, "--Rs", "80", "--A", "0.96"]) == 0
+    capsys.readouterr()
+    names = sorted(p.name for p in out.glob("*.json"))
+    assert names == [  # the coarse mesh (--h-over-d 1) is named too: it changes the answer
+        "split_bottom_d2.2_H11_pnas2013_Rs80_h1_A0.96.json",
+        "split_bottom_d2.2_H11_pnas2013_h1.json",
+        "split_bottom_d2.2_H11_pnas2013_h1_A0.96.json",
+    ]
+    a = json.loads((out / "split_bottom_d2.2_H11_pnas2013_h1_A0.96.json").read_text())
+    assert a["material"]["A"] == 0.96
+    # the paper's cell, with every default, keeps the plain name
+    assert cli_flows._differs(cli_parser.build_parser().parse_args(["split-bottom"])) == ""

@@ -16,9 +16,29 @@ from .common import (
     write_json,
     wrote,
 )
-from .parser import UserError
+from .parser import MATERIAL_FLAGS, UserError, build_parser
 
 __all__ = ["annular_shear_command", "deep_command", "linear_shear_command", "split_bottom_command"]
+
+
+#: The split-bottom flags that change the answer besides d, H and the form, as they appear in
+#: the output file names when they differ from their defaults (``--h-over-d`` as ``h``).
+_NAMED_FLAGS = {"Ri": "Ri", "Rs": "Rs", "Ro": "Ro", "Omega": "Omega", "h_over_d": "h"}
+
+
+def _differs(args: argparse.Namespace) -> str:
+    """The part of a split-bottom run's file names that tells it from the default cell: each
+    flag that changes the answer and differs from its default (the cell's radii and drive,
+    the mesh, the material), as ``_<name><value>``, so that runs of different cells into one
+    directory never replace each other's files; empty for the paper's cell."""
+
+    defaults = vars(build_parser().parse_args(["split-bottom"]))
+    names = {**_NAMED_FLAGS, **{m: m for m in MATERIAL_FLAGS}}
+    return "".join(
+        f"_{label}{getattr(args, flag):g}"
+        for flag, label in names.items()
+        if getattr(args, flag) != defaults[flag]
+    )
 
 
 def split_bottom_command(args: argparse.Namespace) -> int:
@@ -30,7 +50,7 @@ def split_bottom_command(args: argparse.Namespace) -> int:
     check_out(args)
     d = args.d * 1e-3
     material = material_of(args)
-    stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
+    stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}" + _differs(args)
     cell = {
         "H": args.H * 1e-3,
         "d": d,
