@@ -116,3 +116,32 @@ def test_a_whole_solve_that_stalls_raises_with_a_diagnosis():
     assert k >= 0  # an ln g component
     x, z = disc.basis.doflocs[:, k] * 1e3
     assert f"({x:.4g}, {z:.4g}) mm" in msg
+
+
+def test_the_diagnosis_names_the_place_in_a_column_too():
+    """A one-dimensional discretization (the linear-shear column) has one coordinate: the
+    diagnosis gives it alone. In a two-dimensional cell it gives (r, z) and a box."""
+    from granular_fluidity.solve.system import System
+
+    cell = split_bottom_cell(10e-3)
+    sysm = System(discretize_annular(cell, GLASS_BEADS, 1.2e-3, h=2.4e-3))
+    dx = np.zeros(sysm.nu + sysm.N)
+    dx[sysm.nu + 7] = 3.0  # ln g of node 7
+    x, z = sysm.disc.basis.doflocs[:, 7] * 1e3
+    text = sysm.describe(dx)
+    assert f"3 in ln g, is at ({x:.4g}, {z:.4g}) mm" in text
+    assert f"lie in [{x:.4g}, {x:.4g}] x [{z:.4g}, {z:.4g}] mm" in text
+    dx[:] = 0.0
+    dx[0] = -2.0  # the first free omega
+    node = sysm.ufree[0]
+    x, z = sysm.disc.basis.doflocs[:, node] * 1e3
+    assert f"2 in omega, is at ({x:.4g}, {z:.4g}) mm" in sysm.describe(dx)
+    from granular_fluidity.fem.discretize import discretize_column
+
+    col = System(discretize_column(20e-3, GLASS_BEADS, 1.2e-3, h=0.4e-3, V=0.01, p_top=50.0))
+    dx = np.zeros(col.nu + col.N)
+    dx[col.nu + 5] = 1.5
+    (z,) = col.disc.basis.doflocs[:, 5] * 1e3
+    assert f"1.5 in ln g, is at ({z:.4g}) mm, and the corrections above 10% of it lie in " in (
+        col.describe(dx)
+    )

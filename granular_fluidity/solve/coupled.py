@@ -82,7 +82,7 @@ from ..model.rheology import ratio_cap_change
 from ..numerics.linear import AMGReuse, LinearCounts, LinearSolver, uses_amg
 from ..numerics.newton import Handover, SolverError, builds_jacobian, checked_solve
 from ..numerics.newton import nmt_newton as _nmt_newton
-from .options import NonConvergenceWarning, SolverOptions
+from .options import MAX_COARSE_LEVELS, NonConvergenceWarning, SolverOptions
 from .result import NewtonResult
 from .starts import rigid_limit_start
 from .system import System
@@ -433,7 +433,8 @@ def _stall_advice(opt: SolverOptions, rec: dict, disc: Discretization) -> str:
     tips = []
     if rec.get("linear_solver") != "direct":
         tips.append('linear_solver="direct" (LU instead of AMG-preconditioned GMRES)')
-    tips.append(f"coarse_levels={opt.coarse_levels + 1} (a coarser first level)")
+    if opt.coarse_levels < MAX_COARSE_LEVELS:
+        tips.append(f"coarse_levels={opt.coarse_levels + 1} (a coarser first level)")
     tips.append("a start from a converged neighbouring cell (start=...)")
     if disc.form == "pnas2013":
         tips.append('form="dynamic2014", whose iteration is easier far from the solution')

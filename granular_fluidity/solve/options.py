@@ -24,7 +24,10 @@ from ..numerics.linear import (
 from ..numerics.newton import SolverError
 from .strategy import Strategy
 
-__all__ = ["NonConvergenceWarning", "SolverOptions"]
+__all__ = ["MAX_COARSE_LEVELS", "NonConvergenceWarning", "SolverOptions"]
+
+#: The most coarse levels of the nested iteration (``SolverOptions.coarse_levels``).
+MAX_COARSE_LEVELS = 6
 
 
 class NonConvergenceWarning(RuntimeWarning):
@@ -84,7 +87,7 @@ class SolverOptions:
         check_positive("step_tol", self.step_tol)
         check_positive("rtol", self.rtol)
         check_int("max_iter", self.max_iter, 1)
-        check_int("coarse_levels", self.coarse_levels, 0, 6)
+        check_int("coarse_levels", self.coarse_levels, 0, MAX_COARSE_LEVELS)
         check_choice("linear_solver", self.linear_solver, LINEAR_SOLVERS)
         check_bool("raise_on_failure", self.raise_on_failure)
         check_bool("verbose", self.verbose)

@@ -40,23 +40,20 @@ class System:
 
     def describe(self, dx: np.ndarray) -> str:
         """Where a correction ``dx = [du_free, ds]`` is largest, for a user: the unknown, the
-        node's coordinates (the cell's first coordinate, r or x, then z; mm) and the box of
-        the nodes whose correction exceeds 10% of the largest."""
+        node's coordinates (mm; r or x, then z in a two-dimensional cell, z in a column) and
+        the range of the nodes whose correction exceeds 10% of the largest."""
         a = np.abs(dx)
         i = int(np.argmax(a))
-        nodes = np.where(
-            np.arange(a.size) < self.nu,
-            self.ufree[np.minimum(np.arange(a.size), self.nu - 1)],
-            np.arange(a.size) - self.nu,
-        )
+        nodes = self.idx % self.N  # the node of each unknown, u's and s's alike
         X = self.disc.basis.doflocs * 1e3
+        big = X[:, nodes[a >= 0.1 * a[i]]]
+        lo, hi = big.min(axis=1), big.max(axis=1)
+        at = ", ".join(f"{v:.4g}" for v in X[:, nodes[i]])
+        span = " x ".join(f"[{p:.4g}, {q:.4g}]" for p, q in zip(lo, hi))
         what = "omega" if i < self.nu else "ln g"
-        box = X[:, nodes[a >= 0.1 * a[i]]]
-        lo, hi = box.min(axis=1), box.max(axis=1)
         return (
-            f"the largest correction, {a[i]:.3g} in {what}, is at ({X[0, nodes[i]]:.4g}, "
-            f"{X[1, nodes[i]]:.4g}) mm, and the corrections above 10% of it lie in "
-            f"[{lo[0]:.4g}, {hi[0]:.4g}] x [{lo[1]:.4g}, {hi[1]:.4g}] mm"
+            f"the largest correction, {a[i]:.3g} in {what}, is at ({at}) mm, and the "
+            f"corrections above 10% of it lie in {span} mm"
         )
 
     def residual(
