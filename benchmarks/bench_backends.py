@@ -148,7 +148,7 @@ def time_direct(level: dict, backend: str, threads: int | None) -> dict:
 
 def time_amg(level: dict) -> dict:
     """AMG full setup, setup on the kept coarsening, and one GMRES solve to AMG_TOL."""
-    from granular_fluidity.numerics.linear import AMGReuse, AMGSolver
+    from granular_fluidity.numerics.amg import AMGReuse, AMGSolver
 
     (J1, S1, nu), (J2, S2, _) = level["mats"]
     cache = AMGReuse()
@@ -238,7 +238,7 @@ def probe_memory(path: str, method: str) -> dict:
     import scipy.sparse as sp
 
     from granular_fluidity.numerics.direct import factorize, installed
-    from granular_fluidity.numerics.linear import AMGSolver
+    from granular_fluidity.numerics.amg import AMGSolver
 
     z = np.load(path)
     J = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))

@@ -39,7 +39,7 @@ complexity, stored entries per row of the first two levels), the Krylov iteratio
 per Newton step, the stored entries touched per Krylov iteration (a count that does not depend on
 the machine's load), and the split of the fine steps' time into AMG setup (full / on a kept
 coarsening), Krylov solves and the rest (assembly, residuals); it only observes (it wraps
-private functions of granular_fluidity.numerics.linear). ``--profile`` adds one cProfile
+private functions of granular_fluidity.numerics.amg). ``--profile`` adds one cProfile
 of the largest run of the first element (its top functions by cumulative and by own time in
 ``elements_profile_<element>_<unknowns>.json``).
 
@@ -84,7 +84,7 @@ class _AMGProbe:
     """Counts and times of the AMG work of one run (``--amg-stats``), without changing it.
 
     Wraps, for the duration of a ``with`` block, the hierarchy builders and the Krylov loop of
-    :mod:`granular_fluidity.numerics.linear` (its private ``_amg``, ``_galerkin_hierarchy``,
+    :mod:`granular_fluidity.numerics.amg` (its private ``_amg``, ``_galerkin_hierarchy``,
     ``AMGSolver._setup``, ``AMGSolver.__init__`` and ``AMGSolver._counted_krylov``; the probe
     names them so that a change there fails loudly here). Every event is recorded with the
     size of its matrix; :meth:`summary` keeps those of the finest level's coupled matrices.
@@ -100,13 +100,13 @@ class _AMGProbe:
         self._saved: list = []
 
     def __enter__(self):
-        import granular_fluidity.numerics.linear as lin
+        import granular_fluidity.numerics.amg as lin
 
         missing = [n for n in self._NAMES if not hasattr(lin, n)] + [
             n for n in self._METHODS if not hasattr(lin.AMGSolver, n)
         ]
         if missing:
-            raise RuntimeError(f"--amg-stats: granular_fluidity.numerics.linear has no {missing}")
+            raise RuntimeError(f"--amg-stats: granular_fluidity.numerics.amg has no {missing}")
         probe = self
 
         def hierarchy(orig, kind):
@@ -182,7 +182,7 @@ class _AMGProbe:
         Krylov iteration (relative to the coupled matrix's), and the split of the fine Newton
         steps' time into AMG setup (full / on a kept coarsening), Krylov solves and the rest
         (residuals, Jacobians, assembly, damping logic)."""
-        import granular_fluidity.numerics.linear as lin
+        import granular_fluidity.numerics.amg as lin
 
         coupled = [p for p in self.prepares if p["nu"] is not None]
         if not coupled:

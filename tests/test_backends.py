@@ -59,6 +59,7 @@ def no_pardiso(monkeypatch):
 @pytest.fixture
 def factorized_by(monkeypatch):
     """(backend asked for, backend that factorized) of every factorization that follows."""
+    import granular_fluidity.numerics.amg as amg
     import granular_fluidity.numerics.linear as linear
 
     used: list[tuple[str, str]] = []
@@ -69,6 +70,7 @@ def factorized_by(monkeypatch):
         return f
 
     monkeypatch.setattr(linear, "factorize", factorize)
+    monkeypatch.setattr(amg, "factorize", factorize)  # an AMG solver's LU fallback
     return used
 
 

@@ -170,13 +170,14 @@ def test_fallbacks_inside_a_whole_solve_are_counted_and_harmless():
 
 
 def test_singular_lu_in_a_fallback_is_a_solver_error(monkeypatch):
-    import granular_fluidity.numerics.linear as linear
+    import granular_fluidity.numerics.amg as amg_module
+    from granular_fluidity.numerics.direct import LinearSolverError
     from granular_fluidity.numerics.newton import SolverError
 
     def broken(A, backend="superlu", analyses=None):
-        raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
+        raise LinearSolverError("sparse LU failed: Factor is exactly singular")
 
-    monkeypatch.setattr(linear, "factorize", broken)
+    monkeypatch.setattr(amg_module, "factorize", broken)
     opt = SolverOptions(
         linear_solver="amg",
         coarse_levels=0,
@@ -236,14 +237,15 @@ def test_amg_on_a_deep_cell_equals_direct():
 def test_a_raised_failure_carries_the_nodal_iterate(monkeypatch):
     # a failure inside the Newton loop (here a singular LU in the fallback) reaches the caller
     # with the documented (u, s) at the nodes, not the solver's internal [u_free, s] vector
-    import granular_fluidity.numerics.linear as linear
+    import granular_fluidity.numerics.amg as amg_module
+    from granular_fluidity.numerics.direct import LinearSolverError
     from granular_fluidity.numerics.newton import SolverError
 
     def broken(A, backend="superlu", analyses=None):
-        raise linear.LinearSolverError("sparse LU failed: Factor is exactly singular")
+        raise LinearSolverError("sparse LU failed: Factor is exactly singular")
 
     disc = discretize_annular(split_bottom_cell(15e-3), GLASS_BEADS, D, h=0.5 * D)
-    monkeypatch.setattr(linear, "factorize", broken)
+    monkeypatch.setattr(amg_module, "factorize", broken)
     # (without elimination: its start projection, a momentum solve, would fail before any
     # iterate exists, and that failure is raised without one)
     opt = SolverOptions(
@@ -454,7 +456,7 @@ def test_good_krylov_solves_pass_the_true_residual_check(newton_system, tol):
     """The check accepts what the block-AMG GMRES normally returns: on a Newton system of the
     split-bottom cell the Jacobi-scaled residual of a converged solve is a few times ``tol``
     (a hundred times is the bound), so no solve is rejected and none falls back."""
-    from granular_fluidity.numerics.linear import VERIFY_FACTOR
+    from granular_fluidity.numerics.amg import VERIFY_FACTOR
 
     J, R, nu = newton_system
     amg = AMGSolver(J, nu)

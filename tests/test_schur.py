@@ -25,7 +25,8 @@ from granular_fluidity import Guards, SolverOptions, solve_split_bottom
 from granular_fluidity.fem import forms
 from granular_fluidity.flows.linear_shear import LINEAR_SHEAR_P_TOP, solve_linear_shear
 from granular_fluidity.flows.mesh_cells import solve_mesh_cell
-from granular_fluidity.numerics import linear as linear_mod
+from granular_fluidity.numerics import amg as amg_mod
+from granular_fluidity.numerics.linear import DirectSolver
 from granular_fluidity.numerics.newton import builds_jacobian
 from granular_fluidity.solve.strategy import Strategy
 from granular_fluidity.solve.system import System
@@ -142,14 +143,14 @@ def test_the_coupled_amg_solves_build_their_v_cycle_on_the_block(monkeypatch):
         return calls[-1]
 
     built = []
-    real_amg = linear_mod._amg
+    real_amg = amg_mod._amg
 
     def amg_spy(A):
         built.append(A)
         return real_amg(A)
 
     monkeypatch.setattr(forms, "schur_fluidity_block", spy)
-    monkeypatch.setattr(linear_mod, "_amg", amg_spy)
+    monkeypatch.setattr(amg_mod, "_amg", amg_spy)
     kw = dict(H=20e-3, d=1.2e-3, h=1.2e-3)
 
     def opts(choice):  # one level, so that the history holds every coupled step
@@ -174,7 +175,7 @@ def test_auto_solver_with_reuse_builds_on_the_block(monkeypatch):
     """The default "auto" choice (here with every system above its threshold) gets the block
     too, and a hierarchy rebuilt on a kept coarsening (amg_reuse) is built on the block."""
     calls, galerkin = [], []
-    real, real_g = forms.schur_fluidity_block, linear_mod._galerkin_hierarchy
+    real, real_g = forms.schur_fluidity_block, amg_mod._galerkin_hierarchy
 
     def spy(disc, q):
         calls.append(real(disc, q))
@@ -185,7 +186,7 @@ def test_auto_solver_with_reuse_builds_on_the_block(monkeypatch):
         return real_g(A, coarsening)
 
     monkeypatch.setattr(forms, "schur_fluidity_block", spy)
-    monkeypatch.setattr(linear_mod, "_galerkin_hierarchy", galerkin_spy)
+    monkeypatch.setattr(amg_mod, "_galerkin_hierarchy", galerkin_spy)
     opt = SolverOptions(
         linear_solver="auto", coarse_levels=0, strategy=Strategy(amg_threshold=0, amg_reuse=True)
     )
@@ -205,17 +206,17 @@ def test_amg_solver_with_the_block_solves_to_its_tolerance(newton_state):
     A = sysm.jacobian(res.u, res.s, q).tocsr()
     b = -sysm.residual(res.u, res.s, q)
     S_block = forms.schur_fluidity_block(disc, q)
-    lin = linear_mod.AMGSolver(A, sysm.nu, schur=S_block)
+    lin = amg_mod.AMGSolver(A, sysm.nu, schur=S_block)
     blocks = lin._blocks()
     assert (blocks[1] != S_block).nnz == 0
     assert (blocks[1] != A[sysm.nu :, sysm.nu :]).nnz > 0
-    assert len(linear_mod._amg(blocks[1]).levels) > 1
+    assert len(amg_mod._amg(blocks[1]).levels) > 1
     x = lin.solve(b, tol=1e-10)
     assert lin.fallbacks == 0
-    exact = linear_mod.DirectSolver(A).solve(b)
+    exact = DirectSolver(A).solve(b)
     # as test_linear's check of the J_ss V-cycle: omega is O(1), compare in absolute terms
     assert np.max(np.abs(x - exact)) <= 1e-7 * np.max(np.abs(exact))
     with pytest.raises(ValueError, match=r"^schur must be the"):
-        linear_mod.AMGSolver(A, sysm.nu, schur=S_block[:-1, :-1])
+        amg_mod.AMGSolver(A, sysm.nu, schur=S_block[:-1, :-1])
     with pytest.raises(ValueError, match="nu = None"):
-        linear_mod.AMGSolver(A, None, schur=S_block)
+        amg_mod.AMGSolver(A, None, schur=S_block)

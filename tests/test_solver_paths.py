@@ -32,7 +32,7 @@ from granular_fluidity import SolverOptions, solve_split_bottom
 from granular_fluidity.cells.annular import split_bottom_cell
 from granular_fluidity.fem.discretize import discretize_annular
 from granular_fluidity.model.materials import GLASS_BEADS
-from granular_fluidity.numerics import linear
+from granular_fluidity.numerics import amg as amg_mod
 from granular_fluidity.numerics.linear import AMGSolver, DirectSolver, factor
 from granular_fluidity.numerics.newton import SolverError, nmt_newton
 from granular_fluidity.solve import coupled as solver
@@ -547,7 +547,7 @@ def newton_matrix(small_disc):
     "exc", [RuntimeError, ValueError, ZeroDivisionError, np.linalg.LinAlgError]
 )
 def test_amg_setup_failure_starts_in_the_lu_fallback(newton_matrix, monkeypatch, exc):
-    """pyamg's setup forced to raise (monkeypatch of linear._amg): the solver starts in its LU
+    """pyamg's setup forced to raise (monkeypatch of amg._amg): the solver starts in its LU
     fallback, counted once, makes no Krylov iteration and returns the LU solution (the
     same LU: equal to round-off), also for a later right-hand side."""
     J, R, nu = newton_matrix
@@ -555,7 +555,7 @@ def test_amg_setup_failure_starts_in_the_lu_fallback(newton_matrix, monkeypatch,
     def broken(A):
         raise exc("forced AMG setup failure")
 
-    monkeypatch.setattr(linear, "_amg", broken)
+    monkeypatch.setattr(amg_mod, "_amg", broken)
     amg = AMGSolver(J, nu)
     exact = DirectSolver(J)
     np.testing.assert_allclose(amg.solve(-R, tol=1e-10), exact.solve(-R), rtol=1e-12, atol=0)
@@ -577,7 +577,7 @@ def test_amg_setup_failure_inside_a_whole_solve(monkeypatch):
     )
     kw = {"h": 0.5 * D, "options": opt}
     a = solve_split_bottom(H, D, **kw)
-    monkeypatch.setattr(linear, "_amg", broken)
+    monkeypatch.setattr(amg_mod, "_amg", broken)
     kw["options"] = replace(kw["options"], linear_solver="amg")
     b = solve_split_bottom(H, D, **kw)
     assert b.converged and b.result.linear_solvers == ["amg"]

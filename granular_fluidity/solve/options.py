@@ -115,7 +115,7 @@ class SolverOptions:
         """The prepared linear solver of ``A`` (``nu`` leading momentum unknowns, or a single
         block), as chosen by ``linear_solver``; its work is added to ``counts`` if given. An
         AMG solver reuses the coarsenings kept in ``cache`` (the nonlinear solve's
-        :class:`~granular_fluidity.numerics.linear.AMGReuse`) if given and the strategy's
+        :class:`~granular_fluidity.numerics.amg.AMGReuse`) if given and the strategy's
         ``amg_reuse`` is on, and preconditions the fluidity block with ``schur`` if given (an
         approximate Schur complement, :func:`~granular_fluidity.fem.forms.schur_fluidity_block`).
         A direct solver factorizes on the symbolic analyses kept in ``cache`` if given."""

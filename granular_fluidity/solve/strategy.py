@@ -70,10 +70,9 @@ class Strategy:
         Most Krylov iterations per linear solve before falling back to LU (default 200).
     amg_reuse : bool
         Reuse the AMG coarsening across the Newton matrices of one nonlinear solve (default
-        True; see :mod:`granular_fluidity.numerics.linear`, "Reuse of the coarsening"): a matrix of
-        the
-        same pattern as an earlier one gets its hierarchies from the kept prolongations (new
-        Galerkin operators and smoothers only), and a full setup again when the reused one
+        True; see :mod:`granular_fluidity.numerics.amg`, "Reuse of the coarsening"): a matrix
+        of the same pattern as an earlier one gets its hierarchies from the kept prolongations
+        (new Galerkin operators and smoothers only), and a full setup again when the reused one
         needs too many Krylov iterations or fails. Counted in ``LinearCounts.amg_reuses``.
         Changes the cost, not the answer (the Krylov and Newton tests are the same). Unused
         by ``"direct"``.
