@@ -39,6 +39,9 @@ import numpy as np
 
 from .materials import Material
 
+#: A pointwise argument: a number or an array (the arguments broadcast together).
+Field = np.ndarray | float
+
 __all__ = [
     "FORMS",
     "g_loc",
@@ -57,13 +60,13 @@ __all__ = [
 FORMS: tuple[str, ...] = ("pnas2013", "dynamic2014")
 
 
-def inertial_rate(P: np.ndarray | float, mat: Material, d: float) -> np.ndarray:
+def inertial_rate(P: Field, mat: Material, d: float) -> np.ndarray:
     """The inertial rate ``sqrt(P / (rho_s d^2))`` in 1/s at pressure ``P`` (Pa, clipped at 0)
     and grain diameter ``d`` (m)."""
     return np.sqrt(np.maximum(P, 0.0) / (mat.rho_s * d * d))
 
 
-def g_loc(mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float) -> np.ndarray:
+def g_loc(mu: Field, P: Field, mat: Material, d: float) -> np.ndarray:
     """Local fluidity of Eq. 1 divided by mu, in 1/s.
 
     ``g_loc = sqrt(P / (rho_s d^2)) (mu - mu_s) / (b mu)`` for ``mu > mu_s``, else 0.
@@ -75,9 +78,7 @@ def g_loc(mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
     return out
 
 
-def dg_loc_dmu(
-    mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
-) -> np.ndarray:
+def dg_loc_dmu(mu: Field, P: Field, mat: Material, d: float) -> np.ndarray:
     """Derivative of :func:`g_loc` with respect to mu at fixed P, in 1/s."""
     mu = np.asarray(mu, dtype=float)
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -85,15 +86,13 @@ def dg_loc_dmu(
     return out
 
 
-def xi(mu: np.ndarray | float, mat: Material, d: float) -> np.ndarray:
+def xi(mu: Field, mat: Material, d: float) -> np.ndarray:
     """Cooperativity length of Eq. 4, ``A d / sqrt|mu - mu_s|``, in m (inf at mu = mu_s)."""
     with np.errstate(divide="ignore"):
         return mat.A * d / np.sqrt(np.abs(np.asarray(mu, dtype=float) - mat.mu_s))
 
 
-def inertial_number(
-    gamma_dot: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
-) -> np.ndarray:
+def inertial_number(gamma_dot: Field, P: Field, mat: Material, d: float) -> np.ndarray:
     """Inertial number ``I = gamma_dot sqrt(rho_s d^2 / P)`` (dimensionless; inf where P = 0
     and gamma_dot > 0, nan where both vanish)."""
     with np.errstate(divide="ignore", invalid="ignore"):
@@ -102,9 +101,7 @@ def inertial_number(
         )
 
 
-def local_fluidity(
-    gamma_dot: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
-) -> np.ndarray:
+def local_fluidity(gamma_dot: Field, P: Field, mat: Material, d: float) -> np.ndarray:
     """Fluidity ``g = gamma_dot / mu`` of the local law ``mu = mu_s + b I`` at the shear rate
     ``gamma_dot`` (1/s) and pressure ``P`` (Pa), in 1/s: the homogeneous solution of both
     forms for that flow (``g = g_loc(gamma_dot / g, P)``).
@@ -119,12 +116,7 @@ def local_fluidity(
 
 
 def source(
-    form: str,
-    g: np.ndarray | float,
-    mu: np.ndarray | float,
-    P: np.ndarray | float,
-    mat: Material,
-    d: float,
+    form: str, g: Field, mu: Field, P: Field, mat: Material, d: float
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Right-hand side F of ``A^2 d^2 lap(g) = F`` and its derivatives.
 
@@ -167,9 +159,9 @@ def _capped(
 
 def source_over_g(
     form: str,
-    g: np.ndarray | float,
-    mu: np.ndarray | float,
-    P: np.ndarray | float,
+    g: Field,
+    mu: Field,
+    P: Field,
     mat: Material,
     d: float,
     ratio_cap: float | None = None,
@@ -208,12 +200,7 @@ def source_over_g(
 
 
 def ratio_cap_change(
-    g: np.ndarray | float,
-    mu: np.ndarray | float,
-    P: np.ndarray | float,
-    mat: Material,
-    d: float,
-    ratio_cap: float,
+    g: Field, mu: Field, P: Field, mat: Material, d: float, ratio_cap: float
 ) -> np.ndarray:
     """How much the cap ``K = ratio_cap`` changes the ratio ``rho = g_loc/g`` (module
     docstring): ``1 - rho_K / rho = rho / (K + rho)``, written ``g_loc / (K g + g_loc)`` so
@@ -225,9 +212,9 @@ def ratio_cap_change(
 
 def source_over_g_magnitude(
     form: str,
-    g: np.ndarray | float,
-    mu: np.ndarray | float,
-    P: np.ndarray | float,
+    g: Field,
+    mu: Field,
+    P: Field,
     mat: Material,
     d: float,
     ratio_cap: float | None = None,
@@ -259,7 +246,7 @@ SOURCE_PARAMETERS: tuple[str, ...] = ("mu_s", "b", "rho_s", "d", "P")
 
 
 def g_loc_parameter_derivatives(
-    mu: np.ndarray | float, P: np.ndarray | float, mat: Material, d: float
+    mu: Field, P: Field, mat: Material, d: float
 ) -> dict[str, np.ndarray]:
     """Partial derivatives of :func:`g_loc` with respect to ``mu_s``, ``b``, ``rho_s``, ``d``
     and ``P``, each at fixed mu and the other arguments.
@@ -287,12 +274,7 @@ def g_loc_parameter_derivatives(
 
 
 def source_over_g_parameter_derivatives(
-    form: str,
-    g: np.ndarray | float,
-    mu: np.ndarray | float,
-    P: np.ndarray | float,
-    mat: Material,
-    d: float,
+    form: str, g: Field, mu: Field, P: Field, mat: Material, d: float
 ) -> dict[str, np.ndarray]:
     """Partial derivatives of the exact divided source ``f = F/g`` (:func:`source_over_g` with
     ``ratio_cap=None``) with respect to ``mu_s``, ``b``, ``rho_s``, ``d`` and ``P``, each at

@@ -117,6 +117,19 @@ def table_condition(tag: str, value: object) -> str | tuple[str, float]:
     raise table_error("boundaries", tag, f"must be {CONDITION_FORMS}, got {toml_text(value)}")
 
 
+#: The conditions a mesh cell needs among its boundaries: (any of these kinds, the message).
+_REQUIRED_CONDITIONS: tuple[tuple[tuple[str, ...], str], ...] = (
+    (
+        ("free_surface", "plate"),
+        '"free_surface" or {plate = <rate>}: one must be, it sets the pressure reference',
+    ),
+    (
+        ("rough", "plate"),
+        "{rough = <rate>} or {plate = <rate>}: at least one must be, or nothing moves the material",
+    ),
+)
+
+
 def check_conditions(tags: Collection[str], conditions: Mapping[str, Any]) -> None:
     """The ``[boundaries]`` of a mesh whose boundary tags are ``tags`` (each with facets): a
     condition for every tag and a tag for every condition, a free surface (or plate) and a
@@ -134,20 +147,9 @@ def check_conditions(tags: Collection[str], conditions: Mapping[str, Any]) -> No
                 "boundaries", tag, f"the mesh has no tag {tag!r}; its tags are {', '.join(tags)}"
             )
     used = [c if isinstance(c, str) else c[0] for c in conditions.values()]
-    if not any(k in ("free_surface", "plate") for k in used):
-        raise table_error(
-            "boundaries",
-            None,
-            'no boundary is "free_surface" or {plate = <rate>}: one must be, it sets the '
-            "pressure reference",
-        )
-    if not any(k in ("rough", "plate") for k in used):
-        raise table_error(
-            "boundaries",
-            None,
-            "no boundary is {rough = <rate>} or {plate = <rate>}: at least one must be, or "
-            "nothing moves the material",
-        )
+    for kinds, need in _REQUIRED_CONDITIONS:
+        if not any(k in kinds for k in used):
+            raise table_error("boundaries", None, f"no boundary is {need}")
 
 
 def file_kind_and_rate(mesh: Mapping[str, Any]) -> tuple[str, float]:
