@@ -460,3 +460,24 @@ def test_case_from_dict_is_load_case(tmp_path, monkeypatch):
         case_from_dict({**tables, "output": {"files": ["json"]}}, writes=False)
     with pytest.raises(InputError, match=r"\[output\] name: not used here"):
         normalize_case({**tables, "output": {"name": "x"}}, writes=False)
+
+
+@pytest.mark.parametrize(
+    "conditions, match",
+    [
+        ({"a": ("rough", 1.0), "b": "smooth"}, r'no boundary is "free_surface" or \{plate'),
+        ({"a": "free_surface", "b": "smooth"}, r"no boundary is \{rough = <rate>\}.*nothing moves"),
+        ({"a": "free_surface", "b": ("rough", 1.0)}, None),
+        ({"a": ("plate", 1.0), "b": "smooth"}, None),
+    ],
+)
+def test_a_mesh_cell_needs_a_pressure_reference_and_a_drive(conditions, match):
+    """[boundaries] of a mesh: a free surface or a plate sets the pressure, a rough wall or a
+    plate moves the material; either missing is an InputError saying which."""
+    from granular_fluidity.workflows.case_tables import check_conditions
+
+    if match is None:
+        check_conditions(("a", "b"), conditions)
+        return
+    with pytest.raises(InputError, match=match):
+        check_conditions(("a", "b"), conditions)
