@@ -237,6 +237,32 @@ def test_pardiso_runs_on_the_threads_the_environment_asks(monkeypatch):
         assert mkl_threads() == [1]
 
 
+_SAME_BITS = """
+import hashlib, os
+from granular_fluidity import SolverOptions, solve_split_bottom
+for threads in ("1", "2"):
+    os.environ["MKL_NUM_THREADS"] = threads
+    sol = solve_split_bottom(20e-3, 1.2e-3, h=0.6e-3, options=SolverOptions(linear_solver="pardiso"))
+    print(hashlib.sha1(sol.omega.tobytes()).hexdigest(), repr(sol.fit_erf().W))
+"""
+
+
+@needs_pardiso
+def test_pardiso_gives_the_same_bits_on_one_thread_and_on_two():
+    """In MKL's strict reproducible mode (set when PARDISO loads, in a fresh process here) a
+    solve on one thread and on two gives the same omega to the last bit; without the mode
+    (MKL_CBWR_MODE not set) this cell's omega differs in its last bits between the two."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k != "MKL_CBWR"}
+    out = subprocess.run(
+        [sys.executable, "-c", _SAME_BITS], env=env, capture_output=True, text=True, check=True
+    ).stdout.split("\n")
+    one, two = out[0], out[1]
+    assert one == two
+
+
 # ------------------------------------------------------------ PARDISO's factorizations
 def _newton_matrices():
     """Two Jacobians of one pattern (a solve's last two Newton steps on the finest mesh) and

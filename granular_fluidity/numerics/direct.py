@@ -30,6 +30,14 @@ each PARDISO call, so it holds inside a solve that limits the BLAS to one thread
 is the default because it was the faster in whole solves on 2 cores (the deep cell 15.4 s
 against 19.7 s on two; a factorization alone is faster on two above about 3e4 unknowns, but
 the solve's many small calls are not).
+
+Reproducibility: MKL's results can depend on the thread count and on the processor's code
+path. Unless the environment sets ``MKL_CBWR``, the package puts MKL in its strict
+conditional-numerical-reproducibility mode (``MKL_CBWR_AUTO | MKL_CBWR_STRICT``,
+:data:`MKL_CBWR_MODE`) when it loads PARDISO, so that a solve gives the same bits on one
+thread or on several (tests/test_backends.py). MKL accepts the mode only before its first
+computation; if it refuses (MKL already used in the process), a ``RuntimeWarning`` says
+so and PARDISO runs without it.
 """
 
 from __future__ import annotations
@@ -37,6 +45,7 @@ from __future__ import annotations
 import ctypes
 import importlib.util
 import os
+import warnings
 import weakref
 import zlib
 from collections import OrderedDict
@@ -50,6 +59,7 @@ from .._validate import InputError, check_choice
 
 __all__ = [
     "DIRECT_BACKENDS",
+    "MKL_CBWR_MODE",
     "AMG_THRESHOLD",
     "DEFAULT_BACKEND",
     "EXTRAS",
@@ -174,6 +184,28 @@ def same_pattern(key: tuple, other: tuple) -> bool:
 
 _MKL: dict[str, Any] = {}  # the bound pardiso entry point and the MKL thread control
 
+#: MKL's conditional-numerical-reproducibility mode set when PARDISO is loaded (module
+#: docstring): ``MKL_CBWR_AUTO`` (2) with ``MKL_CBWR_STRICT`` (0x10000), the same bits
+#: whatever the thread count. An ``MKL_CBWR`` environment variable takes precedence.
+MKL_CBWR_MODE: int = 2 | 0x10000
+
+
+def _reproducible_mode(lib: Any) -> None:
+    """Put MKL in :data:`MKL_CBWR_MODE` unless ``MKL_CBWR`` is set; warn if MKL refuses."""
+    if os.environ.get("MKL_CBWR", "").strip():
+        return
+    set_mode = lib.MKL_CBWR_Set  # the C entry point (the lower-case one is Fortran's)
+    set_mode.argtypes = [ctypes.c_int]
+    set_mode.restype = ctypes.c_int
+    status = set_mode(MKL_CBWR_MODE)
+    if status != 0:
+        warnings.warn(
+            f"MKL refused its reproducible mode (MKL_CBWR_Set returned {status}): PARDISO's "
+            "results may depend on the thread count; set MKL_CBWR=AUTO,STRICT before MKL loads",
+            RuntimeWarning,
+            stacklevel=3,
+        )
+
 
 def _mkl() -> dict[str, Any]:
     """MKL's ``pardiso`` (located by pypardiso) with its argument types, loaded once.
@@ -182,6 +214,7 @@ def _mkl() -> dict[str, Any]:
 
     if not _MKL:
         lib = pypardiso.PyPardisoSolver().libmkl
+        _reproducible_mode(lib)
         fn = lib.pardiso
         i32 = ctypes.POINTER(ctypes.c_int32)
         ptr = ctypes.c_void_p
