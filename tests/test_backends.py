@@ -242,7 +242,8 @@ import hashlib, os
 from granular_fluidity import SolverOptions, solve_split_bottom
 for threads in ("1", "2"):
     os.environ["MKL_NUM_THREADS"] = threads
-    sol = solve_split_bottom(20e-3, 1.2e-3, h=0.6e-3, options=SolverOptions(linear_solver="pardiso"))
+    opt = SolverOptions(linear_solver="pardiso")
+    sol = solve_split_bottom(20e-3, 1.2e-3, h=0.6e-3, options=opt)
     print(hashlib.sha1(sol.omega.tobytes()).hexdigest(), repr(sol.fit_erf().W))
 """
 
