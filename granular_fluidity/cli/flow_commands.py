@@ -256,19 +256,7 @@ def annular_shear_command(args: argparse.Namespace) -> int:
         f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
         f"{res.decay_length_surface:.3f} d at the surface"
     )
-    record = {
-        **sol.to_dict(),
-        "G_m_s2": args.G,
-        "material": mat,
-        "torque_inner_wall_Nm": sol.torque("rotating"),
-        "decay_length_mid_d": res.decay_length,
-        "decay_length_surface_d": res.decay_length_surface,
-        "fit_window_v_over_wall_speed": list(res.fit_window),
-        "distance_from_inner_wall_mid_d": res.x_mid,
-        "v_over_wall_speed_mid": res.v_mid,
-        "distance_from_inner_wall_surface_d": res.x_surface,
-        "v_over_wall_speed_surface": res.v_surface,
-    }
+    record = {**res.to_dict(), "G_m_s2": args.G, "material": mat}
     _write_outputs(args, stem, record, plot_annular_shear(res), sol)
     return 0
 
@@ -304,18 +292,6 @@ def linear_shear_command(args: argparse.Namespace) -> int:
         f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
         f"of v/V {res.decay_length:.3f} d"
     )
-    record = {
-        **sol.to_dict(),
-        "material": mat,
-        "tau_Pa": res.tau,
-        "mu_plate": res.mu_plate,
-        "decay_length_d": res.decay_length,
-        "fit_window_v_over_V": list(res.fit_window),
-        "depth_below_plate_d": res.y,
-        "v_over_V": res.v,
-        "g_per_s": res.g,
-        "mu": res.mu,
-        "P_Pa": res.P,
-    }
+    record = {**res.to_dict(), "material": mat}
     _write_outputs(args, stem, record, plot_linear_shear(res), sol)
     return 0

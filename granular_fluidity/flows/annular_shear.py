@@ -77,6 +77,23 @@ class AnnularShearResult:
     decay_length_surface: float
     fit_window: tuple = (1e-3, 0.5)
 
+    def to_dict(self) -> dict:
+        """The record of the flow: the solution's
+        :meth:`~granular_fluidity.results.solution.Solution.to_dict`, the torque on the inner
+        wall (N m), the decay lengths (d) and their fit window, and the two profiles (distance
+        from the inner wall in d, ``v_theta / (Omega Ri)``)."""
+        return {
+            **self.solution.to_dict(),
+            "torque_inner_wall_Nm": self.solution.torque("rotating"),
+            "decay_length_mid_d": self.decay_length,
+            "decay_length_surface_d": self.decay_length_surface,
+            "fit_window_v_over_wall_speed": list(self.fit_window),
+            "distance_from_inner_wall_mid_d": self.x_mid,
+            "v_over_wall_speed_mid": self.v_mid,
+            "distance_from_inner_wall_surface_d": self.x_surface,
+            "v_over_wall_speed_surface": self.v_surface,
+        }
+
     def profile_at(self, z: float) -> tuple[np.ndarray, np.ndarray]:
         """``((r - Ri)/d, v_theta/(Omega Ri))`` along the mesh line nearest to height ``z`` (m)."""
         return _annular_profile(self.solution, z, self.d)

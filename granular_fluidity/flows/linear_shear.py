@@ -95,6 +95,24 @@ class LinearShearResult:
     decay_length: float
     fit_window: tuple = (1e-3, 0.5)
 
+    def to_dict(self) -> dict:
+        """The record of the flow: the solution's
+        :meth:`~granular_fluidity.results.solution.Solution.to_dict`, the shear stress (Pa),
+        the stress ratio at the plate, the decay length (d) and its fit window, and the
+        profiles through the depth (depth below the plate in d, v/V, g in 1/s, mu, P in Pa)."""
+        return {
+            **self.solution.to_dict(),
+            "tau_Pa": self.tau,
+            "mu_plate": self.mu_plate,
+            "decay_length_d": self.decay_length,
+            "fit_window_v_over_V": list(self.fit_window),
+            "depth_below_plate_d": self.y,
+            "v_over_V": self.v,
+            "g_per_s": self.g,
+            "mu": self.mu,
+            "P_Pa": self.P,
+        }
+
 
 def column_params(
     depth: float, d: float, h: float, V: float, p_top: float, G: float, form: str, guards: Guards
