@@ -64,12 +64,14 @@ def test_write_record_is_strict_json_with_provenance(tmp_path):
 def test_provenance_without_git(monkeypatch):
     """Outside a git checkout (git missing, or the package not tracked) the commit is None;
     in this checkout it is a short hash."""
-    record_file._commit.cache_clear()
-    monkeypatch.setattr(record_file, "_git", lambda *a: None)
+    from granular_fluidity import _records
+
+    _records._commit.cache_clear()
+    monkeypatch.setattr(_records, "_git", lambda *a: None)
     try:
         assert record_file.provenance()["commit"] is None
     finally:
-        record_file._commit.cache_clear()
+        _records._commit.cache_clear()
     monkeypatch.undo()
     commit = record_file.provenance()["commit"]
     if commit is not None:  # the tests run from a checkout, or from an installed copy

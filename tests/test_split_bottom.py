@@ -427,6 +427,9 @@ def test_summary_and_dict(ref, tmp_path):
     np.testing.assert_array_equal(dct["surface_omega"], om)
 
     back = json.loads(ref.save_json(tmp_path / "x.json").read_text())
+    from granular_fluidity.workflows.record_file import PROVENANCE_KEYS
+
+    assert list(back)[-len(PROVENANCE_KEYS) :] == list(PROVENANCE_KEYS)  # one writer
     assert back["W_m"] == pytest.approx(W, rel=1e-6)
     assert back["R_c_m"] == pytest.approx(Rc, rel=1e-6)
 

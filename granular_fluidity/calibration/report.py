@@ -308,9 +308,7 @@ def calibrate_csv(
     )
     written: list[Path] = []
     if out is not None:
-        import json
-
-        from ..results.solution import to_jsonable
+        from .._records import write_record
 
         try:
             out.mkdir(parents=True, exist_ok=True)
@@ -321,9 +319,7 @@ def calibrate_csv(
         stem = f"calibration_{path.stem}"
         report = calibration_report(fit, fixed)
         report["data_file"] = str(path)
-        (out / f"{stem}.json").write_text(
-            json.dumps(to_jsonable(report), indent=2, allow_nan=False)
-        )
+        write_record(out / f"{stem}.json", report)
         fig = plot_calibration(
             fit,
             fixed,

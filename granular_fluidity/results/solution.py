@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import json
 import math
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from .._records import to_jsonable, write_record
 from ..cells.annular import AnnularCell, SplitBottomCell
 from ..fem import forms
 from ..fem.forms import Discretization
@@ -22,20 +22,6 @@ if TYPE_CHECKING:  # sensitivity is an analysis on top of Solution: no import at
     from .sensitivity import SensitivityResult
 
 __all__ = ["ErfFit", "Solution", "fit_erf", "to_jsonable"]
-
-
-def to_jsonable(obj: Any) -> Any:
-    """A strict-JSON-ready copy of ``obj``: numpy scalars and arrays to Python numbers and
-    lists, tuples to lists, non-finite floats to None, mapping keys to str."""
-    if isinstance(obj, Mapping):
-        return {str(k): to_jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple, np.ndarray)):
-        return [to_jsonable(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
 
 
 def _vertex_projection(disc: Discretization) -> Callable[[np.ndarray], np.ndarray]:
@@ -400,9 +386,11 @@ class Solution(OptimizeVocabulary):
         }
 
     def save_json(self, path: str | Path) -> Path:
-        """Write :meth:`to_dict` to ``path`` as strict JSON (non-finite values as null)."""
+        """Write :meth:`to_dict` to ``path`` as strict JSON (non-finite values as null), with
+        the provenance fields at its end
+        (:func:`~granular_fluidity.workflows.record_file.write_record`)."""
         path = Path(path)
-        path.write_text(json.dumps(to_jsonable(self.to_dict()), indent=2, allow_nan=False))
+        write_record(path, self.to_dict())
         return path
 
     def save(self, path: str | Path) -> Path:
