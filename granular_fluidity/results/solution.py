@@ -183,9 +183,9 @@ class Solution(OptimizeVocabulary):
                 )
 
     # ---------------------------------------------------------------- surface flow
-    def surface_profile(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(r, omega)`` along the free surface ``z = H``, sorted by r (m, dimensionless); in a
-        mesh cell, the degrees of freedom on its free-surface tags, sorted by x."""
+    def surface_nodes(self) -> np.ndarray:
+        """The indices of the nodes on the free surface ``z = H``, sorted by r; in a mesh
+        cell, the degrees of freedom on its free-surface tags, sorted by x."""
         if self.mesh_cell is not None:
             mc = self.mesh_cell
             tags = mc.tags_of("free_surface")
@@ -194,14 +194,16 @@ class Solution(OptimizeVocabulary):
             basis = self.disc.basis
             facets = np.concatenate([basis.mesh.boundaries[t] for t in tags])
             top = np.unique(basis.get_dofs(facets).all())
-            r, om = self.r[top], self.u[top]
-            k = np.argsort(r, kind="stable")
-            return r[k], om[k]
+            return top[np.argsort(self.r[top], kind="stable")]
         cell = self._need_cell("surface_profile")
-        top = np.abs(self.z - cell.H) <= 1e-9 * cell.H
-        r, om = self.r[top], self.u[top]
-        k = np.argsort(r)
-        return r[k], om[k]
+        top = np.flatnonzero(np.abs(self.z - cell.H) <= 1e-9 * cell.H)
+        return top[np.argsort(self.r[top])]
+
+    def surface_profile(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(r, omega)`` along the free surface ``z = H``, sorted by r (m, dimensionless); in a
+        mesh cell, the degrees of freedom on its free-surface tags, sorted by x."""
+        top = self.surface_nodes()
+        return self.r[top], self.u[top]
 
     def fit_erf(self) -> ErfFit:
         """Least-squares fit of the surface flow to Eq. 5; see :class:`ErfFit` (computed once)."""
@@ -407,7 +409,9 @@ class Solution(OptimizeVocabulary):
 
     def save(self, path: str | Path) -> Path:
         """Write the nodal fields to a .vtu file (meshio), laid out in the r-z plane
-        (x = r, y = z, in m).
+        (x = r, y = z, in m): ``omega``, ``g`` (1/s), ``s = ln g`` (where g underflows in the
+        rigid zones), ``mu``, ``I``, ``P`` (Pa), ``gamma_dot`` (1/s) and, in an axisymmetric
+        cell, ``v_theta`` (m/s).
 
         A mesh cell's boundary tags are kept: its boundary facets follow the elements as
         ``line`` cells, with the integer cell data ``boundary`` (0 on the elements, ``k + 1``
@@ -430,6 +434,7 @@ class Solution(OptimizeVocabulary):
         data = {
             "omega": self.u,
             "g": self.g,
+            "s": self.s,
             "mu": self.mu,
             "I": self.I,
             "P": self.P,
