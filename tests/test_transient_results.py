@@ -40,8 +40,9 @@ def column():
 
 @pytest.fixture(scope="module")
 def split():
-    """The start-up of a coarse split-bottom cell, 20 ms, every step saved."""
-    return transient_split_bottom(H_SB, D_SB, 20e-3, h=D_SB)
+    """The start-up of a coarse split-bottom cell, 5 ms, every step saved, at the default
+    tolerances."""
+    return transient_split_bottom(H_SB, D_SB, 5e-3, h=D_SB)
 
 
 @pytest.fixture(scope="module")
@@ -143,11 +144,13 @@ def test_the_discrete_power_balance_holds_at_every_step(column):
 @pytest.mark.parametrize("which", ["column", "split"])
 def test_energy_balance_of_a_start_up(which, column, split):
     """From rest, the work put in at the walls equals the dissipated energy plus the change
-    of kinetic energy, to 1e-3 of the input (measured: 8.7e-5 in the column, 1.4e-4 in the
-    split-bottom cell). The kinetic energy changes by about 2% of the input in both, so
-    leaving out the inertia in the input power, or 2% more dissipation, breaks it by ten
-    times the tolerance. The defect is the trapezoidal rule's and the BDF derivative's error
-    over the saved steps (second order: see the next test)."""
+    of kinetic energy, to 1e-3 of the input at every saved time (measured at the end: 8.7e-5
+    in the column after 10 ms, 3.7e-4 in the split-bottom cell after 5 ms). The kinetic
+    energy changes by about 2% (column) and 6% (split-bottom) of the input, so leaving it
+    out, or 2% more dissipation, breaks the balance by 20 times the tolerance; leaving the
+    inertia of the material at the wall nodes out of the input power (the stress alone)
+    raises the split-bottom cell's defect to 1.2e-3. The defect is the trapezoidal rule's and
+    the BDF derivative's error over the saved steps (second order: see the next test)."""
     tr = column if which == "column" else split
     rel, bal = _relative_defect(tr)
     assert abs(rel) < 1e-3
@@ -155,19 +158,17 @@ def test_energy_balance_of_a_start_up(which, column, split):
     assert np.all(np.abs(bal["defect"]) <= 1e-3 * bal["work_in"][-1])
 
 
-def test_the_balance_defect_is_second_order_in_the_step():
+def test_the_balance_defect_is_second_order_in_the_step(split):
     """Ten times smaller tolerances take about twice as many steps (BDF2: the step goes as
     tol^(1/3)) and divide the balance defect by about 4 (measured 3.7e-4 -> 9.1e-5 of the
     input over 5 ms of the split-bottom start-up): second order in the step. A first-order
     rule (the right-end rectangle on the steps) only halves it, so the bound 3 tells them
-    apart."""
-    defects = []
-    for tol in (1e-4, 1e-5):
-        topt = TimeOptions(u_tol=tol, s_tol=10 * tol)
-        tr = transient_split_bottom(H_SB, D_SB, 5e-3, h=D_SB, time_options=topt)
-        defects.append(abs(_relative_defect(tr)[0]))
-    assert defects[0] < 1e-3
-    assert defects[0] / defects[1] > 3.0
+    apart; so does the input power of the stress alone (1.19e-3 -> 0.91e-3)."""
+    topt = TimeOptions(u_tol=1e-5, s_tol=1e-4)
+    fine = transient_split_bottom(H_SB, D_SB, 5e-3, h=D_SB, time_options=topt)
+    assert fine.nit > 1.5 * split.nit
+    coarse_defect, fine_defect = (abs(_relative_defect(tr)[0]) for tr in (split, fine))
+    assert coarse_defect / fine_defect > 3.0
 
 
 # ------------------------------------------------------------------ the observables in time
@@ -275,3 +276,24 @@ def test_profiles_in_time_figure(split, column):
     assert len(ax.get_lines()) == 2 and "height" in ax.get_ylabel()
     with pytest.raises(InputError, match="count"):
         plot_profiles_in_time(column, count=0)
+
+
+@pytest.mark.parametrize("kind", ["axisymmetric", "planar"])
+def test_energy_balance_in_mesh_cells(kind):
+    """The same balance on the one code path of mesh cells (quadratic triangles, a narrow
+    split-bottom cell, 5 ms from rest), axisymmetric (J, W, N m) and planar (per unit length
+    along the flow: J/m, W/m, N/m), to 1e-3 of the input."""
+    from test_mesh_cell_outputs import D, _cell
+
+    from granular_fluidity.flows.transient import transient_mesh_cell
+
+    tr = transient_mesh_cell(_cell(True, kind=kind), D, 5e-3, element="P2")
+    rel, bal = _relative_defect(tr)
+    assert abs(rel) < 1e-3 and abs(bal["kinetic_change"][-1]) > 1e-2 * bal["work_in"][-1]
+    obs = tr.observables()
+    if kind == "planar":
+        assert {"force_outer_N_per_m", "work_in_J_per_m", "input_power_W_per_m"} <= obs.keys()
+        assert "N/m" in tr.summary()
+    else:
+        assert {"torque_outer_Nm", "work_in_J", "input_power_W"} <= obs.keys()
+    assert tr.surface_profiles()[1].shape[0] == len(tr.t)
