@@ -89,6 +89,7 @@ API_MODULES: dict[str, tuple[str, ...] | None] = {
         "plot_omega_p",
     ),
     "granular_fluidity.plotting.shear": None,
+    "granular_fluidity.plotting.transient": None,
 }
 
 

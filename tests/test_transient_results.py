@@ -282,7 +282,8 @@ def test_profiles_in_time_figure(split, column):
 def test_energy_balance_in_mesh_cells(kind):
     """The same balance on the one code path of mesh cells (quadratic triangles, a narrow
     split-bottom cell, 5 ms from rest), axisymmetric (J, W, N m) and planar (per unit length
-    along the flow: J/m, W/m, N/m), to 1e-3 of the input."""
+    along the flow: J/m, W/m, N/m), to 1e-3 of the input (measured: -2.2e-4 and -1.5e-4;
+    the kinetic energy changes by 2.9% and 1.7% of the input)."""
     from test_mesh_cell_outputs import D, _cell
 
     from granular_fluidity.flows.transient import transient_mesh_cell

@@ -182,7 +182,7 @@ class TransientSolution:
         """The torque (N m, axisymmetric cells), force per unit length (N/m, planar mesh
         cell) or force per unit area (Pa, the column's ``"bottom"`` and ``"top"``) that each
         rough boundary exerts on the material, at every saved time, by name (as
-        :meth:`Solution.boundary_torques <granular_fluidity.results.solution.Solution.boundary_torques>`:
+        :meth:`~granular_fluidity.results.solution.Solution.boundary_torques`:
         a node shared by two boundaries counts half in each). ``inertia=True`` (default)
         includes the inertia of the material next to the wall (:meth:`reactions`): it is the
         torque whose product with the wall's rate is :meth:`input_power`; ``False`` is the
@@ -190,9 +190,7 @@ class TransientSolution:
         accelerates."""
         R = self.reactions(inertia)
         f = self.scales.force
-        return {
-            name: f * (R[:, nodes] @ w) for name, (nodes, w, _) in self.disc.boundaries.items()
-        }
+        return {name: f * (R[:, nodes] @ w) for name, (nodes, w, _) in self.disc.boundaries.items()}
 
     def torque(self, which: str = "rotating", inertia: bool = True) -> np.ndarray:
         """The torque or force of :meth:`boundary_torques` at every saved time, summed over
@@ -202,11 +200,7 @@ class TransientSolution:
         T = self.boundary_torques(inertia)
         rates = {name: val for name, (_, _, val) in self.disc.boundaries.items()}
         if which in ("rotating", "fixed", "total"):
-            keep = [
-                k
-                for k in T
-                if which == "total" or (rates[k] != 0.0) == (which == "rotating")
-            ]
+            keep = [k for k in T if which == "total" or (rates[k] != 0.0) == (which == "rotating")]
             return np.sum([T[k] for k in keep], axis=0) if keep else np.zeros(len(self.t))
         if which in T:
             return T[which]
@@ -256,7 +250,7 @@ class TransientSolution:
 
     def surface_profiles(self) -> tuple[np.ndarray, np.ndarray]:
         """``(r, omega)`` along the free surface at every saved time: r (m, sorted, as
-        :meth:`Solution.surface_profile <granular_fluidity.results.solution.Solution.surface_profile>`)
+        :meth:`~granular_fluidity.results.solution.Solution.surface_profile`)
         and omega, shape ``(len(t), len(r))``. Annular and mesh cells with a free surface
         only."""
         top = self.snapshot(0).surface_nodes()
@@ -335,14 +329,39 @@ class TransientSolution:
         return path
 
     def save_vtu_series(self, target: str | Path) -> Path:
-        """One VTU file per saved time and a ParaView collection (``.pvd``) indexing them by
-        time; see :func:`~granular_fluidity.results.transient_files.save_vtu_series`.
-        Returns the path of the ``.pvd``."""
+        """Write the state at every saved time as a VTU file (meshio) and a ParaView
+        collection (``.pvd``) indexing them by time, which ParaView opens as one animated
+        data set.
+
+        Parameters
+        ----------
+        target : str or Path
+            An existing directory (the files are ``flow.pvd`` and ``flow_0000.vtu``, ... in
+            it), or a stem ``out/run`` or ``out/run.pvd`` (``out/run.pvd`` and
+            ``out/run_0000.vtu``, ...; the directory is created if needed).
+
+        Returns
+        -------
+        Path
+            The ``.pvd`` file: one ``<DataSet timestep="t" file="..."/>`` per saved time (t
+            in s), the VTU files named relative to its directory, so the series moves as a
+            whole. Each VTU file holds the fields of the snapshot at its time as
+            :meth:`Solution.save <granular_fluidity.results.solution.Solution.save>` writes
+            them (``omega``, the normalized velocity, ``g``, ``s``, ``mu``, ``I``, ``P``,
+            ``gamma_dot`` and, in an axisymmetric cell, ``v_theta``).
+        """
         return transient_files.save_vtu_series(self, target)
 
     def save_npz(self, path: str | Path) -> Path:
-        """The saved times, states and observables in one ``.npz`` file; see
-        :func:`~granular_fluidity.results.transient_files.save_npz`."""
+        """Write the saved times and states and the observables to a compressed numpy
+        archive at ``path`` (``np.load`` reads it back) and return ``path``.
+
+        The arrays: ``t`` (s), ``u`` (the normalized velocity) and ``s`` (ln g), shape
+        ``(len(t), N)``, ``g`` (1/s), ``nodes`` (the nodes' coordinates, m, shape ``(N,
+        dim)``: r and z, x and z, or the column's heights), ``dirichlet`` (the wall nodes),
+        the series of :meth:`observables` under their keys (with units, ``t_s`` aside) and,
+        in a cell with a free surface, ``surface_r_m`` and ``surface_omega`` (shape
+        ``(len(t), len(surface_r_m))``)."""
         return transient_files.save_npz(self, path)
 
     def summary(self) -> str:

@@ -22,9 +22,7 @@ def write_pvd(path: str | Path, entries: Sequence[tuple[float, str]]) -> Path:
     ``<DataSet timestep="t" file="name"/>`` per ``(t, name)`` of ``entries`` (t in s, the
     file names relative to the .pvd's directory)."""
     path = Path(path)
-    root = ET.Element(
-        "VTKFile", type="Collection", version="0.1", byte_order="LittleEndian"
-    )
+    root = ET.Element("VTKFile", type="Collection", version="0.1", byte_order="LittleEndian")
     coll = ET.SubElement(root, "Collection")
     for t, name in entries:
         ET.SubElement(coll, "DataSet", timestep=repr(float(t)), group="", part="0", file=name)
