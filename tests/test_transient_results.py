@@ -257,6 +257,9 @@ def test_torque_history_figure(split, column):
     labels = [ln.get_label() for ln in ax.get_lines()]
     assert labels == ["outer", "floor[1]"]  # the moving boundaries
     assert "N m" in ax.get_ylabel() and ax.get_xscale() == "log"
+    assert ax.get_yscale() == "log"  # the start at the seed fluidity: decades above the flow's
+    fig = plot_torque_history(split, log_torque=False)
+    assert fig.axes[0].get_yscale() == "linear"
     fig = plot_torque_history(column, boundaries=["top", "bottom"], log_time=False)
     assert "Pa" in fig.axes[0].get_ylabel() and len(fig.axes[0].get_lines()) == 2
     with pytest.raises(InputError, match="boundaries"):

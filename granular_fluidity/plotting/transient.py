@@ -34,6 +34,7 @@ def plot_torque_history(
     boundaries: Sequence[str] | None = None,
     inertia: bool = True,
     log_time: bool = True,
+    log_torque: bool | None = None,
 ) -> Figure | SubFigure:
     """The torque (N m), force per unit length (N/m) or shear stress (Pa, the column) that
     each boundary exerts on the material against time (s), one line per boundary.
@@ -52,6 +53,10 @@ def plot_torque_history(
         With the inertia of the material next to the wall (default), or the stress alone.
     log_time : bool
         A logarithmic time axis (default; the start-up spans decades), without t = 0.
+    log_torque : bool or None
+        A logarithmic torque axis; None (default): when every value drawn is positive and
+        they span more than two decades (a start from rest at the seed fluidity begins with
+        a torque decades above the flow's).
 
     Returns
     -------
@@ -69,10 +74,16 @@ def plot_torque_history(
     sc = tr.scales
     fig, ax = fig_ax(ax, (5.0, 4.0))
     k = _positive_times(tr) if log_time else np.arange(len(tr.t))
-    for name in names:
-        ax.plot(tr.t[k], T[name][k], "-", lw=1.2, label=name)
+    drawn = [T[name][k] for name in names]
+    for name, val in zip(names, drawn):
+        ax.plot(tr.t[k], val, "-", lw=1.2, label=name)
     if log_time:
         ax.set_xscale("log")
+    if log_torque is None:
+        vals = np.concatenate(drawn) if drawn else np.zeros(0)
+        log_torque = bool(vals.size and np.all(vals > 0) and vals.max() > 100 * vals.min())
+    if log_torque:
+        ax.set_yscale("log")
     ax.set_xlabel("t (s)")
     what = _QUANTITY[sc.key]
     ax.set_ylabel(f"{what} ({sc.force_unit})")

@@ -171,7 +171,9 @@ class TransientSolution:
         nodes the reaction (N m per radian in an axisymmetric cell, N/m in a planar mesh cell,
         Pa in the column). ``inertia=True``: stress plus the mass term ``M_u du/dt``, the
         force the wall exerts on the material next to it; ``False``: the stress alone, as the
-        steady solution and :meth:`snapshot` report it."""
+        steady solution and :meth:`snapshot` report it. The first saved state is the start,
+        which no step solved: its reaction is its stress plus the mass term at the first
+        step's rate, and its free rows are not zero."""
         key = f"reactions_{bool(inertia)}"
         if key not in self._cache:
             du = self.rates() if inertia else None
