@@ -206,7 +206,7 @@ def test_the_column_reports_stresses(column):
 # ------------------------------------------------------------------ files
 
 
-def test_vtu_series_and_its_collection(deep, tmp_path):
+def test_vtu_series_and_its_collection(deep, column, tmp_path):
     pvd = deep.save_vtu_series(tmp_path / "out" / "run")
     assert pvd == tmp_path / "out" / "run.pvd"
     root = ET.parse(pvd).getroot()
@@ -224,7 +224,10 @@ def test_vtu_series_and_its_collection(deep, tmp_path):
         np.testing.assert_allclose(m.point_data["g"], deep.g[k][:nv], rtol=1e-14)
         for field in ("mu", "gamma_dot", "P", "v_theta"):
             np.testing.assert_allclose(m.point_data[field], getattr(snap, field)[:nv], rtol=1e-14)
-    # a directory as the target
+    # a planar cell writes its velocity along the flow, m/s; a directory as the target
+    col = column.save_vtu_series(tmp_path / "col.pvd")
+    m = meshio.read(col.parent / ET.parse(col).getroot()[0][-1].get("file"))
+    np.testing.assert_allclose(m.point_data["v"], 1e-2 * column.u[-1], rtol=1e-14)
     (tmp_path / "dir").mkdir()
     assert deep.save_vtu_series(tmp_path / "dir") == tmp_path / "dir" / "flow.pvd"
 

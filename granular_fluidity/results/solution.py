@@ -410,8 +410,8 @@ class Solution(OptimizeVocabulary):
     def save(self, path: str | Path) -> Path:
         """Write the nodal fields to a .vtu file (meshio), laid out in the r-z plane
         (x = r, y = z, in m): ``omega``, ``g`` (1/s), ``s = ln g`` (where g underflows in the
-        rigid zones), ``mu``, ``I``, ``P`` (Pa), ``gamma_dot`` (1/s) and, in an axisymmetric
-        cell, ``v_theta`` (m/s).
+        rigid zones), ``mu``, ``I``, ``P`` (Pa), ``gamma_dot`` (1/s) and the velocity in m/s:
+        ``v_theta`` in an axisymmetric cell, ``v`` (along the flow) in a planar one.
 
         A mesh cell's boundary tags are kept: its boundary facets follow the elements as
         ``line`` cells, with the integer cell data ``boundary`` (0 on the elements, ``k + 1``
@@ -444,6 +444,9 @@ class Solution(OptimizeVocabulary):
             self.mesh_cell is not None and self.mesh_cell.kind == "axisymmetric"
         ):
             data["v_theta"] = self.v_theta
+        else:  # a planar cell: the velocity along the flow, V u
+            speed = self.mesh_cell.rate if self.mesh_cell is not None else np.max(self.disc.w_m)
+            data["v"] = float(speed) * self.u
         data = {k: np.asarray(v)[:nv] for k, v in data.items()}
         cell_data = {}
         if self.mesh_cell is not None and m.boundaries:

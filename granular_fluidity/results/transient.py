@@ -350,7 +350,8 @@ class TransientSolution:
             whole. Each VTU file holds the fields of the snapshot at its time as
             :meth:`Solution.save <granular_fluidity.results.solution.Solution.save>` writes
             them (``omega``, the normalized velocity, ``g``, ``s``, ``mu``, ``I``, ``P``,
-            ``gamma_dot`` and, in an axisymmetric cell, ``v_theta``).
+            ``gamma_dot`` and the velocity in m/s, ``v_theta`` in an axisymmetric cell, ``v``
+            in a planar one).
         """
         return transient_files.save_vtu_series(self, target)
 

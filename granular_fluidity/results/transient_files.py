@@ -59,7 +59,8 @@ def save_vtu_series(tr: TransientSolution, target: str | Path) -> Path:
         The ``.pvd`` file. The VTU files hold the fields of
         :meth:`Solution.save <granular_fluidity.results.solution.Solution.save>` (``omega``,
         the normalized velocity, ``g``, ``s``, ``mu``, ``I``, ``P``, ``gamma_dot`` and
-        ``v_theta`` in an axisymmetric cell), of the snapshot at each time; the .pvd names
+        ``v_theta`` in an axisymmetric cell or ``v`` in a planar one), of the snapshot at each
+        time; the .pvd names
         them relative to its own directory, so the series can be moved as a whole.
     """
     stem = _stem(target)
