@@ -89,9 +89,11 @@ SECTION_ELEMENTS: int = 24
 #: of the mesh it is given: below the lower end the rest state counts as unstable at every
 #: depth (returned as 0.0), above the upper one as stable at every depth (``math.inf``). The
 #: growth rate is monotone in the depth, so the search only widens its bracket by factors of 2
-#: within this range (at most 20 eigenvalue problems on each side; beyond it the elements'
-#: aspect ratio, a million, would spoil the eigenvalue).
-DEPTH_FACTOR_RANGE: tuple[float, float] = (2.0**-20, 2.0**20)
+#: within this range (at most 10 eigenvalue problems on each side). For :func:`h_stop_chute`
+#: the reference is the infinite layer's stopping height: a chute whose stopping height is 1024
+#: times that is within 5e-7 of the critical width, closer than the elements resolve it, and
+#: a thousandth of that height is far below a grain.
+DEPTH_FACTOR_RANGE: tuple[float, float] = (2.0**-10, 2.0**10)
 
 _ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1, "Q2": ElementQuad2}
 
@@ -378,7 +380,7 @@ def h_stop_section(
     float
         The stopping height in m; ``math.inf`` when the rest state is stable at every depth
         of the range (the section too narrow for the slope), ``0.0`` when it is unstable at
-        every depth (no g = 0 boundary below the layer, and wide enough).
+        every depth of the range (no g = 0 boundary below the layer, and wide enough).
 
     Raises
     ------
