@@ -6,6 +6,13 @@ Writes ``incline.json`` (every number of the figure, with the run's date, commit
 command) and ``incline.png`` to ``--out`` (default ``benchmarks/results``)::
 
     python benchmarks/bench_incline.py
+
+With ``--section`` it computes instead the stopping height of a chute of finite width with rough
+side walls (the cross-section's eigenproblem, flows/incline_section.py) against the width at
+two angles, beside the closed form and the infinite layer, prints the table and writes
+``incline_section.json``::
+
+    python benchmarks/bench_incline.py --section
 """
 
 from __future__ import annotations
@@ -23,12 +30,15 @@ import time
 import numpy as np
 
 from granular_fluidity import GLASS_BEADS, h_stop, solve_incline
+from granular_fluidity.flows.incline_section import SECTION_ELEMENTS, h_stop_chute
 from granular_fluidity.flows.pouliquen import pouliquen_glass_beads
 
 TABLE_DEG = (21.0, 21.5, 22.0, 23.0, 24.0, 25.0, 26.0, 28.0, 30.0, 32.0)
 FLOW_DEG = (22.0, 24.0, 26.0, 28.0)
 H_RATIOS = (1.05, 1.25, 1.5, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0)
 FORMS = ("dynamic2014", "pnas2013")
+SECTION_DEG = (22.0, 26.0)
+SECTION_W_OVER_D = (5.0, 7.0, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0)
 
 
 def commit() -> str:
@@ -86,6 +96,75 @@ def flow_rule(d: float) -> list[dict]:
                     }
                 )
     return rows
+
+
+def section_table(d: float) -> list[dict]:
+    """H_stop / d of a chute with rough walls and g = 0 at the base against its width, with
+    the closed form (pi/2) A d / sqrt(dmu - (pi A d / W)^2) and the infinite layer's."""
+    A, mu_s = GLASS_BEADS.A, GLASS_BEADS.mu_s
+    rows = []
+    for deg in SECTION_DEG:
+        theta = math.radians(deg)
+        excess = math.tan(theta) - mu_s
+        for w in SECTION_W_OVER_D:
+            t0 = time.perf_counter()
+            hs = h_stop_chute(theta, d, w * d)
+            wall = time.perf_counter() - t0
+            left = excess - (math.pi * A / w) ** 2
+            closed = 0.5 * math.pi * A / math.sqrt(left) if left > 0 else math.inf
+            rows.append(
+                {
+                    "theta_deg": deg,
+                    "width_over_d": w,
+                    "critical_width_over_d": math.pi * A / math.sqrt(excess),
+                    # null (JSON) where the chute is too narrow to flow at any depth
+                    "h_stop_over_d": hs / d if math.isfinite(hs) else None,
+                    "closed_form_over_d": closed if math.isfinite(closed) else None,
+                    "infinite_layer_over_d": h_stop(theta, d) / d,
+                    "wall_time_s": wall,
+                }
+            )
+    return rows
+
+
+def provenance() -> dict:
+    return {
+        "date": datetime.date.today().isoformat(),
+        "commit": commit(),
+        "machine": (
+            f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
+        ),
+        "command": "python benchmarks/bench_incline.py " + " ".join(sys.argv[1:]),
+    }
+
+
+def main_section(d: float, out: str) -> int:
+    rows = section_table(d)
+    result = {
+        **provenance(),
+        "d_m": d,
+        "material": "GLASS_BEADS",
+        "walls": "rough",
+        "base": "dirichlet",
+        "element": "P2",
+        "n_elements": SECTION_ELEMENTS,
+        "section_table": rows,
+    }
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "incline_section.json"), "w") as fh:
+        json.dump(result, fh, indent=1, allow_nan=False)
+
+    def num(x: float | None) -> str:
+        return f"{'inf':>9s}" if x is None else f"{x:9.4f}"
+
+    for r in rows:
+        print(
+            f"theta {r['theta_deg']:4.1f} deg  W/d {r['width_over_d']:6.1f}  "
+            f"(critical {r['critical_width_over_d']:.3f})  H_stop/d {num(r['h_stop_over_d'])}  "
+            f"closed form {num(r['closed_form_over_d'])}  "
+            f"infinite layer {r['infinite_layer_over_d']:.4f}  ({r['wall_time_s']:.2f} s)"
+        )
+    return 0
 
 
 def slopes(rows: list[dict]) -> list[dict]:
@@ -162,17 +241,19 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     ap.add_argument("--d", type=float, default=None, help="grain diameter, m (default: the fit's)")
+    ap.add_argument(
+        "--section",
+        action="store_true",
+        help="the stopping height of a chute of finite width instead (incline_section.json)",
+    )
     args = ap.parse_args(argv)
     d = pouliquen_glass_beads().d if args.d is None else args.d
+    if args.section:
+        return main_section(d, args.out)
     t0 = time.perf_counter()
     rows = flow_rule(d)
     result = {
-        "date": datetime.date.today().isoformat(),
-        "commit": commit(),
-        "machine": (
-            f"{platform.machine()}, {os.cpu_count()} cores, Python {platform.python_version()}"
-        ),
-        "command": "python benchmarks/bench_incline.py " + " ".join(sys.argv[1:]),
+        **provenance(),
         "d_m": d,
         "material": "GLASS_BEADS",
         "base": "dirichlet",

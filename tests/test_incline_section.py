@@ -95,7 +95,9 @@ def test_a_chute_too_narrow_has_no_stopping_height():
     assert h_stop_chute(theta, D, 0.98 * wc) == math.inf
     # just wider than critical the stopping height is large, and the eigenvalue error is
     # amplified by kappa_x / kappa_z = 10: measured 4.9e-6 (2026-12-25), a margin of 4
-    assert h_stop_chute(theta, D, 1.05 * wc) == pytest.approx(closed_form(25.0, 1.05 * wc), rel=2e-5)
+    assert h_stop_chute(theta, D, 1.05 * wc) == pytest.approx(
+        closed_form(25.0, 1.05 * wc), rel=2e-5
+    )
     assert closed_form(25.0, 1.05 * wc) > 3 * h_stop(theta, D)
     # smooth walls: any width flows
     assert h_stop_chute(theta, D, 0.5 * wc, walls="smooth") == pytest.approx(

@@ -211,9 +211,9 @@ def _least_kappa(mesh: MeshTri1 | MeshQuad1, conditions: dict[str, str], element
     # the shift lies below the spectrum (K is positive semi-definite), so K - shift M is
     # positive definite and the eigenvalue nearest to it is the least one
     shift = -1.0 / extent**2
-    vals = spla.eigsh(
-        K.tocsc(), k=1, M=M.tocsc(), sigma=shift, which="LM", v0=np.ones(K.shape[0])
-    )[0]
+    vals = spla.eigsh(K.tocsc(), k=1, M=M.tocsc(), sigma=shift, which="LM", v0=np.ones(K.shape[0]))[
+        0
+    ]
     kappa = float(vals[0])
     if not math.isfinite(kappa):
         raise SolverError(f"the eigenvalue solve returned {kappa!r}")
