@@ -23,6 +23,7 @@ from .cells.mesh_cell import MeshCell
 from .flows.annular_shear import solve_annular_shear
 from .flows.height_sweeps import deep_split_bottom_sweep, paper_deep_sweeps, torque_vs_H
 from .flows.incline import InclineResult, h_stop, solve_incline
+from .flows.incline_section import h_stop_chute
 from .flows.linear_shear import solve_linear_shear
 from .flows.mesh_cells import solve_mesh_cell
 from .flows.split_bottom import ShallowLayerWarning, solve_cell, solve_split_bottom
@@ -52,6 +53,7 @@ __all__ = [
     "solve_linear_shear",
     "solve_incline",
     "h_stop",
+    "h_stop_chute",
     "InclineResult",
     "deep_split_bottom_sweep",
     "paper_deep_sweeps",
