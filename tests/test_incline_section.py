@@ -212,3 +212,27 @@ def test_bad_sections_are_refused():
             {"surface": "free_surface", "left": ("rough", 0.0), "right": ("rough", 1.0)},
         )
         section_growth_rate(theta, D, axi)
+
+
+def test_small_and_large_problems_agree():
+    """The dense solve (up to DENSE_LIMIT unknowns) and ARPACK's give the same eigenvalue on
+    the same mesh; a mesh with every node on a g = 0 boundary has no unknowns."""
+    import granular_fluidity.flows.incline_section as section
+
+    theta = math.radians(25.0)
+    mesh, conditions = chute_section(4 * D, 3 * D, n_elements=10)
+    sparse = section_growth_rate(theta, D, mesh, conditions)  # 380 unknowns with P2
+    free = dict.fromkeys(conditions, "zero_flux")  # the constant mode, kappa = 0
+    sparse_free = section_growth_rate(theta, D, mesh, free)
+    old = section.DENSE_LIMIT
+    try:
+        section.DENSE_LIMIT = 1000
+        dense = section_growth_rate(theta, D, mesh, conditions)
+        dense_free = section_growth_rate(theta, D, mesh, free)
+    finally:
+        section.DENSE_LIMIT = old
+    assert sparse == pytest.approx(dense, abs=1e-12)
+    assert [sparse_free, dense_free] == pytest.approx([excess(25.0)] * 2, abs=1e-12)
+    square = MeshTri().scaled(D).with_boundaries({"all": lambda x: x[0] > -1.0})
+    with pytest.raises(InputError, match="no unknowns"):
+        section_growth_rate(theta, D, square, {"all": "dirichlet"}, element="P1")

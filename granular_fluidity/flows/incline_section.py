@@ -34,6 +34,7 @@ import math
 from collections.abc import Mapping
 
 import numpy as np
+import scipy.linalg as sla
 import scipy.optimize as so
 import scipy.sparse.linalg as spla
 from skfem import (
@@ -94,6 +95,11 @@ SECTION_ELEMENTS: int = 24
 #: times that is within 5e-7 of the critical width, closer than the elements resolve it, and
 #: a thousandth of that height is far below a grain.
 DEPTH_FACTOR_RANGE: tuple[float, float] = (2.0**-10, 2.0**10)
+
+#: Unknowns up to which the eigenvalue problem is solved densely (``scipy.linalg.eigh``);
+#: above, by ``scipy.sparse.linalg.eigsh`` in shift-invert mode (ARPACK needs a few more
+#: unknowns than the eigenvalues it computes).
+DENSE_LIMIT: int = 200
 
 _ELEMENT_CLASSES = {"P1": ElementTriP1, "P2": ElementTriP2, "Q1": ElementQuad1, "Q2": ElementQuad2}
 
@@ -207,16 +213,30 @@ def _least_kappa(mesh: MeshTri1 | MeshQuad1, conditions: dict[str, str], element
     fixed = [t for t, c in conditions.items() if c == "dirichlet"]
     if fixed:
         K, M = condense(K, M, D=basis.get_dofs(fixed).all(), expand=False)
-    extent = float(np.max(mesh.p.max(axis=1) - mesh.p.min(axis=1)))
-    # the shift lies below the spectrum (K is positive semi-definite), so K - shift M is
-    # positive definite and the eigenvalue nearest to it is the least one
-    shift = -1.0 / extent**2
-    vals = spla.eigsh(K.tocsc(), k=1, M=M.tocsc(), sigma=shift, which="LM", v0=np.ones(K.shape[0]))[
-        0
-    ]
-    kappa = float(vals[0])
+    n = K.shape[0]
+    if n == 0:
+        raise InputError(
+            "the cross-section has no unknowns: every node lies on a g = 0 boundary "
+            "(refine the mesh)"
+        )
+    if n <= DENSE_LIMIT:
+        kappa = float(
+            sla.eigh(K.toarray(), M.toarray(), eigvals_only=True, subset_by_index=[0, 0])[0]
+        )
+    else:
+        extent = float(np.max(mesh.p.max(axis=1) - mesh.p.min(axis=1)))
+        # the shift lies below the spectrum (K is positive semi-definite), so K - shift M is
+        # positive definite and the eigenvalue nearest to it is the least one
+        shift = -1.0 / extent**2
+        try:
+            vals = spla.eigsh(K.tocsc(), k=1, M=M.tocsc(), sigma=shift, which="LM", v0=np.ones(n))[
+                0
+            ]
+        except spla.ArpackError as err:
+            raise SolverError(f"the eigenvalue solve failed: {err}", []) from err
+        kappa = float(vals[0])
     if not math.isfinite(kappa):
-        raise SolverError(f"the eigenvalue solve returned {kappa!r}")
+        raise SolverError(f"the eigenvalue solve returned {kappa!r}", [])
     return max(kappa, 0.0)
 
 
