@@ -48,7 +48,7 @@ API_MODULES: dict[str, tuple[str, ...] | None] = {
         "rest_state_growth_rate",
         "INCLINE_BASES",
     ),
-    "granular_fluidity.flows.incline_section": ("h_stop_chute", "chute_growth_rate"),
+    "granular_fluidity.flows.incline_section": ("h_stop_chute", "h_stop_section"),
     "granular_fluidity.flows.pouliquen": None,
     "granular_fluidity.model.materials": ("Material", "GLASS_BEADS", "GRAVITY", "FIELD_RANGES"),
     "granular_fluidity.model.guards": None,

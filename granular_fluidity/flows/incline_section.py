@@ -83,7 +83,8 @@ SECTION_CONDITIONS: tuple[str, ...] = ("dirichlet", "zero_flux")
 
 #: Elements across the width and through the depth of the rectangle of :func:`chute_section`
 #: (each, structured triangles or quadrilaterals). With the default quadratic triangles the
-#: stopping height is within 1e-6 of the closed form at 24 (tests/test_incline_section.py).
+#: stopping height is within 1e-6 of the closed form at three or more critical widths, 3.3e-6
+#: at 1.08 (tests/test_incline_section.py, benchmarks/results/incline_section.json).
 SECTION_ELEMENTS: int = 24
 
 #: The range of the depth factor that :func:`h_stop_section` searches, relative to the depth
