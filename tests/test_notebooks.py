@@ -33,6 +33,7 @@ FIGURES = {
         "calibrate_profiles.png",
         "calibrate_profiles_A_mu_s.png",
     ],
+    "inclines.ipynb": ["inclines_h_stop.png", "inclines_flow_rule.png"],
 }
 
 
