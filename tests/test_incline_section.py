@@ -9,7 +9,7 @@ import math
 
 import numpy as np
 import pytest
-from skfem import MeshTri
+from skfem import MeshLine, MeshTri
 
 from granular_fluidity import GLASS_BEADS, InputError, MeshCell, h_stop
 from granular_fluidity.flows.incline_section import (
@@ -157,6 +157,17 @@ def test_a_v_trough_of_known_eigenvalue():
     assert h_stop_section(theta, D, cell.mesh, free) == 0.0
 
 
+@pytest.mark.parametrize("depth_over_h_stop", [0.1, 6.0])
+def test_the_depth_search_from_a_shallow_or_a_deep_mesh(depth_over_h_stop):
+    """h_stop_section widens its bracket from the mesh's depth either way to the same depth
+    (the rectangle, 16 quadratic elements: 3e-6 from the closed form)."""
+    deg, width = 25.0, 12.0 * D
+    exact = closed_form(deg, width)
+    mesh, conditions = chute_section(width, depth_over_h_stop * exact, n_elements=16)
+    got = h_stop_section(math.radians(deg), D, mesh, conditions)
+    assert got == pytest.approx(exact, rel=1e-5)
+
+
 def test_chute_section_tags():
     mesh, conditions = chute_section(3 * D, 2 * D, walls="smooth", n_elements=4)
     assert conditions == {
@@ -206,6 +217,8 @@ def test_bad_sections_are_refused():
         section_growth_rate(theta, D, mesh)
     with pytest.raises(InputError, match="element"):
         section_growth_rate(theta, D, mesh, conditions, element="Q2")
+    with pytest.raises(InputError, match="MeshTri1"):
+        section_growth_rate(theta, D, MeshLine(), {})
     with pytest.raises(InputError, match="planar"):
         axi = MeshCell(
             _v_trough(D).mesh.translated((2 * D, 0.0)),
@@ -236,3 +249,24 @@ def test_small_and_large_problems_agree():
     square = MeshTri().scaled(D).with_boundaries({"all": lambda x: x[0] > -1.0})
     with pytest.raises(InputError, match="no unknowns"):
         section_growth_rate(theta, D, square, {"all": "dirichlet"}, element="P1")
+
+
+def test_a_failed_eigenvalue_solve_says_so(monkeypatch):
+    """ARPACK's failure, or a non-finite eigenvalue, raises SolverError (never a NaN rate)."""
+    import scipy.sparse.linalg as spla
+
+    import granular_fluidity.flows.incline_section as section
+    from granular_fluidity import SolverError
+
+    theta = math.radians(25.0)
+    mesh, conditions = chute_section(4 * D, 3 * D, n_elements=10)
+
+    def no_convergence(*args, **kwargs):
+        raise spla.ArpackNoConvergence("no convergence", np.array([]), np.array([]))
+
+    monkeypatch.setattr(section.spla, "eigsh", no_convergence)
+    with pytest.raises(SolverError, match="eigenvalue solve failed"):
+        section_growth_rate(theta, D, mesh, conditions)
+    monkeypatch.setattr(section.spla, "eigsh", lambda *a, **k: (np.array([np.nan]), None))
+    with pytest.raises(SolverError, match="nan"):
+        section_growth_rate(theta, D, mesh, conditions)
