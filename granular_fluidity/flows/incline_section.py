@@ -3,14 +3,17 @@ the dynamic2014 form on the chute's cross-section.
 
 The flow of a chute is along its axis, down the slope at ``theta``; its cross-section is the
 plane of the width ``x`` (``0 <= x <= width``) and the height ``z`` above the base, normal to
-it (``0 <= z <= H``). A layer at rest on the slope has ``mu = tan(theta)`` everywhere (as on the
-infinite incline of :mod:`~granular_fluidity.flows.incline`), and the dynamic2014 fluidity
-equation linearized about ``g = 0``,
+it (``0 <= z <= H``). The stress ratio of the layer at rest is taken as ``tan(theta)``
+throughout the section, as on the infinite incline of :mod:`~granular_fluidity.flows.incline`:
+the walls enter only through the fluidity's boundary conditions (the part of the weight that
+their friction carries in a real chute, which lowers the stress ratio near them, is left
+out). The dynamic2014 fluidity equation linearized about ``g = 0``,
 
     t_0 dg/dt = A^2 d^2 lap(g) + (tan(theta) - mu_s) g,
 
 holds on the cross-section (the rest state has no dependence along the flow, and a
-perturbation uniform along it is the least stable one). Its modes ``g ~ e^(lambda t / t_0)``
+perturbation uniform along it is the least stable one: a wave number k along the flow adds
+``A^2 d^2 k^2`` to the damping). Its modes ``g ~ e^(lambda t / t_0)``
 solve the generalized eigenvalue problem
 
     A^2 d^2 K g - (tan(theta) - mu_s) M g = -lambda M g,
