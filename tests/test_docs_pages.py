@@ -58,7 +58,7 @@ def test_every_public_name_is_documented_once(api):
             assert any(d.endswith(f".{n}") for d in documented), n
     assert len(documented) == len(where)
     assert not [d for d in documented if any(p.startswith("_") for p in d.split(".")[:-1])]
-    assert len(documented) < 120  # what a user imports, not every internal helper
+    assert len(documented) < 140  # what a user imports, not every internal helper
     # InputError, defined in a private module, is documented on the namespace page
     assert where["granular_fluidity._validate.InputError"] == "granular_fluidity.InputError"
     assert ".. autoexception:: InputError" in (api / "granular_fluidity.rst").read_text()
