@@ -2,17 +2,40 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from skfem import Basis, ElementLineP1, ElementQuad1
+from skfem import Basis, ElementLineP1, ElementQuad1, MeshLine
 
 from .._validate import InputError
 from ..cells.annular import AnnularCell
 from ..model.guards import Guards
 from ..model.materials import GRAVITY, Material
 from .forms import Discretization
-from .mesh import column_mesh, rz_mesh
+from .mesh import axis_nodes, column_mesh, rz_mesh
 
-__all__ = ["dirichlet_values", "discretize_annular", "discretize_column"]
+__all__ = [
+    "BASE_GRADING",
+    "INCLINE_BASE_LENGTH",
+    "dirichlet_values",
+    "discretize_annular",
+    "discretize_column",
+    "discretize_incline_column",
+    "graded_column_nodes",
+]
+
+#: The guard of the condition g = 0 at a rough base, in grain diameters: the base carries the
+#: Robin condition ``n . grad g = -g / l`` with ``l = INCLINE_BASE_LENGTH * d`` (the fluidity,
+#: extrapolated linearly, vanishes ``l`` below the base), since ``s = ln g`` cannot take
+#: g = 0. The layer then behaves as one ``l`` thicker with g = 0 at its base: its stopping
+#: height is that of g = 0 less about ``l``, and a surface velocity moves by a relative
+#: ``O(l / H)`` (tests/test_incline_column.py measures both against the g = 0 solve).
+INCLINE_BASE_LENGTH: float = 1e-4
+
+#: Ratio of consecutive element sizes of :func:`graded_column_nodes`, from ``l`` at the base
+#: up to the uniform size: the log of the fluidity falls by ``ln(1 + h_k / l)`` over the
+#: k-th element, which linear elements in s resolve only where ``h_k`` is at most a few ``l``.
+BASE_GRADING: float = 1.03
 
 
 def dirichlet_values(
@@ -178,4 +201,84 @@ def discretize_column(
         boundaries=boundaries,
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
+    )
+
+
+def graded_column_nodes(depth: float, h: float, first: float | None = None) -> np.ndarray:
+    """Nodes of ``[0, depth]`` (m), increasing: spacing at most ``h``, and with ``first``
+    (m, < h) the elements from the base grow from ``first`` by the ratio
+    :data:`BASE_GRADING` until they reach the uniform spacing."""
+    if first is None or first >= h:
+        return axis_nodes([0.0, depth], h)
+    z = [0.0]
+    step = first
+    while step < h and z[-1] + step < depth:
+        z.append(z[-1] + step)
+        step *= BASE_GRADING
+    n = max(1, math.ceil((depth - z[-1]) / h - 1e-9))
+    return np.concatenate([np.array(z[:-1]), np.linspace(z[-1], depth, n + 1)])
+
+
+def discretize_incline_column(
+    theta: float,
+    H: float,
+    material: Material,
+    d: float,
+    *,
+    h: float,
+    V: float,
+    G: float = GRAVITY,
+    form: str = "pnas2013",
+    guards: Guards = Guards(),
+    base: str = "dirichlet",
+    base_length: float = INCLINE_BASE_LENGTH,
+    intorder: int = 3,
+) -> Discretization:
+    """An inclined layer ``0 <= z <= H`` (m, z normal to the base) on a plane inclined at
+    ``theta`` (rad): gravity along the flow, ``f = phi rho_s G sin(theta)`` (N/m^3), and the
+    pressure ``P = phi rho_s G cos(theta) (H - z) + p_top`` with
+    ``p_top = guards.surcharge * phi rho_s G cos(theta) d``, the weight of a layer
+    ``surcharge d`` thick on the free surface; that layer's pull along the slope,
+    ``p_top tan(theta)``, is the surface's traction, so that the stress ratio is
+    ``tan(theta)`` at every depth, as in :func:`~granular_fluidity.flows.incline.solve_incline`. ``u = v / V`` (``V`` in m/s, the
+    velocity scale); the rough base has u = 0, the free surface no traction and zero fluidity
+    flux. The base's fluidity condition: ``base="dirichlet"`` is g = 0 through the Robin guard
+    ``n . grad g = -g / (base_length d)`` (:data:`INCLINE_BASE_LENGTH`), on nodes graded from
+    ``base_length d`` at the base up to ``h`` (:func:`graded_column_nodes`);
+    ``base="zero_flux"`` is the natural condition, on uniform nodes."""
+    gamma = material.bulk_weight(G)
+    weight = gamma * math.cos(theta)  # normal stress per unit depth, Pa/m
+    p_top = guards.surcharge * weight * d
+    length = base_length * d
+    first = length if base == "dirichlet" else None
+    basis = Basis(MeshLine(graded_column_nodes(H, h, first)), ElementLineP1(), intorder=intorder)
+    z = np.asarray(basis.global_coordinates())[0]
+    X = basis.doflocs[0]
+    bottom, top = int(np.argmin(X)), int(np.argmax(X))
+    traction = np.zeros(basis.N)
+    traction[top] = p_top * math.tan(theta)
+    fluidity_load = None
+    if base == "dirichlet":
+        fluidity_load = np.zeros(basis.N)
+        fluidity_load[bottom] = (material.A * d) ** 2 / length
+    g_floor = guards.fluidity_floor * np.sqrt((weight * H + p_top) / (material.rho_s * d * d))
+    ones = np.ones_like(z)
+    return Discretization(
+        basis=basis,
+        P=weight * (H - z) + p_top,
+        speed=V * ones,
+        w_m=V * ones,
+        w_f=ones,
+        dirichlet=np.array([bottom]),
+        u_D=np.zeros(1),
+        material=material,
+        d=d,
+        form=form,
+        P_nodal=weight * (H - X) + p_top,
+        boundaries={"base": (np.array([bottom]), np.ones(1), 0.0)},
+        g_floor=float(g_floor),
+        grad_eps=guards.grad_eps / d,
+        body_force=gamma * math.sin(theta) * ones,
+        traction_load=traction,
+        fluidity_load=fluidity_load,
     )

@@ -11,7 +11,19 @@ Momentum (theta- or x-momentum, inertia neglected), with viscosity ``eta = P / g
 
     R_u[phi] = int  eta * w_m * grad u . grad phi                         = 0
 
-where ``w_m = Omega r^3`` (annular, per radian, in the r-z plane) or ``V`` (planar).
+where ``w_m = Omega r^3`` (annular, per radian, in the r-z plane) or ``V`` (planar). A body
+force ``f`` along the flow (N/m^3; gravity along an incline, ``phi rho_s G sin(theta)``)
+adds a constant load, weighted as the stress (``w_m / c``: ``r^2`` annular, 1 planar), and so
+does a traction ``t`` along the flow on a boundary (Pa; the drag of the surcharge guard on a
+free surface)::
+
+    R_u[phi] = int  eta * w_m * grad u . grad phi  -  int  (w_m / c) * f * phi
+               - int_boundary  (w_m / c) * t * phi ds                                 = 0
+
+They are zero unless a discretization sets ``body_force`` (at the quadrature points) and
+``traction_load`` (the nodal boundary integral); they do not depend on the unknowns, so the
+Jacobian has no term for them. The boundaries where u is not prescribed and no traction is
+given are traction-free (natural).
 
 Fluidity, the paper's ``A^2 d^2 lap g = F(g, mu, P)`` tested with ``psi / g`` so that its rows
 stay well scaled however small g gets (``lap g / g = lap s + |grad s|^2``)::
@@ -19,7 +31,11 @@ stay well scaled however small g gets (``lap g / g = lap s + |grad s|^2``)::
     R_s[psi] = int  w_f * [ A^2 d^2 (grad s . grad psi - |grad s|^2 psi) + (F/g) psi ]  = 0
 
 with ``w_f = r`` (annular) or ``1`` (planar). The zero-flux condition ``n . grad g = 0`` is the
-natural one: it needs no term.
+natural one: it needs no term. A Robin condition ``n . grad g = -g / l`` on a boundary (the
+fluidity, extrapolated linearly, vanishes a distance ``l`` beyond it; ``l -> 0`` is g = 0
+there, which ln g cannot hold) adds the boundary term
+``- int A^2 d^2 (n . grad g / g) psi w_f ds = + int w_f A^2 d^2 psi / l ds``: constant in s, a
+nodal load (``fluidity_load``) with no Jacobian term.
 
 Guards (named parameters of :class:`Guards`, documented there):
 
@@ -58,6 +74,7 @@ __all__ = [
     "QuadState",
     "quad_state",
     "residual",
+    "body_load",
     "jacobian",
     "DIAGONAL_BLOCKS",
     "diagonal_block",
@@ -81,6 +98,10 @@ class Discretization:
     none (zero flux everywhere).
     ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node
     shared by two boundaries having weight 1/2 in each.
+    ``body_force`` (quadrature points, N/m^3, or None) is a force per unit volume along the
+    flow, ``traction_load`` (nodal, or None) the boundary integral of a traction along the
+    flow, and ``fluidity_load`` (nodal, or None) the constant load of a Robin condition on
+    the fluidity (see the module docstring); all are None but for flows down slopes.
     """
 
     basis: Basis
@@ -98,6 +119,9 @@ class Discretization:
     grad_eps: float
     # name -> (nodes, weights, prescribed u) of each moving boundary
     boundaries: dict = field(default_factory=dict)
+    body_force: np.ndarray | None = None
+    traction_load: np.ndarray | None = None
+    fluidity_load: np.ndarray | None = None
 
     @property
     def N(self) -> int:
@@ -214,12 +238,28 @@ def residual(
     cv_s = wdx * (q.f - a2 * np.sum(q.gs * q.gs, axis=0))
     if disc.assembly.affine:
         asmb = disc.assembly
-        return asmb.load(None, cdx * q.gu), asmb.load(cv_s, (a2 * wdx) * q.gs)
-    ops = disc.interpolation  # transposes: quadrature-point loads -> nodal residuals
-    Ru = np.add.reduce([B.T @ (cdx * gk).ravel() for B, gk in zip(ops[1:], q.gu)])
-    Rs = ops[0].T @ cv_s.ravel()
-    Rs += sum(B.T @ (a2 * wdx * gk).ravel() for B, gk in zip(ops[1:], q.gs))
+        Ru, Rs = asmb.load(None, cdx * q.gu), asmb.load(cv_s, (a2 * wdx) * q.gs)
+    else:
+        ops = disc.interpolation  # transposes: quadrature-point loads -> nodal residuals
+        Ru = np.add.reduce([B.T @ (cdx * gk).ravel() for B, gk in zip(ops[1:], q.gu)])
+        Rs = ops[0].T @ cv_s.ravel()
+        Rs += sum(B.T @ (a2 * wdx * gk).ravel() for B, gk in zip(ops[1:], q.gs))
+    if disc.body_force is not None or disc.traction_load is not None:
+        Ru = Ru - body_load(disc)
+    if disc.fluidity_load is not None:
+        Rs = Rs + disc.fluidity_load
     return Ru, Rs
+
+
+def body_load(disc: Discretization) -> np.ndarray:
+    """The nodal load of the body force and the traction on the momentum residual,
+    ``int (w_m / c) f phi_i + int_boundary (w_m / c) t phi_i ds`` (zeros without them)."""
+    load = np.zeros(disc.N)
+    if disc.body_force is not None:
+        load += disc.assembly.value_load(disc.body_force * disc.w_m / disc.speed)
+    if disc.traction_load is not None:
+        load += disc.traction_load
+    return load
 
 
 def residual_scale(
@@ -236,6 +276,12 @@ def residual_scale(
     )
     As = asmb.abs_grad_load(q.gs, outer=disc.w_f * a2)
     As += asmb.value_load(disc.w_f * (a2 * np.sum(q.gs * q.gs, axis=0) + fmag), absolute=True)
+    if disc.body_force is not None:
+        Au = Au + asmb.value_load(np.abs(disc.body_force * disc.w_m / disc.speed), absolute=True)
+    if disc.traction_load is not None:
+        Au = Au + np.abs(disc.traction_load)
+    if disc.fluidity_load is not None:
+        As = As + np.abs(disc.fluidity_load)
     return Au, As
 
 
