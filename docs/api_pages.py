@@ -48,6 +48,8 @@ API_MODULES: dict[str, tuple[str, ...] | None] = {
         "rest_state_growth_rate",
         "INCLINE_BASES",
     ),
+    "granular_fluidity.flows.incline_column": ("solve_incline_column",),
+    "granular_fluidity.flows.incline_transient": ("transient_incline",),
     "granular_fluidity.flows.pouliquen": None,
     "granular_fluidity.model.materials": ("Material", "GLASS_BEADS", "GRAVITY", "FIELD_RANGES"),
     "granular_fluidity.model.guards": None,

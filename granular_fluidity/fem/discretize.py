@@ -239,13 +239,16 @@ def discretize_incline_column(
     pressure ``P = phi rho_s G cos(theta) (H - z) + p_top`` with
     ``p_top = guards.surcharge * phi rho_s G cos(theta) d``, the weight of a layer
     ``surcharge d`` thick on the free surface; that layer's pull along the slope,
-    ``p_top tan(theta)``, is the surface's traction, so that the stress ratio is
-    ``tan(theta)`` at every depth, as in :func:`~granular_fluidity.flows.incline.solve_incline`. ``u = v / V`` (``V`` in m/s, the
-    velocity scale); the rough base has u = 0, the free surface no traction and zero fluidity
-    flux. The base's fluidity condition: ``base="dirichlet"`` is g = 0 through the Robin guard
-    ``n . grad g = -g / (base_length d)`` (:data:`INCLINE_BASE_LENGTH`), on nodes graded from
-    ``base_length d`` at the base up to ``h`` (:func:`graded_column_nodes`);
-    ``base="zero_flux"`` is the natural condition, on uniform nodes."""
+    ``p_top tan(theta)``, is the surface's only traction, so that the stress ratio is
+    ``tan(theta)`` at every depth, as in the 1-D solver of flows/incline.py.
+
+    ``u = v / V`` (``V`` in m/s, the velocity scale); the rough base has u = 0, the free
+    surface zero fluidity flux. The base's fluidity condition: ``base="dirichlet"`` is g = 0
+    through the Robin guard ``n . grad g = -g / (base_length d)``
+    (:data:`INCLINE_BASE_LENGTH`), on nodes graded from ``base_length d`` at the base up to
+    ``h`` (:func:`graded_column_nodes`); ``base="zero_flux"`` is the natural condition, on
+    uniform nodes. The arguments are checked by the caller
+    (:mod:`granular_fluidity.flows.incline_column`)."""
     gamma = material.bulk_weight(G)
     weight = gamma * math.cos(theta)  # normal stress per unit depth, Pa/m
     p_top = guards.surcharge * weight * d

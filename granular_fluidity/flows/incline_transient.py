@@ -20,8 +20,9 @@ rest state grows (or decays) as ``exp(lambda t / t0)``, with ``lambda`` the
 :func:`~granular_fluidity.flows.incline.rest_state_growth_rate`, and the velocity, which
 follows the fluidity at the fixed stress of the layer's weight, with it: the kinetic energy
 goes as ``exp(2 lambda t / t0)``, until the fluidity reaches the floor
-``Guards.fluidity_floor`` (the creep of rigid zones). :func:`late_growth_rate` measures ``lambda`` from a run,
-and :func:`arrest_thickness` finds the thickness where it changes sign by bisection.
+``Guards.fluidity_floor`` (the creep of rigid zones). :func:`late_growth_rate` measures
+``lambda`` from a run, and :func:`arrest_thickness` finds the thickness where it changes sign
+by bisection.
 """
 
 from __future__ import annotations
@@ -214,4 +215,3 @@ def arrest_thickness(
         else:
             H_lo = mid
     return 0.5 * (H_lo + H_hi)
-
