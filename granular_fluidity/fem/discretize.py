@@ -9,19 +9,18 @@ from skfem import Basis, ElementLineP1, ElementQuad1, MeshLine
 
 from .._validate import InputError
 from ..cells.annular import AnnularCell
+from ..cells.chute import graded_nodes
 from ..model.guards import Guards
 from ..model.materials import GRAVITY, Material
 from .forms import Discretization
-from .mesh import axis_nodes, column_mesh, rz_mesh
+from .mesh import column_mesh, rz_mesh
 
 __all__ = [
-    "BASE_GRADING",
     "INCLINE_BASE_LENGTH",
     "dirichlet_values",
     "discretize_annular",
     "discretize_column",
     "discretize_incline_column",
-    "graded_column_nodes",
 ]
 
 #: The guard of the condition g = 0 at a rough base, in grain diameters: the base carries the
@@ -32,10 +31,6 @@ __all__ = [
 #: ``O(l / H)`` (tests/test_incline_column.py measures both against the g = 0 solve).
 INCLINE_BASE_LENGTH: float = 1e-4
 
-#: Ratio of consecutive element sizes of :func:`graded_column_nodes`, from ``l`` at the base
-#: up to the uniform size: the log of the fluidity falls by ``ln(1 + h_k / l)`` over the
-#: k-th element, which linear elements in s resolve only where ``h_k`` is at most a few ``l``.
-BASE_GRADING: float = 1.03
 
 
 def dirichlet_values(
@@ -204,21 +199,6 @@ def discretize_column(
     )
 
 
-def graded_column_nodes(depth: float, h: float, first: float | None = None) -> np.ndarray:
-    """Nodes of ``[0, depth]`` (m), increasing: spacing at most ``h``, and with ``first``
-    (m, < h) the elements from the base grow from ``first`` by the ratio
-    :data:`BASE_GRADING` until they reach the uniform spacing."""
-    if first is None or first >= h:
-        return axis_nodes([0.0, depth], h)
-    z = [0.0]
-    step = first
-    while step < h and z[-1] + step < depth:
-        z.append(z[-1] + step)
-        step *= BASE_GRADING
-    n = max(1, math.ceil((depth - z[-1]) / h - 1e-9))
-    return np.concatenate([np.array(z[:-1]), np.linspace(z[-1], depth, n + 1)])
-
-
 def discretize_incline_column(
     theta: float,
     H: float,
@@ -246,15 +226,15 @@ def discretize_incline_column(
     surface zero fluidity flux. The base's fluidity condition: ``base="dirichlet"`` is g = 0
     through the Robin guard ``n . grad g = -g / (base_length d)``
     (:data:`INCLINE_BASE_LENGTH`), on nodes graded from ``base_length d`` at the base up to
-    ``h`` (:func:`graded_column_nodes`); ``base="zero_flux"`` is the natural condition, on
-    uniform nodes. The arguments are checked by the caller
+    ``h`` (:func:`~granular_fluidity.cells.chute.graded_nodes`); ``base="zero_flux"`` is the
+    natural condition, on uniform nodes. The arguments are checked by the caller
     (:mod:`granular_fluidity.flows.incline_column`)."""
     gamma = material.bulk_weight(G)
     weight = gamma * math.cos(theta)  # normal stress per unit depth, Pa/m
     p_top = guards.surcharge * weight * d
     length = base_length * d
     first = length if base == "dirichlet" else None
-    basis = Basis(MeshLine(graded_column_nodes(H, h, first)), ElementLineP1(), intorder=intorder)
+    basis = Basis(MeshLine(graded_nodes(H, h, first)), ElementLineP1(), intorder=intorder)
     z = np.asarray(basis.global_coordinates())[0]
     X = basis.doflocs[0]
     bottom, top = int(np.argmin(X)), int(np.argmax(X))

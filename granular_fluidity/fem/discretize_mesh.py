@@ -1,8 +1,13 @@
 """The discretization of a :class:`~granular_fluidity.cells.mesh_cell.MeshCell`
 (:func:`discretize_mesh_cell`): P1, P2 (triangles), Q1 or Q2 (quadrilaterals) elements for
-both unknowns, the pressure from the free surface down, the rough and plate tags Dirichlet."""
+both unknowns, the pressure from the free surface down, the rough and plate tags Dirichlet;
+for a planar cross-section on a slope, gravity along the flow, and on chosen tags the Robin
+guard of g = 0."""
 
 from __future__ import annotations
+
+import math
+from collections.abc import Mapping
 
 import numpy as np
 from skfem import (
@@ -11,6 +16,8 @@ from skfem import (
     ElementQuad2,
     ElementTriP1,
     ElementTriP2,
+    FacetBasis,
+    LinearForm,
     MeshTri1,
 )
 
@@ -21,6 +28,7 @@ from .._validate import (
     check_instance,
     check_int,
     check_positive,
+    check_range,
 )
 from ..cells.mesh_cell import ELEMENTS, MeshCell
 from ..model.guards import Guards
@@ -70,6 +78,8 @@ def discretize_mesh_cell(
     G: float = GRAVITY,
     refine: int = 0,
     intorder: int | None = None,
+    theta: float | None = None,
+    fluidity_robin: Mapping[str, float] | None = None,
 ) -> Discretization:
     """Discretize ``cell`` (its mesh uniformly refined ``refine`` times).
 
@@ -96,6 +106,18 @@ def discretize_mesh_cell(
     intorder : int, optional
         Quadrature order (default 3 for linear, 5 for quadratic elements; 3 is what
         ``discretize_annular`` uses).
+    theta : float, optional
+        A planar cross-section on a slope inclined at ``theta`` rad, in (0, pi/2), the flow
+        down the slope and z normal to the base: gravity along the flow, the body force
+        ``phi rho_s G sin(theta)`` (N/m^3), the pressure
+        ``P = phi rho_s G cos(theta) (z_top(x) - z) + p_top`` with
+        ``p_top = surcharge phi rho_s G cos(theta) d``, and on the free-surface tags the
+        traction ``p_top tan(theta)`` of that surcharge layer (so that ``tau / P =
+        tan(theta)`` under a flat surface). None (default): no slope, gravity along -z.
+    fluidity_robin : mapping of str to float, optional
+        Tags that carry the Robin guard of g = 0, ``n . grad g = -g / l``, with ``l`` in m
+        (> 0) per tag (docs/model.md, "Gravity along the flow"); the other boundaries have
+        zero flux.
 
     Returns
     -------
@@ -111,6 +133,22 @@ def discretize_mesh_cell(
     check_choice("form", form, FORMS)
     check_instance("guards", guards, Guards)
     G = check_positive("G", G, unit="m/s^2")
+    if theta is not None:
+        theta = check_range(
+            "theta", theta, 0.0, math.pi / 2, lo_open=True, hi_open=True, unit="rad"
+        )
+        if cell.kind != "planar":
+            raise InputError(
+                f"theta needs a planar cell (flow along a slope), got a {cell.kind} cell"
+            )
+    robin = dict(fluidity_robin or {})
+    for tag, length in robin.items():
+        if tag not in cell.conditions:
+            raise InputError(
+                f"fluidity_robin names the tag {tag!r}, which the cell does not have "
+                f"({', '.join(map(repr, cell.conditions))})"
+            )
+        check_positive(f"fluidity_robin[{tag!r}]", length, unit="m")
     name = check_element(cell, element)
     refine = check_int("refine", refine, 0, 8)
     quadratic = name.endswith("2")
@@ -128,6 +166,9 @@ def discretize_mesh_cell(
     x, z = np.asarray(basis.global_coordinates())
     X = basis.doflocs
     gamma = material.bulk_weight(G)
+    along = 0.0
+    if theta is not None:  # the weight's components normal to and along the base
+        gamma, along = gamma * math.cos(theta), gamma * math.sin(theta)
     p_top = guards.surcharge * gamma * d
     P = gamma * (cell.surface.z_top(x, "quadrature point") - z) + p_top
     P_nodal = gamma * (cell.surface.z_top(X[0], "degree of freedom") - X[1]) + p_top
@@ -145,6 +186,21 @@ def discretize_mesh_cell(
     else:
         ones = np.ones_like(x)
         speed, w_m, w_f = rate * ones, rate * ones, ones
+    body_force = traction = fluidity_load = None
+    if theta is not None:
+        body_force = along * np.ones_like(x)
+        traction = np.zeros(basis.N)
+        for tag, (kind, _) in cell.conditions.items():
+            if kind == "free_surface":
+                traction += _facet_load(
+                    basis, fine.tags[tag], p_top * math.tan(theta), False, intorder
+                )
+    if robin:
+        fluidity_load = np.zeros(basis.N)
+        a2 = (material.A * d) ** 2
+        axi = cell.kind == "axisymmetric"
+        for tag, length in robin.items():
+            fluidity_load += _facet_load(basis, fine.tags[tag], a2 / float(length), axi, intorder)
     return Discretization(
         basis=basis,
         P=P,
@@ -160,4 +216,22 @@ def discretize_mesh_cell(
         boundaries=boundaries,
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
+        body_force=body_force,
+        traction_load=traction,
+        fluidity_load=fluidity_load,
     )
+
+
+@LinearForm
+def _boundary_value(v: object, w: object) -> object:
+    return w["c"] * v  # type: ignore[index,operator]
+
+
+def _facet_load(
+    basis: Basis, facets: np.ndarray, value: float, axisymmetric: bool, intorder: int
+) -> np.ndarray:
+    """``int value psi_i ds`` over ``facets`` (times r in an axisymmetric cell), all nodes."""
+    fb = FacetBasis(basis.mesh, basis.elem, facets=facets, intorder=intorder)
+    x = np.asarray(fb.global_coordinates())[0]
+    c = value * (x if axisymmetric else np.ones_like(x))
+    return np.asarray(_boundary_value.assemble(fb, c=c))

@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 
 from .._validate import check_instance, check_int
 from ..cells.mesh_cell import MeshCell
@@ -30,6 +31,8 @@ def solve_mesh_cell(
     guards: Guards | None = None,
     options: SolverOptions | None = None,
     G: float = GRAVITY,
+    theta: float | None = None,
+    fluidity_robin: Mapping[str, float] | None = None,
 ) -> Solution:
     """Steady flow in a :class:`MeshCell`.
 
@@ -44,8 +47,10 @@ def solve_mesh_cell(
     cell : MeshCell
     d : float
         Grain diameter in m, > 0.
-    material, form, element, guards, G
-        As :func:`~granular_fluidity.fem.discretize_mesh.discretize_mesh_cell`.
+    material, form, element, guards, G, theta, fluidity_robin
+        As :func:`~granular_fluidity.fem.discretize_mesh.discretize_mesh_cell` (``theta``: a
+        planar cross-section on a slope, gravity along the flow; ``fluidity_robin``: the
+        tags with the Robin guard of g = 0).
     refine : int
         Uniform refinements of the cell's mesh for the final solve, in [0, 8].
     options : SolverOptions, optional
@@ -67,14 +72,17 @@ def solve_mesh_cell(
     def build(hk: float) -> Discretization:
         level = refine - round(math.log2(hk / h))
         return discretize_mesh_cell(
-            cell, material, d, element=name, form=form, guards=guards, G=G, refine=level
-        )
+            cell, material, d, element=name, form=form, guards=guards, G=G, refine=level,
+            theta=theta, fluidity_robin=fluidity_robin,
+        )  # fmt: skip
 
     # solve_sequenced skips a coarse level k when min_extent / (h 2^k) < 4: this extent admits
     # exactly the levels k <= refine (the cell's own mesh and finer)
     min_extent = 4.0 * h0 * (1.0 + 1e-9)
     disc, result = solve_sequenced(build, h, min_extent, options)
     params = mesh_cell_params(cell, d, h, form, name, refine, guards)
+    if theta is not None:
+        params["theta_rad"] = float(theta)
     return Solution(disc, result, mesh_cell=cell, params=params)
 
 
