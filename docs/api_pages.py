@@ -48,7 +48,7 @@ API_MODULES: dict[str, tuple[str, ...] | None] = {
         "rest_state_growth_rate",
         "INCLINE_BASES",
     ),
-    "granular_fluidity.flows.incline_column": ("solve_incline_column",),
+    "granular_fluidity.flows.chute": ("solve_chute",),
     "granular_fluidity.flows.incline_transient": ("transient_incline",),
     "granular_fluidity.flows.pouliquen": None,
     "granular_fluidity.model.materials": ("Material", "GLASS_BEADS", "GRAVITY", "FIELD_RANGES"),

@@ -21,9 +21,9 @@ from .calibration.calibrate import (
 from .cells.annular import AnnularCell, split_bottom_cell
 from .cells.mesh_cell import MeshCell
 from .flows.annular_shear import solve_annular_shear
+from .flows.chute import solve_chute
 from .flows.height_sweeps import deep_split_bottom_sweep, paper_deep_sweeps, torque_vs_H
 from .flows.incline import InclineResult, h_stop, solve_incline
-from .flows.incline_column import solve_incline_column
 from .flows.incline_transient import transient_incline
 from .flows.linear_shear import solve_linear_shear
 from .flows.mesh_cells import solve_mesh_cell
@@ -55,7 +55,7 @@ __all__ = [
     "solve_incline",
     "h_stop",
     "InclineResult",
-    "solve_incline_column",
+    "solve_chute",
     "transient_incline",
     "deep_split_bottom_sweep",
     "paper_deep_sweeps",

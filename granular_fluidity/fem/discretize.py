@@ -28,9 +28,9 @@ __all__ = [
 #: extrapolated linearly, vanishes ``l`` below the base), since ``s = ln g`` cannot take
 #: g = 0. The layer then behaves as one ``l`` thicker with g = 0 at its base: its stopping
 #: height is that of g = 0 less about ``l``, and a surface velocity moves by a relative
-#: ``O(l / H)`` (tests/test_incline_column.py measures both against the g = 0 solve).
+#: ``O(l / H)`` (measured against the g = 0 solves in tests/test_incline_column.py and
+#: tests/test_incline_transient.py).
 INCLINE_BASE_LENGTH: float = 1e-4
-
 
 
 def dirichlet_values(

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 from skfem import (
@@ -223,8 +224,8 @@ def discretize_mesh_cell(
 
 
 @LinearForm
-def _boundary_value(v: object, w: object) -> object:
-    return w["c"] * v  # type: ignore[index,operator]
+def _boundary_value(v: Any, w: Any) -> Any:
+    return w["c"] * v
 
 
 def _facet_load(
