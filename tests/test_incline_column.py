@@ -11,6 +11,7 @@ from granular_fluidity import InputError
 from granular_fluidity.fem.forms import quad_state
 from granular_fluidity.flows.incline import solve_incline
 from granular_fluidity.flows.incline_column import solve_incline_column
+from granular_fluidity.model.guards import Guards
 from granular_fluidity.model.materials import GLASS_BEADS, GRAVITY
 
 D = 1e-3
@@ -102,3 +103,15 @@ def test_bad_input_names_the_parameter(kw: dict, name: str) -> None:
     args = {"theta": THETA, "H": 5 * D, "d": D, **kw}
     with pytest.raises(InputError, match=name):
         solve_incline_column(**args)
+
+
+def test_surcharge_guard_is_a_thin_extra_layer() -> None:
+    # the surcharge is the weight (and drag) of a layer surcharge * d thick on the surface:
+    # doubling it from 0.01 to 0.02 makes the layer 0.01 d thicker, which for a local-like
+    # flow (u ~ H^(3/2)) is a relative 1.5 * 0.01 d / H = 7.5e-4 at H = 20 d. Measured: 8.0e-4
+    # (pnas2013) and 1.46e-3 (dynamic2014); the guard moves the answer by less than 2e-3
+    H = 20 * D
+    for form in ("pnas2013", "dynamic2014"):
+        a = solve_incline_column(THETA, H, D, form=form).u_surface
+        b = solve_incline_column(THETA, H, D, form=form, guards=Guards(surcharge=0.02)).u_surface
+        assert 0.0 < b / a - 1.0 < 2e-3
