@@ -52,8 +52,9 @@ def test_thick_layer_grows_to_the_steady_flow() -> None:
     V = math.sqrt(GRAVITY * D)
     col = solve_incline_column(THETA, H, D, form="dynamic2014", h=h)
     ref = solve_incline(THETA, H, D, form="dynamic2014")
-    # the end of the run is steady to steady_tol (1e-3 1/s in du/dt): 1e-3 of the flow
-    assert abs(V * run.u[-1][top] / col.u_surface - 1.0) < 1e-2
+    # the run's last state is steady to steady_tol (max|du/dt| below 1e-3 1/s in u = v/V):
+    # measured 4.0e-5 from the steady column; 1e-3 allows for what relaxes more slowly
+    assert abs(V * run.u[-1][top] / col.u_surface - 1.0) < 1e-3
     assert abs(V * run.steady.omega[top] / col.u_surface - 1.0) < 1e-6
     assert abs(col.u_surface / ref.u_surface - 1.0) < 1e-3
 
