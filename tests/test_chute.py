@@ -93,3 +93,7 @@ def test_bad_input_names_the_parameter() -> None:
         discretize_mesh_cell(cell, GLASS_BEADS, D, fluidity_robin={"floor": 1e-7})
     with pytest.raises(InputError, match="theta"):
         discretize_mesh_cell(cell, GLASS_BEADS, D, theta=2.0)
+    with pytest.raises(InputError, match="base"):
+        solve_chute(THETA, 4 * D, 2 * D, D, base="sticky")
+    with pytest.raises(InputError, match="theta"):
+        solve_chute(24.0, 4 * D, 2 * D, D)

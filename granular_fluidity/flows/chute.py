@@ -13,7 +13,9 @@ inputs and outputs are SI (m, s, radians).
 
 from __future__ import annotations
 
-from .._validate import check_choice, check_range
+import math
+
+from .._validate import check_choice, check_positive, check_range
 from ..cells.chute import chute
 from ..fem.discretize import INCLINE_BASE_LENGTH
 from ..model.guards import Guards
@@ -77,9 +79,10 @@ def solve_chute(
     theta = check_theta(theta)
     check_choice("base", base, INCLINE_BASES)
     base_length = check_range("base_length", base_length, 0.0, 0.1, lo_open=True)
+    d = check_positive("d", d, unit="m")
+    G = check_positive("G", G, unit="m/s^2")
     first = base_length * d if base == "dirichlet" else None
-    if V is None and G != GRAVITY:
-        V = (G * d) ** 0.5
+    V = math.sqrt(G * d) if V is None else V
     cell = chute(width, depth, walls=walls, d=d, h=h, V=V, base_first=first)
     robin = {"base": base_length * d} if base == "dirichlet" else None
     return solve_mesh_cell(
