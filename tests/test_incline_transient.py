@@ -109,3 +109,17 @@ def test_late_growth_rate_needs_saved_states() -> None:
         late_growth_rate(run, window=1.5)
     with pytest.raises(InputError, match="t_end"):
         transient_incline(THETA, 2 * D, D, -1.0)
+
+
+def test_zero_flux_base_has_no_stopping_height() -> None:
+    # with zero flux at the base the least stable mode is the constant, growing at
+    # tan(theta) - mu_s whatever the thickness (h_stop = 0): a thin layer flows. Measured
+    # 0.063318 against 0.063329 (1.6e-4; the uniform seed is that mode, up to the surcharge)
+    H = 1.5 * D
+    run = transient_incline(
+        THETA, H, D, 20 * T0, base="zero_flux", h=D / 10,
+        save_times=np.linspace(10 * T0, 20 * T0, 6),
+    )  # fmt: skip
+    ref = rest_state_growth_rate(THETA, H, D, base="zero_flux")
+    assert abs(ref - (math.tan(THETA) - GLASS_BEADS.mu_s)) < 1e-12
+    assert abs(late_growth_rate(run) / ref - 1.0) < 1e-3
