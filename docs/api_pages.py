@@ -49,6 +49,8 @@ API_MODULES: dict[str, tuple[str, ...] | None] = {
         "INCLINE_BASES",
     ),
     "granular_fluidity.flows.incline_section": ("h_stop_chute", "h_stop_section"),
+    "granular_fluidity.flows.chute": ("solve_chute",),
+    "granular_fluidity.flows.incline_transient": ("transient_incline",),
     "granular_fluidity.flows.pouliquen": None,
     "granular_fluidity.model.materials": ("Material", "GLASS_BEADS", "GRAVITY", "FIELD_RANGES"),
     "granular_fluidity.model.guards": None,

@@ -2,17 +2,35 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
-from skfem import Basis, ElementLineP1, ElementQuad1
+from skfem import Basis, ElementLineP1, ElementQuad1, MeshLine
 
 from .._validate import InputError
 from ..cells.annular import AnnularCell
+from ..cells.chute import graded_nodes
 from ..model.guards import Guards
 from ..model.materials import GRAVITY, Material
 from .forms import Discretization
 from .mesh import column_mesh, rz_mesh
 
-__all__ = ["dirichlet_values", "discretize_annular", "discretize_column"]
+__all__ = [
+    "INCLINE_BASE_LENGTH",
+    "dirichlet_values",
+    "discretize_annular",
+    "discretize_column",
+    "discretize_incline_column",
+]
+
+#: The guard of the condition g = 0 at a rough base, in grain diameters: the base carries the
+#: Robin condition ``n . grad g = -g / l`` with ``l = INCLINE_BASE_LENGTH * d`` (the fluidity,
+#: extrapolated linearly, vanishes ``l`` below the base), since ``s = ln g`` cannot take
+#: g = 0. The layer then behaves as one ``l`` thicker with g = 0 at its base: its stopping
+#: height is that of g = 0 less about ``l``, and a surface velocity moves by a relative
+#: ``O(l / H)`` (measured against the g = 0 solves in tests/test_incline_column.py and
+#: tests/test_incline_transient.py).
+INCLINE_BASE_LENGTH: float = 1e-4
 
 
 def dirichlet_values(
@@ -178,4 +196,72 @@ def discretize_column(
         boundaries=boundaries,
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
+    )
+
+
+def discretize_incline_column(
+    theta: float,
+    H: float,
+    material: Material,
+    d: float,
+    *,
+    h: float,
+    V: float,
+    G: float = GRAVITY,
+    form: str = "pnas2013",
+    guards: Guards = Guards(),
+    base: str = "dirichlet",
+    base_length: float = INCLINE_BASE_LENGTH,
+    intorder: int = 3,
+) -> Discretization:
+    """An inclined layer ``0 <= z <= H`` (m, z normal to the base) on a plane inclined at
+    ``theta`` (rad): gravity along the flow, ``f = phi rho_s G sin(theta)`` (N/m^3), and the
+    pressure ``P = phi rho_s G cos(theta) (H - z) + p_top`` with
+    ``p_top = guards.surcharge * phi rho_s G cos(theta) d``, the weight of a layer
+    ``surcharge d`` thick on the free surface; that layer's pull along the slope,
+    ``p_top tan(theta)``, is the surface's only traction, so that the stress ratio is
+    ``tan(theta)`` at every depth, as in the 1-D solver of flows/incline.py.
+
+    ``u = v / V`` (``V`` in m/s, the velocity scale); the rough base has u = 0, the free
+    surface zero fluidity flux. The base's fluidity condition: ``base="dirichlet"`` is g = 0
+    through the Robin guard ``n . grad g = -g / (base_length d)``
+    (:data:`INCLINE_BASE_LENGTH`), on nodes graded from ``base_length d`` at the base up to
+    ``h`` (:func:`~granular_fluidity.cells.chute.graded_nodes`); ``base="zero_flux"`` is the
+    natural condition, on uniform nodes. The arguments are checked by the caller
+    (:mod:`granular_fluidity.flows.incline_column`)."""
+    gamma = material.bulk_weight(G)
+    weight = gamma * math.cos(theta)  # normal stress per unit depth, Pa/m
+    p_top = guards.surcharge * weight * d
+    length = base_length * d
+    first = length if base == "dirichlet" else None
+    basis = Basis(MeshLine(graded_nodes(H, h, first)), ElementLineP1(), intorder=intorder)
+    z = np.asarray(basis.global_coordinates())[0]
+    X = basis.doflocs[0]
+    bottom, top = int(np.argmin(X)), int(np.argmax(X))
+    traction = np.zeros(basis.N)
+    traction[top] = p_top * math.tan(theta)
+    fluidity_load = None
+    if base == "dirichlet":
+        fluidity_load = np.zeros(basis.N)
+        fluidity_load[bottom] = (material.A * d) ** 2 / length
+    g_floor = guards.fluidity_floor * np.sqrt((weight * H + p_top) / (material.rho_s * d * d))
+    ones = np.ones_like(z)
+    return Discretization(
+        basis=basis,
+        P=weight * (H - z) + p_top,
+        speed=V * ones,
+        w_m=V * ones,
+        w_f=ones,
+        dirichlet=np.array([bottom]),
+        u_D=np.zeros(1),
+        material=material,
+        d=d,
+        form=form,
+        P_nodal=weight * (H - X) + p_top,
+        boundaries={"base": (np.array([bottom]), np.ones(1), 0.0)},
+        g_floor=float(g_floor),
+        grad_eps=guards.grad_eps / d,
+        body_force=gamma * math.sin(theta) * ones,
+        traction_load=traction,
+        fluidity_load=fluidity_load,
     )

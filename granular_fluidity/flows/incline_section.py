@@ -61,13 +61,13 @@ from .._validate import (
     check_int,
     check_positive,
 )
+from ..cells.chute import CHUTE_WALLS
 from ..cells.mesh_cell import ELEMENTS, MeshCell
 from ..model.materials import GLASS_BEADS, Material
 from ..numerics.newton import SolverError
 from .incline import INCLINE_BASES, check_theta
 
 __all__ = [
-    "CHUTE_WALLS",
     "SECTION_CONDITIONS",
     "SECTION_ELEMENTS",
     "DEPTH_FACTOR_RANGE",
@@ -77,9 +77,6 @@ __all__ = [
     "h_stop_section",
     "h_stop_chute",
 ]
-
-#: The side walls of a chute: ``"rough"`` (g = 0) or ``"smooth"`` (zero flux).
-CHUTE_WALLS: tuple[str, ...] = ("rough", "smooth")
 
 #: The fluidity conditions a boundary tag of a cross-section can carry.
 SECTION_CONDITIONS: tuple[str, ...] = ("dirichlet", "zero_flux")
