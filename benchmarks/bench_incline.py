@@ -13,6 +13,13 @@ two angles, beside the closed form and the infinite layer, prints the table and 
 ``incline_section.json``::
 
     python benchmarks/bench_incline.py --section
+
+With ``--heap`` it computes the heap flow between rough side walls (flows/heap.py, Jop,
+Forterre & Pouliquen 2005): the flowing layer's thickness against the width W at a fixed flow
+rate per unit width, with the exponent of a power-law fit, and the angle against the flow rate
+at one width; it prints the tables and writes ``incline_heap.json``::
+
+    python benchmarks/bench_incline.py --heap
 """
 
 from __future__ import annotations
@@ -29,7 +36,8 @@ import time
 
 import numpy as np
 
-from granular_fluidity import GLASS_BEADS, h_stop, solve_incline
+from granular_fluidity import GLASS_BEADS, GRAVITY, h_stop, solve_incline
+from granular_fluidity.flows.heap import solve_heap
 from granular_fluidity.flows.incline_section import SECTION_ELEMENTS, h_stop_chute
 from granular_fluidity.flows.pouliquen import pouliquen_glass_beads
 
@@ -39,6 +47,11 @@ H_RATIOS = (1.05, 1.25, 1.5, 2.0, 3.0, 5.0, 8.0, 12.0, 20.0)
 FORMS = ("dynamic2014", "pnas2013")
 SECTION_DEG = (22.0, 26.0)
 SECTION_W_OVER_D = (5.0, 7.0, 10.0, 12.0, 15.0, 20.0, 30.0, 50.0, 100.0)
+HEAP_D = 1e-3  # m: the heap's lengths are quoted in grain diameters
+HEAP_W_OVER_D = (10.0, 15.0, 20.0, 30.0)
+HEAP_Q = 1.0  # flow rate per unit width in units of d sqrt(G d)
+HEAP_Q_SWEEP = (0.3, 1.0, 3.0)
+HEAP_Q_WIDTH = 20.0  # W / d of the angle against the flow rate
 
 
 def commit() -> str:
@@ -167,6 +180,61 @@ def main_section(d: float, out: str) -> int:
     return 0
 
 
+def heap_row(q: float, w: float) -> dict:
+    """One heap flow (h = d, the default depth 2 W): q = Q / (d sqrt(G d)), w = W / d."""
+    d = HEAP_D
+    scale = d * math.sqrt(GRAVITY * d)
+    t0 = time.perf_counter()
+    res = solve_heap(q * scale, w * d, d)
+    return {
+        "Q_over_d_sqrt_Gd": q,
+        "width_over_d": w,
+        "theta_deg": math.degrees(res.theta),
+        "tan_theta_minus_mu_s": math.tan(res.theta) - GLASS_BEADS.mu_s,
+        "thickness_over_d": res.thickness / d,
+        "u_surface_over_sqrt_Gd": res.u_surface / math.sqrt(GRAVITY * d),
+        "flux_over_Q_minus_1": res.flux / res.Q - 1.0,
+        "flow_solves": res.iterations,
+        "converged": res.converged,
+        "wall_time_s": time.perf_counter() - t0,
+    }
+
+
+def main_heap(out: str) -> int:
+    widths = [heap_row(HEAP_Q, w) for w in HEAP_W_OVER_D]
+    rates = [heap_row(q, HEAP_Q_WIDTH) for q in HEAP_Q_SWEEP if q != HEAP_Q]
+    rates.append(next(r for r in widths if r["width_over_d"] == HEAP_Q_WIDTH))
+    rates.sort(key=lambda r: r["Q_over_d_sqrt_Gd"])
+    lw = np.log([r["width_over_d"] for r in widths])
+    lt = np.log([r["thickness_over_d"] for r in widths])
+    exponent = float(np.polyfit(lw, lt, 1)[0])
+    result = {
+        **provenance(),
+        "d_m": HEAP_D,
+        "material": "GLASS_BEADS",
+        "form": "pnas2013",
+        "walls": "rough",
+        "element": "Q2, h = d",
+        "depth": "2 W",
+        "thickness": "depth at the centre where v falls to 0.1 of the surface velocity",
+        "thickness_against_width": widths,
+        "thickness_exponent": exponent,
+        "angle_against_flux": rates,
+    }
+    os.makedirs(out, exist_ok=True)
+    with open(os.path.join(out, "incline_heap.json"), "w") as fh:
+        json.dump(result, fh, indent=1, allow_nan=False)
+    for r in widths + rates:
+        print(
+            f"Q/(d sqrt(Gd)) {r['Q_over_d_sqrt_Gd']:5.2f}  W/d {r['width_over_d']:5.1f}  "
+            f"theta {r['theta_deg']:.4f} deg  thickness/d {r['thickness_over_d']:.4f}  "
+            f"u_s/sqrt(Gd) {r['u_surface_over_sqrt_Gd']:.4f}  ({r['flow_solves']} solves, "
+            f"{r['wall_time_s']:.1f} s)"
+        )
+    print(f"thickness ~ W^{exponent:.3f}")
+    return 0
+
+
 def slopes(rows: list[dict]) -> list[dict]:
     """Per angle and form, the least-squares slope of Fr against H / H_stop through the
     origin over H / H_stop >= 3 (Pouliquen's beta is such a slope)."""
@@ -246,8 +314,15 @@ def main(argv: list[str] | None = None) -> int:
         action="store_true",
         help="the stopping height of a chute of finite width instead (incline_section.json)",
     )
+    ap.add_argument(
+        "--heap",
+        action="store_true",
+        help="the heap flow between rough side walls instead (incline_heap.json)",
+    )
     args = ap.parse_args(argv)
     d = pouliquen_glass_beads().d if args.d is None else args.d
+    if args.heap:
+        return main_heap(args.out)
     if args.section:
         return main_section(d, args.out)
     t0 = time.perf_counter()

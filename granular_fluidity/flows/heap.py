@@ -13,10 +13,11 @@ width near the angle of repose). Below the flowing layer the material creeps, th
 falling exponentially over the cooperativity length.
 
 Given the flow rate per unit width ``Q`` (m^2/s, ``(1/W) int v dA`` over the cross-section),
-the angle is found by :func:`scipy.optimize.brentq` on ``theta`` between the angle of repose
+the angle is found by :func:`scipy.optimize.brentq` on ``theta`` above the angle of repose
 ``arctan(mu_s)``, where the flux vanishes (the stress ratio is at most ``mu_s`` everywhere, so
-``g = 0`` solves both forms), and ``theta_max``. The flux grows with ``theta`` (measured, not
-proven: tests/test_heap.py; a steeper slope raises the driving stress ``sin(theta)`` and lowers
+``g = 0`` solves both forms), and below ``theta_max``. The flux grows with ``theta`` (measured, not
+proven: tests/test_heap.py; the bracket is found by doubling or halving ``tan(theta) - mu_s``
+from 0.04, so that the solves run near the answer; a steeper slope raises the driving stress ``sin(theta)`` and lowers
 the pressure ``cos(theta)``, so the stress ratio rises at every point of a given flow).
 
 Smooth side walls are refused: they carry no traction, the stress ratio is ``tan(theta)`` at
@@ -29,6 +30,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -47,6 +49,7 @@ __all__ = [
     "HEAP_DEPTH_OVER_WIDTH",
     "HEAP_THICKNESS_FRACTION",
     "HeapResult",
+    "flowing_thickness",
     "heap_flux",
     "solve_heap",
 ]
@@ -167,6 +170,36 @@ class _Reached(Exception):
         self.theta = theta
 
 
+#: The first slope of the bracket's search: ``tan(theta) = mu_s + BRACKET_FIRST_EXCESS``; the
+#: excess doubles while the flux is below ``Q`` (up to ``theta_max``) and halves while it is
+#: above, so that the solves run near the answer's slope: the flow solve of a wide heap fails
+#: close to the angle of repose (measured: W = 40 d, h = 2 d, at tan(theta) - mu_s = 0.02).
+BRACKET_FIRST_EXCESS: float = 0.04
+
+
+def _bracket(
+    excess: Callable[[float], float], theta_max: float, mu_s: float
+) -> tuple[float, float]:
+    """Slopes ``(lo, hi)`` with ``excess(lo) < 0 <= excess(hi)``, from ``tan(theta) = mu_s +
+    0.04`` doubled or halved; ``hi = theta_max`` if the flux there is still below Q."""
+    step = BRACKET_FIRST_EXCESS
+    theta = min(math.atan(mu_s + step), theta_max)
+    if excess(theta) >= 0.0:
+        while True:
+            step /= 2.0
+            lower = math.atan(mu_s + step)
+            if excess(lower) < 0.0:
+                return lower, theta
+            theta = lower
+    while theta < theta_max:
+        step *= 2.0
+        upper = min(math.atan(mu_s + step), theta_max)
+        if excess(upper) >= 0.0:
+            return theta, upper
+        theta = upper
+    return theta, theta_max
+
+
 def solve_heap(
     Q: float,
     width: float,
@@ -221,8 +254,8 @@ def solve_heap(
     Returns
     -------
     HeapResult
-        ``converged`` False (with a warning in ``message``) if the search did not reach the
-        tolerance; a flow solve that fails raises
+        ``converged`` False (with a warning, and the reason in ``message``) if the search did
+        not reach the tolerance; a flow solve that fails raises
         :class:`~granular_fluidity.numerics.newton.SolverError`.
     """
     Q = check_positive("Q", Q, unit="m^2/s")
@@ -269,15 +302,13 @@ def solve_heap(
 
     converged, message = True, "flux reached"
     try:
-        if excess(theta_max) < 0.0:
+        lo, hi = _bracket(excess, theta_max, material.mu_s)
+        if excess(hi) < 0.0:
             raise InputError(
                 f"Q = {Q:.6g} m^2/s is more than the flux at theta_max = {theta_max:.6g} rad "
                 f"({flow(theta_max)[1]:.6g} m^2/s): give a larger theta_max"
             )
-        theta = float(
-            so.brentq(excess, repose, theta_max, xtol=1e-12, rtol=4 * np.finfo(float).eps,
-                      maxiter=100)  # fmt: skip
-        )
+        theta = float(so.brentq(excess, lo, hi, xtol=1e-12, rtol=4 * np.finfo(float).eps))
         sol, flux = flow(theta)
         if abs(flux / Q - 1.0) >= flux_rtol:
             converged = False
@@ -287,9 +318,6 @@ def solve_heap(
             )
     except _Reached as found:
         theta = found.theta
-    except RuntimeError as err:
-        theta = min(solved, key=lambda t: abs(solved[t][1] / Q - 1.0))
-        converged, message = False, f"the root search did not converge: {err}"
     if not converged:
         import warnings
 

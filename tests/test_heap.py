@@ -1,0 +1,119 @@
+"""Heap flow between rough side walls (flows/heap.py): the angle found for a given flow rate per
+unit width, the flux integral, the flowing thickness and its growth with the width."""
+
+import math
+
+import numpy as np
+import pytest
+
+from granular_fluidity import InputError
+from granular_fluidity.flows.chute import solve_chute
+from granular_fluidity.flows.heap import flowing_thickness, heap_flux, solve_heap
+from granular_fluidity.model.materials import GLASS_BEADS, GRAVITY
+
+D = 1e-3
+V = math.sqrt(GRAVITY * D)
+Q = 0.3 * V * D  # m^2/s per unit width
+
+
+@pytest.fixture(scope="module")
+def heap10():
+    return solve_heap(Q, 10 * D, D)
+
+
+def test_flux_reached_is_q_and_the_bed_is_static(heap10) -> None:
+    r = heap10
+    assert r.converged and r.success
+    assert abs(r.flux / Q - 1.0) < 1e-4  # the root search's flux_rtol
+    assert math.atan(GLASS_BEADS.mu_s) < r.theta < math.atan(GLASS_BEADS.mu_s + 0.2)
+    # measured 2026-12-25 (Q2, h = d, depth 2 W): theta = 0.440901 rad, thickness 4.913 d
+    assert abs(r.thickness / D - 4.913) < 0.01
+    # a creeping bed below the flowing layer: the velocity falls by about 100 every 5 d
+    # (measured at the centre, relative to the surface: 1.8e-3 at 10 d, 1.7e-5 at 15 d,
+    # 2.8e-7 at 19 d, near the base)
+    ratio = [np.interp(y * D, r.y, r.v_centre) / r.v_centre[0] for y in (10.0, 15.0)]
+    assert ratio[0] < 3e-3 and ratio[1] < 0.02 * ratio[0]
+    # the surface velocity is largest at the centre and zero at the rough walls
+    assert r.v_surface[0] == 0.0 and r.v_surface[-1] == 0.0
+    assert abs(np.max(r.v_surface) - r.u_surface) < 1e-9 * r.u_surface
+
+
+def test_flux_integral_against_a_quadrature_of_samples(heap10) -> None:
+    # heap_flux integrates the element field exactly; a tensor Simpson rule on samples of the
+    # same field (every element's Q2 interpolant is biquadratic: Simpson is exact on each
+    # element when its points are the element's nodes) must give the same number
+    sol = heap10.solution
+    W, H = heap10.width, heap10.depth
+    nx, nz = round(W / D), round(H / D)
+    x = np.linspace(0.0, W, 2 * nx + 1)
+    z = np.linspace(0.0, H, 2 * nz + 1)
+    X, Z = np.meshgrid(x, z, indexing="ij")
+    u = V * np.asarray(sol.value_at("omega", X, Z))
+
+    def simpson(n: int, h: float) -> np.ndarray:
+        w = np.ones(2 * n + 1)
+        w[1::2], w[2:-1:2] = 4.0, 2.0
+        return w * h / 6.0
+
+    wx, wz = simpson(nx, W / nx), simpson(nz, H / nz)
+    total = float(wx @ u @ wz) / W
+    assert abs(total / heap_flux(sol, V, W) - 1.0) < 1e-10
+
+
+def test_flux_grows_with_the_angle() -> None:
+    # the root search assumes the flux monotone in theta: measured at three slopes
+    flux = []
+    for excess in (0.03, 0.05, 0.08):
+        sol = solve_chute(math.atan(GLASS_BEADS.mu_s + excess), 10 * D, 20 * D, D)
+        flux.append(heap_flux(sol, V, 10 * D))
+    assert flux[0] < flux[1] < flux[2]
+
+
+def test_depth_of_the_box_does_not_move_the_answer(heap10) -> None:
+    # measured: from 2 W to 4 W deep theta moves by 1e-8 rad and the thickness by < 1e-5 d;
+    # the stated bounds (1e-6 rad, 1e-3 d) leave room for the root search's tolerance
+    deep = solve_heap(Q, 10 * D, D, depth=40 * D)
+    assert abs(deep.theta - heap10.theta) < 1e-6
+    assert abs(deep.thickness - heap10.thickness) < 1e-3 * D
+
+
+def test_thickness_converges_under_refinement(heap10) -> None:
+    # measured (W = 10 d): thickness 4.9066, 4.9134, 4.9163 d at h = 2d, d, d/2 (differences
+    # 6.8e-3 and 2.9e-3 d: ratio 2.4); theta 0.441250, 0.440901, 0.441015 rad. The test runs
+    # h = 2 d against h = d (the d/2 solve takes 15 s) and checks the difference stated
+    coarse = solve_heap(Q, 10 * D, D, h=2 * D)
+    assert abs(coarse.thickness - heap10.thickness) < 0.01 * D
+    assert abs(coarse.theta - heap10.theta) < 5e-4
+
+
+def test_thickness_grows_with_the_width() -> None:
+    # Jop, Forterre & Pouliquen's observation, at a fixed flow rate per unit width
+    # (Q = d sqrt(G d)), on meshes of W/10 (the benchmark, bench_incline.py --heap, runs
+    # h = d and W = 10, 20, 40 d). Measured: thickness 5.758 d and 7.759 d at W = 10 d and
+    # 20 d, the angle falling from 0.5090 to 0.4288 rad: exponent 0.43 of a power law
+    widths = (10.0, 20.0)
+    res = [solve_heap(1.0 * V * D, w * D, D, h=w * D / 10) for w in widths]
+    t = [r.thickness / D for r in res]
+    assert t[0] < t[1]
+    assert res[0].theta > res[1].theta
+    exponent = math.log(t[1] / t[0]) / math.log(widths[1] / widths[0])
+    assert abs(exponent - 0.43) < 0.02
+
+
+def test_flowing_thickness_of_an_exponential() -> None:
+    # v = exp(-y / L) falls to 0.1 at y = L ln 10; the interpolation is linear in ln v, exact
+    y = np.linspace(0.0, 10.0, 41)
+    assert abs(flowing_thickness(y, np.exp(-y / 1.7), 0.1) - 1.7 * math.log(10.0)) < 1e-12
+
+
+def test_bad_input() -> None:
+    with pytest.raises(InputError, match="smooth side walls carry no"):
+        solve_heap(Q, 10 * D, D, walls="smooth")
+    with pytest.raises(InputError, match="Q"):
+        solve_heap(-1.0, 10 * D, D)
+    with pytest.raises(InputError, match="width"):
+        solve_heap(Q, 0.0, D)
+    with pytest.raises(InputError, match="theta_max"):
+        solve_heap(Q, 10 * D, D, theta_max=0.1)
+    with pytest.raises(InputError, match="fraction"):
+        solve_heap(Q, 10 * D, D, fraction=1.0)
