@@ -50,6 +50,7 @@ API_MODULES: dict[str, tuple[str, ...] | None] = {
     ),
     "granular_fluidity.flows.incline_section": ("h_stop_chute", "h_stop_section"),
     "granular_fluidity.flows.chute": ("solve_chute",),
+    "granular_fluidity.flows.heap": ("solve_heap", "HeapResult"),
     "granular_fluidity.flows.incline_transient": ("transient_incline",),
     "granular_fluidity.flows.pouliquen": None,
     "granular_fluidity.model.materials": ("Material", "GLASS_BEADS", "GRAVITY", "FIELD_RANGES"),

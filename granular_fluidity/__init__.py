@@ -22,6 +22,7 @@ from .cells.annular import AnnularCell, split_bottom_cell
 from .cells.mesh_cell import MeshCell
 from .flows.annular_shear import solve_annular_shear
 from .flows.chute import solve_chute
+from .flows.heap import HeapResult, solve_heap
 from .flows.height_sweeps import deep_split_bottom_sweep, paper_deep_sweeps, torque_vs_H
 from .flows.incline import InclineResult, h_stop, solve_incline
 from .flows.incline_section import h_stop_chute
@@ -58,6 +59,8 @@ __all__ = [
     "h_stop_chute",
     "InclineResult",
     "solve_chute",
+    "solve_heap",
+    "HeapResult",
     "transient_incline",
     "deep_split_bottom_sweep",
     "paper_deep_sweeps",

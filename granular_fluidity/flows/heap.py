@@ -29,8 +29,8 @@ depth of the box, not by the flow. All inputs and outputs are SI (m, s, radians)
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
