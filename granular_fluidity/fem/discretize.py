@@ -131,6 +131,7 @@ def discretize_annular(
         form=form,
         P_nodal=gamma * (cell.H - X[1]) + p_top,
         boundaries=boundaries,
+        split_width=guards.split_width * d,
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
     )
@@ -176,6 +177,7 @@ def discretize_column(
         form=form,
         P_nodal=p_top + gamma * (depth - X),
         boundaries=boundaries,
+        split_width=guards.split_width * d,
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
     )

@@ -158,6 +158,7 @@ def discretize_mesh_cell(
         form=form,
         P_nodal=P_nodal,
         boundaries=boundaries,
+        split_width=guards.split_width * d,
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
     )

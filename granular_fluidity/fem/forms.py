@@ -80,7 +80,10 @@ class Discretization:
     are the indices of the ``u`` degrees of freedom with prescribed values ``u_D``; ``s`` has
     none (zero flux everywhere).
     ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node
-    shared by two boundaries having weight 1/2 in each.
+    shared by two boundaries having weight 1/2 in each. ``split_width`` (m) is the width over
+    which the rate jumps at the junctions of rough boundaries are spread
+    (``Guards.split_width * d``; :func:`~granular_fluidity.fem.discretize.dirichlet_values`),
+    so that the prescribed values can be recomputed from other boundary rates.
     """
 
     basis: Basis
@@ -98,6 +101,7 @@ class Discretization:
     grad_eps: float
     # name -> (nodes, weights, prescribed u) of each moving boundary
     boundaries: dict = field(default_factory=dict)
+    split_width: float = 0.0
 
     @property
     def N(self) -> int:

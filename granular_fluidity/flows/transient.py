@@ -14,6 +14,8 @@ The protocols are inputs of that one path:
 * **a step in the rate**: ``start=`` the steady solution at the old rate,
   ``drive=lambda t: new / old``;
 * **a rate as a function of time**: any ``drive(t)``, e.g. ``lambda t: min(1.0, t / 0.1)``;
+* **rates per boundary**: ``drive={"inner": f, "floor[1]": g}``, one function of time per
+  moving boundary (the others keep their rates);
 * **until steady**: ``until_steady=True``: the run stops once the state's rate of change is
   below ``TimeOptions.steady_tol``, and a steady solve from its last state gives
   ``TransientSolution.steady``.
@@ -22,7 +24,7 @@ The protocols are inputs of that one path:
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -38,6 +40,7 @@ from ..model.materials import GLASS_BEADS, GRAVITY, Material
 from ..results.solution import Solution
 from ..results.transient import TransientSolution
 from ..solve.coupled import solve_coupled
+from ..solve.drive import BoundaryDrive, Drive
 from ..solve.options import SolverOptions
 from ..solve.transient import TIME_FORM, TimeOptions, check_time_form, integrate
 from .arguments import resolve_guards, resolve_options
@@ -85,7 +88,7 @@ def run_transient(
     t_end: float,
     *,
     start: Start = None,
-    drive: Callable[[float], float] | None = None,
+    drive: Drive | None = None,
     options: SolverOptions | None = None,
     time_options: TimeOptions | None = None,
     until_steady: bool = False,
@@ -93,13 +96,17 @@ def run_transient(
     cell: AnnularCell | None = None,
     mesh_cell: MeshCell | None = None,
     params: dict | None = None,
+    **run: Any,
 ) -> TransientSolution:
     """The flow in time on ``disc`` (every cell kind's one path); the arguments are those of
     :func:`transient_cell`, with ``cell``, ``mesh_cell`` and ``params`` passed on to the
-    result. With ``until_steady`` and a steady end, a steady solve
-    (:func:`~granular_fluidity.solve.coupled.solve_coupled`, the exact problem) from the last
-    state, at the boundary rates ``drive(t_last)``, gives ``TransientSolution.steady``
-    (None at rest, ``drive(t_last) = 0``, whose steady fluidity is g = 0)."""
+    result, and ``run`` (``progress``, ``checkpoint``, ``checkpoint_every``,
+    ``checkpoint_seconds``, ``resume``) to
+    :func:`~granular_fluidity.solve.transient.integrate`. With ``until_steady`` and a steady
+    end, a steady solve (:func:`~granular_fluidity.solve.coupled.solve_coupled`, the exact
+    problem) from the last state, at the boundary rates of ``drive`` at ``t_last``, gives
+    ``TransientSolution.steady`` (None at rest, every rate 0, whose steady fluidity is
+    g = 0)."""
     until_steady = check_bool("until_steady", until_steady)
     opt = resolve_options(options)
     topt = (
@@ -107,7 +114,7 @@ def run_transient(
         if time_options is None
         else check_instance("time_options", time_options, TimeOptions)
     )
-    run = integrate(
+    result = integrate(
         disc,
         t_end,
         start=_start_state(disc, start),
@@ -116,19 +123,26 @@ def run_transient(
         time_options=topt,
         until_steady=until_steady,
         save_times=save_times,
+        **run,
     )
     params = {**(params or {}), "t_end_s": float(t_end), "t0_s": disc.material.t0}
     steady = None
-    if until_steady and run.steady:
-        factor = 1.0 if drive is None else float(drive(float(run.t[-1])))
-        if factor != 0.0:
-            final = disc if factor == 1.0 else dataclasses.replace(disc, u_D=factor * disc.u_D)
-            u = run.u[-1].copy()
+    if until_steady and result.steady:
+        bd = BoundaryDrive(disc, drive)
+        t_last = float(result.t[-1])
+        u_D = bd.values(t_last)
+        if np.any(u_D != 0.0):
+            final = (
+                disc
+                if bd.is_constant
+                else dataclasses.replace(disc, u_D=u_D, boundaries=bd.boundaries(t_last))
+            )
+            u = result.u[-1].copy()
             u[final.dirichlet] = final.u_D
-            result = solve_coupled(final, opt, (u, run.s[-1].copy()))
-            steady = Solution(final, result, cell=cell, mesh_cell=mesh_cell, params=params)
+            out = solve_coupled(final, opt, (u, result.s[-1].copy()))
+            steady = Solution(final, out, cell=cell, mesh_cell=mesh_cell, params=params)
     return TransientSolution(
-        disc, run, cell=cell, mesh_cell=mesh_cell, params=params, steady=steady
+        disc, result, cell=cell, mesh_cell=mesh_cell, params=params, steady=steady
     )
 
 
@@ -145,9 +159,10 @@ def transient_cell(
     time_options: TimeOptions | None = None,
     G: float = GRAVITY,
     start: Start = None,
-    drive: Callable[[float], float] | None = None,
+    drive: Drive | None = None,
     until_steady: bool = False,
     save_times: Sequence[float] | None = None,
+    **run: Any,
 ) -> TransientSolution:
     """The flow in time in an :class:`~granular_fluidity.cells.annular.AnnularCell`, with the
     ``"dynamic2014"`` fluidity equation and its time scale ``material.t0``.
@@ -182,12 +197,17 @@ def transient_cell(
     start : Solution, TransientSolution or None
         The state at t = 0: a solution on the same mesh (a steady one, or the last state of a
         flow in time), or None for rest.
-    drive : callable, optional
-        ``drive(t)``: the factor on every boundary rate at time t (s); default 1.
+    drive : callable or mapping, optional
+        ``drive(t)``: the factor on every boundary rate at time t (s); or
+        ``{boundary name: drive_b}``, one factor per moving boundary (``"inner"``,
+        ``"outer"``, ``"floor[k]"``; the others keep factor 1); default 1.
     until_steady : bool
         Stop at a steady state and solve the steady problem from it.
     save_times : sequence of float, optional
         The times at which to save the state (default: every accepted step).
+    **run
+        ``progress``, ``checkpoint``, ``checkpoint_every``, ``checkpoint_seconds`` and
+        ``resume`` of :func:`~granular_fluidity.solve.transient.integrate`.
 
     Returns
     -------
@@ -209,6 +229,7 @@ def transient_cell(
         save_times=save_times,
         cell=cell,
         params=params,
+        **run,
     )
 
 

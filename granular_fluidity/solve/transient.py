@@ -27,10 +27,14 @@ The integrator:
   ``h * max(0.2, 0.9 err^(-1/3))``; one whose Newton iteration fails with ``h / 4``. A run
   stops, unsuccessful, after ``max_rejections`` consecutive rejections or below
   ``min_step``; it never accepts an unconverged step.
-* **Boundary rates.** ``drive(t)`` multiplies every prescribed boundary rate at time t: the
-  Dirichlet values at ``t_n+1`` are ``drive(t_n+1) * u_D``, and the mass matrix's columns at
+* **Boundary rates.** ``drive(t)`` multiplies every prescribed boundary rate at time t, or
+  ``{name: drive_b}`` each named boundary's (:mod:`~granular_fluidity.solve.drive`): the
+  Dirichlet values at ``t_n+1`` are the rates at ``t_n+1``, and the mass matrix's columns at
   the Dirichlet nodes carry their time derivative. A start from rest (u = 0) with
   ``drive = 1`` is an impulsive start at t = 0.
+* **Checkpoints, progress.** The full state after an accepted step can be written to a file
+  and a run resumed from it (:mod:`~granular_fluidity.solve.checkpoint`); a progress line
+  reports the simulated time (:mod:`~granular_fluidity.solve.progress`).
 * **Rest.** At rest g = 0, which ``s = ln g`` cannot hold: a start from rest has the uniform
   fluidity ``TimeOptions.seed_fluidity`` (a guard; :func:`rest_state`), and the velocity
   that the walls, at ``drive(0)``, impose on it (the momentum equation at fixed g, one linear
@@ -48,9 +52,10 @@ flow in time needs the ``"dynamic2014"`` form, whose steady state is the steady 
 from __future__ import annotations
 
 import math
+import os
 import time
 import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -59,10 +64,14 @@ from .._validate import InputError, check_int, check_positive, check_range
 from ..fem.forms import Discretization
 from ..numerics.linear import AMGReuse, LinearCounts
 from ..numerics.newton import SolverError
+from .checkpoint import CheckpointWriter, IntegratorState, read_checkpoint
+from .drive import BoundaryDrive, Drive
 from .options import NonConvergenceWarning, SolverOptions
 from .problem import run_newton, solve_momentum
+from .progress import Progress
 from .system import System
 from .time_step import MassMatrices, TimeStepProblem, bdf_coefficients, mass_matrices
+from .trajectory import check_save_times, combine_states, lagrange_weights, save_step
 
 __all__ = [
     "TIME_FORM",
@@ -218,21 +227,6 @@ def rest_state(disc: Discretization, seed_fluidity: float) -> State:
     return np.zeros(disc.N), np.full(disc.N, math.log(g0))
 
 
-def _boundary(drive: Callable[[float], float], t: float, u_D: np.ndarray) -> np.ndarray:
-    """The Dirichlet values at time t: ``drive(t) * u_D``; a drive that fails is an
-    InputError naming it."""
-    try:
-        f = float(drive(t))
-    except Exception as err:  # any failure of the user's function is its input error
-        raise InputError(
-            f"drive must be a function of the time t (s) returning a finite number; "
-            f"drive({t!r}) raised {type(err).__name__}: {err}"
-        ) from err
-    if not math.isfinite(f):
-        raise InputError(f"drive must return a finite number, drive({t!r}) = {f!r}")
-    return f * u_D
-
-
 def _check_start(disc: Discretization, start: State | None, seed: float) -> State:
     if start is None:
         return rest_state(disc, seed)
@@ -249,42 +243,13 @@ def _check_start(disc: Discretization, start: State | None, seed: float) -> Stat
     return u.copy(), s.copy()
 
 
-def _save_times(save_times: Sequence[float] | None, t_end: float) -> np.ndarray | None:
-    if save_times is None:
-        return None
-    ts = np.asarray(save_times, dtype=float)
-    if ts.ndim != 1 or ts.size == 0 or not np.all(np.isfinite(ts)):
-        raise InputError("save_times must be a non-empty sequence of finite times (s)")
-    if np.any(ts <= 0) or np.any(ts > t_end) or np.any(np.diff(ts) <= 0):
-        raise InputError(f"save_times must increase strictly within (0, {t_end!r}] s (t_end)")
-    return ts
-
-
-def _lagrange(ts: Sequence[float], t: float) -> list[float]:
-    """The weights of the polynomial through the times ``ts`` evaluated at ``t``."""
-    out = []
-    for i, ti in enumerate(ts):
-        w = 1.0
-        for j, tj in enumerate(ts):
-            if j != i:
-                w *= (t - tj) / (ti - tj)
-        out.append(w)
-    return out
-
-
-def _combine(weights: Sequence[float], states: Sequence[State]) -> State:
-    u = sum(w * x[0] for w, x in zip(weights, states))
-    s = sum(w * x[1] for w, x in zip(weights, states))
-    return np.asarray(u), np.asarray(s)
-
-
 class _Stepper:
     """The steps of one run: Newton on a TimeStepProblem, and the error ratios."""
 
     def __init__(
         self,
         disc: Discretization,
-        drive: Callable[[float], float],
+        drive: BoundaryDrive,
         opt: SolverOptions,
         topt: TimeOptions,
     ) -> None:
@@ -304,7 +269,7 @@ class _Stepper:
         message, Newton iterations)``."""
         t1 = t + h
         u_base = past[0][0].copy()
-        u_base[self.disc.dirichlet] = _boundary(self.drive, t1, self.disc.u_D)
+        u_base[self.disc.dirichlet] = self.drive.values(t1)
         coef = bdf_coefficients(h, h_prev)
         sysm = self.sysm
         prob = TimeStepProblem(
@@ -324,6 +289,11 @@ class _Stepper:
         eu = float(np.max(np.abs(e[0][self.sysm.ufree]), initial=0.0)) / self.topt.u_tol
         es = float(np.max(np.abs(e[1]), initial=0.0)) / self.topt.s_tol
         return eu, es
+
+    @property
+    def rejected(self) -> int:
+        """Rejected steps so far."""
+        return sum(1 for r in self.records if not r["accepted"])
 
     def record(self, t: float, h: float, order: int, accepted: bool, **kw: object) -> None:
         self.records.append({"t": t, "h": h, "order": order, "accepted": accepted, **kw})
@@ -377,11 +347,16 @@ def integrate(
     t_end: float,
     *,
     start: State | None = None,
-    drive: Callable[[float], float] | None = None,
+    drive: Drive | None = None,
     options: SolverOptions | None = None,
     time_options: TimeOptions | None = None,
     until_steady: bool = False,
     save_times: Sequence[float] | None = None,
+    progress: bool | float = False,
+    checkpoint: str | os.PathLike | None = None,
+    checkpoint_every: int = 10,
+    checkpoint_seconds: float | None = None,
+    resume: str | os.PathLike | None = None,
 ) -> TransientRun:
     """Integrate the flow in time on ``disc`` from ``start`` to ``t_end`` (see the module
     docstring for the method).
@@ -394,9 +369,12 @@ def integrate(
         The end time, s, > 0 (with ``until_steady``: the latest end).
     start : (ndarray, ndarray) or None
         The nodal ``(u, s)`` at t = 0; None: rest (:func:`rest_state`).
-    drive : callable or None
+    drive : callable, mapping or None
         ``drive(t)``, the factor (dimensionless) on every prescribed boundary rate at time t
-        (s); None: 1 (the cell's own rates from t = 0 on).
+        (s); or a mapping ``{boundary name: drive_b}`` with one such function per boundary of
+        ``disc.boundaries`` (those not named keep factor 1;
+        :class:`~granular_fluidity.solve.drive.BoundaryDrive`); None: 1 (the cell's own rates
+        from t = 0 on).
     options : SolverOptions, optional
         The Newton iteration's test and strategy (its ``max_iter`` is replaced by
         ``TimeOptions.newton_max_iter``); ``raise_on_failure`` decides what a failed run does.
@@ -408,6 +386,25 @@ def integrate(
         The times (s, increasing in (0, t_end]) at which states are saved, interpolated by
         the quadratic through the three states around them (BDF2's own interpolant); None:
         every accepted step. The start and the last state are always saved.
+    progress : bool or float
+        A progress line on stderr (simulated time, step, step counts): False (default) none,
+        True at most once a second, a number at most every that many wall seconds
+        (:class:`~granular_fluidity.solve.progress.Progress`).
+    checkpoint : path, optional
+        An NPZ file that receives the integrator's state
+        (:mod:`~granular_fluidity.solve.checkpoint`) every ``checkpoint_every`` accepted steps,
+        or ``checkpoint_seconds`` wall seconds, and when the run ends (reached, steady or
+        failed), written atomically.
+    checkpoint_every : int
+        Accepted steps between two checkpoints, >= 1 (default 10).
+    checkpoint_seconds : float, optional
+        Wall seconds (> 0) after which a checkpoint is written at the next accepted step even
+        if ``checkpoint_every`` steps have not passed; None (default): steps only.
+    resume : path, optional
+        A checkpoint of a run of the same problem (``disc``) to continue from; ``start`` must
+        then be None. The resumed run takes the steps the uninterrupted one would have taken
+        (tests/test_transient_checkpoint.py); ``t_end``, ``save_times`` (future saves) and the
+        options are this call's.
 
     Returns
     -------
@@ -416,7 +413,7 @@ def integrate(
     Raises
     ------
     InputError
-        Bad input, naming the parameter.
+        Bad input, naming the parameter; a checkpoint of another problem.
     SolverError
         The run failed and ``options.raise_on_failure`` is True (the default); with it
         False, the run returns ``success=False`` with a
@@ -424,99 +421,68 @@ def integrate(
     """
     t_end = check_positive("t_end", t_end, unit="s")
     check_time_form(disc.form)
-    if drive is None:
-        drive = _constant_drive
-    elif not callable(drive):
-        raise InputError(
-            f"drive must be a function of the time t (s), got {type(drive).__name__} {drive!r}"
-        )
+    bd = BoundaryDrive(disc, drive)
     opt = options or SolverOptions()
     topt = time_options or TimeOptions()
-    x0 = _check_start(disc, start, topt.seed_fluidity)
-    saves = _save_times(save_times, t_end)
-    u_wall = _boundary(drive, 0.0, disc.u_D)  # checks the drive before any work
+    saves = check_save_times(save_times, t_end)
+    shown = Progress(progress, t_end)
+    if resume is not None and start is not None:
+        raise InputError("start must be None with resume: the checkpoint holds the state")
+    u_wall = bd.values(0.0)  # checks the drive before any work
     t_wall = time.perf_counter()
-    st = _Stepper(disc, drive, opt, topt)
-    if start is None:  # from rest: the velocity the walls impose on the seed fluidity
-        u_rest = x0[0].copy()
-        u_rest[disc.dirichlet] = u_wall
-        x0 = (solve_momentum(st.sysm, u_rest, x0[1], opt, st.counts, st.cache), x0[1])
-    saved_t: list[float] = [0.0]
-    saved: list[State] = [x0]
-    steady = False
+    st = _Stepper(disc, bd, opt, topt)
     h_max = min(t_end, topt.max_step if topt.max_step is not None else math.inf)
-    h = min(topt.first_step or 1e-3 * disc.material.t0, h_max)
+    steady = False
     message = f"reached t_end = {t_end:g} s"
     success = True
-    hist: list[tuple[float, State]] = [(0.0, x0)]
+    if resume is not None:
+        state = read_checkpoint(resume, disc)
+        st.records, st.counts = state.records, state.counts
+        wall0 = state.wall_time
+    else:
+        x0 = _check_start(disc, start, topt.seed_fluidity)
+        if start is None:  # from rest: the velocity the walls impose on the seed fluidity
+            u_rest = x0[0].copy()
+            u_rest[disc.dirichlet] = u_wall
+            x0 = (solve_momentum(st.sysm, u_rest, x0[1], opt, st.counts, st.cache), x0[1])
+        state = IntegratorState([(0.0, x0)], 0.0, 0, 0, True, [0.0], [x0], st.records, st.counts)
+        wall0 = 0.0
+    writer = CheckpointWriter(checkpoint, disc, checkpoint_every, checkpoint_seconds, wall0)
+
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):  # as the steady solve (solve_coupled)
         try:
-            hist, h = _first_step(st, x0, h)
-            # the first BDF2 step's ratio is to the half step
-            h_next = min(0.5 * h * topt.max_growth, h_max)
-            _save(saves, saved_t, saved, hist, 0.0, drive, disc)
-            accepted, rejections, grow = 1, 0, True
-            while hist[-1][0] < t_end * (1.0 - 1e-12):
-                t = hist[-1][0]
-                h = min(h_next, h_max, t_end - t)
-                if t_end - (t + h) < 0.1 * h:  # no sliver of a last step
-                    h = t_end - t
-                (t2, x2), (t1, x1), (_, x_n) = hist
-                h1, h2 = t - t1, t1 - t2
-                pred = _combine(_lagrange([t2, t1, t], t + h), [x2, x1, x_n])
-                new, msg, nit = st.solve(t, h, [x_n, x1], h1, pred)
-                if new is None:
-                    st.record(t, h, 2, False, error=None, newton_iterations=nit, reason=msg)
-                    factor, grow = 0.25, False
-                else:
-                    w = h / h1
-                    c = (1.0 + w) ** 2 / (w * (1.0 + 2.0 * w)) * h**3
-                    pi = h * (h + h1) * (h + h1 + h2)
-                    k = c / (c + pi)
-                    eu, es = st.ratios((k * (new[0] - pred[0]), k * (new[1] - pred[1])))
-                    err = max(eu, es)
-                    ok = err <= 1.0
-                    st.record(
-                        t,
-                        h,
-                        2,
-                        ok,
-                        error=[eu, es],
-                        newton_iterations=nit,
-                        **({} if ok else {"reason": "error test"}),
-                    )
-                    factor = max(0.2, 0.9 * err ** (-1.0 / 3.0)) if err > 0 else topt.max_growth
-                    if ok:
-                        hist = [*hist[-2:], (t + h, new)]
-                        accepted += 1
-                        _save(saves, saved_t, saved, hist, t, drive, disc)
-                        h_next = h * (min(topt.max_growth, factor) if grow else min(1.0, factor))
-                        rejections, grow = 0, True
-                        if until_steady and _is_steady(st, hist, h, h1, topt.steady_tol):
-                            steady = True
-                            message = f"steady at t = {t + h:.6g} s"
-                            break
-                        if accepted >= topt.max_steps:
-                            raise _RunFailed(f"max_steps = {topt.max_steps} steps before t_end")
-                        continue
-                    grow = False
-                rejections += 1
-                h_next = h * factor
-                if rejections >= topt.max_rejections:
-                    raise _RunFailed(
-                        f"{rejections} consecutive rejections at t = {t:.6g} s (last: {msg})"
-                    )
-                if h_next < topt.min_step:
-                    raise _RunFailed(
-                        f"the step fell below min_step = {topt.min_step:g} s at t = {t:.6g} s"
-                    )
+            if resume is None:
+                h = min(topt.first_step or 1e-3 * disc.material.t0, h_max)
+                state.hist, h = _first_step(st, state.hist[0][1], h)
+                # the first BDF2 step's ratio is to the half step
+                state.h_next = min(0.5 * h * topt.max_growth, h_max)
+                save_step(saves, state.saved_t, state.saved, state.hist, 0.0, bd, disc)
+                state.accepted = 1
+                shown.update(state.hist, 1, st.rejected)
+                writer.write(state)
+            while state.hist[-1][0] < t_end * (1.0 - 1e-12):
+                if _bdf2_step(st, state, saves, t_end, h_max):
+                    shown.update(state.hist, state.accepted, st.rejected)
+                    writer.write(state)
+                    (_, _), (t1, _), (t, _) = state.hist
+                    h1 = t1 - state.hist[0][0]
+                    if until_steady and _is_steady(st, state.hist, t - t1, h1, topt.steady_tol):
+                        steady = True
+                        message = f"steady at t = {t:.6g} s"
+                        break
+                    if state.accepted >= topt.max_steps:
+                        raise _RunFailed(f"max_steps = {topt.max_steps} steps before t_end")
             if until_steady and not steady:
                 success = False
                 message = f"not steady by t_end = {t_end:g} s (steady_tol {topt.steady_tol:g} 1/s)"
         except _RunFailed as err:
             success, message = False, str(err)
+    writer.write(state, force=True)
+    hist = state.hist
+    shown.update(hist, state.accepted, st.rejected, final=True)
+    saved_t, saved = list(state.saved_t), list(state.saved)
     if saved_t[-1] != hist[-1][0]:
         saved_t.append(hist[-1][0])
         saved.append(hist[-1][1])
@@ -529,7 +495,7 @@ def integrate(
         steps=st.records,
         steady=steady,
         linear_counts=st.counts,
-        wall_time=time.perf_counter() - t_wall,
+        wall_time=wall0 + time.perf_counter() - t_wall,
     )
     if not success:
         if opt.raise_on_failure:
@@ -540,9 +506,62 @@ def integrate(
     return run
 
 
-def _constant_drive(t: float) -> float:
-    """The default drive: the cell's own boundary rates at every time."""
-    return 1.0
+def _bdf2_step(
+    st: _Stepper,
+    state: IntegratorState,
+    saves: np.ndarray | None,
+    t_end: float,
+    h_max: float,
+) -> bool:
+    """One attempted BDF2 step from ``state``; updates it and returns whether the step was
+    accepted. Raises _RunFailed after too many rejections or below ``min_step``."""
+    topt = st.topt
+    t = state.hist[-1][0]
+    h = min(state.h_next, h_max, t_end - t)
+    if t_end - (t + h) < 0.1 * h:  # no sliver of a last step
+        h = t_end - t
+    (t2, x2), (t1, x1), (_, x_n) = state.hist
+    h1, h2 = t - t1, t1 - t2
+    pred = combine_states(lagrange_weights([t2, t1, t], t + h), [x2, x1, x_n])
+    new, msg, nit = st.solve(t, h, [x_n, x1], h1, pred)
+    if new is None:
+        st.record(t, h, 2, False, error=None, newton_iterations=nit, reason=msg)
+        factor, state.grow = 0.25, False
+    else:
+        w = h / h1
+        c = (1.0 + w) ** 2 / (w * (1.0 + 2.0 * w)) * h**3
+        pi = h * (h + h1) * (h + h1 + h2)
+        k = c / (c + pi)
+        eu, es = st.ratios((k * (new[0] - pred[0]), k * (new[1] - pred[1])))
+        err = max(eu, es)
+        ok = err <= 1.0
+        st.record(
+            t,
+            h,
+            2,
+            ok,
+            error=[eu, es],
+            newton_iterations=nit,
+            **({} if ok else {"reason": "error test"}),
+        )
+        factor = max(0.2, 0.9 * err ** (-1.0 / 3.0)) if err > 0 else topt.max_growth
+        if ok:
+            state.hist = [*state.hist[-2:], (t + h, new)]
+            state.accepted += 1
+            save_step(saves, state.saved_t, state.saved, state.hist, t, st.drive, st.disc)
+            state.h_next = h * (min(topt.max_growth, factor) if state.grow else min(1.0, factor))
+            state.rejections, state.grow = 0, True
+            return True
+        state.grow = False
+    state.rejections += 1
+    state.h_next = h * factor
+    if state.rejections >= topt.max_rejections:
+        raise _RunFailed(
+            f"{state.rejections} consecutive rejections at t = {t:.6g} s (last: {msg})"
+        )
+    if state.h_next < topt.min_step:
+        raise _RunFailed(f"the step fell below min_step = {topt.min_step:g} s at t = {t:.6g} s")
+    return False
 
 
 def _is_steady(
@@ -555,32 +574,3 @@ def _is_steady(
     du = (a0 * x0[0] + a1 * x1[0] + a2 * x2[0])[st.sysm.ufree] / h
     ds = (a0 * x0[1] + a1 * x1[1] + a2 * x2[1]) / h
     return bool(max(np.max(np.abs(du), initial=0.0), np.max(np.abs(ds))) <= tol)
-
-
-def _save(
-    saves: np.ndarray | None,
-    saved_t: list[float],
-    saved: list[State],
-    hist: list[tuple[float, State]],
-    t_from: float,
-    drive: Callable[[float], float],
-    disc: Discretization,
-) -> None:
-    """Save the states of the accepted step from ``t_from`` to ``hist[-1]``: that state
-    itself, or the ones at the requested times in ``(t_from, hist[-1]]``, from the quadratic
-    through the three states of ``hist``."""
-    t_to = hist[-1][0]
-    if saves is None:
-        if hist[0][0] == 0.0 and len(saved_t) == 1:  # the first step: its half step too
-            saved_t.append(hist[1][0])
-            saved.append(hist[1][1])
-        saved_t.append(t_to)
-        saved.append(hist[-1][1])
-        return
-    ts = [t for t, _ in hist]
-    for tau in saves[(saves > t_from) & (saves <= t_to * (1.0 + 1e-12))]:
-        u, s = _combine(_lagrange(ts, float(tau)), [x for _, x in hist])
-        u = u.copy()
-        u[disc.dirichlet] = _boundary(drive, float(tau), disc.u_D)
-        saved_t.append(float(tau))
-        saved.append((u, s))
