@@ -144,7 +144,15 @@ def wrote(out: Path, names: list[str]) -> None:
 
 #: The subcommands whose lengths the command line takes in millimetres and passes to the
 #: package in metres (``sweep`` without ``--cases``; a cases file is in SI units).
-MM_COMMANDS = ("split-bottom", "deep", "annular-shear", "linear-shear", "sweep", "incline")
+MM_COMMANDS = (
+    "split-bottom",
+    "deep",
+    "annular-shear",
+    "linear-shear",
+    "sweep",
+    "incline",
+    "transient",
+)
 
 _NUMBER = r"-?(?:\d+\.?\d*|\.\d+)(?:[eE][+-]?\d+)?"
 _END = r"(?:-?inf|" + _NUMBER + r")"

@@ -21,6 +21,7 @@ from .flow_commands import (
 from .incline_command import incline_command
 from .parser import PROG, UserError, build_parser
 from .sweep_command import sweep_command
+from .transient_command import transient_command
 
 __all__ = ["EXIT_BUG", "ISSUES_URL", "main"]
 
@@ -42,6 +43,7 @@ _COMMANDS = {
     "run": run_command,
     "calibrate": calibrate_command,
     "incline": incline_command,
+    "transient": transient_command,
 }
 
 

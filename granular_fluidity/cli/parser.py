@@ -10,6 +10,7 @@ Subcommands (``granular-fluidity SUBCOMMAND --help`` lists every flag with its u
   or the split-bottom and mesh cells of a cases file (``--cases FILE``: a JSON list or TOML
   ``[[case]]`` tables, SI units, as :func:`granular_fluidity.workflows.sweep.sweep` takes them)
 * ``incline``       a layer on a rough incline: its flow, Froude number and stopping height
+* ``transient``     the flow in time of a split-bottom cell: start-up from rest or stopping
 * ``calibrate``     fit A, mu_s, ... to measured surface flows from a CSV file
 * ``run``           a cell from a TOML case file: a mesh file or a named shape, conditions by
   tag, material, solver and outputs (:mod:`granular_fluidity.workflows.case_file`; SI units there)
@@ -501,6 +502,15 @@ def build_parser() -> argparse.ArgumentParser:
     _gravity_flag(inc)
     _material_flags(inc)
     inc.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
+
+    from .transient_command import add_transient_flags
+
+    tr = _subcommand(sub, "transient")
+    _length_flag(tr, "--H", 20.0, "fill height")
+    _split_cell_flags(tr)
+    _length_flag(tr, "--d", 1.2, "grain diameter")
+    add_transient_flags(tr)
+    _material_flags(tr)
 
     rn = _subcommand(sub, "run")
     rn.add_argument("case", metavar="CASE.toml", help="the case file")

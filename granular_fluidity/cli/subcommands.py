@@ -52,6 +52,13 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
         "top: the velocity and fluidity through the depth, the surface and mean velocities, "
         "the Froude number, and the stopping height H_stop(theta) of the dynamic2014 form.",
     ),
+    "transient": (
+        "the flow in time of a split-bottom cell: start-up from rest, or stopping",
+        "A split-bottom cell (as split-bottom) in time, with the dynamic2014 fluidity "
+        "equation: started from rest at the cell's rate, or stopped from its steady flow; "
+        "until t_end or a steady state. Writes the run's record (saved times and states, "
+        "steps, kinetic energy); optionally checkpoints to resume from.",
+    ),
     "calibrate": (
         "fit material parameters (A, mu_s, ...) to measured surface flows in a CSV file",
         CALIBRATE_DESCRIPTION,

@@ -1,0 +1,284 @@
+"""The ``transient`` subcommand: the flow in time of a split-bottom cell
+(:func:`~granular_fluidity.flows.transient.transient_split_bottom`), started from rest or
+stopped from its steady flow, its record written (and its checkpoints, if asked)."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Any
+
+from .common import (
+    check_out,
+    failure_recorded,
+    material_json,
+    material_of,
+    named_flags,
+    outdir,
+)
+from .parser import UserError
+
+__all__ = ["PROTOCOLS", "TRANSIENT_NAMED_FLAGS", "add_transient_flags", "transient_command"]
+
+#: The protocols of ``transient``: a start-up from rest at the cell's rate, or the stopping
+#: of the steady flow (every rate brought to 0 linearly over ``--stop-time``).
+PROTOCOLS = ("start-up", "stop")
+
+#: The flags of ``transient`` that enter its file names when they differ from their defaults
+#: (besides d, H and t_end, always named); the save times, the checkpoints and the progress
+#: line change no answer.
+TRANSIENT_NAMED_FLAGS = {
+    "protocol": "",
+    "until_steady": "steady",
+    "Ri": "Ri",
+    "Rs": "Rs",
+    "Ro": "Ro",
+    "Omega": "Omega",
+    "h_over_d": "h",
+    "u_tol": "utol",
+    "s_tol": "stol",
+    "first_step": "first",
+    "max_step": "maxstep",
+    "max_iter": "newton",
+    "max_steps": "maxsteps",
+    "stop_time": "stop",
+}
+
+#: The default of ``--stop-time``, s: the time over which the stopping protocol brings the
+#: rates to 0. An impulsive stop (every rate 0 at t = 0+) fails the velocity's error test at
+#: every step size in the split-bottom cell (the rigid zones take the walls' jump on time
+#: scales far below any step), so the stop is a ramp, short against the flow's stopping.
+STOP_TIME = 1e-3
+
+
+def _number(unit: str, lo: float = 0.0) -> Callable[[str], float]:
+    """An argparse type: a finite float > ``lo``."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected a number in {unit}, got {text!r}") from None
+        if not math.isfinite(v) or v <= lo:
+            raise argparse.ArgumentTypeError(f"must be finite and > {lo:g} {unit}, got {text!r}")
+        return v
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
+    return v
+
+
+def add_transient_flags(p: argparse.ArgumentParser) -> None:
+    """The flags of ``transient`` besides the cell's (``--H``, ``--Ri``, ``--Rs``, ``--Ro``,
+    ``--Omega``, ``--d``) and the material's, which the parser adds."""
+    from ..solve.transient import TimeOptions
+
+    topt = TimeOptions()
+    seconds = _number("s")
+    p.add_argument(
+        "--t-end", type=seconds, default=1.0, metavar="S", help="end time in s (default 1)"
+    )
+    p.add_argument(
+        "--protocol",
+        choices=list(PROTOCOLS),
+        default="start-up",
+        help="start-up from rest at the cell's rate (default), or stop: from the steady "
+        "flow (the steady solve of the dynamic2014 form), every rate brought to 0 linearly "
+        "over --stop-time",
+    )
+    p.add_argument(
+        "--stop-time",
+        type=seconds,
+        default=STOP_TIME,
+        metavar="S",
+        help=f"time in s over which --protocol stop brings the rates to 0 (default {STOP_TIME:g})",
+    )
+    p.add_argument(
+        "--until-steady",
+        action="store_true",
+        help="stop at the first steady state (rates below steady_tol) and solve the steady "
+        "problem from it; not steady by --t-end is a failed run",
+    )
+    p.add_argument(
+        "--h-over-d",
+        type=_number(""),
+        default=0.25,
+        metavar="X",
+        help="element size in grain diameters (default 0.25, the paper's)",
+    )
+    save = p.add_mutually_exclusive_group()
+    save.add_argument(
+        "--save-every",
+        type=seconds,
+        default=None,
+        metavar="S",
+        help="save the state every S seconds (default: at every accepted step)",
+    )
+    save.add_argument(
+        "--save-times",
+        type=seconds,
+        nargs="+",
+        default=None,
+        metavar="S",
+        help="save the state at these times in s, increasing in (0, t_end]",
+    )
+    p.add_argument(
+        "--u-tol",
+        type=_number(""),
+        default=topt.u_tol,
+        metavar="X",
+        help=f"local error tolerance of the velocity u (default {topt.u_tol:g})",
+    )
+    p.add_argument(
+        "--s-tol",
+        type=_number(""),
+        default=topt.s_tol,
+        metavar="X",
+        help=f"local error tolerance of s = ln g (default {topt.s_tol:g})",
+    )
+    p.add_argument(
+        "--first-step",
+        type=seconds,
+        default=None,
+        metavar="S",
+        help="first step in s (default 1e-3 t0)",
+    )
+    p.add_argument(
+        "--max-step", type=seconds, default=None, metavar="S", help="largest step in s (no limit)"
+    )
+    p.add_argument(
+        "--max-iter",
+        type=_count,
+        default=topt.newton_max_iter,
+        metavar="N",
+        help=f"Newton iterations a step may take (default {topt.newton_max_iter})",
+    )
+    p.add_argument(
+        "--max-steps",
+        type=_count,
+        default=topt.max_steps,
+        metavar="N",
+        help=f"accepted steps that end the run, a failed one if before --t-end (default "
+        f"{topt.max_steps})",
+    )
+    p.add_argument(
+        "--checkpoint",
+        default=None,
+        metavar="FILE.npz",
+        help="write the integrator's state to FILE.npz every --checkpoint-every steps and at "
+        "the end (to resume the run from it)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=_count,
+        default=10,
+        metavar="N",
+        help="accepted steps between two checkpoints (default 10)",
+    )
+    p.add_argument(
+        "--resume",
+        default=None,
+        metavar="FILE.npz",
+        help="continue the run of the same cell from its checkpoint FILE.npz",
+    )
+    p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
+    p.add_argument(
+        "--quiet", action="store_true", help="no progress line (simulated time, step) on stderr"
+    )
+
+
+def _save_times(args: argparse.Namespace) -> list[float] | None:
+    if args.save_times is not None:
+        return list(args.save_times)
+    if args.save_every is not None:
+        n = math.floor(args.t_end / args.save_every * (1 + 1e-12))
+        times = [k * args.save_every for k in range(1, n + 1)]
+        return times if times and times[-1] >= args.t_end * (1 - 1e-12) else [*times, args.t_end]
+    return None
+
+
+def write_transient_outputs(tr: Any, out: Any, stem: str) -> list[str]:
+    """The files of a flow in time besides its JSON record: none so far (the place where
+    the :class:`~granular_fluidity.results.transient.TransientSolution`'s own series and
+    figures are written); returns their names in ``out``."""
+    return []
+
+
+def transient_command(args: argparse.Namespace) -> int:
+    """The ``transient`` subcommand on the parsed ``args``; returns the exit status."""
+    from ..flows.split_bottom import solve_split_bottom
+    from ..flows.transient import transient_split_bottom
+    from ..solve.transient import TimeOptions
+    from ..workflows.record_file import write_record
+
+    check_out(args)
+    if not args.Ri < args.Rs < args.Ro:
+        raise UserError(f"--Rs must be in ({args.Ri:g}, {args.Ro:g}) mm, got {args.Rs:g}")
+    d = args.d * 1e-3
+    material = material_of(args)
+    mat = material_json(material, d)
+    stem = f"transient_split_bottom_d{args.d:g}_H{args.H:g}_t{args.t_end:g}"
+    stem += named_flags(args, TRANSIENT_NAMED_FLAGS)
+    cell = {
+        "H": args.H * 1e-3,
+        "d": d,
+        "Ri": args.Ri * 1e-3,
+        "Rs": args.Rs * 1e-3,
+        "Ro": args.Ro * 1e-3,
+        "Omega": args.Omega,
+        "h": args.h_over_d * d,
+    }
+    time_options = TimeOptions(
+        u_tol=args.u_tol,
+        s_tol=args.s_tol,
+        first_step=args.first_step,
+        max_step=args.max_step,
+        newton_max_iter=args.max_iter,
+        max_steps=args.max_steps,
+    )
+    run: dict[str, Any] = {
+        "until_steady": args.until_steady,
+        "save_times": _save_times(args),
+        "time_options": time_options,
+        "progress": not args.quiet,
+        "checkpoint": args.checkpoint,
+        "checkpoint_every": args.checkpoint_every,
+        "resume": args.resume,
+    }
+    inputs = {**cell, "t_end": args.t_end, "protocol": args.protocol}
+    if args.protocol == "stop":
+        inputs["stop_time"] = args.stop_time
+    with failure_recorded(args, f"{stem}.json", case_SI=inputs, material=mat):
+        if args.protocol == "stop":
+            run["drive"] = lambda t: max(0.0, 1.0 - t / args.stop_time)
+            if args.resume is None:
+                run["start"] = solve_split_bottom(**cell, form="dynamic2014", material=material)
+        tr = transient_split_bottom(
+            cell.pop("H"), cell.pop("d"), args.t_end, material=material, **cell, **run
+        )
+    print(tr.summary())
+    ke = tr.kinetic_energy()
+    print(
+        f"kinetic energy {ke[0]:.4g} J at t = 0, {ke[-1]:.4g} J at t = {tr.t[-1]:.6g} s; "
+        f"{len(tr.t)} states saved"
+    )
+    record = {**tr.to_dict(), "case_SI": inputs, "material": mat}
+    record["kinetic_energy_J"] = ke
+    if tr.steady is not None:
+        fit = tr.steady.fit_erf()
+        print(f"steady surface flow: R_c = {fit.R_c * 1e3:.3f} mm, W = {fit.W * 1e3:.3f} mm")
+    out = outdir(args)
+    write_record(out / f"{stem}.json", record)
+    names = [f"{stem}.json", *write_transient_outputs(tr, out, stem)]
+    print("wrote " + ", ".join(str(out / n) for n in names))
+    return 0
