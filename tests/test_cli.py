@@ -623,7 +623,7 @@ def test_every_material_field_is_a_flag_with_its_default_in_help():
     assert all("--t0" not in p.format_help() for p in subs.values())
     # run takes its material from the case file's [material] section (tests/test_case_file.py)
     # calibrate has the flags too: they give the start and fixed values (test_calibration.py)
-    assert set(subs) == set(SUBCOMMANDS) | {"run", "calibrate", "incline"}
+    assert set(subs) == set(SUBCOMMANDS) | {"run", "calibrate", "incline", "transient"}
     for name, parser in ((n, p) for n, p in subs.items() if n != "run"):
         text = " ".join(parser.format_help().split())
         actions = {a.dest: a for a in parser._actions}

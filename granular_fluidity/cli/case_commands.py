@@ -41,6 +41,7 @@ def run_command(args: argparse.Namespace) -> int:
     import dataclasses as dc
 
     from ..numerics.newton import SolverError
+    from ..results.solution import Solution
     from ..workflows.case_file import load_case
     from ..workflows.case_run import json_path, run_case
     from ..workflows.record_file import failed_record_path
@@ -67,6 +68,10 @@ def run_command(args: argparse.Namespace) -> int:
             wrote_failure(failed_record_path(path))
         raise SolverError(f"{err} {_case_tips(case)}", err.history, err.x) from err
     print(sol.summary())
+    if not isinstance(sol, Solution):  # a flow in time ([time]): its summary and files
+        if written:
+            print("wrote " + ", ".join(str(p) for p in written))
+        return 0 if sol.success else 1
     unit = "N/m" if cell.kind == "planar" else "N m"
     for tag, T in sol.boundary_torques().items():
         print(f"  {'force' if cell.kind == 'planar' else 'torque'} on {tag}: {T:.5g} {unit}")

@@ -44,6 +44,9 @@ Every value is SI (m, rad, rad/s, m/s, Pa, kg/m^3). Sections (only ``[mesh]`` an
                                 #   shapes and channels)
     points = [[0.0, 0.02]]      # omega (and g, mu, P) at these (r, z) points in the JSON
 
+    [time]                      # a flow in time (form "dynamic2014"): t_end, save times, start,
+                                #   drives per tag (granular_fluidity.workflows.case_time)
+
 :func:`load_case` reads and checks the whole file before anything is solved: an unknown
 section or key, a value of the wrong type or out of range is an
 :class:`~granular_fluidity.InputError` naming the section and the key.
@@ -99,6 +102,7 @@ from .case_tables import (
     table_of,
     toml_text,
 )
+from .case_time import CaseTime, time_of
 
 __all__ = [
     "OUTPUT_FILES",
@@ -111,7 +115,7 @@ __all__ = [
 ]
 
 #: The sections of a case file and their keys (None: any key, checked by its section).
-SECTIONS = {"mesh": None, "boundaries": None, "material": None, "solve": None, "output": None}
+SECTIONS = dict.fromkeys(("mesh", "boundaries", "material", "solve", "output", "time"))
 
 #: The output files a case can ask for.
 OUTPUT_FILES = ("json", "vtu", "png")
@@ -168,6 +172,7 @@ class Case:
     points: tuple[tuple[float, float], ...] = ()
     shape: str | None = None
     raw: dict[str, Any] = field(default_factory=dict, repr=False)
+    time: CaseTime | None = None  # a flow in time ([time])
 
     def solve_kwargs(self) -> dict[str, Any]:
         """The keyword arguments of
@@ -468,6 +473,9 @@ def case_from_dict(
             f"{toml_text(s.element)}",
         )
     o = _output_of(tables, base, name, writes)
+    if not writes and "time" in tables:
+        raise table_error("time", None, "not used here: a sweep solves steady cells")
+    moving = [t for t, (kind, _) in cell.conditions.items() if kind in ("rough", "plate")]
     erf_fit = shape in _ERF_SHAPES if o.erf_fit is None else o.erf_fit
     if erf_fit and not cell.tags_of("free_surface"):
         raise table_error("output", "erf_fit", "needs a free_surface tag")
@@ -487,6 +495,7 @@ def case_from_dict(
         **_fields_of(dataclasses.replace(o, erf_fit=erf_fit)),
         shape=shape,
         raw=tables,
+        time=time_of(tables, s.form, moving),
     )
 
 
@@ -577,4 +586,7 @@ def normalize_case(
         if "files" in raw_out:
             output["files"] = list(o.files)
     out["output"] = output
+    tm = time_of(tables, s.form)
+    if tm is not None:
+        out["time"] = tm.normalized()
     return {k: v for k, v in out.items() if v != {}}

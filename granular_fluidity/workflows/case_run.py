@@ -1,6 +1,8 @@
 """A case of a case file solved (:func:`solve_case`), summarized (:func:`case_summary`) and
 its outputs written (:func:`run_case`); the case itself is read and checked by
-:mod:`granular_fluidity.workflows.case_file`."""
+:mod:`granular_fluidity.workflows.case_file`. A case with a ``[time]`` table is a flow in time
+(:func:`solve_time_case`, :func:`time_case_summary`;
+:mod:`granular_fluidity.workflows.case_time`)."""
 
 from __future__ import annotations
 
@@ -10,10 +12,21 @@ from typing import Any
 
 from ..numerics.newton import SolverError
 from ..results.solution import Solution
+from ..results.transient import TransientSolution
 from .case_file import Case
 from .record_file import failed_record_path, failed_solve_record, write_record
 
-__all__ = ["case_material", "case_summary", "json_path", "mesh_info", "run_case", "solve_case"]
+__all__ = [
+    "case_material",
+    "case_summary",
+    "json_path",
+    "mesh_info",
+    "run_case",
+    "solve_case",
+    "solve_time_case",
+    "time_case_summary",
+    "write_time_outputs",
+]
 
 
 def solve_case(case: Case, *, verbose: bool = False) -> Solution:
@@ -24,6 +37,60 @@ def solve_case(case: Case, *, verbose: bool = False) -> Solution:
     kwargs = case.solve_kwargs()
     kwargs["options"] = dataclasses.replace(case.options, verbose=verbose)
     return solve_mesh_cell(case.cell, case.d, **kwargs)
+
+
+def solve_time_case(case: Case, *, verbose: bool = False, **run: Any) -> TransientSolution:
+    """The flow in time of ``case`` (its ``[time]`` table;
+    :func:`~granular_fluidity.flows.transient.transient_mesh_cell` with its arguments); writes
+    nothing. ``verbose`` prints a progress line on stderr; ``run`` goes to the integrator
+    (``checkpoint``, ``resume``, ...). A ``start = "steady"`` case first solves the steady
+    problem of its cell (:func:`solve_case`)."""
+    from ..flows.transient import transient_mesh_cell
+
+    tm = case.time
+    if tm is None:
+        raise ValueError("solve_time_case needs a case with a [time] table")
+    kwargs = case.solve_kwargs()
+    for key in ("form", "options"):
+        kwargs.pop(key)
+    start = solve_case(case) if tm.start == "steady" and "resume" not in run else None
+    return transient_mesh_cell(
+        case.cell,
+        case.d,
+        tm.t_end,
+        **kwargs,
+        options=case.options,
+        time_options=tm.options,
+        start=start,
+        drive=tm.drive_argument(),
+        until_steady=tm.until_steady,
+        save_times=tm.save_times,
+        progress=verbose,
+        **run,
+    )
+
+
+def time_case_summary(case: Case, tr: TransientSolution) -> dict[str, Any]:
+    """The JSON summary of the flow in time ``tr`` of ``case``: :meth:`TransientSolution.to_dict`
+    (outcome, work, saved times ``t_s`` and states, step records), the kinetic energy at the
+    saved times (``kinetic_energy_J``; J/m for a planar cell, per unit length), the material,
+    the mesh and the case's tables; with ``case.erf_fit`` the erf fit of the last state's
+    surface flow (as :func:`case_summary`). SI units."""
+    summary = tr.to_dict()
+    summary["kinetic_energy_J"] = tr.kinetic_energy().tolist()
+    if case.erf_fit:
+        summary.update(tr.snapshot(-1).erf_record())
+    summary["material"] = case_material(case)
+    summary["mesh"] = mesh_info(case)
+    summary["case"] = case.raw
+    return summary
+
+
+def write_time_outputs(case: Case, tr: TransientSolution) -> list[Path]:
+    """The files of a flow in time besides its JSON summary: the last state's fields
+    (``"vtu"``) and picture (``"png"``) as a steady case writes them; returns their paths."""
+    last = tr.snapshot(-1)
+    return _write_fields(case, last)
 
 
 def mesh_info(case: Case, sol: Solution | None = None) -> dict[str, Any]:
@@ -85,13 +152,17 @@ def case_summary(case: Case, sol: Solution) -> dict[str, Any]:
     return summary
 
 
-def run_case(case: Case, *, verbose: bool = False) -> tuple[Solution, dict[str, Any], list[Path]]:
+def run_case(
+    case: Case, *, verbose: bool = False
+) -> tuple[Solution | TransientSolution, dict[str, Any], list[Path]]:
     """Solve ``case`` and write its outputs into ``case.out_dir``.
 
-    Returns ``(solution, summary, written)``: the :class:`~granular_fluidity.Solution`, the
-    JSON summary dict (:func:`case_summary`; written to :func:`json_path` with the provenance
-    fields, :func:`~granular_fluidity.workflows.record_file.write_record`, if ``"json"`` is
-    among the files) and the list of paths written.
+    Returns ``(solution, summary, written)``: the :class:`~granular_fluidity.Solution` (a
+    :class:`~granular_fluidity.results.transient.TransientSolution` for a case with
+    ``[time]``), the JSON summary dict (:func:`case_summary`, :func:`time_case_summary`;
+    written to :func:`json_path` with the provenance fields,
+    :func:`~granular_fluidity.workflows.record_file.write_record`, if ``"json"`` is among the
+    files) and the list of paths written.
 
     Raises
     ------
@@ -104,7 +175,11 @@ def run_case(case: Case, *, verbose: bool = False) -> tuple[Solution, dict[str, 
     """
     path = json_path(case)
     try:
-        sol = solve_case(case, verbose=verbose)
+        sol: Solution | TransientSolution = (
+            solve_case(case, verbose=verbose)
+            if case.time is None
+            else solve_time_case(case, verbose=verbose)
+        )
     except SolverError as err:
         if path is not None:
             case.out_dir.mkdir(parents=True, exist_ok=True)
@@ -113,15 +188,26 @@ def run_case(case: Case, *, verbose: bool = False) -> tuple[Solution, dict[str, 
             )
             write_record(failed_record_path(path), record)
         raise
-    summary = case_summary(case, sol)
+    if isinstance(sol, TransientSolution):
+        summary = time_case_summary(case, sol)
+    else:
+        summary = case_summary(case, sol)
     written: list[Path] = []
     if not case.files:
         return sol, summary, written
     case.out_dir.mkdir(parents=True, exist_ok=True)
-    stem = case.out_dir / case.name
     if path is not None:
         write_record(path, summary)
         written.append(path)
+    if isinstance(sol, TransientSolution):
+        return sol, summary, written + write_time_outputs(case, sol)
+    return sol, summary, written + _write_fields(case, sol)
+
+
+def _write_fields(case: Case, sol: Solution) -> list[Path]:
+    """The ``"vtu"`` and ``"png"`` files of ``case`` for the fields of ``sol``."""
+    stem = case.out_dir / case.name
+    written: list[Path] = []
     if "vtu" in case.files:
         written.append(sol.save(stem.with_suffix(".vtu")))
     if "png" in case.files:
@@ -134,4 +220,4 @@ def run_case(case: Case, *, verbose: bool = False) -> tuple[Solution, dict[str, 
         p = stem.with_suffix(".png")
         fig.savefig(p, dpi=130, bbox_inches="tight")
         written.append(p)
-    return sol, summary, written
+    return written
