@@ -130,7 +130,8 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="S",
-        help="save the state at these times in s, increasing in (0, t_end]",
+        help="save the state at these times in s, increasing in (0, t_end] (default: none, "
+        "see --save-every)",
     )
     p.add_argument(
         "--u-tol",
@@ -154,7 +155,11 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
         help="first step in s (default 1e-3 t0)",
     )
     p.add_argument(
-        "--max-step", type=seconds, default=None, metavar="S", help="largest step in s (no limit)"
+        "--max-step",
+        type=seconds,
+        default=None,
+        metavar="S",
+        help="largest step in s (default: no limit)",
     )
     p.add_argument(
         "--max-iter",
@@ -176,7 +181,7 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="FILE.npz",
         help="write the integrator's state to FILE.npz every --checkpoint-every steps and at "
-        "the end (to resume the run from it)",
+        "the end, to resume the run from it (default: no checkpoints)",
     )
     p.add_argument(
         "--checkpoint-every",
@@ -189,7 +194,7 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
         "--resume",
         default=None,
         metavar="FILE.npz",
-        help="continue the run of the same cell from its checkpoint FILE.npz",
+        help="continue the run of the same cell from its checkpoint FILE.npz (default: a new run)",
     )
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     p.add_argument(
