@@ -28,6 +28,11 @@ FIGURES = {
     "fig3_deep_split_bottom.ipynb": ["fig3ABC_omega_rz.png", "fig3D_omega_p.png"],
     "fig4_annular_and_linear_shear.ipynb": ["fig4_shear_profiles.png"],
     "custom_cells.ipynb": ["custom_disk.png", "custom_cone.png", "custom_channel.png"],
+    "transient_split_bottom.ipynb": [
+        "transient_band.png",
+        "transient_torque.png",
+        "transient_stop.png",
+    ],
     "calibrate.ipynb": [
         "calibrate_misfit.png",
         "calibrate_profiles.png",
