@@ -260,6 +260,7 @@ class _Stepper:
         self.counts = LinearCounts()
         self.cache = AMGReuse()
         self.records: list = []
+        self.rejected = 0  # rejected steps so far (the progress line's count)
 
     def solve(
         self, t: float, h: float, past: list[State], h_prev: float | None, guess: State
@@ -290,13 +291,9 @@ class _Stepper:
         es = float(np.max(np.abs(e[1]), initial=0.0)) / self.topt.s_tol
         return eu, es
 
-    @property
-    def rejected(self) -> int:
-        """Rejected steps so far."""
-        return sum(1 for r in self.records if not r["accepted"])
-
     def record(self, t: float, h: float, order: int, accepted: bool, **kw: object) -> None:
         self.records.append({"t": t, "h": h, "order": order, "accepted": accepted, **kw})
+        self.rejected += not accepted
 
 
 def _first_step(st: _Stepper, x0: State, h: float) -> tuple[list[tuple[float, State]], float]:
@@ -403,8 +400,9 @@ def integrate(
     resume : path, optional
         A checkpoint of a run of the same problem (``disc``) to continue from; ``start`` must
         then be None. The resumed run takes the steps the uninterrupted one would have taken
-        (tests/test_transient_checkpoint.py); ``t_end``, ``save_times`` (future saves) and the
-        options are this call's.
+        (tests/test_transient_checkpoint.py) if it is given the same ``t_end`` and ``drive``;
+        ``t_end``, ``drive``, ``save_times`` (future saves) and the options are this call's,
+        and ``max_steps`` counts the steps of the whole run.
 
     Returns
     -------
@@ -438,6 +436,7 @@ def integrate(
     if resume is not None:
         state = read_checkpoint(resume, disc)
         st.records, st.counts = state.records, state.counts
+        st.rejected = sum(1 for r in state.records if not r["accepted"])
         wall0 = state.wall_time
     else:
         x0 = _check_start(disc, start, topt.seed_fluidity)
