@@ -78,12 +78,12 @@ class Discretization:
     ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in ``gamma_dot =
     c |grad u|``, m/s), ``w_m`` (momentum weight) and ``w_f`` (fluidity weight). ``dirichlet``
     are the indices of the ``u`` degrees of freedom with prescribed values ``u_D``; ``s`` has
-    none (zero flux everywhere).
+    none (zero flux everywhere). ``split_width`` (m) is the width over which the rate jumps
+    at the junctions of rough boundaries are spread (``Guards.split_width * d``;
+    :func:`~granular_fluidity.fem.discretize.dirichlet_values`), so that the prescribed
+    values can be recomputed from other boundary rates.
     ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node
-    shared by two boundaries having weight 1/2 in each. ``split_width`` (m) is the width over
-    which the rate jumps at the junctions of rough boundaries are spread
-    (``Guards.split_width * d``; :func:`~granular_fluidity.fem.discretize.dirichlet_values`),
-    so that the prescribed values can be recomputed from other boundary rates.
+    shared by two boundaries having weight 1/2 in each.
     """
 
     basis: Basis
@@ -99,9 +99,9 @@ class Discretization:
     P_nodal: np.ndarray
     g_floor: float
     grad_eps: float
+    split_width: float = 0.0
     # name -> (nodes, weights, prescribed u) of each moving boundary
     boundaries: dict = field(default_factory=dict)
-    split_width: float = 0.0
 
     @property
     def N(self) -> int:
