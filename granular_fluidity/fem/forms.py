@@ -95,7 +95,10 @@ class Discretization:
     ``P`` (pressure, Pa; ``P_nodal`` the same at the nodes), ``speed`` (c in ``gamma_dot =
     c |grad u|``, m/s), ``w_m`` (momentum weight) and ``w_f`` (fluidity weight). ``dirichlet``
     are the indices of the ``u`` degrees of freedom with prescribed values ``u_D``; ``s`` has
-    none (zero flux everywhere).
+    none (zero flux everywhere). ``split_width`` (m) is the width over which the rate jumps
+    at the junctions of rough boundaries are spread (``Guards.split_width * d``;
+    :func:`~granular_fluidity.fem.discretize.dirichlet_values`), so that the prescribed
+    values can be recomputed from other boundary rates.
     ``boundaries`` names the rough boundaries: ``name -> (nodes, weights, value)``, a node
     shared by two boundaries having weight 1/2 in each.
     ``body_force`` (quadrature points, N/m^3, or None) is a force per unit volume along the
@@ -117,6 +120,7 @@ class Discretization:
     P_nodal: np.ndarray
     g_floor: float
     grad_eps: float
+    split_width: float = 0.0
     # name -> (nodes, weights, prescribed u) of each moving boundary
     boundaries: dict = field(default_factory=dict)
     body_force: np.ndarray | None = None
