@@ -15,10 +15,11 @@ falling exponentially over the cooperativity length.
 Given the flow rate per unit width ``Q`` (m^2/s, ``(1/W) int v dA`` over the cross-section),
 the angle is found by :func:`scipy.optimize.brentq` on ``theta`` above the angle of repose
 ``arctan(mu_s)``, where the flux vanishes (the stress ratio is at most ``mu_s`` everywhere, so
-``g = 0`` solves both forms), and below ``theta_max``. The flux grows with ``theta`` (measured, not
-proven: tests/test_heap.py; the bracket is found by doubling or halving ``tan(theta) - mu_s``
-from 0.04, so that the solves run near the answer; a steeper slope raises the driving stress ``sin(theta)`` and lowers
-the pressure ``cos(theta)``, so the stress ratio rises at every point of a given flow).
+``g = 0`` solves both forms), and below ``theta_max``. The flux grows with ``theta``
+(measured, not proven: tests/test_heap.py; a steeper slope raises the driving stress
+``sin(theta)`` and lowers the pressure ``cos(theta)``, so the stress ratio rises at every
+point of a given flow). The bracket is found by doubling or halving ``tan(theta) - mu_s``
+from 0.04, so that the solves run near the answer.
 
 Smooth side walls are refused: they carry no traction, the stress ratio is ``tan(theta)`` at
 every depth (the infinite layer's, :mod:`~granular_fluidity.flows.incline`), and above the
