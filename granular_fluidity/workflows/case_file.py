@@ -6,8 +6,8 @@ Every value is SI (m, rad, rad/s, m/s, Pa, kg/m^3). Sections (only ``[mesh]`` an
 
     [mesh]                      # a named shape (granular_fluidity.cells.shapes) and its numbers ...
     shape = "disk_split_bottom" # split_bottom, conical_floor, disk_split_bottom, rod, sphere,
-    H = 0.02                    #   channel; any keyword of that function (H, Rs, Ro, angle,
-    Rs = 0.04                   #   a, z_c, width, x_s, Omega, V, h, quads, floor, walls ...)
+    H = 0.02                    #   channel, chute; any keyword of that function (H, Rs, Ro,
+    Rs = 0.04                   #   angle, a, z_c, width, depth, x_s, Omega, V, h, quads, walls)
     Ro = 0.06
     h = 0.0011                  # element size (default d)
     # file = "cell.msh"         # ... or a mesh file (meshio: gmsh .msh, ...), relative to the
@@ -30,6 +30,7 @@ Every value is SI (m, rad, rad/s, m/s, Pa, kg/m^3). Sections (only ``[mesh]`` an
     element = "P1"              # P1/P2 on triangles, Q1/Q2 on quadrilaterals
     refine = 1                  # uniform refinements of the mesh (nested iteration)
     G = 9.81
+    # theta = 0.4189            # a slope (rad) for a planar cell (workflows.case_incline)
 
     [solve.options]             # any SolverOptions field (max_iter, linear_solver, ...)
     max_iter = 100
@@ -86,6 +87,7 @@ from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, GRAVITY, Material, check_field
 from ..model.rheology import FORMS
 from ..solve.options import SolverOptions
+from .case_incline import INCLINE_SHAPES, check_incline_case, check_shape_values, incline_theta
 from .case_tables import (
     canonical,
     check_conditions,
@@ -138,6 +140,7 @@ class _Solve:
     G: float
     options: SolverOptions
     guards: Guards
+    theta: float | None = None  # a slope, rad (workflows.case_incline)
 
 
 #: The ``[solve]`` settings of a case: the keys of the table, and the fields of
@@ -165,6 +168,7 @@ class Case:
     G: float = GRAVITY
     options: SolverOptions = field(default_factory=SolverOptions)
     guards: Guards = field(default_factory=Guards)
+    theta: float | None = None
     out_dir: Path = Path("out")
     name: str = "case"
     files: tuple[str, ...] = OUTPUT_FILES
@@ -269,14 +273,15 @@ def _shape_args(mesh: Mapping[str, Any]) -> tuple[str, Callable[..., MeshCell], 
     for names (the values are checked by the shape function when it meshes)."""
     from ..cells import shapes as shapes_mod
 
-    name = mesh["shape"]
-    if name not in shapes_mod.SHAPES:
+    name, shapes = mesh["shape"], {**shapes_mod.SHAPES, **INCLINE_SHAPES}
+    if name not in shapes:
         raise table_error(
             "mesh",
             "shape",
-            f"must be {one_of(shapes_mod.SHAPES)}, got {toml_text(name)}",
+            f"must be {one_of(shapes)}, got {toml_text(name)}",
         )
-    fn = shapes_mod.SHAPES[name]
+    check_shape_values(name, mesh)
+    fn = shapes[name]
     params = inspect.signature(fn).parameters
     kwargs = {k: v for k, v in mesh.items() if k != "shape"}
     check_keys("mesh", kwargs, [p for p in params if p != "d"])
@@ -366,7 +371,7 @@ def _solve_of(data: Mapping[str, Any]) -> _Solve:
         "solve.options", table_of(solve, "options"), SolverOptions, skip=_FIXED_OPTIONS
     )
     guards = dataclass_from("solve.guards", table_of(solve, "guards"), Guards)
-    return _Solve(form, element, refine, G, options, guards)
+    return _Solve(form, element, refine, G, options, guards, incline_theta(solve))
 
 
 @dataclass(frozen=True)
@@ -472,6 +477,7 @@ def case_from_dict(
             f"must be {one_of(allowed)} on this {type(cell.mesh).__name__} mesh, got "
             f"{toml_text(s.element)}",
         )
+    check_incline_case(cell, s.theta, tables)
     o = _output_of(tables, base, name, writes)
     if not writes and "time" in tables:
         raise table_error("time", None, "not used here: a sweep solves steady cells")
@@ -567,6 +573,7 @@ def normalize_case(
     solve: dict[str, Any] = {"form": s.form, "refine": s.refine, "G": s.G}
     if s.element is not None:
         solve["element"] = s.element
+    solve.update({} if s.theta is None else {"theta": s.theta})
     for key, obj in (("options", s.options), ("guards", s.guards)):
         changed = non_default(obj)
         if changed:

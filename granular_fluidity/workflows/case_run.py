@@ -51,7 +51,7 @@ def solve_time_case(case: Case, *, verbose: bool = False, **run: Any) -> Transie
     if tm is None:
         raise ValueError("solve_time_case needs a case with a [time] table")
     kwargs = case.solve_kwargs()
-    for key in ("form", "options"):
+    for key in ("form", "options", "theta"):  # no slope in time (workflows.case_incline)
         kwargs.pop(key)
     start = solve_case(case) if tm.start == "steady" and "resume" not in run else None
     return transient_mesh_cell(
