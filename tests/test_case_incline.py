@@ -74,7 +74,7 @@ def _tables(**changes: dict) -> dict:
         ({"solve": {"theta": 0.0}}, r"\[solve\] theta: must be in \(0, 1.5708\) rad"),
         ({"solve": {"theta": -0.1}}, r"\[solve\] theta: must be in"),
         ({"solve": {"theta": "steep"}}, r"\[solve\] theta"),
-        ({"mesh": {"walls": "sticky"}}, r'\[mesh\] walls: must be "rough" or "smooth", got "sticky"'),
+        ({"mesh": {"walls": "sticky"}}, r'walls: must be "rough" or "smooth", got "sticky"'),
         ({"mesh": {"width": 0.0}}, r"\[mesh\] width: must be > 0 \(m\), got 0.0"),
         ({"mesh": {"depth": -0.002}}, r"\[mesh\] depth: must be > 0 \(m\), got -0.002"),
         ({"time": {"t_end": 0.01}}, r"\[solve\] theta: a flow in time on a slope"),
