@@ -38,6 +38,30 @@ def test_flux_reached_is_q_and_the_bed_is_static(heap10) -> None:
     assert abs(np.max(r.v_surface) - r.u_surface) < 1e-9 * r.u_surface
 
 
+def test_the_walls_carry_the_weight_and_the_stress_ratio_falls(heap10) -> None:
+    # the mechanism: the drag of the walls and the base balances the weight along the slope
+    # (and the surcharge's traction on the surface); measured to 1e-12 (the reactions are the
+    # weak residual's), the walls carrying 69% of it in a box 2 W deep
+    r, m = heap10, GLASS_BEADS
+    sol = r.solution
+    p_top = sol.params["surcharge"] * m.phi * m.rho_s * GRAVITY * math.cos(r.theta) * D
+    weight = m.phi * m.rho_s * GRAVITY * math.sin(r.theta) * r.width * r.depth
+    drag = sol.boundary_torques()  # N/m on the grains per rough tag
+    total = weight + p_top * math.tan(r.theta) * r.width
+    assert abs(sum(drag.values()) / total + 1.0) < 1e-9
+    walls = -(drag["wall_left"] + drag["wall_right"]) / total
+    assert 0.6 < walls < 0.8
+    # at the centre the stress ratio is tan(theta) at the surface and falls with the depth,
+    # below mu_s within the flowing layer (measured: 0.466 at 0.05 d, tan(theta) = 0.472;
+    # below mu_s from 3.9 d, the thickness 4.9 d: the nonlocal flow reaches beyond)
+    y = np.array([0.05, 1.0, 2.0, 3.0, 4.0, 6.0, 10.0, 15.0]) * D
+    mu = np.asarray(sol.value_at("mu", np.full_like(y, r.width / 2), r.depth - y))
+    assert abs(mu[0] / math.tan(r.theta) - 1.0) < 0.02
+    assert np.all(np.diff(mu) < 0.0)
+    crossing = float(np.interp(-m.mu_s, -mu, y))
+    assert 0.6 * r.thickness < crossing < r.thickness
+
+
 def test_flux_integral_against_a_quadrature_of_samples(heap10) -> None:
     # heap_flux integrates the element field exactly; a tensor Simpson rule on samples of the
     # same field (every element's Q2 interpolant is biquadratic: Simpson is exact on each

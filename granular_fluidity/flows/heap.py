@@ -44,10 +44,12 @@ from ..model.materials import GLASS_BEADS, GRAVITY, Material
 from ..results.solution import Solution
 from ..solve.options import SolverOptions
 from ..solve.result import OptimizeVocabulary
+from ..solve.strategy import Strategy
 from .chute import solve_chute
 
 __all__ = [
     "HEAP_DEPTH_OVER_WIDTH",
+    "HEAP_RATIO_CAPS",
     "HEAP_THICKNESS_FRACTION",
     "HeapResult",
     "flowing_thickness",
@@ -64,6 +66,13 @@ HEAP_DEPTH_OVER_WIDTH: float = 2.0
 #: The flowing layer's thickness is the depth below the surface, at the centre ``x = W/2``,
 #: where the velocity has fallen to this fraction of the centre's surface velocity.
 HEAP_THICKNESS_FRACTION: float = 0.1
+
+#: The continuation of the pnas2013 form a heap's solves run by default
+#: (:class:`~granular_fluidity.solve.strategy.Strategy`, ``ratio_caps``; the package's default is
+#: ``(100.0,)``). It changes the path, not the answer: measured, W = 10 d and 20 d give the same
+#: angle to 1e-8 rad and thickness to 1e-5 d with either, and W = 40 d at h = d, whose solves
+#: fail with the default, converges with these caps.
+HEAP_RATIO_CAPS: tuple[float, ...] = (10.0, 100.0, 1000.0)
 
 #: The largest slope of the bracket by default: ``tan(theta_max) = mu_s + THETA_MAX_EXCESS``.
 THETA_MAX_EXCESS: float = 0.2
@@ -236,9 +245,11 @@ def solve_heap(
     walls : {"rough"}
         The side walls. ``"smooth"`` is refused: smooth walls carry no weight, the whole depth
         flows and there is no heap (the module docstring).
-    material, form, element, refine, guards, options, G
+    material, form, element, refine, guards, G
         As :func:`~granular_fluidity.flows.chute.solve_chute` (the base is rough with zero
         fluidity flux).
+    options : SolverOptions, optional
+        Default: the package's, with the continuation :data:`HEAP_RATIO_CAPS`.
     h : float, optional
         Element size in m (default ``d``).
     V : float, optional
@@ -281,6 +292,8 @@ def solve_heap(
     )
     V = math.sqrt(G * d) if V is None else check_positive("V", V, unit="m/s")
     h = d if h is None else check_positive("h", h, unit="m")
+    if options is None:
+        options = SolverOptions(strategy=Strategy(ratio_caps=HEAP_RATIO_CAPS))
     solved: dict[float, tuple[Solution, float]] = {}
 
     def flow(theta: float) -> tuple[Solution, float]:
