@@ -112,16 +112,18 @@ def test_thickness_converges_under_refinement(heap10) -> None:
 
 def test_thickness_grows_with_the_width() -> None:
     # Jop, Forterre & Pouliquen's observation, at a fixed flow rate per unit width
-    # (Q = d sqrt(G d)), on meshes of W/10 (the benchmark, bench_incline.py --heap, runs
-    # h = d and W = 10, 20, 40 d). Measured: thickness 5.758 d and 7.759 d at W = 10 d and
-    # 20 d, the angle falling from 0.5090 to 0.4288 rad: exponent 0.43 of a power law
-    widths = (10.0, 20.0)
+    # (Q = d sqrt(G d)), on meshes of W/10 so that the test stays short (the benchmark,
+    # bench_incline.py --heap, runs h = d). Measured: thickness 5.758, 7.759 and 10.559 d at
+    # W = 10, 20 and 40 d, the angle falling from 0.5090 to 0.4288 and 0.3943 rad; the
+    # least-squares power law has the exponent 0.437 (0.443 at h = d, over W = 10 to 40 d). The
+    # tolerance 0.01 on it is about the change from h = W/10 to h = d
+    widths = np.array([10.0, 20.0, 40.0])
     res = [solve_heap(1.0 * V * D, w * D, D, h=w * D / 10) for w in widths]
-    t = [r.thickness / D for r in res]
-    assert t[0] < t[1]
-    assert res[0].theta > res[1].theta
-    exponent = math.log(t[1] / t[0]) / math.log(widths[1] / widths[0])
-    assert abs(exponent - 0.43) < 0.02
+    t = np.array([r.thickness / D for r in res])
+    assert np.all(np.diff(t) > 0.0)
+    assert np.all(np.diff([r.theta for r in res]) < 0.0)
+    exponent = float(np.polyfit(np.log(widths), np.log(t), 1)[0])
+    assert abs(exponent - 0.437) < 0.01
 
 
 def test_flowing_thickness_of_an_exponential() -> None:
