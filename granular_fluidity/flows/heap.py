@@ -13,7 +13,7 @@ width near the angle of repose). Below the flowing layer the material creeps, th
 falling exponentially over the cooperativity length.
 
 Given the flow rate per unit width ``Q`` (m^2/s, ``(1/W) int v dA`` over the cross-section),
-the angle is found by :func:`scipy.optimize.brentq` on ``theta`` above the angle of repose
+the angle is found by ``scipy.optimize.brentq`` on ``theta`` above the angle of repose
 ``arctan(mu_s)``, where the flux vanishes (the stress ratio is at most ``mu_s`` everywhere, so
 ``g = 0`` solves both forms), and below ``theta_max``. The flux grows with ``theta``
 (measured, not proven: tests/test_heap.py; a steeper slope raises the driving stress
@@ -128,7 +128,7 @@ class HeapResult(OptimizeVocabulary):
     converged: bool
     message: str
     iterations: int
-    params: dict[str, Any] = field(default_factory=dict)
+    params: dict = field(default_factory=dict)
 
     @property
     def u_surface(self) -> float:
