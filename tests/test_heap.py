@@ -26,7 +26,7 @@ def test_flux_reached_is_q_and_the_bed_is_static(heap10) -> None:
     assert r.converged and r.success
     assert abs(r.flux / Q - 1.0) < 1e-4  # the root search's flux_rtol
     assert math.atan(GLASS_BEADS.mu_s) < r.theta < math.atan(GLASS_BEADS.mu_s + 0.2)
-    # measured 2026-12-25 (Q2, h = d, depth 2 W): theta = 0.440901 rad, thickness 4.913 d
+    # measured 2026-12-25 (Q2, h = d, depth 2 W): theta = 0.440900 rad, thickness 4.913 d
     assert abs(r.thickness / D - 4.913) < 0.01
     # a creeping bed below the flowing layer: the velocity falls by about 100 every 5 d
     # (measured at the centre, relative to the surface: 1.8e-3 at 10 d, 1.7e-5 at 15 d,
@@ -103,7 +103,7 @@ def test_depth_of_the_box_does_not_move_the_answer(heap10) -> None:
 
 def test_thickness_converges_under_refinement(heap10) -> None:
     # measured (W = 10 d): thickness 4.9066, 4.9134, 4.9163 d at h = 2d, d, d/2 (differences
-    # 6.8e-3 and 2.9e-3 d: ratio 2.4); theta 0.441250, 0.440901, 0.441015 rad. The test runs
+    # 6.8e-3 and 2.9e-3 d: ratio 2.4); theta 0.441251, 0.440900, 0.441014 rad. The test runs
     # h = 2 d against h = d (the d/2 solve takes 15 s) and checks the difference stated
     coarse = solve_heap(Q, 10 * D, D, h=2 * D)
     assert abs(coarse.thickness - heap10.thickness) < 0.01 * D

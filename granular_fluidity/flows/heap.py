@@ -60,7 +60,8 @@ __all__ = [
 #: Default depth of the heap's box in widths: the static bed starts no deeper than about
 #: ``tan(theta) W / (2 mu_s)`` (half a width near the angle of repose; the module docstring),
 #: and below it the creep decays exponentially. Measured (tests/test_heap.py, W = 10 d): from
-#: 2 W to 4 W deep the angle moves by less than 1e-5 rad and the thickness by 0.03%.
+#: 2 W to 4 W deep the angle moves by 1e-8 rad and the thickness by less than 1e-5 d (from
+#: W to 2 W: 3.5e-5 rad and 0.15%).
 HEAP_DEPTH_OVER_WIDTH: float = 2.0
 
 #: The flowing layer's thickness is the depth below the surface, at the centre ``x = W/2``,
