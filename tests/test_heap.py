@@ -132,6 +132,31 @@ def test_flowing_thickness_of_an_exponential() -> None:
     assert abs(flowing_thickness(y, np.exp(-y / 1.7), 0.1) - 1.7 * math.log(10.0)) < 1e-12
 
 
+def test_smooth_walls_have_no_static_bed() -> None:
+    # why solve_heap refuses smooth walls: they carry no weight, the stress ratio is tan(theta)
+    # at every depth and the whole box flows. Halfway down a box 2 W deep the velocity is
+    # still most of the surface's (measured 0.63; Bagnold's local profile gives
+    # 1 - 0.5^1.5 = 0.65), against 1.8e-3 at the depth W between rough walls
+    theta = math.atan(GLASS_BEADS.mu_s + 0.04)
+    sol = solve_chute(theta, 10 * D, 20 * D, D, walls="smooth", h=2 * D)
+    top = sol.value_at("omega", 5 * D, 20 * D)
+    assert sol.value_at("omega", 5 * D, 10 * D) > 0.5 * top > 0.0
+
+
+def test_a_search_that_misses_its_tolerance_says_so() -> None:
+    # flux_rtol far below what the angle's resolution (xtol 1e-12 rad) can give: the search
+    # ends on the bracket's width, and the result says it did not converge, with a warning
+    with pytest.warns(RuntimeWarning, match="outside flux_rtol"):
+        r = solve_heap(Q, 10 * D, D, h=2 * D, flux_rtol=1e-15)
+    assert not r.converged and not r.success and "outside flux_rtol" in r.message
+    assert abs(r.flux / Q - 1.0) < 1e-6  # still the best angle found
+
+
+def test_a_flux_beyond_theta_max_is_refused() -> None:
+    with pytest.raises(InputError, match="more than the flux at theta_max"):
+        solve_heap(10 * V * D, 10 * D, D, h=2 * D, theta_max=math.atan(GLASS_BEADS.mu_s + 0.05))
+
+
 def test_bad_input() -> None:
     with pytest.raises(InputError, match="smooth side walls carry no"):
         solve_heap(Q, 10 * D, D, walls="smooth")
