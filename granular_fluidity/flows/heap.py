@@ -70,9 +70,9 @@ HEAP_THICKNESS_FRACTION: float = 0.1
 
 #: The continuation of the pnas2013 form a heap's solves run by default
 #: (:class:`~granular_fluidity.solve.strategy.Strategy`, ``ratio_caps``; the package's default is
-#: ``(100.0,)``). It changes the path, not the answer: measured, W = 10 d and 20 d give the same
-#: angle to 1e-8 rad and thickness to 1e-5 d with either, and W = 40 d at h = d, whose solves
-#: fail with the default, converges with these caps.
+#: ``(100.0,)``). It changes the path, not the answer: measured, with either W = 10 d gives the
+#: same angle to 1e-8 rad and thickness to 1e-5 d, and W = 20 d (Q = d sqrt(G d)) to 1e-6 rad
+#: and 1e-4 d; W = 40 d at h = d, whose solves fail with the default, converges with these.
 HEAP_RATIO_CAPS: tuple[float, ...] = (10.0, 100.0, 1000.0)
 
 #: The largest slope of the bracket by default: ``tan(theta_max) = mu_s + THETA_MAX_EXCESS``.
