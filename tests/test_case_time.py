@@ -112,7 +112,7 @@ def test_start_from_the_steady_flow_and_stop(tmp_path):
     tr, summary, written = run_case(case)
     ke = np.array(summary["kinetic_energy_J"])
     assert tr.success and ke[0] > 0 and ke[-1] < 1e-8 * ke[0]
-    assert [p.name for p in written] == ["stop.json"]
+    assert [p.name for p in written] == ["stop.json", "stop.npz"]  # the states with the json
 
 
 def test_normalized_time_table():
@@ -181,3 +181,32 @@ def test_a_flow_in_time_needs_the_dynamic_form(tmp_path):
     (tmp_path / "c.toml").write_text(textwrap.dedent(text))
     with pytest.raises(InputError, match=r"\[solve\] form: a flow in time \(\[time\]\) needs"):
         load_case(tmp_path / "c.toml")
+
+
+def test_a_time_case_writes_the_series_the_archive_and_the_figures(tmp_path):
+    """With every kind of output, a case with ``[time]`` writes its summary, the NPZ archive
+    of the saved states (the JSON's data), the VTU series with its .pvd index (one file per
+    saved time, read back here) and the figures: the last state's fields, the torque in time
+    and the profiles in time."""
+    import xml.etree.ElementTree as ET
+
+    import meshio
+
+    text = CHANNEL.replace('files = ["json"]', 'files = ["json", "vtu", "png"]')
+    p = tmp_path / "series.toml"
+    p.write_text(text + "\n[time]\nt_end = 0.004\nsave_times = [0.002, 0.004]\n")
+    tr, _, written = run_case(load_case(p))
+    names = sorted(w.name for w in written)
+    files = ["json", "npz", "pvd", "png"]
+    assert names == sorted(
+        [*(f"series.{f}" for f in files), "series_torque.png", "series_profiles.png"]
+    )
+    where = written[0].parent
+    data = np.load(where / "series.npz")
+    np.testing.assert_array_equal(data["t"], tr.t)
+    np.testing.assert_array_equal(data["s"], tr.s)
+    sets = ET.parse(where / "series.pvd").getroot().iter("DataSet")
+    times = [(float(d.get("timestep")), d.get("file")) for d in sets]
+    assert [t for t, _ in times] == tr.t.tolist()
+    last = meshio.read(where / times[-1][1])
+    np.testing.assert_allclose(last.point_data["s"], tr.s[-1], rtol=0, atol=1e-12)

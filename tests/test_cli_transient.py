@@ -35,6 +35,13 @@ def test_the_record_is_that_of_transient_split_bottom(tmp_path, capsys):
     assert rec["kinetic_energy_J"] == ref.kinetic_energy().tolist()
     assert rec["material"]["d"] == 1.2e-3 and "commit" in rec
     assert "reached t_end = 0.004 s" in text
+    # beside the record: the archive of the states and the two figures; no VTU series
+    stem = "transient_split_bottom_d1.2_H20_t0.004_h1"
+    np.testing.assert_array_equal(np.load(out / f"{stem}.npz")["u"], ref.u)
+    assert (out / f"{stem}_torque.png").is_file() and (out / f"{stem}_profiles.png").is_file()
+    assert not list(out.glob("*.pvd"))
+    assert main([*argv, "--out", str(out), "--vtu-series"]) == 0
+    assert len(list(out.glob(f"{stem}_*.vtu"))) == 3 and (out / f"{stem}.pvd").is_file()
 
 
 def test_stopping_brings_the_flow_to_rest(tmp_path, capsys):

@@ -198,6 +198,12 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     p.add_argument(
+        "--vtu-series",
+        action="store_true",
+        help="also write the state at every saved time as VTU files with a ParaView .pvd "
+        "index (one file per saved time: with the default saving, every step)",
+    )
+    p.add_argument(
         "--quiet", action="store_true", help="no progress line (simulated time, step) on stderr"
     )
 
@@ -212,11 +218,15 @@ def _save_times(args: argparse.Namespace) -> list[float] | None:
     return None
 
 
-def write_transient_outputs(tr: Any, out: Any, stem: str) -> list[str]:
-    """The files of a flow in time besides its JSON record: none so far (the place where
-    the :class:`~granular_fluidity.results.transient.TransientSolution`'s own series and
-    figures are written); returns their names in ``out``."""
-    return []
+def write_transient_outputs(tr: Any, out: Any, stem: str, series: bool) -> list[str]:
+    """The files of a flow in time besides its JSON record
+    (:func:`~granular_fluidity.workflows.transient_outputs.write_transient_files`): the NPZ
+    archive and the two figures, and with ``series`` the VTU series; returns their names in
+    ``out``."""
+    from ..workflows.transient_outputs import write_transient_files
+
+    kinds = ("npz", "png", "vtu") if series else ("npz", "png")
+    return [p.name for p in write_transient_files(tr, out, stem, kinds)]
 
 
 def transient_command(args: argparse.Namespace) -> int:
@@ -284,6 +294,6 @@ def transient_command(args: argparse.Namespace) -> int:
         print(f"steady surface flow: R_c = {fit.R_c * 1e3:.3f} mm, W = {fit.W * 1e3:.3f} mm")
     out = outdir(args)
     write_record(out / f"{stem}.json", record)
-    names = [f"{stem}.json", *write_transient_outputs(tr, out, stem)]
+    names = [f"{stem}.json", *write_transient_outputs(tr, out, stem, args.vtu_series)]
     print("wrote " + ", ".join(str(out / n) for n in names))
     return 0

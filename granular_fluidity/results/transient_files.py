@@ -37,7 +37,8 @@ def _stem(target: str | Path) -> Path:
     target = Path(target)
     if target.is_dir():
         return target / "flow"
-    return target.with_suffix("") if target.suffix == ".pvd" else target
+    # the name may hold dots of its own (``run_d1.2``): only a final ``.pvd`` is a suffix
+    return target.with_name(target.name[: -len(".pvd")]) if target.name.endswith(".pvd") else target
 
 
 def save_vtu_series(tr: TransientSolution, target: str | Path) -> Path:
@@ -71,7 +72,7 @@ def save_vtu_series(tr: TransientSolution, target: str | Path) -> Path:
         name = f"{stem.name}_{k:0{width}d}.vtu"
         tr.snapshot(k).save(stem.parent / name)
         entries.append((float(t), name))
-    return write_pvd(stem.with_suffix(".pvd"), entries)
+    return write_pvd(stem.with_name(f"{stem.name}.pvd"), entries)
 
 
 def save_npz(tr: TransientSolution, path: str | Path) -> Path:

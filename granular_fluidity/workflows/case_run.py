@@ -87,10 +87,19 @@ def time_case_summary(case: Case, tr: TransientSolution) -> dict[str, Any]:
 
 
 def write_time_outputs(case: Case, tr: TransientSolution) -> list[Path]:
-    """The files of a flow in time besides its JSON summary: the last state's fields
-    (``"vtu"``) and picture (``"png"``) as a steady case writes them; returns their paths."""
-    last = tr.snapshot(-1)
-    return _write_fields(case, last)
+    """The files of a flow in time besides its JSON summary
+    (:func:`~granular_fluidity.workflows.transient_outputs.write_transient_files`): with
+    ``"json"`` the NPZ archive of the saved states and observables, with ``"vtu"`` the VTU
+    series of the saved states and its ``.pvd`` index, with ``"png"`` the last state's
+    picture (as a steady case draws it), the torque against time and the profiles in time;
+    returns their paths."""
+    from .transient_outputs import write_transient_files
+
+    kinds = [k for k, f in (("npz", "json"), ("vtu", "vtu"), ("png", "png")) if f in case.files]
+    written = write_transient_files(tr, case.out_dir, case.name, kinds)
+    if "png" in case.files:
+        written += _write_fields(dataclasses.replace(case, files=("png",)), tr.snapshot(-1))
+    return written
 
 
 def mesh_info(case: Case, sol: Solution | None = None) -> dict[str, Any]:
