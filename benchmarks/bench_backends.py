@@ -237,8 +237,8 @@ def probe_memory(path: str, method: str) -> dict:
     """In this (fresh) process: the peak memory one factorization and solve add."""
     import scipy.sparse as sp
 
-    from granular_fluidity.numerics.direct import factorize, installed
     from granular_fluidity.numerics.amg import AMGSolver
+    from granular_fluidity.numerics.direct import factorize, installed
 
     z = np.load(path)
     J = sp.csr_matrix((z["data"], z["indices"], z["indptr"]), shape=tuple(z["shape"]))

@@ -98,3 +98,15 @@ def test_bad_flags(flags, tmp_path, capsys):
         main(["transient", *flags, "--out", str(tmp_path / "o")])
     assert info.value.code == 2
     assert not (tmp_path / "o").exists()
+
+
+def test_an_impulsive_stop(tmp_path, capsys):
+    """``--stop-time 0``: every rate 0 at once; the kinetic energy falls."""
+    out = tmp_path / "o"
+    argv = ["transient", *COARSE, "--protocol", "stop", "--stop-time", "0", "--t-end", "0.002"]
+    assert main([*argv, "--out", str(out)]) == 0
+    rec = json.loads(
+        (out / "transient_split_bottom_d1.2_H20_t0.002_stop_h1_stop0.json").read_text()
+    )
+    ke = np.array(rec["kinetic_energy_J"])
+    assert rec["success"] and ke[-1] < 0.1 * ke[0]

@@ -32,6 +32,7 @@ from granular_fluidity.solve.transient import TimeOptions, integrate
 MAT = GLASS_BEADS
 DEPTH, D = 10e-3, 1e-3
 COARSE = DEPTH / 40  # the column's element size in these tests
+D_CELL = 1.2e-3  # the grain size of the split-bottom cells here (h = d: coarse)
 
 
 def column(**kw):
@@ -206,6 +207,24 @@ def test_stopping():
     assert np.all(np.diff(ke) <= TimeOptions().u_tol ** 2 * ke[0]) and ke[-1] < 1e-8 * ke[0]
     rate = (tr.s[-1] - tr.s[-2]) / (tr.t[-1] - tr.t[-2])
     np.testing.assert_allclose(rate, -MAT.mu_s / MAT.t0, rtol=1e-3)
+
+
+def test_an_impulsive_stop_of_the_split_bottom_cell():
+    """Every rate set to 0 at t = 0+ from the steady flow of a split-bottom cell: the raw
+    error estimate of the first steps fails at every step size (the rigid zones' time scales
+    span every size), the filtered one (Shampine's) passes, and the run matches a stop
+    ramped over 1e-5 s: the kinetic energy at 2 ms agrees to 1e-3 (the ramp's own effect is
+    O(1e-5 s / 2 ms); measured 4e-4). Without the filter the run fails below min_step."""
+    sol = solve_split_bottom(20e-3, D_CELL, h=D_CELL, form="dynamic2014")
+    kw = dict(h=D_CELL, start=sol, save_times=[0.002])
+    tr = transient_split_bottom(20e-3, D_CELL, 0.002, drive=lambda t: 0.0, **kw)
+    ramp = transient_split_bottom(
+        20e-3, D_CELL, 0.002, drive=lambda t: max(0.0, 1 - t / 1e-5), **kw
+    )
+    assert tr.success and any(r.get("filtered") for r in tr.steps)
+    ke, ke_ramp = tr.kinetic_energy(), ramp.kinetic_energy()
+    assert ke[-1] < 0.1 * ke[0]
+    np.testing.assert_allclose(ke[-1], ke_ramp[-1], rtol=1e-3)
 
 
 def test_step_in_the_plate_speed_reaches_the_new_steady_state():

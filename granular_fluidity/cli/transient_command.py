@@ -46,9 +46,8 @@ TRANSIENT_NAMED_FLAGS = {
 }
 
 #: The default of ``--stop-time``, s: the time over which the stopping protocol brings the
-#: rates to 0. An impulsive stop (every rate 0 at t = 0+) fails the velocity's error test at
-#: every step size in the split-bottom cell (the rigid zones take the walls' jump on time
-#: scales far below any step), so the stop is a ramp, short against the flow's stopping.
+#: rates to 0, short against the flow's stopping (a drive stops in a finite time);
+#: ``--stop-time 0`` stops every rate at once (an impulsive stop).
 STOP_TIME = 1e-3
 
 
@@ -66,6 +65,17 @@ def _number(unit: str, lo: float = 0.0) -> Callable[[str], float]:
 
     parse.__name__ = "number"
     return parse
+
+
+def _stop_time(text: str) -> float:
+    """An argparse type: a finite time >= 0 s."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in s, got {text!r}") from None
+    if not math.isfinite(v) or v < 0.0:
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0 s, got {text!r}")
+    return v
 
 
 def _count(text: str) -> int:
@@ -98,10 +108,11 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--stop-time",
-        type=seconds,
+        type=_stop_time,
         default=STOP_TIME,
         metavar="S",
-        help=f"time in s over which --protocol stop brings the rates to 0 (default {STOP_TIME:g})",
+        help=f"time in s over which --protocol stop brings the rates to 0, 0 for an impulsive "
+        f"stop (default {STOP_TIME:g})",
     )
     p.add_argument(
         "--until-steady",
@@ -275,7 +286,8 @@ def transient_command(args: argparse.Namespace) -> int:
         inputs["stop_time"] = args.stop_time
     with failure_recorded(args, f"{stem}.json", case_SI=inputs, material=mat):
         if args.protocol == "stop":
-            run["drive"] = lambda t: max(0.0, 1.0 - t / args.stop_time)
+            ramp = args.stop_time
+            run["drive"] = (lambda t: 0.0) if ramp == 0.0 else (lambda t: max(0.0, 1.0 - t / ramp))
             if args.resume is None:
                 run["start"] = solve_split_bottom(**cell, form="dynamic2014", material=material)
         tr = transient_split_bottom(

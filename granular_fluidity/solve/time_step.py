@@ -35,7 +35,7 @@ import scipy.sparse as sp
 from ..fem import forms
 from ..fem.assembly import csr_on_pattern
 from ..fem.forms import Discretization
-from ..numerics.linear import AMGReuse, LinearCounts
+from ..numerics.linear import AMGReuse, LinearCounts, LinearSolver
 from .options import SolverOptions
 from .problem import CoupledProblem, WithSchur
 from .stages import EXACT
@@ -129,6 +129,7 @@ class TimeStepProblem(CoupledProblem):
         past: list[tuple[np.ndarray, np.ndarray]],
     ) -> None:
         super().__init__(sysm, u_base, opt, EXACT, counts, cache, eliminate=False)
+        self.solver: LinearSolver | None = None
         self.mass = mass
         a0, *rest = coefficients
         self.c = a0 / h
@@ -159,6 +160,13 @@ class TimeStepProblem(CoupledProblem):
         if S is not None:
             S = (S + self.c * self.mass.ss).tocsr()
         return J, S
+
+    def prepare(self, JS: WithSchur) -> LinearSolver:
+        """The linear solver of a Jacobian from :meth:`jacobian`, kept as :attr:`solver` (the
+        latest one: the integrator's filtered error estimate reuses it)."""
+        solver = super().prepare(JS)
+        self.solver = solver
+        return solver
 
     def _scale(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The size of the mass terms, ``|M| |dx/dt|`` per node, for the residual test."""

@@ -20,7 +20,14 @@ The integrator:
   the last three states, ``e = C / (C + Pi) (x - x_p)``, where ``C h^3 x''' / 6`` is BDF2's
   local error, ``C = (1 + w)^2 / (w (1 + 2w)) h^3`` (``w`` the step ratio), and
   ``Pi x''' / 6`` the extrapolation's, ``Pi = h (h + h_1) (h + h_1 + h_2)``. The step passes
-  when ``max(max|e_u| / u_tol, max|e_s| / s_tol) <= 1`` (free unknowns).
+  when ``max(max|e_u| / u_tol, max|e_s| / s_tol) <= 1`` (free unknowns). A step whose
+  estimate fails is judged again by the filtered estimate ``(c M + J)^-1 c M e`` (Shampine's
+  filter; ``c M + J`` the step's Newton matrix, ``c = a0 / h``, solved with the step's last
+  factorization): it leaves the non-stiff components of ``e`` as they are and damps the
+  stiff ones, those of the rigid zones, which the L-stable step has relaxed whatever the
+  size of their raw estimate. Without it a jump in the walls' rates (an impulsive stop)
+  fails the raw test at every step size, as the rigid zones' time scales, decades below any
+  step, span every size.
 * **Step control.** The next step is ``h * min(max_growth, max(0.2, 0.9 err^(-1/3)))`` (no
   growth right after a rejection; ``max_growth`` at most 2, inside BDF2's zero-stability
   bound of 1 + sqrt(2) for the step ratio). A step whose error test fails is retried with
@@ -261,6 +268,7 @@ class _Stepper:
         self.cache = AMGReuse()
         self.records: list = []
         self.rejected = 0  # rejected steps so far (the progress line's count)
+        self.last: tuple = (None, 0.0)  # the last solved step's (linear solver, a0 / h)
 
     def solve(
         self, t: float, h: float, past: list[State], h_prev: float | None, guess: State
@@ -282,6 +290,7 @@ class _Stepper:
             return None, str(err), len(err.history)
         if not ok:
             return None, msg, len(hist)
+        self.last = (prob.solver, prob.c)
         return sysm.split(u_base, x), msg, len(hist) - 1
 
     def ratios(self, e: State) -> tuple[float, float]:
@@ -290,6 +299,19 @@ class _Stepper:
         eu = float(np.max(np.abs(e[0][self.sysm.ufree]), initial=0.0)) / self.topt.u_tol
         es = float(np.max(np.abs(e[1]), initial=0.0)) / self.topt.s_tol
         return eu, es
+
+    def judged(self, e: State, step: tuple) -> tuple[float, float, bool]:
+        """The error ratios of the estimate ``e`` of the step whose ``(solver, c)`` is
+        ``step``: the raw ones if they pass, else those of the filtered estimate (module
+        docstring); and whether the filtered ones were used."""
+        eu, es = self.ratios(e)
+        solver, c = step
+        if max(eu, es) <= 1.0 or solver is None:
+            return eu, es, False
+        f = self.sysm.ufree
+        me = np.concatenate([(self.mass.uu @ e[0])[f], self.mass.ss @ e[1]])
+        filtered = self.sysm.split(np.zeros_like(e[0]), solver.solve(c * me, tol=1e-6))
+        return (*self.ratios(filtered), True)
 
     def record(self, t: float, h: float, order: int, accepted: bool, **kw: object) -> None:
         self.records.append({"t": t, "h": h, "order": order, "accepted": accepted, **kw})
@@ -304,6 +326,7 @@ def _first_step(st: _Stepper, x0: State, h: float) -> tuple[list[tuple[float, St
         if h < st.topt.min_step:
             raise _RunFailed(f"the first step fell below min_step = {st.topt.min_step:g} s")
         full, msg, n_full = st.solve(0.0, h, [x0], None, x0)
+        full_step = st.last
         half = second = None
         n_half = 0
         if full is not None:
@@ -315,7 +338,7 @@ def _first_step(st: _Stepper, x0: State, h: float) -> tuple[list[tuple[float, St
             st.record(0.0, h, 1, False, error=None, newton_iterations=n_full + n_half, reason=msg)
             h *= 0.25
         else:
-            eu, es = st.ratios((second[0] - full[0], second[1] - full[1]))
+            eu, es, filtered = st.judged((second[0] - full[0], second[1] - full[1]), full_step)
             err = max(eu, es)
             ok = err <= 1.0
             st.record(
@@ -324,6 +347,7 @@ def _first_step(st: _Stepper, x0: State, h: float) -> tuple[list[tuple[float, St
                 1,
                 ok,
                 error=[eu, es],
+                filtered=filtered,
                 newton_iterations=n_full + n_half,
                 **({} if ok else {"reason": "error test"}),
             )
@@ -531,7 +555,7 @@ def _bdf2_step(
         c = (1.0 + w) ** 2 / (w * (1.0 + 2.0 * w)) * h**3
         pi = h * (h + h1) * (h + h1 + h2)
         k = c / (c + pi)
-        eu, es = st.ratios((k * (new[0] - pred[0]), k * (new[1] - pred[1])))
+        eu, es, filtered = st.judged((k * (new[0] - pred[0]), k * (new[1] - pred[1])), st.last)
         err = max(eu, es)
         ok = err <= 1.0
         st.record(
@@ -540,6 +564,7 @@ def _bdf2_step(
             2,
             ok,
             error=[eu, es],
+            filtered=filtered,
             newton_iterations=nit,
             **({} if ok else {"reason": "error test"}),
         )
