@@ -46,9 +46,8 @@ TRANSIENT_NAMED_FLAGS = {
 }
 
 #: The default of ``--stop-time``, s: the time over which the stopping protocol brings the
-#: rates to 0. An impulsive stop (every rate 0 at t = 0+) fails the velocity's error test at
-#: every step size in the split-bottom cell (the rigid zones take the walls' jump on time
-#: scales far below any step), so the stop is a ramp, short against the flow's stopping.
+#: rates to 0, short against the flow's stopping (a drive stops in a finite time);
+#: ``--stop-time 0`` stops every rate at once (an impulsive stop).
 STOP_TIME = 1e-3
 
 
@@ -66,6 +65,17 @@ def _number(unit: str, lo: float = 0.0) -> Callable[[str], float]:
 
     parse.__name__ = "number"
     return parse
+
+
+def _stop_time(text: str) -> float:
+    """An argparse type: a finite time >= 0 s."""
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number in s, got {text!r}") from None
+    if not math.isfinite(v) or v < 0.0:
+        raise argparse.ArgumentTypeError(f"must be finite and >= 0 s, got {text!r}")
+    return v
 
 
 def _count(text: str) -> int:
@@ -98,10 +108,11 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--stop-time",
-        type=seconds,
+        type=_stop_time,
         default=STOP_TIME,
         metavar="S",
-        help=f"time in s over which --protocol stop brings the rates to 0 (default {STOP_TIME:g})",
+        help=f"time in s over which --protocol stop brings the rates to 0, 0 for an impulsive "
+        f"stop (default {STOP_TIME:g})",
     )
     p.add_argument(
         "--until-steady",
@@ -198,6 +209,12 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--out", default="out", metavar="DIR", help="output directory (default ./out)")
     p.add_argument(
+        "--vtu-series",
+        action="store_true",
+        help="also write the state at every saved time as VTU files with a ParaView .pvd "
+        "index (one file per saved time: with the default saving, every step)",
+    )
+    p.add_argument(
         "--quiet", action="store_true", help="no progress line (simulated time, step) on stderr"
     )
 
@@ -212,11 +229,15 @@ def _save_times(args: argparse.Namespace) -> list[float] | None:
     return None
 
 
-def write_transient_outputs(tr: Any, out: Any, stem: str) -> list[str]:
-    """The files of a flow in time besides its JSON record: none so far (the place where
-    the :class:`~granular_fluidity.results.transient.TransientSolution`'s own series and
-    figures are written); returns their names in ``out``."""
-    return []
+def write_transient_outputs(tr: Any, out: Any, stem: str, series: bool) -> list[str]:
+    """The files of a flow in time besides its JSON record
+    (:func:`~granular_fluidity.workflows.transient_outputs.write_transient_files`): the NPZ
+    archive and the two figures, and with ``series`` the VTU series; returns their names in
+    ``out``."""
+    from ..workflows.transient_outputs import write_transient_files
+
+    kinds = ("npz", "png", "vtu") if series else ("npz", "png")
+    return [p.name for p in write_transient_files(tr, out, stem, kinds)]
 
 
 def transient_command(args: argparse.Namespace) -> int:
@@ -265,7 +286,8 @@ def transient_command(args: argparse.Namespace) -> int:
         inputs["stop_time"] = args.stop_time
     with failure_recorded(args, f"{stem}.json", case_SI=inputs, material=mat):
         if args.protocol == "stop":
-            run["drive"] = lambda t: max(0.0, 1.0 - t / args.stop_time)
+            ramp = args.stop_time
+            run["drive"] = (lambda t: 0.0) if ramp == 0.0 else (lambda t: max(0.0, 1.0 - t / ramp))
             if args.resume is None:
                 run["start"] = solve_split_bottom(**cell, form="dynamic2014", material=material)
         tr = transient_split_bottom(
@@ -284,6 +306,6 @@ def transient_command(args: argparse.Namespace) -> int:
         print(f"steady surface flow: R_c = {fit.R_c * 1e3:.3f} mm, W = {fit.W * 1e3:.3f} mm")
     out = outdir(args)
     write_record(out / f"{stem}.json", record)
-    names = [f"{stem}.json", *write_transient_outputs(tr, out, stem)]
+    names = [f"{stem}.json", *write_transient_outputs(tr, out, stem, args.vtu_series)]
     print("wrote " + ", ".join(str(out / n) for n in names))
     return 0
