@@ -62,6 +62,15 @@ def test_the_walls_carry_the_weight_and_the_stress_ratio_falls(heap10) -> None:
     assert 0.6 * r.thickness < crossing < r.thickness
 
 
+def test_the_dynamic_form_reaches_q_too(heap10) -> None:
+    # the same search with dynamic2014 (measured: theta 0.45053 rad, 0.0096 rad steeper than
+    # pnas2013's, whose source keeps g nearer g_loc; thickness 4.913 d, the same to 0.01%)
+    r = solve_heap(Q, 10 * D, D, form="dynamic2014")
+    assert r.converged and abs(r.flux / Q - 1.0) < 1e-4
+    assert abs(r.theta - 0.45053) < 1e-4 and r.theta > heap10.theta
+    assert abs(r.thickness / heap10.thickness - 1.0) < 1e-3
+
+
 def test_flux_integral_against_a_quadrature_of_samples(heap10) -> None:
     # heap_flux integrates the element field exactly; a tensor Simpson rule on samples of the
     # same field (every element's Q2 interpolant is biquadratic: Simpson is exact on each
