@@ -118,6 +118,16 @@ def split_bottom_case() -> Case:
     return Case("split_bottom", "split-bottom, h = d", disc, 80e-3, [2e-3, 1e-2, 3e-2, 8e-2])
 
 
+def split_bottom_fine_case() -> Case:
+    """The same cell on h = d / 2 (2 415 nodes): how the costs grow with the mesh."""
+    H, d = 20e-3, 1.2e-3
+    cell = split_bottom_args(H, d, PAPER_RI, PAPER_RS, PAPER_RO, PAPER_OMEGA)
+    disc = discretize_annular(
+        cell, GLASS_BEADS, d, h=0.5 * d, form=TIME_FORM, guards=resolve_guards(None)
+    )
+    return Case("split_bottom_fine", "split-bottom, h = d/2", disc, 80e-3, [2e-3, 1e-2, 3e-2, 8e-2])
+
+
 class SemiDiscrete:
     """The semi-discrete system on the free unknowns ``x = [u_free, s]`` of ``disc``:
     ``M x' + R(x) = 0`` with the package's steady residual R, its exact Jacobian and the
@@ -494,9 +504,12 @@ def summary(o: Outcome) -> dict:
 DENSE_MAX = 400
 
 
-def bench_case(case: Case, candidates: list[str], factors: list[float], rounds: int) -> dict:
+def bench_case(
+    case: Case, candidates: list[str], factors: list[float], rounds: int, references: bool = True
+) -> dict:
     """Every candidate at every tolerance factor, timed alternately over ``rounds``; the
-    counts and states of the first round; the references; the differences."""
+    counts and states of the first round; the references (unless ``references`` is False:
+    then the differences from the package's answer only); the differences."""
     n = System(case.disc).nu + case.disc.N
     candidates = [c for c in candidates if c != "IDA-dense" or n <= DENSE_MAX]
     # the identical start: integrate's own t = 0 state against the one built here
@@ -511,12 +524,14 @@ def bench_case(case: Case, candidates: list[str], factors: list[float], rounds: 
         f"within {start_diff:.1e}",
         flush=True,
     )
-    refs = {
-        "consistent": RUNNERS["package"](case, REF_FACTOR),
-        "lumped": RUNNERS["scipy-BDF"](case, REF_FACTOR),
-    }
+    refs = {}
+    if references:
+        refs["consistent"] = RUNNERS["package"](case, REF_FACTOR)
+        refs["lumped"] = RUNNERS["scipy-BDF"](case, REF_FACTOR)
     check = next((c for c in ("IDA-dense", "IDA-band") if c in candidates), None)
-    if check is not None:  # an independent integrator of the same (consistent) system
+    if (
+        check is not None and references
+    ):  # an independent integrator of the same (consistent) system
         refs["consistent_check"] = RUNNERS[check](case, REF_FACTOR)
         refs["consistent_check"].extra["candidate"] = check
     for k, r in refs.items():
@@ -546,7 +561,8 @@ def bench_case(case: Case, candidates: list[str], factors: list[float], rounds: 
     pkg = first[("package", 1.0)]
     for c, f in keys:
         o = first[(c, f)]
-        own_ref = refs["lumped"] if c in LUMPED else refs["consistent"]
+        own_ref = refs.get("lumped" if c in LUMPED else "consistent")
+        consistent = refs.get("consistent")
         rows.append(
             {
                 "candidate": c,
@@ -560,8 +576,10 @@ def bench_case(case: Case, candidates: list[str], factors: list[float], rounds: 
                 "ratio_median": float(np.median(ratios[(c, f)])),
                 **summary(o),
                 "vs_package": differences(o, pkg, case.times),
-                "vs_reference_consistent": differences(o, refs["consistent"], case.times),
-                "vs_reference_own_mass": differences(o, own_ref, case.times),
+                "vs_reference_consistent": (
+                    differences(o, consistent, case.times) if consistent else None
+                ),
+                "vs_reference_own_mass": differences(o, own_ref, case.times) if own_ref else None,
             }
         )
     return {
@@ -581,7 +599,9 @@ def bench_case(case: Case, candidates: list[str], factors: list[float], rounds: 
             }
             for k, r in refs.items()
         },
-        "lumping_difference": differences(refs["lumped"], refs["consistent"], case.times),
+        "lumping_difference": (
+            differences(refs["lumped"], refs["consistent"], case.times) if refs else None
+        ),
         "reference_check": (
             differences(refs["consistent_check"], refs["consistent"], case.times)
             if "consistent_check" in refs
@@ -636,7 +656,9 @@ def table(results: list[dict]) -> str:
             ref = r["vs_reference_consistent"]
             own = r["vs_reference_own_mass"]
 
-            def pair(d: list[dict]) -> str:
+            def pair(d: list[dict] | None) -> str:
+                if d is None:
+                    return "-"
                 du, ds = _worst(d, "max_du"), _worst(d, "max_ds")
                 return "failed" if du is None else f"{du:.1e}, {ds:.1e}"
 
@@ -646,21 +668,26 @@ def table(results: list[dict]) -> str:
             lines.append(
                 f"| {res['case']} | {r['candidate']} | x{r['tol_factor']:g} | "
                 f"{r['wall_s_median']:.2f} | {r['ratio_median']:.2f} | {r['steps']} | {rej} | "
-                f"{r['nfev']} | {r['njev']} | {r['nlu']} | {pair(ref)} | "
+                f"{r['nfev']} | {r['njev']} | {r['nlu']} | "
+                f"{pair(ref) if ref else pair(r['vs_package']) + ' (vs package)'} | "
                 f"{pair(own) if r['mass'] == 'lumped' else '='} |"
             )
     return head + "\n".join(lines)
 
 
 def plot(results: list[dict], path: str) -> None:
+    """Top: each case's wall time per candidate over the package's (median of the rounds).
+    Bottom: the largest difference in ln g from the tight reference of the candidate's own
+    mass matrix (its integration error), default tolerances, with the distance between the
+    lumped and the consistent references; and the accepted steps of the split-bottom cell."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter
 
-    fig, axes = plt.subplots(
-        2, len(results), figsize=(5.5 * len(results), 8), constrained_layout=True, squeeze=False
-    )
+    ncol = max(3, len(results))
+    fig, axes = plt.subplots(2, ncol, figsize=(5.2 * ncol, 8.5), constrained_layout=True)
     colors = {
         "package": "k",
         "scipy-BDF": "tab:blue",
@@ -669,7 +696,7 @@ def plot(results: list[dict], path: str) -> None:
         "IDA-dense": "tab:red",
     }
     for j, res in enumerate(results):
-        a, b = axes[0, j], axes[1, j]
+        a = axes[0, j]
         rows = res["rows"]
         factors = sorted({r["tol_factor"] for r in rows}, reverse=True)
         names = [c for c in CANDIDATES if any(r["candidate"] == c for r in rows)]
@@ -686,59 +713,69 @@ def plot(results: list[dict], path: str) -> None:
                 )
                 for c in names
             ]
-            a.bar(
-                np.arange(len(names)) + (i - (len(factors) - 1) / 2) * width,
-                vals,
-                width,
-                label=f"tolerances x {f:g}",
-                alpha=1.0 - 0.35 * i,
-            )
+            x = np.arange(len(names)) + (i - (len(factors) - 1) / 2) * width
+            a.bar(x, vals, width, label=f"tolerances x {f:g}", alpha=1.0 - 0.4 * i)
         a.axhline(1.0, color="k", lw=0.8)
-        a.set_xticks(range(len(names)), names)
-        a.set_ylabel("wall time / package's (median of rounds)")
+        a.set_xticks(range(len(names)), names, fontsize=8)
+        a.set_ylabel("wall time / package's")
         a.set_title(f"{res['label']} ({res['nodes']} nodes)")
-        a.legend()
-        for r in rows:
-            if r["tol_factor"] != 1.0:
+        a.legend(fontsize=8)
+    with_refs = [res for res in results if res["lumping_difference"] is not None]
+    for j, res in enumerate(with_refs):
+        b = axes[1, j]
+        for r in res["rows"]:
+            d = r["vs_reference_own_mass"]
+            if r["tol_factor"] != 1.0 or d is None:
                 continue
-            d = r["vs_reference_consistent"]
-            t = [x["t_s"] for x in d if x["max_ds"] is not None]
-            b.semilogy(
-                t,
-                [x["max_ds"] for x in d if x["max_ds"] is not None],
-                "o-",
-                color=colors[r["candidate"]],
-                label=f"{r['candidate']}: ln g",
-            )
-            b.semilogy(
-                t,
-                [x["max_du"] for x in d if x["max_du"] is not None],
-                "s--",
-                color=colors[r["candidate"]],
-                label=f"{r['candidate']}: u",
-            )
+            pts = [(x["t_s"] * 1e3, x["max_ds"]) for x in d if x["max_ds"] is not None]
+            if pts:
+                b.loglog(*zip(*pts), "o-", color=colors[r["candidate"]], label=r["candidate"])
         lump = res["lumping_difference"]
-        b.semilogy(
-            [x["t_s"] for x in lump],
+        b.loglog(
+            [x["t_s"] * 1e3 for x in lump],
             [x["max_ds"] for x in lump],
             ":",
             color="gray",
             lw=2,
-            label="lumped vs consistent mass: ln g",
+            label="lumped vs consistent mass",
         )
-        b.set_xscale("log")
-        b.set_xlabel("t (s)")
-        b.set_ylabel("max difference from the tight consistent reference")
-        b.legend(fontsize=7)
+        b.axhline(S_TOL, color="k", lw=0.6, ls="--")
+        b.xaxis.set_minor_formatter(NullFormatter())
+        ticks = [t * 1e3 for t in res["times_s"]]
+        b.set_xticks(ticks, [f"{t:g}" for t in ticks])
+        b.set_xlabel("t (ms)")
+        b.set_ylabel("max |ln g - reference| (own mass), tolerances x 1")
+        b.set_title(res["label"])
+        b.legend(fontsize=8)
+    c = axes[1, len(with_refs)]
+    res = next((r for r in results if r["case"] == "split_bottom"), results[0])
+    for r in res["rows"]:
+        if r["tol_factor"] == 1.0 and r["step_t"]:
+            c.loglog(
+                np.asarray(r["step_t"]) * 1e3,
+                r["step_h"],
+                ".",
+                ms=3,
+                color=colors[r["candidate"]],
+                label=r["candidate"],
+            )
+    c.set_xlabel("t (ms)")
+    c.set_ylabel("accepted step (s)")
+    c.set_title(f"steps, {res['label']}, tolerances x 1")
+    c.legend(fontsize=8)
+    for k in range(len(with_refs) + 1, ncol):
+        axes[1, k].axis("off")
     fig.suptitle("start-up from rest: library integrators against the package's BDF2")
-    fig.savefig(path, dpi=110)
+    fig.savefig(path, dpi=100)
     plt.close(fig)
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument(
-        "--quick", action="store_true", help="one round, default tolerances only, no seed probe"
+        "--quick",
+        action="store_true",
+        help="one round, default tolerances only, no seed probe, no finer mesh",
     )
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
     args = ap.parse_args(argv)
@@ -760,6 +797,8 @@ def main(argv: list[str] | None = None) -> int:
         results.append(bench_case(case, candidates, factors, rounds))
         if not args.quick and case.name == "linear_shear":
             probe = seed_probe(case, candidates)
+    if not args.quick:  # the finer mesh: one round, default tolerances, no references
+        results.append(bench_case(split_bottom_fine_case(), candidates, [1.0], 1, False))
     os.makedirs(args.out, exist_ok=True)
     name = "integrators_quick" if args.quick else "integrators"
     record = {
