@@ -1,7 +1,8 @@
 """Library time integrators against the package's own (variable-step BDF2 with the package's
 damped Newton and sparse LU) on two start-ups from rest: (a) linear shear with gravity in the
 default 10 mm column on 80 elements, to 30 ms; (b) the paper's shallow split-bottom cell
-(d = 1.2 mm, H = 20 mm) on the coarse mesh h = d, to 80 ms (it is steady near 75 ms).
+(d = 1.2 mm, H = 20 mm) on the coarse mesh h = d, to 80 ms (it is steady near 75 ms), and
+on h = d/2 (one round, default tolerances, differences from the package's answer only).
 
 Candidates, each from the same start (:func:`start`: the rest state with the seed fluidity and
 the velocity the walls impose on it, the vector ``integrate`` builds) on the same
@@ -13,11 +14,13 @@ discretization:
   explicit system ``x' = -M_L^-1 R(x)``, with the analytic sparse Jacobian
   ``-M_L^-1 dR/dx``. ``M_L`` is the lumped (row-sum) mass matrix: a slightly different
   spatial discretization, whose distance from the consistent one is measured too;
-* ``IDA``: SUNDIALS' IDA through ``scikits.odes`` (optional: ``apt-get install
-  libsundials-dev`` for SUNDIALS 6, then ``pip install "scikits.odes==2.7.0"``; skipped with a
-  message when missing) on ``F(t, x, x') = M x' + R(x) = 0`` with the consistent mass matrix
-  and its band linear solver, the unknowns renumbered by reverse Cuthill-McKee, with the
-  analytic Jacobian ``dR/dx + c_j M``.
+* ``IDA-band``, ``IDA-dense``: SUNDIALS' IDA through ``scikits.odes`` (optional:
+  ``apt-get install libsundials-dev`` for SUNDIALS 6, then ``pip install
+  "scikits.odes==2.7.0"``; skipped with a message when missing) on
+  ``F(t, x, x') = M x' + R(x) = 0`` with the consistent mass matrix: its band LU on the
+  unknowns renumbered by reverse Cuthill-McKee, with IDA's difference-quotient Jacobian (the
+  only one scikits.odes 2.7 allows there), or its dense LU with the analytic Jacobian
+  ``dR/dx + c_j M`` (the column only); see :func:`run_ida`.
 
 Tolerances are matched in the unknowns' own scales: every candidate gets the package's
 absolute tolerances, ``u_tol`` on u and ``s_tol`` on s = ln g (``TimeOptions``); the
@@ -35,8 +38,8 @@ references: the package at tolerances 1e-3 times the default (consistent mass) a
 run's date, commit, machine and command) and ``integrators.png`` to ``--out`` (default
 ``benchmarks/results``)::
 
-    python benchmarks/bench_integrators.py            # about 3 minutes on 2 cores
-    python benchmarks/bench_integrators.py --quick    # one round, default tolerances only
+    python benchmarks/bench_integrators.py            # about 4 minutes on 2 cores
+    python benchmarks/bench_integrators.py --quick    # about 35 s: one round, tolerances x 1
 """
 
 from __future__ import annotations
