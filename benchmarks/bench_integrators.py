@@ -39,7 +39,7 @@ run's date, commit, machine and command) and ``integrators.png`` to ``--out`` (d
 ``benchmarks/results``)::
 
     python benchmarks/bench_integrators.py            # about 4 minutes on 2 cores
-    python benchmarks/bench_integrators.py --quick    # about 35 s: one round, tolerances x 1
+    python benchmarks/bench_integrators.py --quick    # about 30 s: one round, tolerances x 1
 """
 
 from __future__ import annotations
