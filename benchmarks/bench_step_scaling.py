@@ -14,7 +14,7 @@ Writes ``step_scaling.json`` (with the run's date, commit, machine and command) 
 ``step_scaling.png`` to ``--out`` (default ``benchmarks/results``)::
 
     python benchmarks/bench_step_scaling.py            # about 1e4 to 1e6 unknowns
-    python benchmarks/bench_step_scaling.py --quick    # up to about 1e5 (a minute)
+    python benchmarks/bench_step_scaling.py --quick    # up to about 7e4 (half a minute)
 """
 
 from __future__ import annotations
@@ -135,7 +135,7 @@ def plot(rows: list[dict], path: str) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    ap.add_argument("--quick", action="store_true", help="up to about 1e5 unknowns")
+    ap.add_argument("--quick", action="store_true", help="up to about 7e4 unknowns")
     ap.add_argument("--dt", type=float, default=1e-3, help="the time step, s (default 1e-3)")
     ap.add_argument("--repeat", type=int, default=2, help="timings per iteration kind")
     ap.add_argument("--out", default=os.path.join(os.path.dirname(__file__), "results"))
