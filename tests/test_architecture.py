@@ -84,3 +84,19 @@ def test_imports_run_down_the_layers(path):
             continue
         assert layer in RANK, f"{path.name} imports granular_fluidity.{layer}"
         assert RANK[layer] < RANK[own], f"{own}/{path.name} imports upwards from {layer}"
+
+
+@pytest.mark.parametrize("path", _modules(), ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_module_imports_another_module_s_private_names(path):
+    """A name that starts with an underscore stays in its module (the modules below every
+    layer, ``_validate``, ``_version`` and ``_records``, are private modules with public
+    names)."""
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom) and (
+            node.level or (node.module or "").startswith("granular_fluidity")
+        ):
+            private = [
+                a.name for a in node.names if a.name.startswith("_") and a.name != "__version__"
+            ]
+            assert not private, f"{path.name} imports {private} from {node.module}"
