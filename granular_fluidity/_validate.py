@@ -21,6 +21,7 @@ __all__ = [
     "range_text",
     "check_real",
     "check_positive",
+    "check_column_h",
     "check_range",
     "check_choice",
     "check_int",
@@ -93,6 +94,21 @@ def check_range(
 def check_positive(name: str, value: object, unit: str = "") -> float:
     """Return ``value`` as a float after checking it is finite and > 0."""
     return check_range(name, value, 0.0, None, lo_open=True, unit=unit)
+
+
+def check_column_h(h: object, length: float, what: str) -> float:
+    """The element size ``h`` (m) of a 1-D mesh of ``length`` m, ``what`` naming the length
+    (``"the thickness H"``): finite, in (0, length], and at most :data:`MAX_NODES` nodes."""
+    h = check_positive("h", h, unit="m")
+    if h > length:
+        raise InputError(f"h must be in (0, {length!r}] m (at most {what}), got {h!r}")
+    if length / h + 1 > MAX_NODES:
+        raise InputError(
+            f"the column would have {length / h + 1:.3g} nodes, more than {MAX_NODES}: "
+            f"h = {h!r} m is too small for {what} = {length!r} m; use h in "
+            f"[{length / (MAX_NODES - 1):.3g}, {length!r}] m"
+        )
+    return h
 
 
 def check_int(name: str, value: object, lo: int = 1, hi: int | None = None) -> int:

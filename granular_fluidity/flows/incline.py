@@ -38,6 +38,7 @@ from .._validate import (
     MAX_NODES,
     InputError,
     check_choice,
+    check_column_h,
     check_instance,
     check_int,
     check_positive,
@@ -425,14 +426,8 @@ def solve_incline(
     G = check_positive("G", G, unit="m/s^2")
     guards = resolve_guards(guards)
     max_iter = check_int("max_iter", max_iter, 1)
-    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else check_positive("h", h, unit="m")
-    if h > H:
-        raise InputError(f"h must be in (0, {H!r}] m (at most the thickness H), got {h!r}")
-    if H / h + 1 > MAX_NODES:
-        raise InputError(
-            f"the layer would have {H / h + 1:.3g} nodes, more than {MAX_NODES}: use h in "
-            f"[{H / (MAX_NODES - 1):.3g}, {H!r}] m"
-        )
+    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else h
+    h = check_column_h(h, H, "the thickness H")
     weight = material.bulk_weight(G) * math.cos(theta)  # normal stress per unit depth, Pa/m
     p_top = guards.surcharge * weight * d
     mu = math.tan(theta)

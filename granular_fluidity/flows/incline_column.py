@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import MAX_NODES, InputError, check_choice, check_positive, check_range
+from .._validate import check_choice, check_column_h, check_positive, check_range
 from ..fem.discretize import INCLINE_BASE_LENGTH, discretize_incline_column
 from ..fem.forms import Discretization
 from ..model.guards import Guards
@@ -129,14 +129,8 @@ def incline_column_disc(
     check_choice("base", base, INCLINE_BASES)
     base_length = check_range("base_length", base_length, 0.0, 0.1, lo_open=True)
     V = INCLINE_V * math.sqrt(G * d) if V is None else check_positive("V", V, unit="m/s")
-    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else check_positive("h", h, unit="m")
-    if h > H:
-        raise InputError(f"h must be in (0, {H!r}] m (at most the thickness H), got {h!r}")
-    if H / h + 1 > MAX_NODES:
-        raise InputError(
-            f"the layer would have {H / h + 1:.3g} nodes, more than {MAX_NODES}: use h in "
-            f"[{H / (MAX_NODES - 1):.3g}, {H!r}] m"
-        )
+    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else h
+    h = check_column_h(h, H, "the thickness H")
     disc = discretize_incline_column(
         theta, H, material, d, h=h, V=V, G=G, form=form, guards=guards, base=base,
         base_length=base_length,

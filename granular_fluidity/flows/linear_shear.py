@@ -12,9 +12,9 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._validate import (
-    MAX_NODES,
     InputError,
     check_choice,
+    check_column_h,
     check_instance,
     check_positive,
     check_range,
@@ -257,13 +257,5 @@ def linear_shear_args(
             )
         V = LINEAR_SHEAR_V * math.sqrt(G * d)
     V = check_positive("V", V, unit="m/s")
-    h = min(depth / 100.0, 0.25 * d) if h is None else check_positive("h", h, unit="m")
-    if h > depth:
-        raise InputError(f"h must be in (0, {depth!r}] m (at most the depth), got {h!r}")
-    if depth / h + 1 > MAX_NODES:
-        raise InputError(
-            f"the column would have {depth / h + 1:.3g} nodes, more than "
-            f"{MAX_NODES}: h = {h!r} m is too small for depth = {depth!r} m; use "
-            f"h in [{depth / (MAX_NODES - 1):.3g}, {depth!r}] m"
-        )
+    h = check_column_h(min(depth / 100.0, 0.25 * d) if h is None else h, depth, "the depth")
     return depth, d, p_top, V, G, h
