@@ -105,8 +105,8 @@ def run_transient(
     :func:`~granular_fluidity.solve.transient.integrate`. With ``until_steady`` and a steady
     end, a steady solve (:func:`~granular_fluidity.solve.coupled.solve_coupled`, the exact
     problem) from the last state, at the boundary rates of ``drive`` at ``t_last``, gives
-    ``TransientSolution.steady`` (None at rest, every rate 0, whose steady fluidity is
-    g = 0)."""
+    ``TransientSolution.steady`` (None at rest, every rate 0 and no load along the flow,
+    whose steady fluidity is g = 0)."""
     until_steady = check_bool("until_steady", until_steady)
     opt = resolve_options(options)
     topt = (
@@ -131,7 +131,8 @@ def run_transient(
         bd = BoundaryDrive(disc, drive)
         t_last = float(result.t[-1])
         u_D = bd.values(t_last)
-        if np.any(u_D != 0.0):
+        # at rest (no wall moves and no load along the flow) the steady fluidity is g = 0
+        if np.any(u_D != 0.0) or disc.body_force is not None:
             final = (
                 disc
                 if bd.is_constant
