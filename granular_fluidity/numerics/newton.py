@@ -236,6 +236,7 @@ def nmt_newton(
     handover: Handover | None = None,
     stall_window: int | None = None,
     describe: Callable[[np.ndarray], str] | None = None,
+    all_residuals: bool = True,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -285,8 +286,13 @@ def nmt_newton(
     ``stalled: True``, and ``describe(dx)``, if given, adds where the last Newton correction
     ``dx`` is largest (a text for a user). Every damped record has ``step_argmax``, the index
     of that correction's largest component.
+    ``all_residuals`` (default True): every record holds its ``rel_residual``; False: only
+    the records whose correction passes the step test (where the residual test decides),
+    the others ``None``, which saves their evaluation where no one reads them (``verbose``
+    evaluates them all).
     Returns (x, converged, message, history).
     """
+    every_residual = all_residuals or verbose
     x = x0.copy()
     history: list = []
     sel = slice(None) if monitor is None else monitor
@@ -344,13 +350,13 @@ def nmt_newton(
             assert state is not None  # a quasi-Newton step starts from an evaluated point
             R, aux = state
             state = None
-            rel = check_residual(x, R, aux)
             step = float(np.max(np.abs(dq))) if dq.size else 0.0
+            rel = check_residual(x, R, aux) if every_residual or step <= step_tol else ()
             rec: dict[str, Any] = {
                 "iteration": k,
                 "step_max": step,
                 "step_rms": _rms(dq),
-                "rel_residual": list(rel),
+                "rel_residual": list(rel) if rel else None,
                 "lambda": 1.0,
                 "linear_solver": qn.lin.name,
                 "krylov_tol": None,
@@ -416,13 +422,13 @@ def nmt_newton(
             )
         ndx = nrm(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
-        rel = check_residual(x, R, aux)
+        rel = check_residual(x, R, aux) if every_residual or step <= step_tol else ()
         rec = {
             "iteration": k,
             "step_max": step,
             "step_argmax": int(np.argmax(np.abs(dx))) if dx.size else 0,
             "step_rms": ndx,
-            "rel_residual": list(rel),
+            "rel_residual": list(rel) if rel else None,
             "lambda": None,
             "linear_solver": lin.name,
             "krylov_tol": eta if lin.name != "direct" else None,

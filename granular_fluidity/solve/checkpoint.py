@@ -6,7 +6,9 @@ from it as if it had never stopped.
 The state is what the next step needs and what the run has gathered: the last three accepted
 states and their times (BDF2's history and the predictor's; the step sizes are their
 differences), the step-size controller (the next step, the consecutive rejections, whether
-the next step may grow), the saved trajectory, the step records and the linear-solve counts.
+the next step may grow), where the step matrix the next step starts through was evaluated
+(:mod:`~granular_fluidity.solve.step_jacobian`; the resumed run factorizes it again there),
+the saved trajectory, the step records and the linear-solve counts.
 Every array is stored in float64 as it is, so a resumed run takes the same steps from the same
 numbers; the only state not kept is the linear solvers' cache of AMG coarsenings (it changes
 no direct solve, and an AMG solve only within its Krylov tolerance).
@@ -74,6 +76,10 @@ class IntegratorState:
         The linear solves so far.
     wall_time : float
         The wall time of the run so far, s.
+    kept : (ndarray, ndarray, float) or None
+        Where the step matrix the next step starts through was evaluated: the nodal u and
+        s and its ``c`` (1/s) (:class:`~granular_fluidity.solve.step_jacobian.KeptJacobian`);
+        None: the next step starts with a new Jacobian.
     """
 
     hist: list
@@ -86,6 +92,7 @@ class IntegratorState:
     records: list = field(default_factory=list)
     counts: LinearCounts = field(default_factory=LinearCounts)
     wall_time: float = 0.0
+    kept: tuple | None = None
 
 
 def problem_fingerprint(disc: Discretization) -> str:
@@ -125,6 +132,8 @@ def write_checkpoint(path: str | os.PathLike, disc: Discretization, st: Integrat
         "counts": np.array(json.dumps(dataclasses.asdict(st.counts))),
         "wall_time": np.array(st.wall_time),
     }
+    if st.kept is not None:
+        data.update(kept_u=st.kept[0], kept_s=st.kept[1], kept_c=np.array(st.kept[2]))
     directory = path.parent if str(path.parent) else Path(".")
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=directory)
     try:
@@ -178,6 +187,11 @@ def read_checkpoint(path: str | os.PathLike, disc: Discretization) -> Integrator
         records=json.loads(str(data["records"])),
         counts=LinearCounts(**json.loads(str(data["counts"]))),
         wall_time=float(data["wall_time"]),
+        kept=(
+            (data["kept_u"].copy(), data["kept_s"].copy(), float(data["kept_c"]))
+            if "kept_c" in data
+            else None
+        ),
     )
 
 

@@ -150,6 +150,9 @@ class CoupledProblem:
         #: the residual test's relative tolerance and the step test's absolute one
         self.rtol = max(opt.rtol, stage.tol)
         self.step_tol = max(opt.step_tol, stage.tol)
+        #: whether every Newton record holds its relative residuals (``nmt_newton``'s
+        #: ``all_residuals``; a solve's residual history reads them)
+        self.all_residuals = True
 
     def evaluate(self, x: np.ndarray) -> tuple[np.ndarray, forms.QuadState]:
         """The residual at x and the quadrature state the other callbacks reuse."""
@@ -229,6 +232,7 @@ def run_newton(
             quasi_newton=opt.strategy.quasi_newton,
             handover=handover,
             describe=problem.sysm.describe,
+            all_residuals=problem.all_residuals,
         )
     except SolverError as err:
         hist = err.history

@@ -59,11 +59,15 @@ class MassMatrices:
         The data of ``[[uu[free, free], 0], [0, ss]]`` on the pattern of the coupled Jacobian
         of the free unknowns (:func:`~granular_fluidity.fem.forms.coupled_jacobian`), so that a
         step's Jacobian adds it to its data.
+    uu_abs, ss_abs : scipy.sparse.csr_matrix
+        ``|uu|`` and ``|ss|`` entrywise (the residual test's scale of the mass terms).
     """
 
     uu: sp.csr_matrix
     ss: sp.csr_matrix
     coupled: np.ndarray
+    uu_abs: sp.csr_matrix
+    ss_abs: sp.csr_matrix
 
 
 def mass_matrices(disc: Discretization, free: np.ndarray) -> MassMatrices:
@@ -77,7 +81,8 @@ def mass_matrices(disc: Discretization, free: np.ndarray) -> MassMatrices:
     buf = np.zeros(pat.nnz + 1)  # the last slot receives the dropped entries
     buf[pat.maps["uu"]] = asmb.matrix_data(uu_terms)
     buf[pat.maps["ss"]] = asmb.matrix_data(ss_terms)
-    return MassMatrices(asmb.matrix(uu_terms), asmb.matrix(ss_terms), buf[: pat.nnz])
+    uu, ss = asmb.matrix(uu_terms), asmb.matrix(ss_terms)
+    return MassMatrices(uu, ss, buf[: pat.nnz], abs(uu), abs(ss))
 
 
 def bdf_coefficients(h: float, h_prev: float | None) -> tuple[float, float, float]:
@@ -129,7 +134,11 @@ class TimeStepProblem(CoupledProblem):
         past: list[tuple[np.ndarray, np.ndarray]],
     ) -> None:
         super().__init__(sysm, u_base, opt, EXACT, counts, cache, eliminate=False)
+        self.all_residuals = False  # a step's records are not kept: only its test reads them
         self.solver: LinearSolver | None = None
+        #: the nodal (u, s) at which the Jacobian of :attr:`solver` was evaluated
+        self.factored: tuple[np.ndarray, np.ndarray] | None = None
+        self._jacobian_at: np.ndarray | None = None
         self.mass = mass
         a0, *rest = coefficients
         self.c = a0 / h
@@ -155,6 +164,7 @@ class TimeStepProblem(CoupledProblem):
         """The steady Jacobian plus ``(a0 / h) M``; the approximate Schur block, for AMG,
         plus ``(a0 / h) M_s``."""
         J, S = super().jacobian(x, q)
+        self._jacobian_at = x
         data = J.data + self.c * self.mass.coupled
         J = csr_on_pattern(data, J.indices, J.indptr, J.shape[0])
         if S is not None:
@@ -163,16 +173,19 @@ class TimeStepProblem(CoupledProblem):
 
     def prepare(self, JS: WithSchur) -> LinearSolver:
         """The linear solver of a Jacobian from :meth:`jacobian`, kept as :attr:`solver` (the
-        latest one: the integrator's filtered error estimate reuses it)."""
+        latest one: the integrator's filtered error estimate and later steps reuse it), with
+        the point of that Jacobian as :attr:`factored`."""
         solver = super().prepare(JS)
         self.solver = solver
+        if self._jacobian_at is not None:
+            self.factored = self.sysm.split(self.u_base, self._jacobian_at)
         return solver
 
     def _scale(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The size of the mass terms, ``|M| |dx/dt|`` per node, for the residual test."""
         u, s = self.sysm.split(self.u_base, x)
         du, ds = self.rates(u, s)
-        return abs(self.mass.uu) @ np.abs(du), abs(self.mass.ss) @ np.abs(ds)
+        return self.mass.uu_abs @ np.abs(du), self.mass.ss_abs @ np.abs(ds)
 
     def check(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
         """The relative residuals, measured against the steady terms and the mass terms."""

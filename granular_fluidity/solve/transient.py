@@ -63,21 +63,21 @@ import os
 import time
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from .._validate import InputError, check_int, check_positive, check_range
 from ..fem.forms import Discretization
-from ..numerics.linear import AMGReuse, LinearCounts
+from ..numerics.linear import LinearCounts
 from ..numerics.newton import SolverError
 from .checkpoint import CheckpointWriter, IntegratorState, read_checkpoint
 from .drive import BoundaryDrive, Drive
 from .options import NonConvergenceWarning, SolverOptions
-from .problem import run_newton, solve_momentum
+from .problem import solve_momentum
 from .progress import Progress
-from .system import System
-from .time_step import MassMatrices, TimeStepProblem, bdf_coefficients, mass_matrices
+from .stepper import Stepper
+from .time_step import bdf_coefficients
 from .trajectory import check_save_times, combine_states, lagrange_weights, save_step
 
 __all__ = [
@@ -250,90 +250,26 @@ def _check_start(disc: Discretization, start: State | None, seed: float) -> Stat
     return u.copy(), s.copy()
 
 
-class _Stepper:
-    """The steps of one run: Newton on a TimeStepProblem, and the error ratios."""
-
-    def __init__(
-        self,
-        disc: Discretization,
-        drive: BoundaryDrive,
-        opt: SolverOptions,
-        topt: TimeOptions,
-    ) -> None:
-        self.disc, self.drive, self.topt = disc, drive, topt
-        self.sysm = System(disc)
-        self.mass: MassMatrices = mass_matrices(disc, self.sysm.ufree)
-        self.opt = replace(opt, max_iter=topt.newton_max_iter)
-        self.counts = LinearCounts()
-        self.cache = AMGReuse()
-        self.records: list = []
-        self.rejected = 0  # rejected steps so far (the progress line's count)
-        self.last: tuple = (None, 0.0)  # the last solved step's (linear solver, a0 / h)
-
-    def solve(
-        self, t: float, h: float, past: list[State], h_prev: float | None, guess: State
-    ) -> tuple[State | None, str, int]:
-        """The step from t to t + h (BDF2 from ``past = [x_n, x_n-1]`` with
-        ``h_prev = t_n - t_n-1``, backward Euler from ``[x_n]``); returns ``(state or None,
-        message, Newton iterations)``."""
-        t1 = t + h
-        u_base = past[0][0].copy()
-        u_base[self.disc.dirichlet] = self.drive.values(t1)
-        coef = bdf_coefficients(h, h_prev)
-        sysm = self.sysm
-        prob = TimeStepProblem(
-            sysm, u_base, self.opt, self.counts, self.cache, self.mass, h, coef, past
-        )
-        try:
-            x, ok, msg, hist = run_newton(prob, sysm.join(*guess), label=f"step to t={t1:.6g} s")
-        except SolverError as err:
-            return None, str(err), len(err.history)
-        if not ok:
-            return None, msg, len(hist)
-        self.last = (prob.solver, prob.c)
-        return sysm.split(u_base, x), msg, len(hist) - 1
-
-    def ratios(self, e: State) -> tuple[float, float]:
-        """The error test's ratios ``(max|e_u| / u_tol, max|e_s| / s_tol)`` on the free
-        unknowns."""
-        eu = float(np.max(np.abs(e[0][self.sysm.ufree]), initial=0.0)) / self.topt.u_tol
-        es = float(np.max(np.abs(e[1]), initial=0.0)) / self.topt.s_tol
-        return eu, es
-
-    def judged(self, e: State, step: tuple) -> tuple[float, float, bool]:
-        """The error ratios of the estimate ``e`` of the step whose ``(solver, c)`` is
-        ``step``: the raw ones if they pass, else those of the filtered estimate (module
-        docstring); and whether the filtered ones were used."""
-        eu, es = self.ratios(e)
-        solver, c = step
-        if max(eu, es) <= 1.0 or solver is None:
-            return eu, es, False
-        f = self.sysm.ufree
-        me = np.concatenate([(self.mass.uu @ e[0])[f], self.mass.ss @ e[1]])
-        filtered = self.sysm.split(np.zeros_like(e[0]), solver.solve(c * me, tol=1e-6))
-        return (*self.ratios(filtered), True)
-
-    def record(self, t: float, h: float, order: int, accepted: bool, **kw: object) -> None:
-        self.records.append({"t": t, "h": h, "order": order, "accepted": accepted, **kw})
-        self.rejected += not accepted
-
-
-def _first_step(st: _Stepper, x0: State, h: float) -> tuple[list[tuple[float, State]], float]:
+def _first_step(
+    st: Stepper, topt: TimeOptions, x0: State, h: float
+) -> tuple[list[tuple[float, State]], float]:
     """The first step, backward Euler, its error from two half steps; returns the history
     ``[(0, x0), (h/2, x_half), (h, x_h)]`` and the accepted step h. Raises _RunFailed."""
     rejections = 0
     while True:
-        if h < st.topt.min_step:
-            raise _RunFailed(f"the first step fell below min_step = {st.topt.min_step:g} s")
-        full, msg, n_full = st.solve(0.0, h, [x0], None, x0)
-        full_step = st.last
-        half = second = None
-        n_half = 0
-        if full is not None:
-            half, msg, n_half = st.solve(0.0, 0.5 * h, [x0], None, x0)
+        if h < topt.min_step:
+            raise _RunFailed(f"the first step fell below min_step = {topt.min_step:g} s")
+        # the two half steps first: their end starts the full step's Newton iteration, which
+        # then starts within the error estimate of its solution
+        half, msg, n_half = st.solve(0.0, 0.5 * h, [x0], None, x0)
+        second = full = None
+        n_full = 0
         if half is not None:
             second, msg, n2 = st.solve(0.5 * h, 0.5 * h, [half], None, half)
             n_half += n2
+        if second is not None:
+            full, msg, n_full = st.solve(0.0, h, [x0], None, second)
+        full_step = st.last
         if full is None or half is None or second is None:
             st.record(0.0, h, 1, False, error=None, newton_iterations=n_full + n_half, reason=msg)
             h *= 0.25
@@ -355,7 +291,7 @@ def _first_step(st: _Stepper, x0: State, h: float) -> tuple[list[tuple[float, St
                 return [(0.0, x0), (0.5 * h, half), (h, second)], h
             h *= max(0.2, 0.9 / math.sqrt(err))
         rejections += 1
-        if rejections >= st.topt.max_rejections:
+        if rejections >= topt.max_rejections:
             raise _RunFailed(f"{rejections} consecutive rejections of the first step ({msg})")
 
 
@@ -452,7 +388,7 @@ def integrate(
         raise InputError("start must be None with resume: the checkpoint holds the state")
     u_wall = bd.values(0.0)  # checks the drive before any work
     t_wall = time.perf_counter()
-    st = _Stepper(disc, bd, opt, topt)
+    st = Stepper(disc, bd, opt, topt.u_tol, topt.s_tol, topt.newton_max_iter)
     h_max = min(t_end, topt.max_step if topt.max_step is not None else math.inf)
     steady = False
     message = f"reached t_end = {t_end:g} s"
@@ -462,6 +398,7 @@ def integrate(
         st.records, st.counts = state.records, state.counts
         st.rejected = sum(1 for r in state.records if not r["accepted"])
         wall0 = state.wall_time
+        st.resume_kept(state.kept)
     else:
         x0 = _check_start(disc, start, topt.seed_fluidity)
         if start is None:  # from rest: the velocity the walls impose on the seed fluidity
@@ -478,7 +415,8 @@ def integrate(
         try:
             if resume is None:
                 h = min(topt.first_step or 1e-3 * disc.material.t0, h_max)
-                state.hist, h = _first_step(st, state.hist[0][1], h)
+                state.hist, h = _first_step(st, topt, state.hist[0][1], h)
+                state.kept = None if st.kept is None else st.kept.point
                 # the first BDF2 step's ratio is to the half step
                 state.h_next = min(0.5 * h * topt.max_growth, h_max)
                 save_step(saves, state.saved_t, state.saved, state.hist, 0.0, bd, disc)
@@ -486,7 +424,7 @@ def integrate(
                 shown.update(state.hist, 1, st.rejected)
                 writer.write(state)
             while state.hist[-1][0] < t_end * (1.0 - 1e-12):
-                if _bdf2_step(st, state, saves, t_end, h_max):
+                if _bdf2_step(st, topt, state, saves, t_end, h_max):
                     shown.update(state.hist, state.accepted, st.rejected)
                     writer.write(state)
                     (_, _), (t1, _), (t, _) = state.hist
@@ -530,7 +468,8 @@ def integrate(
 
 
 def _bdf2_step(
-    st: _Stepper,
+    st: Stepper,
+    topt: TimeOptions,
     state: IntegratorState,
     saves: np.ndarray | None,
     t_end: float,
@@ -538,7 +477,6 @@ def _bdf2_step(
 ) -> bool:
     """One attempted BDF2 step from ``state``; updates it and returns whether the step was
     accepted. Raises _RunFailed after too many rejections or below ``min_step``."""
-    topt = st.topt
     t = state.hist[-1][0]
     h = min(state.h_next, h_max, t_end - t)
     if t_end - (t + h) < 0.1 * h:  # no sliver of a last step
@@ -572,6 +510,7 @@ def _bdf2_step(
         if ok:
             state.hist = [*state.hist[-2:], (t + h, new)]
             state.accepted += 1
+            state.kept = None if st.kept is None else st.kept.point
             save_step(saves, state.saved_t, state.saved, state.hist, t, st.drive, st.disc)
             state.h_next = h * (min(topt.max_growth, factor) if state.grow else min(1.0, factor))
             state.rejections, state.grow = 0, True
@@ -589,7 +528,7 @@ def _bdf2_step(
 
 
 def _is_steady(
-    st: _Stepper, hist: list[tuple[float, State]], h: float, h1: float, tol: float
+    st: Stepper, hist: list[tuple[float, State]], h: float, h1: float, tol: float
 ) -> bool:
     """Whether the BDF2 rates at the last state are at most ``tol`` (1/s) on the free
     unknowns."""
