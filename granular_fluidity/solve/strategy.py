@@ -115,7 +115,10 @@ class Strategy:
         2026-12-19; 12 LU with the package defaults). The steps count in
         ``iterations`` (``NewtonResult.quasi_newton_steps`` says how many); ``max_iter``
         bounds the Newton steps, and the quasi-Newton steps come on top, at most as many
-        again. Changes the path, not the answer (the test is the same).
+        again. Changes the path, not the answer (the test is the same). In a flow in time
+        it also carries the factorization of one step's matrix ``c M + J`` to the next
+        steps (:mod:`~granular_fluidity.solve.step_jacobian`); off, every step's Newton
+        iteration builds and factorizes its own Jacobians.
     ratio_caps : tuple of float
         Continuation of the pnas2013 form (default ``(100.0,)``): on each level Newton first
         solves the problems whose ratio g_loc/g is saturated at each of these caps, in order,

@@ -13,6 +13,14 @@ The integrator:
   solved by the damped Newton iteration of the steady solve
   (:func:`~granular_fluidity.solve.problem.run_newton`, with its test: a step is accepted only
   if Newton converged), from a predictor that extrapolates the last three states.
+* **Reuse of the step matrix.** A step's Newton iteration starts through the factorization
+  of ``c M + J`` that ended an earlier step's (:mod:`~granular_fluidity.solve.step_jacobian`,
+  :class:`~granular_fluidity.solve.stepper.Stepper`): a chord step, then Broyden's updates
+  while they contract below 1/2, else a new Jacobian, which later steps then keep. A run
+  through a kept matrix that fails is repeated from the predictor with a new one before the
+  step counts as rejected. Every step passes the same convergence test, so the reuse
+  changes the work, not what a step accepts; ``Strategy(quasi_newton=False)`` turns it off
+  (full Newton at every iteration).
 * **Error estimate.** Per block in its own scale: u absolute (it is a normalized velocity),
   s = ln g absolute, i.e. g relative. The first step's error is that of one backward Euler
   step against two half steps (the two half steps are kept: they also give the three points
@@ -23,11 +31,11 @@ The integrator:
   when ``max(max|e_u| / u_tol, max|e_s| / s_tol) <= 1`` (free unknowns). A step whose
   estimate fails is judged again by the filtered estimate ``(c M + J)^-1 c M e`` (Shampine's
   filter; ``c M + J`` the step's Newton matrix, ``c = a0 / h``, solved with the step's last
-  factorization): it leaves the non-stiff components of ``e`` as they are and damps the
-  stiff ones, those of the rigid zones, which the L-stable step has relaxed whatever the
-  size of their raw estimate. Without it a jump in the walls' rates (an impulsive stop)
-  fails the raw test at every step size, as the rigid zones' time scales, decades below any
-  step, span every size.
+  factorization, and that factorization's ``c``): it leaves the non-stiff components of
+  ``e`` as they are and damps the stiff ones, those of the rigid zones, which the L-stable
+  step has relaxed whatever the size of their raw estimate. Without it a jump in the
+  walls' rates (an impulsive stop) fails the raw test at every step size, as the rigid
+  zones' time scales, decades below any step, span every size.
 * **Step control.** The next step is ``h * min(max_growth, max(0.2, 0.9 err^(-1/3)))`` (no
   growth right after a rejection; ``max_growth`` at most 2, inside BDF2's zero-stability
   bound of 1 + sqrt(2) for the step ratio). A step whose error test fails is retried with
