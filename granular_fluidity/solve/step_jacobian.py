@@ -9,7 +9,9 @@ that iteration starts with the chord step ``-(c' M + J')^-1 R(x_0)`` through it,
 ``J'`` those of the kept matrix, and goes on with Broyden's updates of that matrix
 (Deuflhard's QNERR) while each step contracts below
 :data:`~granular_fluidity.numerics.newton.QN_LEAVE`. A step that does not is rejected and
-Newton resumes with a new Jacobian and factorization, which the iteration then keeps. The
+Newton resumes with a new Jacobian and factorization, which the iteration then keeps; an
+iteration through a kept matrix that fails is run again from the predictor without it
+(:class:`~granular_fluidity.solve.stepper.Stepper`), before the step counts as rejected. The
 convergence test is the Newton iteration's own (a correction of at most ``step_tol`` and
 the residual test), so the kept matrix changes the path of a step, never what it accepts.
 The step size changes ``c = a0 / h``; the kept matrix is used whatever its ``c``, as the
