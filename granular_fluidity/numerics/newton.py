@@ -286,13 +286,9 @@ def nmt_newton(
     ``stalled: True``, and ``describe(dx)``, if given, adds where the last Newton correction
     ``dx`` is largest (a text for a user). Every damped record has ``step_argmax``, the index
     of that correction's largest component.
-    ``all_residuals`` (default True): every record holds its ``rel_residual``; False: only
-    the records whose correction passes the step test (where the residual test decides),
-    the others ``None``, which saves their evaluation where no one reads them (``verbose``
-    evaluates them all).
+    ``all_residuals=False``: ``rel_residual`` only where the step test passes (else None).
     Returns (x, converged, message, history).
     """
-    every_residual = all_residuals or verbose
     x = x0.copy()
     history: list = []
     sel = slice(None) if monitor is None else monitor
@@ -351,7 +347,7 @@ def nmt_newton(
             R, aux = state
             state = None
             step = float(np.max(np.abs(dq))) if dq.size else 0.0
-            rel = check_residual(x, R, aux) if every_residual or step <= step_tol else ()
+            rel = check_residual(x, R, aux) if all_residuals or verbose or step <= step_tol else ()
             rec: dict[str, Any] = {
                 "iteration": k,
                 "step_max": step,
@@ -422,7 +418,7 @@ def nmt_newton(
             )
         ndx = nrm(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
-        rel = check_residual(x, R, aux) if every_residual or step <= step_tol else ()
+        rel = check_residual(x, R, aux) if all_residuals or verbose or step <= step_tol else ()
         rec = {
             "iteration": k,
             "step_max": step,
