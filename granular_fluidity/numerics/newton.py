@@ -236,6 +236,7 @@ def nmt_newton(
     handover: Handover | None = None,
     stall_window: int | None = None,
     describe: Callable[[np.ndarray], str] | None = None,
+    all_residuals: bool = True,
 ) -> tuple[Any, bool, str, list]:
     """Damped Newton with Deuflhard's natural monotonicity test.
 
@@ -285,6 +286,7 @@ def nmt_newton(
     ``stalled: True``, and ``describe(dx)``, if given, adds where the last Newton correction
     ``dx`` is largest (a text for a user). Every damped record has ``step_argmax``, the index
     of that correction's largest component.
+    ``all_residuals=False``: ``rel_residual`` only where the step test passes (else None).
     Returns (x, converged, message, history).
     """
     x = x0.copy()
@@ -344,13 +346,13 @@ def nmt_newton(
             assert state is not None  # a quasi-Newton step starts from an evaluated point
             R, aux = state
             state = None
-            rel = check_residual(x, R, aux)
             step = float(np.max(np.abs(dq))) if dq.size else 0.0
+            rel = check_residual(x, R, aux) if all_residuals or verbose or step <= step_tol else ()
             rec: dict[str, Any] = {
                 "iteration": k,
                 "step_max": step,
                 "step_rms": _rms(dq),
-                "rel_residual": list(rel),
+                "rel_residual": list(rel) if rel else None,
                 "lambda": 1.0,
                 "linear_solver": qn.lin.name,
                 "krylov_tol": None,
@@ -416,13 +418,13 @@ def nmt_newton(
             )
         ndx = nrm(dx)
         step = float(np.max(np.abs(dx))) if dx.size else 0.0
-        rel = check_residual(x, R, aux)
+        rel = check_residual(x, R, aux) if all_residuals or verbose or step <= step_tol else ()
         rec = {
             "iteration": k,
             "step_max": step,
             "step_argmax": int(np.argmax(np.abs(dx))) if dx.size else 0,
             "step_rms": ndx,
-            "rel_residual": list(rel),
+            "rel_residual": list(rel) if rel else None,
             "lambda": None,
             "linear_solver": lin.name,
             "krylov_tol": eta if lin.name != "direct" else None,
