@@ -198,9 +198,12 @@ def _integral_u2(tr):
 
 def test_stopping():
     """From the steady flow, the plate stops: the kinetic energy falls to nothing, and once
-    the flow has stopped (mu -> 0) g decays at the rate mu_s / t0."""
+    the flow has stopped (mu -> 0) g decays at the rate mu_s / t0. At 40 ms the stress ratio
+    left is about 3e-6 (the rate within 1e-5 of mu_s / t0, measured 8e-6); at 20 ms it is
+    still 4e-4 (the rate 1.0e-3 off): the stress ratio relaxes as the last strain rate, divided by
+    a fluidity that falls, dies out."""
     steady = transient_linear_shear(1.0, h=COARSE, until_steady=True).steady
-    tr = transient_linear_shear(0.02, h=COARSE, start=steady, drive=lambda t: 0.0)
+    tr = transient_linear_shear(0.04, h=COARSE, start=steady, drive=lambda t: 0.0)
     assert tr.success
     ke = tr.kinetic_energy()
     # monotone to within what the velocity's error tolerance allows (BDF2 may overshoot)
