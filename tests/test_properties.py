@@ -751,8 +751,14 @@ def _check_annular_solution(sol, Ri, Ro):
     """Invariants of any converged annular solution: finite fields, g > 0, 0 <= omega <= 1
     up to round-off (maximum principle of div(eta r^3 grad omega) = 0 with Dirichlet data in
     {0, 1}; measured: exactly in [0, 1] in all the solves below), a positive torque on the
-    rotating part, balanced by the fixed part (steady flow; measured to 3e-8 relative, the
-    Newton residual is 1e-6 of the balanced terms)."""
+    rotating part, balanced by the fixed part up to what the converged Newton iteration
+    leaves: the nodal reactions sum to zero (the basis is a partition of unity and the cell
+    has no load along the flow), so the torques' sum is exactly minus 2 pi times the sum of
+    the free nodes' momentum residuals (to round-off, 1e-12 of the reactions' total; measured
+    1e-16), and that residual passed the Newton test (``converged``): the imbalance is below 1e-6
+    of the torque on fine meshes (measured 3e-8) and reached 1.7e-6 on a coarse one (390
+    nodes, dynamic2014, H = 7 d, h = d / 1.2), so a fixed bound on it would test the mesh,
+    not the balance."""
     assert sol.converged
     for name in ("omega", "g", "mu", "P", "I"):
         assert np.all(np.isfinite(getattr(sol, name))), name
@@ -761,7 +767,9 @@ def _check_annular_solution(sol, Ri, Ro):
     assert sol.r.min() == pytest.approx(Ri, abs=1e-12) and sol.r.max() == pytest.approx(Ro)
     Tr, Tf = sol.torque("rotating"), sol.torque("fixed")
     assert Tr > 0
-    assert abs(Tr + Tf) <= 1e-6 * Tr
+    R = sol.reactions()
+    free = np.setdiff1d(np.arange(sol.disc.N), sol.disc.dirichlet)
+    assert abs((Tr + Tf) + 2.0 * np.pi * np.sum(R[free])) <= 1e-12 * 2.0 * np.pi * np.sum(np.abs(R))
 
 
 @settings(max_examples=10, **VALID)
