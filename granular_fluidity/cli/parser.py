@@ -56,7 +56,15 @@ from ..model.materials import GLASS_BEADS, GRAVITY, Material, check_field, field
 from .calibrate_help import EXIT_UNIDENTIFIABLE, calibrate_epilog
 from .subcommands import SUBCOMMANDS
 
-__all__ = ["CASES_EPILOG", "MATERIAL_FLAGS", "PROG", "UserError", "build_parser"]
+__all__ = [
+    "CASES_EPILOG",
+    "MATERIAL_FLAGS",
+    "PROG",
+    "UserError",
+    "build_parser",
+    "count_type",
+    "number_type",
+]
 
 #: The program name, at the start of every message.
 PROG = "granular-fluidity"
@@ -126,7 +134,7 @@ class _CasesFlag(_SweepFlag):
 
 
 # ------------------------------------------------------------------------------ flag types
-def _number(unit: str, lo: float | None = 0.0, lo_open: bool = True) -> Callable[[str], float]:
+def number_type(unit: str, lo: float | None = 0.0, lo_open: bool = True) -> Callable[[str], float]:
     """An argparse type: a finite float ``> lo`` (``>= lo`` unless ``lo_open``)."""
 
     def parse(text: str) -> float:
@@ -149,7 +157,8 @@ def _number(unit: str, lo: float | None = 0.0, lo_open: bool = True) -> Callable
     return parse
 
 
-def _count(text: str) -> int:
+def count_type(text: str) -> int:
+    """An argparse type: an integer >= 1."""
     try:
         v = int(text)
     except ValueError:
@@ -159,13 +168,13 @@ def _count(text: str) -> int:
     return v
 
 
-_POS_MM = _number("mm")
-_NONNEG_MM = _number("mm", lo_open=False)
+_POS_MM = number_type("mm")
+_NONNEG_MM = number_type("mm", lo_open=False)
 
 
 def _angle_deg(text: str) -> float:
     """An argparse type: an inclination in degrees, in (0, 90)."""
-    v = _number("deg")(text)
+    v = number_type("deg")(text)
     if not v < 90.0:
         raise argparse.ArgumentTypeError(f"must be in (0, 90) degrees, got {text!r}")
     return v
@@ -203,13 +212,13 @@ def _rate_flag(
     p: argparse.ArgumentParser, default: float, help: str, action: _Action = "store"
 ) -> None:
     """``--Omega``, a rotation rate in rad/s."""
-    _flag(p, "--Omega", _number("rad/s"), default, "RAD_S", help, action=action)
+    _flag(p, "--Omega", number_type("rad/s"), default, "RAD_S", help, action=action)
 
 
 def _gravity_flag(p: argparse.ArgumentParser, note: str = "") -> None:
     """``--G``, the gravitational acceleration in m/s^2 (default :data:`GRAVITY`)."""
     help = f"gravitational acceleration in m/s^2 (default {GRAVITY:g}{note})"
-    _flag(p, "--G", _number("m/s^2", lo_open=False), GRAVITY, "M_S2", help)
+    _flag(p, "--G", number_type("m/s^2", lo_open=False), GRAVITY, "M_S2", help)
 
 
 #: Help text of each material flag (the range and the default come from materials.py).
@@ -301,7 +310,7 @@ def _solve_flags(
     p.add_argument(
         "--h-over-d",
         action=action,
-        type=_number(""),
+        type=number_type(""),
         default=h_over_d,
         metavar="X",
         help=h_help,
@@ -309,7 +318,7 @@ def _solve_flags(
     p.add_argument(
         "--max-iter",
         action=action,
-        type=_count,
+        type=count_type,
         default=max_iter,
         metavar="N",
         help=f"maximum number of Newton iterations per solve (default {max_iter})",
@@ -421,9 +430,9 @@ def build_parser() -> argparse.ArgumentParser:
     ls = _subcommand(sub, "linear-shear")
     _length_flag(ls, "--depth", 10.0, "layer depth", ", the paper's")
     p_help = "plate pressure in Pa (default 6.67 phi rho_s G d)"
-    _flag(ls, "--p-top", _number("Pa"), None, "PA", p_help)
+    _flag(ls, "--p-top", number_type("Pa"), None, "PA", p_help)
     v_help = "plate speed in mm/s (default 1e-3 sqrt(G d), slow flow)"
-    _flag(ls, "--V", _number("mm/s"), None, "MM_S", v_help)
+    _flag(ls, "--V", number_type("mm/s"), None, "MM_S", v_help)
     _gravity_flag(ls, "; 0 = plane Couette, then --p-top and --V are needed")
     _common(
         ls,
@@ -462,7 +471,7 @@ def build_parser() -> argparse.ArgumentParser:
     _material_flags(sw, action=_TableFlag)
     sw.add_argument(
         "--workers",
-        type=_count,
+        type=count_type,
         default=None,
         metavar="N",
         help="worker processes (default: all cores; 1 = in this process)",
@@ -494,7 +503,7 @@ def build_parser() -> argparse.ArgumentParser:
     _flag(
         inc,
         "--h-over-d",
-        _number(""),
+        number_type(""),
         None,
         "X",
         f"element size in grain diameters (default: min({INCLINE_H_OVER_D:g}, H/(50 d)))",
@@ -543,7 +552,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ca.add_argument(
         "--max-nfev",
-        type=_count,
+        type=count_type,
         default=50,
         metavar="N",
         help="maximum number of evaluations (default 50)",

@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
 from typing import Any
 
 from .common import (
@@ -17,7 +16,7 @@ from .common import (
     named_flags,
     outdir,
 )
-from .parser import UserError
+from .parser import UserError, count_type, number_type
 
 __all__ = ["PROTOCOLS", "TRANSIENT_NAMED_FLAGS", "add_transient_flags", "transient_command"]
 
@@ -51,50 +50,13 @@ TRANSIENT_NAMED_FLAGS = {
 STOP_TIME = 1e-3
 
 
-def _number(unit: str, lo: float = 0.0) -> Callable[[str], float]:
-    """An argparse type: a finite float > ``lo``."""
-
-    def parse(text: str) -> float:
-        try:
-            v = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected a number in {unit}, got {text!r}") from None
-        if not math.isfinite(v) or v <= lo:
-            raise argparse.ArgumentTypeError(f"must be finite and > {lo:g} {unit}, got {text!r}")
-        return v
-
-    parse.__name__ = "number"
-    return parse
-
-
-def _stop_time(text: str) -> float:
-    """An argparse type: a finite time >= 0 s."""
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number in s, got {text!r}") from None
-    if not math.isfinite(v) or v < 0.0:
-        raise argparse.ArgumentTypeError(f"must be finite and >= 0 s, got {text!r}")
-    return v
-
-
-def _count(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {text!r}")
-    return v
-
-
 def add_transient_flags(p: argparse.ArgumentParser) -> None:
     """The flags of ``transient`` besides the cell's (``--H``, ``--Ri``, ``--Rs``, ``--Ro``,
     ``--Omega``, ``--d``) and the material's, which the parser adds."""
     from ..solve.transient import TimeOptions
 
     topt = TimeOptions()
-    seconds = _number("s")
+    seconds = number_type("s")
     p.add_argument(
         "--t-end", type=seconds, default=1.0, metavar="S", help="end time in s (default 1)"
     )
@@ -108,7 +70,7 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--stop-time",
-        type=_stop_time,
+        type=number_type("s", 0.0, lo_open=False),
         default=STOP_TIME,
         metavar="S",
         help=f"time in s over which --protocol stop brings the rates to 0, 0 for an impulsive "
@@ -122,7 +84,7 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--h-over-d",
-        type=_number(""),
+        type=number_type(""),
         default=0.25,
         metavar="X",
         help="element size in grain diameters (default 0.25, the paper's)",
@@ -146,14 +108,14 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--u-tol",
-        type=_number(""),
+        type=number_type(""),
         default=topt.u_tol,
         metavar="X",
         help=f"local error tolerance of the velocity u (default {topt.u_tol:g})",
     )
     p.add_argument(
         "--s-tol",
-        type=_number(""),
+        type=number_type(""),
         default=topt.s_tol,
         metavar="X",
         help=f"local error tolerance of s = ln g (default {topt.s_tol:g})",
@@ -174,14 +136,14 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--max-iter",
-        type=_count,
+        type=count_type,
         default=topt.newton_max_iter,
         metavar="N",
         help=f"Newton iterations a step may take (default {topt.newton_max_iter})",
     )
     p.add_argument(
         "--max-steps",
-        type=_count,
+        type=count_type,
         default=topt.max_steps,
         metavar="N",
         help=f"accepted steps that end the run, a failed one if before --t-end (default "
@@ -196,7 +158,7 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--checkpoint-every",
-        type=_count,
+        type=count_type,
         default=10,
         metavar="N",
         help="accepted steps between two checkpoints (default 10)",
