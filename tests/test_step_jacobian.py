@@ -87,10 +87,10 @@ def test_a_step_through_a_stale_factorization_has_the_full_newton_answer() -> No
 def test_a_start_up_has_full_newtons_states_with_fewer_factorizations() -> None:
     """The start-up of the coarse split-bottom cell to 5 ms: with the kept factorizations
     and with full Newton the states at 1, 2 and 5 ms agree to 0.1 of the error
-    tolerances (u_tol in u, s_tol in ln g; measured 2.5e-7 and 1.6e-5: the runs take the
-    same 142 steps, each solved to the Newton tolerance, the differences carried by the
+    tolerances (u_tol in u, s_tol in ln g; measured 6.8e-9 and 1.6e-7: the runs take the
+    same 145 steps, each solved to the step's Newton test, the differences carried by the
     flow), and the kept ones take less than a fifth of full Newton's factorizations
-    (measured 29 against 326)."""
+    (measured 25 against 148)."""
     disc = cell()
     saves = [1e-3, 2e-3, 5e-3]
     kept = integrate(disc, 5e-3, save_times=saves)

@@ -91,13 +91,15 @@ def _couette(g0, t0=MAT.t0):
 
 def test_couette_fluidity_relaxes_to_the_local_rheology():
     """The adaptive run follows the exact relaxation of g to within the error tolerance,
-    and its velocity stays linear."""
+    and its velocity stays linear: at a uniform fluidity the linear profile solves the
+    momentum balance, so that no Newton correction moves it but by round-off (measured
+    5e-12, the round-off of the step matrix's solves)."""
     disc, start, exact = _couette(g0=1e-4)
     run = integrate(disc, 4e-3, start=start)
     assert run.success
     err = np.max(np.abs(run.s - np.log(exact(run.t))[:, None]))
     assert err < 10 * TimeOptions().s_tol
-    assert np.max(np.abs(run.u - start[0])) < 1e-12
+    assert np.max(np.abs(run.u - start[0])) < 1e-10
 
 
 def _order(errors):
@@ -306,8 +308,11 @@ def test_result_to_json(tmp_path):
 
 def test_a_failed_run_says_so():
     """A run that cannot meet its tolerance: SolverError by default; with
-    raise_on_failure=False, success=False with a warning, and the steps it tried."""
-    topt = TimeOptions(u_tol=1e-30, s_tol=1e-30, max_rejections=2)
+    raise_on_failure=False, success=False with a warning, and the steps it tried. Without a
+    first step, the first step the start's rates choose is below min_step at once."""
+    with pytest.raises(SolverError, match="first step fell below min_step"):
+        transient_linear_shear(1e-3, h=COARSE, time_options=TimeOptions(u_tol=1e-30))
+    topt = TimeOptions(u_tol=1e-30, s_tol=1e-30, max_rejections=2, first_step=1e-6)
     with pytest.raises(SolverError, match="consecutive rejections"):
         transient_linear_shear(1e-3, h=COARSE, time_options=topt)
     opt = SolverOptions(raise_on_failure=False)

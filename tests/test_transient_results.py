@@ -23,6 +23,7 @@ from granular_fluidity.model.materials import GLASS_BEADS
 from granular_fluidity.plotting.transient import plot_profiles_in_time, plot_torque_history
 from granular_fluidity.results.transient import TransientSolution
 from granular_fluidity.results.transient_observables import saved_rates
+from granular_fluidity.solve.options import SolverOptions
 from granular_fluidity.solve.time_step import mass_matrices
 from granular_fluidity.solve.transient import TimeOptions, integrate
 
@@ -123,13 +124,14 @@ def test_the_stress_torque_is_the_snapshots(split):
 # ------------------------------------------------------------------ the energy balance
 
 
-def test_the_discrete_power_balance_holds_at_every_step(column):
+def test_the_discrete_power_balance_holds_at_every_step():
     """At every saved step the input power (the reaction of the full residual at the walls
     times their velocity) is the dissipated power ``int (P/g) gamma_dot^2`` plus the rate
-    of the kinetic energy the integrator's derivative gives, ``c u . M_u du/dt``: the free
-    rows of the residual vanish. Tolerance 1e-7 of the input: the Newton tolerance of those
-    rows, measured near 1e-9."""
-    tr = column
+    of the kinetic energy the integrator's derivative gives, ``c u . M_u du/dt``, where the
+    free rows of the residual vanish: here to 1e-10 (``SolverOptions(rtol=1e-10)``, the
+    momentum residual test of every step). Tolerance 1e-7 of the largest input (measured
+    1.6e-10; at the default rtol, 1e-6, the free rows leave 2e-6)."""
+    tr = transient_linear_shear(10e-3, h=10e-3 / 40, V=1e-2, options=SolverOptions(rtol=1e-10))
     assert tr.saves_steps
     mass = mass_matrices(tr.disc, np.arange(0)).uu
     c = tr.scales.power

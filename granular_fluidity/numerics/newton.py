@@ -138,9 +138,9 @@ class _QuasiNewton:
             v = v + (float(self.steps[i] @ v) / self.sq[i]) * self.steps[i + 1]
         sq = self.sq[-1]
         theta = float(np.sqrt(v @ v / sq)) if sq > 0 else 0.0
-        if not np.isfinite(theta) or theta >= 1.0:  # then |alpha| <= theta < 1 fails
-            return v, np.inf if not np.isfinite(theta) else theta
         alpha = float(self.steps[-1] @ v) / sq if sq > 0 else 0.0
+        if not (theta < 1.0 and alpha < 1.0):  # |alpha| <= theta < 1 fails (or by rounding)
+            return v, theta if 1.0 <= theta < np.inf else np.inf
         return v / (1.0 - alpha), theta
 
 

@@ -12,8 +12,9 @@ that iteration starts with the chord step ``-(c' M + J')^-1 R(x_0)`` through it,
 Newton resumes with a new Jacobian and factorization, which the iteration then keeps; an
 iteration through a kept matrix that fails is run again from the predictor without it
 (:class:`~granular_fluidity.solve.stepper.Stepper`), before the step counts as rejected. The
-convergence test is the Newton iteration's own (a correction of at most ``step_tol`` and
-the residual test), so the kept matrix changes the path of a step, never what it accepts.
+convergence test is the step's own (a correction of at most ``step_tol`` and the momentum
+block's residual test, :mod:`~granular_fluidity.solve.time_step`), so the kept matrix changes
+the path of a step, never what it accepts.
 The step size changes ``c = a0 / h``; the kept matrix is used whatever its ``c``, as the
 contraction test decides whether it is still good enough.
 

@@ -2,23 +2,33 @@
 (:class:`Stepper`): each a damped Newton iteration on a
 :class:`~granular_fluidity.solve.time_step.TimeStepProblem` that starts through the step
 matrix kept from an earlier step (:mod:`~granular_fluidity.solve.step_jacobian`), and the
-error test's ratios, raw and filtered."""
+error test's ratios, raw and filtered; and the rates at the start, which choose the first
+step."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 
 import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 
 from ..fem.forms import Discretization
 from ..numerics.linear import AMGReuse, LinearCounts
 from ..numerics.newton import Handover, SolverError
 from .drive import BoundaryDrive
 from .options import SolverOptions
-from .problem import run_newton
+from .problem import CoupledProblem, run_newton
+from .stages import EXACT
 from .step_jacobian import KeptJacobian, factorize_at
 from .system import System
-from .time_step import MassMatrices, TimeStepProblem, bdf_coefficients, mass_matrices
+from .time_step import (
+    STEP_NEWTON_FRACTION,
+    MassMatrices,
+    TimeStepProblem,
+    bdf_coefficients,
+    mass_matrices,
+)
 
 __all__ = ["Stepper"]
 
@@ -38,7 +48,9 @@ class Stepper:
         The Newton iteration's test and strategy (its ``max_iter`` is replaced by
         ``newton_max_iter``).
     u_tol, s_tol : float
-        The error test's tolerances of u (absolute) and of s = ln g (absolute).
+        The error test's tolerances of u (absolute) and of s = ln g (absolute); a step's
+        Newton iteration stops at a correction of at most
+        :data:`~granular_fluidity.solve.time_step.STEP_NEWTON_FRACTION` times the smaller.
     newton_max_iter : int
         Newton steps a time step may take.
 
@@ -62,6 +74,7 @@ class Stepper:
     ) -> None:
         self.disc, self.drive = disc, drive
         self.u_tol, self.s_tol = u_tol, s_tol
+        self.step_tol = STEP_NEWTON_FRACTION * min(u_tol, s_tol)
         self.sysm = System(disc)
         self.mass: MassMatrices = mass_matrices(disc, self.sysm.ufree)
         self.opt = replace(opt, max_iter=newton_max_iter)
@@ -89,7 +102,7 @@ class Stepper:
         coef = bdf_coefficients(h, h_prev)
         sysm = self.sysm
         prob = TimeStepProblem(
-            sysm, u_base, self.opt, self.counts, self.cache, self.mass, h, coef, past
+            sysm, u_base, self.opt, self.counts, self.cache, self.mass, h, coef, past, self.step_tol
         )
         kept, self.kept = self.kept, None  # a failed step drops it
         x0, label = sysm.join(*guess), f"step to t={t1:.6g} s"
@@ -144,6 +157,24 @@ class Stepper:
         me = np.concatenate([(self.mass.uu @ e[0])[f], self.mass.ss @ e[1]])
         filtered = self.sysm.split(np.zeros_like(e[0]), solver.solve(c * me, tol=1e-6))
         return (*self.ratios(filtered), True)
+
+    def start_rates(self, x0: State, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+        """The rates ``(du/dt, ds/dt)`` (1/s) of the free unknowns at the nodal state ``x0``
+        with the walls at their rates at time ``t`` (s): ``M dx/dt = -R(x0)``, the steady
+        residual R, solved block by block with the consistent mass matrices (conjugate
+        gradients, Jacobi-preconditioned, to 1e-6 relative: mass matrices are well
+        conditioned at every mesh size; NaN where that fails)."""
+        sysm, f = self.sysm, self.sysm.ufree
+        u_base = x0[0].copy()
+        u_base[self.disc.dirichlet] = self.drive.values(t)
+        prob = CoupledProblem(sysm, u_base, self.opt, EXACT, self.counts, self.cache)
+        R, _ = prob.evaluate(sysm.join(u_base, x0[1]))
+        rates = []
+        for M, r in ((self.mass.uu[f][:, f], R[: sysm.nu]), (self.mass.ss, R[sysm.nu :])):
+            jacobi = spla.aslinearoperator(sp.diags(1.0 / M.diagonal()))
+            rate, info = spla.cg(M, -r, rtol=1e-6, atol=0.0, M=jacobi, maxiter=200)
+            rates.append(rate if info == 0 else np.full_like(r, np.nan))
+        return rates[0], rates[1]
 
     def record(self, t: float, h: float, order: int, accepted: bool, **kw: object) -> None:
         """Append a step record."""

@@ -23,6 +23,17 @@ the time derivative of a prescribed boundary rate) and ``M_s = int t0 w_f psi_j 
 of size ``h`` from ``t_n`` approximates the derivatives by the variable-step BDF2 formula
 (:func:`bdf_coefficients`): ``dx/dt(t_n+1) ~ (a0 x_n+1 + a1 x_n + a2 x_n-1) / h``, so that the
 step's Jacobian is the steady Jacobian plus ``(a0 / h) M`` on the free unknowns.
+
+A step's fluidity equation is solved to the accuracy its error test asks, as implicit
+integrators solve theirs (Hairer & Wanner, *Solving Ordinary Differential Equations II*,
+sect. IV.8; DASSL and IDA alike): the Newton iteration of a step has converged when its
+correction is at most :data:`STEP_NEWTON_FRACTION` times the smaller of the error test's
+tolerances in every unknown (max norm) and the momentum block passes the steady solve's
+residual test. The fluidity block's residual test does not apply to a step: it only adds
+iterations that move ln g by far less than the step's own error. The momentum block keeps
+it, because the torques are the reactions of the momentum residual: in a rigid zone, where
+the viscosity ``P / g`` is decades above the band's, a velocity correction far below
+``u_tol`` still moves the stress, and a torque, by percents.
 """
 
 from __future__ import annotations
@@ -41,7 +52,17 @@ from .problem import CoupledProblem, WithSchur
 from .stages import EXACT
 from .system import System
 
-__all__ = ["MassMatrices", "TimeStepProblem", "bdf_coefficients", "mass_matrices"]
+__all__ = [
+    "STEP_NEWTON_FRACTION",
+    "MassMatrices",
+    "TimeStepProblem",
+    "bdf_coefficients",
+    "mass_matrices",
+]
+
+#: The Newton iteration of a time step has converged when its correction is at most this
+#: fraction of ``min(u_tol, s_tol)`` in every unknown (the error test's tolerances).
+STEP_NEWTON_FRACTION = 0.1
 
 
 @dataclass(frozen=True)
@@ -119,6 +140,11 @@ class TimeStepProblem(CoupledProblem):
         ``(a0, a1, a2)`` from :func:`bdf_coefficients`.
     past : list of (ndarray, ndarray)
         The nodal ``(u, s)`` at ``t_n`` and, for BDF2, at ``t_n-1``.
+    step_tol : float or None
+        The Newton iteration's convergence test: a correction of at most this in every
+        unknown (max norm) and the momentum block's residual test (see the module
+        docstring); None: the steady solve's test (the correction test of ``opt`` and the
+        residual test of both blocks).
     """
 
     def __init__(
@@ -132,8 +158,13 @@ class TimeStepProblem(CoupledProblem):
         h: float,
         coefficients: tuple[float, float, float],
         past: list[tuple[np.ndarray, np.ndarray]],
+        step_tol: float | None = None,
     ) -> None:
         super().__init__(sysm, u_base, opt, EXACT, counts, cache, eliminate=False)
+        #: whether the fluidity block's residual test applies (see ``step_tol``)
+        self.fluidity_residual = step_tol is None
+        if step_tol is not None:
+            self.step_tol = step_tol
         self.all_residuals = False  # a step's records are not kept: only its test reads them
         self.solver: LinearSolver | None = None
         #: the nodal (u, s) at which the Jacobian of :attr:`solver` was evaluated
@@ -187,13 +218,16 @@ class TimeStepProblem(CoupledProblem):
         du, ds = self.rates(u, s)
         return self.mass.uu_abs @ np.abs(du), self.mass.ss_abs @ np.abs(ds)
 
-    def check(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
-        """The relative residuals, measured against the steady terms and the mass terms."""
+    def check(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, ...]:
+        """The relative residuals, measured against the steady terms and the mass terms: of
+        both blocks, or of the momentum block alone (see ``step_tol``)."""
         u, s = self.sysm.split(self.u_base, x)
-        return self.sysm.rel_residuals(u, s, R, q, extra=self._scale(x))
+        rel = self.sysm.rel_residuals(u, s, R, q, extra=self._scale(x))
+        return rel if self.fluidity_residual else rel[:1]
 
-    def floored(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
+    def floored(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, ...]:
         """As :meth:`check`, against the round-off floor of the steady terms as well."""
         u, s = self.sysm.split(self.u_base, x)
         ulps = self.opt.strategy.roundoff_ulps
-        return self.sysm.rel_residuals(u, s, R, q, self.rtol, ulps, extra=self._scale(x))
+        rel = self.sysm.rel_residuals(u, s, R, q, self.rtol, ulps, extra=self._scale(x))
+        return rel if self.fluidity_residual else rel[:1]

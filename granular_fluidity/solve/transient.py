@@ -11,8 +11,11 @@ The integrator:
   time scales far below any step, and an L-stable method damps those components instead of
   carrying them. Each step is a :class:`~granular_fluidity.solve.time_step.TimeStepProblem`
   solved by the damped Newton iteration of the steady solve
-  (:func:`~granular_fluidity.solve.problem.run_newton`, with its test: a step is accepted only
-  if Newton converged), from a predictor that extrapolates the last three states.
+  (:func:`~granular_fluidity.solve.problem.run_newton`) from a predictor that extrapolates
+  the last three states, and accepted only if Newton converged: a correction of at most 0.1
+  of the smaller error tolerance in every unknown and the momentum block's residual test
+  (the step's equations to the accuracy its error test asks; the torques, reactions of the
+  momentum residual, to the steady solve's).
 * **Reuse of the step matrix.** A step's Newton iteration starts through the factorization
   of ``c M + J`` that ended an earlier step's (:mod:`~granular_fluidity.solve.step_jacobian`,
   :class:`~granular_fluidity.solve.stepper.Stepper`): a chord step, then Broyden's updates
@@ -36,6 +39,9 @@ The integrator:
   step has relaxed whatever the size of their raw estimate. Without it a jump in the
   walls' rates (an impulsive stop) fails the raw test at every step size, as the rigid
   zones' time scales, decades below any step, span every size.
+* **First step.** Unless given, ``min(1e-3 t0, 0.5 / r)``, ``r`` the root mean square of
+  the start's rates in units of the error tolerances (DASSL's and IDA's rule;
+  :func:`initial_step`): a start from rest changes fastest at its first instant.
 * **Step control.** The next step is ``h * min(max_growth, max(0.2, 0.9 err^(-1/3)))`` (no
   growth right after a rejection; ``max_growth`` at most 2, inside BDF2's zero-stability
   bound of 1 + sqrt(2) for the step ratio). A step whose error test fails is retried with
@@ -93,6 +99,7 @@ __all__ = [
     "TimeOptions",
     "TransientRun",
     "check_time_form",
+    "initial_step",
     "integrate",
     "rest_state",
 ]
@@ -115,7 +122,10 @@ class TimeOptions:
     s_tol : float
         Local error tolerance of s = ln g (absolute, so relative in g), > 0 (default 1e-3).
     first_step : float or None
-        The first step, s, > 0; None (default): ``1e-3 * t0`` (the material's fluidity time).
+        The first step, s, > 0; None (default): ``min(1e-3 t0, 0.5 / |dx/dt|)`` with ``t0``
+        the material's fluidity time and ``|dx/dt|`` the root mean square of the start's
+        rates over the free unknowns, each in units of its error tolerance (IDA's and
+        DASSL's rule; :func:`initial_step`).
     max_step : float or None
         The largest step, s, > 0; None (default): no limit but the end time.
     min_step : float
@@ -256,6 +266,24 @@ def _check_start(disc: Discretization, start: State | None, seed: float) -> Stat
     if not (np.all(np.isfinite(u)) and np.all(np.isfinite(s))):
         raise InputError("start must hold finite values")
     return u.copy(), s.copy()
+
+
+def initial_step(st: Stepper, x0: State, cap: float) -> float:
+    """The first step (s) from the state ``x0``: ``min(cap, 0.5 / r)``, with ``r`` the root
+    mean square over the free unknowns of ``(du/dt / u_tol, ds/dt / s_tol)`` at the start
+    (:meth:`~granular_fluidity.solve.stepper.Stepper.start_rates`), the rule of DASSL and
+    IDA (Brenan, Campbell & Petzold, *Numerical Solution of Initial-Value Problems in
+    Differential-Algebraic Equations*, 1996, sect. 5.4; Hindmarsh et al., ACM TOMS 31, 2005):
+    a step over which the start's rates move the state by half its error tolerance, in the
+    mean. A start from rest changes fastest at its first instant (its fluidity grows from the
+    seed at the rate of the wall's shear), so that a step sized by the fluidity time alone
+    fails the error test several times before it is small enough."""
+    du, ds = st.start_rates(x0)
+    z = np.concatenate([du / st.u_tol, ds / st.s_tol])
+    r = math.sqrt(float(np.mean(z * z))) if z.size else 0.0
+    if not math.isfinite(r) or r * cap <= 0.5:
+        return cap
+    return 0.5 / r
 
 
 def _first_step(
@@ -422,7 +450,8 @@ def integrate(
     with threadpool_limits(limits=1, user_api="blas"):  # as the steady solve (solve_coupled)
         try:
             if resume is None:
-                h = min(topt.first_step or 1e-3 * disc.material.t0, h_max)
+                h = topt.first_step or initial_step(st, state.hist[0][1], 1e-3 * disc.material.t0)
+                h = min(h, h_max)
                 state.hist, h = _first_step(st, topt, state.hist[0][1], h)
                 state.kept = None if st.kept is None else st.kept.point
                 # the first BDF2 step's ratio is to the half step
