@@ -26,8 +26,10 @@ from granular_fluidity.flows.transient import (
 from granular_fluidity.model.guards import Guards
 from granular_fluidity.model.materials import GLASS_BEADS, Material
 from granular_fluidity.results.transient import TransientSolution
+from granular_fluidity.solve.drive import BoundaryDrive
 from granular_fluidity.solve.options import SolverOptions
-from granular_fluidity.solve.transient import TimeOptions, integrate
+from granular_fluidity.solve.stepper import Stepper
+from granular_fluidity.solve.transient import TimeOptions, initial_step, integrate
 
 MAT = GLASS_BEADS
 DEPTH, D = 10e-3, 1e-3
@@ -100,6 +102,25 @@ def test_couette_fluidity_relaxes_to_the_local_rheology():
     err = np.max(np.abs(run.s - np.log(exact(run.t))[:, None]))
     assert err < 10 * TimeOptions().s_tol
     assert np.max(np.abs(run.u - start[0])) < 1e-10
+
+
+def test_the_first_step_is_the_rule_of_dassl_and_ida():
+    """The first step from a state of known rates is ``0.5 / r``, r the root mean square of
+    the rates in units of the tolerances over the free unknowns, or the cap where that is
+    smaller: Couette flow at a uniform fluidity, whose velocity stays linear (du/dt = 0) and
+    whose ln g changes at ``g'(0) / g0`` everywhere."""
+    g0 = 1e-4
+    disc, start, exact = _couette(g0=g0)
+    u_tol, s_tol = 1e-4, 1e-5
+    st = Stepper(disc, BoundaryDrive(disc, None), SolverOptions(), u_tol, s_tol, 12)
+    du, ds = st.start_rates(start)
+    eps = 1e-9 * MAT.t0
+    rate = math.log(exact(eps) / g0) / eps  # d ln g / dt at 0, to 1e-9 of it
+    assert np.max(np.abs(du)) < 1e-6 * abs(rate) * u_tol / s_tol
+    np.testing.assert_allclose(ds, rate, rtol=1e-6)
+    r = abs(rate) / s_tol * math.sqrt(ds.size / (du.size + ds.size))
+    assert initial_step(st, start, 1.0) == pytest.approx(0.5 / r, rel=1e-6)
+    assert initial_step(st, start, 0.1 / r) == 0.1 / r
 
 
 def _order(errors):
