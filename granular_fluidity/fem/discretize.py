@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from skfem import Basis, ElementLineP1, ElementQuad1, MeshLine
@@ -170,34 +171,20 @@ def discretize_column(
 ) -> Discretization:
     """A planar column ``0 <= z <= depth`` (m): bottom fixed (u = 0), top plate (u = 1) moving at
     ``V`` (m/s) and pressing with ``p_top`` (Pa); ``P = p_top + phi rho_s G (depth - z)``."""
-    mesh = column_mesh(depth, h)
-    basis = Basis(mesh, ElementLineP1(), intorder=intorder)
-    z = np.asarray(basis.global_coordinates())[0]
-    gamma = material.bulk_weight(G)
-    P = p_top + gamma * (depth - z)
+    basis = Basis(column_mesh(depth, h), ElementLineP1(), intorder=intorder)
     X = basis.doflocs[0]
-    nodes = np.array([int(np.argmin(X)), int(np.argmax(X))])
-    vals = np.array([0.0, 1.0])
-    boundaries = {"bottom": (nodes[:1], np.ones(1), 0.0), "top": (nodes[1:], np.ones(1), 1.0)}
-    P_max = p_top + gamma * depth
-    g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
-    ones = np.ones_like(z)
-    return Discretization(
-        basis=basis,
-        P=P,
-        speed=V * ones,
-        w_m=V * ones,
-        w_f=ones,
-        dirichlet=nodes,
-        u_D=vals,
-        material=material,
-        d=d,
+    return _planar_column(
+        basis,
+        {"bottom": (int(np.argmin(X)), 0.0), "top": (int(np.argmax(X)), 1.0)},
+        material,
+        d,
+        depth=depth,
+        weight=material.bulk_weight(G),
+        p_top=p_top,
+        V=V,
         form=form,
-        P_nodal=p_top + gamma * (depth - X),
-        boundaries=boundaries,
+        guards=guards,
         split_width=guards.split_width * d,
-        g_floor=float(g_floor),
-        grad_eps=guards.grad_eps / d,
     )
 
 
@@ -237,7 +224,6 @@ def discretize_incline_column(
     length = base_length * d
     first = length if base == "dirichlet" else None
     basis = Basis(MeshLine(graded_nodes(H, h, first)), ElementLineP1(), intorder=intorder)
-    z = np.asarray(basis.global_coordinates())[0]
     X = basis.doflocs[0]
     bottom, top = int(np.argmin(X)), int(np.argmax(X))
     traction = np.zeros(basis.N)
@@ -246,24 +232,69 @@ def discretize_incline_column(
     if base == "dirichlet":
         fluidity_load = np.zeros(basis.N)
         fluidity_load[bottom] = (material.A * d) ** 2 / length
-    g_floor = guards.fluidity_floor * np.sqrt((weight * H + p_top) / (material.rho_s * d * d))
+    return _planar_column(
+        basis,
+        {"base": (bottom, 0.0)},
+        material,
+        d,
+        depth=H,
+        weight=weight,
+        p_top=p_top,
+        V=V,
+        form=form,
+        guards=guards,
+        along=gamma * math.sin(theta),
+        traction_load=traction,
+        fluidity_load=fluidity_load,
+    )
+
+
+def _planar_column(
+    basis: Basis,
+    fixed: dict[str, tuple[int, float]],
+    material: Material,
+    d: float,
+    *,
+    depth: float,
+    weight: float,
+    p_top: float,
+    V: float,
+    form: str,
+    guards: Guards,
+    along: float | None = None,
+    **loads: Any,
+) -> Discretization:
+    """The :class:`~granular_fluidity.fem.forms.Discretization` of a planar column
+    ``0 <= z <= depth`` (m) on the 1-D ``basis``: the pressure
+    ``P = p_top + weight (depth - z)`` (``weight`` the normal stress per unit depth, Pa/m;
+    ``p_top`` in Pa), the velocity scale ``V`` (m/s) uniform, u prescribed at the nodes of
+    ``fixed`` (boundary name -> (node, value of u)), the fluidity floor from the pressure at
+    the bottom. ``along`` is the body force along the flow (N/m^3, None: none); ``loads``
+    are the further fields of the discretization (``split_width``, ``traction_load``,
+    ``fluidity_load``)."""
+    z = np.asarray(basis.global_coordinates())[0]
+    X = basis.doflocs[0]
+    nodes = np.array([node for node, _ in fixed.values()])
+    P_max = p_top + weight * depth
+    g_floor = guards.fluidity_floor * np.sqrt(P_max / (material.rho_s * d * d))
     ones = np.ones_like(z)
     return Discretization(
         basis=basis,
-        P=weight * (H - z) + p_top,
+        P=p_top + weight * (depth - z),
         speed=V * ones,
         w_m=V * ones,
         w_f=ones,
-        dirichlet=np.array([bottom]),
-        u_D=np.zeros(1),
+        dirichlet=nodes,
+        u_D=np.array([value for _, value in fixed.values()]),
         material=material,
         d=d,
         form=form,
-        P_nodal=weight * (H - X) + p_top,
-        boundaries={"base": (np.array([bottom]), np.ones(1), 0.0)},
+        P_nodal=p_top + weight * (depth - X),
+        boundaries={
+            name: (np.array([node]), np.ones(1), value) for name, (node, value) in fixed.items()
+        },
         g_floor=float(g_floor),
         grad_eps=guards.grad_eps / d,
-        body_force=gamma * math.sin(theta) * ones,
-        traction_load=traction,
-        fluidity_load=fluidity_load,
+        body_force=None if along is None else along * ones,
+        **loads,
     )
