@@ -260,10 +260,9 @@ def section_growth_rate(
 
     Parameters
     ----------
-    theta : float
-        Inclination in radians, in (0, pi/2).
-    d : float
-        Grain diameter in m, > 0.
+    theta, d, material
+        As in :func:`~granular_fluidity.flows.incline.rest_state_growth_rate` (the
+        inclination in radians, the grain diameter in m, the material).
     mesh : MeshCell, skfem.MeshTri1 or skfem.MeshQuad1
         The cross-section in m (x across, y the height), its boundary facets tagged
         (``mesh.boundaries``); facets in no tag have zero flux. A planar
@@ -273,8 +272,6 @@ def section_growth_rate(
     conditions : Mapping[str, str], optional
         Tag -> ``"dirichlet"`` (g = 0) or ``"zero_flux"``, one for every tag of the mesh
         (required for a skfem mesh).
-    material : Material
-        Default :data:`~granular_fluidity.model.materials.GLASS_BEADS`.
     element : {"P1", "P2"} or {"Q1", "Q2"}, optional
         Lagrange element of the mesh type; default the quadratic one.
 
