@@ -158,6 +158,17 @@ def chute_section(
     return mesh, conditions
 
 
+def _rectangle(
+    width: float, H: float, walls: str, base: str, n_elements: int, element: str
+) -> tuple[MeshTri1 | MeshQuad1, dict[str, str]]:
+    """The rectangle of :func:`chute_section` on the mesh type of ``element`` (checked: one of
+    P1, P2 on triangles, Q1, Q2 on quadrilaterals)."""
+    check_choice("element", element, tuple(_ELEMENT_CLASSES))
+    return chute_section(
+        width, H, walls=walls, base=base, n_elements=n_elements, quads=element[0] == "Q"
+    )
+
+
 def _section(
     mesh: object, conditions: Mapping[str, str] | None, element: str | None
 ) -> tuple[MeshTri1 | MeshQuad1, dict[str, str], str]:
@@ -336,10 +347,7 @@ def chute_growth_rate(
     float
         ``lambda`` (per ``t_0``): > 0, the rest state is unstable and the layer flows.
     """
-    check_choice("element", element, tuple(_ELEMENT_CLASSES))
-    mesh, conditions = chute_section(
-        width, H, walls=walls, base=base, n_elements=n_elements, quads=element[0] == "Q"
-    )
+    mesh, conditions = _rectangle(width, H, walls, base, n_elements, element)
     return section_growth_rate(theta, d, mesh, conditions, material=material, element=element)
 
 
@@ -510,10 +518,7 @@ def h_stop_chute(
     theta = _check_steeper(theta, material)
     d = check_positive("d", d, unit="m")
     width = check_positive("width", width, unit="m")
-    check_choice("element", element, tuple(_ELEMENT_CLASSES))
     # the reference depth: the stopping height of the infinite layer
     H0 = 0.5 * math.pi * material.A * d / math.sqrt(math.tan(theta) - material.mu_s)
-    mesh, conditions = chute_section(
-        width, H0, walls=walls, base=base, n_elements=n_elements, quads=element[0] == "Q"
-    )
+    mesh, conditions = _rectangle(width, H0, walls, base, n_elements, element)
     return h_stop_section(theta, d, mesh, conditions, material=material, element=element)
