@@ -15,14 +15,15 @@ from __future__ import annotations
 
 import math
 
-from .._validate import check_choice, check_positive, check_range
+from .._validate import check_positive
 from ..cells.chute import chute
 from ..fem.discretize import INCLINE_BASE_LENGTH
 from ..model.guards import Guards
 from ..model.materials import GLASS_BEADS, GRAVITY, Material
 from ..results.solution import Solution
 from ..solve.options import SolverOptions
-from .incline import INCLINE_BASES, check_theta
+from .incline import check_theta
+from .incline_column import check_base
 from .mesh_cells import solve_mesh_cell
 
 __all__ = ["solve_chute"]
@@ -77,8 +78,7 @@ def solve_chute(
         On the chute's mesh cell (``solution.mesh_cell``); ``value_at`` samples it.
     """
     theta = check_theta(theta)
-    check_choice("base", base, INCLINE_BASES)
-    base_length = check_range("base_length", base_length, 0.0, 0.1, lo_open=True)
+    base_length = check_base(base, base_length)
     d = check_positive("d", d, unit="m")
     G = check_positive("G", G, unit="m/s^2")
     first = base_length * d if base == "dirichlet" else None

@@ -46,6 +46,7 @@ from ..solve.options import SolverOptions
 from ..solve.result import OptimizeVocabulary
 from ..solve.strategy import Strategy
 from .chute import solve_chute
+from .incline_column import velocity_scale
 
 __all__ = [
     "HEAP_DEPTH_OVER_WIDTH",
@@ -291,7 +292,7 @@ def solve_heap(
     theta_max = check_range(
         "theta_max", theta_max, repose, math.pi / 2, lo_open=True, hi_open=True, unit="rad"
     )
-    V = math.sqrt(G * d) if V is None else check_positive("V", V, unit="m/s")
+    V = velocity_scale(V, G, d)
     h = d if h is None else check_positive("h", h, unit="m")
     if options is None:
         options = SolverOptions(strategy=Strategy(ratio_caps=HEAP_RATIO_CAPS))

@@ -60,6 +60,8 @@ __all__ = [
     "HSTOP_ELEMENTS",
     "InclineResult",
     "check_theta",
+    "layer_h",
+    "layer_params",
     "solve_incline",
     "rest_state_growth_rate",
     "h_stop",
@@ -90,6 +92,27 @@ def check_theta(theta: object) -> float:
         raise InputError(
             f"{err} (the inclination is in radians: use math.radians(degrees))"
         ) from None
+
+
+def layer_h(h: object, H: float, d: float) -> float:
+    """The element size (m) of a column through an inclined layer ``H`` thick (m) of grains
+    ``d`` across (m): ``h`` checked to be in (0, H] with at most ``MAX_NODES`` nodes, or
+    ``min(d / 40, H / 50)`` (:data:`INCLINE_H_OVER_D`) when None."""
+    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else h
+    return check_column_h(h, H, "the thickness H")
+
+
+def layer_params(case: str, theta: float, H: float, d: float, h: float) -> dict[str, Any]:
+    """The first entries of an inclined layer's record params: the ``case``, the inclination
+    in radians and degrees, the thickness, the grain diameter and the element size (m)."""
+    return {
+        "case": case,
+        "theta_rad": theta,
+        "theta_deg": math.degrees(theta),
+        "H_m": H,
+        "d_m": d,
+        "h_m": h,
+    }
 
 
 @dataclass
@@ -426,8 +449,7 @@ def solve_incline(
     G = check_positive("G", G, unit="m/s^2")
     guards = resolve_guards(guards)
     max_iter = check_int("max_iter", max_iter, 1)
-    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else h
-    h = check_column_h(h, H, "the thickness H")
+    h = layer_h(h, H, d)
     weight = material.bulk_weight(G) * math.cos(theta)  # normal stress per unit depth, Pa/m
     p_top = guards.surcharge * weight * d
     mu = math.tan(theta)
@@ -438,12 +460,7 @@ def solve_incline(
     P_nodes = weight * (H - z_nodes) + p_top
     P_q = weight * (H - np.asarray(basis.global_coordinates())[0]) + p_top
     params = {
-        "case": "incline",
-        "theta_rad": theta,
-        "theta_deg": math.degrees(theta),
-        "H_m": H,
-        "d_m": d,
-        "h_m": h,
+        **layer_params("incline", theta, H, d, h),
         "G_m_s2": G,
         "form": form,
         "base": base,

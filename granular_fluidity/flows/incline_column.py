@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import check_choice, check_column_h, check_positive, check_range
+from .._validate import check_choice, check_positive, check_range
 from ..fem.discretize import INCLINE_BASE_LENGTH, discretize_incline_column
 from ..fem.forms import Discretization
 from ..model.guards import Guards
@@ -38,14 +38,16 @@ from ..results.solution import Solution
 from ..solve.coupled import solve_coupled
 from ..solve.options import SolverOptions
 from .arguments import check_solve_args, resolve_options
-from .incline import INCLINE_BASES, INCLINE_H_OVER_D, check_theta
+from .incline import INCLINE_BASES, check_theta, layer_h, layer_params
 
 __all__ = [
     "INCLINE_V",
     "InclineColumnResult",
+    "check_base",
     "incline_column_disc",
     "incline_params",
     "solve_incline_column",
+    "velocity_scale",
 ]
 
 #: The velocity scale of the inclined column in units of ``sqrt(G d)``: ``u = v / V``.
@@ -84,18 +86,27 @@ class InclineColumnResult:
     u_surface: float
 
 
+def check_base(base: object, base_length: object) -> float:
+    """``base_length`` as a float after checking the fluidity condition at the base of a
+    layer on a slope: ``base`` one of :data:`~granular_fluidity.flows.incline.INCLINE_BASES`,
+    and ``base_length``, the Robin guard of g = 0 in grain diameters, in (0, 0.1]."""
+    check_choice("base", base, INCLINE_BASES)
+    return check_range("base_length", base_length, 0.0, 0.1, lo_open=True)
+
+
+def velocity_scale(V: float | None, G: float, d: float) -> float:
+    """The velocity scale (m/s) of a flow on a slope with no wall moving: ``V`` checked > 0,
+    or ``INCLINE_V sqrt(G d)`` when None (``G`` in m/s^2, ``d`` in m, both checked)."""
+    return INCLINE_V * math.sqrt(G * d) if V is None else check_positive("V", V, unit="m/s")
+
+
 def incline_params(
     theta: float, H: float, d: float, h: float, V: float, G: float, form: str, base: str,
     guards: Guards, base_length: float,
 ) -> dict:  # fmt: skip
     """The inputs of an inclined column as its records hold them (SI, units in the keys)."""
     return {
-        "case": "incline_column",
-        "theta_rad": theta,
-        "theta_deg": math.degrees(theta),
-        "H_m": H,
-        "d_m": d,
-        "h_m": h,
+        **layer_params("incline_column", theta, H, d, h),
         "V_m_s": V,
         "G_m_s2": G,
         "form": form,
@@ -126,11 +137,9 @@ def incline_column_disc(
     theta = check_theta(theta)
     H = check_positive("H", H, unit="m")
     d, guards, _, G = check_solve_args(d, material, form, guards, None, G)
-    check_choice("base", base, INCLINE_BASES)
-    base_length = check_range("base_length", base_length, 0.0, 0.1, lo_open=True)
-    V = INCLINE_V * math.sqrt(G * d) if V is None else check_positive("V", V, unit="m/s")
-    h = min(INCLINE_H_OVER_D * d, H / 50.0) if h is None else h
-    h = check_column_h(h, H, "the thickness H")
+    base_length = check_base(base, base_length)
+    V = velocity_scale(V, G, d)
+    h = layer_h(h, H, d)
     disc = discretize_incline_column(
         theta, H, material, d, h=h, V=V, G=G, form=form, guards=guards, base=base,
         base_length=base_length,
