@@ -96,7 +96,8 @@ def check_base(base: object, base_length: object) -> float:
 
 def velocity_scale(V: float | None, G: float, d: float) -> float:
     """The velocity scale (m/s) of a flow on a slope with no wall moving: ``V`` checked > 0,
-    or ``INCLINE_V sqrt(G d)`` when None (``G`` in m/s^2, ``d`` in m, both checked)."""
+    or ``INCLINE_V sqrt(G d)`` when None (``G`` in m/s^2 and ``d`` in m, checked by the
+    caller)."""
     return INCLINE_V * math.sqrt(G * d) if V is None else check_positive("V", V, unit="m/s")
 
 
