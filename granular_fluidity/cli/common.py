@@ -18,6 +18,7 @@ from .parser import MATERIAL_FLAGS, UserError, build_parser
 if TYPE_CHECKING:
     from matplotlib.figure import Figure, SubFigure
 
+    from ..results.solution import Solution
     from ..solve.options import SolverOptions
 
 __all__ = [
@@ -25,6 +26,7 @@ __all__ = [
     "check_out",
     "error_text",
     "failure_recorded",
+    "flow_inputs",
     "in_mm",
     "material_json",
     "material_of",
@@ -32,6 +34,8 @@ __all__ = [
     "outdir",
     "save_fig",
     "solver_options",
+    "split_bottom_si",
+    "write_flow_files",
     "wrote",
     "wrote_failure",
 ]
@@ -74,6 +78,31 @@ def material_of(args: argparse.Namespace) -> Material:
 def material_json(material: Material, d: float | None = None) -> dict:
     """Every field of ``material`` for the JSON outputs; ``d`` (m) is the grain size used."""
     return dataclasses.asdict(material if d is None else material.with_grain_size(d))
+
+
+def flow_inputs(args: argparse.Namespace) -> tuple[float, Material, dict]:
+    """What a subcommand that solves a flow starts from, once an unusable ``--out`` is refused
+    (:func:`check_out`): the grain diameter ``d`` in m (``--d`` is in mm), the Material of the
+    material flags (:func:`material_of`) and its record at that ``d`` (:func:`material_json`)."""
+    check_out(args)
+    d = args.d * 1e-3
+    material = material_of(args)
+    return d, material, material_json(material, d)
+
+
+def split_bottom_si(args: argparse.Namespace, d: float) -> dict[str, float]:
+    """The split-bottom cell of the flags as the keywords of
+    :func:`~granular_fluidity.flows.split_bottom.solve_split_bottom`, in SI units and in this
+    order: ``H`` (m; ``--H`` in mm), ``d`` (m, given), ``Ri``, ``Rs``, ``Ro`` (m; the flags in
+    mm) and ``Omega`` (rad/s)."""
+    return {
+        "H": args.H * 1e-3,
+        "d": d,
+        "Ri": args.Ri * 1e-3,
+        "Rs": args.Rs * 1e-3,
+        "Ro": args.Ro * 1e-3,
+        "Omega": args.Omega,
+    }
 
 
 def _name_value(value: Any) -> str:
@@ -135,6 +164,28 @@ def save_fig(fig: Figure | SubFigure, path: Path) -> None:
     # functions return a SubFigure only when they draw into one)
     assert isinstance(fig, Figure), type(fig)
     fig.savefig(path, dpi=130, bbox_inches="tight")
+
+
+def write_flow_files(
+    args: argparse.Namespace,
+    stem: str,
+    record: dict[str, Any],
+    fig: Figure | SubFigure,
+    sol: Solution | None = None,
+) -> None:
+    """Write one flow's outputs into ``--out``: the JSON ``record``, the figure ``fig`` and,
+    given the solution ``sol``, its fields, as ``<stem>.json``, ``.png`` and ``.vtu``; print
+    what was written."""
+    from ..workflows.record_file import write_record
+
+    out = outdir(args)
+    write_record(out / f"{stem}.json", record)
+    save_fig(fig, out / f"{stem}.png")
+    if sol is None:
+        print(f"wrote {out / stem}.json, .png")
+        return
+    sol.save(out / f"{stem}.vtu")
+    print(f"wrote {out / stem}.json, .png, .vtu")
 
 
 def wrote(out: Path, names: list[str]) -> None:

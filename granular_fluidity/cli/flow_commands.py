@@ -8,14 +8,16 @@ from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 from .common import (
-    check_out,
     failure_recorded,
+    flow_inputs,
     material_json,
     material_of,
     named_flags,
     outdir,
     save_fig,
     solver_options,
+    split_bottom_si,
+    write_flow_files,
     wrote,
 )
 from .parser import UserError
@@ -24,7 +26,6 @@ if TYPE_CHECKING:
     from matplotlib.figure import Figure, SubFigure
 
     from ..model.materials import Material
-    from ..results.solution import Solution
 
 __all__ = [
     "NAMED_FLAGS",
@@ -55,24 +56,6 @@ NAMED_FLAGS: dict[str, dict[str, str]] = {
 }
 
 
-def _write_outputs(
-    args: argparse.Namespace,
-    stem: str,
-    record: dict[str, Any],
-    fig: Figure | SubFigure,
-    sol: Solution,
-) -> None:
-    """Write one cell's outputs into ``--out``: the JSON ``record`` (with the material), the
-    figure ``fig`` and the fields of ``sol``, as ``<stem>.json``, ``.png``, ``.vtu``."""
-    from ..workflows.record_file import write_record
-
-    out = outdir(args)
-    write_record(out / f"{stem}.json", record)
-    save_fig(fig, out / f"{stem}.png")
-    sol.save(out / f"{stem}.vtu")
-    print(f"wrote {out / stem}.json, .png, .vtu")
-
-
 def _solved(
     args: argparse.Namespace,
     stem: str,
@@ -87,30 +70,38 @@ def _solved(
         return solve(**cell, material=material, options=solver_options(args))
 
 
+def _shear_report(
+    args: argparse.Namespace,
+    stem: str,
+    res: Any,
+    flow: str,
+    profile: str,
+    record: dict[str, Any],
+    fig: Figure | SubFigure,
+) -> None:
+    """What a shear subcommand prints and writes for its result ``res``: ``flow`` (the flow
+    and its inputs) with the status and the wall time (s) of the solve ``res.solution``, then
+    ``profile`` (what the velocity profile shows); the JSON ``record``, the figure ``fig``
+    and the fields (:func:`~granular_fluidity.cli.common.write_flow_files`)."""
+    sol = res.solution
+    print(f"{flow}: {sol.status_text}, {sol.wall_time:.2f} s")
+    print(profile)
+    write_flow_files(args, stem, record, fig, sol)
+
+
 def split_bottom_command(args: argparse.Namespace) -> int:
     """The ``split-bottom`` subcommand on the parsed ``args``; returns the exit status."""
     from .. import solve_split_bottom
     from ..plotting.fields import plot_omega_rz
 
-    check_out(args)
-    d = args.d * 1e-3
-    material = material_of(args)
+    d, material, mat = flow_inputs(args)
     stem = f"split_bottom_d{args.d:g}_H{args.H:g}_{args.form}"
     stem += named_flags(args, NAMED_FLAGS["split-bottom"])
-    cell = {
-        "H": args.H * 1e-3,
-        "d": d,
-        "Ri": args.Ri * 1e-3,
-        "Rs": args.Rs * 1e-3,
-        "Ro": args.Ro * 1e-3,
-        "Omega": args.Omega,
-        "form": args.form,
-        "h": args.h_over_d * d,
-    }
+    cell = {**split_bottom_si(args, d), "form": args.form, "h": args.h_over_d * d}
     sol = _solved(args, stem, solve_split_bottom, cell, material)
     print(sol.summary())
-    record = {**sol.to_dict(), "material": material_json(material, d)}
-    _write_outputs(args, stem, record, plot_omega_rz(sol), sol)
+    record = {**sol.to_dict(), "material": mat}
+    write_flow_files(args, stem, record, plot_omega_rz(sol), sol)
     return 0
 
 
@@ -228,10 +219,7 @@ def annular_shear_command(args: argparse.Namespace) -> int:
 
     if not args.Ri < args.Ro:
         raise UserError(f"--Ro must be above --Ri = {args.Ri:g} mm, got {args.Ro:g}")
-    check_out(args)
-    d = args.d * 1e-3
-    material = material_of(args)
-    mat = material_json(material, d)
+    d, material, mat = flow_inputs(args)
     stem = f"annular_shear_d{args.d:g}_{args.form}" + named_flags(
         args, NAMED_FLAGS["annular-shear"]
     )
@@ -246,18 +234,17 @@ def annular_shear_command(args: argparse.Namespace) -> int:
         "G": args.G,
     }
     res = _solved(args, stem, solve_annular_shear, cell, material)
-    sol = res.solution
-    print(
+    _shear_report(
+        args,
+        stem,
+        res,
         f"annular shear Ri = {args.Ri:g} mm, Ro = {args.Ro:g} mm, H = {args.H:g} mm, "
-        f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s: {sol.status_text}, "
-        f"{sol.wall_time:.2f} s"
-    )
-    print(
+        f"d = {args.d:g} mm, Omega = {args.Omega:g} rad/s",
         f"decay length of v_theta/(Omega Ri): {res.decay_length:.3f} d at mid-height, "
-        f"{res.decay_length_surface:.3f} d at the surface"
+        f"{res.decay_length_surface:.3f} d at the surface",
+        {**res.to_dict(), "G_m_s2": args.G, "material": mat},
+        plot_annular_shear(res),
     )
-    record = {**res.to_dict(), "G_m_s2": args.G, "material": mat}
-    _write_outputs(args, stem, record, plot_annular_shear(res), sol)
     return 0
 
 
@@ -266,10 +253,7 @@ def linear_shear_command(args: argparse.Namespace) -> int:
     from ..flows.linear_shear import solve_linear_shear
     from ..plotting.shear import plot_linear_shear
 
-    check_out(args)
-    d = args.d * 1e-3
-    material = material_of(args)
-    mat = material_json(material, d)
+    d, material, mat = flow_inputs(args)
     stem = f"linear_shear_d{args.d:g}_depth{args.depth:g}_{args.form}"
     stem += named_flags(args, NAMED_FLAGS["linear-shear"])
     cell = {
@@ -282,16 +266,15 @@ def linear_shear_command(args: argparse.Namespace) -> int:
         "h": None if args.h_over_d is None else args.h_over_d * d,
     }
     res = _solved(args, stem, solve_linear_shear, cell, material)
-    sol = res.solution
-    print(
+    _shear_report(
+        args,
+        stem,
+        res,
         f"linear shear depth = {args.depth:g} mm, d = {args.d:g} mm, p_top = "
-        f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2: "
-        f"{sol.status_text}, {sol.wall_time:.2f} s"
-    )
-    print(
+        f"{res.p_top:.4g} Pa, V = {res.V * 1e3:.4g} mm/s, G = {args.G:g} m/s^2",
         f"shear stress {res.tau:.4g} Pa, mu at the plate {res.mu_plate:.4f}, decay length "
-        f"of v/V {res.decay_length:.3f} d"
+        f"of v/V {res.decay_length:.3f} d",
+        {**res.to_dict(), "material": mat},
+        plot_linear_shear(res),
     )
-    record = {**res.to_dict(), "material": mat}
-    _write_outputs(args, stem, record, plot_linear_shear(res), sol)
     return 0

@@ -6,15 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 
-from .common import (
-    check_out,
-    failure_recorded,
-    material_json,
-    material_of,
-    named_flags,
-    outdir,
-    save_fig,
-)
+from .common import failure_recorded, flow_inputs, named_flags, write_flow_files
 
 __all__ = ["INCLINE_NAMED_FLAGS", "incline_command"]
 
@@ -27,12 +19,8 @@ def incline_command(args: argparse.Namespace) -> int:
     """The ``incline`` subcommand on the parsed ``args``; returns the exit status."""
     from ..flows.incline import h_stop, solve_incline
     from ..plotting.shear import plot_incline
-    from ..workflows.record_file import write_record
 
-    check_out(args)
-    d = args.d * 1e-3
-    material = material_of(args)
-    mat = material_json(material, d)
+    d, material, mat = flow_inputs(args)
     theta = math.radians(args.theta)
     stem = f"incline_theta{args.theta:g}_H{args.H:g}_d{args.d:g}_{args.form}"
     stem += named_flags(args, INCLINE_NAMED_FLAGS)
@@ -69,8 +57,5 @@ def incline_command(args: argparse.Namespace) -> int:
     else:
         print("the layer does not flow (the rest state g = 0)")
     record = {**res.to_dict(), "h_stop_m": stop, "material": mat}
-    out = outdir(args)
-    write_record(out / f"{stem}.json", record)
-    save_fig(plot_incline(res), out / f"{stem}.png")
-    print(f"wrote {out / stem}.json, .png")
+    write_flow_files(args, stem, record, plot_incline(res))
     return 0

@@ -6,19 +6,22 @@ from __future__ import annotations
 
 import argparse
 import math
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from .common import (
-    check_out,
-    failure_recorded,
-    material_json,
-    material_of,
-    named_flags,
-    outdir,
-)
+from .common import failure_recorded, flow_inputs, named_flags, outdir, split_bottom_si
 from .parser import UserError, count_type, number_type
 
-__all__ = ["PROTOCOLS", "TRANSIENT_NAMED_FLAGS", "add_transient_flags", "transient_command"]
+if TYPE_CHECKING:
+    from ..solve.transient import TimeOptions
+
+__all__ = [
+    "PROTOCOLS",
+    "TIME_OPTION_FLAGS",
+    "TRANSIENT_NAMED_FLAGS",
+    "add_transient_flags",
+    "time_options_of",
+    "transient_command",
+]
 
 #: The protocols of ``transient``: a start-up from rest at the cell's rate, or the stopping
 #: of the steady flow (every rate brought to 0 linearly over ``--stop-time``).
@@ -48,6 +51,38 @@ TRANSIENT_NAMED_FLAGS = {
 #: rates to 0, short against the flow's stopping (a drive stops in a finite time);
 #: ``--stop-time 0`` stops every rate at once (an impulsive stop).
 STOP_TIME = 1e-3
+
+
+#: The fields of :class:`~granular_fluidity.solve.transient.TimeOptions` that ``transient``
+#: sets, in the order of its help: ``(field, flag, metavar, help)``, the metavar the kind of
+#: value (``X`` a number, ``S`` a time in s, ``N`` a count), the help formatting the field's
+#: default.
+TIME_OPTION_FLAGS: tuple[tuple[str, str, str, str], ...] = (
+    ("u_tol", "--u-tol", "X", "local error tolerance of the velocity u (default {:g})"),
+    ("s_tol", "--s-tol", "X", "local error tolerance of s = ln g (default {:g})"),
+    ("first_step", "--first-step", "S", "first step in s (default 1e-3 t0)"),
+    ("max_step", "--max-step", "S", "largest step in s (default: no limit)"),
+    ("newton_max_iter", "--max-iter", "N", "Newton iterations a step may take (default {})"),
+    (
+        "max_steps",
+        "--max-steps",
+        "N",
+        "accepted steps that end the run, a failed one if before --t-end (default {})",
+    ),
+)
+
+
+def time_options_of(args: argparse.Namespace) -> TimeOptions:
+    """The :class:`~granular_fluidity.solve.transient.TimeOptions` of the flags of
+    :data:`TIME_OPTION_FLAGS` (the other fields at their defaults)."""
+    from ..solve.transient import TimeOptions
+
+    return TimeOptions(
+        **{
+            field: getattr(args, flag[2:].replace("-", "_"))
+            for field, flag, *_ in TIME_OPTION_FLAGS
+        }
+    )
 
 
 def add_transient_flags(p: argparse.ArgumentParser) -> None:
@@ -106,49 +141,12 @@ def add_transient_flags(p: argparse.ArgumentParser) -> None:
         help="save the state at these times in s, increasing in (0, t_end] (default: none, "
         "see --save-every)",
     )
-    p.add_argument(
-        "--u-tol",
-        type=number_type(""),
-        default=topt.u_tol,
-        metavar="X",
-        help=f"local error tolerance of the velocity u (default {topt.u_tol:g})",
-    )
-    p.add_argument(
-        "--s-tol",
-        type=number_type(""),
-        default=topt.s_tol,
-        metavar="X",
-        help=f"local error tolerance of s = ln g (default {topt.s_tol:g})",
-    )
-    p.add_argument(
-        "--first-step",
-        type=seconds,
-        default=None,
-        metavar="S",
-        help="first step in s (default 1e-3 t0)",
-    )
-    p.add_argument(
-        "--max-step",
-        type=seconds,
-        default=None,
-        metavar="S",
-        help="largest step in s (default: no limit)",
-    )
-    p.add_argument(
-        "--max-iter",
-        type=count_type,
-        default=topt.newton_max_iter,
-        metavar="N",
-        help=f"Newton iterations a step may take (default {topt.newton_max_iter})",
-    )
-    p.add_argument(
-        "--max-steps",
-        type=count_type,
-        default=topt.max_steps,
-        metavar="N",
-        help=f"accepted steps that end the run, a failed one if before --t-end (default "
-        f"{topt.max_steps})",
-    )
+    types = {"X": number_type(""), "S": seconds, "N": count_type}
+    for field, flag, metavar, text in TIME_OPTION_FLAGS:
+        default = getattr(topt, field)
+        p.add_argument(
+            flag, type=types[metavar], default=default, metavar=metavar, help=text.format(default)
+        )
     p.add_argument(
         "--checkpoint",
         default=None,
@@ -206,34 +204,15 @@ def transient_command(args: argparse.Namespace) -> int:
     """The ``transient`` subcommand on the parsed ``args``; returns the exit status."""
     from ..flows.split_bottom import solve_split_bottom
     from ..flows.transient import transient_split_bottom
-    from ..solve.transient import TimeOptions
     from ..workflows.record_file import write_record
 
-    check_out(args)
+    d, material, mat = flow_inputs(args)
     if not args.Ri < args.Rs < args.Ro:
         raise UserError(f"--Rs must be in ({args.Ri:g}, {args.Ro:g}) mm, got {args.Rs:g}")
-    d = args.d * 1e-3
-    material = material_of(args)
-    mat = material_json(material, d)
     stem = f"transient_split_bottom_d{args.d:g}_H{args.H:g}_t{args.t_end:g}"
     stem += named_flags(args, TRANSIENT_NAMED_FLAGS)
-    cell = {
-        "H": args.H * 1e-3,
-        "d": d,
-        "Ri": args.Ri * 1e-3,
-        "Rs": args.Rs * 1e-3,
-        "Ro": args.Ro * 1e-3,
-        "Omega": args.Omega,
-        "h": args.h_over_d * d,
-    }
-    time_options = TimeOptions(
-        u_tol=args.u_tol,
-        s_tol=args.s_tol,
-        first_step=args.first_step,
-        max_step=args.max_step,
-        newton_max_iter=args.max_iter,
-        max_steps=args.max_steps,
-    )
+    cell = {**split_bottom_si(args, d), "h": args.h_over_d * d}
+    time_options = time_options_of(args)
     run: dict[str, Any] = {
         "until_steady": args.until_steady,
         "save_times": _save_times(args),
