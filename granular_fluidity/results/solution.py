@@ -21,7 +21,7 @@ from .erf_fit import ErfFit, fit_erf
 if TYPE_CHECKING:  # sensitivity is an analysis on top of Solution: no import at run time
     from .sensitivity import SensitivityResult
 
-__all__ = ["ErfFit", "Solution", "fit_erf", "to_jsonable"]
+__all__ = ["ErfFit", "JsonRecord", "Solution", "fit_erf", "to_jsonable"]
 
 
 def _vertex_projection(disc: Discretization) -> Callable[[np.ndarray], np.ndarray]:
@@ -63,7 +63,24 @@ def _vertex_projection(disc: Discretization) -> Callable[[np.ndarray], np.ndarra
     return proj
 
 
-class Solution(OptimizeVocabulary):
+class JsonRecord:
+    """:meth:`save_json` for a result whose record is its :meth:`to_dict` (a steady solution,
+    a flow in time)."""
+
+    def to_dict(self) -> dict:
+        """The record of the result (each result class defines its own)."""
+        raise NotImplementedError
+
+    def save_json(self, path: str | Path) -> Path:
+        """Write :meth:`to_dict` to ``path`` as strict JSON (non-finite values as null), with
+        the provenance fields at its end
+        (:func:`~granular_fluidity.workflows.record_file.write_record`)."""
+        path = Path(path)
+        write_record(path, self.to_dict())
+        return path
+
+
+class Solution(OptimizeVocabulary, JsonRecord):
     """Steady flow in an annular cell (``cell`` set), a mesh cell (``mesh_cell`` set, a
     :class:`~granular_fluidity.cells.mesh_cell.MeshCell`) or a planar column.
 
@@ -386,14 +403,6 @@ class Solution(OptimizeVocabulary):
             "surface_r_m": r.tolist(),
             "surface_omega": om.tolist(),
         }
-
-    def save_json(self, path: str | Path) -> Path:
-        """Write :meth:`to_dict` to ``path`` as strict JSON (non-finite values as null), with
-        the provenance fields at its end
-        (:func:`~granular_fluidity.workflows.record_file.write_record`)."""
-        path = Path(path)
-        write_record(path, self.to_dict())
-        return path
 
     def save(self, path: str | Path) -> Path:
         """Write the nodal fields to a .vtu file (meshio), laid out in the r-z plane

@@ -12,14 +12,13 @@ from typing import Any
 
 import numpy as np
 
-from .._records import write_record
 from ..cells.annular import AnnularCell
 from ..fem.forms import Discretization
 from ..solve.result import NewtonResult
 from ..solve.time_step import mass_matrices
 from ..solve.transient import TransientRun
 from . import transient_files
-from .solution import Solution
+from .solution import JsonRecord, Solution
 from .transient_observables import (
     CellScales,
     cell_scales,
@@ -33,7 +32,7 @@ from .transient_observables import (
 __all__ = ["TransientSolution"]
 
 
-class TransientSolution:
+class TransientSolution(JsonRecord):
     """A flow in time: the states at the saved times and how the integration went.
 
     Attributes
@@ -53,10 +52,20 @@ class TransientSolution:
         :class:`~granular_fluidity.solve.transient.TransientRun`).
     params : dict
         The run's inputs (SI).
+    nit : int
+        Accepted time steps.
+    rejected_steps : int
+        Rejected time steps (failed error tests and Newton iterations).
+    newton_iterations : int
+        Newton steps of all attempted time steps.
+    factorizations : int
+        Sparse LU factorizations of the whole run (the final steady solve excluded).
+    wall_time : float
+        Wall time of the integration, s.
 
-    ``nit`` (the accepted steps), ``rejected_steps``, ``newton_iterations``,
-    ``factorizations`` and ``wall_time`` (s) describe the work, in the vocabulary of
-    ``scipy.optimize.OptimizeResult`` and ``scipy.integrate.solve_ivp``.
+    ``nit``, ``rejected_steps``, ``newton_iterations``, ``factorizations`` and ``wall_time``
+    describe the work, in the vocabulary of ``scipy.optimize.OptimizeResult`` and
+    ``scipy.integrate.solve_ivp``.
     """
 
     def __init__(
@@ -76,33 +85,13 @@ class TransientSolution:
         self.success = bool(run.success)
         self.message = run.message
         self.steps = run.steps
+        # the work, as the run counted it
+        self.nit = run.accepted_steps
+        self.rejected_steps = run.rejected_steps
+        self.newton_iterations = run.newton_iterations
+        self.factorizations = run.linear_counts.factorizations
+        self.wall_time = run.wall_time
         self._cache: dict[str, Any] = {}
-
-    # ------------------------------------------------------------ the outcome
-    @property
-    def nit(self) -> int:
-        """Accepted time steps."""
-        return self.run.accepted_steps
-
-    @property
-    def rejected_steps(self) -> int:
-        """Rejected time steps (failed error tests and Newton iterations)."""
-        return self.run.rejected_steps
-
-    @property
-    def newton_iterations(self) -> int:
-        """Newton steps of all attempted time steps."""
-        return self.run.newton_iterations
-
-    @property
-    def factorizations(self) -> int:
-        """Sparse LU factorizations of the whole run (the final steady solve excluded)."""
-        return self.run.linear_counts.factorizations
-
-    @property
-    def wall_time(self) -> float:
-        """Wall time of the integration, s."""
-        return self.run.wall_time
 
     @property
     def g(self) -> np.ndarray:
@@ -323,14 +312,6 @@ class TransientSolution:
         if self.steady is not None:
             out["steady"] = self.steady.to_dict()
         return out
-
-    def save_json(self, path: str | Path) -> Path:
-        """Write :meth:`to_dict` to ``path`` as strict JSON (non-finite values as null), with
-        the provenance fields at its end
-        (:func:`~granular_fluidity.workflows.record_file.write_record`)."""
-        path = Path(path)
-        write_record(path, self.to_dict())
-        return path
 
     def save_vtu_series(self, target: str | Path) -> Path:
         """Write the state at every saved time as a VTU file (meshio) and a ParaView
