@@ -92,7 +92,6 @@ def run_transient(
     options: SolverOptions | None = None,
     time_options: TimeOptions | None = None,
     until_steady: bool = False,
-    save_times: Sequence[float] | None = None,
     cell: AnnularCell | None = None,
     mesh_cell: MeshCell | None = None,
     params: dict | None = None,
@@ -100,11 +99,12 @@ def run_transient(
 ) -> TransientSolution:
     """The flow in time on ``disc`` (every cell kind's one path); the arguments are those of
     :func:`transient_cell`, with ``cell``, ``mesh_cell`` and ``params`` passed on to the
-    result, and ``run`` (``progress``, ``checkpoint``, ``checkpoint_every``,
-    ``checkpoint_seconds``, ``resume``) to
-    :func:`~granular_fluidity.solve.transient.integrate`. With ``until_steady`` and a steady
-    end, a steady solve (:func:`~granular_fluidity.solve.coupled.solve_coupled`, the exact
-    problem) from the last state, at the boundary rates of ``drive`` at ``t_last``, gives
+    result, and ``run``, the keywords that only
+    :func:`~granular_fluidity.solve.transient.integrate` uses (``save_times``, ``progress``,
+    ``checkpoint``, ``checkpoint_every``, ``checkpoint_seconds``, ``resume``), to it. With
+    ``until_steady`` and a steady end, a steady solve
+    (:func:`~granular_fluidity.solve.coupled.solve_coupled`, the exact problem) from the last
+    state, at the boundary rates of ``drive`` at ``t_last``, gives
     ``TransientSolution.steady`` (None at rest, every rate 0 and no load along the flow,
     whose steady fluidity is g = 0)."""
     until_steady = check_bool("until_steady", until_steady)
@@ -122,7 +122,6 @@ def run_transient(
         options=opt,
         time_options=topt,
         until_steady=until_steady,
-        save_times=save_times,
         **run,
     )
     params = {**(params or {}), "t_end_s": float(t_end), "t0_s": disc.material.t0}
