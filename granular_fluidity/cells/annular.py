@@ -15,7 +15,6 @@ from dataclasses import dataclass, field
 from .._validate import InputError, check_positive, check_range, check_real
 
 __all__ = [
-    "PAPER_CELL",
     "PAPER_OMEGA",
     "PAPER_RI",
     "PAPER_RO",
@@ -34,14 +33,6 @@ PAPER_RS = 85e-3
 PAPER_RO = 105e-3
 #: Rotation rate of the paper's split-bottom cell (its outer wall and outer floor), rad/s.
 PAPER_OMEGA = 0.16
-#: The paper's split-bottom cell as the keywords of :func:`split_bottom_cell` besides the fill
-#: height, in its order: the radii ``Ri``, ``Rs``, ``Ro`` (m) and the rate ``Omega`` (rad/s).
-PAPER_CELL: dict[str, float] = {
-    "Ri": PAPER_RI,
-    "Rs": PAPER_RS,
-    "Ro": PAPER_RO,
-    "Omega": PAPER_OMEGA,
-}
 
 
 @dataclass(frozen=True)

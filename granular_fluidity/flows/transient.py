@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from .._validate import InputError, check_bool, check_instance, check_int, check_positive
-from ..cells.annular import PAPER_CELL, AnnularCell
+from ..cells.annular import PAPER_OMEGA, PAPER_RI, PAPER_RO, PAPER_RS, AnnularCell
 from ..cells.mesh_cell import MeshCell
 from ..fem.discretize import discretize_annular, discretize_column
 from ..fem.discretize_mesh import check_element, discretize_mesh_cell
@@ -234,16 +234,22 @@ def transient_cell(
 
 
 def transient_split_bottom(
-    H: float, d: float, t_end: float, *, guards: Guards | None = None, **kwargs: Any
+    H: float,
+    d: float,
+    t_end: float,
+    *,
+    Ri: float = PAPER_RI,
+    Rs: float = PAPER_RS,
+    Ro: float = PAPER_RO,
+    Omega: float = PAPER_OMEGA,
+    guards: Guards | None = None,
+    **kwargs: Any,
 ) -> TransientSolution:
     """The flow in time in a split-bottom cell (the geometry of
-    :func:`~granular_fluidity.flows.split_bottom.solve_split_bottom`, SI): the keywords
-    ``Ri``, ``Rs``, ``Ro`` (m) and ``Omega`` (rad/s) are the cell's, by default the paper's
-    (:data:`~granular_fluidity.cells.annular.PAPER_CELL`); the other keywords are
-    :func:`transient_cell`'s. Its snapshots and steady solution fit the surface flow
+    :func:`~granular_fluidity.flows.split_bottom.solve_split_bottom`, SI); the other keywords
+    are :func:`transient_cell`'s. Its snapshots and steady solution fit the surface flow
     (``fit_erf``)."""
-    geometry = [kwargs.pop(name, value) for name, value in PAPER_CELL.items()]
-    cell = split_bottom_args(H, d, *geometry)
+    cell = split_bottom_args(H, d, Ri, Rs, Ro, Omega)
     out = transient_cell(cell, d, t_end, guards=resolve_guards(guards), **kwargs)
     return out
 
