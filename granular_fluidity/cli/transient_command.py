@@ -60,7 +60,7 @@ STOP_TIME = 1e-3
 TIME_OPTION_FLAGS: tuple[tuple[str, str, str, str], ...] = (
     ("u_tol", "--u-tol", "X", "local error tolerance of the velocity u (default {:g})"),
     ("s_tol", "--s-tol", "X", "local error tolerance of s = ln g (default {:g})"),
-    ("first_step", "--first-step", "S", "first step in s (default 1e-3 t0)"),
+    ("first_step", "--first-step", "S", "first step in s (default: from the rates at the start)"),
     ("max_step", "--max-step", "S", "largest step in s (default: no limit)"),
     ("newton_max_iter", "--max-iter", "N", "Newton iterations a step may take (default {})"),
     (
