@@ -81,12 +81,11 @@ __all__ = [
 DIRECT_BACKENDS: tuple[str, ...] = ("pardiso", "superlu")
 
 #: The backend of ``linear_solver="direct"`` and ``"auto"`` and of the AMG path's LU
-#: fallback, whatever else is installed: SuperLU. Its results are the same bit for bit in
-#: every process, so a sweep on a process pool or a Dask cluster gives the records of the
-#: serial sweep and a solve its documented path; PARDISO's differ in their last bits between
-#: processes (measured: the records of one sweep on a pool and in series differed at 1e-16
-#: relative, and a solve's path can then differ), so it is taken only when named
-#: (``linear_solver="pardiso"``), for its speed (benchmarks/README.md, "bench_backends.py").
+#: fallback, whatever else is installed: SuperLU, whose results are the same bit for bit in
+#: every process. PARDISO is taken when named (``linear_solver="pardiso"``), for its speed
+#: (benchmarks/README.md, "bench_backends.py"); in MKL's strict reproducibility mode
+#: (:data:`MKL_CBWR_MODE`) its results no longer depend on the thread count, but the
+#: figures this package quotes were made with SuperLU and are not yet re-made with PARDISO.
 DEFAULT_BACKEND = "superlu"
 
 #: Size (unknowns) above which ``linear_solver="auto"`` gives a system to AMG rather than to
