@@ -77,25 +77,21 @@ class System:
         rtol: float = 1.0,
         ulps: float = 0.0,
         extra: tuple[np.ndarray, np.ndarray] | None = None,
+        floors: tuple[float, float] | None = None,
+        norms: tuple[float, float] | None = None,
     ) -> tuple[float, float]:
         """Per block, ``||R_b|| / max(||A_b||, F_b / rtol)`` with ``F_b`` the round-off floor
         of ``ulps`` units in the last place (see the module docstring); ``ulps = 0``: the
         plain relative residuals ``||R_b|| / ||A_b||``. ``extra``, nodal magnitudes of terms
         added to the residual (all nodes, u then s; a time step's mass terms), is added to
-        ``A_b``."""
+        ``A_b``. ``norms`` and ``floors``, if given, are the ``||A_b||`` and ``F_b`` to use
+        instead of :meth:`term_norms` and :meth:`roundoff_floors` at (u, s)."""
         disc = self.disc
         q = forms.quad_state(disc, u, s) if q is None else q
-        Au, As = forms.residual_scale(disc, u, s, q)
-        if extra is not None:
-            Au, As = Au + extra[0], As + extra[1]
-        scales = [np.linalg.norm(Au[self.ufree]), np.linalg.norm(As)]
+        scales = list(self.term_norms(u, s, q, extra) if norms is None else norms)
         if ulps > 0.0:
-            Juu, Jus, Jsu, Jss = forms.jacobian(disc, u, s, q)
-            au, as_ = np.abs(u), np.abs(s)
-            Fu = (abs(Juu) @ au + abs(Jus) @ as_)[self.ufree]
-            Fs = abs(Jsu) @ au + abs(Jss) @ as_
-            eps = ulps * np.finfo(float).eps
-            floors = [eps * np.linalg.norm(Fu), eps * np.linalg.norm(Fs)]
+            if floors is None:
+                floors = self.roundoff_floors(u, s, q, ulps)
             scales = [max(a, f / rtol) for a, f in zip(scales, floors)]
         Ru, Rs = R[: self.nu], R[self.nu :]
         tiny = np.finfo(float).tiny
@@ -103,3 +99,30 @@ class System:
             float(np.linalg.norm(Ru) / max(scales[0], tiny)),
             float(np.linalg.norm(Rs) / max(scales[1], tiny)),
         )
+
+    def roundoff_floors(
+        self, u: np.ndarray, s: np.ndarray, q: forms.QuadState, ulps: float
+    ) -> tuple[float, float]:
+        """The round-off floors ``F_b`` of :meth:`rel_residuals` at (u, s): ``ulps`` units in
+        the last place of ``||(|J_b,u| |u| + |J_b,s| |s|)||`` per block, J the Jacobian
+        blocks (free momentum rows)."""
+        Juu, Jus, Jsu, Jss = forms.jacobian(self.disc, u, s, q)
+        au, as_ = np.abs(u), np.abs(s)
+        Fu = (abs(Juu) @ au + abs(Jus) @ as_)[self.ufree]
+        Fs = abs(Jsu) @ au + abs(Jss) @ as_
+        eps = ulps * np.finfo(float).eps
+        return float(eps * np.linalg.norm(Fu)), float(eps * np.linalg.norm(Fs))
+
+    def term_norms(
+        self,
+        u: np.ndarray,
+        s: np.ndarray,
+        q: forms.QuadState,
+        extra: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> tuple[float, float]:
+        """``(||A_u||, ||A_s||)`` of :meth:`rel_residuals`: the norms of the magnitudes of the
+        terms each block's rows balance (free momentum rows), ``extra`` added."""
+        Au, As = forms.residual_scale(self.disc, u, s, q)
+        if extra is not None:
+            Au, As = Au + extra[0], As + extra[1]
+        return float(np.linalg.norm(Au[self.ufree])), float(np.linalg.norm(As))

@@ -161,6 +161,9 @@ class TimeStepProblem(CoupledProblem):
         step_tol: float | None = None,
     ) -> None:
         super().__init__(sysm, u_base, opt, EXACT, counts, cache, eliminate=False)
+        # the residual test's scales and round-off floors, once a step (see :meth:`check`)
+        self._norms: tuple[float, float] | None = None
+        self._floors: tuple[float, float] | None = None
         #: whether the fluidity block's residual test applies (see ``step_tol``)
         self.fluidity_residual = step_tol is None
         if step_tol is not None:
@@ -220,14 +223,30 @@ class TimeStepProblem(CoupledProblem):
 
     def check(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, ...]:
         """The relative residuals, measured against the steady terms and the mass terms: of
-        both blocks, or of the momentum block alone (see ``step_tol``)."""
-        u, s = self.sysm.split(self.u_base, x)
-        rel = self.sysm.rel_residuals(u, s, R, q, extra=self._scale(x))
-        return rel if self.fluidity_residual else rel[:1]
+        both blocks, or of the momentum block alone (see ``step_tol``). With ``step_tol``
+        the terms' magnitudes (and, in :meth:`floored`, the round-off floor) are evaluated
+        once a step, at the first iterate the test sees: they are scales, which the step's
+        corrections, within its error tolerance, move by far less than themselves, and
+        evaluating them costs an assembly (the floor: the Jacobian's, which a step through a
+        kept matrix does not build)."""
+        return self._relative(x, R, q, 0.0)
 
     def floored(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, ...]:
         """As :meth:`check`, against the round-off floor of the steady terms as well."""
+        return self._relative(x, R, q, self.opt.strategy.roundoff_ulps)
+
+    def _relative(
+        self, x: np.ndarray, R: np.ndarray, q: forms.QuadState, ulps: float
+    ) -> tuple[float, ...]:
         u, s = self.sysm.split(self.u_base, x)
-        ulps = self.opt.strategy.roundoff_ulps
-        rel = self.sysm.rel_residuals(u, s, R, q, self.rtol, ulps, extra=self._scale(x))
-        return rel if self.fluidity_residual else rel[:1]
+        sysm, extra = self.sysm, self._scale(x)
+        if self.fluidity_residual:  # the steady solve's test, evaluated where it is asked
+            return sysm.rel_residuals(u, s, R, q, self.rtol, ulps, extra=extra)
+        if self._norms is None:
+            self._norms = sysm.term_norms(u, s, q, extra)
+        if ulps > 0.0 and self._floors is None:
+            self._floors = sysm.roundoff_floors(u, s, q, ulps)
+        rel = sysm.rel_residuals(
+            u, s, R, q, self.rtol, ulps, floors=self._floors, norms=self._norms
+        )
+        return rel[:1]
