@@ -139,7 +139,12 @@ def run_transient(
             )
             u = result.u[-1].copy()
             u[final.dirichlet] = final.u_D
-            out = solve_coupled(final, opt, (u, result.s[-1].copy()))
+            # Newton from the steady end state at once: the Picard sweeps of a start are for
+            # starts far from the solution (an interpolated coarse level, a guess)
+            at_once = dataclasses.replace(
+                opt, strategy=dataclasses.replace(opt.strategy, picard_sweeps=0)
+            )
+            out = solve_coupled(final, at_once, (u, result.s[-1].copy()))
             steady = Solution(final, out, cell=cell, mesh_cell=mesh_cell, params=params)
     return TransientSolution(
         disc, result, cell=cell, mesh_cell=mesh_cell, params=params, steady=steady
