@@ -1,6 +1,6 @@
 """Quasi-Newton steps through the last factorization (``Strategy.quasi_newton``).
 
-* The recursion of :class:`granular_fluidity.numerics.newton._QuasiNewton` gives the steps of
+* The recursion of :class:`granular_fluidity.numerics.newton.QuasiNewton` gives the steps of
   Broyden's
   "good" method computed with explicit dense matrices (an independent reference).
 * On a toy problem the iteration reaches Newton's root with fewer factorizations; a step whose
@@ -16,7 +16,7 @@ import pytest
 from _toy_newton import direct, run
 
 from granular_fluidity import SolverOptions, solve_split_bottom
-from granular_fluidity.numerics.newton import QN_ENTER, QN_LEAVE, _QuasiNewton
+from granular_fluidity.numerics.quasi_newton import QN_ENTER, QN_LEAVE, QuasiNewton
 from granular_fluidity.solve.strategy import Strategy
 
 
@@ -37,7 +37,7 @@ def test_recursion_gives_dense_broyden_steps():
     J = _J(x)
     dx = -np.linalg.solve(J, _F(x)[0])
     lin = direct(J)
-    qn = _QuasiNewton(lin, dx)
+    qn = QuasiNewton(lin, dx)
     x_qn = x + dx
     dq, _ = qn.correction(-lin.solve(_F(x_qn)[0]))
     # the reference: J_(j+1) = J_j + R(x_(j+1)) dx_j^T / |dx_j|^2, solved densely
@@ -59,7 +59,7 @@ def test_recursion_gives_dense_broyden_steps():
 
 def test_correction_reports_a_divergent_step():
     lin = direct(np.eye(2))
-    qn = _QuasiNewton(lin, np.array([1.0, 0.0]))
+    qn = QuasiNewton(lin, np.array([1.0, 0.0]))
     _, theta = qn.correction(np.array([0.0, 2.0]))  # |v| = 2 |dx|
     assert theta == pytest.approx(2.0)
     _, theta = qn.correction(np.array([np.nan, 0.0]))

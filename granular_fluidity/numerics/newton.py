@@ -15,8 +15,11 @@ from typing import Any
 import numpy as np
 
 from .linear import LinearCounts, LinearSolver, LinearSolverError
+from .quasi_newton import QN_ENTER, QN_LEAVE, QuasiNewton
 
 __all__ = [
+    "QN_ENTER",
+    "QN_LEAVE",
     "STALL_REDUCTION",
     "STALL_WINDOW",
     "Handover",
@@ -99,49 +102,6 @@ STALL_REDUCTION = 0.9
 
 #: Smallest Krylov tolerance the forcing term asks for.
 _ETA_MIN = 1e-10
-
-#: Contraction ``theta`` of a full Newton step below which the iteration goes on with
-#: quasi-Newton steps (``quasi_newton``): Deuflhard's switch from NLEQ-ERR to QNERR.
-QN_ENTER = 0.25
-#: Contraction ``Theta`` a quasi-Newton step must stay below to be kept (QNERR's bound 1/2,
-#: under which the quasi-Newton iteration provably converges); a step that does not is
-#: rejected, and Newton resumes from the point before it.
-QN_LEAVE = 0.5
-
-
-class _QuasiNewton:
-    """Deuflhard's QNERR: Broyden's "good" rank-one updates of the Jacobian J0 of the step that
-    handed over, applied through J0's factorization, so that a step costs one residual and one
-    back-substitution and no new matrix. With the steps ``dx_0 .. dx_j`` taken so far and
-    ``v = -J0^-1 R(x_(j+1))``, the recursion ``v <- v + (dx_i . v / |dx_i|^2) dx_(i+1)``
-    (i < j) gives ``-J_j^-1 R(x_(j+1))``, and the next step is ``v / (1 - alpha)`` with
-    ``alpha = dx_j . v / |dx_j|^2``: the update satisfies the secant condition
-    ``J_(j+1) dx_j = R(x_(j+1)) - R(x_j)`` (Deuflhard, *Newton Methods for Nonlinear
-    Problems*, 2004, section 2.1.4). ``Theta = |v| / |dx_j|`` is the step's contraction; the
-    iteration is error oriented and affine invariant like the monotonicity test."""
-
-    def __init__(self, lin: LinearSolver, dx: np.ndarray | None = None) -> None:
-        self.lin = lin
-        self.steps: list[np.ndarray] = []
-        self.sq: list[float] = []
-        if dx is not None:  # the Newton step that handed over; none for a handed-over J0
-            self.push(dx)
-
-    def push(self, dx: np.ndarray) -> None:
-        self.steps.append(dx)
-        self.sq.append(float(dx @ dx))
-
-    def correction(self, v: np.ndarray) -> tuple[np.ndarray, float]:
-        """The next step from ``v = -J0^-1 R`` at the point the last step led to, and that
-        step's contraction ``Theta`` (inf if it is not finite)."""
-        for i in range(len(self.steps) - 1):
-            v = v + (float(self.steps[i] @ v) / self.sq[i]) * self.steps[i + 1]
-        sq = self.sq[-1]
-        theta = float(np.sqrt(v @ v / sq)) if sq > 0 else 0.0
-        alpha = float(self.steps[-1] @ v) / sq if sq > 0 else 0.0
-        if not (theta < 1.0 and alpha < 1.0):  # |alpha| <= theta < 1 fails (or by rounding)
-            return v, theta if 1.0 <= theta < np.inf else np.inf
-        return v / (1.0 - alpha), theta
 
 
 @dataclass
@@ -268,7 +228,7 @@ def nmt_newton(
 
     ``quasi_newton``: after a full step (``lam = 1``) with contraction ``theta < QN_ENTER``
     whose linear solver is direct, and without ``project``, the iteration goes on with
-    quasi-Newton steps (``_QuasiNewton``) through that step's factorization: each is a
+    quasi-Newton steps (``QuasiNewton``) through that step's factorization: each is a
     full step, kept when its contraction ``Theta`` (from the back-substitution at the new
     point) is below ``QN_LEAVE``; otherwise it is rejected and Newton resumes from the old
     point, whose evaluation is reused. The convergence test is the same, applied to the
@@ -306,7 +266,7 @@ def nmt_newton(
     theta_prev, eta = None, eta_max
     predicted: float | None = None  # max |dx_bar| of the previous full step
     state = None  # (R, aux) at x when the accepted trial already evaluated it
-    qn: _QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
+    qn: QuasiNewton | None = None  # the quasi-Newton iteration, while it runs
     dq = np.zeros(0)  # its correction at x
     newton_k = qn_k = 0  # the Newton steps and quasi-Newton steps so far
     window_len = STALL_WINDOW if stall_window is None else stall_window
@@ -328,7 +288,7 @@ def nmt_newton(
         dq = -checked_solve(lin0, R0, _ETA_MIN, None, f"{label} at the start", history, x)
         state = (R0, aux0)  # reused by the quasi-Newton step, or by Newton from x
         if np.all(np.isfinite(dq)):
-            qn = _QuasiNewton(lin0)
+            qn = QuasiNewton(lin0)
         else:
             dq = np.zeros(0)
     lin0 = None  # the quasi-Newton iteration holds it now, if it runs
@@ -592,7 +552,7 @@ def nmt_newton(
                         )
                     return x + dxbar, True, f"converged in {k + 1} iterations", history
         if quasi_newton_through(lin) and lam == 1.0 and theta < QN_ENTER:
-            qn = _QuasiNewton(lin, dx)
+            qn = QuasiNewton(lin, dx)
             dq, _ = qn.correction(dxbar)  # dxbar = -J^-1 R(x): the first update's v
             if not np.all(np.isfinite(dq)):
                 qn = None

@@ -173,11 +173,11 @@ class CoupledProblem:
             JS[0], self.sysm.nu, counts=self.counts, cache=self.cache, schur=JS[1]
         )
 
-    def check(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
+    def check(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, ...]:
         """The relative residuals of the momentum and fluidity blocks."""
         return self.sysm.rel_residuals(*self.sysm.split(self.u_base, x), R, q)
 
-    def floored(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, float]:
+    def floored(self, x: np.ndarray, R: np.ndarray, q: forms.QuadState) -> tuple[float, ...]:
         """The relative residuals measured against the round-off floor."""
         return self.sysm.rel_residuals(
             *self.sysm.split(self.u_base, x), R, q, self.rtol, self.opt.strategy.roundoff_ulps

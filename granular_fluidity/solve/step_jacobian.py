@@ -8,7 +8,7 @@ step's iteration to the next one (:class:`~granular_fluidity.numerics.newton.Han
 that iteration starts with the chord step ``-(c' M + J')^-1 R(x_0)`` through it, ``c'`` and
 ``J'`` those of the kept matrix, and goes on with Broyden's updates of that matrix
 (Deuflhard's QNERR) while each step contracts below
-:data:`~granular_fluidity.numerics.newton.QN_LEAVE`. A step that does not is rejected and
+:data:`~granular_fluidity.numerics.quasi_newton.QN_LEAVE`. A step that does not is rejected and
 Newton resumes with a new Jacobian and factorization, which the iteration then keeps; an
 iteration through a kept matrix that fails is run again from the predictor without it
 (:class:`~granular_fluidity.solve.stepper.Stepper`), before the step counts as rejected. The
