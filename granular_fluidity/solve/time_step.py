@@ -239,11 +239,11 @@ class TimeStepProblem(CoupledProblem):
         self, x: np.ndarray, R: np.ndarray, q: forms.QuadState, ulps: float
     ) -> tuple[float, ...]:
         u, s = self.sysm.split(self.u_base, x)
-        sysm, extra = self.sysm, self._scale(x)
+        sysm = self.sysm
         if self.fluidity_residual:  # the steady solve's test, evaluated where it is asked
-            return sysm.rel_residuals(u, s, R, q, self.rtol, ulps, extra=extra)
+            return sysm.rel_residuals(u, s, R, q, self.rtol, ulps, extra=self._scale(x))
         if self._norms is None:
-            self._norms = sysm.term_norms(u, s, q, extra)
+            self._norms = sysm.term_norms(u, s, q, self._scale(x))
         if ulps > 0.0 and self._floors is None:
             self._floors = sysm.roundoff_floors(u, s, q, ulps)
         rel = sysm.rel_residuals(
